@@ -1,0 +1,202 @@
+"""Continuous dynamics of the Furuta pendulum in Hamiltonian form (Jung & Wen, App. B).
+
+State ``x = (θ1, θ2, p1, p2)`` with generalized momentum ``p = M(θ2) θ̇``::
+
+    θ̇  = M(θ2)⁻¹ p
+    ṗ1 = u − Fv1 θ̇1 − Fc1 sgn θ̇1
+    ṗ2 = ½ m11'(θ2) θ̇1² + m12'(θ2) θ̇1 θ̇2 − m2 g lc2 cos θ2 − Fv2 θ̇2 − Fc2 sgn θ̇2
+
+Because M depends on θ2 only, this is the paper's ``M θ̈ + C θ̇ + F + G = B u`` with
+the printed C of eq. (23) (``tests/test_dynamics.py`` checks the two agree). θ2 = −π/2
+hangs down, θ2 = +π/2 is upright.
+
+The ``*_k`` kernels are compiled with numba and take the packed coefficient vector
+``k = params.packed()``; the plain functions wrap them for arrays and parameter sets.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+import scipy.linalg
+
+from rip_gym.params import PendulumParams
+
+__all__ = [
+    "UPRIGHT",
+    "mass_matrix",
+    "velocities",
+    "momenta",
+    "rhs",
+    "energy",
+    "linearize",
+    "discretize",
+]
+
+#: The upright equilibrium (θ1, θ2, θ̇1, θ̇2); θ1 is arbitrary, taken as 0.
+UPRIGHT = np.array([0.0, np.pi / 2, 0.0, 0.0])
+
+jit = numba.njit(cache=True, inline="always")
+
+
+@jit
+def mass_k(k, th2):
+    """(m11, m12, m22, ∂m11/∂θ2, ∂m12/∂θ2, ∂²m11/∂θ2², ∂²m12/∂θ2²) at θ2."""
+    s, c = np.sin(th2), np.cos(th2)
+    s2, c2 = 2.0 * s * c, c * c - s * s
+    m11 = k[0] + k[1] * c * c + k[2] * s * s + k[3] * s2
+    m12 = k[4] * s + k[5] * c
+    dm11 = (k[2] - k[1]) * s2 + 2.0 * k[3] * c2
+    dm12 = k[4] * c - k[5] * s
+    ddm11 = 2.0 * (k[2] - k[1]) * c2 - 4.0 * k[3] * s2
+    ddm12 = -k[4] * s - k[5] * c
+    return m11, m12, k[6], dm11, dm12, ddm11, ddm12
+
+
+@jit
+def velocity_k(k, th2, p1, p2):
+    """θ̇ = M(θ2)⁻¹ p."""
+    m11, m12, m22, _, _, _, _ = mass_k(k, th2)
+    det = m11 * m22 - m12 * m12
+    return (m22 * p1 - m12 * p2) / det, (m11 * p2 - m12 * p1) / det
+
+
+@jit
+def rhs_k(k, th2, p1, p2, u):
+    """Time derivative of (θ1, θ2, p1, p2) with viscous friction, no Coulomb friction."""
+    m11, m12, m22, dm11, dm12, _, _ = mass_k(k, th2)
+    det = m11 * m22 - m12 * m12
+    w1 = (m22 * p1 - m12 * p2) / det
+    w2 = (m11 * p2 - m12 * p1) / det
+    dp1 = u - k[8] * w1
+    dp2 = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * np.cos(th2) - k[10] * w2
+    return w1, w2, dp1, dp2
+
+
+@jit
+def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
+    """Write f = ẋ into f (4,) and ∂f/∂x into J (4, 4); ∂f/∂u is the constant e3."""
+    m11, m12, m22, dm11, dm12, ddm11, ddm12 = mass_k(k, th2)
+    det = m11 * m22 - m12 * m12
+    i11, i12, i22 = m22 / det, -m12 / det, m11 / det
+    w1 = i11 * p1 + i12 * p2
+    w2 = i12 * p1 + i22 * p2
+    # ∂θ̇/∂θ2 = −M⁻¹ (∂M/∂θ2) θ̇, with ∂M/∂θ2 = [[dm11, dm12], [dm12, 0]].
+    q1 = dm11 * w1 + dm12 * w2
+    q2 = dm12 * w1
+    dw1 = -(i11 * q1 + i12 * q2)
+    dw2 = -(i12 * q1 + i22 * q2)
+    g1 = dm11 * w1 + dm12 * w2  # ∂ṗ2/∂θ̇1
+    g2 = dm12 * w1 - k[10]  # ∂ṗ2/∂θ̇2
+    f[0] = w1
+    f[1] = w2
+    f[2] = u - k[8] * w1
+    f[3] = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * np.cos(th2) - k[10] * w2
+    for r in range(4):
+        J[r, 0] = 0.0
+    J[0, 1], J[0, 2], J[0, 3] = dw1, i11, i12
+    J[1, 1], J[1, 2], J[1, 3] = dw2, i12, i22
+    J[2, 1], J[2, 2], J[2, 3] = -k[8] * dw1, -k[8] * i11, -k[8] * i12
+    explicit = 0.5 * ddm11 * w1 * w1 + ddm12 * w1 * w2 + k[7] * np.sin(th2)
+    J[3, 1] = explicit + g1 * dw1 + g2 * dw2
+    J[3, 2] = g1 * i11 + g2 * i12
+    J[3, 3] = g1 * i12 + g2 * i22
+
+
+def _k(params: PendulumParams | np.ndarray) -> np.ndarray:
+    return params.packed() if isinstance(params, PendulumParams) else np.asarray(params, float)
+
+
+def mass_matrix(theta2: float, params: PendulumParams) -> np.ndarray:
+    """Inertia matrix M(θ2), shape (2, 2), in kg·m²."""
+    m11, m12, m22, *_ = mass_k(_k(params), float(theta2))
+    return np.array([[m11, m12], [m12, m22]])
+
+
+def velocities(x: np.ndarray, params: PendulumParams) -> np.ndarray:
+    """(θ1, θ2, p1, p2) → (θ1, θ2, θ̇1, θ̇2); works on (4,) or (n, 4)."""
+    x = np.asarray(x, dtype=float)
+    k = _k(params)
+    out = x.copy()
+    for row_in, row_out in zip(np.atleast_2d(x), np.atleast_2d(out)):
+        row_out[2:] = velocity_k(k, row_in[1], row_in[2], row_in[3])
+    return out
+
+
+def momenta(state: np.ndarray, params: PendulumParams) -> np.ndarray:
+    """(θ1, θ2, θ̇1, θ̇2) → (θ1, θ2, p1, p2); works on (4,) or (n, 4)."""
+    state = np.asarray(state, dtype=float)
+    out = state.copy()
+    for row_in, row_out in zip(np.atleast_2d(state), np.atleast_2d(out)):
+        row_out[2:] = mass_matrix(row_in[1], params) @ row_in[2:]
+    return out
+
+
+def rhs(x: np.ndarray, u: float, params: PendulumParams, coulomb: bool = True) -> np.ndarray:
+    """ẋ for x = (θ1, θ2, p1, p2) under torque u (N·m).
+
+    With ``coulomb=True`` the Coulomb terms ``Fc sgn θ̇`` are included as the ideal,
+    discontinuous law (sgn 0 = 0); the simulated plant (plant.py) integrates them
+    with a stick-slip scheme instead.
+    """
+    k = _k(params)
+    th2, p1, p2 = float(x[1]), float(x[2]), float(x[3])
+    f = np.array(rhs_k(k, th2, p1, p2, float(u)))
+    if coulomb:
+        f[2] -= k[9] * np.sign(f[0])
+        f[3] -= k[11] * np.sign(f[1])
+    return f
+
+
+def energy(state: np.ndarray, params: PendulumParams) -> np.ndarray:
+    """Total energy ½ θ̇ᵀ M θ̇ + m2 g lc2 sin θ2 (J) of (θ1, θ2, θ̇1, θ̇2), (4,) or (n, 4)."""
+    s = np.atleast_2d(np.asarray(state, dtype=float))
+    k = _k(params)
+    e = np.empty(len(s))
+    for i, (_, th2, w1, w2) in enumerate(s):
+        m11, m12, m22, *_ = mass_k(k, th2)
+        e[i] = 0.5 * (m11 * w1 * w1 + 2 * m12 * w1 * w2 + m22 * w2 * w2) + k[7] * np.sin(th2)
+    return e if np.ndim(state) == 2 else e[0]
+
+
+def linearize(params: PendulumParams, theta2: float = np.pi / 2) -> tuple[np.ndarray, np.ndarray]:
+    """Linearization about the equilibrium at rest with pendulum angle θ2.
+
+    Parameters
+    ----------
+    params : PendulumParams
+        Model parameters; Coulomb friction is left out, as in the controllers' model.
+    theta2 : float
+        Equilibrium pendulum angle (rad): π/2 upright (default), −π/2 hanging.
+
+    Returns
+    -------
+    A : (4, 4) ndarray
+    B : (4, 1) ndarray
+        ``d/dt δx = A δx + B δu`` in velocity coordinates δx = (θ1, θ2, θ̇1, θ̇2).
+    """
+    k = _k(params)
+    f, Jp = np.empty(4), np.empty((4, 4))
+    rhs_jacobian_k(k, float(theta2), 0.0, 0.0, 0.0, f, Jp)
+    # At rest δp = M δθ̇, so the momentum Jacobian maps by T = diag(I, M).
+    T = scipy.linalg.block_diag(np.eye(2), mass_matrix(theta2, params))
+    A = T @ Jp @ np.linalg.inv(T)
+    B = np.linalg.solve(T, np.array([[0.0], [0.0], [1.0], [0.0]]))
+    return A, B
+
+
+def discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretization: ``Ad, Bd = discretize(A, B, dt)``.
+
+    Returns
+    -------
+    Ad : (n, n) ndarray
+        ``expm(A dt)``.
+    Bd : (n, m) ndarray
+        ``∫₀^dt expm(A s) ds B``.
+    """
+    n, m = B.shape
+    blk = np.zeros((n + m, n + m))
+    blk[:n, :n], blk[:n, n:] = A, B
+    E = scipy.linalg.expm(blk * dt)
+    return E[:n, :n], E[:n, n:]

@@ -1,0 +1,206 @@
+"""The Gymnasium environment of the rotary inverted (Furuta) pendulum."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from rip_gym.params import PendulumParams
+from rip_gym.sensors import DEFAULT_WASHOUT_CUTOFF
+from rip_gym.simulator import Simulator
+
+__all__ = ["RotaryInvertedPendulumEnv", "ACTION_SPACE", "check_action"]
+
+#: Normalized torque: 1 is the torque limit; beyond ±1 the amplifier saturates.
+ACTION_SPACE = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+
+def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """The action as a float64 array of `shape`, or a ValueError naming what is allowed.
+
+    The trailing axis of length 1 may be left out (a scalar for the single env).
+    """
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape not in (shape, shape[:-1]):
+        got = getattr(action, "shape", None) or type(action).__name__
+        raise ValueError(
+            f"action must be an array of shape {shape} (normalized torque in [-1, 1], "
+            f"saturating beyond), got {got!r}"
+        )
+    return a.reshape(-1)
+
+
+class RotaryInvertedPendulumEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Swing-up and balance of the rotary inverted pendulum of Jung & Wen (2003).
+
+    ## Description
+    A horizontal arm (link 1), driven by a motor about the vertical axis, carries a
+    pendulum (link 2) that swings in the plane normal to the arm. The task is to swing
+    the pendulum up from hanging and balance it upright, with the torque limited to
+    ±0.45 N·m. The plant is the model of the paper's Appendix B in Hamiltonian form
+    (``rip_gym.dynamics``), with viscous and Coulomb friction; parameters from
+    ``rip_gym.params`` (``params="default"`` corrects the printed Fv1; see there).
+
+    Angles: θ1 the arm, θ2 the pendulum, θ2 = −π/2 hanging, +π/2 upright.
+
+    ## Simulation
+    Every ``dt`` (default 5 ms, the paper's) the action is saturated to [−1, 1], scaled
+    by ``torque_limit`` and held (zero-order hold) over ``substeps`` RK4 steps; Coulomb
+    friction by the stick-slip scheme of ``rip_gym.plant``.
+
+    ## Action space
+    ``Box(-1, 1, (1,), float32)``: torque / ``torque_limit``. Values beyond ±1
+    saturate, as the amplifier does; NaN, inf or another shape raise ``ValueError``.
+
+    ## Observation space
+    Only what the sensors give: encoder angles, quantized to ``2π/encoder_counts``
+    (default 1024 counts; None for ideal), plus optional ``angle_noise`` (rad), and the
+    velocity estimates of ``velocity_estimator`` (``"washout"`` default, ``"euler"``,
+    ``"exact"``; see ``rip_gym.sensors``), plus optional ``velocity_noise`` (rad/s),
+    clipped to ±100 rad/s.
+
+    ``obs_mode="trig"`` (default, for RL), ``Box(6,)``::
+
+        [cos θ1, sin θ1, cos θ2, sin θ2, θ̇1, θ̇2]
+
+    ``obs_mode="angles"`` (for classical controllers), ``Box(4,)``::
+
+        [θ1, θ2, θ̇1, θ̇2],  angles wrapped to [−π, π)
+
+    The true state goes in ``info["state"]`` = (θ1, θ2, θ̇1, θ̇2) (angles unwrapped)
+    and the applied, saturated torque (N·m) in ``info["torque"]``.
+
+    ## Reward
+    From the true state and the saturated action a ∈ [−1, 1], with ``reward_weights``
+    (defaults in ``rip_gym.simulator.REWARD_WEIGHTS``)::
+
+        r = upright·sin θ2 − arm_angle·wrap(θ1)² − arm_velocity·θ̇1²
+            − pendulum_velocity·θ̇2² − torque·a²
+
+    sin θ2 is −1 hanging and +1 upright, so balancing earns about +1 a step.
+
+    ## Episode end
+    Truncation after ``max_episode_steps`` (``gym.make``'s argument; registered as
+    1000 steps, the paper's 5 s). No termination by default: the paper's arm travels
+    −300°, so the arm is unlimited; ``arm_limit`` (rad) terminates an episode when
+    |θ1| exceeds it.
+
+    ## Starting state
+    Hanging at rest with uniform noise of ±0.05 (rad, rad/s) on each state variable,
+    drawn from ``np_random``; ``reset(options={"state": (θ1, θ2, θ̇1, θ̇2)})`` starts
+    exactly there. Velocity estimators start at 0 (``"exact"``: the true velocity).
+
+    ## Model mismatch and randomization
+    ``params`` are the plant's (a preset name, a ``PendulumParams``, or a mapping of
+    overrides of ``"default"``); controllers keep their own model. ``randomize`` (a
+    relative spread, or a mapping ``{parameter: spread}``) draws each episode's plant
+    parameters as p·(1 + spread·U(−1, 1)) from ``np_random``.
+
+    ## Rendering
+    ``render_mode="rgb_array"`` returns uint8 frames (a 3-D view with the torque
+    shown); ``"human"`` shows them in a window at ``metadata["render_fps"]``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 200}  # 1/dt: real time
+
+    def __init__(
+        self,
+        params: str | PendulumParams | Mapping[str, float] | None = "default",
+        dt: float = 0.005,
+        substeps: int = 4,
+        torque_limit: float = 0.45,
+        encoder_counts: int | None | Sequence[int | None] = 1024,
+        velocity_estimator: str = "washout",
+        washout_cutoff: float = DEFAULT_WASHOUT_CUTOFF,
+        angle_noise: float = 0.0,
+        velocity_noise: float = 0.0,
+        randomize: float | Mapping[str, float] | None = None,
+        obs_mode: str = "trig",
+        reward_weights: Mapping[str, float] | None = None,
+        arm_limit: float | None = None,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r}; allowed: {self.metadata['render_modes']} or None")
+        self.sim = Simulator(
+            1, params, dt, substeps, torque_limit, encoder_counts, velocity_estimator,
+            washout_cutoff, angle_noise, velocity_noise, randomize, obs_mode,
+            reward_weights, arm_limit,
+        )  # fmt: skip
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.sim.dt)}
+        self.action_space = ACTION_SPACE
+        self.observation_space = self.sim.observation_space
+        self._rngs: list[np.random.Generator] = []
+        self._renderer = None
+
+    @property
+    def params(self) -> PendulumParams:
+        """The plant's nominal parameters (before any randomization)."""
+        return self.sim.params
+
+    @property
+    def dt(self) -> float:
+        """Control period (s)."""
+        return self.sim.dt
+
+    @property
+    def torque_limit(self) -> float:
+        """Torque (N·m) of action 1."""
+        return self.sim.torque_limit
+
+    @property
+    def obs_mode(self) -> str:
+        """Observation layout, ``"trig"`` or ``"angles"``."""
+        return self.sim.obs_mode
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._rngs = [self.np_random]
+        self.sim.reset_rig(0, self.np_random, (options or {}).get("state"))
+        if self.render_mode == "human":
+            self.render()
+        return self.sim.obs[0].copy(), self._info()
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._rngs:
+            raise RuntimeError("call reset() before step()")
+        self.sim.step(check_action(action, (1,)), self._rngs)
+        w = self.sim.W[0]
+        if self.render_mode == "human":
+            self.render()
+        return self.sim.obs[0].copy(), float(w[13]), bool(w[14]), False, self._info()
+
+    def _info(self) -> dict[str, Any]:
+        w = self.sim.W[0]
+        return {"state": w[8:12].copy(), "torque": float(w[12])}
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        from rip_gym.render import Renderer
+
+        if self._renderer is None:
+            p = self.sim.params
+            self._renderer = Renderer(p.l1, p.l2, self.sim.torque_limit)
+        w = self.sim.W[0]
+        frame = self._renderer.frame(w[8], w[9], w[12])
+        if self.render_mode == "human":
+            self._renderer.show(frame, self.metadata["render_fps"])
+            return None
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None

@@ -1,0 +1,217 @@
+"""Physical parameter sets of the rotary inverted pendulum (Jung & Wen, Appendix B).
+
+One source of truth for the model: the environment's plant, the NMPC and the ILC all
+read their numbers from a :class:`PendulumParams`. Instances are immutable and
+validated on construction; :meth:`PendulumParams.replace` makes a validated copy with
+overrides, and :func:`get_params` resolves what users pass (a preset name, a parameter
+set, or a mapping of overrides of ``"default"``).
+
+The packed form (:meth:`PendulumParams.packed`) is the handful of coefficients the
+compiled dynamics need, so that the hot loops never touch Python objects.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = ["PendulumParams", "PRESETS", "get_params", "PACKED_FIELDS", "pack"]
+
+# Order of the packed coefficient vector read by the compiled kernels (dynamics.py):
+#   m11 = K0 + KC cos²θ2 + KS sin²θ2 + 2 KSC sinθ2 cosθ2
+#   m12 = MS sinθ2 + MC cosθ2,   m22 = M22,   gravity torque MGL cosθ2.
+PACKED_FIELDS = ("K0", "KC", "KS", "KSC", "MS", "MC", "M22", "MGL", "FV1", "FC1", "FV2", "FC2")
+
+
+@dataclasses.dataclass(frozen=True)
+class PendulumParams:
+    """Parameters of the Furuta pendulum, named after the paper's symbols (SI units).
+
+    Link 1 is the driven horizontal arm, link 2 the pendulum. ``Ijk_i`` is the
+    (j, k) entry of link i's inertia tensor about its centre of mass (kg·m²). Only
+    ``I33_1`` of link 1 enters the inertia matrix, so the other link-1 entries of the
+    paper's table are not fields. ``Fv*`` are viscous (N·m·s/rad) and ``Fc*`` Coulomb
+    (N·m) friction coefficients.
+
+    Presets (see :data:`PRESETS`):
+
+    ``"jung_wen_2003_printed"``
+        The values exactly as printed in the paper, including ``Fv1 = 0.11409``.
+    ``"default"``
+        The printed values with ``Fv1 = 0.01``. The printed Fv1 equals m1 to five
+        digits, a transcription error: with it, the full 0.45 N·m drives the arm to a
+        top speed of (0.45 - Fc1)/Fv1 = 3.9 rad/s, whereas the paper's figures show arm
+        speeds of 10-15 rad/s, which needs Fv1 <= 0.442/15 = 0.029. We take 0.01, the
+        value of the NOTES' NMPC prototype that swung up in about 0.5 s; the arm's time
+        constant is then about 0.3 s and its top speed 44 rad/s, so the speeds of the
+        swing-up are set by the dynamics and the torque limit, as in the paper's
+        figures. ``tests/test_params.py`` checks both top speeds on the simulated plant.
+    """
+
+    m1: float = 0.11409
+    l1: float = 0.169
+    lc1: float = 0.1137
+    I33_1: float = 3.43e-5
+    m2: float = 0.04474
+    l2: float = 0.162
+    lc2: float = 0.0511
+    I11_2: float = 1.87e-5
+    I22_2: float = 4.82e-6
+    I33_2: float = 1.86e-5
+    I12_2: float = 0.0
+    I13_2: float = 0.0
+    I23_2: float = 5.24e-6
+    Fv1: float = 0.01
+    Fc1: float = 0.008
+    Fv2: float = 0.0001
+    Fc2: float = 0.0
+    g: float = 9.81
+
+    def __post_init__(self) -> None:
+        errors = _validation_errors(self)
+        if errors:
+            raise ValueError("invalid pendulum parameters: " + "; ".join(errors))
+
+    def replace(self, **overrides: float) -> PendulumParams:
+        """Return a validated copy with the given fields replaced.
+
+        Raises
+        ------
+        ValueError
+            If a name is not a field, or the new set is not physical.
+        """
+        _check_names(overrides)
+        return dataclasses.replace(self, **{k: float(v) for k, v in overrides.items()})
+
+    def packed(self) -> np.ndarray:
+        """Coefficient vector of :data:`PACKED_FIELDS` for the compiled kernels."""
+        return pack(self.as_dict())
+
+    def as_dict(self) -> dict[str, float]:
+        """The fields as a plain ``{name: value}`` mapping."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        """Names of all fields, in declaration order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+
+def pack(p: Mapping[str, Any]) -> np.ndarray:
+    """Pack physical parameters into the kernels' coefficient vector.
+
+    Parameters
+    ----------
+    p : mapping
+        Field values of :class:`PendulumParams`; each may be a float or an array of
+        shape (n,), for a batch of parameter sets.
+
+    Returns
+    -------
+    np.ndarray
+        Shape (12,) for scalars, or (n, 12) for arrays, ordered as
+        :data:`PACKED_FIELDS`.
+    """
+    cols = [
+        p["m1"] * p["lc1"] ** 2 + p["I33_1"] + p["m2"] * p["l1"] ** 2,
+        p["m2"] * p["lc2"] ** 2 + p["I33_2"],
+        p["I22_2"],
+        p["I23_2"],
+        p["I12_2"] - p["m2"] * p["l1"] * p["lc2"],
+        p["I13_2"],
+        p["m2"] * p["lc2"] ** 2 + p["I11_2"],
+        p["m2"] * p["g"] * p["lc2"],
+        p["Fv1"],
+        p["Fc1"],
+        p["Fv2"],
+        p["Fc2"],
+    ]
+    return np.stack(np.broadcast_arrays(*cols), axis=-1).astype(np.float64)
+
+
+def min_inertia_determinant(packed: np.ndarray) -> np.ndarray:
+    """Smallest det M(θ2) over all θ2, for one (12,) or a batch (n, 12) of packed sets.
+
+    det M is a trigonometric polynomial of degree 2 in θ2, so a 721-point grid
+    refined by one parabolic step brackets its minimum to far below the tolerances
+    that matter here.
+    """
+    k = np.atleast_2d(packed)[:, :, None]
+    th = np.linspace(-np.pi, np.pi, 721)
+    s, c = np.sin(th), np.cos(th)
+    m11 = k[:, 0] + k[:, 1] * c**2 + k[:, 2] * s**2 + 2 * k[:, 3] * s * c
+    m12 = k[:, 4] * s + k[:, 5] * c
+    det = m11 * k[:, 6] - m12**2
+    out = det.min(axis=1)
+    return out if packed.ndim == 2 else out[0]
+
+
+_POSITIVE = ("m1", "l1", "lc1", "I33_1", "m2", "l2", "lc2", "I11_2", "I22_2", "I33_2", "g")
+_NON_NEGATIVE = ("Fv1", "Fc1", "Fv2", "Fc2")
+
+
+def _validation_errors(p: PendulumParams) -> list[str]:
+    errors = []
+    for name, value in p.as_dict().items():
+        if not isinstance(value, (int, float)) or not np.isfinite(value):
+            errors.append(f"{name}={value!r} must be a finite number")
+    if errors:
+        return errors
+    errors += [f"{n}={getattr(p, n)} must be > 0" for n in _POSITIVE if getattr(p, n) <= 0]
+    errors += [f"{n}={getattr(p, n)} must be >= 0" for n in _NON_NEGATIVE if getattr(p, n) < 0]
+    if not errors and min_inertia_determinant(p.packed()) <= 0:
+        errors.append("the inertia matrix M(theta2) is not positive definite for every theta2")
+    return errors
+
+
+def _check_names(names: Mapping[str, Any]) -> None:
+    unknown = sorted(set(names) - set(PendulumParams.field_names()))
+    if unknown:
+        raise ValueError(
+            f"unknown parameter name(s) {unknown}; allowed: {list(PendulumParams.field_names())}"
+        )
+
+
+PRESETS: dict[str, PendulumParams] = {
+    "default": PendulumParams(),
+    "jung_wen_2003_printed": PendulumParams(Fv1=0.11409),
+}
+
+
+def get_params(spec: str | PendulumParams | Mapping[str, float] | None = None) -> PendulumParams:
+    """Resolve a parameter specification.
+
+    Parameters
+    ----------
+    spec : str, PendulumParams, mapping or None
+        A preset name of :data:`PRESETS`, a parameter set (returned as is), a mapping
+        of field overrides of ``"default"`` (it may name a base preset under the key
+        ``"preset"``), or None for ``"default"``.
+
+    Returns
+    -------
+    PendulumParams
+
+    Raises
+    ------
+    ValueError
+        For an unknown preset or field name, or parameters that are not physical.
+    """
+    if spec is None:
+        return PRESETS["default"]
+    if isinstance(spec, PendulumParams):
+        return spec
+    if isinstance(spec, str):
+        if spec not in PRESETS:
+            raise ValueError(f"unknown parameter preset {spec!r}; allowed: {sorted(PRESETS)}")
+        return PRESETS[spec]
+    if isinstance(spec, Mapping):
+        overrides = dict(spec)
+        base = get_params(overrides.pop("preset", "default"))
+        return base.replace(**overrides)
+    raise TypeError(
+        f"params must be a preset name, a PendulumParams or a mapping of overrides, not {type(spec).__name__}"
+    )

@@ -1,0 +1,62 @@
+"""Sensors: incremental encoders and velocity estimators (Sections 4.2.3 and 5).
+
+Only the joint angles are measured. An encoder with ``counts`` counts per revolution
+reports the angle rounded to the nearest multiple of ``2π/counts``, counted over
+any number of turns (``counts = 0`` here, ``None`` in the env, means ideal).
+Optional Gaussian noise (rad) is added to the reading.
+
+Velocity estimators, from the readings y_k every ``dt``:
+
+``"euler"``
+    ``v_k = (y_k − y_{k−1}) / dt``, the paper's choice for the open-loop (ILC) runs.
+``"washout"``
+    The washout (dirty-derivative) filter ``s / (τ s + 1)``, ``τ = 1/ω_c``, the paper's
+    choice for NMPC, discretized exactly for an input that is linear between samples
+    (ramp invariance): ``v_k = a v_{k−1} + (1 − a)(y_k − y_{k−1}) / dt``,
+    ``a = exp(−ω_c dt)``, so a constant speed is estimated without error.
+``"exact"``
+    The true velocities (plus the optional velocity noise, rad/s).
+
+Before the first step an estimator holds 0 (``"exact"``: the true velocity).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = ["ESTIMATORS", "DEFAULT_WASHOUT_CUTOFF", "washout_pole", "encoder_k", "estimate_k"]
+
+ESTIMATORS = {"washout": 0, "euler": 1, "exact": 2}
+
+#: Washout cutoff ω_c (rad/s): 100 rad/s is 8 times the pendulum's 12.9 rad/s, so it
+#: lags the swing by 7°, and smooths the 1.2 rad/s steps that one count of a
+#: 1024-count encoder makes in an Euler difference at 5 ms to about 0.5 rad/s.
+DEFAULT_WASHOUT_CUTOFF = 100.0
+
+
+def washout_pole(cutoff: float, dt: float) -> float:
+    """Pole a = exp(−ω_c dt) of the discretized washout filter."""
+    return math.exp(-cutoff * dt)
+
+
+@numba.njit(cache=True, inline="always")
+def encoder_k(theta, counts):
+    """Encoder reading of the angle theta (rad) with `counts` per revolution (0: ideal)."""
+    if counts <= 0:
+        return theta
+    q = 2.0 * np.pi / counts
+    return q * np.round(theta / q)
+
+
+@numba.njit(cache=True, inline="always")
+def estimate_k(y, y_prev, v_prev, v_true, estimator, pole, dt):
+    """One velocity estimate from the readings y (now) and y_prev (one dt ago)."""
+    if estimator == 2:
+        return v_true
+    diff = (y - y_prev) / dt
+    if estimator == 1:
+        return diff
+    return pole * v_prev + (1.0 - pole) * diff

@@ -1,0 +1,328 @@
+"""A batch of simulated rigs: plant, sensors, observation and reward in one compiled pass.
+
+Both the single environment (n = 1) and the native vector environment run on a
+:class:`Simulator`, so the physics and the sensing exist once. Per rig it holds the
+packed plant parameters ``K[i]`` and a work row ``W[i]``::
+
+    W[i, 0:4]   plant state (θ1, θ2, p1, p2), unwrapped
+    W[i, 4:6]   previous encoder readings (rad, unwrapped)
+    W[i, 6:8]   velocity estimator states (rad/s)
+    W[i, 8:12]  true state (θ1, θ2, θ̇1, θ̇2)
+    W[i, 12]    applied, saturated torque (N·m)
+    W[i, 13]    reward of the last step
+    W[i, 14]    1.0 if the last step terminated the episode
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numba
+import numpy as np
+from gymnasium import spaces
+
+from rip_gym.dynamics import mass_k
+from rip_gym.params import PendulumParams, get_params
+from rip_gym.plant import plant_step_k
+from rip_gym.sensors import (
+    DEFAULT_WASHOUT_CUTOFF,
+    ESTIMATORS,
+    encoder_k,
+    estimate_k,
+    washout_pole,
+)
+
+__all__ = ["Simulator", "OBS_MODES", "REWARD_WEIGHTS", "VELOCITY_BOUND"]
+
+OBS_MODES = {"angles": 0, "trig": 1}
+#: Default reward weights; see the environment's docstring for the formula.
+REWARD_WEIGHTS = {
+    "upright": 1.0,
+    "arm_angle": 0.0,
+    "arm_velocity": 1e-3,
+    "pendulum_velocity": 1e-3,
+    "torque": 1e-2,
+}
+#: Velocity estimates are clipped to ±VELOCITY_BOUND (rad/s) in the observation.
+VELOCITY_BOUND = 100.0
+#: Half-width of the uniform noise of the default start, hanging at rest (rad, rad/s).
+START_NOISE = 0.05
+_WORK = 15
+
+# The kernels take the configuration as two arrays, since numba unboxes each argument
+# on every call and the single env's step has a budget of a few microseconds:
+#   cfg  = dt, torque_limit, washout pole, the REWARD_WEIGHTS in order, arm_limit
+#   icfg = substeps, counts (arm), counts (pendulum), estimator, obs_mode
+
+
+@numba.njit(cache=True, inline="always")
+def _wrap(a):
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@numba.njit(cache=True, inline="always")
+def _clip(v, bound):
+    return min(max(v, -bound), bound)
+
+
+@numba.njit(cache=True, inline="always")
+def _sense(k, w, noise, cfg, icfg, obs, first):
+    """True state, encoder readings, velocity estimates and observation of one rig."""
+    m11, m12, m22, _, _, _, _ = mass_k(k, w[1])
+    det = m11 * m22 - m12 * m12
+    w[8], w[9] = w[0], w[1]
+    w[10] = (m22 * w[2] - m12 * w[3]) / det
+    w[11] = (m11 * w[3] - m12 * w[2]) / det
+    y1 = encoder_k(w[0], icfg[1]) + noise[0]
+    y2 = encoder_k(w[1], icfg[2]) + noise[1]
+    exact = icfg[3] == 2
+    if first:
+        w[6] = w[10] if exact else 0.0
+        w[7] = w[11] if exact else 0.0
+    else:
+        w[6] = estimate_k(y1, w[4], w[6], w[10], icfg[3], cfg[2], cfg[0])
+        w[7] = estimate_k(y2, w[5], w[7], w[11], icfg[3], cfg[2], cfg[0])
+    w[4], w[5] = y1, y2
+    v1 = _clip(w[6] + noise[2], VELOCITY_BOUND)
+    v2 = _clip(w[7] + noise[3], VELOCITY_BOUND)
+    if icfg[4] == 0:
+        obs[0], obs[1], obs[2], obs[3] = _wrap(y1), _wrap(y2), v1, v2
+    else:
+        obs[0], obs[1], obs[2], obs[3] = np.cos(y1), np.sin(y1), np.cos(y2), np.sin(y2)
+        obs[4], obs[5] = v1, v2
+
+
+@numba.njit(cache=True, inline="always")
+def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
+    a = min(max(a, -1.0), 1.0)
+    u = a * cfg[1]
+    plant_step_k(k, w[0:4], u, cfg[0], icfg[0], tmp)
+    _sense(k, w, noise, cfg, icfg, obs, False)
+    th1 = _wrap(w[8])
+    w[12] = u
+    w[13] = (
+        cfg[3] * np.sin(w[9])
+        - cfg[4] * th1 * th1
+        - cfg[5] * w[10] * w[10]
+        - cfg[6] * w[11] * w[11]
+        - cfg[7] * a * a
+    )
+    w[14] = 1.0 if abs(w[8]) > cfg[8] else 0.0
+
+
+@numba.njit(cache=True)
+def _first_bad(act):
+    for i in range(act.shape[0]):
+        if not np.isfinite(act[i]):
+            return i
+    return -1
+
+
+@numba.njit(cache=True)
+def step_serial_k(K, W, act, noise, cfg, icfg, obs):
+    """Step every rig; returns the index of the first non-finite action (nothing
+    stepped then), or -1."""
+    bad = _first_bad(act)
+    if bad >= 0:
+        return bad
+    tmp = np.empty(4)
+    for i in range(W.shape[0]):
+        _step_one(K[i], W[i], act[i], noise[i], cfg, icfg, obs[i], tmp)
+    return -1
+
+
+@numba.njit(cache=True, parallel=True)
+def step_parallel_k(K, W, act, noise, cfg, icfg, obs):
+    """:func:`step_serial_k` with the rigs spread over threads."""
+    bad = _first_bad(act)
+    if bad >= 0:
+        return bad
+    for i in numba.prange(W.shape[0]):
+        tmp = np.empty(4)
+        _step_one(K[i], W[i], act[i], noise[i], cfg, icfg, obs[i], tmp)
+    return -1
+
+
+@numba.njit(cache=True)
+def reset_k(k, w, state, noise, cfg, icfg, obs):
+    """Put one rig at rest-frame state (θ1, θ2, θ̇1, θ̇2) and take its first reading."""
+    m11, m12, m22, _, _, _, _ = mass_k(k, state[1])
+    w[0], w[1] = state[0], state[1]
+    w[2] = m11 * state[2] + m12 * state[3]
+    w[3] = m12 * state[2] + m22 * state[3]
+    w[12] = w[13] = w[14] = 0.0
+    _sense(k, w, noise, cfg, icfg, obs, True)
+
+
+def _positive(name: str, value: Any, integer: bool = False) -> float | int:
+    ok = isinstance(value, (int, np.integer)) if integer else isinstance(value, (int, float, np.number))
+    if not ok or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
+        kind = "a positive integer" if integer else "a positive finite number"
+        raise ValueError(f"{name} must be {kind}, got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def _non_negative(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def _choice(name: str, value: Any, allowed: Mapping[str, int]) -> int:
+    if value not in allowed:
+        raise ValueError(f"unknown {name} {value!r}; allowed: {list(allowed)}")
+    return allowed[value]
+
+
+def _encoder_counts(value: Any) -> tuple[int, int]:
+    pair = value if isinstance(value, (tuple, list)) else (value, value)
+    if len(pair) != 2:
+        raise ValueError(f"encoder_counts must be None, an int or a pair (arm, pendulum), got {value!r}")
+    return tuple(0 if c is None else _positive("encoder_counts", c, integer=True) for c in pair)
+
+
+def _spreads(randomize: Any) -> dict[str, float]:
+    """Relative spread per physical parameter from the `randomize` keyword."""
+    names = [n for n in PendulumParams.field_names() if n != "g"]
+    if randomize is None or randomize is False:
+        return {}
+    if isinstance(randomize, Mapping):
+        unknown = sorted(set(randomize) - set(names))
+        if unknown:
+            raise ValueError(f"randomize names unknown parameter(s) {unknown}; allowed: {names}")
+        spreads = dict(randomize)
+    else:
+        spreads = {n: randomize for n in names}
+    for n, s in spreads.items():
+        if _non_negative(f"randomize[{n!r}]", s) >= 1.0:
+            raise ValueError(f"randomize[{n!r}] is a relative spread and must be < 1, got {s!r}")
+    return {n: float(s) for n, s in spreads.items() if s > 0}
+
+
+def _reward_weights(weights: Mapping[str, float] | None) -> list[float]:
+    weights = dict(weights or {})
+    unknown = sorted(set(weights) - set(REWARD_WEIGHTS))
+    if unknown:
+        raise ValueError(f"unknown reward weight(s) {unknown}; allowed: {list(REWARD_WEIGHTS)}")
+    merged = {**REWARD_WEIGHTS, **weights}
+    for n, v in merged.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not math.isfinite(v):
+            raise ValueError(f"reward weight {n!r} must be a finite number, got {v!r}")
+    return [float(merged[n]) for n in REWARD_WEIGHTS]
+
+
+class Simulator:
+    """n independent rigs sharing one configuration (see the environment's docstring
+    for the meaning of each keyword).
+
+    Raises
+    ------
+    ValueError
+        For any keyword outside its allowed values; the message names them.
+    """
+
+    def __init__(
+        self,
+        num: int = 1,
+        params: str | PendulumParams | Mapping[str, float] | None = "default",
+        dt: float = 0.005,
+        substeps: int = 4,
+        torque_limit: float = 0.45,
+        encoder_counts: int | None | Sequence[int | None] = 1024,
+        velocity_estimator: str = "washout",
+        washout_cutoff: float = DEFAULT_WASHOUT_CUTOFF,
+        angle_noise: float = 0.0,
+        velocity_noise: float = 0.0,
+        randomize: float | Mapping[str, float] | None = None,
+        obs_mode: str = "trig",
+        reward_weights: Mapping[str, float] | None = None,
+        arm_limit: float | None = None,
+    ) -> None:
+        self.num = _positive("num_envs", num, integer=True)
+        self.params = get_params(params)
+        self.dt = _positive("dt", dt)
+        self.substeps = _positive("substeps", substeps, integer=True)
+        self.torque_limit = _positive("torque_limit", torque_limit)
+        self.encoder_counts = _encoder_counts(encoder_counts)
+        self.velocity_estimator = velocity_estimator
+        estimator = _choice("velocity_estimator", velocity_estimator, ESTIMATORS)
+        self.washout_cutoff = _positive("washout_cutoff", washout_cutoff)
+        self.angle_noise = _non_negative("angle_noise", angle_noise)
+        self.velocity_noise = _non_negative("velocity_noise", velocity_noise)
+        self.spreads = _spreads(randomize)
+        self.obs_mode = obs_mode
+        mode = _choice("obs_mode", obs_mode, OBS_MODES)
+        self.arm_limit = None if arm_limit is None else _positive("arm_limit", arm_limit)
+        self.cfg = np.array(
+            [self.dt, self.torque_limit, washout_pole(self.washout_cutoff, self.dt)]
+            + _reward_weights(reward_weights)
+            + [math.inf if self.arm_limit is None else self.arm_limit]
+        )
+        self.icfg = np.array([self.substeps, *self.encoder_counts, estimator, mode], dtype=np.int64)
+        self.observation_space = _observation_space(obs_mode)
+        self.K = np.tile(self.params.packed(), (self.num, 1))
+        self.W = np.zeros((self.num, _WORK))
+        self.obs = np.zeros((self.num, self.observation_space.shape[0]), dtype=np.float32)
+        self.noise = np.zeros((self.num, 4))
+        self._noisy = self.angle_noise > 0 or self.velocity_noise > 0
+        self._noise_std = np.array([self.angle_noise] * 2 + [self.velocity_noise] * 2)
+        self._kernel = step_parallel_k if self.num >= 256 else step_serial_k
+
+    def reset_rig(self, i: int, rng: np.random.Generator, state: Any = None) -> None:
+        """Draw rig i's parameters (if randomized) and start (unless `state` is given)."""
+        if self.spreads:
+            self.K[i] = self._draw_params(rng)
+        if state is None:
+            state = rng.uniform(-START_NOISE, START_NOISE, 4)
+            state[1] -= np.pi / 2
+        else:
+            state = _initial_state(state)
+        self._draw_noise(i, rng)
+        reset_k(self.K[i], self.W[i], state, self.noise[i], self.cfg, self.icfg, self.obs[i])
+
+    def step(self, actions: np.ndarray, rngs: Sequence[np.random.Generator]) -> None:
+        """Advance every rig by dt under the normalized actions (n,), float64."""
+        if self._noisy:
+            for i, rng in enumerate(rngs):
+                self._draw_noise(i, rng)
+        bad = self._kernel(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self.obs)
+        if bad >= 0:
+            raise ValueError(
+                f"action must be finite, in [-1, 1] (it saturates beyond), got {actions[bad]!r}"
+                + (f" for sub-environment {bad}" if self.num > 1 else "")
+            )
+
+    def _draw_noise(self, i: int, rng: np.random.Generator) -> None:
+        if self._noisy:
+            self.noise[i] = rng.standard_normal(4) * self._noise_std
+
+    def _draw_params(self, rng: np.random.Generator) -> np.ndarray:
+        values = self.params.as_dict()
+        for name, spread in self.spreads.items():
+            values[name] *= 1.0 + spread * rng.uniform(-1.0, 1.0)
+        try:
+            return PendulumParams(**values).packed()
+        except ValueError as err:
+            raise ValueError(f"randomize drew a non-physical parameter set; use a smaller spread ({err})") from None
+
+
+def _initial_state(state: Any) -> np.ndarray:
+    s = np.asarray(state, dtype=np.float64)
+    if s.shape != (4,) or not np.all(np.isfinite(s)):
+        raise ValueError(
+            f"options['state'] must be 4 finite numbers (theta1, theta2, dtheta1, dtheta2) "
+            f"in rad and rad/s, got {state!r}"
+        )
+    return s.copy()
+
+
+def _observation_space(obs_mode: str) -> spaces.Box:
+    v = VELOCITY_BOUND
+    if obs_mode == "angles":
+        high = np.array([np.pi, np.pi, v, v], dtype=np.float32)
+    else:
+        high = np.array([1, 1, 1, 1, v, v], dtype=np.float32)
+    return spaces.Box(-high, high, dtype=np.float32)
+

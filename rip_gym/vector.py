@@ -1,0 +1,164 @@
+"""The native vector environment, and its adapter for stable-baselines3.
+
+:class:`RotaryInvertedPendulumVectorEnv` steps ``num_envs`` rigs in one compiled pass
+(on all cores from 256 rigs on) with the physics and sensors of the single env; it is
+what ``gym.make_vec("RotaryInvertedPendulum-v0", num_envs=N)`` returns. Sub-env i
+reset with seed s + i follows the single env reset with that seed, bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from rip_gym.env import ACTION_SPACE, check_action
+from rip_gym.params import PendulumParams
+from rip_gym.sensors import DEFAULT_WASHOUT_CUTOFF
+from rip_gym.simulator import Simulator
+
+__all__ = ["RotaryInvertedPendulumVectorEnv"]
+
+
+class RotaryInvertedPendulumVectorEnv(VectorEnv):
+    """``num_envs`` rotary inverted pendulums, batched.
+
+    Keywords as :class:`rip_gym.env.RotaryInvertedPendulumEnv`, plus
+    ``max_episode_steps`` (default 1000: truncation, counted per sub-env) and
+    ``autoreset_mode``: ``"NextStep"`` (default, Gymnasium 1.x's: the step after an
+    episode's end resets that sub-env and returns its first observation with reward 0)
+    or ``"SameStep"`` (the ending step resets at once, returning the final observation
+    in ``info["final_obs"]`` masked by ``info["_final_obs"]``).
+
+    ``info`` holds ``"state"`` (num_envs, 4) and ``"torque"`` (num_envs,), as the
+    single env's. Sub-env i's random draws come from its own generator
+    ``np_randoms[i]``, seeded with ``seed + i`` by ``reset(seed=seed)`` (or with
+    ``seed[i]`` for a list).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 200, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        params: str | PendulumParams | Mapping[str, float] | None = "default",
+        dt: float = 0.005,
+        substeps: int = 4,
+        torque_limit: float = 0.45,
+        encoder_counts: int | None | Sequence[int | None] = 1024,
+        velocity_estimator: str = "washout",
+        washout_cutoff: float = DEFAULT_WASHOUT_CUTOFF,
+        angle_noise: float = 0.0,
+        velocity_noise: float = 0.0,
+        randomize: float | Mapping[str, float] | None = None,
+        obs_mode: str = "trig",
+        reward_weights: Mapping[str, float] | None = None,
+        arm_limit: float | None = None,
+        max_episode_steps: int = 1000,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        render_mode: str | None = None,
+    ) -> None:
+        self.sim = Simulator(
+            num_envs, params, dt, substeps, torque_limit, encoder_counts, velocity_estimator,
+            washout_cutoff, angle_noise, velocity_noise, randomize, obs_mode,
+            reward_weights, arm_limit,
+        )  # fmt: skip
+        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
+            raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
+        modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+        mode = next((m for m in modes if autoreset_mode in (m, m.value)), None)
+        if mode is None:
+            raise ValueError(f"unknown autoreset_mode {autoreset_mode!r}; allowed: {[m.value for m in modes]}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"unknown render_mode {render_mode!r}; allowed: {self.metadata['render_modes']} or None")
+        self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": round(1.0 / self.sim.dt)}
+        self.num_envs = self.sim.num
+        self.max_episode_steps = int(max_episode_steps)
+        self.render_mode = render_mode
+        self.single_action_space = ACTION_SPACE
+        self.action_space = batch_space(ACTION_SPACE, self.num_envs)
+        self.single_observation_space = self.sim.observation_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.np_randoms: list[np.random.Generator] = []
+        self._steps = np.zeros(self.num_envs, dtype=np.int64)
+        self._done = np.zeros(self.num_envs, dtype=bool)
+        self._renderer: Any = None
+
+    def reset(
+        self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every sub-env. ``options`` may hold ``"state"``: one (4,) start for all,
+        or a (num_envs, 4) array; and ``"reset_mask"`` (num_envs,) bool to reset only some."""
+        seeds = self._seeds(seed)
+        if seed is not None or not self.np_randoms:
+            self.np_randoms = [seeding.np_random(s)[0] for s in seeds]
+            self._np_random = self.np_randoms[0]
+        options = options or {}
+        mask = np.asarray(options.get("reset_mask", np.ones(self.num_envs, dtype=bool)), dtype=bool)
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}")
+        states = options.get("state")
+        if states is not None and np.ndim(states) == 1:
+            states = [states] * self.num_envs
+        for i in np.flatnonzero(mask):
+            self.sim.reset_rig(i, self.np_randoms[i], None if states is None else states[i])
+        self._steps[mask] = 0
+        self._done[mask] = False
+        return self.sim.obs.copy(), self._info()
+
+    def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
+        if seed is None or isinstance(seed, (int, np.integer)):
+            return [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+        if len(seed) != self.num_envs:
+            raise ValueError(f"seed must be None, an int or a list of {self.num_envs} seeds, got {len(seed)}")
+        return list(seed)
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if not self.np_randoms:
+            raise RuntimeError("call reset() before step()")
+        self.sim.step(check_action(actions, (self.num_envs, 1)), self.np_randoms)
+        self._steps += 1
+        reward = self.sim.W[:, 13].copy()
+        terminated = self.sim.W[:, 14] > 0.5
+        truncated = self._steps >= self.max_episode_steps
+        info = self._info()
+        if self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP:
+            obs = self._reset_done(self._done)
+            reward[self._done] = 0.0
+            terminated[self._done] = truncated[self._done] = False
+            self._done = terminated | truncated
+        else:
+            done = terminated | truncated
+            if done.any():
+                info["final_obs"] = self.sim.obs.copy()
+                info["_final_obs"] = done
+                info["final_info"] = {"state": info["state"].copy(), "torque": info["torque"].copy()}
+                info["_final_info"] = done
+            obs = self._reset_done(done)
+        return obs, reward, terminated, truncated, info
+
+    def _reset_done(self, done: np.ndarray) -> np.ndarray:
+        for i in np.flatnonzero(done):
+            self.sim.reset_rig(i, self.np_randoms[i])
+        self._steps[done] = 0
+        return self.sim.obs.copy()
+
+    def _info(self) -> dict[str, Any]:
+        return {"state": self.sim.W[:, 8:12].copy(), "torque": self.sim.W[:, 12].copy()}
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One frame per sub-env (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from rip_gym.render import Renderer
+
+        if self._renderer is None:
+            p = self.sim.params
+            self._renderer = Renderer(p.l1, p.l2, self.sim.torque_limit)
+        return tuple(self._renderer.frame(w[8], w[9], w[12]) for w in self.sim.W)
