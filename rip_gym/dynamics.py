@@ -178,9 +178,9 @@ def linearize(params: PendulumParams, theta2: float = np.pi / 2) -> tuple[np.nda
     k = _k(params)
     f, Jp = np.empty(4), np.empty((4, 4))
     rhs_jacobian_k(k, float(theta2), 0.0, 0.0, 0.0, f, Jp)
-    # At rest δp = M δθ̇, so the momentum Jacobian maps by T = diag(I, M).
+    # At rest δp = M δθ̇, i.e. δx_p = T δx_v with T = diag(I, M), so A = T⁻¹ Jp T.
     T = scipy.linalg.block_diag(np.eye(2), mass_matrix(theta2, params))
-    A = T @ Jp @ np.linalg.inv(T)
+    A = np.linalg.solve(T, Jp @ T)
     B = np.linalg.solve(T, np.array([[0.0], [0.0], [1.0], [0.0]]))
     return A, B
 

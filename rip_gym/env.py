@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from rip_gym.params import PendulumParams
 from rip_gym.sensors import DEFAULT_WASHOUT_CUTOFF
-from rip_gym.simulator import Simulator
+from rip_gym.simulator import Simulator, SimulatorSettings
 
 __all__ = ["RotaryInvertedPendulumEnv", "ACTION_SPACE", "check_action"]
 
@@ -25,7 +25,7 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     The trailing axis of length 1 may be left out (a scalar for the single env).
     """
     try:
-        a = np.asarray(action, dtype=np.float64)
+        a = None if action is None else np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError):
         a = None
     if a is None or a.shape not in (shape, shape[:-1]):
@@ -37,7 +37,7 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     return a.reshape(-1)
 
 
-class RotaryInvertedPendulumEnv(gym.Env[np.ndarray, np.ndarray]):
+class RotaryInvertedPendulumEnv(SimulatorSettings, gym.Env[np.ndarray, np.ndarray]):
     """Swing-up and balance of the rotary inverted pendulum of Jung & Wen (2003).
 
     ## Description
@@ -114,7 +114,7 @@ class RotaryInvertedPendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         self,
         params: str | PendulumParams | Mapping[str, float] | None = "default",
         dt: float = 0.005,
-        substeps: int = 4,
+        substeps: int = 2,
         torque_limit: float = 0.45,
         encoder_counts: int | None | Sequence[int | None] = 1024,
         velocity_estimator: str = "washout",
@@ -140,26 +140,6 @@ class RotaryInvertedPendulumEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = self.sim.observation_space
         self._rngs: list[np.random.Generator] = []
         self._renderer = None
-
-    @property
-    def params(self) -> PendulumParams:
-        """The plant's nominal parameters (before any randomization)."""
-        return self.sim.params
-
-    @property
-    def dt(self) -> float:
-        """Control period (s)."""
-        return self.sim.dt
-
-    @property
-    def torque_limit(self) -> float:
-        """Torque (N·m) of action 1."""
-        return self.sim.torque_limit
-
-    @property
-    def obs_mode(self) -> str:
-        """Observation layout, ``"trig"`` or ``"angles"``."""
-        return self.sim.obs_mode
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None

@@ -135,17 +135,15 @@ def pack(p: Mapping[str, Any]) -> np.ndarray:
 def min_inertia_determinant(packed: np.ndarray) -> np.ndarray:
     """Smallest det M(θ2) over all θ2, for one (12,) or a batch (n, 12) of packed sets.
 
-    det M is a trigonometric polynomial of degree 2 in θ2, so a 721-point grid
-    refined by one parabolic step brackets its minimum to far below the tolerances
-    that matter here.
+    det M = m11 m22 − m12² is exactly a0 + a1 cos 2θ2 + a2 sin 2θ2, whose minimum is
+    a0 − hypot(a1, a2) (a grid over θ2 would miss a minimum between its points).
     """
-    k = np.atleast_2d(packed)[:, :, None]
-    th = np.linspace(-np.pi, np.pi, 721)
-    s, c = np.sin(th), np.cos(th)
-    m11 = k[:, 0] + k[:, 1] * c**2 + k[:, 2] * s**2 + 2 * k[:, 3] * s * c
-    m12 = k[:, 4] * s + k[:, 5] * c
-    det = m11 * k[:, 6] - m12**2
-    out = det.min(axis=1)
+    k = np.atleast_2d(packed).T
+    k0, kc, ks, ksc, ms, mc, m22 = k[:7]
+    a0 = m22 * (k0 + 0.5 * (kc + ks)) - 0.5 * (ms**2 + mc**2)
+    a1 = 0.5 * m22 * (kc - ks) - 0.5 * (mc**2 - ms**2)
+    a2 = m22 * ksc - ms * mc
+    out = a0 - np.hypot(a1, a2)
     return out if packed.ndim == 2 else out[0]
 
 

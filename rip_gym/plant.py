@@ -10,6 +10,11 @@ otherwise (slip). This is the implicit (set-valued) Coulomb law used by time-ste
 contact simulators: a stuck joint stays exactly at rest until the other torques on it
 exceed ``Fc``, a sliding joint never reverses under friction alone, and the scheme
 neither chatters nor stiffens the step, whatever ``Fc``.
+
+A joint that is at rest when a substep begins (speed below :data:`REST_SPEED`) and
+would stick is held: the substep is integrated with that joint locked (its speed zero,
+its angle unchanged), so that it neither creeps by the ½ (u/m) h² of the smooth step
+nor kicks the other joint through the inertia coupling.
 """
 
 from __future__ import annotations
@@ -21,7 +26,23 @@ from rip_gym.discrete import rk4_k
 from rip_gym.dynamics import mass_k, momenta, velocities
 from rip_gym.params import PendulumParams
 
-__all__ = ["simulate", "plant_step_k", "coulomb_impulse_k"]
+__all__ = ["simulate", "plant_step_k", "coulomb_impulse_k", "REST_SPEED"]
+
+#: A joint with Coulomb friction slower than this (rad/s) at the start of a substep is
+#: at rest, and is held for the substep if its friction can hold it.
+REST_SPEED = 1e-9
+
+
+@numba.njit(cache=True, inline="always")
+def _speed_and_stop_k(k, x, j):
+    """Speed of joint j and the momentum change p_j -= stop that brings it to rest."""
+    m11, m12, m22, _, _, _, _ = mass_k(k, x[1])
+    det = m11 * m22 - m12 * m12
+    if j == 0:
+        w, inv_jj = (m22 * x[2] - m12 * x[3]) / det, m22 / det
+    else:
+        w, inv_jj = (m11 * x[3] - m12 * x[2]) / det, m11 / det
+    return w, w / inv_jj
 
 
 @numba.njit(cache=True, inline="always")
@@ -31,13 +52,7 @@ def coulomb_impulse_k(k, x, h):
         fc = k[9 + 2 * j]
         if fc <= 0.0:
             continue
-        m11, m12, m22, _, _, _, _ = mass_k(k, x[1])
-        det = m11 * m22 - m12 * m12
-        if j == 0:
-            w, inv_jj = (m22 * x[2] - m12 * x[3]) / det, m22 / det
-        else:
-            w, inv_jj = (m11 * x[3] - m12 * x[2]) / det, m11 / det
-        stop = w / inv_jj  # the momentum change that brings joint j to rest
+        w, stop = _speed_and_stop_k(k, x, j)
         limit = fc * h
         if abs(stop) <= limit:
             x[2 + j] -= stop
@@ -46,13 +61,70 @@ def coulomb_impulse_k(k, x, h):
 
 
 @numba.njit(cache=True, inline="always")
+def _locked_step_k(k, x, u, h, lock0, lock1):
+    """One RK4 substep h of x, in place, with joint 0 and/or joint 1 held at rest.
+
+    With joint j held (w_j = 0) the other joint o moves alone, with inertia m_oo and
+    p_o = m_oo w_o; the held joint's momentum is then p_j = m_jo w_o. The free
+    joint's Coulomb impulse acts on that one-joint system.
+    """
+    if lock0 and lock1:
+        x[2] = 0.0
+        x[3] = 0.0
+        return
+    if lock0:  # arm held: the pendulum swings alone, ṗ2 = −m2 g lc2 cos θ2 − Fv2 w2
+        m22 = k[6]
+        th, p = x[1], x[3]
+        a1, b1 = p / m22, -k[7] * np.cos(th) - k[10] * p / m22
+        th_, p_ = th + 0.5 * h * a1, p + 0.5 * h * b1
+        a2, b2 = p_ / m22, -k[7] * np.cos(th_) - k[10] * p_ / m22
+        th_, p_ = th + 0.5 * h * a2, p + 0.5 * h * b2
+        a3, b3 = p_ / m22, -k[7] * np.cos(th_) - k[10] * p_ / m22
+        th_, p_ = th + h * a3, p + h * b3
+        a4, b4 = p_ / m22, -k[7] * np.cos(th_) - k[10] * p_ / m22
+        th += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        p += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        limit = k[11] * h
+        if abs(p) <= limit:
+            p = 0.0
+        elif limit > 0.0:
+            p -= limit if p > 0.0 else -limit
+        x[1], x[3] = th, p
+        x[2] = mass_k(k, th)[1] * p / m22
+    else:  # pendulum held: the arm turns alone with m11(θ2) fixed, ṗ1 = u − Fv1 w1
+        m11, m12, _, _, _, _, _ = mass_k(k, x[1])
+        p = x[2]
+        b1 = u - k[8] * p / m11
+        b2 = u - k[8] * (p + 0.5 * h * b1) / m11
+        b3 = u - k[8] * (p + 0.5 * h * b2) / m11
+        b4 = u - k[8] * (p + h * b3) / m11
+        x[0] += h / 6.0 * (p + 2.0 * (p + 0.5 * h * b1) + 2.0 * (p + 0.5 * h * b2) + p + h * b3) / m11
+        p += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        limit = k[9] * h
+        if abs(p) <= limit:
+            p = 0.0
+        elif limit > 0.0:
+            p -= limit if p > 0.0 else -limit
+        x[2] = p
+        x[3] = m12 * p / m11
+
+
+@numba.njit(cache=True, inline="always")
 def plant_step_k(k, x, u, dt, substeps, tmp):
     """Advance x = (θ1, θ2, p1, p2) in place by dt under the held torque u (N·m)."""
     h = dt / substeps
     for _ in range(substeps):
+        w1, _ = _speed_and_stop_k(k, x, 0)
+        w2, _ = _speed_and_stop_k(k, x, 1)
         rk4_k(k, x, u, h, tmp)
-        x[:] = tmp
-        coulomb_impulse_k(k, x, h)
+        # A joint at rest stays held if the trial step's friction impulse would stop it.
+        lock0 = k[9] > 0.0 and abs(w1) <= REST_SPEED and abs(_speed_and_stop_k(k, tmp, 0)[1]) <= k[9] * h
+        lock1 = k[11] > 0.0 and abs(w2) <= REST_SPEED and abs(_speed_and_stop_k(k, tmp, 1)[1]) <= k[11] * h
+        if lock0 or lock1:
+            _locked_step_k(k, x, u, h, lock0, lock1)
+        else:
+            x[:] = tmp
+            coulomb_impulse_k(k, x, h)
 
 
 @numba.njit(cache=True)
@@ -67,7 +139,7 @@ def simulate_k(k, x0, u, dt, substeps, X):
 
 
 def simulate(
-    state0: np.ndarray, torque: np.ndarray, params: PendulumParams, dt: float, substeps: int = 4
+    state0: np.ndarray, torque: np.ndarray, params: PendulumParams, dt: float, substeps: int = 2
 ) -> np.ndarray:
     """Simulate the plant (Coulomb friction included) under a torque sequence.
 

@@ -38,7 +38,9 @@ _OVERLAY_STYLES = [
 _YLABELS = ("x1 (deg)", "x2 (deg)", "x3 (rad/sec)", "x4 (rad/sec)", "u (N-m)")
 
 
-def _series(name: str, t: object, states: object, torque: object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _series(
+    name: str, t: object, states: object, torque: object
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Validate one run and return it as float arrays; name says which run failed."""
     t_arr = np.asarray(t, dtype=float)
     x_arr = np.asarray(states, dtype=float)

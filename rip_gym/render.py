@@ -32,6 +32,7 @@ import numpy.typing as npt
 __all__ = ["Renderer", "save_gif", "arm_tip", "pendulum_tip"]
 
 RGB = tuple[int, int, int]
+Span = tuple[float, float]  # (start, stop) as fractions of the pendulum rod
 
 
 def arm_tip(theta1: float, l1: float) -> np.ndarray:
@@ -151,12 +152,11 @@ class Renderer:
         self._clock: Any = None
         self._window_closed_by_user = False
 
-        # The motor column reaches from the ground up to the arm's plane (z = 0); the
-        # ground lies below the lowest point the pendulum can reach.
         # The pendulum swings in the arm's tangent plane, so the farthest any part
-        # gets from the axis is hypot(l1, l2), not l1 + l2.
+        # gets from the axis is hypot(l1, l2), not l1 + l2. The motor column reaches
+        # from the ground up to the arm's plane (z = 0); the ground lies below the
+        # lowest point the pendulum can reach.
         reach = math.hypot(self.l1, self.l2)
-        self._reach = reach
         self._z_ground = -1.25 * self.l2
         self._column_radius = 0.1 * reach
         self._setup_camera(reach)
@@ -185,6 +185,11 @@ class Renderer:
         distance = 4.5 * reach
         direction = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
         self._cam_pos = target + distance * direction
+        if not 0.0 < self.CAMERA_ELEVATION_DEG < 90.0 or self._cam_pos[2] <= 0.0:
+            # frame()'s visibility rules assume the camera looks down on the arm's plane.
+            raise ValueError(
+                f"CAMERA_ELEVATION_DEG={self.CAMERA_ELEVATION_DEG} must put the camera above the arm's plane"
+            )
         forward = -direction
         right = np.cross(forward, [0.0, 0.0, 1.0])
         right /= np.linalg.norm(right)
@@ -218,7 +223,6 @@ class Renderer:
                 margin + 0.5 * avail_h - self._scale * 0.5 * (v.min() + v.max()),
             ]
         )
-        self._ref_depth = distance
 
     def _setup_sizes(self, reach: float) -> None:
         # Widths are in metres so that perspective thins far parts; the pendulum rod
@@ -292,7 +296,9 @@ class Renderer:
         (pa, pb), (da, db) = self._camera(np.stack([a, b]))
         self._rod(surf, pa, pb, 0.5 * self._pixels(width, da), 0.5 * self._pixels(width, db), color)
 
-    def _ring_points(self, radius: float, z: float, start: float = 0.0, stop: float = 2 * math.pi, n: int = 48) -> np.ndarray:
+    def _ring_points(
+        self, radius: float, z: float, start: float = 0.0, stop: float = 2 * math.pi, n: int = 48
+    ) -> np.ndarray:
         ang = np.linspace(start, stop, n)
         return np.stack([radius * np.cos(ang), radius * np.sin(ang), np.full_like(ang, z)], axis=1)
 
@@ -314,7 +320,8 @@ class Renderer:
         sweep = self.project(self._ring_points(self.l1, zg, n=96))
         # gfxdraw, not pygame.draw.aalines: the latter blends wrongly on 24-bit Surfaces.
         self._gfx.aapolygon(bg, np.rint(sweep).astype(np.intp).tolist(), self.SWEEP_COLOR)
-        self._polygon(bg, self.project(self._ring_points(2.0 * self._column_radius, zg, n=48)), self.BASE_COLOR)
+        base = self.project(self._ring_points(2.0 * self._column_radius, zg, n=48))
+        self._polygon(bg, base, self.BASE_COLOR)
 
         # The column never moves, so its outline is projected once. Its silhouette
         # edges lie on the camera's horizontal right vector through the axis.
@@ -425,8 +432,9 @@ class Renderer:
         self._draw_hud(surf, torque, u, time)
         return self._to_array()
 
-    def _split_behind_column(self, pivot: np.ndarray, tip: np.ndarray) -> tuple[list[tuple[float, float]], list[tuple[float, float]], bool]:
-        """Parameter intervals of the rod behind and in front of the column's axis."""
+    def _split_behind_column(self, pivot: np.ndarray, tip: np.ndarray) -> tuple[list[Span], list[Span], bool]:
+        """Parameter intervals of the rod behind and in front of the column's axis, and
+        whether the bob is behind it."""
         hp = float(pivot @ self._view_horizontal)
         ht = float(tip @ self._view_horizontal)
         bob_behind = ht > 0.0
@@ -437,7 +445,9 @@ class Renderer:
         first, second = [(0.0, s)], [(s, 1.0)]
         return (first, second, bob_behind) if hp > 0.0 else (second, first, bob_behind)
 
-    def _draw_pendulum(self, surf: Any, spans: list[tuple[float, float]], pivot: np.ndarray, tip: np.ndarray, bob: bool) -> None:
+    def _draw_pendulum(
+        self, surf: Any, spans: list[Span], pivot: np.ndarray, tip: np.ndarray, bob: bool
+    ) -> None:
         d = tip - pivot
         bob_screen, bob_depth = self._camera(tip[None])
         # Rod and bob are ordered by depth: the rod passes in front of the bob when
@@ -511,7 +521,9 @@ class Renderer:
         self._pg.draw.rect(surf, self.HUD_COLOR, (left, top, right - left, bar_h), 1)
         self._pg.draw.line(surf, self.TEXT_COLOR, (centre, top - 3), (centre, top + bar_h + 2), 1)
         if self._small_font is not None:
-            label = self._small_font.render(f"u {torque:+.3f} N-m", True, self.TEXT_COLOR, self.BACKGROUND_COLOR)
+            label = self._small_font.render(
+                f"u {torque:+.3f} N-m", True, self.TEXT_COLOR, self.BACKGROUND_COLOR
+            )
             surf.blit(label, (round(0.03 * w), top + bar_h // 2 - label.get_height() // 2))
         if time is not None and self._font is not None:
             text = self._font.render(f"t = {float(time):.2f} s", True, self.TEXT_COLOR, self.BACKGROUND_COLOR)
@@ -629,6 +641,8 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: fl
     All frames share one 256-colour palette, taken from a sample of the frames:
     the renderer's frames are mostly flat colours, and one palette is much faster
     than quantising every frame and avoids colour flicker between frames.
+    Pillow merges identical consecutive frames into one frame of the summed delay,
+    so a GIF of a motionless stretch holds fewer frames but plays just as long.
     """
     from PIL import Image
 
@@ -638,7 +652,10 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: fl
     for i, f in enumerate(frames):
         _check_frame(f, f"frames[{i}]")
         if f.shape != frames[0].shape:
-            raise ValueError(f"all frames must have the same shape; frames[0] is {frames[0].shape}, frames[{i}] is {f.shape}")
+            raise ValueError(
+                f"all frames must have the same shape; frames[0] is {frames[0].shape}, "
+                f"frames[{i}] is {f.shape}"
+            )
     if not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
         raise ValueError(f"fps must be a positive finite number, got {fps!r}")
     path = pathlib.Path(path)
@@ -646,8 +663,11 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: fl
 
     sample = frames[:: max(1, len(frames) // 8)][:8]
     palette_source = Image.fromarray(np.concatenate(sample, axis=0))
-    palette = palette_source.quantize(colors=256, method=Image.Quantize.MEDIANCUT)
-    images = [Image.fromarray(f).quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
+    # The enums are Pillow >= 9.1; the plain 0s are their values in older releases.
+    mediancut = getattr(getattr(Image, "Quantize", None), "MEDIANCUT", 0)
+    no_dither = getattr(getattr(Image, "Dither", None), "NONE", 0)
+    palette = palette_source.quantize(colors=256, method=mediancut)
+    images = [Image.fromarray(f).quantize(palette=palette, dither=no_dither) for f in frames]
     duration = max(10, round(100.0 / fps) * 10)
     with _atomic_file(path) as fh:
         images[0].save(

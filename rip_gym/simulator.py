@@ -34,7 +34,7 @@ from rip_gym.sensors import (
     washout_pole,
 )
 
-__all__ = ["Simulator", "OBS_MODES", "REWARD_WEIGHTS", "VELOCITY_BOUND"]
+__all__ = ["Simulator", "SimulatorSettings", "OBS_MODES", "REWARD_WEIGHTS", "VELOCITY_BOUND"]
 
 OBS_MODES = {"angles": 0, "trig": 1}
 #: Default reward weights; see the environment's docstring for the formula.
@@ -59,7 +59,8 @@ _WORK = 15
 
 @numba.njit(cache=True, inline="always")
 def _wrap(a):
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
+    # floor, not %, which numba lowers to a slower fmod with sign fix-ups
+    return a - 2.0 * np.pi * np.floor((a + np.pi) / (2.0 * np.pi))
 
 
 @numba.njit(cache=True, inline="always")
@@ -100,7 +101,7 @@ def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     u = a * cfg[1]
     plant_step_k(k, w[0:4], u, cfg[0], icfg[0], tmp)
     _sense(k, w, noise, cfg, icfg, obs, False)
-    th1 = _wrap(w[8])
+    th1 = _wrap(w[8]) if cfg[4] != 0.0 else 0.0
     w[12] = u
     w[13] = (
         cfg[3] * np.sin(w[9])
@@ -228,7 +229,7 @@ class Simulator:
         num: int = 1,
         params: str | PendulumParams | Mapping[str, float] | None = "default",
         dt: float = 0.005,
-        substeps: int = 4,
+        substeps: int = 2,
         torque_limit: float = 0.45,
         encoder_counts: int | None | Sequence[int | None] = 1024,
         velocity_estimator: str = "washout",
@@ -290,7 +291,7 @@ class Simulator:
         bad = self._kernel(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self.obs)
         if bad >= 0:
             raise ValueError(
-                f"action must be finite, in [-1, 1] (it saturates beyond), got {actions[bad]!r}"
+                f"action must be finite, in [-1, 1] (it saturates beyond), got {float(actions[bad])}"
                 + (f" for sub-environment {bad}" if self.num > 1 else "")
             )
 
@@ -326,3 +327,29 @@ def _observation_space(obs_mode: str) -> spaces.Box:
         high = np.array([1, 1, 1, 1, v, v], dtype=np.float32)
     return spaces.Box(-high, high, dtype=np.float32)
 
+
+
+class SimulatorSettings:
+    """Read-only settings of an env built on a :class:`Simulator` in ``self.sim``."""
+
+    sim: Simulator
+
+    @property
+    def params(self) -> PendulumParams:
+        """The plant's nominal parameters (before any randomization)."""
+        return self.sim.params
+
+    @property
+    def dt(self) -> float:
+        """Control period (s)."""
+        return self.sim.dt
+
+    @property
+    def torque_limit(self) -> float:
+        """Torque (N·m) of action 1."""
+        return self.sim.torque_limit
+
+    @property
+    def obs_mode(self) -> str:
+        """Observation layout, ``"trig"`` or ``"angles"``."""
+        return self.sim.obs_mode

@@ -20,12 +20,12 @@ from gymnasium.vector.utils import batch_space
 from rip_gym.env import ACTION_SPACE, check_action
 from rip_gym.params import PendulumParams
 from rip_gym.sensors import DEFAULT_WASHOUT_CUTOFF
-from rip_gym.simulator import Simulator
+from rip_gym.simulator import Simulator, SimulatorSettings
 
 __all__ = ["RotaryInvertedPendulumVectorEnv"]
 
 
-class RotaryInvertedPendulumVectorEnv(VectorEnv):
+class RotaryInvertedPendulumVectorEnv(SimulatorSettings, VectorEnv):
     """``num_envs`` rotary inverted pendulums, batched.
 
     Keywords as :class:`rip_gym.env.RotaryInvertedPendulumEnv`, plus
@@ -48,7 +48,7 @@ class RotaryInvertedPendulumVectorEnv(VectorEnv):
         num_envs: int = 1,
         params: str | PendulumParams | Mapping[str, float] | None = "default",
         dt: float = 0.005,
-        substeps: int = 4,
+        substeps: int = 2,
         torque_limit: float = 0.45,
         encoder_counts: int | None | Sequence[int | None] = 1024,
         velocity_estimator: str = "washout",
@@ -126,21 +126,18 @@ class RotaryInvertedPendulumVectorEnv(VectorEnv):
         reward = self.sim.W[:, 13].copy()
         terminated = self.sim.W[:, 14] > 0.5
         truncated = self._steps >= self.max_episode_steps
-        info = self._info()
         if self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP:
             obs = self._reset_done(self._done)
             reward[self._done] = 0.0
             terminated[self._done] = truncated[self._done] = False
             self._done = terminated | truncated
-        else:
-            done = terminated | truncated
-            if done.any():
-                info["final_obs"] = self.sim.obs.copy()
-                info["_final_obs"] = done
-                info["final_info"] = {"state": info["state"].copy(), "torque": info["torque"].copy()}
-                info["_final_info"] = done
-            obs = self._reset_done(done)
-        return obs, reward, terminated, truncated, info
+            return obs, reward, terminated, truncated, self._info()
+        done = terminated | truncated
+        final = {}
+        if done.any():
+            final = {"final_obs": self.sim.obs.copy(), "_final_obs": done, "final_info": self._info(), "_final_info": done}
+        obs = self._reset_done(done)
+        return obs, reward, terminated, truncated, {**self._info(), **final}
 
     def _reset_done(self, done: np.ndarray) -> np.ndarray:
         for i in np.flatnonzero(done):

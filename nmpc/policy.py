@@ -1,0 +1,212 @@
+"""The paper's NMPC (Jung & Wen, Section 3) as a rip-gym policy.
+
+Each call of :meth:`NMPCPolicy.act` turns the measured state (encoder angles, washout
+velocities in the default env) into the Hamiltonian state through the model's M(θ2),
+takes one Newton step on the horizon's input sequence (:mod:`nmpc.newton`), applies
+the first input saturated to ±0.45 N·m, and shifts the sequence by one sample,
+appending the equilibrium input u_d.
+
+Beyond the paper: ``horizon_near`` shortens the horizon when the pendulum is within
+``near_threshold`` of upright. The paper found the 80-step horizon too long to react
+to gravity while balancing and reports "some success" with a shorter one near the top
+(Section 5.2). The sequence keeps its full length; near the top the Newton step only
+optimizes its first M_near entries and the rest shift through unchanged, so leaving
+the neighbourhood resumes the full horizon with a sensible tail.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from nmpc.newton import (
+    DEFAULT_DAMPING,
+    DEFAULT_MIN_STEP,
+    INFO_FIELDS,
+    equilibrium_input,
+    hamiltonian_target,
+    nmpc_step_k,
+    wrap_k,
+)
+from rip_gym.discrete import METHODS
+from rip_gym.dynamics import UPRIGHT
+from rip_gym.params import PendulumParams, get_params
+from rip_gym.policies.base import Policy
+
+__all__ = ["NMPCPolicy", "horizon_steps"]
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return value
+
+
+def horizon_steps(horizon: float, dt: float, name: str = "horizon") -> int:
+    """Number of steps M = round(horizon / dt) of a horizon (s).
+
+    Raises
+    ------
+    ValueError
+        If dt or horizon is not finite and positive, or the horizon is shorter than dt.
+    """
+    dt = _positive("dt", dt)
+    horizon = _positive(name, horizon)
+    steps = int(round(horizon / dt))
+    if steps < 1:
+        raise ValueError(f"{name}={horizon!r} s is shorter than one sample dt={dt!r} s")
+    return steps
+
+
+class _Workspace:
+    """Work arrays of the Newton step for one horizon length m."""
+
+    def __init__(self, m: int) -> None:
+        self.X = np.empty((m + 1, 4))
+        self.A = np.empty((m, 4, 4))
+        self.B = np.empty((m, 4))
+        self.S = np.empty((4, m))
+        self.W = np.empty((3, m))
+
+
+class NMPCPolicy(Policy):
+    """Gradient-based NMPC of Jung & Wen (Section 3): one Newton step per sample.
+
+    Parameters
+    ----------
+    env : gym.Env
+        A rip-gym env; dt, the torque limit and the observation layout are read from it.
+    horizon : float
+        Prediction horizon T (s); M = round(T / dt) steps (0.4 s: M = 80 at 5 ms).
+    params : str, PendulumParams or mapping
+        The internal model's parameters (``rip_gym.params.get_params``), independent of
+        the plant's, so the plant may differ (model mismatch). Coulomb friction is not
+        in the model.
+    gamma, u_max : float
+        Exterior penalty ``γ (|u| − u_max)²`` beyond ``u_max`` (N·m); paper: 0.45, 0.1.
+    saturation : float
+        Hard bound (N·m) on the applied input; paper: 0.45. (The env saturates at its
+        own torque limit too.)
+    method : {"euler", "rk4"}
+        Discretization of the internal model; the paper's finite difference is Euler.
+    damping : float
+        Tikhonov δ of the equilibrated 5×5 normal equations (``nmpc.newton``).
+    min_step : float
+        Smallest Armijo step η in (0, 1]; below it the sequence is kept for this sample.
+    horizon_near : float or None
+        Beyond the paper: a shorter horizon (s) used while |wrap(θ2 − π/2)| <
+        ``near_threshold``; None (default) keeps T everywhere.
+    near_threshold : float
+        Pendulum angle error (rad) below which ``horizon_near`` applies.
+
+    Attributes
+    ----------
+    steps : int
+        M, the full horizon in steps.
+    steps_near : int
+        M_near (equal to M without ``horizon_near``).
+    equilibrium_input : float
+        u_d from ``F(x_d, u_d) = x_d`` for the model's discrete map.
+    target : ndarray
+        x_d, upright at rest, in the Hamiltonian state (θ1, θ2, p1, p2).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        horizon: float = 0.4,
+        params: str | PendulumParams | Mapping[str, float] | None = "default",
+        gamma: float = 0.45,
+        u_max: float = 0.1,
+        saturation: float = 0.45,
+        method: str = "euler",
+        damping: float = DEFAULT_DAMPING,
+        min_step: float = DEFAULT_MIN_STEP,
+        horizon_near: float | None = None,
+        near_threshold: float = 0.3,
+    ) -> None:
+        super().__init__(env)
+        self.steps = horizon_steps(horizon, self.dt)
+        self.steps_near = self.steps if horizon_near is None else horizon_steps(horizon_near, self.dt, "horizon_near")
+        if self.steps_near > self.steps:
+            raise ValueError(f"horizon_near={horizon_near!r} s must not exceed horizon={horizon!r} s")
+        if method not in METHODS:
+            raise ValueError(f"unknown method {method!r}; allowed: {sorted(METHODS)}")
+        self.gamma = _positive("gamma", gamma)
+        self.u_max = _positive("u_max", u_max)
+        self.saturation = _positive("saturation", saturation)
+        self.damping = _positive("damping", damping)
+        self.min_step = _positive("min_step", min_step)
+        if self.min_step > 1.0:
+            raise ValueError(f"min_step must be in (0, 1], got {min_step!r}")
+        self.near_threshold = _positive("near_threshold", near_threshold)
+        self.method = method
+        self.params = get_params(params)
+        self._k = self.params.packed()
+        self.target = hamiltonian_target(UPRIGHT, self._k)
+        self.equilibrium_input, self.equilibrium_residual = equilibrium_input(
+            self._k, self.target, self.dt, method
+        )
+        self._work = {m: _Workspace(m) for m in {self.steps, self.steps_near}}
+        self._u = np.zeros(self.steps)
+        self._info = np.full(len(INFO_FIELDS), np.nan)
+
+    def reset(self) -> None:
+        """Zero the input sequence (the paper's initial guess) and the diagnostics."""
+        self._u[:] = 0.0
+        self._info[:] = np.nan
+
+    @property
+    def input_sequence(self) -> np.ndarray:
+        """Copy of the current predictive input sequence (M,), N·m, after the last shift."""
+        return self._u.copy()
+
+    @property
+    def last_solve_info(self) -> dict[str, float]:
+        """Diagnostics of the last :meth:`act`: ``nmpc.newton.INFO_FIELDS`` by name.
+
+        ``error_norm`` (‖e‖ before the step), ``error_norm_after``, ``merit``,
+        ``merit_after``, ``step`` (η; 0 if no decrease was found), ``armijo_iterations``,
+        ``penalty`` (z), ``damping`` (δ used), ``horizon`` (steps) and ``torque``.
+        """
+        return dict(zip(INFO_FIELDS, self._info.tolist()))
+
+    def act(self, state: np.ndarray) -> float:
+        """One NMPC sample: torque (N·m) for the measured (θ1, θ2, θ̇1, θ̇2).
+
+        Raises
+        ------
+        ValueError
+            If the state does not have 4 finite entries.
+        """
+        s = np.asarray(state, dtype=np.float64)
+        if s.shape != (4,):
+            raise ValueError(f"state must have shape (4,) (θ1, θ2, θ̇1, θ̇2), got {s.shape}")
+        m = self.steps
+        if self.steps_near != m and abs(wrap_k(s[1] - self.target[1])) < self.near_threshold:
+            m = self.steps_near
+        w = self._work[m]
+        torque = nmpc_step_k(
+            self._k, s, self._u, m, self.dt, METHODS[self.method], self.target,
+            self.equilibrium_input, self.gamma, self.u_max, self.saturation,
+            self.damping, self.min_step, w.X, w.A, w.B, w.S, w.W, self._info,
+        )  # fmt: skip
+        if torque != torque:
+            raise ValueError(f"state must be finite, got {s}")
+        return torque
+
+    def __repr__(self) -> str:
+        extra: dict[str, Any] = {}
+        if self.steps_near != self.steps:
+            extra = {"steps_near": self.steps_near, "near_threshold": self.near_threshold}
+        return (
+            f"NMPCPolicy(steps={self.steps}, dt={self.dt}, gamma={self.gamma}, u_max={self.u_max}, "
+            f"saturation={self.saturation}, method={self.method!r}, params={self.params!r}"
+            + "".join(f", {k}={v}" for k, v in extra.items())
+            + ")"
+        )

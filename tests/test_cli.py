@@ -1,0 +1,58 @@
+"""The command line, and the compiled-code cache."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from rip_gym.cli import main, parse_env_overrides
+
+
+def test_simulate_prints_a_summary_and_saves_plot_and_gif(tmp_path, capsys):
+    code = main(["simulate", "--policy", "constant", "--torque", "0.3", "--out", str(tmp_path),
+                 "--env", "max_episode_steps=200", "--env", "params.m2=0.05"])  # fmt: skip
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "200 steps" in out and "max |u| 0.300" in out
+    assert Image.open(tmp_path / "simulate.png").size == (700, 900)
+    gif = Image.open(tmp_path / "simulate.gif")
+    assert gif.n_frames > 10
+
+
+def test_simulate_random_is_seeded(tmp_path, capsys):
+    runs = []
+    for _ in range(2):
+        main(["simulate", "--seed", "3", "--no-gif", "--out", str(tmp_path), "--env", "max_episode_steps=100"])
+        runs.append([line for line in capsys.readouterr().out.splitlines() if "final state" in line])
+    assert runs[0] == runs[1] and runs[0]
+
+
+@pytest.mark.parametrize("item", ["dt=-1", "params.mass=1", "colour=red", "nonsense"])
+def test_bad_env_settings_exit_2_with_a_message(item, tmp_path, capsys):
+    assert main(["simulate", "--no-gif", "--out", str(tmp_path), "--env", item]) == 2
+    err = capsys.readouterr().err
+    assert "error" in err and ("allowed" in err or "dt" in err or "KEY=VALUE" in err)
+
+
+def test_parse_env_overrides():
+    kwargs = parse_env_overrides(["dt=0.004", "encoder_counts=None", "params.m2=0.05", "obs_mode=angles",
+                                  "encoder_counts=(1024, 512)"])  # fmt: skip
+    assert kwargs == {"dt": 0.004, "encoder_counts": (1024, 512), "params": {"m2": 0.05}, "obs_mode": "angles"}
+
+
+def test_compiled_code_is_cached_after_the_first_run():
+    code = (
+        "import numpy as np, gymnasium as gym, rip_gym\n"
+        "from rip_gym import simulator, discrete\n"
+        "env = gym.make(rip_gym.ENV_ID); env.reset(seed=0); env.step(np.zeros(1))\n"
+        "discrete.rollout(np.zeros(4), np.zeros(5), rip_gym.get_params().packed(), 0.005)\n"
+        "kernels = [simulator.step_serial_k, simulator.reset_k, discrete.rollout_k]\n"
+        "print(sum(sum(k.stats.cache_misses.values()) for k in kernels),"
+        " sum(sum(k.stats.cache_hits.values()) for k in kernels))\n"
+    )
+    for _ in range(2):  # the first run may compile (fresh install); the second must not
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    misses, hits = map(int, out.stdout.split())
+    assert misses == 0 and hits == 3
