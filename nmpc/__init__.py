@@ -4,7 +4,7 @@
 ``nmpc.newton`` holds the compiled Newton step it runs every sample.
 """
 
-from nmpc.newton import equilibrium_input, newton_direction, penalty
+from nmpc.newton import equilibrium_input, newton_direction, newton_step, penalty
 from nmpc.policy import NMPCPolicy, horizon_steps
 
-__all__ = ["NMPCPolicy", "horizon_steps", "equilibrium_input", "newton_direction", "penalty"]
+__all__ = ["NMPCPolicy", "horizon_steps", "equilibrium_input", "newton_direction", "newton_step", "penalty"]

@@ -8,7 +8,9 @@ of the horizon are the unknowns, and each sample takes one step of
 
 1. **Predicted error** ``e = φ_M(x_k, u) − x_d``, with the two angle errors wrapped to
    [−π, π) (:func:`endpoint_error_k`): the arm may end at any multiple of 2π and the
-   pendulum may come up either way round.
+   pendulum may come up either way round. (Beyond the paper, :func:`nmpc_step_k` can
+   instead aim the pendulum at the upright nearest to its measured angle, unwrapped;
+   see :data:`BRANCHES`.)
 2. **Exterior penalty** (ILC, eq. 7–10, on the pulse basis): ``h(u) = γ (|u| − u_max)²``
    where ``|u| > u_max``, ``z = Σ h(u_i)``, ``G = ∂z/∂u`` (:func:`penalty_k`).
 3. **Newton direction** ``d`` (the update is ``v = u + η d``): the minimum-norm solution
@@ -22,28 +24,34 @@ of the horizon are the unknowns, and each sample takes one step of
 
 Numerical safeguards (not in the paper, which assumes a non-singular gradient):
 
-* **Row equilibration.** The rows of J have very different scales (an angle row is
-  about 10⁴ times a momentum row, and the penalty row vanishes when no input exceeds
-  u_max), so the normal matrix is scaled to unit diagonal first. For a J of full row
+* **Row equilibration.** The rows of J have very different scales (the squared norm
+  of an angle row is 10⁴–10⁵ times that of a momentum row, and the penalty row
+  vanishes when no input exceeds u_max), so the normal matrix is scaled to unit
+  diagonal first. For a J of full row
   rank this changes nothing (the minimum-norm solution of ``J d = r`` and of
   ``D J d = D r`` are the same); it makes the damping below scale-free. A row whose
   squared norm is below ``ROW_DROP`` times the largest one (e.g. G when no input is
   beyond u_max, where also z = 0) is dropped.
 * **Damping** (Levenberg-Marquardt / Tikhonov on the 5×5 normal equations): the
   equilibrated matrix gets ``+ δ I`` with ``δ = DEFAULT_DAMPING = 1e-9``, so its
-  condition number is at most about 5/δ; well-conditioned directions change by a
-  relative δ/λ_min, and a (near-)singular direction gets a bounded step that the
-  line search can reject. If the Cholesky factorization still fails, δ grows ×100
-  (up to 8 times); a non-finite gradient or error gives d = 0. No NaN comes out.
+  condition number is at most about 5/δ. In closed-loop swing-ups its smallest
+  eigenvalue is about 2e-6 (near the top the unstable mode makes the angle and
+  momentum rows nearly parallel), so δ moves the Newton step by a relative 5e-4 at
+  worst; a (near-)singular direction gets a step of at most 1/(2√δ) times the scaled
+  residual, which the line search can reject. If the Cholesky factorization still
+  fails, δ grows ×100 (up to 8 times); a non-finite gradient or error gives d = 0.
+  No NaN comes out.
 * **Line search.** A trial whose merit is not finite counts as no decrease. If no
   step down to ``min_step`` (default 2⁻¹⁰) decreases the merit, the sequence is kept
   (η = 0): Section 3 asks the predicted error to decrease strictly at every step
   (Section 2's "until the minimum step size is reached" is the ILC rule).
 
-Merit. ``‖e‖² + z`` (rad², with the momenta in kg·m²/s; z in γ·(N·m)²). The Newton
-direction is a descent direction of it: its derivative along d is ``−2‖e‖² − z < 0``
-unless e = 0 and z = 0, so the halving ends for any non-stationary point when J has
-full row rank.
+Merit. ``‖e‖² + z`` in the units of the Hamiltonian state (rad², momenta in
+kg·m²/s) and of z. The momenta are about 10⁻³ of the angles in size, so the angle
+errors and the penalty dominate the line search; the Newton direction itself aims at
+all four components. It is a descent direction of the merit: the derivative along d
+is ``−2‖e‖² − z < 0`` unless e = 0 and z = 0, so for J of full row rank the halving
+ends at any point that is not a solution.
 """
 
 from __future__ import annotations
@@ -69,8 +77,12 @@ __all__ = [
     "newton_step_k",
     "shift_k",
     "nmpc_step_k",
+    "CFG_FIELDS",
+    "ICFG_FIELDS",
+    "BRANCHES",
     "penalty",
     "newton_direction",
+    "newton_step",
     "equilibrium_input",
     "hamiltonian_target",
 ]
@@ -105,10 +117,10 @@ def wrap_k(a):
 
 
 @numba.njit(cache=True)
-def endpoint_error_k(x, xd, e):
-    """e = x − xd with the angle errors (entries 0, 1) wrapped to [−π, π)."""
+def endpoint_error_k(x, xd, wrap_pendulum, e):
+    """e = x − xd, the arm angle error wrapped to [−π, π), the pendulum's if wrap_pendulum."""
     e[0] = wrap_k(x[0] - xd[0])
-    e[1] = wrap_k(x[1] - xd[1])
+    e[1] = wrap_k(x[1] - xd[1]) if wrap_pendulum else x[1] - xd[1]
     e[2] = x[2] - xd[2]
     e[3] = x[3] - xd[3]
 
@@ -228,7 +240,7 @@ def terminal_state_k(k, x0, u, dt, method, x):
 
 
 @numba.njit(cache=True)
-def newton_step_k(k, x0, u, dt, method, xd, gamma, umax, damping, min_step, X, A, B, S, W, info):
+def newton_step_k(k, x0, u, dt, method, xd, wrap_pendulum, gamma, umax, damping, min_step, X, A, B, S, W, info):
     """One damped Newton step with Armijo halving on the sequence u (M,), in place.
 
     Parameters
@@ -238,6 +250,7 @@ def newton_step_k(k, x0, u, dt, method, xd, gamma, umax, damping, min_step, X, A
     u : input sequence (M,), updated to v = u + η d
     dt, method : sample time (s) and integrator code (0 Euler, 1 RK4)
     xd : target state (4,)
+    wrap_pendulum : wrap the pendulum's angle error (see :func:`endpoint_error_k`)
     gamma, umax : penalty weight and threshold (N·m)
     damping, min_step : δ of :func:`direction_k` and the smallest η tried
     X, A, B, S, W : work arrays (M+1, 4), (M, 4, 4), (M, 4), (4, M), (3, M)
@@ -248,7 +261,7 @@ def newton_step_k(k, x0, u, dt, method, xd, gamma, umax, damping, min_step, X, A
     e = np.empty(4)
     rollout_k(k, x0, u, dt, method, X, A, B)
     terminal_sensitivity_k(A, B, S)
-    endpoint_error_k(X[M], xd, e)
+    endpoint_error_k(X[M], xd, wrap_pendulum, e)
     z = penalty_k(u, gamma, umax, G)
     ee = e[0] ** 2 + e[1] ** 2 + e[2] ** 2 + e[3] ** 2
     merit = ee + z
@@ -268,7 +281,7 @@ def newton_step_k(k, x0, u, dt, method, xd, gamma, umax, damping, min_step, X, A
         for t in range(M):
             trial[t] = u[t] + eta * d[t]
         terminal_state_k(k, x0, trial, dt, method, xM)
-        endpoint_error_k(xM, xd, e)
+        endpoint_error_k(xM, xd, wrap_pendulum, e)
         zt = penalty_k(trial, gamma, umax, no_grad)
         eet = e[0] ** 2 + e[1] ** 2 + e[2] ** 2 + e[3] ** 2
         mt = eet + zt
@@ -294,14 +307,26 @@ def shift_k(u, ud):
     u[u.shape[0] - 1] = ud
 
 
+#: Layout of the float configuration vector of :func:`nmpc_step_k`.
+CFG_FIELDS = ("dt", "gamma", "u_max", "saturation", "damping", "min_step", "u_d")
+#: Layout of its integer configuration vector.
+ICFG_FIELDS = ("method", "steps", "branch")
+#: Pendulum target branches: "endpoint" wraps the predicted end angle's error (the
+#: pendulum may end at any upright, also after more turns); "current" aims at the
+#: upright nearest to the measured angle, unwrapped, so a plan with an extra turn
+#: has an error of 2π.
+BRANCHES = {"endpoint": 0, "current": 1}
+
+
 @numba.njit(cache=True)
-def nmpc_step_k(k, state, u, m, dt, method, xd, ud, gamma, umax, sat, damping, min_step, X, A, B, S, W, info):
+def nmpc_step_k(k, cfg, icfg, xd, state, u, X, A, B, S, W, info):
     """One NMPC sample: measured (θ1, θ2, θ̇1, θ̇2) → applied torque; u updated and shifted.
 
-    The Newton step works on the first m entries of u (the active horizon, m ≤ len(u),
-    with work arrays sized for m); then the whole of u is shifted, so entries beyond
-    m pass through unchanged. Returns NaN, with u untouched, if the state is not
-    finite.
+    ``cfg`` and ``icfg`` hold :data:`CFG_FIELDS` and :data:`ICFG_FIELDS` (two arrays,
+    since numba unboxes every argument on every call). The Newton step works on the
+    first m = icfg[1] entries of u (the active horizon, with work arrays sized for m);
+    then the whole of u is shifted, so entries beyond m pass through unchanged.
+    Returns NaN, with u untouched, if the state is not finite.
     """
     for i in range(4):
         if not math.isfinite(state[i]):
@@ -313,9 +338,17 @@ def nmpc_step_k(k, state, u, m, dt, method, xd, ud, gamma, umax, sat, damping, m
     x0[1] = state[1]
     x0[2] = m11 * state[2] + m12 * state[3]  # p = M(θ2) θ̇
     x0[3] = m12 * state[2] + m22 * state[3]
-    newton_step_k(k, x0, u[:m], dt, method, xd, gamma, umax, damping, min_step, X, A, B, S, W, info)
-    torque = min(max(u[0], -sat), sat)
-    shift_k(u, ud)
+    target = xd.copy()
+    wrap_pendulum = icfg[2] == 0
+    if not wrap_pendulum:
+        target[1] = x0[1] - wrap_k(x0[1] - xd[1])
+    m = icfg[1]
+    newton_step_k(
+        k, x0, u[:m], cfg[0], icfg[0], target, wrap_pendulum, cfg[1], cfg[2], cfg[4], cfg[5],
+        X, A, B, S, W, info,
+    )
+    torque = min(max(u[0], -cfg[3]), cfg[3])
+    shift_k(u, cfg[6])
     info[0] = torque
     return torque
 
@@ -422,3 +455,57 @@ def equilibrium_input(
             break
     rollout_k(k, xd, ud, float(dt), code, X, A[:0], B[:0])
     return float(ud[0]), float(np.linalg.norm(X[1] - xd))
+
+
+def newton_step(
+    k: np.ndarray,
+    x0: np.ndarray,
+    u: np.ndarray,
+    dt: float,
+    xd: np.ndarray,
+    gamma: float = 0.45,
+    u_max: float = 0.1,
+    method: str = "euler",
+    wrap_pendulum: bool = True,
+    damping: float = DEFAULT_DAMPING,
+    min_step: float = DEFAULT_MIN_STEP,
+) -> tuple[np.ndarray, dict[str, float]]:
+    """One Newton step with Armijo halving (:func:`newton_step_k`) on a copy of u.
+
+    Parameters
+    ----------
+    k : (12,) array
+        Packed model parameters.
+    x0 : (4,) array
+        Initial Hamiltonian state (θ1, θ2, p1, p2).
+    u : (M,) array
+        Input sequence (N·m).
+    dt : float
+        Sample time (s).
+    xd : (4,) array
+        Target Hamiltonian state.
+    gamma, u_max : float
+        Penalty weight and threshold (N·m).
+    method : {"euler", "rk4"}
+    wrap_pendulum : bool
+        Wrap the pendulum angle error to [−π, π).
+    damping, min_step : float
+        See :func:`direction_k` and the module docstring.
+
+    Returns
+    -------
+    v : (M,) ndarray
+        The updated sequence (equal to u if no step decreased the merit).
+    info : dict
+        :data:`INFO_FIELDS` by name (``torque`` is NaN: nothing is applied here).
+    """
+    v = np.array(u, dtype=float).reshape(-1)
+    M = len(v)
+    info = np.full(_N_INFO, np.nan)
+    newton_step_k(
+        np.asarray(k, float), np.asarray(x0, float), v, float(dt), METHODS[method],
+        np.asarray(xd, float), bool(wrap_pendulum), float(gamma), float(u_max),
+        float(damping), float(min_step), np.empty((M + 1, 4)), np.empty((M, 4, 4)),
+        np.empty((M, 4)), np.empty((4, M)), np.empty((3, M)), info,
+    )  # fmt: skip
+    return v, dict(zip(INFO_FIELDS, info.tolist()))

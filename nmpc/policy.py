@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 from nmpc.newton import (
+    BRANCHES,
     DEFAULT_DAMPING,
     DEFAULT_MIN_STEP,
     INFO_FIELDS,
@@ -57,10 +58,9 @@ def horizon_steps(horizon: float, dt: float, name: str = "horizon") -> int:
     """
     dt = _positive("dt", dt)
     horizon = _positive(name, horizon)
-    steps = int(round(horizon / dt))
-    if steps < 1:
+    if horizon < dt * (1.0 - 1e-9):  # the tolerance forgives round-off in T = M·dt
         raise ValueError(f"{name}={horizon!r} s is shorter than one sample dt={dt!r} s")
-    return steps
+    return int(round(horizon / dt))
 
 
 class _Workspace:
@@ -103,6 +103,12 @@ class NMPCPolicy(Policy):
         ``near_threshold``; None (default) keeps T everywhere.
     near_threshold : float
         Pendulum angle error (rad) below which ``horizon_near`` applies.
+    pendulum_branch : {"endpoint", "current"}
+        Which upright the pendulum aims at. ``"endpoint"`` (the specification's
+        reading of the paper): the predicted end angle's error is wrapped to
+        [−π, π), so any upright will do, also one reached after an extra turn.
+        ``"current"`` (beyond the paper): the upright nearest to the measured angle,
+        unwrapped, so a plan that turns over once more has an error of 2π.
 
     Attributes
     ----------
@@ -129,6 +135,7 @@ class NMPCPolicy(Policy):
         min_step: float = DEFAULT_MIN_STEP,
         horizon_near: float | None = None,
         near_threshold: float = 0.3,
+        pendulum_branch: str = "endpoint",
     ) -> None:
         super().__init__(env)
         self.steps = horizon_steps(horizon, self.dt)
@@ -145,6 +152,9 @@ class NMPCPolicy(Policy):
         if self.min_step > 1.0:
             raise ValueError(f"min_step must be in (0, 1], got {min_step!r}")
         self.near_threshold = _positive("near_threshold", near_threshold)
+        if pendulum_branch not in BRANCHES:
+            raise ValueError(f"unknown pendulum_branch {pendulum_branch!r}; allowed: {sorted(BRANCHES)}")
+        self.pendulum_branch = pendulum_branch
         self.method = method
         self.params = get_params(params)
         self._k = self.params.packed()
@@ -155,6 +165,15 @@ class NMPCPolicy(Policy):
         self._work = {m: _Workspace(m) for m in {self.steps, self.steps_near}}
         self._u = np.zeros(self.steps)
         self._info = np.full(len(INFO_FIELDS), np.nan)
+        self._cfg = np.array(
+            [self.dt, self.gamma, self.u_max, self.saturation, self.damping, self.min_step,
+             self.equilibrium_input]
+        )  # fmt: skip
+        # One integer configuration per horizon length, so act() only picks one.
+        self._icfg = {
+            m: np.array([METHODS[method], m, BRANCHES[pendulum_branch]], dtype=np.int64)
+            for m in self._work
+        }
 
     def reset(self) -> None:
         """Zero the input sequence (the paper's initial guess) and the diagnostics."""
@@ -192,10 +211,8 @@ class NMPCPolicy(Policy):
             m = self.steps_near
         w = self._work[m]
         torque = nmpc_step_k(
-            self._k, s, self._u, m, self.dt, METHODS[self.method], self.target,
-            self.equilibrium_input, self.gamma, self.u_max, self.saturation,
-            self.damping, self.min_step, w.X, w.A, w.B, w.S, w.W, self._info,
-        )  # fmt: skip
+            self._k, self._cfg, self._icfg[m], self.target, s, self._u, w.X, w.A, w.B, w.S, w.W, self._info
+        )
         if torque != torque:
             raise ValueError(f"state must be finite, got {s}")
         return torque

@@ -273,7 +273,7 @@ def test_sensor_noise_is_seeded_and_on_the_readings():
 
 
 def test_passive_free_swing_loses_energy_only_to_friction():
-    env = gym.make(ID, params={"Fv1": 0.0, "Fc1": 0.0, "Fv2": 0.0}).unwrapped
+    env = gym.make(ID, params={"Fv1": 0.0, "Fc1": 0.0, "Fv2": 0.0}, substeps=8).unwrapped
     _, info = env.reset(options={"state": (0.0, 0.0, 0.0, 0.0)})
     e0 = energy(info["state"], env.params)
     for _ in range(1000):
