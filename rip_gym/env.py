@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rip_gym.params import PendulumParams
-from rip_gym.sensors import DEFAULT_WASHOUT_CUTOFF
-from rip_gym.simulator import Simulator, SimulatorSettings
+from rip_gym.simulator import Simulator, SimulatorBacked, check_settings
 
 __all__ = ["RotaryInvertedPendulumEnv", "ACTION_SPACE", "check_action"]
 
@@ -37,8 +34,11 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     return a.reshape(-1)
 
 
-class RotaryInvertedPendulumEnv(SimulatorSettings, gym.Env[np.ndarray, np.ndarray]):
+class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]):
     """Swing-up and balance of the rotary inverted pendulum of Jung & Wen (2003).
+
+    Keywords (``settings``) are those of :class:`rip_gym.simulator.Simulator`, described
+    below and in the README's table; an unknown one raises ``ValueError`` naming them.
 
     ## Description
     A horizontal arm (link 1), driven by a motor about the vertical axis, carries a
@@ -110,36 +110,16 @@ class RotaryInvertedPendulumEnv(SimulatorSettings, gym.Env[np.ndarray, np.ndarra
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 200}  # 1/dt: real time
 
-    def __init__(
-        self,
-        params: str | PendulumParams | Mapping[str, float] | None = "default",
-        dt: float = 0.005,
-        substeps: int = 2,
-        torque_limit: float = 0.45,
-        encoder_counts: int | None | Sequence[int | None] = 1024,
-        velocity_estimator: str = "washout",
-        washout_cutoff: float = DEFAULT_WASHOUT_CUTOFF,
-        angle_noise: float = 0.0,
-        velocity_noise: float = 0.0,
-        randomize: float | Mapping[str, float] | None = None,
-        obs_mode: str = "trig",
-        reward_weights: Mapping[str, float] | None = None,
-        arm_limit: float | None = None,
-        render_mode: str | None = None,
-    ) -> None:
+    def __init__(self, render_mode: str | None = None, **settings: Any) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"unknown render_mode {render_mode!r}; allowed: {self.metadata['render_modes']} or None")
-        self.sim = Simulator(
-            1, params, dt, substeps, torque_limit, encoder_counts, velocity_estimator,
-            washout_cutoff, angle_noise, velocity_noise, randomize, obs_mode,
-            reward_weights, arm_limit,
-        )  # fmt: skip
+        check_settings(settings, also=("render_mode", "max_episode_steps"))
+        self.sim = Simulator(1, **settings)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.sim.dt)}
         self.action_space = ACTION_SPACE
         self.observation_space = self.sim.observation_space
         self._rngs: list[np.random.Generator] = []
-        self._renderer = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -168,13 +148,7 @@ class RotaryInvertedPendulumEnv(SimulatorSettings, gym.Env[np.ndarray, np.ndarra
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
             return None
-        from rip_gym.render import Renderer
-
-        if self._renderer is None:
-            p = self.sim.params
-            self._renderer = Renderer(p.l1, p.l2, self.sim.torque_limit)
-        w = self.sim.W[0]
-        frame = self._renderer.frame(w[8], w[9], w[12])
+        frame = self._frame(0)
         if self.render_mode == "human":
             self._renderer.show(frame, self.metadata["render_fps"])
             return None

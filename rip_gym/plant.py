@@ -61,6 +61,27 @@ def coulomb_impulse_k(k, x, h):
 
 
 @numba.njit(cache=True, inline="always")
+def _rk4_joint_k(th, p, m, force, gravity, damping, h):
+    """RK4 step h of one joint alone: θ̇ = p/m, ṗ = force + gravity cos θ − damping p/m."""
+    a1, b1 = p / m, force + gravity * np.cos(th) - damping * p / m
+    t2, q2 = th + 0.5 * h * a1, p + 0.5 * h * b1
+    a2, b2 = q2 / m, force + gravity * np.cos(t2) - damping * q2 / m
+    t3, q3 = th + 0.5 * h * a2, p + 0.5 * h * b2
+    a3, b3 = q3 / m, force + gravity * np.cos(t3) - damping * q3 / m
+    t4, q4 = th + h * a3, p + h * b3
+    a4, b4 = q4 / m, force + gravity * np.cos(t4) - damping * q4 / m
+    return th + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4), p + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+
+
+@numba.njit(cache=True, inline="always")
+def _coulomb_joint_k(p, limit):
+    """A joint's momentum after a Coulomb impulse of at most `limit` (stick or slip)."""
+    if abs(p) <= limit:
+        return 0.0
+    return p - limit if p > 0.0 else p + limit
+
+
+@numba.njit(cache=True, inline="always")
 def _locked_step_k(k, x, u, h, lock0, lock1):
     """One RK4 substep h of x, in place, with joint 0 and/or joint 1 held at rest.
 
@@ -71,41 +92,17 @@ def _locked_step_k(k, x, u, h, lock0, lock1):
     if lock0 and lock1:
         x[2] = 0.0
         x[3] = 0.0
-        return
-    if lock0:  # arm held: the pendulum swings alone, ṗ2 = −m2 g lc2 cos θ2 − Fv2 w2
+    elif lock0:  # arm held: the pendulum swings alone
         m22 = k[6]
-        th, p = x[1], x[3]
-        a1, b1 = p / m22, -k[7] * np.cos(th) - k[10] * p / m22
-        th_, p_ = th + 0.5 * h * a1, p + 0.5 * h * b1
-        a2, b2 = p_ / m22, -k[7] * np.cos(th_) - k[10] * p_ / m22
-        th_, p_ = th + 0.5 * h * a2, p + 0.5 * h * b2
-        a3, b3 = p_ / m22, -k[7] * np.cos(th_) - k[10] * p_ / m22
-        th_, p_ = th + h * a3, p + h * b3
-        a4, b4 = p_ / m22, -k[7] * np.cos(th_) - k[10] * p_ / m22
-        th += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        p += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-        limit = k[11] * h
-        if abs(p) <= limit:
-            p = 0.0
-        elif limit > 0.0:
-            p -= limit if p > 0.0 else -limit
+        th, p = _rk4_joint_k(x[1], x[3], m22, 0.0, -k[7], k[10], h)
+        p = _coulomb_joint_k(p, k[11] * h)
         x[1], x[3] = th, p
         x[2] = mass_k(k, th)[1] * p / m22
-    else:  # pendulum held: the arm turns alone with m11(θ2) fixed, ṗ1 = u − Fv1 w1
+    else:  # pendulum held: the arm turns alone with m11(θ2) fixed
         m11, m12, _, _, _, _, _ = mass_k(k, x[1])
-        p = x[2]
-        b1 = u - k[8] * p / m11
-        b2 = u - k[8] * (p + 0.5 * h * b1) / m11
-        b3 = u - k[8] * (p + 0.5 * h * b2) / m11
-        b4 = u - k[8] * (p + h * b3) / m11
-        x[0] += h / 6.0 * (p + 2.0 * (p + 0.5 * h * b1) + 2.0 * (p + 0.5 * h * b2) + p + h * b3) / m11
-        p += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-        limit = k[9] * h
-        if abs(p) <= limit:
-            p = 0.0
-        elif limit > 0.0:
-            p -= limit if p > 0.0 else -limit
-        x[2] = p
+        th, p = _rk4_joint_k(x[0], x[2], m11, u, 0.0, k[8], h)
+        p = _coulomb_joint_k(p, k[9] * h)
+        x[0], x[2] = th, p
         x[3] = m12 * p / m11
 
 

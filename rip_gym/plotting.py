@@ -13,12 +13,11 @@ from __future__ import annotations
 
 import os
 import pathlib
-import secrets
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from typing import IO
+from collections.abc import Sequence
 
 import numpy as np
+
+from rip_gym.files import atomic_open
 
 __all__ = ["plot_trajectory", "FIGSIZE", "DPI"]
 
@@ -70,27 +69,6 @@ def _columns(states: np.ndarray, torque: np.ndarray) -> list[np.ndarray]:
         states[:, 3],
         torque,
     ]
-
-
-@contextmanager
-def _atomic_file(path: pathlib.Path) -> Iterator[IO[bytes]]:
-    """Open a temporary file beside ``path`` that replaces it only on success.
-
-    Readers never see a half-written file, and a failed write leaves any old file
-    in place. The temporary file is opened with mode 0o666 (less the umask), so the
-    result gets the permissions an ordinary ``open`` would give it.
-    """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def plot_trajectory(
@@ -175,6 +153,6 @@ def plot_trajectory(
     if title:
         fig.suptitle(title)
 
-    with _atomic_file(path) as fh:
+    with atomic_open(path) as fh:
         fig.savefig(fh, format="png", dpi=DPI)
     return path

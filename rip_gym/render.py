@@ -20,14 +20,14 @@ from __future__ import annotations
 import math
 import os
 import pathlib
-import secrets
 import sys
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
-from typing import IO, Any
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
+from rip_gym.files import atomic_open
 
 __all__ = ["Renderer", "save_gif", "arm_tip", "pendulum_tip"]
 
@@ -591,27 +591,6 @@ def _check_frame(frame: Any, name: str) -> None:
         raise ValueError(f"{name} must have shape (height, width, 3), got {frame.shape}")
 
 
-@contextmanager
-def _atomic_file(path: pathlib.Path) -> Iterator[IO[bytes]]:
-    """Open a temporary file beside ``path`` that replaces it only on success.
-
-    Readers never see a half-written file, and a failed write leaves any old file
-    in place. The temporary file is opened with mode 0o666 (less the umask), so the
-    result gets the permissions an ordinary ``open`` would give it.
-    """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
 def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: float) -> pathlib.Path:
     """Write frames as a looping animated GIF, atomically.
 
@@ -669,7 +648,7 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: fl
     palette = palette_source.quantize(colors=256, method=mediancut)
     images = [Image.fromarray(f).quantize(palette=palette, dither=no_dither) for f in frames]
     duration = max(10, round(100.0 / fps) * 10)
-    with _atomic_file(path) as fh:
+    with atomic_open(path) as fh:
         images[0].save(
             fh,
             format="GIF",

@@ -15,6 +15,7 @@ packed plant parameters ``K[i]`` and a work row ``W[i]``::
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -34,7 +35,7 @@ from rip_gym.sensors import (
     washout_pole,
 )
 
-__all__ = ["Simulator", "SimulatorSettings", "OBS_MODES", "REWARD_WEIGHTS", "VELOCITY_BOUND"]
+__all__ = ["Simulator", "SimulatorBacked", "check_settings", "OBS_MODES", "REWARD_WEIGHTS", "VELOCITY_BOUND"]
 
 OBS_MODES = {"angles": 0, "trig": 1}
 #: Default reward weights; see the environment's docstring for the formula.
@@ -214,6 +215,19 @@ def _reward_weights(weights: Mapping[str, float] | None) -> list[float]:
     return [float(merged[n]) for n in REWARD_WEIGHTS]
 
 
+def check_settings(settings: Mapping[str, Any], also: Sequence[str] = ()) -> None:
+    """Raise ValueError naming the allowed keywords (those of :class:`Simulator` and
+    `also`, the env's own) if `settings` has an unknown one.
+
+    The envs pass their keywords through to :class:`Simulator`; a misspelt one should
+    say which exist rather than raise a bare TypeError.
+    """
+    allowed = list(inspect.signature(Simulator).parameters)[1:] + list(also)
+    unknown = sorted(set(settings) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown env keyword(s) {unknown}; allowed: {allowed}")
+
+
 class Simulator:
     """n independent rigs sharing one configuration (see the environment's docstring
     for the meaning of each keyword).
@@ -221,7 +235,8 @@ class Simulator:
     Raises
     ------
     ValueError
-        For any keyword outside its allowed values; the message names them.
+        For an unknown keyword, or any keyword outside its allowed values; the
+        message names what is allowed.
     """
 
     def __init__(
@@ -329,10 +344,22 @@ def _observation_space(obs_mode: str) -> spaces.Box:
 
 
 
-class SimulatorSettings:
-    """Read-only settings of an env built on a :class:`Simulator` in ``self.sim``."""
+class SimulatorBacked:
+    """What the single and the vector env share: the settings of their
+    :class:`Simulator` in ``self.sim``, and the drawing of its rigs."""
 
     sim: Simulator
+    _renderer: Any = None
+
+    def _frame(self, i: int) -> np.ndarray:
+        """RGB frame of rig i; the renderer is made on first use, so that envs that
+        never render never import pygame."""
+        if self._renderer is None:
+            from rip_gym.render import Renderer
+
+            self._renderer = Renderer(self.sim.params.l1, self.sim.params.l2, self.sim.torque_limit)
+        w = self.sim.W[i]
+        return self._renderer.frame(w[8], w[9], w[12])
 
     @property
     def params(self) -> PendulumParams:

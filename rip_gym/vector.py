@@ -8,7 +8,7 @@ reset with seed s + i follows the single env reset with that seed, bit for bit.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -18,14 +18,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rip_gym.env import ACTION_SPACE, check_action
-from rip_gym.params import PendulumParams
-from rip_gym.sensors import DEFAULT_WASHOUT_CUTOFF
-from rip_gym.simulator import Simulator, SimulatorSettings
+from rip_gym.simulator import Simulator, SimulatorBacked, check_settings
 
 __all__ = ["RotaryInvertedPendulumVectorEnv"]
 
 
-class RotaryInvertedPendulumVectorEnv(SimulatorSettings, VectorEnv):
+class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
     """``num_envs`` rotary inverted pendulums, batched.
 
     Keywords as :class:`rip_gym.env.RotaryInvertedPendulumEnv`, plus
@@ -46,28 +44,13 @@ class RotaryInvertedPendulumVectorEnv(SimulatorSettings, VectorEnv):
     def __init__(
         self,
         num_envs: int = 1,
-        params: str | PendulumParams | Mapping[str, float] | None = "default",
-        dt: float = 0.005,
-        substeps: int = 2,
-        torque_limit: float = 0.45,
-        encoder_counts: int | None | Sequence[int | None] = 1024,
-        velocity_estimator: str = "washout",
-        washout_cutoff: float = DEFAULT_WASHOUT_CUTOFF,
-        angle_noise: float = 0.0,
-        velocity_noise: float = 0.0,
-        randomize: float | Mapping[str, float] | None = None,
-        obs_mode: str = "trig",
-        reward_weights: Mapping[str, float] | None = None,
-        arm_limit: float | None = None,
         max_episode_steps: int = 1000,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
+        **settings: Any,
     ) -> None:
-        self.sim = Simulator(
-            num_envs, params, dt, substeps, torque_limit, encoder_counts, velocity_estimator,
-            washout_cutoff, angle_noise, velocity_noise, randomize, obs_mode,
-            reward_weights, arm_limit,
-        )  # fmt: skip
+        check_settings(settings, also=("num_envs", "max_episode_steps", "autoreset_mode", "render_mode"))
+        self.sim = Simulator(num_envs, **settings)
         if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
         modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
@@ -87,7 +70,6 @@ class RotaryInvertedPendulumVectorEnv(SimulatorSettings, VectorEnv):
         self.np_randoms: list[np.random.Generator] = []
         self._steps = np.zeros(self.num_envs, dtype=np.int64)
         self._done = np.zeros(self.num_envs, dtype=bool)
-        self._renderer: Any = None
 
     def reset(
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
@@ -153,9 +135,4 @@ class RotaryInvertedPendulumVectorEnv(SimulatorSettings, VectorEnv):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from rip_gym.render import Renderer
-
-        if self._renderer is None:
-            p = self.sim.params
-            self._renderer = Renderer(p.l1, p.l2, self.sim.torque_limit)
-        return tuple(self._renderer.frame(w[8], w[9], w[12]) for w in self.sim.W)
+        return tuple(self._frame(i) for i in range(self.num_envs))

@@ -302,3 +302,10 @@ def test_no_nan_over_a_million_steps_of_random_torque():
         obs, *_, info = envs.step(rng.uniform(-1, 1, (500, 1)))
     assert np.all(np.isfinite(envs.unwrapped.sim.W))
     assert np.all(np.isfinite(obs))
+
+
+def test_unknown_keyword_names_the_allowed_ones():
+    with pytest.raises(ValueError, match=r"unknown env keyword.*'colour'.*allowed.*encoder_counts.*max_episode_steps"):
+        gym.make(ID, colour="red")
+    with pytest.raises(ValueError, match=r"unknown env keyword.*allowed.*autoreset_mode"):
+        gym.make_vec(ID, num_envs=2, colour="red")
