@@ -14,8 +14,10 @@ import gymnasium as gym
 import numpy as np
 
 import rip_gym
+from rip_gym import evaluate as evaluation
+from rip_gym.policies.registry import policy_names
 
-__all__ = ["main", "parse_env_overrides", "make_env"]
+__all__ = ["main", "parse_env_overrides", "parse_overrides", "make_env"]
 
 SIMPLE_POLICIES = ("zero", "constant", "random")
 
@@ -28,10 +30,15 @@ def _value(text: str) -> Any:
 
 
 def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """Env keyword arguments from ``KEY=VALUE`` strings.
+    """Env keyword arguments from ``KEY=VALUE`` strings (``--env``); see :func:`parse_overrides`."""
+    return parse_overrides(items, "--env")
+
+
+def parse_overrides(items: Sequence[str], option: str) -> dict[str, Any]:
+    """Keyword arguments from the ``KEY=VALUE`` strings of a command-line `option`.
 
     Values are Python literals (``512``, ``None``, ``(1024, 512)``) or else strings;
-    ``params.NAME=VALUE`` overrides one plant parameter (``params.m2=0.05``).
+    ``params.NAME=VALUE`` overrides one model parameter (``params.m2=0.05``).
 
     Raises
     ------
@@ -42,7 +49,7 @@ def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"--env takes KEY=VALUE (e.g. dt=0.004 or params.m2=0.05), got {item!r}")
+            raise ValueError(f"{option} takes KEY=VALUE (e.g. dt=0.004 or params.m2=0.05), got {item!r}")
         if key.startswith("params."):
             params = kwargs.setdefault("params", {})
             if not isinstance(params, dict):
@@ -56,16 +63,7 @@ def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
 def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:
     """``gym.make`` the rip-gym env with ``KEY=VALUE`` overrides on top of `kwargs`."""
     kwargs.update(parse_env_overrides(overrides))
-    try:
-        return gym.make(rip_gym.ENV_ID, **kwargs)
-    except TypeError as err:
-        # An unknown keyword: say which ones exist rather than a bare signature error.
-        import inspect
-
-        from rip_gym.env import RotaryInvertedPendulumEnv
-
-        allowed = [p for p in inspect.signature(RotaryInvertedPendulumEnv).parameters]
-        raise ValueError(f"{err}; env keywords allowed: {allowed + ['max_episode_steps']}") from None
+    return gym.make(rip_gym.ENV_ID, **kwargs)
 
 
 def simulate(args: argparse.Namespace) -> int:
@@ -111,12 +109,41 @@ def simulate(args: argparse.Namespace) -> int:
     return 0
 
 
+def evaluate(args: argparse.Namespace) -> int:
+    """Seeded episodes of a registered policy; prints the metrics, optionally saves JSON."""
+    try:
+        report = evaluation.evaluate(
+            args.policy,
+            parse_env_overrides(args.env),
+            episodes=args.episodes,
+            seed=args.seed,
+            policy_kwargs=parse_overrides(args.policy_arg, "--policy-arg"),
+            tolerance=args.tolerance,
+            min_hold=args.min_hold,
+        )
+    except ImportError as err:  # e.g. nmpc not installed: not a usage error
+        print(f"rip-gym evaluate: cannot import policy {args.policy!r}: {err}", file=sys.stderr)
+        return 1
+    print(
+        f"policy {report['policy']}, {args.episodes} episode(s) from seed {args.seed}; swung up: "
+        f"|wrap(θ2 − π/2)| < {args.tolerance:g} rad to the end, held >= {args.min_hold:g} s"
+    )
+    print(evaluation.format_report(report))
+    if args.json:
+        print(f"metrics: {evaluation.save_json(report, args.json)}")
+    return 0
+
+
 def _simple_action(args: argparse.Namespace, env: gym.Env) -> np.ndarray:
     if args.policy == "zero":
         return np.zeros(1, dtype=np.float32)
     if args.policy == "constant":
         return np.array([args.torque / env.unwrapped.torque_limit], dtype=np.float32)
     return env.action_space.sample()
+
+
+def _add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:
+    parser.add_argument(option, action="append", default=[], metavar="KEY=VALUE", help=text)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -126,11 +153,22 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--policy", choices=SIMPLE_POLICIES, default="random", help="input (default: random)")
     sim.add_argument("--torque", type=float, default=0.2, help="N·m for --policy constant (default 0.2)")
     sim.add_argument("--seed", type=int, default=0)
-    sim.add_argument("--env", action="append", default=[], metavar="KEY=VALUE", help="env keyword, repeatable")
+    _add_key_values(sim, "--env", "env keyword, repeatable")
     sim.add_argument("--out", default="results/simulate", help="output folder (default results/simulate)")
     sim.add_argument("--gif-fps", type=float, default=25.0, help="animation frame rate (default 25)")
     sim.add_argument("--no-gif", action="store_true", help="skip the animation")
     sim.set_defaults(run=simulate)
+    ev = sub.add_parser("evaluate", help="run seeded episodes of a policy; print and save metrics")
+    ev.add_argument("policy", help=f"registered policy: {', '.join(policy_names())}")
+    ev.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
+    ev.add_argument("--seed", type=int, default=0, help="seed of the first episode; episode j uses seed + j")
+    _add_key_values(ev, "--env", "env keyword, repeatable")
+    _add_key_values(ev, "--policy-arg", "policy keyword, repeatable (params.m2=0.05 sets the policy's model)")
+    tol, hold = evaluation.TOLERANCE, evaluation.MIN_HOLD
+    ev.add_argument("--tolerance", type=float, default=tol, help=f"upright tolerance, rad (default {tol})")
+    ev.add_argument("--min-hold", type=float, default=hold, help=f"shortest hold, s (default {hold})")
+    ev.add_argument("--json", metavar="FILE", help="also write the metrics as JSON (atomically)")
+    ev.set_defaults(run=evaluate)
     return parser
 
 

@@ -1,0 +1,419 @@
+"""Episodes and metrics, the same for every policy (controllers and stable-baselines3 models).
+
+:func:`run_episode` records one episode; :func:`evaluate` runs seeded episodes
+(episode j resets the env with ``seed + j``) and reports per-episode and aggregate
+metrics. The same seeds give the same numbers, except the compute times.
+
+Metrics of an episode, from the true state sampled every ``dt`` (t_0 = 0 the reset):
+
+swung up (and held)
+    The pendulum is within ``tolerance`` of upright, |wrap(θ2 − π/2)| < tolerance
+    (default 0.2 rad), at every sample from some time t_up to the episode's last
+    sample, and that held interval lasts at least ``min_hold`` (default 0.5 s, so
+    that a pendulum passing through the top as the episode ends does not count).
+time to swing up
+    t_up, the first sample of that held interval; None if not swung up.
+max |u|, ∫u² dt
+    Of the applied (saturated) torque; the torque is held over each sample, so the
+    integral is exactly ``dt Σ u_k²`` (N²·m²·s).
+compute time
+    Wall time of each ``policy.predict`` call (µs): median and 99th percentile.
+return
+    The sum of the env's rewards.
+balance fraction, handovers
+    For policies with a ``mode`` (:class:`~rip_gym.policies.hybrid.HybridPolicy`):
+    the fraction of samples in ``"balance"`` and the number of mode changes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import json
+import math
+import os
+import pathlib
+import time
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm import tqdm
+
+from rip_gym.files import atomic_open
+from rip_gym.policies.balancer import wrap
+from rip_gym.policies.hybrid import BALANCE
+
+__all__ = [
+    "MIN_HOLD",
+    "TOLERANCE",
+    "EpisodeResult",
+    "aggregate_metrics",
+    "compute_time_stats",
+    "control_effort",
+    "episode_metrics",
+    "evaluate",
+    "format_report",
+    "held_from",
+    "max_abs_torque",
+    "mode_stats",
+    "run_episode",
+    "save_json",
+    "swing_up_time",
+    "upright_error",
+]
+
+#: Pendulum angle error (rad) within which it counts as upright.
+TOLERANCE = 0.2
+#: Shortest held interval (s) that counts as swung up.
+MIN_HOLD = 0.5
+
+
+@dataclasses.dataclass
+class EpisodeResult:
+    """One recorded episode of n steps.
+
+    Attributes
+    ----------
+    seed : int or None
+        The reset's seed.
+    dt : float
+        Control period (s).
+    times : (n + 1,) ndarray
+        Sample times (s), 0 at the reset.
+    states : (n + 1, 4) ndarray
+        True (θ1, θ2, θ̇1, θ̇2) at the sample times, angles unwrapped.
+    torques : (n,) ndarray
+        Applied torque (N·m), held from ``times[k]`` to ``times[k + 1]``.
+    rewards : (n,) ndarray
+    compute_times : (n,) ndarray
+        Wall time (s) of each ``predict``.
+    modes : tuple of str, or None
+        The policy's ``mode`` after each ``predict``, if it has one.
+    terminated : bool
+        Whether the episode ended by termination rather than truncation.
+    """
+
+    seed: int | None
+    dt: float
+    times: np.ndarray
+    states: np.ndarray
+    torques: np.ndarray
+    rewards: np.ndarray
+    compute_times: np.ndarray
+    modes: tuple[str, ...] | None
+    terminated: bool
+
+
+def run_episode(
+    env: gym.Env, policy: Any, seed: int | None = None, options: Mapping[str, Any] | None = None
+) -> EpisodeResult:
+    """Run `policy` on `env` for one episode, until it terminates or is truncated.
+
+    Parameters
+    ----------
+    env : gym.Env
+        A rip-gym env with a time limit (``gym.make`` adds one).
+    policy : object
+        Anything with stable-baselines3's ``predict(observation, state,
+        episode_start, deterministic)``; ``episode_start`` is true on the first step,
+        which resets a :class:`~rip_gym.policies.base.Policy`.
+    seed : int or None
+        Seed of ``env.reset``.
+    options : mapping or None
+        Options of ``env.reset`` (e.g. ``{"state": (θ1, θ2, θ̇1, θ̇2)}``).
+    """
+    obs, info = env.reset(seed=seed, options=None if options is None else dict(options))
+    states, torques, rewards, compute, modes = [info["state"]], [], [], [], []
+    has_mode = hasattr(policy, "mode")
+    memory, start, terminated, truncated = None, True, False, False
+    while not (terminated or truncated):
+        t0 = time.perf_counter()
+        action, memory = policy.predict(
+            obs, state=memory, episode_start=np.array([start]), deterministic=True
+        )
+        compute.append(time.perf_counter() - t0)
+        if has_mode:
+            modes.append(policy.mode)
+        obs, reward, terminated, truncated, info = env.step(action)
+        states.append(info["state"])
+        torques.append(info["torque"])
+        rewards.append(reward)
+        start = False
+    dt = env.unwrapped.dt
+    return EpisodeResult(
+        seed=seed,
+        dt=dt,
+        times=np.arange(len(states)) * dt,
+        states=np.array(states),
+        torques=np.array(torques, dtype=float),
+        rewards=np.array(rewards, dtype=float),
+        compute_times=np.array(compute),
+        modes=tuple(modes) if has_mode else None,
+        terminated=bool(terminated),
+    )
+
+
+def upright_error(states: np.ndarray) -> np.ndarray:
+    """|wrap(θ2 − π/2)| (rad) of each state row (…, 4)."""
+    return np.abs(wrap(np.asarray(states, dtype=float)[..., 1] - np.pi / 2))
+
+
+def held_from(inside: np.ndarray) -> int | None:
+    """Index of the first sample of the final run of True that reaches the end, or None.
+
+    >>> held_from(np.array([True, False, True, True]))
+    2
+    """
+    inside = np.asarray(inside, dtype=bool)
+    if inside.size == 0 or not inside[-1]:
+        return None
+    outside = np.flatnonzero(~inside)
+    return int(outside[-1]) + 1 if outside.size else 0
+
+
+def swing_up_time(
+    times: np.ndarray, states: np.ndarray, tolerance: float = TOLERANCE, min_hold: float = MIN_HOLD
+) -> float | None:
+    """Time (s) from which the pendulum stays upright to the end; None if it does not.
+
+    Parameters
+    ----------
+    times : (n,) ndarray
+        Sample times (s).
+    states : (n, 4) ndarray
+        (θ1, θ2, θ̇1, θ̇2) at those times.
+    tolerance : float
+        Upright means |wrap(θ2 − π/2)| < tolerance (rad).
+    min_hold : float
+        The held interval, from its first sample to the last, must last this long (s).
+    """
+    start = held_from(upright_error(states) < tolerance)
+    if start is None or times[-1] - times[start] < min_hold - 1e-9:  # 1e-9: k·dt rounding
+        return None
+    return float(times[start])
+
+
+def control_effort(torques: np.ndarray, dt: float) -> float:
+    """∫u² dt (N²·m²·s) of a torque held over each sample: ``dt Σ u_k²``."""
+    u = np.asarray(torques, dtype=float)
+    return float(dt * np.dot(u, u))
+
+
+def max_abs_torque(torques: np.ndarray) -> float:
+    """Largest |u| (N·m); 0 for an empty sequence."""
+    u = np.asarray(torques, dtype=float)
+    return float(np.max(np.abs(u))) if u.size else 0.0
+
+
+def compute_time_stats(seconds: np.ndarray) -> tuple[float, float]:
+    """(median, 99th percentile) of compute times given in s, returned in µs."""
+    us = np.asarray(seconds, dtype=float) * 1e6
+    if us.size == 0:
+        return math.nan, math.nan
+    return float(np.median(us)), float(np.percentile(us, 99))
+
+
+def mode_stats(modes: Sequence[str]) -> tuple[float, int]:
+    """(fraction of samples in ``"balance"``, number of mode changes)."""
+    if not modes:
+        return math.nan, 0
+    changes = sum(a != b for a, b in itertools.pairwise(modes))
+    return sum(m == BALANCE for m in modes) / len(modes), int(changes)
+
+
+def episode_metrics(
+    result: EpisodeResult, tolerance: float = TOLERANCE, min_hold: float = MIN_HOLD
+) -> dict[str, Any]:
+    """The metrics of one episode (see the module's docstring), as a JSON-able dict."""
+    t_up = swing_up_time(result.times, result.states, tolerance, min_hold)
+    median, p99 = compute_time_stats(result.compute_times)
+    metrics = {
+        "seed": result.seed,
+        "steps": len(result.torques),
+        "swung_up": t_up is not None,
+        "swing_up_time": t_up,
+        "max_abs_torque": max_abs_torque(result.torques),
+        "control_effort": control_effort(result.torques, result.dt),
+        "return": float(np.sum(result.rewards)),
+        "compute_median_us": median,
+        "compute_p99_us": p99,
+        "terminated": result.terminated,
+    }
+    if result.modes is not None:
+        metrics["balance_fraction"], metrics["handovers"] = mode_stats(result.modes)
+    return metrics
+
+
+def aggregate_metrics(episodes: Sequence[Mapping[str, Any]], compute_times: np.ndarray) -> dict[str, Any]:
+    """Aggregate of per-episode metrics; compute times pooled over all steps (s).
+
+    Swing-up times are averaged over the episodes that swung up (None if none did).
+    """
+    n = len(episodes)
+    times = [e["swing_up_time"] for e in episodes if e["swung_up"]]
+    returns = np.array([e["return"] for e in episodes], dtype=float)
+    median, p99 = compute_time_stats(compute_times)
+    out = {
+        "episodes": n,
+        "swung_up": len(times),
+        "swung_up_rate": len(times) / n if n else math.nan,
+        "swing_up_time_mean": float(np.mean(times)) if times else None,
+        "swing_up_time_max": float(np.max(times)) if times else None,
+        "max_abs_torque": max((e["max_abs_torque"] for e in episodes), default=math.nan),
+        "control_effort_mean": float(np.mean([e["control_effort"] for e in episodes])) if n else math.nan,
+        "return_mean": float(returns.mean()) if n else math.nan,
+        "return_std": float(returns.std()) if n else math.nan,
+        "compute_median_us": median,
+        "compute_p99_us": p99,
+    }
+    if n and all("balance_fraction" in e for e in episodes):
+        out["balance_fraction_mean"] = float(np.mean([e["balance_fraction"] for e in episodes]))
+    return out
+
+
+def evaluate(
+    policy: str | Callable[..., Any],
+    env_kwargs: Mapping[str, Any] | None = None,
+    episodes: int = 10,
+    seed: int = 0,
+    policy_kwargs: Mapping[str, Any] | None = None,
+    tolerance: float = TOLERANCE,
+    min_hold: float = MIN_HOLD,
+    progress: bool | None = None,
+) -> dict[str, Any]:
+    """Run seeded episodes of a policy and report the metrics.
+
+    Parameters
+    ----------
+    policy : str or callable
+        A registered policy name (``rip_gym.policies.registry``) or a factory
+        ``(env, **policy_kwargs) -> policy``. It is built once and reset by each
+        episode's first ``predict``.
+    env_kwargs : mapping or None
+        Keyword arguments of ``gym.make`` (incl. ``max_episode_steps``).
+    episodes : int
+        Number of episodes; episode j is reset with seed ``seed + j``.
+    seed : int
+        Seed of the first episode.
+    policy_kwargs : mapping or None
+        Keyword arguments of the policy's entry point or factory.
+    tolerance, min_hold : float
+        Definition of swung up (rad, s); see the module's docstring.
+    progress : bool or None
+        Progress bar over episodes; None shows it only on a terminal.
+
+    Returns
+    -------
+    dict
+        ``{"policy", "env", "seed", "settings", "episodes": [per-episode metrics],
+        "aggregate": {...}}``, JSON-able (NaN where a metric has no value).
+
+    Raises
+    ------
+    ValueError
+        For an unknown policy name (listing the allowed ones), bad env settings or
+        ``episodes < 1``.
+    """
+    from rip_gym.cli import make_env  # cli imports this module only inside its commands
+    from rip_gym.policies.registry import make_policy
+
+    if not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    env_kwargs, policy_kwargs = dict(env_kwargs or {}), dict(policy_kwargs or {})
+    env = make_env((), **env_kwargs)
+    try:
+        if isinstance(policy, str):
+            agent, name = make_policy(policy, env, **policy_kwargs), policy
+        else:
+            agent, name = policy(env, **policy_kwargs), getattr(policy, "__name__", repr(policy))
+        rows, compute = [], []
+        disable = None if progress is None else not progress
+        for j in tqdm(range(episodes), desc=f"evaluate {name}", unit="episode", disable=disable):
+            result = run_episode(env, agent, seed + j)
+            rows.append({"episode": j, **episode_metrics(result, tolerance, min_hold)})
+            compute.append(result.compute_times)
+    finally:
+        env.close()
+    return {
+        "policy": name,
+        "policy_kwargs": policy_kwargs,
+        "env": env_kwargs,
+        "seed": seed,
+        "settings": {"tolerance": tolerance, "min_hold": min_hold},
+        "episodes": rows,
+        "aggregate": aggregate_metrics(rows, np.concatenate(compute)),
+    }
+
+
+_COLUMNS = (  # (header, key, format)
+    ("episode", "episode", "{}"),
+    ("seed", "seed", "{}"),
+    ("swung up", "swung_up", "{}"),
+    ("t_up s", "swing_up_time", "{:.3f}"),
+    ("max|u| N·m", "max_abs_torque", "{:.3f}"),
+    ("∫u²dt", "control_effort", "{:.4f}"),
+    ("return", "return", "{:.2f}"),
+    ("median µs", "compute_median_us", "{:.1f}"),
+    ("p99 µs", "compute_p99_us", "{:.1f}"),
+    ("balance", "balance_fraction", "{:.0%}"),
+)
+
+
+def format_report(report: Mapping[str, Any]) -> str:
+    """The per-episode and aggregate metrics of :func:`evaluate` as a text table."""
+    agg = report["aggregate"]
+    summary = {
+        "episode": "all",
+        "seed": "",
+        "swung_up": f"{agg['swung_up']}/{agg['episodes']} ({agg['swung_up_rate']:.0%})",
+        "swing_up_time": agg["swing_up_time_mean"],
+        "max_abs_torque": agg["max_abs_torque"],
+        "control_effort": agg["control_effort_mean"],
+        "return": agg["return_mean"],
+        "compute_median_us": agg["compute_median_us"],
+        "compute_p99_us": agg["compute_p99_us"],
+        "balance_fraction": agg.get("balance_fraction_mean"),
+    }
+    columns = [c for c in _COLUMNS if c[1] != "balance_fraction" or "balance_fraction_mean" in agg]
+    table = [[header for header, _, _ in columns]]
+    for row in [*report["episodes"], summary]:
+        table.append([_cell(row.get(key), fmt) for _, key, fmt in columns])
+    widths = [max(len(r[i]) for r in table) for i in range(len(columns))]
+    lines = ["  ".join(cell.rjust(w) for cell, w in zip(r, widths)) for r in table]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.insert(len(lines) - 1, lines[1])
+    return "\n".join(lines)
+
+
+def _cell(value: Any, fmt: str) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    if isinstance(value, (bool, str)):
+        return str(value)
+    return fmt.format(value)
+
+
+def save_json(data: Any, path: str | os.PathLike[str]) -> pathlib.Path:
+    """Write `data` as JSON atomically (``rip_gym.files.atomic_open``: temp file + ``os.replace``).
+
+    A reader never sees a half-written file, and an interrupted write leaves any
+    previous file intact. NaN is written as null, so that the file is strict JSON.
+    """
+    text = json.dumps(_nan_to_none(data), indent=2, allow_nan=False, default=repr) + "\n"
+    with atomic_open(path) as f:
+        f.write(text.encode("utf-8"))
+    return pathlib.Path(path)
+
+
+def _nan_to_none(value: Any) -> Any:
+    if isinstance(value, Mapping):
+        return {str(k): _nan_to_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_nan_to_none(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

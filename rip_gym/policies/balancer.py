@@ -1,0 +1,345 @@
+"""The linear balancer: discrete LQR with a steady-state Kalman filter on the encoder angles.
+
+Near the upright the paper replaces NMPC by "a full-order linear observer-based
+balancer" (Jung & Wen, Sections 4-5). This is one: the model is the upright
+linearization of the balancer's own parameter set (``rip_gym.dynamics.linearize``),
+discretized with a zero-order hold at the env's ``dt``, which is exact for the env's
+held torque. In error coordinates::
+
+    x = (wrap(θ1 − θ1_ref), wrap(θ2 − π/2), θ̇1, θ̇2)
+    x[k+1] = Ad x[k] + Bd u[k],   y[k] = C x[k] = (angles),   u[k] = −K x̂[k|k]
+
+``K`` is the discrete LQR gain, ``x̂[k|k]`` the estimate of a current-form Kalman
+filter, which uses the reading y[k] of the same sample, so no sample of delay is added
+on top of the hold's half sample. The filter sees only the encoder angles and the
+torque the balancer itself applied (saturated), never the env's velocity estimates;
+those serve once, as the initial estimate at hand-over (:meth:`LQRBalancer.initialize`).
+
+The arm reference θ1_ref is the arm angle at capture, so the balancer holds the arm
+where it caught the pendulum, whatever the arm's winding; angle errors are wrapped to
+[−π, π), so a reading that jumps by 2π (the observation's angles are wrapped) changes
+nothing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import gymnasium as gym
+import numba
+import numpy as np
+
+from rip_gym.dynamics import discretize, linearize
+from rip_gym.params import PendulumParams, get_params
+from rip_gym.policies.base import Policy
+
+__all__ = [
+    "ACCELERATION_NOISE",
+    "MEASURED",
+    "STATE_MAX",
+    "TORQUE_MAX",
+    "LQRBalancer",
+    "bryson_weights",
+    "filter_step_k",
+    "kalman_gain",
+    "lqr_gain",
+    "quantization_std",
+    "upright_model",
+    "velocity_noise_input",
+    "wrap",
+]
+
+#: Output matrix: the encoders measure the two angles, nothing else.
+MEASURED = np.eye(2, 4)
+
+#: Bryson's-rule maxima of (θ1, θ2, θ̇1, θ̇2) (rad, rad/s) for the state weight Q.
+#: θ2: 0.05 rad, a sixth of the 0.3 rad capture region, so the pendulum is held near
+#: the top; θ1: 2 rad and θ̇1: 10 rad/s, loose, because a swing-up hands over with
+#: the arm moving (10-15 rad/s in the paper's figures) and an arm weighted harder takes
+#: the torque that the pendulum needs: on the default plant with 10 % more m2, from
+#: 0.3 rad with the pendulum moving away at 6 rad/s and the arm at 10 rad/s the other
+#: way, (1, 0.05, 5, 5) overshoots to 1 rad and these weights to 0.5 rad;
+#: θ̇2: 5 rad/s, which damps the catch without reacting to each encoder count.
+STATE_MAX = (2.0, 0.05, 10.0, 5.0)
+#: Bryson's-rule maximum torque (N·m) for R: the amplifier's 0.45 N·m limit, so that
+#: the optimal feedback uses the authority there is and saturates only on a rough catch.
+TORQUE_MAX = 0.45
+#: Process noise of the filter: standard deviations (rad/s²) of white accelerations on
+#: (θ̈1, θ̈2). They stand for what the model leaves out: Coulomb friction (0.008 N·m
+#: is 5 rad/s² on the arm and 13 rad/s² on the pendulum through B) and parameter error
+#: (10 % of the pendulum's gravity term at 0.1 rad is 3 rad/s²). Larger values give a
+#: faster, noisier filter.
+ACCELERATION_NOISE = (10.0, 20.0)
+
+
+def wrap(angle: np.ndarray | float) -> np.ndarray | float:
+    """Angle(s) wrapped to [−π, π)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@numba.njit(cache=True, inline="always")
+def _wrap_k(a):
+    return a - 2.0 * np.pi * np.floor((a + np.pi) / (2.0 * np.pi))
+
+
+@numba.njit(cache=True)
+def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post):
+    """One sample of the balancer, compiled (a few µs less than NumPy per call).
+
+    From the prediction ``prior`` (4,) and the measured angle errors e1, e2 (rad):
+    writes the update x̂[k|k] into ``post``, returns the saturated torque
+    ``u = −K x̂[k|k]`` and overwrites ``prior`` with the next prediction.
+    """
+    # The innovation is wrapped, so wrapped readings and arm windings cancel out.
+    n1 = _wrap_k(e1 - prior[0])
+    n2 = _wrap_k(e2 - prior[1])
+    for i in range(4):
+        post[i] = prior[i] + M[i, 0] * n1 + M[i, 1] * n2
+    post[0] = _wrap_k(post[0])
+    post[1] = _wrap_k(post[1])
+    u = 0.0
+    for i in range(4):
+        u -= K[i] * post[i]
+    u = min(max(u, -saturation), saturation)
+    for i in range(4):
+        acc = Bd[i] * u
+        for j in range(4):
+            acc += Ad[i, j] * post[j]
+        prior[i] = acc
+    return u
+
+
+def upright_model(params: PendulumParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete upright linearization: ``Ad, Bd = upright_model(params, dt)``.
+
+    Parameters
+    ----------
+    params : PendulumParams
+        The model's parameters (Coulomb friction is not in the linear model).
+    dt : float
+        Sampling time (s); the torque is held over each sample (zero-order hold).
+
+    Returns
+    -------
+    Ad : (4, 4) ndarray
+    Bd : (4, 1) ndarray
+        ``δx[k+1] = Ad δx[k] + Bd u[k]`` in (θ1, θ2, θ̇1, θ̇2) about upright at rest.
+    """
+    return discretize(*linearize(params, np.pi / 2), dt)
+
+
+def bryson_weights(state_max: Sequence[float], torque_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """LQR weights by Bryson's rule: ``Q = diag(1/x_max²)``, ``R = [[1/u_max²]]``.
+
+    Parameters
+    ----------
+    state_max : sequence of 4 floats
+        Largest acceptable excursion of each state variable (rad, rad/s).
+    torque_max : float
+        Largest acceptable torque (N·m).
+
+    Returns
+    -------
+    Q : (4, 4) ndarray
+    R : (1, 1) ndarray
+
+    Raises
+    ------
+    ValueError
+        If a maximum is not finite and positive, or `state_max` has not 4 entries.
+    """
+    x_max = np.asarray(state_max, dtype=float)
+    if x_max.shape != (4,) or not np.all(np.isfinite(x_max) & (x_max > 0)):
+        raise ValueError(f"state_max must be 4 finite numbers > 0 (θ1, θ2, θ̇1, θ̇2), got {state_max!r}")
+    if not (math.isfinite(torque_max) and torque_max > 0):
+        raise ValueError(f"torque_max must be a finite number > 0, got {torque_max!r}")
+    return np.diag(1.0 / x_max**2), np.array([[1.0 / torque_max**2]])
+
+
+def lqr_gain(
+    Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Discrete LQR: ``K, S, E = lqr_gain(Ad, Bd, Q, R)``.
+
+    Minimizes ``Σ x[k]ᵀ Q x[k] + u[k]ᵀ R u[k]`` for ``x[k+1] = Ad x[k] + Bd u[k]``
+    with ``u = −K x``.
+
+    Returns
+    -------
+    K : (1, 4) ndarray
+        State feedback gain.
+    S : (4, 4) ndarray
+        Solution of the discrete algebraic Riccati equation.
+    E : (4,) ndarray
+        Closed-loop eigenvalues, of ``Ad − Bd K``.
+    """
+    import control  # here, not at the top: it takes a second to import (scipy.signal)
+
+    K, S, E = control.dlqr(Ad, Bd, Q, R)
+    return np.asarray(K), np.asarray(S), np.asarray(E)
+
+
+def velocity_noise_input(dt: float) -> np.ndarray:
+    """Process-noise input G (4, 2): white accelerations enter the speeds, ``dt`` per sample."""
+    G = np.zeros((4, 2))
+    G[2, 0] = G[3, 1] = dt
+    return G
+
+
+def quantization_std(counts: int) -> float:
+    """Standard deviation (rad) of an encoder's rounding error, uniform over one count."""
+    if counts < 1:
+        raise ValueError(f"counts must be a positive integer, got {counts!r}")
+    return 2.0 * np.pi / counts / math.sqrt(12.0)
+
+
+def kalman_gain(
+    Ad: np.ndarray, G: np.ndarray, C: np.ndarray, QN: np.ndarray, RN: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steady-state Kalman filter in current form: ``M, P, E = kalman_gain(...)``.
+
+    For ``x[k+1] = Ad x[k] + Bd u[k] + G w[k]``, ``y[k] = C x[k] + v[k]`` with
+    covariances ``E[w wᵀ] = QN``, ``E[v vᵀ] = RN``, the filter is::
+
+        x̂[k|k]   = x̂[k|k−1] + M (y[k] − C x̂[k|k−1])
+        x̂[k+1|k] = Ad x̂[k|k] + Bd u[k]
+
+    Returns
+    -------
+    M : (4, 2) ndarray
+        Measurement-update gain ``P Cᵀ (C P Cᵀ + RN)⁻¹``; the predictor-form gain of
+        ``control.dlqe`` is ``L = Ad M``.
+    P : (4, 4) ndarray
+        Steady-state covariance of the prediction error x − x̂[k|k−1].
+    E : (4,) ndarray
+        Eigenvalues of the error dynamics, of ``Ad − Ad M C`` (those of
+        ``(I − M C) Ad``, the update error's, are the same).
+    """
+    import control
+
+    _, P, E = control.dlqe(Ad, G, C, QN, RN)
+    P = np.asarray(P)
+    M = np.linalg.solve(C @ P @ C.T + RN, C @ P).T  # P Cᵀ (C P Cᵀ + RN)⁻¹, P symmetric
+    return M, P, np.asarray(E)
+
+
+class LQRBalancer(Policy):
+    """Discrete LQR with a current-form Kalman filter on the encoder angles.
+
+    Parameters
+    ----------
+    env : gym.Env
+        A rip-gym env; ``dt``, the torque limit and the observation layout are read
+        from it (the gains are designed at its ``dt``).
+    params : str, PendulumParams or mapping
+        The balancer's model (``rip_gym.params.get_params``), independent of the
+        plant's: a plant that differs is a model mismatch.
+    state_max, torque_max : sequence of 4 floats, float
+        Bryson's-rule maxima for Q and R (defaults :data:`STATE_MAX`,
+        :data:`TORQUE_MAX`; see there why).
+    acceleration_noise : pair of floats
+        Process-noise standard deviations (rad/s²) on (θ̈1, θ̈2); see
+        :data:`ACCELERATION_NOISE`.
+    angle_noise : float or pair of floats
+        Measurement-noise standard deviation (rad) of each angle; default the rounding
+        error of a 1024-count encoder, 1.8e-3 rad.
+    saturation : float or None
+        Bound (N·m) on the balancer's torque; None: the env's torque limit. The filter
+        is fed the saturated torque, which is what the plant receives.
+
+    Attributes
+    ----------
+    Ad, Bd : ndarray
+        The discrete model (4, 4), (4, 1).
+    K, S, closed_loop_poles : ndarray
+        LQR gain (1, 4), Riccati solution and eigenvalues of ``Ad − Bd K``.
+    M, P, observer_poles : ndarray
+        Filter gain (4, 2), prediction-error covariance and error-dynamics eigenvalues.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        params: str | PendulumParams | Mapping[str, float] | None = "default",
+        state_max: Sequence[float] = STATE_MAX,
+        torque_max: float = TORQUE_MAX,
+        acceleration_noise: Sequence[float] = ACCELERATION_NOISE,
+        angle_noise: float | Sequence[float] = quantization_std(1024),
+        saturation: float | None = None,
+    ) -> None:
+        super().__init__(env)
+        self.params = get_params(params)
+        self.saturation = (
+            self.torque_limit if saturation is None else min(float(saturation), self.torque_limit)
+        )
+        if not self.saturation > 0:
+            raise ValueError(f"saturation must be > 0 N·m, got {saturation!r}")
+        # C-contiguous copies, so that the compiled kernel has one signature to cache.
+        self.Ad, self.Bd = (np.ascontiguousarray(m) for m in upright_model(self.params, self.dt))
+        self.K, self.S, self.closed_loop_poles = lqr_gain(
+            self.Ad, self.Bd, *bryson_weights(state_max, torque_max)
+        )
+        QN = np.diag(_positive_pair("acceleration_noise", acceleration_noise) ** 2)
+        RN = np.diag(_positive_pair("angle_noise", angle_noise) ** 2)
+        M, self.P, self.observer_poles = kalman_gain(self.Ad, velocity_noise_input(self.dt), MEASURED, QN, RN)
+        self.M = np.ascontiguousarray(M)
+        self._k, self._bd = self.K[0].copy(), self.Bd[:, 0].copy()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the estimate; the next :meth:`act` initializes it from its measurement."""
+        self._prior: np.ndarray | None = None
+        self._estimate = np.zeros(4)
+        self.arm_reference = 0.0
+        self.last_torque = 0.0
+
+    def initialize(self, state: np.ndarray) -> None:
+        """Start the filter at a measured state, at hand-over; the arm reference is its θ1.
+
+        Parameters
+        ----------
+        state : (4,) array_like
+            Measured (θ1, θ2, θ̇1, θ̇2). Its velocities (the env's estimates) are used
+            only here, as the initial estimate; from then on the filter reads angles.
+        """
+        s = _state(state)
+        self.arm_reference = float(s[0])
+        self._prior = np.array([0.0, wrap(s[1] - np.pi / 2), s[2], s[3]])
+        self.last_torque = 0.0
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """Filtered (θ1, θ2, θ̇1, θ̇2) of the last :meth:`act`; θ1 within π of the arm reference."""
+        return self._estimate + np.array([self.arm_reference, np.pi / 2, 0.0, 0.0])
+
+    def act(self, state: np.ndarray) -> float:
+        """Torque (N·m) from the measured angles of `state` (its velocities are ignored)."""
+        if self._prior is None:
+            self.initialize(state)
+        th1, th2 = float(state[0]), float(state[1])
+        if not (math.isfinite(th1) and math.isfinite(th2)):
+            raise ValueError(f"state must be 4 finite numbers (θ1, θ2, θ̇1, θ̇2), got {state!r}")
+        u = filter_step_k(
+            self.Ad, self._bd, self.M, self._k, self._prior,
+            th1 - self.arm_reference, th2 - np.pi / 2, self.saturation, self._estimate,
+        )  # fmt: skip
+        self.last_torque = u
+        return u
+
+    def __repr__(self) -> str:
+        return f"LQRBalancer(dt={self.dt}, K={np.array2string(self._k, precision=4)}, params={self.params!r})"
+
+
+def _positive_pair(name: str, value: float | Sequence[float]) -> np.ndarray:
+    v = np.broadcast_to(np.asarray(value, dtype=float), (2,)).copy()
+    if not np.all(np.isfinite(v) & (v > 0)):
+        raise ValueError(f"{name} must be one or two finite numbers > 0, got {value!r}")
+    return v
+
+
+def _state(state: np.ndarray) -> np.ndarray:
+    s = np.asarray(state, dtype=np.float64)
+    if s.shape != (4,) or not np.all(np.isfinite(s)):
+        raise ValueError(f"state must be 4 finite numbers (θ1, θ2, θ̇1, θ̇2), got {state!r}")
+    return s
