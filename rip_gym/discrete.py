@@ -57,12 +57,12 @@ def _euler_jac_k(k, x, u, dt, out, A, B, f, J):
 
 
 @numba.njit(cache=True)
-def _rk4_jac_k(k, x, u, dt, out, A, B, f, J):
-    """RK4 step and its Jacobian: stage i has Dx_i = J_i (I + c_i dt Dx_{i-1})."""
-    stage = np.empty((4, 4))  # stage derivatives
-    dxs = np.empty((4, 4, 4))  # ∂stage/∂x
-    dus = np.empty((4, 4))  # ∂stage/∂u
-    xi = np.empty(4)
+def _rk4_jac_k(k, x, u, dt, out, A, B, f, J, stage, dxs, dus, xi):
+    """RK4 step and its Jacobian: stage i has Dx_i = J_i (I + c_i dt Dx_{i-1}).
+
+    Work arrays (allocated once per rollout, not per step): stage derivatives
+    (4, 4), their x-derivatives dxs (4, 4, 4) and u-derivatives dus (4, 4), xi (4,).
+    """
     coef = (0.0, 0.5, 0.5, 1.0)
     for s in range(4):
         for i in range(4):
@@ -103,13 +103,14 @@ def rollout_k(k, x0, u, dt, method, X, A, B):
     of size M also the Jacobians (pass empty arrays to skip them)."""
     f = np.empty(4)
     J = np.empty((4, 4))
+    stage, dxs, dus, xi = np.empty((4, 4)), np.empty((4, 4, 4)), np.empty((4, 4)), np.empty(4)
     X[0, :] = x0
     jac = A.shape[0] > 0
     for t in range(u.shape[0]):
         if jac and method == 0:
             _euler_jac_k(k, X[t], u[t], dt, X[t + 1], A[t], B[t], f, J)
         elif jac:
-            _rk4_jac_k(k, X[t], u[t], dt, X[t + 1], A[t], B[t], f, J)
+            _rk4_jac_k(k, X[t], u[t], dt, X[t + 1], A[t], B[t], f, J, stage, dxs, dus, xi)
         elif method == 0:
             euler_k(k, X[t], u[t], dt, X[t + 1])
         else:
