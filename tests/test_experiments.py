@@ -1,0 +1,127 @@
+"""The Section 5.2 experiment scripts on tiny configurations, and their shared helpers."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from experiments import nmpc_common as common
+from experiments import nmpc_figures, nmpc_horizon, nmpc_robustness
+
+TINY = ["--duration", "0.3"]
+
+
+def header(path):
+    with open(path, newline="") as f:
+        return next(csv.reader(f))
+
+
+def rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# --- helpers --------------------------------------------------------------------------
+
+
+def test_phases_count_swing_ups_and_falls_with_hysteresis():
+    errors = np.array([3.0, 0.1, 0.5, 1.0, 0.15, 2.0, 3.0, 0.1, 1.0])
+    p = common.phases(errors)
+    assert p.swing_ups == (1, 7)  # 0.15 at 4 is no new swing-up: no fall since 1
+    assert p.falls == (5,)
+
+
+def test_swings_ignore_wiggles_smaller_than_the_hysteresis():
+    t = np.linspace(0, 2, 401)
+    theta2 = -np.pi / 2 + 0.5 * np.sin(2 * np.pi * 2 * t) + 0.01 * np.sin(2 * np.pi * 40 * t)
+    assert common.swings_before(theta2) == 8  # 4 periods: 8 extremes, each a reversal
+    assert common.swings_before(theta2, end=0) == 0
+
+
+def test_cached_recomputes_only_for_another_config(tmp_path):
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return {"value": len(calls)}
+
+    path = tmp_path / "cell.json"
+    assert common.cached(path, {"seeds": [0, 1]}, compute) == {"value": 1}
+    assert common.cached(path, {"seeds": [0, 1]}, compute) == {"value": 1}
+    assert common.cached(path, {"seeds": [0, 1, 2]}, compute) == {"value": 2}
+    assert json.loads(path.read_text())["config"] == {"seeds": [0, 1, 2]}
+
+
+def test_experiment_plant_is_the_documented_mismatch():
+    params = common.experiment_env()["params"]
+    assert params["m2"] == pytest.approx(0.04474 * 1.05)
+    assert params["Fv1"] == pytest.approx(0.01 * 1.5)
+    assert params["Fc1"] == pytest.approx(0.008 * 1.5)
+
+
+# --- the scripts ----------------------------------------------------------------------
+
+
+def test_figures(tmp_path):
+    assert (
+        nmpc_figures.main(
+            [*TINY, "--out", str(tmp_path), "--runs", "1", "--balancer-runs", "1", "--gif-fps", "20"]
+        )
+        == 0
+    )
+    for name in (
+        "fig02_simulation.png",
+        "fig03_experiment_seed0.png",
+        "fig07_states_overlay.png",
+        "fig08_inputs_overlay.png",
+        "fig09_balancer_seed0.png",
+        "nmpc_balancer_seed0.gif",
+    ):
+        assert (tmp_path / name).stat().st_size > 0, name
+    assert header(tmp_path / "nmpc_runs.csv") == list(nmpc_figures.RUN_COLUMNS)
+    assert [r["figure"] for r in rows(tmp_path / "nmpc_runs.csv")] == [
+        "fig02",
+        "sim-balancer",
+        "fig03",
+        "fig09",
+    ]
+    assert header(tmp_path / "nmpc_trajectories.csv") == list(common.TRAJECTORY_COLUMNS)
+    assert len(rows(tmp_path / "nmpc_trajectories.csv")) == 4 * 60  # 4 runs of 0.3 s at 5 ms
+
+
+def test_robustness_writes_tables_and_resumes(tmp_path, capsys):
+    argv = [*TINY, "--out", str(tmp_path), "--seeds", "1", "--horizons", "0.3", "--sampling-times", "0.005"]
+    assert nmpc_robustness.main(argv) == 0
+    cache = sorted((tmp_path / "cache" / "robustness").glob("*.json"))
+    assert [p.name for p in cache] == ["nmpc-alone_T0.300_ts5.0ms.json", "nmpc_T0.300_ts5.0ms.json"]
+    stamps = [p.stat().st_mtime_ns for p in cache]
+    assert nmpc_robustness.main(argv) == 0  # resumed: every cell from the cache
+    assert [p.stat().st_mtime_ns for p in cache] == stamps
+    assert header(tmp_path / "robustness.csv") == [*nmpc_robustness.META, *common.STAT_COLUMNS]
+    assert header(tmp_path / "robustness_episodes.csv") == [*nmpc_robustness.META, *common.EPISODE_COLUMNS]
+    assert [r["M"] for r in rows(tmp_path / "robustness.csv")] == ["60", "60"]
+    assert (tmp_path / "robustness_capture.png").stat().st_size > 0
+    assert "NMPC + linear balancer" in (tmp_path / "robustness.md").read_text()
+    assert "NMPC alone" in capsys.readouterr().out
+
+
+def test_horizon(tmp_path):
+    argv = [
+        *TINY,
+        "--out",
+        str(tmp_path),
+        "--seeds",
+        "1",
+        "--horizons-near",
+        "none",
+        "0.1",
+        "--sensing",
+        "washout",
+    ]
+    assert nmpc_horizon.main(argv) == 0
+    assert header(tmp_path / "horizon.csv") == [*nmpc_horizon.META, *common.STAT_COLUMNS]
+    assert [r["horizon_near"] for r in rows(tmp_path / "horizon.csv")] == ["", "0.1"]
+    assert header(tmp_path / "horizon_episodes.csv") == [*nmpc_horizon.META, *common.EPISODE_COLUMNS]
+    assert (tmp_path / "horizon.png").stat().st_size > 0
+    assert "0.4 s (fixed)" in (tmp_path / "horizon.md").read_text()
