@@ -17,7 +17,9 @@ from __future__ import annotations
 
 import inspect
 import math
+import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numba
@@ -48,6 +50,8 @@ REWARD_WEIGHTS = {
 }
 #: Velocity estimates are clipped to ±VELOCITY_BOUND (rad/s) in the observation.
 VELOCITY_BOUND = 100.0
+#: From this many rigs on, a step runs as two halves on two threads.
+PARALLEL_FROM = 256 if (os.cpu_count() or 1) > 1 else 1 << 62
 #: Half-width of the uniform noise of the default start, hanging at rest (rad, rad/s).
 START_NOISE = 0.05
 _WORK = 15
@@ -122,27 +126,16 @@ def _first_bad(act):
     return -1
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def step_serial_k(K, W, act, noise, cfg, icfg, obs):
     """Step every rig; returns the index of the first non-finite action (nothing
-    stepped then), or -1."""
+    stepped then), or -1. Releases the GIL, so that halves of a batch can run on two
+    threads."""
     bad = _first_bad(act)
     if bad >= 0:
         return bad
     tmp = np.empty(4)
     for i in range(W.shape[0]):
-        _step_one(K[i], W[i], act[i], noise[i], cfg, icfg, obs[i], tmp)
-    return -1
-
-
-@numba.njit(cache=True, parallel=True)
-def step_parallel_k(K, W, act, noise, cfg, icfg, obs):
-    """:func:`step_serial_k` with the rigs spread over threads."""
-    bad = _first_bad(act)
-    if bad >= 0:
-        return bad
-    for i in numba.prange(W.shape[0]):
-        tmp = np.empty(4)
         _step_one(K[i], W[i], act[i], noise[i], cfg, icfg, obs[i], tmp)
     return -1
 
@@ -284,7 +277,8 @@ class Simulator:
         self.noise = np.zeros((self.num, 4))
         self._noisy = self.angle_noise > 0 or self.velocity_noise > 0
         self._noise_std = np.array([self.angle_noise] * 2 + [self.velocity_noise] * 2)
-        self._kernel = step_parallel_k if self.num >= 256 else step_serial_k
+        self._halves = (slice(0, self.num // 2), slice(self.num // 2, self.num))
+        self._pool: ThreadPoolExecutor | None = None
 
     def reset_rig(self, i: int, rng: np.random.Generator, state: Any = None) -> None:
         """Draw rig i's parameters (if randomized) and start (unless `state` is given)."""
@@ -303,12 +297,29 @@ class Simulator:
         if self._noisy:
             for i, rng in enumerate(rngs):
                 self._draw_noise(i, rng)
-        bad = self._kernel(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self.obs)
+        bad = _first_bad(actions) if self.num >= PARALLEL_FROM else -1
+        if bad < 0 and self.num >= PARALLEL_FROM:
+            self._step_halves(actions)
+        elif bad < 0:
+            bad = step_serial_k(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self.obs)
         if bad >= 0:
             raise ValueError(
                 f"action must be finite, in [-1, 1] (it saturates beyond), got {float(actions[bad])}"
                 + (f" for sub-environment {bad}" if self.num > 1 else "")
             )
+
+    def _step_halves(self, actions: np.ndarray) -> None:
+        # One half on a worker thread, the other here. Both threads block rather than
+        # spin while they wait, so a core taken by another process costs at most the
+        # parallel gain (numba's OpenMP prange spun and ran 30x slower then).
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rip-gym")
+        first, second = (
+            (self.K[h], self.W[h], actions[h], self.noise[h], self.cfg, self.icfg, self.obs[h]) for h in self._halves
+        )
+        other = self._pool.submit(step_serial_k, *second)
+        step_serial_k(*first)
+        other.result()
 
     def _draw_noise(self, i: int, rng: np.random.Generator) -> None:
         if self._noisy:

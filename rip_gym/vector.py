@@ -1,7 +1,7 @@
 """The native vector environment, and its adapter for stable-baselines3.
 
 :class:`RotaryInvertedPendulumVectorEnv` steps ``num_envs`` rigs in one compiled pass
-(on all cores from 256 rigs on) with the physics and sensors of the single env; it is
+(in two halves on two threads from 256 rigs on) with the physics and sensors of the single env; it is
 what ``gym.make_vec("RotaryInvertedPendulum-v0", num_envs=N)`` returns. Sub-env i
 reset with seed s + i follows the single env reset with that seed, bit for bit.
 """
