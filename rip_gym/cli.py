@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import dataclasses
 import pathlib
 import sys
 import time
@@ -134,6 +135,35 @@ def evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def train(args: argparse.Namespace) -> int:
+    """Train a stable-baselines3 baseline on the native vector env; see ``rip_gym.rl``."""
+    from rip_gym import rl
+
+    config = rl.TrainConfig(
+        algo=args.algo,
+        total_steps=args.steps,
+        num_envs=args.num_envs,
+        seed=args.seed,
+        hp=rl.parse_hyperparameters(args.hp),
+        env=parse_env_overrides(args.env),
+        progress=not args.no_progress,
+        **{name: getattr(args, name) for name, _, _ in _TRAIN_WATCH},
+    )
+    out = args.out or f"results/train/{args.algo}"
+    try:
+        summary = rl.train(config, out, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"rip-gym train: interrupted; checkpoint in {out}/checkpoint (see --resume)", file=sys.stderr)
+        return 130
+    print(
+        f"{args.algo}: {summary['steps']} steps in {summary['wall_time_s']:.0f} s; final evaluation "
+        f"({config.final_episodes} episodes from seed {config.eval_seed}): "
+        f"success {summary['success_rate']:.0%}, mean return {summary['return_mean']:.1f}"
+    )
+    print(f"model: {summary['model']}\nlearning curve: {summary['curve']}")
+    return 0
+
+
 def _simple_action(args: argparse.Namespace, env: gym.Env) -> np.ndarray:
     if args.policy == "zero":
         return np.zeros(1, dtype=np.float32)
@@ -169,7 +199,47 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--min-hold", type=float, default=hold, help=f"shortest hold, s (default {hold})")
     ev.add_argument("--json", metavar="FILE", help="also write the metrics as JSON (atomically)")
     ev.set_defaults(run=evaluate)
+    _add_train(sub)
     return parser
+
+
+# (TrainConfig field, option, help) of the integer options that watch a training.
+_TRAIN_WATCH = (
+    ("eval_every", "--eval-every", "env steps between evaluations"),
+    ("eval_episodes", "--eval-episodes", "episodes of each evaluation"),
+    ("final_episodes", "--final-episodes", "episodes of the final evaluation"),
+    ("eval_seed", "--eval-seed", "seed of the first evaluation episode"),
+    ("checkpoint_every", "--checkpoint-every", "env steps between checkpoints"),
+    ("threads", "--threads", "torch threads"),
+)
+
+
+def _add_train(sub: Any) -> None:
+    from rip_gym import rl  # light: stable-baselines3 is imported only when training
+
+    tr = sub.add_parser(
+        "train",
+        help="train a stable-baselines3 baseline (sac, ppo, td3) on the native vector env",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="default hyperparameters (override with --hp KEY=VALUE; see rip_gym/rl.py for why):\n"
+        + rl.hyperparameters_help()
+        + "\n\naction_noise is the std of Gaussian noise on the normalized torque. Output: config.json, "
+        "learning_curve.csv/.png, checkpoint/, model.zip, final_eval.json. With --resume the saved run's "
+        "hyperparameters, env settings, env count and seed are kept.",
+    )
+    tr.add_argument("algo", help=f"algorithm: {', '.join(rl.ALGORITHMS)}")
+    tr.add_argument("--steps", type=int, help="total env steps to train to (default: per algorithm, below)")
+    tr.add_argument("--num-envs", type=int, help="envs of the vector env (default: per algorithm, below)")
+    tr.add_argument("--seed", type=int, default=0, help="seed of the model and the training envs (default 0)")
+    _add_key_values(tr, "--hp", "hyperparameter, repeatable (gamma=0.995, policy_kwargs.net_arch=[64,64])")
+    _add_key_values(tr, "--env", "env keyword, repeatable, for training and evaluation")
+    tr.add_argument("--out", help="output folder (default results/train/ALGO)")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    defaults = {f.name: f.default for f in dataclasses.fields(rl.TrainConfig)}
+    for name, option, text in _TRAIN_WATCH:
+        tr.add_argument(option, type=int, default=defaults[name], help=f"{text} (default {defaults[name]})")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.set_defaults(run=train)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -20,6 +20,13 @@ Registered now:
     (:func:`~rip_gym.policies.hybrid.make_nmpc_hybrid`).
 ``nmpc-alone``
     The paper's NMPC on its own (``nmpc.policy.NMPCPolicy``).
+``energy``
+    Åström–Furuta energy pumping handing over to the balancer near the top
+    (:func:`~rip_gym.policies.hybrid.make_hybrid` of
+    :class:`~rip_gym.policies.energy.EnergySwingUp`).
+``sac``, ``ppo``, ``td3``
+    A stable-baselines3 model, ``models/<algo>.zip`` of the repository or the
+    ``path=`` argument (:func:`rip_gym.rl.shipped_model`).
 """
 
 from __future__ import annotations
@@ -136,3 +143,7 @@ register_policy("zero", "rip_gym.policies.base:ZeroPolicy")
 register_policy("lqr", "rip_gym.policies.balancer:LQRBalancer")
 register_policy("nmpc", "rip_gym.policies.hybrid:make_nmpc_hybrid")
 register_policy("nmpc-alone", "nmpc.policy:NMPCPolicy")
+register_policy("energy", "rip_gym.policies.energy:make_energy_hybrid")
+register_policy("sac", "rip_gym.rl:load_sac")
+register_policy("ppo", "rip_gym.rl:load_ppo")
+register_policy("td3", "rip_gym.rl:load_td3")

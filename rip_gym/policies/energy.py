@@ -1,0 +1,147 @@
+"""Energy-based swing-up (Åström & Furuta, 2000), adapted to this model's coordinates.
+
+The pendulum's own energy, in the arm's frame, with zero at upright rest::
+
+    E = ½ m22 θ̇2² + m2 g lc2 (sin θ2 − 1),    m22 = m2 lc2² + I11_2
+
+(θ2 = +π/2 upright, so E_up = 0, and hanging at rest E = −2 m2 g lc2 = −0.045 J.)
+
+Derivation. The pendulum's row of the Lagrange equations (``rip_gym.dynamics``; m12 =
+−b sin θ2 with b = m2 l1 lc2 − I12_2 > 0 and I13_2 = 0 on this rig) is::
+
+    m22 θ̈2 = b sin θ2 θ̈1 + ½ ∂m11/∂θ2 θ̇1² − m2 g lc2 cos θ2 − Fv2 θ̇2
+
+so, along the motion,
+
+    dE/dt = m22 θ̇2 θ̈2 + m2 g lc2 cos θ2 θ̇2
+          = b θ̈1 θ̇2 sin θ2  +  ½ ∂m11/∂θ2 θ̇1² θ̇2  −  Fv2 θ̇2²
+
+The arm's acceleration θ̈1 is the input to the pendulum's energy, with the power
+gain b θ̇2 sin θ2; the second term (centrifugal, from the arm's speed) and friction
+are disturbances. Since θ̈1 grows with the torque u (by m22/det M > 0), the law::
+
+    u = sat_umax( k (E_up − E) sgn(θ̇2 sin θ2) )
+
+makes dE/dt ∝ k (E_up − E) |θ̇2 sin θ2| ≥ 0 below the upright energy and ≤ 0 above:
+E is driven to E_up, the energy of the homoclinic orbit that ends at the top, where the
+linear balancer catches it (:func:`~rip_gym.policies.hybrid.make_hybrid`).
+Note that with θ2 measured from the horizontal the switching function is θ̇2 sin θ2,
+not the θ̇ cos θ of Åström & Furuta's angle from the upright: sin θ2 is the cosine of
+the angle from the top. sgn 0 is taken as +1, so that a pendulum at rest (where the
+switching function vanishes) is kicked instead of left hanging.
+
+Gains. A gain as large as :data:`GAIN` (100 N·m/J) makes the law bang-bang, ±u_max,
+until E is within u_max/k = 4.5 mJ (10 % of the 45 mJ to gain) of E_up: the fastest
+pumping, with a linear zone near E_up that stops it before it overshoots. The motor is
+strong for this pendulum: one full-torque kick of about 70 ms pumps the 45 mJ, and the
+pendulum then coasts over the top on the homoclinic orbit, the law trimming its energy
+with torques under 0.16 N·m; the balancer catches it at 0.25 s (seed 0: arm at 1.9
+rad/s, pendulum at 3.4 rad/s) and the pendulum is up (metric of ``rip_gym.evaluate``)
+at 0.26 s. Over 20 seeds (``rip-gym evaluate energy --episodes 20``) k = 30, 100
+and 300 all swing up and hold 20 of 20, on the default plant, with m2 + 10 % and with
+10 % randomization of every parameter; k = 10 (u_max/k = the whole 45 mJ, never
+bang-bang) pumps too gently: E settles on a limit cycle near −17 mJ, where the small
+torques' pumping no longer beats the disturbance terms above, and swings up 0 of 20.
+The arm is left free (it peaks at 10 rad/s, which the balancer takes);
+:data:`ARM_DAMPING`, a term −d θ̇1, is there for plants whose arm winds up, off by default.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import gymnasium as gym
+import numpy as np
+
+from rip_gym.params import PendulumParams, get_params
+from rip_gym.policies.base import Policy
+from rip_gym.policies.hybrid import make_hybrid
+
+__all__ = [
+    "ARM_DAMPING",
+    "GAIN",
+    "EnergySwingUp",
+    "make_energy_hybrid",
+    "pendulum_energy",
+    "pumping_direction",
+]
+
+#: Energy gain k (N·m/J): bang-bang until |E − E_up| < u_max/k = 4.5 mJ; 30-300 all
+#: swing up 20 of 20 seeds, 10 none (see the module's docstring).
+GAIN = 100.0
+#: Arm damping d (N·m·s/rad), subtracted as −d θ̇1 before saturation; not needed on
+#: the default plant, whose arm peaks at 10 rad/s in the swing-up.
+ARM_DAMPING = 0.0
+
+
+def pendulum_energy(theta2: float, theta2_dot: float, params: PendulumParams) -> float:
+    """E = ½ m22 θ̇2² + m2 g lc2 (sin θ2 − 1) (J); 0 at upright rest, −2 m2 g lc2 hanging."""
+    m22 = params.m2 * params.lc2**2 + params.I11_2
+    return 0.5 * m22 * theta2_dot**2 + params.m2 * params.g * params.lc2 * (math.sin(theta2) - 1.0)
+
+
+def pumping_direction(theta2: float, theta2_dot: float) -> float:
+    """sgn(θ̇2 sin θ2), with sgn 0 = +1: the torque sign that raises the energy."""
+    return -1.0 if theta2_dot * math.sin(theta2) < 0.0 else 1.0
+
+
+class EnergySwingUp(Policy):
+    """Åström–Furuta energy pumping: ``u = sat(k (E_up − E) sgn(θ̇2 sin θ2) − d θ̇1)``.
+
+    Parameters
+    ----------
+    env : gym.Env
+        A rip-gym env (``dt``, torque limit and observation layout are read from it).
+    params : str, PendulumParams or mapping
+        The controller's model, for E (``rip_gym.params.get_params``).
+    gain : float
+        Energy gain k (N·m/J), default :data:`GAIN`.
+    arm_damping : float
+        d (N·m·s/rad), default :data:`ARM_DAMPING`.
+    saturation : float or None
+        Torque bound (N·m); None: the env's torque limit.
+
+    Raises
+    ------
+    ValueError
+        For a gain that is not > 0, a negative damping or saturation not > 0.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        params: str | PendulumParams | Mapping[str, float] | None = "default",
+        gain: float = GAIN,
+        arm_damping: float = ARM_DAMPING,
+        saturation: float | None = None,
+    ) -> None:
+        super().__init__(env)
+        self.params = get_params(params)
+        if not gain > 0:
+            raise ValueError(f"gain must be > 0 N·m/J, got {gain!r}")
+        if not arm_damping >= 0:
+            raise ValueError(f"arm_damping must be >= 0 N·m·s/rad, got {arm_damping!r}")
+        self.gain, self.arm_damping = float(gain), float(arm_damping)
+        self.saturation = (
+            self.torque_limit if saturation is None else min(float(saturation), self.torque_limit)
+        )
+        if not self.saturation > 0:
+            raise ValueError(f"saturation must be > 0 N·m, got {saturation!r}")
+
+    def act(self, state: np.ndarray) -> float:
+        """Torque (N·m) pumping the measured state's energy toward the upright's."""
+        _, th2, w1, w2 = state
+        error = 0.0 - pendulum_energy(th2, w2, self.params)  # E_up = 0 by the choice of offset
+        u = self.gain * error * pumping_direction(th2, w2) - self.arm_damping * w1
+        return float(min(max(u, -self.saturation), self.saturation))
+
+    def __repr__(self) -> str:
+        return (
+            f"EnergySwingUp(gain={self.gain:g}, arm_damping={self.arm_damping:g}, "
+            f"saturation={self.saturation:g})"
+        )
+
+
+#: Energy pumping handing over to the LQR balancer (the registry's ``"energy"``).
+make_energy_hybrid = make_hybrid("rip_gym.policies.energy:EnergySwingUp")

@@ -1,0 +1,190 @@
+"""``rip-gym train``, its checkpoints and resumption, and SB3 models as policies."""
+
+import itertools
+import json
+import pickle
+import zipfile
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import rip_gym  # noqa: F401  (registers the env)
+from rip_gym import rl
+from rip_gym.cli import main
+from rip_gym.policies import make_policy, observation_to_state
+
+# Tiny nets, buffer and episodes: the plumbing is under test, not the learning.
+SHORT_EPISODES = ["--env", "max_episode_steps=100"]
+TINY_HP = ["--hp", "learning_starts=100", "--hp", "batch_size=32", "--hp", "buffer_size=2000",
+           "--hp", "policy_kwargs.net_arch=[16, 16]"]  # fmt: skip
+# Multiples of the 4 envs' step, so that evaluations fall on round numbers.
+WATCH = ["--eval-every", "200", "--eval-episodes", "1", "--final-episodes", "2", "--checkpoint-every", "200",
+         "--no-progress"]  # fmt: skip
+
+
+def _curve_steps(out):
+    return [row["steps"] for row in rl.read_learning_curve(out / "learning_curve.csv")]
+
+
+@pytest.fixture(scope="module")
+def sac_run(tmp_path_factory):
+    """A 500-step SAC run, then resumed to 1000 steps."""
+    out = tmp_path_factory.mktemp("train") / "sac"
+    assert main(["train", "sac", "--steps", "500", "--out", str(out), *SHORT_EPISODES, *TINY_HP, *WATCH]) == 0
+    first = {
+        "curve": _curve_steps(out),
+        "state": json.loads((out / "checkpoint" / "state.json").read_text()),
+        "files": sorted(p.name for p in out.rglob("*") if p.is_file()),
+    }
+    assert main(["train", "sac", "--steps", "1000", "--out", str(out), "--resume", *WATCH]) == 0
+    return out, first
+
+
+def test_train_writes_model_curve_and_checkpoint(sac_run):
+    out, first = sac_run
+    for name in ("config.json", "learning_curve.csv", "learning_curve.png", "model.zip", "final_eval.json",
+                 "model.zip", "replay_buffer.pkl", "state.json"):  # fmt: skip
+        assert name in first["files"]
+    assert first["curve"] == [0, 200, 400, 500]  # and at the end
+    assert first["state"]["steps"] == 500
+    final = json.loads((out / "final_eval.json").read_text())
+    assert final["aggregate"]["episodes"] == 2 and final["seed"] == rl.EVAL_SEED
+    with zipfile.ZipFile(out / "model.zip") as archive:
+        assert "policy.pth" in archive.namelist()
+
+
+def test_resume_continues_where_the_checkpoint_left_off(sac_run):
+    out, _ = sac_run
+    assert _curve_steps(out) == [0, 200, 400, 500, 600, 800, 1000]
+    rows = rl.read_learning_curve(out / "learning_curve.csv")
+    assert all(
+        a["wall_time_s"] < b["wall_time_s"] for a, b in itertools.pairwise(rows)
+    )  # wall time adds up too
+    assert json.loads((out / "checkpoint" / "state.json").read_text())["steps"] == 1000
+    model = rl.algorithm_class("sac").load(out / "model.zip", device="cpu")
+    assert model.num_timesteps == 1000
+    assert model.learning_starts == 100  # the saved run's hyperparameters, not the defaults
+    with open(out / "checkpoint" / "replay_buffer.pkl", "rb") as f:
+        buffer = pickle.load(f)
+    assert buffer.pos * buffer.n_envs == 1000  # the first run's transitions were kept
+
+
+def test_an_interrupted_run_resumes_from_its_checkpoint(tmp_path, monkeypatch, capsys):
+    evaluate, calls = rl._evaluate_model, []
+
+    def interrupted_at_the_third(*args, **kwargs):  # as Ctrl-C (or SIGTERM) at 400 steps
+        calls.append(None)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return evaluate(*args, **kwargs)
+
+    monkeypatch.setattr(rl, "_evaluate_model", interrupted_at_the_third)
+    out, args = tmp_path / "sac", [*SHORT_EPISODES, *TINY_HP, *WATCH]
+    assert main(["train", "sac", "--steps", "1000", "--out", str(out), *args]) == 130
+    assert "--resume" in capsys.readouterr().err
+    assert json.loads((out / "checkpoint" / "state.json").read_text())["steps"] == 400
+    assert not (out / "model.zip").exists()
+    monkeypatch.undo()
+    assert main(["train", "sac", "--steps", "600", "--out", str(out), "--resume", *WATCH]) == 0
+    assert _curve_steps(out) == [0, 200, 600]
+    assert rl.algorithm_class("sac").load(out / "model.zip").num_timesteps == 600
+
+
+def test_a_run_is_not_overwritten_and_resume_needs_the_same_settings(sac_run, capsys):
+    out, _ = sac_run
+    assert main(["train", "sac", "--steps", "500", "--out", str(out), "--no-progress"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main(["train", "sac", "--out", str(out), "--resume", "--hp", "gamma=0.9"]) == 2
+    assert "hp" in capsys.readouterr().err
+    assert main(["train", "td3", "--out", str(out), "--resume"]) == 2
+
+
+def test_resume_without_a_checkpoint_is_an_error(tmp_path, capsys):
+    assert main(["train", "sac", "--out", str(tmp_path), "--resume"]) == 2
+    assert "nothing to resume" in capsys.readouterr().err
+
+
+def test_unknown_algorithm_lists_the_allowed(tmp_path, capsys):
+    assert main(["train", "a2c", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "a2c" in err and "['ppo', 'sac', 'td3']" in err
+    with pytest.raises(ValueError, match="allowed"):
+        rl.algorithm_class("dqn")
+
+
+def test_ppo_trains_without_a_replay_buffer(tmp_path):
+    out = tmp_path / "ppo"
+    hp = ["--num-envs", "2", "--hp", "n_steps=64", "--hp", "batch_size=64", "--hp", "n_epochs=1"]
+    watch = ["--eval-every", "128", "--eval-episodes", "1", "--final-episodes", "1", "--no-progress"]
+    assert main(["train", "ppo", "--steps", "256", "--out", str(out), *hp, *SHORT_EPISODES, *watch]) == 0
+    assert (out / "model.zip").exists() and not (out / "checkpoint" / "replay_buffer.pkl").exists()
+    assert _curve_steps(out) == [0, 128, 256]
+
+
+def test_parse_hyperparameters_nests_dotted_keys():
+    hp = rl.parse_hyperparameters(["gamma=0.995", "ent_coef=auto_0.1", "policy_kwargs.net_arch=[64, 64]"])
+    assert hp == {"gamma": 0.995, "ent_coef": "auto_0.1", "policy_kwargs": {"net_arch": [64, 64]}}
+    merged = rl.hyperparameters("sac", hp)
+    assert merged["gamma"] == 0.995 and merged["batch_size"] == rl.HYPERPARAMETERS["sac"]["batch_size"]
+    assert merged["policy_kwargs"] == {"net_arch": [64, 64]}
+    assert rl.HYPERPARAMETERS["sac"]["gamma"] == 0.99  # the defaults are not touched
+
+
+@pytest.mark.parametrize("items", [["gamma"], ["=1"], ["gamma=1", "gamma.x=2"]])
+def test_bad_hyperparameter_items_raise(items):
+    with pytest.raises(ValueError, match="--hp"):
+        rl.parse_hyperparameters(items)
+
+
+def test_unknown_hyperparameter_lists_the_allowed():
+    with pytest.raises(ValueError, match=r"unknown sac hyperparameter\(s\) \['n_epochs'\]; allowed: .*gamma"):
+        rl.hyperparameters("sac", {"n_epochs": 3})
+
+
+def test_help_documents_the_hyperparameters(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = capsys.readouterr().out
+    assert "gradient_steps=2" in text and "--hp" in text and "ppo: 32 envs" in text
+
+
+def test_a_trained_model_is_a_policy(sac_run):
+    out, _ = sac_run
+    env = gym.make("RotaryInvertedPendulum-v0")
+    policy = make_policy("sac", env, path=out / "model.zip")
+    obs, _ = env.reset(seed=3)
+    action, _ = policy.predict(obs)
+    expected, _ = policy.model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(action, expected)
+    assert policy.act(observation_to_state(obs, "trig")) == pytest.approx(float(action[0]) * 0.45, abs=1e-6)
+    assert isinstance(
+        rl.load_sb3_policy(out / "model.zip", env), rl.SB3Policy
+    )  # algorithm read from the file
+
+
+def test_a_model_needs_its_observation_layout(sac_run):
+    out, _ = sac_run
+    with pytest.raises(ValueError, match="observation_space"):
+        rl.load_sb3_policy(out / "model.zip", gym.make("RotaryInvertedPendulum-v0", obs_mode="angles"))
+
+
+def test_a_missing_model_says_how_to_get_one(tmp_path):
+    with pytest.raises(ValueError, match="rip-gym train"):
+        make_policy("td3", gym.make("RotaryInvertedPendulum-v0"), path=tmp_path / "none.zip")
+
+
+@pytest.mark.parametrize("mode", ["trig", "angles"])
+def test_state_to_observation_inverts_observation_to_state(mode):
+    state = np.array([2.0, -1.0, 3.5, -7.0])
+    np.testing.assert_allclose(
+        observation_to_state(rl.state_to_observation(state, mode), mode), state, rtol=1e-6
+    )
+
+
+@pytest.mark.skipif(not (rl.MODELS_DIR / "sac.zip").exists(), reason="no shipped models/sac.zip")
+def test_the_shipped_sac_model_swings_up():
+    from rip_gym.evaluate import evaluate
+
+    report = evaluate("sac", episodes=2, seed=rl.EVAL_SEED, progress=False)
+    assert report["aggregate"]["swung_up"] == 2
