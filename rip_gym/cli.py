@@ -16,11 +16,12 @@ import numpy as np
 
 import rip_gym
 from rip_gym import evaluate as evaluation
-from rip_gym.policies.registry import policy_names
+from rip_gym.policies.base import Policy
+from rip_gym.policies.registry import make_policy, policy_names
 
 __all__ = ["main", "parse_env_overrides", "parse_overrides", "make_env"]
 
-SIMPLE_POLICIES = ("zero", "constant", "random")
+SIMPLE_POLICIES = ("constant", "random")
 
 
 def _value(text: str) -> Any:
@@ -68,63 +69,80 @@ def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:
 
 
 def simulate(args: argparse.Namespace) -> int:
-    """One episode with a simple policy; prints a summary, saves a plot and a GIF."""
+    """One episode of a policy; prints a summary, saves a plot and a GIF."""
     from rip_gym.plotting import plot_trajectory
-    from rip_gym.render import save_gif
+    from rip_gym.render import Renderer, save_gif
 
-    env = make_env(args.env, render_mode=None if args.no_gif else "rgb_array")
-    env.action_space.seed(args.seed)
-    obs, info = env.reset(seed=args.seed)
-    dt = env.unwrapped.dt
-    frame_every = max(1, round(1.0 / (args.gif_fps * dt)))
-    states, torques, frames = [info["state"]], [info["torque"]], []
-    total, steps, start = 0.0, 0, time.perf_counter()
-    while True:
-        if not args.no_gif and steps % frame_every == 0:
-            frames.append(env.render())
-        action = _simple_action(args, env)
-        obs, reward, terminated, truncated, info = env.step(action)
-        states.append(info["state"])
-        torques.append(info["torque"])
-        total += reward
-        steps += 1
-        if terminated or truncated:
-            break
-    wall = time.perf_counter() - start
-    states, torques = np.array(states), np.array(torques)
+    env = make_env(args.env)
+    policy = _simulation_policy(args, env)
+    result = evaluation.run_episode(env, policy, seed=args.seed)
+    metrics = evaluation.episode_metrics(result)
+    states, torques, dt = result.states, result.torques, result.dt
     out = pathlib.Path(args.out)
-    t = np.arange(len(states)) * dt
-    png = plot_trajectory(t, states, torques, out / "simulate.png", title=f"rip-gym simulate: {args.policy} torque")
-    print(f"episode: {steps} steps of {dt * 1e3:g} ms ({steps * dt:g} s), policy {args.policy}, seed {args.seed}")
-    print(f"return {total:.2f}; max |u| {np.abs(torques).max():.3f} N·m")
+    title = f"rip-gym simulate: {args.policy}" + (f" {args.torque:g} N·m" if args.policy == "constant" else "")
+    png = plot_trajectory(result.times, states, np.append(torques, torques[-1]), out / "simulate.png", title=title)
+    up = metrics["swing_up_time"]
+    print(f"episode: {len(torques)} steps of {dt * 1e3:g} ms ({len(torques) * dt:g} s), policy {args.policy}, seed {args.seed}")
+    print(f"swung up and held: {f'yes, from {up:.2f} s' if up is not None else 'no'}; return {metrics['return']:.1f}")
+    print(f"max |u| {metrics['max_abs_torque']:.3f} N·m, ∫u² dt {metrics['control_effort']:.4f} N²·m²·s")
     print(
         f"pendulum angle: min {np.degrees(states[:, 1].min()):.1f}°, max {np.degrees(states[:, 1].max()):.1f}°; "
         f"arm travel {np.degrees(states[-1, 0] - states[0, 0]):.1f}°"
     )
     print(f"final state (θ1, θ2, θ̇1, θ̇2): {np.array2string(states[-1], precision=3)}")
-    print(f"wall time {wall:.2f} s (rendering included)" if frames else f"wall time {wall * 1e3:.1f} ms")
+    print(f"compute per step: median {metrics['compute_median_us']:.1f} µs, p99 {metrics['compute_p99_us']:.1f} µs")
     print(f"plot: {png}")
-    if frames:
-        print(f"animation: {save_gif(frames, out / 'simulate.gif', fps=1.0 / (frame_every * dt))}")
+    if not args.no_gif:
+        every = max(1, round(1.0 / (args.gif_fps * dt)))
+        p = env.unwrapped.params
+        renderer = Renderer(p.l1, p.l2, env.unwrapped.torque_limit)
+        frames = [renderer.frame(x[0], x[1], u, time=t) for t, x, u in zip(result.times, states, torques)][::every]
+        print(f"animation: {save_gif(frames, out / 'simulate.gif', fps=1.0 / (every * dt))}")
     env.close()
     return 0
 
 
+class _ConstantPolicy(Policy):
+    """A constant torque (N·m)."""
+
+    def __init__(self, env: gym.Env, torque: float) -> None:
+        super().__init__(env)
+        self.torque = torque
+
+    def act(self, state: np.ndarray) -> float:
+        return self.torque
+
+
+class _RandomPolicy:
+    """Uniform random actions from the env's action space, seeded with the episode."""
+
+    def __init__(self, env: gym.Env, seed: int) -> None:
+        self.space = env.action_space
+        self.space.seed(seed)
+
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True):
+        return self.space.sample(), state
+
+
+def _simulation_policy(args: argparse.Namespace, env: gym.Env) -> Any:
+    if args.policy == "constant":
+        return _ConstantPolicy(env, args.torque)
+    if args.policy == "random":
+        return _RandomPolicy(env, args.seed)
+    return make_policy(args.policy, env)
+
+
 def evaluate(args: argparse.Namespace) -> int:
     """Seeded episodes of a registered policy; prints the metrics, optionally saves JSON."""
-    try:
-        report = evaluation.evaluate(
-            args.policy,
-            parse_env_overrides(args.env),
-            episodes=args.episodes,
-            seed=args.seed,
-            policy_kwargs=parse_overrides(args.policy_arg, "--policy-arg"),
-            tolerance=args.tolerance,
-            min_hold=args.min_hold,
-        )
-    except ImportError as err:  # e.g. nmpc not installed: not a usage error
-        print(f"rip-gym evaluate: cannot import policy {args.policy!r}: {err}", file=sys.stderr)
-        return 1
+    report = evaluation.evaluate(
+        args.policy,
+        parse_env_overrides(args.env),
+        episodes=args.episodes,
+        seed=args.seed,
+        policy_kwargs=parse_overrides(args.policy_arg, "--policy-arg"),
+        tolerance=args.tolerance,
+        min_hold=args.min_hold,
+    )
     print(
         f"policy {report['policy']}, {args.episodes} episode(s) from seed {args.seed}; swung up: "
         f"|wrap(θ2 − π/2)| < {args.tolerance:g} rad to the end, held >= {args.min_hold:g} s"
@@ -164,14 +182,6 @@ def train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _simple_action(args: argparse.Namespace, env: gym.Env) -> np.ndarray:
-    if args.policy == "zero":
-        return np.zeros(1, dtype=np.float32)
-    if args.policy == "constant":
-        return np.array([args.torque / env.unwrapped.torque_limit], dtype=np.float32)
-    return env.action_space.sample()
-
-
 def _add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:
     parser.add_argument(option, action="append", default=[], metavar="KEY=VALUE", help=text)
 
@@ -179,8 +189,11 @@ def _add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rip-gym", description=rip_gym.__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    sim = sub.add_parser("simulate", help="run one episode with a simple policy; save a plot and a GIF")
-    sim.add_argument("--policy", choices=SIMPLE_POLICIES, default="random", help="input (default: random)")
+    sim = sub.add_parser("simulate", help="run one episode of a policy; save a plot and a GIF")
+    sim.add_argument(
+        "--policy", default="nmpc", metavar="POLICY",
+        help=f"{', '.join(SIMPLE_POLICIES)} torque, or a registered policy: {', '.join(policy_names())} (default nmpc)",
+    )  # fmt: skip
     sim.add_argument("--torque", type=float, default=0.2, help="N·m for --policy constant (default 0.2)")
     sim.add_argument("--seed", type=int, default=0)
     _add_key_values(sim, "--env", "env keyword, repeatable")
@@ -243,13 +256,17 @@ def _add_train(sub: Any) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of ``rip-gym``; returns the exit code (2 for bad arguments)."""
+    """Entry point of ``rip-gym``; returns the exit code (2 for bad arguments, 1 for a
+    policy whose package is not installed)."""
     args = _parser().parse_args(argv)
     try:
         return args.run(args)
     except ValueError as err:
         print(f"rip-gym {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except ImportError as err:  # e.g. the rl extra not installed: not a usage error
+        print(f"rip-gym {args.command}: cannot import what {args.command} needs: {err}", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

@@ -20,10 +20,22 @@ def test_simulate_prints_a_summary_and_saves_plot_and_gif(tmp_path, capsys):
     assert gif.n_frames > 10
 
 
+def test_simulate_runs_a_registered_controller_by_default(tmp_path, capsys):
+    assert main(["simulate", "--no-gif", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "policy nmpc" in out and "swung up and held: yes" in out
+
+
+def test_simulate_unknown_policy_exits_2(tmp_path, capsys):
+    assert main(["simulate", "--policy", "bogus", "--no-gif", "--out", str(tmp_path)]) == 2
+    assert "allowed" in capsys.readouterr().err
+
+
 def test_simulate_random_is_seeded(tmp_path, capsys):
     runs = []
     for _ in range(2):
-        main(["simulate", "--seed", "3", "--no-gif", "--out", str(tmp_path), "--env", "max_episode_steps=100"])
+        main(["simulate", "--policy", "random", "--seed", "3", "--no-gif", "--out", str(tmp_path),
+              "--env", "max_episode_steps=100"])  # fmt: skip
         runs.append([line for line in capsys.readouterr().out.splitlines() if "final state" in line])
     assert runs[0] == runs[1] and runs[0]
 
