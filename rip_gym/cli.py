@@ -7,7 +7,7 @@ import ast
 import dataclasses
 import pathlib
 import sys
-import time
+
 from collections.abc import Sequence
 from typing import Any
 

@@ -113,23 +113,42 @@ def mass_matrix(theta2: float, params: PendulumParams) -> np.ndarray:
     return np.array([[m11, m12], [m12, m22]])
 
 
-def velocities(x: np.ndarray, params: PendulumParams) -> np.ndarray:
-    """(θ1, θ2, p1, p2) → (θ1, θ2, θ̇1, θ̇2); works on (4,) or (n, 4)."""
+@numba.njit(cache=True)
+def momenta_k(k, Y, X):
+    """X[t] = (θ1, θ2, M(θ2) θ̇) of the rows Y[t] = (θ1, θ2, θ̇1, θ̇2)."""
+    for t in range(Y.shape[0]):
+        m11, m12, m22, _, _, _, _ = mass_k(k, Y[t, 1])
+        X[t, 0], X[t, 1] = Y[t, 0], Y[t, 1]
+        X[t, 2] = m11 * Y[t, 2] + m12 * Y[t, 3]
+        X[t, 3] = m12 * Y[t, 2] + m22 * Y[t, 3]
+
+
+@numba.njit(cache=True)
+def velocities_k(k, X, Y):
+    """Y[t] = (θ1, θ2, M(θ2)⁻¹ p) of the rows X[t] = (θ1, θ2, p1, p2)."""
+    for t in range(X.shape[0]):
+        Y[t, 0], Y[t, 1] = X[t, 0], X[t, 1]
+        Y[t, 2], Y[t, 3] = velocity_k(k, X[t, 1], X[t, 2], X[t, 3])
+
+
+def _rows(kernel, x: np.ndarray, params: PendulumParams | np.ndarray) -> np.ndarray:
     x = np.asarray(x, dtype=float)
-    k = _k(params)
-    out = x.copy()
-    for row_in, row_out in zip(np.atleast_2d(x), np.atleast_2d(out)):
-        row_out[2:] = velocity_k(k, row_in[1], row_in[2], row_in[3])
-    return out
+    rows = np.ascontiguousarray(np.atleast_2d(x))
+    out = np.empty_like(rows)
+    kernel(_k(params), rows, out)
+    return out.reshape(x.shape)
 
 
-def momenta(state: np.ndarray, params: PendulumParams) -> np.ndarray:
-    """(θ1, θ2, θ̇1, θ̇2) → (θ1, θ2, p1, p2); works on (4,) or (n, 4)."""
-    state = np.asarray(state, dtype=float)
-    out = state.copy()
-    for row_in, row_out in zip(np.atleast_2d(state), np.atleast_2d(out)):
-        row_out[2:] = mass_matrix(row_in[1], params) @ row_in[2:]
-    return out
+def velocities(x: np.ndarray, params: PendulumParams | np.ndarray) -> np.ndarray:
+    """(θ1, θ2, p1, p2) → (θ1, θ2, θ̇1, θ̇2); works on (4,) or (n, 4); `params` may
+    be packed."""
+    return _rows(velocities_k, x, params)
+
+
+def momenta(state: np.ndarray, params: PendulumParams | np.ndarray) -> np.ndarray:
+    """(θ1, θ2, θ̇1, θ̇2) → (θ1, θ2, p1, p2); works on (4,) or (n, 4); `params` may
+    be packed."""
+    return _rows(momenta_k, state, params)
 
 
 def rhs(x: np.ndarray, u: float, params: PendulumParams, coulomb: bool = True) -> np.ndarray:

@@ -1,0 +1,180 @@
+"""Basis functions of the open-loop input: ``u = Ψ λ`` (Jung & Wen, eq. 2-3 and Appendix A).
+
+A :class:`Basis` turns a horizon of M samples into the matrix ``Ψ`` (M, N) whose
+column n is the n-th basis function sampled at k = 0 … M−1, so that the input is
+``u_k = Ψ_k λ`` with N coefficients λ.
+
+:class:`LaguerreBasis`
+    The discrete Laguerre functions of Appendix A, by the recursion
+    ``L_{k+1} = Ω L_k``, ``L_0 = √(1−a²) (1, a, …, a^{N−1})``, Ω lower triangular with
+    a on the diagonal and ``Ω_ij = a^{i−j−1} (a² − 1)`` below it. The set is
+    orthonormal over k = 0 … ∞ (the square root is lost in the printed text).
+    Function i (from 0) is the impulse response, from k = 0, of
+    ``(−1)^i √(1−a²)/(1 − a z⁻¹) · ((z⁻¹ − a)/(1 − a z⁻¹))^i``: the paper's
+    ``L_i(z) = √(1−a²)/(z − a) · ((a z − 1)/(z − a))^{i−1}`` (i from 1) without its
+    one-sample delay, whose inner factor is ``−(z⁻¹ − a)/(1 − a z⁻¹)``; the sign does
+    not change the span. The functions decay like ``a^k``, so the input fades out
+    towards the end of the horizon: function n has 99 % of its energy within about
+    20 (n + 1) samples at a = 0.9, 43 (n + 1) at a = 0.95.
+:class:`FourierBasis`
+    ``1, cos(2πk/M), sin(2πk/M), cos(4πk/M), …`` (the first N of them), scaled to be
+    orthonormal over the horizon. It does not decay: the paper's alternative, which it
+    found worse ("Laguerre functions decay exponentially toward the end of the horizon
+    ... avoiding control peaking at the end of the horizon").
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import functools
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+__all__ = ["BASES", "Basis", "FourierBasis", "LaguerreBasis", "make_basis"]
+
+
+class Basis(abc.ABC):
+    """N basis functions, sampled over a horizon by :meth:`matrix`."""
+
+    kind: str = ""
+
+    @property
+    @abc.abstractmethod
+    def n_functions(self) -> int:
+        """Number N of functions (coefficients)."""
+
+    @abc.abstractmethod
+    def matrix(self, M: int) -> np.ndarray:
+        """Ψ (M, N): column n is function n at k = 0 … M−1 (read-only)."""
+
+    def settings(self) -> dict[str, Any]:
+        """JSON-able description; :func:`make_basis` rebuilds the basis from it."""
+        return {"kind": self.kind, **dataclasses.asdict(self)}  # type: ignore[call-overload]
+
+
+def _check_count(n_functions: int) -> None:
+    if not (isinstance(n_functions, (int, np.integer)) and n_functions >= 1):
+        raise ValueError(f"n_functions must be an integer >= 1, got {n_functions!r}")
+
+
+def _check_horizon(M: int) -> int:
+    if not (isinstance(M, (int, np.integer)) and M >= 1):
+        raise ValueError(f"the horizon M must be an integer >= 1, got {M!r}")
+    return int(M)
+
+
+@dataclasses.dataclass(frozen=True)
+class LaguerreBasis(Basis):
+    """Discrete Laguerre functions of Appendix A.
+
+    Parameters
+    ----------
+    n_functions : int
+        N, the number of functions (paper: 10).
+    pole : float
+        Laguerre pole a in (0, 1), the decay factor (paper: 0.9).
+    """
+
+    n_functions: int = 10
+    pole: float = 0.9
+    kind = "laguerre"
+
+    def __post_init__(self) -> None:
+        _check_count(self.n_functions)
+        if not (isinstance(self.pole, (int, float)) and 0.0 < self.pole < 1.0):
+            raise ValueError(f"the Laguerre pole must lie in (0, 1), got {self.pole!r}")
+
+    def omega(self) -> np.ndarray:
+        """Ω (N, N): a on the diagonal, ``a^{i−j−1} (a² − 1)`` below it."""
+        a, n = float(self.pole), self.n_functions
+        i, j = np.indices((n, n))
+        below = np.where(i > j, a ** np.maximum(i - j - 1, 0) * (a * a - 1.0), 0.0)
+        return below + a * np.eye(n)
+
+    def initial(self) -> np.ndarray:
+        """L_0 = √(1 − a²) (1, a, …, a^{N−1})."""
+        a = float(self.pole)
+        return math.sqrt(1.0 - a * a) * a ** np.arange(self.n_functions)
+
+    def matrix(self, M: int) -> np.ndarray:
+        return _laguerre_matrix(self.n_functions, float(self.pole), _check_horizon(M))
+
+
+@functools.lru_cache(maxsize=64)
+def _laguerre_matrix(n: int, a: float, M: int) -> np.ndarray:
+    basis = LaguerreBasis(n, a)
+    omega, L = basis.omega(), basis.initial()
+    out = np.empty((M, n))
+    for k in range(M):
+        out[k] = L
+        L = omega @ L
+    out.flags.writeable = False  # shared by the cache
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class FourierBasis(Basis):
+    """The first N of ``1, cos(2πk/M), sin(2πk/M), cos(4πk/M), sin(4πk/M), …``, orthonormal.
+
+    Parameters
+    ----------
+    n_functions : int
+        N, the number of functions. The period is the horizon M, so N must not exceed
+        M (beyond that the sampled functions are no longer independent).
+    """
+
+    n_functions: int = 10
+    kind = "fourier"
+
+    def __post_init__(self) -> None:
+        _check_count(self.n_functions)
+
+    def matrix(self, M: int) -> np.ndarray:
+        M = _check_horizon(M)
+        if self.n_functions > M:
+            raise ValueError(
+                f"a Fourier basis of {self.n_functions} functions needs a horizon M >= N, got {M}"
+            )
+        return _fourier_matrix(self.n_functions, M)
+
+
+@functools.lru_cache(maxsize=64)
+def _fourier_matrix(n: int, M: int) -> np.ndarray:
+    k = np.arange(M)
+    columns = [np.full(M, 1.0 / math.sqrt(M))]
+    for j in range(1, n):
+        harmonic = (j + 1) // 2
+        trig = np.cos if j % 2 else np.sin
+        column = trig(2.0 * np.pi * harmonic * k / M)
+        columns.append(column / np.linalg.norm(column))  # √(2/M), but exact also at the Nyquist harmonic
+    out = np.stack(columns, axis=1)
+    out.flags.writeable = False
+    return out
+
+
+#: Basis classes by their ``kind``.
+BASES: dict[str, type[Basis]] = {"laguerre": LaguerreBasis, "fourier": FourierBasis}
+
+
+def make_basis(spec: Basis | Mapping[str, Any]) -> Basis:
+    """A basis from itself or from :meth:`Basis.settings` (``{"kind": ..., **fields}``).
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind or invalid fields.
+    """
+    if isinstance(spec, Basis):
+        return spec
+    fields = dict(spec)
+    kind = fields.pop("kind", "laguerre")
+    if kind not in BASES:
+        raise ValueError(f"unknown basis kind {kind!r}; allowed: {sorted(BASES)}")
+    try:
+        return BASES[kind](**fields)
+    except TypeError as err:
+        raise ValueError(f"invalid fields for a {kind} basis: {err}") from None
