@@ -111,12 +111,13 @@ def plant_step_k(k, x, u, dt, substeps, tmp):
     """Advance x = (θ1, θ2, p1, p2) in place by dt under the held torque u (N·m)."""
     h = dt / substeps
     for _ in range(substeps):
-        w1, _ = _speed_and_stop_k(k, x, 0)
-        w2, _ = _speed_and_stop_k(k, x, 1)
+        # A joint at rest stays held if the trial step's friction impulse would stop it;
+        # the speeds are computed only for joints with Coulomb friction (most steps skip).
+        rest0 = k[9] > 0.0 and abs(_speed_and_stop_k(k, x, 0)[0]) <= REST_SPEED
+        rest1 = k[11] > 0.0 and abs(_speed_and_stop_k(k, x, 1)[0]) <= REST_SPEED
         rk4_k(k, x, u, h, tmp)
-        # A joint at rest stays held if the trial step's friction impulse would stop it.
-        lock0 = k[9] > 0.0 and abs(w1) <= REST_SPEED and abs(_speed_and_stop_k(k, tmp, 0)[1]) <= k[9] * h
-        lock1 = k[11] > 0.0 and abs(w2) <= REST_SPEED and abs(_speed_and_stop_k(k, tmp, 1)[1]) <= k[11] * h
+        lock0 = rest0 and abs(_speed_and_stop_k(k, tmp, 0)[1]) <= k[9] * h
+        lock1 = rest1 and abs(_speed_and_stop_k(k, tmp, 1)[1]) <= k[11] * h
         if lock0 or lock1:
             _locked_step_k(k, x, u, h, lock0, lock1)
         else:

@@ -50,7 +50,10 @@ REWARD_WEIGHTS = {
 }
 #: Velocity estimates are clipped to ±VELOCITY_BOUND (rad/s) in the observation.
 VELOCITY_BOUND = 100.0
-#: From this many rigs on, a step runs as two halves on two threads.
+#: Share of the rigs the worker thread steps: waking it takes ~40 µs here, so it gets
+#: less and usually finishes first, and this thread seldom waits for a wake-up.
+WORKER_SHARE = 0.4
+#: From this many rigs on, a step runs as two parts on two threads.
 PARALLEL_FROM = 256 if (os.cpu_count() or 1) > 1 else 1 << 62
 #: Half-width of the uniform noise of the default start, hanging at rest (rad, rad/s).
 START_NOISE = 0.05
@@ -277,7 +280,8 @@ class Simulator:
         self.noise = np.zeros((self.num, 4))
         self._noisy = self.angle_noise > 0 or self.velocity_noise > 0
         self._noise_std = np.array([self.angle_noise] * 2 + [self.velocity_noise] * 2)
-        self._halves = (slice(0, self.num // 2), slice(self.num // 2, self.num))
+        split = int(self.num * WORKER_SHARE)
+        self._halves = (slice(split, self.num), slice(0, split))  # (this thread's, the worker's)
         self._pool: ThreadPoolExecutor | None = None
 
     def reset_rig(self, i: int, rng: np.random.Generator, state: Any = None) -> None:
@@ -309,7 +313,7 @@ class Simulator:
             )
 
     def _step_halves(self, actions: np.ndarray) -> None:
-        # One half on a worker thread, the other here. Both threads block rather than
+        # One part on a worker thread, the other here. Both threads block rather than
         # spin while they wait, so a core taken by another process costs at most the
         # parallel gain (numba's OpenMP prange spun and ran 30x slower then).
         if self._pool is None:
