@@ -29,6 +29,7 @@ from tqdm import tqdm
 
 import rip_gym
 from experiments.nmpc_common import (
+    EPISODE_COLUMNS,
     TRAJECTORY_COLUMNS,
     base_parser,
     episode_summary,
@@ -49,25 +50,7 @@ from rip_gym.plotting import plot_trajectory
 from rip_gym.render import Renderer, save_gif
 
 OVERLAY_TIME = 2.0  # s, Figures 7-8
-RUN_COLUMNS = (
-    "figure",
-    "label",
-    "policy",
-    "plant",
-    "seed",
-    "swung_up",
-    "first_swing_up_time",
-    "swings",
-    "swing_ups",
-    "falls",
-    "first_fall_time",
-    "recovered",
-    "recovery_time",
-    "held",
-    "capture_time",
-    "max_abs_torque",
-    "behaviour",
-)
+RUN_COLUMNS = ("figure", "label", "policy", "plant", *EPISODE_COLUMNS, "behaviour")
 
 
 @dataclasses.dataclass(frozen=True)
