@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from experiments.ilc_common import (
+    count_text,
     DEFAULT_OUT,
     PLANTS,
     Cell,
@@ -166,10 +167,6 @@ def evaluate_configs(
     return rows, solutions
 
 
-def _rate(rate: float, n: int) -> str:
-    return f"{round(rate * n)}/{n}"
-
-
 def bases_markdown(rows: Sequence[dict[str, Any]]) -> str:
     headers = [
         "basis",
@@ -196,8 +193,8 @@ def _bases_row(r: dict[str, Any]) -> list[Any]:
         fmt(r["solve_max_abs_u"], ".3f"),
         fmt(r["solve_error_norm"], ".1e"),
         f"{r['random_starts_converged']}/{r['random_starts']}",
-        _rate(r["captured_within_1"], r["runs"]),
-        _rate(r["captured_within_3"], r["runs"]),
+        count_text(r["captured_within_1"], r["runs"]),
+        count_text(r["captured_within_3"], r["runs"]),
         fmt(r["first_capture_mean"]),
         fmt(None if r["replay_captured"] is None else 100 * r["replay_captured"], ".0f"),
     ]

@@ -184,6 +184,11 @@ def first_captures(runs: Iterable[LearningRun]) -> list[int | None]:
     return [run.captured_at for run in runs]
 
 
+def count_text(rate: float, n: int) -> str:
+    """A rate over n runs as ``"k/n"``, for the tables."""
+    return f"{round(rate * n)}/{n}"
+
+
 def capture_rate(runs: Sequence[LearningRun], within: int) -> float:
     """Fraction of runs first captured at an iteration ≤ `within`."""
     hits = [c for c in first_captures(runs) if c is not None and c <= within]

@@ -34,6 +34,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from experiments.ilc_common import (
+    count_text,
     PLANTS,
     TRIAL_COLUMNS,
     Cell,
@@ -114,10 +115,6 @@ def plant_summary(plant: str, runs: Sequence[LearningRun], iterations: int = ITE
     return row
 
 
-def _count(rate: float, n: int) -> str:
-    return f"{round(rate * n)}/{n}"
-
-
 def convergence_markdown(rows: Sequence[dict[str, object]]) -> str:
     headers = [
         "plant",
@@ -128,7 +125,7 @@ def convergence_markdown(rows: Sequence[dict[str, object]]) -> str:
     body = [
         [
             r["plant"],
-            *[_count(r[f"captured_within_{k}"], r["n"]) for k in range(TARGET + 1)],
+            *[count_text(r[f"captured_within_{k}"], r["n"]) for k in range(TARGET + 1)],
             fmt(r["first_capture_mean"]),
             *[f"{fmt(r[f'error_median_{k}'])} ({fmt(r[f'error_p90_{k}'])})" for k in range(ITERATIONS)],
         ]
@@ -150,7 +147,7 @@ def variants_markdown(rows: Sequence[dict[str, object]]) -> str:
             cells = [r for r in rows if r["variant"] == name and r["basis"] == label]
             n = sum(r["n"] for r in cells)
             hits = sum(round(r[f"captured_within_{TARGET}"] * r["n"]) for r in cells)
-            per = {r["plant"]: _count(r[f"captured_within_{TARGET}"], r["n"]) for r in cells}
+            per = {r["plant"]: count_text(r[f"captured_within_{TARGET}"], r["n"]) for r in cells}
             firsts = [r["first_capture_mean"] for r in cells]
             body.append([label, name, *[per[p] for p in plants], f"{hits}/{n}", fmt(mean_or_none(firsts))])
     return (
