@@ -4,7 +4,9 @@
 - :mod:`ilc.openloop`: the open-loop swing-up on the model, Newton-Raphson on λ;
 - :mod:`ilc.learning`: its refinement on the plant from measured end-point errors,
   saved after every trial and resumable;
-- :mod:`ilc.policy`: playback of the learned input, with the hand-over to the balancer.
+- :mod:`ilc.policy`: playback of the learned input, with the hand-over to the balancer;
+  ``make_policy("ilc", env)`` learns on the env first;
+- :mod:`ilc.cli`: the options and action of ``rip-gym learn``.
 
 Quick start::
 

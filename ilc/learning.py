@@ -89,14 +89,18 @@ __all__ = [
     "Trial",
     "TrialRecord",
     "centered_velocities",
+    "env_config",
     "jacobians_along",
     "learn",
+    "learn_on",
     "learning_direction",
     "load_run",
     "make_env",
     "measured_states",
     "run_trial",
     "save_run",
+    "settings_for",
+    "summary",
     "trial_seed",
 ]
 
@@ -754,3 +758,81 @@ def learn(
 def _save(run: LearningRun, file: pathlib.Path | None) -> None:
     if file is not None:
         save_run(run, file)
+
+
+def env_config(env: gym.Env) -> dict[str, Any]:
+    """The ``gym.make`` keywords of `env`, with the settings the learning depends on explicit.
+
+    The keywords given to ``gym.make`` (``env.spec.kwargs``) are kept; the plant's
+    parameters, dt, torque limit, velocity estimator and observation layout are set
+    to the env's resolved values, so that :func:`learn` runs its trials on exactly
+    this configuration (its :data:`DEFAULT_ENV` does not replace them) and the run
+    file stores them as plain JSON.
+    """
+    base = env.unwrapped
+    kwargs = dict(env.spec.kwargs) if env.spec is not None else {}
+    kwargs.pop("render_mode", None)  # trials are not drawn
+    kwargs.update(
+        params=base.params.as_dict(),
+        dt=base.dt,
+        torque_limit=base.torque_limit,
+        velocity_estimator=base.sim.velocity_estimator,
+        obs_mode=base.obs_mode,
+    )
+    return _normalized(kwargs)
+
+
+def settings_for(env: gym.Env, **changes: Any) -> ILCSettings:
+    """:class:`ILCSettings` for `env`: its dt, and its torque limit as the penalty's u_max.
+
+    Parameters
+    ----------
+    env : gym.Env
+        A rip-gym env.
+    **changes
+        Other fields of the settings (e.g. ``basis``).
+
+    Raises
+    ------
+    ValueError
+        If the horizon is not a whole number of the env's samples, or a field is invalid.
+    """
+    base = env.unwrapped
+    return ILCSettings(**{"dt": base.dt, "u_max": base.torque_limit, **changes})
+
+
+def learn_on(
+    env: gym.Env,
+    seed: int = 0,
+    options: LearningOptions | None = None,
+    settings: ILCSettings | None = None,
+    **learn_kwargs: Any,
+) -> LearningRun:
+    """:func:`learn` with trials on the configuration of `env` (:func:`env_config`).
+
+    Parameters
+    ----------
+    env : gym.Env
+        The env whose configuration the trials run on (it is not stepped).
+    seed : int
+        The run's seed; the same seed gives the same trials and learned input.
+    options : LearningOptions or None
+    settings : ILCSettings or None
+        None: :func:`settings_for` `env`.
+    **learn_kwargs
+        ``path``, ``resume``, ``progress``, ``on_trial`` of :func:`learn`.
+    """
+    settings = settings or settings_for(env)
+    return learn(settings, options, env_config(env), seed, **learn_kwargs)
+
+
+def summary(run: LearningRun) -> str:
+    """One line on how the run learned: trials run and the capture, e.g. for a CLI."""
+    n = len(run.trials)
+    if run.captured_at is not None:
+        outcome = f"captured at iteration {run.captured_at}"
+    elif run.trials:
+        outcome = f"not captured; best trial {run.learned_trial().index}"
+    else:
+        outcome = "no trials yet"
+    return f"ilc: learned in {n} trial{'s' if n != 1 else ''} ({outcome})"

@@ -13,13 +13,15 @@
     open-loop end state at sample M, so the balancer must not act before it; playing
     a learned input the same way reproduces the conditions it was learned under.
 
-:func:`make_ilc_policy` builds the latter from a run file of :mod:`ilc.learning`.
+:func:`make_ilc_policy` builds the latter for an env, learning it there first or
+from a run file of :mod:`ilc.learning`; it is the registry's ``"ilc"``.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
@@ -29,7 +31,10 @@ from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.base import Policy, ZeroPolicy
 from rip_gym.policies.hybrid import DEFAULT_CAPTURE, DEFAULT_RELEASE, CaptureRegion, HybridPolicy
 
-__all__ = ["ILCHybridPolicy", "ILCPolicy", "make_ilc_policy"]
+if TYPE_CHECKING:  # ilc.learning imports this module
+    from ilc.learning import LearningRun
+
+__all__ = ["ILCHybridPolicy", "ILCPolicy", "check_plant", "make_ilc_policy"]
 
 
 class ILCPolicy(Policy):
@@ -95,6 +100,9 @@ class ILCHybridPolicy(HybridPolicy):
     ----------
     playback : ILCPolicy
         The open-loop part; ``mode`` is ``"swing-up"`` while it plays.
+    info : dict
+        How the input was learned (filled by :func:`make_ilc_policy`; reported by
+        :func:`rip_gym.evaluate.evaluate`).
     """
 
     def __init__(
@@ -107,6 +115,7 @@ class ILCHybridPolicy(HybridPolicy):
         release: float = DEFAULT_RELEASE,
     ) -> None:
         self.playback = ILCPolicy(env, inputs)  # before super(), whose reset() resets it
+        self.info: dict[str, Any] = {}
         super().__init__(ZeroPolicy(env), balancer or LQRBalancer(env, params=params), capture, release)
 
     def reset(self) -> None:
@@ -124,27 +133,101 @@ class ILCHybridPolicy(HybridPolicy):
 
 def make_ilc_policy(
     env: gym.Env,
-    path: str | os.PathLike[str] = "results/ilc/learned.json",
+    path: str | os.PathLike[str] | None = None,
+    seed: int = 0,
+    max_trials: int | None = None,
     capture: CaptureRegion | Mapping[str, float] = DEFAULT_CAPTURE,
     release: float = DEFAULT_RELEASE,
+    verbose: bool = True,
 ) -> ILCHybridPolicy:
-    """:class:`ILCHybridPolicy` with the learned input of a run file of :mod:`ilc.learning`.
+    """:class:`ILCHybridPolicy` for `env`: learned on it now, or read from a run file.
 
-    The balancer's model is the run's model. The learned input is that of the first
-    captured trial, else of the trial with the smallest end-point merit.
+    With no `path` the swing-up is first learned (:func:`ilc.learning.learn_on`) with
+    trials on `env`'s own configuration: its plant, dt, torque limit (the penalty's
+    u_max), sensors and velocity estimator. The learning's default Euler estimates
+    (``ilc.learning.DEFAULT_ENV``) are not imposed: its update uses central
+    differences of the encoder angles (``rates="centered"``), not the env's rates, so
+    the estimator only matters to the balancer, which should be the one evaluated.
+    With `path`, the run file of :mod:`ilc.learning` (e.g. of ``rip-gym learn``) is
+    used as it is, if it was learned on the same plant.
+
+    The learned input is that of the first captured trial, else of the trial with
+    the smallest end-point merit; the balancer's model is the run's model.
+
+    Parameters
+    ----------
+    env : gym.Env
+        The rip-gym env the policy will control.
+    path : path or None
+        A run file; None learns.
+    seed : int
+        Seed of the learning (same seed, same learned input); unused with `path`.
+    max_trials : int or None
+        Trials at most (None: ``LearningOptions``' default); unused with `path`.
+    capture, release :
+        As for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
+    verbose : bool
+        Print :func:`ilc.learning.summary`, the number of trials and the capture.
+
+    Returns
+    -------
+    ILCHybridPolicy
+        With ``info``: ``learning_trials``, ``captured_at``, ``learned_trial``,
+        ``seed`` and ``source`` (the run file, or ``"learned"``).
 
     Raises
     ------
     ValueError
-        If the env's dt differs from the run's.
+        If the run file's plant (dt, torque limit, parameters) is not `env`'s.
     """
-    from ilc.learning import load_run  # here: ilc.learning imports this module
+    # imported here: ilc.learning imports this module
+    from ilc.learning import LearningOptions, learn_on, load_run, summary
 
-    run = load_run(path)
-    if not np.isclose(env.unwrapped.dt, run.settings.dt, rtol=1e-9):
-        raise ValueError(
-            f"{path} was learned at dt = {run.settings.dt} s, the env runs at {env.unwrapped.dt} s"
-        )
-    return ILCHybridPolicy(
+    if path is None:
+        options = LearningOptions() if max_trials is None else LearningOptions(max_trials=max_trials)
+        run = learn_on(env, seed, options, progress=None if verbose else False)
+    else:
+        run = load_run(path)
+        check_plant(run, env, path)
+    if verbose:
+        print(summary(run) + ("" if path is None else f" [{path}]"))
+    policy = ILCHybridPolicy(
         env, run.feedforward(), params=run.settings.params, capture=capture, release=release
     )
+    policy.info = {
+        "learning_trials": len(run.trials),
+        "captured_at": run.captured_at,
+        "learned_trial": run.learned_trial().index,
+        "seed": run.seed,
+        "source": "learned" if path is None else str(path),
+    }
+    return policy
+
+
+def check_plant(run: LearningRun, env: gym.Env, path: str | os.PathLike[str] = "the run") -> None:
+    """Raise ``ValueError`` unless `run` was learned on `env`'s plant.
+
+    A learned feedforward is specific to the plant it was learned on: compared are
+    the dt, the torque limit and the plant's parameters (sensors and estimator may
+    differ: they do not change what the input does).
+    """
+    from ilc.learning import make_env
+
+    learned = make_env(run.settings, run.options, run.env_kwargs)  # the run's plant, as it was made
+    try:
+        mine, theirs = env.unwrapped, learned.unwrapped
+        mismatches = [
+            f"{name} {getattr(theirs, name):g} (the env's: {getattr(mine, name):g})"
+            for name in ("dt", "torque_limit")
+            if not np.isclose(getattr(theirs, name), getattr(mine, name), rtol=1e-9, atol=0.0)
+        ]
+        a, b = theirs.params.as_dict(), mine.params.as_dict()
+        mismatches += [
+            f"params.{k} {a[k]:.6g} (the env's: {b[k]:.6g})"
+            for k in a
+            if not np.isclose(a[k], b[k], rtol=1e-9, atol=0.0)
+        ]
+    finally:
+        learned.close()
+    if mismatches:
+        raise ValueError(f"{path} was learned on another plant: " + "; ".join(mismatches))

@@ -213,6 +213,9 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--json", metavar="FILE", help="also write the metrics as JSON (atomically)")
     ev.set_defaults(run=evaluate)
     _add_train(sub)
+    from ilc.cli import configure_parser as configure_learn  # only when the command line runs
+
+    configure_learn(sub.add_parser("learn", help="learn the ILC swing-up on the plant, a line per trial"))
     return parser
 
 

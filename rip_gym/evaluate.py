@@ -307,8 +307,10 @@ def evaluate(
     Returns
     -------
     dict
-        ``{"policy", "env", "seed", "settings", "episodes": [per-episode metrics],
-        "aggregate": {...}}``, JSON-able (NaN where a metric has no value).
+        ``{"policy", "policy_kwargs", "policy_info", "env", "seed", "settings",
+        "episodes": [per-episode metrics], "aggregate": {...}}``, JSON-able (NaN where a
+        metric has no value); ``policy_info`` is the policy's ``info`` dict, if it has
+        one (e.g. ``learning_trials`` of ``ilc``), else empty.
 
     Raises
     ------
@@ -339,6 +341,7 @@ def evaluate(
     return {
         "policy": name,
         "policy_kwargs": policy_kwargs,
+        "policy_info": dict(getattr(agent, "info", None) or {}),  # e.g. ILC's learning trials
         "env": env_kwargs,
         "seed": seed,
         "settings": {"tolerance": tolerance, "min_hold": min_hold},

@@ -350,7 +350,9 @@ def test_make_ilc_policy_from_a_run_file(tmp_path):
     run = learn(
         SETTINGS, LearningOptions(max_trials=1, duration=2.0), M2_PLUS_10, seed=0, path=path, progress=False
     )
-    policy = make_ilc_policy(_env(), path)
+    policy = make_ilc_policy(_env(**M2_PLUS_10), path)
     np.testing.assert_allclose(policy.playback.inputs, run.feedforward())
     with pytest.raises(ValueError, match="dt"):
-        make_ilc_policy(_env(dt=0.004), path)
+        make_ilc_policy(_env(dt=0.004, **M2_PLUS_10), path)
+    with pytest.raises(ValueError, match="params.m2"):  # learned on another plant
+        make_ilc_policy(_env(), path)

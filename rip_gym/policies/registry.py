@@ -24,6 +24,10 @@ Registered now:
     Åström–Furuta energy pumping handing over to the balancer near the top
     (:func:`~rip_gym.policies.hybrid.make_hybrid` of
     :class:`~rip_gym.policies.energy.EnergySwingUp`).
+``ilc``
+    Iterative learning control: learns the swing-up on the env first (or takes the
+    ``path=`` run file), then plays it and hands over to the balancer
+    (``ilc.policy.make_ilc_policy``).
 ``sac``, ``ppo``, ``td3``
     A stable-baselines3 model, ``models/<algo>.zip`` of the repository or the
     ``path=`` argument (:func:`rip_gym.rl.shipped_model`).
@@ -144,6 +148,7 @@ register_policy("lqr", "rip_gym.policies.balancer:LQRBalancer")
 register_policy("nmpc", "rip_gym.policies.hybrid:make_nmpc_hybrid")
 register_policy("nmpc-alone", "nmpc.policy:NMPCPolicy")
 register_policy("energy", "rip_gym.policies.energy:make_energy_hybrid")
+register_policy("ilc", "ilc.policy:make_ilc_policy")
 register_policy("sac", "rip_gym.rl:load_sac")
 register_policy("ppo", "rip_gym.rl:load_ppo")
 register_policy("td3", "rip_gym.rl:load_td3")

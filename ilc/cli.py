@@ -1,0 +1,131 @@
+"""``rip-gym learn``: the ILC learning alone, one line per trial, saved after every trial.
+
+The command's options and its action, for ``rip_gym.cli`` to mount as a subcommand::
+
+    from ilc.cli import configure_parser
+    configure_parser(subparsers.add_parser("learn"))   # sets ``run`` as the action
+
+The trials run on :data:`ilc.learning.DEFAULT_ENV` (the paper's Euler velocity
+estimates, angle observations) with the ``--env`` overrides on top; the ILC settings
+take the env's dt and torque limit (:func:`ilc.learning.settings_for`). The run file
+(:func:`ilc.learning.save_run`, written atomically after every trial) holds the
+settings and the learned feedforward; ``rip-gym evaluate ilc --policy-arg path=FILE``
+plays it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from tqdm import tqdm
+
+from ilc.basis import BASES, make_basis
+from ilc.learning import (
+    DEFAULT_ENV,
+    LearningOptions,
+    LearningRun,
+    TrialRecord,
+    learn_on,
+    settings_for,
+    summary,
+)
+from ilc.openloop import DEFAULT_BASIS
+from rip_gym.cli import make_env
+
+__all__ = ["DEFAULT_OUT", "DESCRIPTION", "configure_parser", "format_trial", "run"]
+
+#: What ``rip-gym learn --help`` says it does.
+DESCRIPTION = (
+    "Learn the ILC swing-up on the plant (Jung & Wen 2003, Section 2): one line per trial, "
+    "the run saved after every trial."
+)
+#: Default run file of ``rip-gym learn``.
+DEFAULT_OUT = "results/ilc/learned.json"
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``rip-gym learn`` to `parser` and set :func:`run` as its ``run``."""
+    parser.description = parser.description or DESCRIPTION
+    parser.add_argument(
+        "--env", action="append", default=[], metavar="KEY=VALUE",
+        help="env keyword of the learning plant, repeatable (params.m2=0.05, dt=0.004)",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0, help="seed of the trials' starts (default 0)")
+    parser.add_argument("--out", default=DEFAULT_OUT, help=f"run file, JSON (default {DEFAULT_OUT})")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue --out if it exists (same configuration)"
+    )
+    default_trials = LearningOptions().max_trials
+    parser.add_argument(
+        "--max-trials", type=int, default=default_trials, help=f"trials at most (default {default_trials})"
+    )
+    parser.add_argument(
+        "--basis", choices=sorted(BASES), default=DEFAULT_BASIS.kind,
+        help=f"basis of the input (default {DEFAULT_BASIS.kind})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--basis-size", type=int, default=DEFAULT_BASIS.n_functions,
+        help=f"number of basis functions N (default {DEFAULT_BASIS.n_functions})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--pole", type=float, default=DEFAULT_BASIS.pole,
+        help=f"Laguerre pole a (default {DEFAULT_BASIS.pole}; ignored for fourier)",
+    )  # fmt: skip
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar (the trial lines stay)")
+    parser.set_defaults(run=run)
+
+
+def format_trial(record: TrialRecord) -> str:
+    """One line on a trial: its end-point error and whether the balancer captured it."""
+    t = record.trial
+    capture = f"yes, balancer from {t.capture_time:.2f} s" if t.captured else "no"
+    return (
+        f"trial {t.index}: ‖D e‖ = {t.error_norm:.4f} rad, max|u| {t.max_abs_torque:.3f} N·m, "
+        f"step {t.step:.3g}, captured: {capture}"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Learn with the options of :func:`configure_parser`; print a line per trial and the file.
+
+    Returns
+    -------
+    int
+        0, also when not captured within ``--max-trials`` (the summary says so); 130
+        if interrupted (the trials so far are saved: ``--resume`` goes on).
+    """
+    env = make_env(args.env, **DEFAULT_ENV)  # only read for its configuration
+    try:
+        settings = settings_for(env, basis=make_basis(_basis_fields(args)))
+        options = LearningOptions(max_trials=args.max_trials)
+        try:
+            learned = learn_on(
+                env, args.seed, options, settings, path=args.out, resume=args.resume,
+                progress=False if args.no_progress else None, on_trial=_print_trial,
+            )  # fmt: skip
+        except KeyboardInterrupt:
+            print(f"rip-gym learn: interrupted; trials so far in {args.out} (see --resume)", file=sys.stderr)
+            return 130
+    finally:
+        env.close()
+    _report(learned, args.out)
+    return 0
+
+
+def _print_trial(record: TrialRecord) -> None:
+    tqdm.write(format_trial(record))  # above the progress bar, which stays at the bottom
+
+
+def _basis_fields(args: argparse.Namespace) -> dict[str, object]:
+    fields: dict[str, object] = {"kind": args.basis, "n_functions": args.basis_size}
+    if args.basis == "laguerre":  # the only basis with a pole
+        fields["pole"] = args.pole
+    return fields
+
+
+def _report(learned: LearningRun, out: str) -> None:
+    print(summary(learned))
+    if learned.trials and learned.captured_at is None:
+        print(f"not captured within {learned.options.max_trials} trials; --resume --max-trials N goes on")
+    print(f"run file: {out}")
