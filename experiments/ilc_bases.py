@@ -173,7 +173,7 @@ def bases_markdown(rows: Sequence[dict[str, Any]]) -> str:
         "solve",
         "iterations",
         "ms",
-        "max |u|",
+        "max \\|u\\|",
         "‖D e‖",
         "random starts",
         "capture ≤ 1",

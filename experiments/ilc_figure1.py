@@ -119,7 +119,7 @@ def iteration_table(records: Sequence[TrialRecord]) -> str:
         "captured",
         "take-over (s)",
         "swings",
-        "max |u| (N·m)",
+        "max \\|u\\| (N·m)",
     ]
     return markdown_table(headers, rows)
 
