@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 import rip_gym
+from rip_gym import compare
 from rip_gym import evaluate as evaluation
 from rip_gym.policies.base import Policy
 from rip_gym.policies.registry import make_policy, policy_names
@@ -216,6 +217,7 @@ def _parser() -> argparse.ArgumentParser:
     from ilc.cli import configure_parser as configure_learn  # only when the command line runs
 
     configure_learn(sub.add_parser("learn", help="learn the ILC swing-up on the plant, a line per trial"))
+    compare.configure_parser(sub.add_parser("compare", help="run policies × scenarios × seeds; table, CSV, JSON, plots"))
     return parser
 
 

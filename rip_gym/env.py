@@ -97,6 +97,11 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     drawn from ``np_random``; ``reset(options={"state": (θ1, θ2, θ̇1, θ̇2)})`` starts
     exactly there. Velocity estimators start at 0 (``"exact"``: the true velocity).
 
+    ## Input disturbance
+    ``torque_bias`` (N·m, constant) and ``torque_noise`` (N·m, the std of a Gaussian
+    torque drawn each step from ``np_random``) act on the arm beside the amplifier: they
+    are not saturated and not in ``info["torque"]``.
+
     ## Model mismatch and randomization
     ``params`` are the plant's (a preset name, a ``PendulumParams``, or a mapping of
     overrides of ``"default"``); controllers keep their own model. ``randomize`` (a

@@ -61,7 +61,8 @@ _WORK = 15
 
 # The kernels take the configuration as two arrays, since numba unboxes each argument
 # on every call and the single env's step has a budget of a few microseconds:
-#   cfg  = dt, torque_limit, washout pole, the REWARD_WEIGHTS in order, arm_limit
+#   cfg  = dt, torque_limit, washout pole, the REWARD_WEIGHTS in order, arm_limit,
+#          torque_bias
 #   icfg = substeps, counts (arm), counts (pendulum), estimator, obs_mode
 
 
@@ -107,7 +108,8 @@ def _sense(k, w, noise, cfg, icfg, obs, first):
 def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     a = min(max(a, -1.0), 1.0)
     u = a * cfg[1]
-    plant_step_k(k, w[0:4], u, cfg[0], icfg[0], tmp)
+    # The disturbance acts on the arm beside the amplifier, so it is not saturated.
+    plant_step_k(k, w[0:4], u + cfg[9] + noise[4], cfg[0], icfg[0], tmp)
     _sense(k, w, noise, cfg, icfg, obs, False)
     th1 = _wrap(w[8]) if cfg[4] != 0.0 else 0.0
     w[12] = u
@@ -165,6 +167,12 @@ def _positive(name: str, value: Any, integer: bool = False) -> float | int:
 def _non_negative(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value) or value < 0:
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
     return float(value)
 
 
@@ -251,6 +259,8 @@ class Simulator:
         obs_mode: str = "trig",
         reward_weights: Mapping[str, float] | None = None,
         arm_limit: float | None = None,
+        torque_bias: float = 0.0,
+        torque_noise: float = 0.0,
     ) -> None:
         self.num = _positive("num_envs", num, integer=True)
         self.params = get_params(params)
@@ -267,19 +277,22 @@ class Simulator:
         self.obs_mode = obs_mode
         mode = _choice("obs_mode", obs_mode, OBS_MODES)
         self.arm_limit = None if arm_limit is None else _positive("arm_limit", arm_limit)
+        self.torque_bias = _finite("torque_bias", torque_bias)
+        self.torque_noise = _non_negative("torque_noise", torque_noise)
         self.cfg = np.array(
             [self.dt, self.torque_limit, washout_pole(self.washout_cutoff, self.dt)]
             + _reward_weights(reward_weights)
-            + [math.inf if self.arm_limit is None else self.arm_limit]
+            + [math.inf if self.arm_limit is None else self.arm_limit, self.torque_bias]
         )
         self.icfg = np.array([self.substeps, *self.encoder_counts, estimator, mode], dtype=np.int64)
         self.observation_space = _observation_space(obs_mode)
         self.K = np.tile(self.params.packed(), (self.num, 1))
         self.W = np.zeros((self.num, _WORK))
         self.obs = np.zeros((self.num, self.observation_space.shape[0]), dtype=np.float32)
-        self.noise = np.zeros((self.num, 4))
-        self._noisy = self.angle_noise > 0 or self.velocity_noise > 0
-        self._noise_std = np.array([self.angle_noise] * 2 + [self.velocity_noise] * 2)
+        # Per rig: angle noise (2, rad), velocity noise (2, rad/s), disturbance torque (N·m).
+        self.noise = np.zeros((self.num, 5))
+        self._noise_std = np.array([self.angle_noise] * 2 + [self.velocity_noise] * 2 + [self.torque_noise])
+        self._noisy = bool(self._noise_std.any())
         split = int(self.num * WORKER_SHARE)
         self._halves = (slice(split, self.num), slice(0, split))  # (this thread's, the worker's)
         self._pool: ThreadPoolExecutor | None = None
@@ -327,7 +340,7 @@ class Simulator:
 
     def _draw_noise(self, i: int, rng: np.random.Generator) -> None:
         if self._noisy:
-            self.noise[i] = rng.standard_normal(4) * self._noise_std
+            self.noise[i] = rng.standard_normal(5) * self._noise_std
 
     def _draw_params(self, rng: np.random.Generator) -> np.ndarray:
         values = self.params.as_dict()

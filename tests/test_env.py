@@ -309,3 +309,21 @@ def test_unknown_keyword_names_the_allowed_ones():
         gym.make(ID, colour="red")
     with pytest.raises(ValueError, match=r"unknown env keyword.*allowed.*autoreset_mode"):
         gym.make_vec(ID, num_envs=2, colour="red")
+
+
+def test_input_disturbance_acts_beside_the_amplifier_and_is_seeded():
+    kwargs = {"encoder_counts": None, "velocity_estimator": "exact"}
+    biased = run(gym.make(ID, torque_bias=0.45 / 4, **kwargs), [0.0] * 100, seed=0)[-1][2]
+    commanded = run(gym.make(ID, **kwargs), [0.25] * 100, seed=0)[-1][2]  # the same torque, exactly
+    np.testing.assert_array_equal(biased, commanded)
+    env = gym.make(ID, torque_bias=0.5, **kwargs)
+    env.reset(seed=0)
+    assert env.step(np.ones(1, np.float32))[4]["torque"] == pytest.approx(0.45)  # not in info, not saturated
+    noisy = [run(gym.make(ID, torque_noise=0.05), [0.0] * 100, seed=s)[-1][2] for s in (3, 3, 4)]
+    np.testing.assert_array_equal(noisy[0], noisy[1])
+    assert not np.array_equal(noisy[0], noisy[2])
+    quiet = run(gym.make(ID), [0.0] * 100, seed=3)[-1][2]
+    assert not np.allclose(noisy[0], quiet)
+    for bad in ({"torque_bias": float("nan")}, {"torque_noise": -1.0}):
+        with pytest.raises(ValueError, match="torque_"):
+            RotaryInvertedPendulumEnv(**bad)

@@ -1,0 +1,597 @@
+"""Policies compared across scenarios: ``rip-gym compare``.
+
+A scenario is a named set of env keyword arguments (``rip_gym/scenarios.toml``, or a
+user's TOML file of the same form: one table per scenario). Every policy runs the
+same seeded episodes in every scenario (episode j of a scenario resets with
+``seed + j``, as in :func:`rip_gym.evaluate.evaluate`), so the same seeds give the
+same table, compute times excepted.
+
+Each (policy, scenario) pair is one task, run in a worker process with all its
+seeds, so that a policy's model or gains are built once per task. A policy that
+cannot be built (a missing model file, a missing package) is reported as skipped,
+with the reason, rather than stopping the comparison.
+
+Metrics are those of :mod:`rip_gym.evaluate`, plus the fraction of time balanced,
+:func:`upright_fraction`, computed from the true states for every policy (hybrid
+policies also report their own ``"balance"``-mode fraction, which counts time in
+the balancer, not time upright), and the 99th-percentile compute time as a share of
+the control period ``dt``, the budget of a real-time controller.
+
+Output, in ``--out``: ``table.md`` (also printed), ``results.csv``,
+``results.json``, ``success.png`` (success rate per scenario) and
+``trajectories.png`` (θ2 of the first seed in the nominal scenario, per policy);
+``cache/`` keeps each task's result, keyed on its settings, so that an interrupted
+or extended comparison reruns only what is missing (``--fresh`` ignores it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import pathlib
+import re
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from rip_gym import evaluate as ev
+from rip_gym.files import atomic_open
+
+__all__ = [
+    "DEFAULT_OUT",
+    "NOMINAL",
+    "SCENARIOS_FILE",
+    "Task",
+    "compare",
+    "configure_parser",
+    "format_table",
+    "load_scenarios",
+    "run",
+    "run_task",
+    "upright_fraction",
+    "write_outputs",
+]
+
+#: The scenarios shipped with the package.
+SCENARIOS_FILE = pathlib.Path(__file__).with_name("scenarios.toml")
+DEFAULT_OUT = "results/compare"
+#: The scenario whose first episode is plotted per policy.
+NOMINAL = "nominal"
+# Part of the cache key: bump it when a change alters the results of the same settings.
+_CACHE_VERSION = 1
+
+OK, SKIPPED, FAILED = "ok", "skipped", "failed"
+
+
+# --- scenarios ---------------------------------------------------------------------------
+
+
+def _toml() -> Any:
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        try:
+            import tomli as tomllib
+        except ModuleNotFoundError:
+            raise ImportError(
+                "reading scenario files needs Python >= 3.11 (tomllib) or the tomli package (pip install tomli)"
+            ) from None
+    return tomllib
+
+
+def load_scenarios(path: str | os.PathLike[str] | None = None) -> dict[str, dict[str, Any]]:
+    """The scenarios of a TOML file: ``{name: env keyword arguments}``, checked.
+
+    Parameters
+    ----------
+    path : path or None
+        A TOML file with one table per scenario (see ``rip_gym/scenarios.toml``);
+        None for the shipped scenarios.
+
+    Raises
+    ------
+    ValueError
+        If the file is not TOML, has no scenarios, or a scenario is not a table or
+        does not build an env (an unknown keyword, a bad value); the message names
+        the file and the scenario.
+    ImportError
+        On Python 3.10 without ``tomli``.
+    """
+    path = pathlib.Path(SCENARIOS_FILE if path is None else path)
+    toml = _toml()
+    try:
+        data = toml.loads(path.read_text(encoding="utf-8"))
+    except toml.TOMLDecodeError as err:
+        raise ValueError(f"scenario file {path}: not valid TOML: {err}") from None
+    if not data:
+        raise ValueError(f"scenario file {path} has no scenarios (one [table] of env keywords each)")
+    for name, kwargs in data.items():
+        if not isinstance(kwargs, dict):  # ValueError, as for any bad scenario (exit code 2)
+            raise ValueError(  # noqa: TRY004
+                f"scenario file {path}: scenario {name!r} must be a table of env keywords, got {kwargs!r}"
+            )
+        check_scenario(name, kwargs, source=path)
+    return data
+
+
+def check_scenario(name: str, env_kwargs: Mapping[str, Any], source: Any = None) -> None:
+    """Raise ValueError naming the scenario (and `source`) if `env_kwargs` do not build an env.
+
+    The env is built here, once, so that a misspelt key or bad value fails before
+    any worker starts, with the scenario's name rather than a worker's traceback.
+    """
+    from rip_gym.cli import make_env  # here, not above: cli imports this module
+
+    try:
+        make_env(**env_kwargs).close()
+    except (ValueError, TypeError) as err:
+        where = f"scenario file {source}: " if source is not None else ""
+        raise ValueError(f"{where}scenario {name!r}: {err}") from None
+
+
+# --- one task: a policy in a scenario over all seeds --------------------------------------
+
+
+def upright_fraction(states: np.ndarray, tolerance: float = ev.TOLERANCE) -> float:
+    """Fraction of the samples with the pendulum within `tolerance` (rad) of upright.
+
+    Parameters
+    ----------
+    states : (n, 4) ndarray
+        (θ1, θ2, θ̇1, θ̇2) sampled every dt; θ2 may be unwrapped.
+    tolerance : float
+        Upright means |wrap(θ2 − π/2)| < tolerance, as in :mod:`rip_gym.evaluate`.
+
+    Returns
+    -------
+    float
+        In [0, 1]; NaN for no samples. The samples are equally spaced, so this is
+        the fraction of the episode's time.
+    """
+    inside = ev.upright_error(states) < tolerance
+    return float(inside.mean()) if inside.size else math.nan
+
+
+@dataclasses.dataclass(frozen=True)
+class Task:
+    """One policy in one scenario, over all seeds.
+
+    Attributes
+    ----------
+    policy : str
+        A registered policy name.
+    scenario : str
+        The scenario's name.
+    env : dict
+        Its env keyword arguments (``gym.make``'s, incl. ``max_episode_steps``).
+    seeds : tuple of int
+        The episodes' reset seeds.
+    """
+
+    policy: str
+    scenario: str
+    env: dict[str, Any]
+    seeds: tuple[int, ...]
+
+    def settings(self) -> dict[str, Any]:
+        """Everything the result depends on (the cache key's input)."""
+        return {
+            "version": _CACHE_VERSION,
+            "policy": self.policy,
+            "env": self.env,
+            "seeds": list(self.seeds),
+            "tolerance": ev.TOLERANCE,
+            "min_hold": ev.MIN_HOLD,
+        }
+
+    def key(self) -> str:
+        """A file name for the cached result, unique to the settings."""
+        digest = hashlib.sha256(
+            json.dumps(self.settings(), sort_keys=True, default=repr).encode()
+        ).hexdigest()
+        stem = re.sub(r"[^\w.-]", "_", f"{self.policy}--{self.scenario}")
+        return f"{stem}--{digest[:16]}.json"
+
+
+def run_task(task: Task) -> dict[str, Any]:
+    """Run all episodes of a task; the result is JSON-able.
+
+    Returns
+    -------
+    dict
+        ``{"policy", "scenario", "env", "seeds", "status", "reason"}`` and, when
+        ``status`` is ``"ok"``: ``"policy_info"`` (the policy's ``info``, if any),
+        ``"dt"``, ``"episodes"`` (per-episode metrics), ``"aggregate"`` and
+        ``"trajectory"`` (``{"seed", "t", "theta2"}`` of the first episode). ``"skipped"``: the policy could not be built;
+        ``"failed"``: an episode raised. ``reason`` says why (None if ok).
+    """
+    from rip_gym.cli import make_env
+    from rip_gym.policies.registry import make_policy
+
+    head = {"policy": task.policy, "scenario": task.scenario, "env": task.env, "seeds": list(task.seeds)}
+    env = make_env(**task.env)
+    try:
+        try:
+            agent = make_policy(task.policy, env)
+        except Exception as err:  # noqa: BLE001 -- any reason (no model file, no package): report it, go on
+            return {**head, "status": SKIPPED, "reason": f"{type(err).__name__}: {err}"}
+        try:
+            body = _run_episodes(env, agent, task.seeds)
+        except Exception as err:  # noqa: BLE001 -- one broken policy must not lose the others' results
+            return {**head, "status": FAILED, "reason": f"{type(err).__name__}: {err}"}
+    finally:
+        env.close()
+    # e.g. ILC's learning trials, as rip_gym.evaluate.evaluate reports them
+    info = dict(getattr(agent, "info", None) or {})
+    return {**head, "status": OK, "reason": None, "policy_info": info, **body}
+
+
+def _run_episodes(env: Any, agent: Any, seeds: Sequence[int]) -> dict[str, Any]:
+    rows, compute, trajectory = [], [], None
+    for seed in seeds:
+        result = ev.run_episode(env, agent, seed)
+        rows.append({**ev.episode_metrics(result), "upright_fraction": upright_fraction(result.states)})
+        compute.append(result.compute_times)
+        if trajectory is None:
+            trajectory = {"seed": seed, "t": result.times.tolist(), "theta2": result.states[:, 1].tolist()}
+    dt = float(env.unwrapped.dt)
+    aggregate = ev.aggregate_metrics(rows, np.concatenate(compute))
+    aggregate["upright_fraction_mean"] = float(np.mean([r["upright_fraction"] for r in rows]))
+    # The budget of a real-time controller: a step's compute must fit in one dt.
+    aggregate["compute_p99_over_dt"] = aggregate["compute_p99_us"] * 1e-6 / dt
+    return {"dt": dt, "episodes": rows, "aggregate": aggregate, "trajectory": trajectory}
+
+
+# --- all tasks ---------------------------------------------------------------------------
+
+
+def compare(
+    policies: Sequence[str],
+    scenarios: Mapping[str, Mapping[str, Any]],
+    seeds: Sequence[int],
+    workers: int = 2,
+    out: str | os.PathLike[str] | None = DEFAULT_OUT,
+    progress: bool | None = None,
+    fresh: bool = False,
+) -> list[dict[str, Any]]:
+    """Run every policy in every scenario over the same seeds.
+
+    Parameters
+    ----------
+    policies : sequence of str
+        Registered policy names.
+    scenarios : mapping
+        ``{name: env keyword arguments}`` (:func:`load_scenarios`).
+    seeds : sequence of int
+        The reset seed of each episode, the same in every task.
+    workers : int
+        Worker processes; 1 runs the tasks in this process.
+    out : path or None
+        Folder whose ``cache/`` keeps each successful task's result; None for no cache.
+    progress : bool or None
+        Progress bar over the tasks; None shows it only on a terminal.
+    fresh : bool
+        Ignore (and overwrite) cached results.
+
+    Returns
+    -------
+    list of dict
+        :func:`run_task`'s results, scenario by scenario, policy by policy.
+
+    Raises
+    ------
+    ValueError
+        For an unknown policy name, no seeds, or ``workers < 1``.
+    """
+    from rip_gym.policies.registry import policy_names
+
+    unknown = sorted(set(policies) - set(policy_names()))
+    if unknown:
+        raise ValueError(f"unknown policies {unknown}; allowed: {policy_names()}")
+    if not seeds:
+        raise ValueError("give at least one seed")
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    tasks = [Task(p, s, dict(kw), tuple(seeds)) for s, kw in scenarios.items() for p in policies]
+    cache = None if out is None else pathlib.Path(out) / "cache"
+    results: list[dict[str, Any] | None] = [None if fresh else _cached(cache, t) for t in tasks]
+    todo = [i for i, r in enumerate(results) if r is None]
+    disable = None if progress is None else not progress
+    with tqdm(
+        total=len(tasks), initial=len(tasks) - len(todo), desc="compare", unit="task", disable=disable
+    ) as bar:
+        for i, result in _run_all(tasks, todo, workers):
+            results[i] = result
+            if cache is not None and result["status"] == OK:  # a skip may be fixed later (a model trained)
+                ev.save_json(result, cache / tasks[i].key())
+            bar.set_postfix_str(f"{tasks[i].policy} / {tasks[i].scenario}")
+            bar.update()
+    return results  # type: ignore[return-value]
+
+
+def _cached(cache: pathlib.Path | None, task: Task) -> dict[str, Any] | None:
+    if cache is None:
+        return None
+    try:
+        return json.loads((cache / task.key()).read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # absent or unreadable: run it again
+        return None
+
+
+def _run_all(
+    tasks: Sequence[Task], todo: Sequence[int], workers: int
+) -> Iterator[tuple[int, dict[str, Any]]]:
+    if workers == 1 or len(todo) <= 1:
+        for i in todo:
+            yield i, run_task(tasks[i])
+        return
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_init_worker) as pool:
+        futures = {pool.submit(run_task, tasks[i]): i for i in todo}
+        for future in as_completed(futures):
+            yield futures[future], future.result()
+
+
+def _init_worker() -> None:
+    # One core per worker: more BLAS/torch threads would only contend for the
+    # cores and inflate the compute times measured.
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+# --- output ------------------------------------------------------------------------------
+
+# (Markdown header, CSV column, value of a result, format)
+_COLUMNS: tuple[tuple[str, str, Callable[[Mapping[str, Any]], Any], str], ...] = (
+    ("policy", "policy", lambda r: r["policy"], "{}"),
+    ("scenario", "scenario", lambda r: r["scenario"], "{}"),
+    ("success", "success_rate", lambda r: r["aggregate"]["swung_up_rate"], "{:.0%}"),
+    ("t_up s", "swing_up_time_mean", lambda r: r["aggregate"]["swing_up_time_mean"], "{:.2f}"),
+    ("balanced", "upright_fraction_mean", lambda r: r["aggregate"]["upright_fraction_mean"], "{:.0%}"),
+    ("max \\|u\\| N·m", "max_abs_torque", lambda r: r["aggregate"]["max_abs_torque"], "{:.3f}"),
+    ("∫u²dt", "control_effort_mean", lambda r: r["aggregate"]["control_effort_mean"], "{:.4f}"),
+    ("median µs", "compute_median_us", lambda r: r["aggregate"]["compute_median_us"], "{:.1f}"),
+    ("p99 µs", "compute_p99_us", lambda r: r["aggregate"]["compute_p99_us"], "{:.1f}"),
+    ("p99 / dt", "compute_p99_over_dt", lambda r: r["aggregate"]["compute_p99_over_dt"], "{:.1%}"),
+)
+# CSV only: the hybrids' own balance-mode fraction, absent for the others.
+_CSV_EXTRA = (
+    ("balance_mode_fraction_mean", lambda r: r["aggregate"].get("balance_fraction_mean")),
+    ("episodes", lambda r: r["aggregate"]["episodes"]),
+    ("dt", lambda r: r["dt"]),
+)
+
+
+def format_table(results: Sequence[Mapping[str, Any]]) -> str:
+    """The results as a Markdown table, the skipped and failed tasks listed below it."""
+    done = [r for r in results if r["status"] == OK]
+    lines = [
+        "| " + " | ".join(c[0] for c in _COLUMNS) + " |",
+        "|" + "|".join("---" if c[3] == "{}" else "---:" for c in _COLUMNS) + "|",
+    ]
+    lines += ["| " + " | ".join(_cell(get(r), fmt) for _, _, get, fmt in _COLUMNS) + " |" for r in done]
+    if done:
+        seeds = done[0]["seeds"]
+        lines += [
+            "",
+            (
+                f"{len(seeds)} episodes per row (seeds {seeds[0]}…{seeds[-1]}); success: swung up and held "
+                f"(|wrap(θ2 − π/2)| < {ev.TOLERANCE:g} rad to the end, >= {ev.MIN_HOLD:g} s); t_up: mean "
+                "over the successes; balanced: fraction of time within that tolerance; max |u|: over all "
+                "episodes; ∫u²dt: mean; compute: per step, pooled over the episodes; p99 / dt: of the "
+                "control period."
+            ),
+        ]
+    lines += _problem_lines(results)
+    return "\n".join(lines)
+
+
+def _problem_lines(results: Sequence[Mapping[str, Any]]) -> list[str]:
+    # One line per (status, policy, reason): a missing model is the same in every scenario.
+    groups: dict[tuple[str, str, str], list[str]] = {}
+    for r in results:
+        if r["status"] != OK:
+            groups.setdefault((r["status"], r["policy"], r["reason"]), []).append(r["scenario"])
+    lines = [
+        f"- {status} {policy} ({', '.join(sc)}): {reason}" for (status, policy, reason), sc in groups.items()
+    ]
+    return ["", "Not run:", *lines] if lines else []
+
+
+def _cell(value: Any, fmt: str) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return fmt.format(value)
+
+
+def _csv_text(results: Sequence[Mapping[str, Any]]) -> str:
+    names = [c[1] for c in _COLUMNS[2:]] + [c[0] for c in _CSV_EXTRA]
+    getters = [c[2] for c in _COLUMNS[2:]] + [c[1] for c in _CSV_EXTRA]
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["policy", "scenario", "status", "reason", *names])
+    for r in results:
+        values = [get(r) for get in getters] if r["status"] == OK else [None] * len(getters)
+        writer.writerow(
+            [r["policy"], r["scenario"], r["status"], r["reason"] or ""]
+            + ["" if v is None else v for v in values]
+        )
+    return buffer.getvalue()
+
+
+def _write_text(text: str, path: pathlib.Path) -> pathlib.Path:
+    with atomic_open(path) as fh:
+        fh.write(text.encode("utf-8"))
+    return path
+
+
+def write_outputs(
+    results: Sequence[Mapping[str, Any]], out: str | os.PathLike[str], scenarios: Mapping[str, Any]
+) -> dict[str, pathlib.Path]:
+    """Write the table (Markdown), CSV, JSON and plots into `out`, each atomically.
+
+    Returns
+    -------
+    dict
+        ``{"table", "csv", "json", "success", "trajectories"}`` → path; no
+        ``"trajectories"`` without a successful task in the nominal scenario.
+    """
+    out = pathlib.Path(out)
+    summary = {
+        "settings": {"tolerance": ev.TOLERANCE, "min_hold": ev.MIN_HOLD},
+        "scenarios": dict(scenarios),
+        # The trajectories stay in the cache: the summary is for reading and diffing.
+        "results": [{k: v for k, v in r.items() if k != "trajectory"} for r in results],
+    }
+    paths = {
+        "table": _write_text(format_table(results) + "\n", out / "table.md"),
+        "csv": _write_text(_csv_text(results), out / "results.csv"),
+        "json": ev.save_json(summary, out / "results.json"),
+        "success": plot_success(results, out / "success.png"),
+    }
+    nominal = [r for r in results if r["scenario"] == NOMINAL and r["status"] == OK]
+    if nominal:
+        paths["trajectories"] = plot_trajectories(nominal, out / "trajectories.png")
+    return paths
+
+
+# --- plots -------------------------------------------------------------------------------
+
+
+def _figure(size: tuple[float, float]) -> tuple[Any, Any]:
+    # An own Agg canvas, not pyplot: no backend or global state (see rip_gym.plotting).
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots()
+
+
+def _save_figure(fig: Any, path: pathlib.Path) -> pathlib.Path:
+    with atomic_open(path) as fh:
+        fig.savefig(fh, format="png")
+    return path
+
+
+def plot_success(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> pathlib.Path:
+    """Grouped bars of the success rate (%): one group per scenario, one bar per policy."""
+    done = [r for r in results if r["status"] == OK]
+    scenarios = list(dict.fromkeys(r["scenario"] for r in results))
+    policies = list(dict.fromkeys(r["policy"] for r in done))
+    rate = {(r["policy"], r["scenario"]): r["aggregate"]["swung_up_rate"] for r in done}
+    fig, ax = _figure((max(6.0, 1.2 * len(scenarios) * max(len(policies), 1) ** 0.5), 4.0))
+    width = 0.8 / max(len(policies), 1)
+    x = np.arange(len(scenarios))
+    for k, policy in enumerate(policies):
+        heights = [100 * rate.get((policy, s), math.nan) for s in scenarios]
+        ax.bar(x + (k - (len(policies) - 1) / 2) * width, heights, width, label=policy)
+    ax.set_xticks(x, scenarios)
+    ax.set_ylim(0, 105)
+    ax.set_ylabel("success rate (%)")
+    ax.set_title("swung up and held, per scenario")
+    ax.grid(True, axis="y", linewidth=0.4, alpha=0.5)
+    if policies:
+        ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))  # clear of the bars
+    return _save_figure(fig, pathlib.Path(path))
+
+
+def wrapped_degrees(t: Sequence[float], angles: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """(t, angles in degrees wrapped to [−180, 180)), with a NaN point where they wrap.
+
+    A pendulum balanced a turn over (θ2 = −270°) is upright too; wrapped, every
+    policy's upright is +90°, and the NaN keeps a line from jumping across the plot.
+    """
+    t = np.asarray(t, dtype=float)
+    degrees = (np.degrees(np.asarray(angles, dtype=float)) + 180.0) % 360.0 - 180.0
+    jumps = np.flatnonzero(np.abs(np.diff(degrees)) > 180.0) + 1
+    return np.insert(t, jumps, t[jumps]), np.insert(degrees, jumps, np.nan)
+
+
+def plot_trajectories(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> pathlib.Path:
+    """θ2 (degrees, wrapped) of each result's first episode over time, one line per policy."""
+    fig, ax = _figure((8.0, 4.0))
+    for r in results:
+        trajectory = r["trajectory"]
+        ax.plot(*wrapped_degrees(trajectory["t"], trajectory["theta2"]), linewidth=1.0, label=r["policy"])
+    for level in (-90.0, 90.0):  # hanging, upright
+        ax.axhline(level, color="0.45", linestyle="--", linewidth=0.8, zorder=1)
+    seed = results[0]["trajectory"]["seed"] if results else ""
+    ax.set_title(f"pendulum angle, scenario {results[0]['scenario'] if results else ''}, seed {seed}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("θ2 (deg, wrapped)")
+    ax.set_ylim(-180, 180)
+    ax.grid(True, linewidth=0.4, alpha=0.5)
+    ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    return _save_figure(fig, pathlib.Path(path))
+
+
+# --- command line ------------------------------------------------------------------------
+
+
+def _names(text: str) -> list[str]:
+    return [name.strip() for name in text.split(",") if name.strip()]
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``rip-gym compare`` to `parser` and set ``run`` as its action."""
+    parser.add_argument(
+        "--policies",
+        type=_names,
+        metavar="A,B,...",
+        help="comma-separated policy names (default: all registered)",
+    )
+    parser.add_argument(
+        "--scenarios", metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
+    )
+    parser.add_argument("--seeds", type=int, default=20, help="episodes per policy and scenario (default 20)")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the first episode; episode j uses seed + j"
+    )
+    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    parser.add_argument("--out", default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``rip-gym compare``: run the comparison, print the table, write the outputs.
+
+    Raises
+    ------
+    ValueError
+        For a bad scenario file, an unknown policy, ``--seeds < 1`` or ``--workers < 1``.
+    """
+    from rip_gym.policies.registry import policy_names
+
+    if args.seeds < 1:
+        raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
+    scenarios = load_scenarios(args.scenarios)
+    policies = args.policies or policy_names()
+    start = time.perf_counter()
+    results = compare(
+        policies,
+        scenarios,
+        range(args.seed, args.seed + args.seeds),
+        workers=args.workers,
+        out=args.out,
+        progress=False if getattr(args, "no_progress", False) else None,
+        fresh=args.fresh,
+    )
+    wall = time.perf_counter() - start
+    paths = write_outputs(results, args.out, scenarios)
+    print(format_table(results))
+    print(f"\n{len(policies)} policies × {len(scenarios)} scenarios × {args.seeds} seeds in {wall:.1f} s")
+    for name, path in paths.items():
+        print(f"{name}: {path}")
+    return 0

@@ -1,0 +1,150 @@
+"""``rip-gym compare``: scenarios, metrics on hand-made trajectories, a tiny comparison."""
+
+import argparse
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from rip_gym import compare as cmp
+
+UP = np.pi / 2
+COMPUTE_KEYS = {"compute_median_us", "compute_p99_us", "compute_p99_over_dt"}
+
+
+def states_with_errors(errors):
+    """States (n, 4) whose pendulum angle is `errors` (rad) from upright."""
+    states = np.zeros((len(errors), 4))
+    states[:, 1] = UP + np.asarray(errors, dtype=float)
+    return states
+
+
+def parse(argv):
+    parser = argparse.ArgumentParser()
+    cmp.configure_parser(parser)
+    return parser.parse_args(argv)
+
+
+# --- scenarios ---------------------------------------------------------------------------
+
+
+def test_shipped_scenarios_parse():
+    scenarios = cmp.load_scenarios()
+    assert {"nominal", "mismatch", "degraded-sensing", "dt-4ms"} <= set(scenarios)
+    assert scenarios["nominal"] == {}
+    assert scenarios["degraded-sensing"]["encoder_counts"] == 256
+    assert scenarios["dt-4ms"]["dt"] == pytest.approx(0.004)
+    assert scenarios["mismatch"]["params"]["m2"] == pytest.approx(1.1 * 0.04474)
+
+
+def test_unknown_env_key_names_the_scenario(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[fine]\ndt = 0.005\n\n[typo]\nencoder_count = 256\n")
+    with pytest.raises(ValueError, match=r"scenario 'typo'.*encoder_count"):
+        cmp.load_scenarios(path)
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [("[a]\ndt = ", "not valid TOML"), ("", "no scenarios"), ("a = 1\n", "scenario 'a' must be a table")],
+)
+def test_bad_scenario_files(tmp_path, text, match):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=match):
+        cmp.load_scenarios(path)
+
+
+# --- metrics -----------------------------------------------------------------------------
+
+
+def test_upright_fraction_known_answer():
+    # 10 samples: 4 inside 0.2 rad of upright (incl. one a full turn over), 6 outside.
+    errors = [-np.pi, 1.0, 0.5, 0.19, -0.19, 0.0 + 2 * np.pi, 0.21, -0.3, 0.05, 3.0]
+    assert cmp.upright_fraction(states_with_errors(errors)) == pytest.approx(0.4)
+    assert cmp.upright_fraction(states_with_errors([0.1, 0.3]), tolerance=0.5) == 1.0
+    assert np.isnan(cmp.upright_fraction(np.zeros((0, 4))))
+
+
+# --- a tiny comparison -------------------------------------------------------------------
+
+
+@pytest.fixture()
+def tiny_scenarios(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(
+        "[nominal]\nmax_episode_steps = 200\n\n[coarse]\nmax_episode_steps = 200\nencoder_counts = 256\n"
+    )
+    return path
+
+
+def strip_compute(results):
+    """The results without the compute times, which vary from run to run."""
+    rows = []
+    for r in results:
+        r = dict(r)
+        if "aggregate" in r:
+            r["aggregate"] = {k: v for k, v in r["aggregate"].items() if k not in COMPUTE_KEYS}
+            r["episodes"] = [{k: v for k, v in e.items() if k not in COMPUTE_KEYS} for e in r["episodes"]]
+        rows.append(r)
+    return rows
+
+
+def test_run_writes_outputs_reproducibly(tmp_path, tiny_scenarios, capsys):
+    outs = [tmp_path / "one", tmp_path / "two"]
+    for out, workers in zip(outs, (1, 2)):  # in-process and in a pool: the same numbers
+        argv = ["--policies", "zero,energy,ppo", "--scenarios", str(tiny_scenarios), "--seeds", "2"]
+        assert cmp.run(parse([*argv, "--workers", str(workers), "--out", str(out), "--no-progress"])) == 0
+    printed = capsys.readouterr().out
+    assert "| energy | nominal |" in printed and "skipped ppo (nominal, coarse)" in printed
+
+    for out in outs:
+        for name in ("table.md", "results.csv", "results.json", "success.png", "trajectories.png"):
+            assert (out / name).stat().st_size > 0, name
+        assert (out / "success.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    first, second = (json.loads((out / "results.json").read_text())["results"] for out in outs)
+    assert strip_compute(first) == strip_compute(second)
+
+    by_key = {(r["policy"], r["scenario"]): r for r in first}
+    assert len(by_key) == 6
+    assert by_key["ppo", "nominal"]["status"] == "skipped" and "ppo" in by_key["ppo", "nominal"]["reason"]
+    zero = by_key["zero", "nominal"]
+    assert zero["seeds"] == [0, 1] and [e["seed"] for e in zero["episodes"]] == [0, 1]
+    assert zero["aggregate"]["swung_up_rate"] == 0.0 and zero["aggregate"]["max_abs_torque"] == 0.0
+    assert zero["aggregate"]["upright_fraction_mean"] == 0.0
+    assert all(e["steps"] == 200 for e in zero["episodes"])
+
+    with open(outs[0] / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["policy"], r["status"]) for r in rows[:3]] == [
+        ("zero", "ok"),
+        ("energy", "ok"),
+        ("ppo", "skipped"),
+    ]
+    assert float(rows[1]["success_rate"]) == by_key["energy", "nominal"]["aggregate"]["swung_up_rate"]
+
+
+def test_cached_results_are_reused(tmp_path, monkeypatch):
+    scenarios = {"nominal": {"max_episode_steps": 20}}
+    first = cmp.compare(["zero"], scenarios, [3], workers=1, out=tmp_path, progress=False)
+    assert len(list((tmp_path / "cache").glob("zero--nominal--*.json"))) == 1
+
+    def fail(task):
+        raise AssertionError("ran a cached task")
+
+    monkeypatch.setattr(cmp, "run_task", fail)
+    assert cmp.compare(["zero"], scenarios, [3], workers=1, out=tmp_path, progress=False) == first
+    with pytest.raises(AssertionError, match="cached"):
+        cmp.compare(["zero"], scenarios, [3], workers=1, out=tmp_path, progress=False, fresh=True)
+
+
+def test_unknown_policy_is_an_error(tmp_path):
+    with pytest.raises(ValueError, match="unknown policies"):
+        cmp.compare(["nope"], {"nominal": {}}, [0], out=None)
+
+
+def test_wrapped_degrees_breaks_the_line_where_it_wraps():
+    t, degrees = cmp.wrapped_degrees([0.0, 1.0, 2.0, 3.0], np.radians([170.0, 190.0, 200.0, -270.0]))
+    np.testing.assert_allclose(t, [0.0, 1.0, 1.0, 2.0, 3.0, 3.0])  # balanced a turn over: +90°
+    np.testing.assert_allclose(degrees, [170.0, np.nan, -170.0, -160.0, np.nan, 90.0])
