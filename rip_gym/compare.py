@@ -33,6 +33,7 @@ import hashlib
 import io
 import json
 import math
+import multiprocessing
 import os
 import pathlib
 import re
@@ -335,7 +336,10 @@ def _run_all(
         for i in todo:
             yield i, run_task(tasks[i])
         return
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_init_worker) as pool:
+    # spawn, not fork: the parent may hold threads (torch's, the vector env's worker)
+    # whose locks a forked child would inherit held, and hang on.
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_init_worker, mp_context=context) as pool:
         futures = {pool.submit(run_task, tasks[i]): i for i in todo}
         for future in as_completed(futures):
             yield futures[future], future.result()

@@ -94,10 +94,10 @@ def strip_compute(results):
 def test_run_writes_outputs_reproducibly(tmp_path, tiny_scenarios, capsys):
     outs = [tmp_path / "one", tmp_path / "two"]
     for out, workers in zip(outs, (1, 2)):  # in-process and in a pool: the same numbers
-        argv = ["--policies", "zero,energy,ppo", "--scenarios", str(tiny_scenarios), "--seeds", "2"]
+        argv = ["--policies", "zero,energy,td3", "--scenarios", str(tiny_scenarios), "--seeds", "2"]
         assert cmp.run(parse([*argv, "--workers", str(workers), "--out", str(out), "--no-progress"])) == 0
     printed = capsys.readouterr().out
-    assert "| energy | nominal |" in printed and "skipped ppo (nominal, coarse)" in printed
+    assert "| energy | nominal |" in printed and "skipped td3 (nominal, coarse)" in printed
 
     for out in outs:
         for name in ("table.md", "results.csv", "results.json", "success.png", "trajectories.png"):
@@ -108,7 +108,7 @@ def test_run_writes_outputs_reproducibly(tmp_path, tiny_scenarios, capsys):
 
     by_key = {(r["policy"], r["scenario"]): r for r in first}
     assert len(by_key) == 6
-    assert by_key["ppo", "nominal"]["status"] == "skipped" and "ppo" in by_key["ppo", "nominal"]["reason"]
+    assert by_key["td3", "nominal"]["status"] == "skipped" and "td3" in by_key["td3", "nominal"]["reason"]
     zero = by_key["zero", "nominal"]
     assert zero["seeds"] == [0, 1] and [e["seed"] for e in zero["episodes"]] == [0, 1]
     assert zero["aggregate"]["swung_up_rate"] == 0.0 and zero["aggregate"]["max_abs_torque"] == 0.0
@@ -120,7 +120,7 @@ def test_run_writes_outputs_reproducibly(tmp_path, tiny_scenarios, capsys):
     assert [(r["policy"], r["status"]) for r in rows[:3]] == [
         ("zero", "ok"),
         ("energy", "ok"),
-        ("ppo", "skipped"),
+        ("td3", "skipped"),
     ]
     assert float(rows[1]["success_rate"]) == by_key["energy", "nominal"]["aggregate"]["swung_up_rate"]
 
