@@ -19,7 +19,7 @@ from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
 import rip_gym
 from experiments.machine import machine_summary
-from rip_gym import discrete
+from rip_gym.model import discrete
 
 
 def step_median_us(env: gym.Env, action, steps: int = 20000) -> float:

@@ -83,7 +83,7 @@ def casadi_solver(k: np.ndarray, steps: int, gamma: float = 0.45, u_max: float =
     step = ca.Function("F", [x, u], [x + DT * f])
     U, x0 = ca.SX.sym("U", steps), ca.SX.sym("x0", 4)
     xM = step.fold(steps)(x0, U.T)
-    xd = hamiltonian_target(rip_gym.dynamics.UPRIGHT, k)
+    xd = hamiltonian_target(rip_gym.model.dynamics.UPRIGHT, k)
     e = xM - xd
     e = ca.vertcat(ca.atan2(ca.sin(e[0]), ca.cos(e[0])), ca.atan2(ca.sin(e[1]), ca.cos(e[1])), e[2], e[3])
     z = gamma * ca.sumsqr(ca.fmax(ca.fabs(U) - u_max, 0))

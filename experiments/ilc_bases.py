@@ -70,7 +70,7 @@ from ilc import (
     solve_open_loop,
 )
 from ilc.openloop import OpenLoopResult
-from rip_gym import evaluate as evaluation
+from rip_gym.evaluation import evaluate as evaluation
 
 #: Part A: label → basis.
 BASES: dict[str, Basis] = {

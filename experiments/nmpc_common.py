@@ -26,10 +26,10 @@ the same in every run (as the paper's four runs used one rig), with
 Runs differ only by their seed, which draws the env's initial state (hanging,
 ±0.05 rad and rad/s of uniform noise).
 
-Episode metrics beyond :mod:`rip_gym.evaluate` (all from the true state)
+Episode metrics beyond :mod:`rip_gym.evaluation.evaluate` (all from the true state)
 -------------------------------------------------------------------------
 swing-up
-    An entry into the upright band |wrap(θ2 − π/2)| < :data:`~rip_gym.evaluate.TOLERANCE`
+    An entry into the upright band |wrap(θ2 − π/2)| < :data:`~rip_gym.evaluation.evaluate.TOLERANCE`
     (0.2 rad) while the pendulum counts as down.
 fall
     The pendulum counts as up from a swing-up until |wrap(θ2 − π/2)| exceeds
@@ -43,7 +43,7 @@ swings
     each counted once the pendulum has come back :data:`SWING_HYSTERESIS` (0.05 rad)
     from its last extreme, so the start's noise and the input's chatter add none.
 held
-    :func:`rip_gym.evaluate.swing_up_time`: upright from some time to the episode's
+    :func:`rip_gym.evaluation.evaluate.swing_up_time`: upright from some time to the episode's
     end, for at least 0.5 s; that time is the time to capture.
 """
 
@@ -65,7 +65,7 @@ import numpy as np
 from tqdm import tqdm
 
 import rip_gym
-from rip_gym.evaluate import (
+from rip_gym.evaluation.evaluate import (
     TOLERANCE,
     EpisodeResult,
     max_abs_torque,
@@ -291,7 +291,7 @@ def episode_summary(result: EpisodeResult) -> dict[str, Any]:
     Keys: ``seed``, ``swung_up`` (reached the upright band), ``first_swing_up_time``,
     ``swings`` (before it; in the whole episode if never), ``swing_ups``, ``falls``, ``first_fall_time``,
     ``recovered``, ``recovery_time`` (first fall to the next swing-up),
-    ``held`` and ``capture_time`` (:func:`rip_gym.evaluate.swing_up_time`),
+    ``held`` and ``capture_time`` (:func:`rip_gym.evaluation.evaluate.swing_up_time`),
     ``max_abs_torque``.
     """
     p = phases(upright_error(result.states))

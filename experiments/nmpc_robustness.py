@@ -11,7 +11,7 @@ Every cell (T, ts) runs the same seeded episodes (seeds 0 … N−1, default N =
 the NMPC's horizon T (M = round(T / ts) steps, the other NMPC settings the paper's),
 for NMPC + linear balancer (policy ``"nmpc"``) and for NMPC alone (``"nmpc-alone"``).
 Per cell: the swing-up rate (reached |θ2 − π/2| < 0.2 rad), the capture rate (upright
-from some time to the end, for ≥ 0.5 s: ``rip_gym.evaluate.swing_up_time``), the mean
+from some time to the end, for ≥ 0.5 s: ``rip_gym.evaluation.evaluate.swing_up_time``), the mean
 time to capture, the number of swings before the first swing-up (half-swings:
 direction reversals of θ2 by more than 0.05 rad; see ``nmpc_common``) and the mean
 number of falls.

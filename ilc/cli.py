@@ -1,6 +1,6 @@
 """``rip-gym learn``: the ILC learning alone, one line per trial, saved after every trial.
 
-The command's options and its action, for ``rip_gym.cli`` to mount as a subcommand::
+The command's options and its action, for ``rip_gym.cli.main`` to mount as a subcommand::
 
     from ilc.cli import configure_parser
     configure_parser(subparsers.add_parser("learn"))   # sets ``run`` as the action
@@ -31,7 +31,7 @@ from ilc.learning import (
     summary,
 )
 from ilc.openloop import DEFAULT_BASIS
-from rip_gym.cli import make_env
+from rip_gym.envs.make import make_env
 
 __all__ = ["DEFAULT_OUT", "DESCRIPTION", "configure_parser", "format_trial", "run"]
 

@@ -11,7 +11,7 @@ The learning loop:
    episode (5 s).
 3. **Capture** ends the learning: the balancer took over, held the pendulum to the
    episode's end, and the true pendulum stayed within 0.2 rad of upright for at least
-   the last 0.5 s (:func:`rip_gym.evaluate.swing_up_time`).
+   the last 0.5 s (:func:`rip_gym.evaluation.evaluate.swing_up_time`).
 4. **Update**: the Newton step of Section 2.1 with the *measured* end-point error and
    the gradient of the model linearized along the *measured* trajectory and the
    *applied* (saturated) input: the measured (θ, θ̇) are turned into the model's
@@ -73,9 +73,9 @@ from ilc.openloop import (
 )
 from ilc.policy import ILCHybridPolicy
 from nmpc.newton import penalty
-from rip_gym.discrete import METHODS, rollout_k
-from rip_gym.dynamics import momenta
-from rip_gym.evaluate import EpisodeResult, max_abs_torque, run_episode, swing_up_time
+from rip_gym.model.discrete import METHODS, rollout_k
+from rip_gym.model.dynamics import momenta
+from rip_gym.evaluation.evaluate import EpisodeResult, max_abs_torque, run_episode, swing_up_time
 from rip_gym.files import atomic_open
 from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.base import observation_to_state

@@ -1,6 +1,6 @@
 """Open-loop swing-up on the model: Newton-Raphson on the basis coefficients (Section 2.1).
 
-The discrete model ``x_{k+1} = F(x_k, u_k)`` (:mod:`rip_gym.discrete`, Hamiltonian
+The discrete model ``x_{k+1} = F(x_k, u_k)`` (:mod:`rip_gym.model.discrete`, Hamiltonian
 state x = (θ1, θ2, p1, p2), viscous friction only) runs M = T/dt steps from x0 under
 ``u = Ψ λ`` (:mod:`ilc.basis`). With ``φ_M(x0, u)`` its end state:
 
@@ -19,7 +19,7 @@ End-point error
     top before stopping it.
 Gradient
     ``L(λ) = C (∂φ_M/∂u) Ψ`` (4, N) from the step Jacobians along the trajectory
-    (:func:`rip_gym.discrete.rollout`, :func:`rip_gym.discrete.terminal_sensitivity`);
+    (:func:`rip_gym.model.discrete.rollout`, :func:`rip_gym.model.discrete.terminal_sensitivity`);
     ``C = ∂(θ, θ̇)/∂(θ, p)`` at x_M turns it into the error's coordinates. Its arm
     row is zero when the arm is free.
 Penalty
@@ -59,9 +59,9 @@ import numpy as np
 from ilc.basis import Basis, LaguerreBasis, make_basis
 from nmpc.newton import newton_direction, penalty
 from nmpc.policy import horizon_steps
-from rip_gym.discrete import METHODS, rollout, terminal_sensitivity
-from rip_gym.dynamics import momenta, rhs_jacobian_k, velocities
-from rip_gym.params import PendulumParams, get_params
+from rip_gym.model.discrete import METHODS, rollout, terminal_sensitivity
+from rip_gym.model.dynamics import momenta, rhs_jacobian_k, velocities
+from rip_gym.model.params import PendulumParams, get_params
 
 __all__ = [
     "DEFAULT_BASIS",
@@ -128,7 +128,7 @@ class ILCSettings:
         0.7 rad and 2.3 rad/s off the top, the RK4 map's less than 10⁻³ off; the
         learning removes either error.
     params : PendulumParams, str or mapping
-        The model's parameters (``rip_gym.params.get_params``); Coulomb friction is not
+        The model's parameters (``rip_gym.model.params.get_params``); Coulomb friction is not
         in the model.
     arm_target : float or None
         Arm angle (rad) to reach, wrapped; None leaves the arm free (the default, see

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 
-from rip_gym.params import PendulumParams
+from rip_gym.model.params import PendulumParams
 from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.base import Policy, ZeroPolicy
 from rip_gym.policies.hybrid import DEFAULT_CAPTURE, DEFAULT_RELEASE, CaptureRegion, HybridPolicy
@@ -102,7 +102,7 @@ class ILCHybridPolicy(HybridPolicy):
         The open-loop part; ``mode`` is ``"swing-up"`` while it plays.
     info : dict
         How the input was learned (filled by :func:`make_ilc_policy`; reported by
-        :func:`rip_gym.evaluate.evaluate`).
+        :func:`rip_gym.evaluation.evaluate.evaluate`).
     """
 
     def __init__(

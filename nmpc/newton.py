@@ -1,7 +1,7 @@
 """The compiled core of the paper's NMPC (Jung & Wen, Section 3): one Newton step a sample.
 
 Everything here is a function of arrays; :mod:`nmpc.policy` wraps it for the env.
-The internal model is the discrete map ``x⁺ = F(x, u)`` of :mod:`rip_gym.discrete`
+The internal model is the discrete map ``x⁺ = F(x, u)`` of :mod:`rip_gym.model.discrete`
 (Euler, the paper's finite difference, by default) on the Hamiltonian state
 x = (θ1, θ2, p1, p2), with viscous friction only. With the pulse basis the M inputs
 of the horizon are the unknowns, and each sample takes one step of
@@ -61,8 +61,8 @@ import math
 import numba
 import numpy as np
 
-from rip_gym.discrete import METHODS, euler_k, rk4_k, rollout_k, terminal_sensitivity_k
-from rip_gym.dynamics import mass_k
+from rip_gym.model.discrete import METHODS, euler_k, rk4_k, rollout_k, terminal_sensitivity_k
+from rip_gym.model.dynamics import mass_k
 
 __all__ = [
     "DEFAULT_DAMPING",

@@ -33,9 +33,9 @@ from nmpc.newton import (
     nmpc_step_k,
     wrap_k,
 )
-from rip_gym.discrete import METHODS
-from rip_gym.dynamics import UPRIGHT
-from rip_gym.params import PendulumParams, get_params
+from rip_gym.model.discrete import METHODS
+from rip_gym.model.dynamics import UPRIGHT
+from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import Policy
 
 __all__ = ["NMPCPolicy", "horizon_steps"]
@@ -84,7 +84,7 @@ class NMPCPolicy(Policy):
     horizon : float
         Prediction horizon T (s); M = round(T / dt) steps (0.4 s: M = 80 at 5 ms).
     params : str, PendulumParams or mapping
-        The internal model's parameters (``rip_gym.params.get_params``), independent of
+        The internal model's parameters (``rip_gym.model.params.get_params``), independent of
         the plant's, so the plant may differ (model mismatch). Coulomb friction is not
         in the model.
     gamma, u_max : float

@@ -8,7 +8,7 @@ vector env, so ``gym.make("RotaryInvertedPendulum-v0")`` and
 
 from gymnasium.envs.registration import register, registry
 
-from rip_gym.params import PRESETS, PendulumParams, get_params
+from rip_gym.model.params import PRESETS, PendulumParams, get_params
 
 __all__ = ["ENV_ID", "PRESETS", "PendulumParams", "get_params"]
 __version__ = "0.1.0"
@@ -18,7 +18,7 @@ ENV_ID = "RotaryInvertedPendulum-v0"
 if ENV_ID not in registry:
     register(
         id=ENV_ID,
-        entry_point="rip_gym.env:RotaryInvertedPendulumEnv",
-        vector_entry_point="rip_gym.vector:RotaryInvertedPendulumVectorEnv",
+        entry_point="rip_gym.envs.env:RotaryInvertedPendulumEnv",
+        vector_entry_point="rip_gym.envs.vector:RotaryInvertedPendulumVectorEnv",
         max_episode_steps=1000,
     )

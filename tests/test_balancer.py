@@ -9,8 +9,8 @@ import pytest
 import scipy.linalg
 
 import rip_gym
-from rip_gym.evaluate import run_episode, upright_error
-from rip_gym.params import get_params
+from rip_gym.evaluation.evaluate import run_episode, upright_error
+from rip_gym.model.params import get_params
 from rip_gym.policies import (
     CaptureRegion,
     HybridPolicy,
@@ -315,7 +315,7 @@ def test_register_policy(clean_registry):
 
 def test_rip_gym_does_not_import_nmpc_or_control():
     code = (
-        "import sys, rip_gym, rip_gym.policies, rip_gym.evaluate, rip_gym.cli\n"
+        "import sys, rip_gym, rip_gym.policies, rip_gym.evaluation.evaluate, rip_gym.cli.main\n"
         "print(sorted(m for m in ('nmpc', 'control') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

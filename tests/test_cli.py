@@ -6,7 +6,8 @@ import sys
 import pytest
 from PIL import Image
 
-from rip_gym.cli import main, parse_env_overrides
+from rip_gym.cli.main import main
+from rip_gym.envs.make import parse_env_overrides
 
 
 def test_simulate_prints_a_summary_and_saves_plot_and_gif(tmp_path, capsys):
@@ -56,7 +57,7 @@ def test_parse_env_overrides():
 def test_compiled_code_is_cached_after_the_first_run():
     code = (
         "import numpy as np, gymnasium as gym, rip_gym\n"
-        "from rip_gym import simulator, discrete\n"
+        "from rip_gym.sim import simulator\nfrom rip_gym.model import discrete\n"
         "env = gym.make(rip_gym.ENV_ID); env.reset(seed=0); env.step(np.zeros(1))\n"
         "discrete.rollout(np.zeros(4), np.zeros(5), rip_gym.get_params().packed(), 0.005)\n"
         "kernels = [simulator.step_serial_k, simulator.reset_k, discrete.rollout_k]\n"

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from rip_gym import compare as cmp
+from rip_gym.evaluation import compare as cmp
 
 UP = np.pi / 2
 COMPUTE_KEYS = {"compute_median_us", "compute_p99_us", "compute_p99_over_dt"}

@@ -1,4 +1,4 @@
-"""Tests of rip_gym.discrete: the one-step maps, their analytic Jacobians, the horizon
+"""Tests of rip_gym.model.discrete: the one-step maps, their analytic Jacobians, the horizon
 sensitivity and the integrators' order of accuracy, all against finite differences
 or the definition of the method."""
 
@@ -7,9 +7,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rip_gym.discrete import METHODS, rollout, step, terminal_sensitivity
-from rip_gym.dynamics import momenta, rhs, rhs_jacobian_k
-from rip_gym.params import PRESETS
+from rip_gym.model.discrete import METHODS, rollout, step, terminal_sensitivity
+from rip_gym.model.dynamics import momenta, rhs, rhs_jacobian_k
+from rip_gym.model.params import PRESETS
 
 # Nonzero I12_2, I13_2 so every term of the model is in the Jacobians.
 PARAMS = PRESETS["default"].replace(I12_2=3.1e-6, I13_2=-2.3e-6, Fv2=0.0004)

@@ -1,4 +1,4 @@
-"""Tests of rip_gym.dynamics against the paper's model written out independently.
+"""Tests of rip_gym.model.dynamics against the paper's model written out independently.
 
 The reference model below is typed in from Appendix B of Jung & Wen (eqs. 21-23 and
 the inertia matrix, with the printed C matrix in its expanded form) in the paper's
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import scipy.signal
 
-from rip_gym.discrete import rollout
-from rip_gym.dynamics import (
+from rip_gym.model.discrete import rollout
+from rip_gym.model.dynamics import (
     UPRIGHT,
     discretize,
     energy,
@@ -23,7 +23,7 @@ from rip_gym.dynamics import (
     rhs,
     velocities,
 )
-from rip_gym.params import PRESETS, PendulumParams
+from rip_gym.model.params import PRESETS, PendulumParams
 
 DEFAULT = PRESETS["default"]
 # Nonzero I12_2, I13_2 and Coulomb friction on both joints, so every term is exercised.

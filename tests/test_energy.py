@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import rip_gym  # noqa: F401  (registers the env)
-from rip_gym.cli import main
-from rip_gym.dynamics import energy, mass_matrix
-from rip_gym.params import get_params
+from rip_gym.cli.main import main
+from rip_gym.model.dynamics import energy, mass_matrix
+from rip_gym.model.params import get_params
 from rip_gym.policies import HybridPolicy, make_policy
 from rip_gym.policies.energy import EnergySwingUp, pendulum_energy, pumping_direction
 

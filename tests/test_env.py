@@ -11,9 +11,9 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import rip_gym
-from rip_gym.dynamics import energy
-from rip_gym.env import RotaryInvertedPendulumEnv
-from rip_gym.params import get_params
+from rip_gym.model.dynamics import energy
+from rip_gym.envs.env import RotaryInvertedPendulumEnv
+from rip_gym.model.params import get_params
 
 ID = rip_gym.ENV_ID
 Q = 2 * np.pi / 1024

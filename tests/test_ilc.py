@@ -42,8 +42,8 @@ from ilc.openloop import (
 )
 from ilc.openloop import _iterate as newton_iteration
 from nmpc.newton import penalty
-from rip_gym.discrete import rollout
-from rip_gym.dynamics import momenta
+from rip_gym.model.discrete import rollout
+from rip_gym.model.dynamics import momenta
 from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.hybrid import BALANCE, SWING_UP
 

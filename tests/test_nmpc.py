@@ -8,9 +8,9 @@ import pytest
 import rip_gym
 from nmpc import NMPCPolicy, equilibrium_input, horizon_steps, newton_direction, newton_step, penalty
 from nmpc.newton import hamiltonian_target, shift_k, wrap_k
-from rip_gym.discrete import rollout, terminal_sensitivity
-from rip_gym.dynamics import UPRIGHT
-from rip_gym.params import get_params
+from rip_gym.model.discrete import rollout, terminal_sensitivity
+from rip_gym.model.dynamics import UPRIGHT
+from rip_gym.model.params import get_params
 
 DT = 0.005
 K = get_params("default").packed()

@@ -1,4 +1,4 @@
-"""Tests of rip_gym.params: the presets against the paper's printed table, immutability,
+"""Tests of rip_gym.model.params: the presets against the paper's printed table, immutability,
 validation and packing.
 
 The reference values are typed in from the table of /work/shared/paper/NOTES.md
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.optimize
 
-from rip_gym.params import PACKED_FIELDS, PRESETS, PendulumParams, get_params, pack
+from rip_gym.model.params import PACKED_FIELDS, PRESETS, PendulumParams, get_params, pack
 
 # The paper's table, as printed (SI units). Only I33 of link 1 is a field of the model.
 PRINTED = {

@@ -1,4 +1,4 @@
-"""Tests of rip_gym.plant: the simulated hardware with viscous and Coulomb friction.
+"""Tests of rip_gym.sim.plant: the simulated hardware with viscous and Coulomb friction.
 
 The references are physics: the steady arm speed (u − Fc1)/Fv1 where the friction
 balances the torque, the Coulomb law's stick and slip (ṗ1 = −Fc1 sgn θ̇1 while
@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rip_gym.dynamics import mass_matrix, momenta, velocities
-from rip_gym.params import PRESETS
-from rip_gym.plant import coulomb_impulse_k, plant_step_k, simulate, simulate_k
+from rip_gym.model.dynamics import mass_matrix, momenta, velocities
+from rip_gym.model.params import PRESETS
+from rip_gym.sim.plant import coulomb_impulse_k, plant_step_k, simulate, simulate_k
 
 DT = 0.005
 HANG = np.array([0.0, -np.pi / 2, 0.0, 0.0])

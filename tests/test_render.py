@@ -1,4 +1,4 @@
-"""Tests of rip_gym.render (frames, window, GIFs) and rip_gym.plotting.
+"""Tests of rip_gym.envs.render (frames, window, GIFs) and rip_gym.plotting.
 
 They check the picture's geometry through the renderer's own projection and part
 colours (the parts' interiors are filled with exactly those colours), not merely
@@ -19,7 +19,7 @@ import pytest  # noqa: E402
 from PIL import Image  # noqa: E402
 
 from rip_gym.plotting import DPI, FIGSIZE, plot_trajectory  # noqa: E402
-from rip_gym.render import Renderer, arm_tip, pendulum_tip, save_gif  # noqa: E402
+from rip_gym.envs.render import Renderer, arm_tip, pendulum_tip, save_gif  # noqa: E402
 
 L1, L2, U_MAX = 0.169, 0.162, 0.45
 W, H = 500, 500

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import rip_gym  # noqa: F401  (registers the env)
-from rip_gym import rl
-from rip_gym.cli import main
+from rip_gym.training import rl
+from rip_gym.cli.main import main
 from rip_gym.policies import make_policy, observation_to_state
 
 # Tiny nets, buffer and episodes: the plumbing is under test, not the learning.
@@ -184,7 +184,7 @@ def test_state_to_observation_inverts_observation_to_state(mode):
 
 @pytest.mark.skipif(not (rl.MODELS_DIR / "sac.zip").exists(), reason="no shipped models/sac.zip")
 def test_the_shipped_sac_model_swings_up():
-    from rip_gym.evaluate import evaluate
+    from rip_gym.evaluation.evaluate import evaluate
 
     report = evaluate("sac", episodes=2, seed=rl.EVAL_SEED, progress=False)
     assert report["aggregate"]["swung_up"] == 2

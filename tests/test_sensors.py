@@ -1,4 +1,4 @@
-"""Tests of rip_gym.sensors: the 1024-count encoders and the velocity estimators,
+"""Tests of rip_gym.sim.sensors: the 1024-count encoders and the velocity estimators,
 against the quantization's definition and the washout filter's continuous transfer
 function s/(τs + 1)."""
 
@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from rip_gym.sensors import DEFAULT_WASHOUT_CUTOFF, ESTIMATORS, encoder_k, estimate_k, washout_pole
+from rip_gym.sim.sensors import DEFAULT_WASHOUT_CUTOFF, ESTIMATORS, encoder_k, estimate_k, washout_pole
 
 Q = 2 * np.pi / 1024  # one count
 DT = 0.005

@@ -8,8 +8,8 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import rip_gym
-from rip_gym.sb3 import SB3VecEnv
-from rip_gym.vector import RotaryInvertedPendulumVectorEnv
+from rip_gym.envs.sb3 import SB3VecEnv
+from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 
 ID = rip_gym.ENV_ID
 

@@ -2,7 +2,7 @@
 
 Near the upright the paper replaces NMPC by "a full-order linear observer-based
 balancer" (Jung & Wen, Sections 4-5). This is one: the model is the upright
-linearization of the balancer's own parameter set (``rip_gym.dynamics.linearize``),
+linearization of the balancer's own parameter set (``rip_gym.model.dynamics.linearize``),
 discretized with a zero-order hold at the env's ``dt``, which is exact for the env's
 held torque. In error coordinates::
 
@@ -30,8 +30,8 @@ import gymnasium as gym
 import numba
 import numpy as np
 
-from rip_gym.dynamics import discretize, linearize
-from rip_gym.params import PendulumParams, get_params
+from rip_gym.model.dynamics import discretize, linearize
+from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import Policy
 
 __all__ = [
@@ -233,7 +233,7 @@ class LQRBalancer(Policy):
         A rip-gym env; ``dt``, the torque limit and the observation layout are read
         from it (the gains are designed at its ``dt``).
     params : str, PendulumParams or mapping
-        The balancer's model (``rip_gym.params.get_params``), independent of the
+        The balancer's model (``rip_gym.model.params.get_params``), independent of the
         plant's: a plant that differs is a model mismatch.
     state_max, torque_max : sequence of 4 floats, float
         Bryson's-rule maxima for Q and R (defaults :data:`STATE_MAX`,

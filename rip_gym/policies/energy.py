@@ -6,7 +6,7 @@ The pendulum's own energy, in the arm's frame, with zero at upright rest::
 
 (θ2 = +π/2 upright, so E_up = 0, and hanging at rest E = −2 m2 g lc2 = −0.045 J.)
 
-Derivation. The pendulum's row of the Lagrange equations (``rip_gym.dynamics``; m12 =
+Derivation. The pendulum's row of the Lagrange equations (``rip_gym.model.dynamics``; m12 =
 −b sin θ2 with b = m2 l1 lc2 − I12_2 > 0 and I13_2 = 0 on this rig) is::
 
     m22 θ̈2 = b sin θ2 θ̈1 + ½ ∂m11/∂θ2 θ̇1² − m2 g lc2 cos θ2 − Fv2 θ̇2
@@ -36,7 +36,7 @@ pumping, with a linear zone near E_up that stops it before it overshoots. The mo
 strong for this pendulum: one full-torque kick of about 70 ms pumps the 45 mJ, and the
 pendulum then coasts over the top on the homoclinic orbit, the law trimming its energy
 with torques under 0.16 N·m; the balancer catches it at 0.25 s (seed 0: arm at 1.9
-rad/s, pendulum at 3.4 rad/s) and the pendulum is up (metric of ``rip_gym.evaluate``)
+rad/s, pendulum at 3.4 rad/s) and the pendulum is up (metric of ``rip_gym.evaluation.evaluate``)
 at 0.26 s. Over 20 seeds (``rip-gym evaluate energy --episodes 20``) k = 30, 100
 and 300 all swing up and hold 20 of 20, on the default plant, with m2 + 10 % and with
 10 % randomization of every parameter; k = 10 (u_max/k = the whole 45 mJ, never
@@ -54,7 +54,7 @@ from collections.abc import Mapping
 import gymnasium as gym
 import numpy as np
 
-from rip_gym.params import PendulumParams, get_params
+from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import Policy
 from rip_gym.policies.hybrid import make_hybrid
 
@@ -94,7 +94,7 @@ class EnergySwingUp(Policy):
     env : gym.Env
         A rip-gym env (``dt``, torque limit and observation layout are read from it).
     params : str, PendulumParams or mapping
-        The controller's model, for E (``rip_gym.params.get_params``).
+        The controller's model, for E (``rip_gym.model.params.get_params``).
     gain : float
         Energy gain k (N·m/J), default :data:`GAIN`.
     arm_damping : float

@@ -30,7 +30,7 @@ Registered now:
     (``ilc.policy.make_ilc_policy``).
 ``sac``, ``ppo``, ``td3``
     A stable-baselines3 model, ``models/<algo>.zip`` of the repository or the
-    ``path=`` argument (:func:`rip_gym.rl.shipped_model`).
+    ``path=`` argument (:func:`rip_gym.training.rl.shipped_model`).
 """
 
 from __future__ import annotations
@@ -149,6 +149,6 @@ register_policy("nmpc", "rip_gym.policies.hybrid:make_nmpc_hybrid")
 register_policy("nmpc-alone", "nmpc.policy:NMPCPolicy")
 register_policy("energy", "rip_gym.policies.energy:make_energy_hybrid")
 register_policy("ilc", "ilc.policy:make_ilc_policy")
-register_policy("sac", "rip_gym.rl:load_sac")
-register_policy("ppo", "rip_gym.rl:load_ppo")
-register_policy("td3", "rip_gym.rl:load_td3")
+register_policy("sac", "rip_gym.training.rl:load_sac")
+register_policy("ppo", "rip_gym.training.rl:load_ppo")
+register_policy("td3", "rip_gym.training.rl:load_td3")

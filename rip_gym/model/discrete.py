@@ -20,7 +20,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from rip_gym.dynamics import rhs_jacobian_k, rhs_k
+from rip_gym.model.dynamics import rhs_jacobian_k, rhs_k
 
 __all__ = ["METHODS", "step", "rollout", "terminal_sensitivity"]
 

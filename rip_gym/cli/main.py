@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import pathlib
 import sys
@@ -15,64 +14,21 @@ import gymnasium as gym
 import numpy as np
 
 import rip_gym
-from rip_gym import compare
-from rip_gym import evaluate as evaluation
+from rip_gym.evaluation import compare
+from rip_gym.evaluation import evaluate as evaluation
+from rip_gym.envs.make import make_env, parse_env_overrides, parse_overrides
 from rip_gym.policies.base import Policy
 from rip_gym.policies.registry import make_policy, policy_names
 
-__all__ = ["main", "parse_env_overrides", "parse_overrides", "make_env"]
+__all__ = ["main"]
 
 SIMPLE_POLICIES = ("constant", "random")
-
-
-def _value(text: str) -> Any:
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
-
-
-def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """Env keyword arguments from ``KEY=VALUE`` strings (``--env``); see :func:`parse_overrides`."""
-    return parse_overrides(items, "--env")
-
-
-def parse_overrides(items: Sequence[str], option: str) -> dict[str, Any]:
-    """Keyword arguments from the ``KEY=VALUE`` strings of a command-line `option`.
-
-    Values are Python literals (``512``, ``None``, ``(1024, 512)``) or else strings;
-    ``params.NAME=VALUE`` overrides one model parameter (``params.m2=0.05``).
-
-    Raises
-    ------
-    ValueError
-        For an item without ``=``.
-    """
-    kwargs: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"{option} takes KEY=VALUE (e.g. dt=0.004 or params.m2=0.05), got {item!r}")
-        if key.startswith("params."):
-            params = kwargs.setdefault("params", {})
-            if not isinstance(params, dict):
-                raise ValueError("give either params=PRESET or params.NAME=VALUE overrides, not both")
-            params[key.removeprefix("params.")] = _value(text)
-        else:
-            kwargs[key] = _value(text)
-    return kwargs
-
-
-def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:
-    """``gym.make`` the rip-gym env with ``KEY=VALUE`` overrides on top of `kwargs`."""
-    kwargs.update(parse_env_overrides(overrides))
-    return gym.make(rip_gym.ENV_ID, **kwargs)
 
 
 def simulate(args: argparse.Namespace) -> int:
     """One episode of a policy; prints a summary, saves a plot and a GIF."""
     from rip_gym.plotting import plot_trajectory
-    from rip_gym.render import Renderer, save_gif
+    from rip_gym.envs.render import Renderer, save_gif
 
     env = make_env(args.env)
     policy = _simulation_policy(args, env)
@@ -155,8 +111,8 @@ def evaluate(args: argparse.Namespace) -> int:
 
 
 def train(args: argparse.Namespace) -> int:
-    """Train a stable-baselines3 baseline on the native vector env; see ``rip_gym.rl``."""
-    from rip_gym import rl
+    """Train a stable-baselines3 baseline on the native vector env; see ``rip_gym.training.rl``."""
+    from rip_gym.training import rl
 
     config = rl.TrainConfig(
         algo=args.algo,
@@ -233,13 +189,13 @@ _TRAIN_WATCH = (
 
 
 def _add_train(sub: Any) -> None:
-    from rip_gym import rl  # light: stable-baselines3 is imported only when training
+    from rip_gym.training import rl  # light: stable-baselines3 is imported only when training
 
     tr = sub.add_parser(
         "train",
         help="train a stable-baselines3 baseline (sac, ppo, td3) on the native vector env",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="default hyperparameters (override with --hp KEY=VALUE; see rip_gym/rl.py for why):\n"
+        epilog="default hyperparameters (override with --hp KEY=VALUE; see rip_gym/training/rl.py for why):\n"
         + rl.hyperparameters_help()
         + "\n\naction_noise is the std of Gaussian noise on the normalized torque. Output: config.json, "
         "learning_curve.csv/.png, checkpoint/, model.zip, final_eval.json. With --resume the saved run's "

@@ -1,6 +1,6 @@
 """stable-baselines3 baselines: training (``rip-gym train``) and trained models as policies.
 
-Training runs on the native vector env (:class:`rip_gym.sb3.SB3VecEnv`), seeded, and
+Training runs on the native vector env (:class:`rip_gym.envs.sb3.SB3VecEnv`), seeded, and
 writes into one output folder::
 
     config.json           what was trained: algorithm, hyperparameters, env settings, seed
@@ -8,13 +8,13 @@ writes into one output folder::
     learning_curve.png    the same, plotted at the end
     checkpoint/           model.zip, replay_buffer.pkl (SAC, TD3) and state.json
     model.zip             the final model
-    final_eval.json       metrics of the final evaluation (``rip_gym.evaluate``)
+    final_eval.json       metrics of the final evaluation (``rip_gym.evaluation.evaluate``)
 
 Every ``eval_every`` steps the deterministic policy runs ``eval_episodes`` episodes of
 the single env with seeds ``eval_seed + j`` (default 10 000 on, held apart: the training
 envs' generators are seeded with ``seed + i``, 0-3 by default, and on a resume from a
 32-bit seed drawn from (seed, steps)) and
-the success rate is that of :func:`rip_gym.evaluate.evaluate` (swung up and held to
+the success rate is that of :func:`rip_gym.evaluation.evaluate.evaluate` (swung up and held to
 the end). Every ``checkpoint_every`` steps, at the end and on Ctrl-C (or SIGTERM) the
 checkpoint is written; ``resume=True`` continues from it up to the new total.
 
@@ -43,6 +43,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from rip_gym.envs.make import literal
 from rip_gym.files import atomic_open
 from rip_gym.policies.base import Policy
 
@@ -69,7 +70,7 @@ __all__ = [
 
 ALGORITHMS = ("ppo", "sac", "td3")
 #: Shipped models, ``models/<algo>.zip`` in the repository.
-MODELS_DIR = pathlib.Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = pathlib.Path(__file__).resolve().parents[2] / "models"
 #: First seed of the evaluation episodes, far from the training envs' seeds.
 EVAL_SEED = 10_000
 
@@ -185,7 +186,6 @@ def parse_hyperparameters(items: Sequence[str]) -> dict[str, Any]:
     ValueError
         For an item without ``=``.
     """
-    from rip_gym.cli import _value  # one literal parser for every KEY=VALUE option
 
     out: dict[str, Any] = {}
     for item in items:
@@ -200,7 +200,7 @@ def parse_hyperparameters(items: Sequence[str]) -> dict[str, Any]:
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
                 raise ValueError(f"--hp sets {part!r} both as a value and as a mapping")
-        node[leaf] = _value(text)
+        node[leaf] = literal(text)
     return out
 
 
@@ -481,7 +481,7 @@ def _cell(value: float) -> str:
 
 
 def _evaluate_model(model: Any, config: TrainConfig, episodes: int) -> dict[str, Any]:
-    from rip_gym.evaluate import evaluate
+    from rip_gym.evaluation.evaluate import evaluate
 
     def policy(env: gym.Env) -> SB3Policy:
         return SB3Policy(model, env)
@@ -608,7 +608,7 @@ def _build(config: TrainConfig, paths: _Paths, resume: bool) -> tuple[Any, list[
     """(model, learning-curve rows so far, wall time so far) for a new or resumed run."""
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from rip_gym.sb3 import SB3VecEnv
+    from rip_gym.envs.sb3 import SB3VecEnv
 
     cls = algorithm_class(config.algo)
     venv = VecMonitor(SB3VecEnv(config.num_envs, **config.env))
@@ -715,7 +715,7 @@ def train(config: TrainConfig, out: str | os.PathLike[str], resume: bool = False
 
 def _finish(model: Any, config: TrainConfig, paths: _Paths, watch: Any) -> dict[str, Any]:
     """Checkpoint, final model, final evaluation and the plotted curve."""
-    from rip_gym.evaluate import save_json
+    from rip_gym.evaluation.evaluate import save_json
 
     if not watch.rows or watch.rows[-1]["steps"] < model.num_timesteps:
         watch.evaluate()

@@ -1,9 +1,9 @@
 """Policies compared across scenarios: ``rip-gym compare``.
 
-A scenario is a named set of env keyword arguments (``rip_gym/scenarios.toml``, or a
+A scenario is a named set of env keyword arguments (``rip_gym/evaluation/scenarios.toml``, or a
 user's TOML file of the same form: one table per scenario). Every policy runs the
 same seeded episodes in every scenario (episode j of a scenario resets with
-``seed + j``, as in :func:`rip_gym.evaluate.evaluate`), so the same seeds give the
+``seed + j``, as in :func:`rip_gym.evaluation.evaluate.evaluate`), so the same seeds give the
 same table, compute times excepted.
 
 Each (policy, scenario) pair is one task, run in a worker process with all its
@@ -11,7 +11,7 @@ seeds, so that a policy's model or gains are built once per task. A policy that
 cannot be built (a missing model file, a missing package) is reported as skipped,
 with the reason, rather than stopping the comparison.
 
-Metrics are those of :mod:`rip_gym.evaluate`, plus the fraction of time balanced,
+Metrics are those of :mod:`rip_gym.evaluation.evaluate`, plus the fraction of time balanced,
 :func:`upright_fraction`, computed from the true states for every policy (hybrid
 policies also report their own ``"balance"``-mode fraction, which counts time in
 the balancer, not time upright), and the 99th-percentile compute time as a share of
@@ -45,7 +45,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from rip_gym import evaluate as ev
+from rip_gym.evaluation import evaluate as ev
+from rip_gym.envs.make import make_env
 from rip_gym.files import atomic_open
 
 __all__ = [
@@ -96,7 +97,7 @@ def load_scenarios(path: str | os.PathLike[str] | None = None) -> dict[str, dict
     Parameters
     ----------
     path : path or None
-        A TOML file with one table per scenario (see ``rip_gym/scenarios.toml``);
+        A TOML file with one table per scenario (see ``rip_gym/evaluation/scenarios.toml``);
         None for the shipped scenarios.
 
     Raises
@@ -131,7 +132,6 @@ def check_scenario(name: str, env_kwargs: Mapping[str, Any], source: Any = None)
     The env is built here, once, so that a misspelt key or bad value fails before
     any worker starts, with the scenario's name rather than a worker's traceback.
     """
-    from rip_gym.cli import make_env  # here, not above: cli imports this module
 
     try:
         make_env(**env_kwargs).close()
@@ -151,7 +151,7 @@ def upright_fraction(states: np.ndarray, tolerance: float = ev.TOLERANCE) -> flo
     states : (n, 4) ndarray
         (θ1, θ2, θ̇1, θ̇2) sampled every dt; θ2 may be unwrapped.
     tolerance : float
-        Upright means |wrap(θ2 − π/2)| < tolerance, as in :mod:`rip_gym.evaluate`.
+        Upright means |wrap(θ2 − π/2)| < tolerance, as in :mod:`rip_gym.evaluation.evaluate`.
 
     Returns
     -------
@@ -216,7 +216,6 @@ def run_task(task: Task) -> dict[str, Any]:
         ``"trajectory"`` (``{"seed", "t", "theta2"}`` of the first episode). ``"skipped"``: the policy could not be built;
         ``"failed"``: an episode raised. ``reason`` says why (None if ok).
     """
-    from rip_gym.cli import make_env
     from rip_gym.policies.registry import make_policy
 
     head = {"policy": task.policy, "scenario": task.scenario, "env": task.env, "seeds": list(task.seeds)}
@@ -232,7 +231,7 @@ def run_task(task: Task) -> dict[str, Any]:
             return {**head, "status": FAILED, "reason": f"{type(err).__name__}: {err}"}
     finally:
         env.close()
-    # e.g. ILC's learning trials, as rip_gym.evaluate.evaluate reports them
+    # e.g. ILC's learning trials, as rip_gym.evaluation.evaluate.evaluate reports them
     info = dict(getattr(agent, "info", None) or {})
     return {**head, "status": OK, "reason": None, "policy_info": info, **body}
 

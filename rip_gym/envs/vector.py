@@ -17,8 +17,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from rip_gym.env import ACTION_SPACE, check_action
-from rip_gym.simulator import Simulator, SimulatorBacked, check_settings
+from rip_gym.envs.env import ACTION_SPACE, check_action
+from rip_gym.sim.simulator import Simulator, SimulatorBacked, check_settings
 
 __all__ = ["RotaryInvertedPendulumVectorEnv"]
 
@@ -26,7 +26,7 @@ __all__ = ["RotaryInvertedPendulumVectorEnv"]
 class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
     """``num_envs`` rotary inverted pendulums, batched.
 
-    Keywords as :class:`rip_gym.env.RotaryInvertedPendulumEnv`, plus
+    Keywords as :class:`rip_gym.envs.env.RotaryInvertedPendulumEnv`, plus
     ``max_episode_steps`` (default 1000: truncation, counted per sub-env) and
     ``autoreset_mode``: ``"NextStep"`` (default, Gymnasium 1.x's: the step after an
     episode's end resets that sub-env and returns its first observation with reward 0)

@@ -22,9 +22,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from rip_gym.discrete import rk4_k
-from rip_gym.dynamics import mass_k, momenta, velocities
-from rip_gym.params import PendulumParams
+from rip_gym.model.discrete import rk4_k
+from rip_gym.model.dynamics import mass_k, momenta, velocities
+from rip_gym.model.params import PendulumParams
 
 __all__ = ["simulate", "plant_step_k", "coulomb_impulse_k", "REST_SPEED"]
 

@@ -20,7 +20,7 @@ import numba
 import numpy as np
 import scipy.linalg
 
-from rip_gym.params import PendulumParams
+from rip_gym.model.params import PendulumParams
 
 __all__ = [
     "UPRIGHT",

@@ -26,10 +26,10 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
-from rip_gym.dynamics import mass_k
-from rip_gym.params import PendulumParams, get_params
-from rip_gym.plant import plant_step_k
-from rip_gym.sensors import (
+from rip_gym.model.dynamics import mass_k
+from rip_gym.model.params import PendulumParams, get_params
+from rip_gym.sim.plant import plant_step_k
+from rip_gym.sim.sensors import (
     DEFAULT_WASHOUT_CUTOFF,
     ESTIMATORS,
     encoder_k,
@@ -383,7 +383,7 @@ class SimulatorBacked:
         """RGB frame of rig i; the renderer is made on first use, so that envs that
         never render never import pygame."""
         if self._renderer is None:
-            from rip_gym.render import Renderer
+            from rip_gym.envs.render import Renderer
 
             self._renderer = Renderer(self.sim.params.l1, self.sim.params.l2, self.sim.torque_limit)
         w = self.sim.W[i]

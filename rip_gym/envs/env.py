@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from rip_gym.simulator import Simulator, SimulatorBacked, check_settings
+from rip_gym.sim.simulator import Simulator, SimulatorBacked, check_settings
 
 __all__ = ["RotaryInvertedPendulumEnv", "ACTION_SPACE", "check_action"]
 
@@ -37,7 +37,7 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
 class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]):
     """Swing-up and balance of the rotary inverted pendulum of Jung & Wen (2003).
 
-    Keywords (``settings``) are those of :class:`rip_gym.simulator.Simulator`, described
+    Keywords (``settings``) are those of :class:`rip_gym.sim.simulator.Simulator`, described
     below and in the README's table; an unknown one raises ``ValueError`` naming them.
 
     ## Description
@@ -45,15 +45,15 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     pendulum (link 2) that swings in the plane normal to the arm. The task is to swing
     the pendulum up from hanging and balance it upright, with the torque limited to
     ±0.45 N·m. The plant is the model of the paper's Appendix B in Hamiltonian form
-    (``rip_gym.dynamics``), with viscous and Coulomb friction; parameters from
-    ``rip_gym.params`` (``params="default"`` corrects the printed Fv1; see there).
+    (``rip_gym.model.dynamics``), with viscous and Coulomb friction; parameters from
+    ``rip_gym.model.params`` (``params="default"`` corrects the printed Fv1; see there).
 
     Angles: θ1 the arm, θ2 the pendulum, θ2 = −π/2 hanging, +π/2 upright.
 
     ## Simulation
     Every ``dt`` (default 5 ms, the paper's) the action is saturated to [−1, 1], scaled
     by ``torque_limit`` and held (zero-order hold) over ``substeps`` RK4 steps; Coulomb
-    friction by the stick-slip scheme of ``rip_gym.plant``.
+    friction by the stick-slip scheme of ``rip_gym.sim.plant``.
 
     ## Action space
     ``Box(-1, 1, (1,), float32)``: torque / ``torque_limit``. Values beyond ±1
@@ -63,7 +63,7 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     Only what the sensors give: encoder angles, quantized to ``2π/encoder_counts``
     (default 1024 counts; None for ideal), plus optional ``angle_noise`` (rad), and the
     velocity estimates of ``velocity_estimator`` (``"washout"`` default, ``"euler"``,
-    ``"exact"``; see ``rip_gym.sensors``), plus optional ``velocity_noise`` (rad/s),
+    ``"exact"``; see ``rip_gym.sim.sensors``), plus optional ``velocity_noise`` (rad/s),
     clipped to ±100 rad/s.
 
     ``obs_mode="trig"`` (default, for RL), ``Box(6,)``::
@@ -79,7 +79,7 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
 
     ## Reward
     From the true state and the saturated action a ∈ [−1, 1], with ``reward_weights``
-    (defaults in ``rip_gym.simulator.REWARD_WEIGHTS``)::
+    (defaults in ``rip_gym.sim.simulator.REWARD_WEIGHTS``)::
 
         r = upright·sin θ2 − arm_angle·wrap(θ1)² − arm_velocity·θ̇1²
             − pendulum_velocity·θ̇2² − torque·a²

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 
-from rip_gym.vector import RotaryInvertedPendulumVectorEnv
+from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 
 __all__ = ["SB3VecEnv"]
 

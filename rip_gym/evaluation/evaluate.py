@@ -41,6 +41,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
+from rip_gym.envs.make import make_env
 from rip_gym.files import atomic_open
 from rip_gym.policies.balancer import wrap
 from rip_gym.policies.hybrid import BALANCE
@@ -318,7 +319,6 @@ def evaluate(
         For an unknown policy name (listing the allowed ones), bad env settings or
         ``episodes < 1``.
     """
-    from rip_gym.cli import make_env  # cli imports this module only inside its commands
     from rip_gym.policies.registry import make_policy
 
     if not isinstance(episodes, int) or episodes < 1:

@@ -1,0 +1,62 @@
+"""Layer 3: the env built from keyword arguments and ``KEY=VALUE`` strings, for every layer above.
+
+Evaluation, comparison, training and the command line all build their envs here, so a
+scenario file, ``--env`` options and Python keywords go through one path.
+"""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+
+import rip_gym
+
+__all__ = ["literal", "make_env", "parse_env_overrides", "parse_overrides"]
+
+
+def literal(text: str) -> Any:
+    """A Python literal (``512``, ``None``, ``(1024, 512)``), or else the string itself."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """Env keyword arguments from ``KEY=VALUE`` strings (``--env``); see :func:`parse_overrides`."""
+    return parse_overrides(items, "--env")
+
+
+def parse_overrides(items: Sequence[str], option: str) -> dict[str, Any]:
+    """Keyword arguments from the ``KEY=VALUE`` strings of a command-line `option`.
+
+    Values are Python literals (:func:`literal`) or else strings; ``params.NAME=VALUE``
+    overrides one model parameter (``params.m2=0.05``).
+
+    Raises
+    ------
+    ValueError
+        For an item without ``=``.
+    """
+    kwargs: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"{option} takes KEY=VALUE (e.g. dt=0.004 or params.m2=0.05), got {item!r}")
+        if key.startswith("params."):
+            params = kwargs.setdefault("params", {})
+            if not isinstance(params, dict):
+                raise ValueError("give either params=PRESET or params.NAME=VALUE overrides, not both")
+            params[key.removeprefix("params.")] = literal(text)
+        else:
+            kwargs[key] = literal(text)
+    return kwargs
+
+
+def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:
+    """``gym.make`` the rip-gym env with ``KEY=VALUE`` overrides on top of `kwargs`."""
+    kwargs.update(parse_env_overrides(overrides))
+    return gym.make(rip_gym.ENV_ID, **kwargs)
