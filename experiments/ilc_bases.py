@@ -40,11 +40,11 @@ from typing import Any
 import numpy as np
 
 from experiments.ilc_common import (
-    count_text,
     DEFAULT_OUT,
     PLANTS,
     Cell,
     capture_rate,
+    count_text,
     first_captures,
     plant_env,
     run_cells,

@@ -34,11 +34,11 @@ from collections.abc import Sequence
 import numpy as np
 
 from experiments.ilc_common import (
-    count_text,
     PLANTS,
     TRIAL_COLUMNS,
     Cell,
     capture_rate,
+    count_text,
     error_table,
     first_captures,
     parser,

@@ -45,9 +45,9 @@ from experiments.nmpc_common import (
     write_csv,
     write_text,
 )
+from rip_gym.envs.render import Renderer, save_gif
 from rip_gym.evaluation.evaluate import EpisodeResult
 from rip_gym.plotting import plot_trajectory
-from rip_gym.envs.render import Renderer, save_gif
 
 OVERLAY_TIME = 2.0  # s, Figures 7-8
 RUN_COLUMNS = ("figure", "label", "policy", "plant", *EPISODE_COLUMNS, "behaviour")

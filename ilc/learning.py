@@ -73,10 +73,10 @@ from ilc.openloop import (
 )
 from ilc.policy import ILCHybridPolicy
 from nmpc.newton import penalty
-from rip_gym.model.discrete import METHODS, rollout_k
-from rip_gym.model.dynamics import momenta
 from rip_gym.evaluation.evaluate import EpisodeResult, max_abs_torque, run_episode, swing_up_time
 from rip_gym.files import atomic_open
+from rip_gym.model.discrete import METHODS, rollout_k
+from rip_gym.model.dynamics import momenta
 from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.base import observation_to_state
 from rip_gym.policies.hybrid import BALANCE

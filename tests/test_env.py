@@ -11,8 +11,8 @@ from gymnasium.utils.env_checker import check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import rip_gym
-from rip_gym.model.dynamics import energy
 from rip_gym.envs.env import RotaryInvertedPendulumEnv
+from rip_gym.model.dynamics import energy
 from rip_gym.model.params import get_params
 
 ID = rip_gym.ENV_ID

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import rip_gym
-from rip_gym.evaluation import evaluate as ev
 from rip_gym.cli.main import main
+from rip_gym.evaluation import evaluate as ev
 from rip_gym.policies import ZeroPolicy
 
 DT = 0.005

@@ -18,8 +18,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from PIL import Image  # noqa: E402
 
-from rip_gym.plotting import DPI, FIGSIZE, plot_trajectory  # noqa: E402
 from rip_gym.envs.render import Renderer, arm_tip, pendulum_tip, save_gif  # noqa: E402
+from rip_gym.plotting import DPI, FIGSIZE, plot_trajectory  # noqa: E402
 
 L1, L2, U_MAX = 0.169, 0.162, 0.45
 W, H = 500, 500

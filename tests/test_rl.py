@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import rip_gym  # noqa: F401  (registers the env)
-from rip_gym.training import rl
 from rip_gym.cli.main import main
 from rip_gym.policies import make_policy, observation_to_state
+from rip_gym.training import rl
 
 # Tiny nets, buffer and episodes: the plumbing is under test, not the learning.
 SHORT_EPISODES = ["--env", "max_episode_steps=100"]

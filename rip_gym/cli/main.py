@@ -6,7 +6,6 @@ import argparse
 import dataclasses
 import pathlib
 import sys
-
 from collections.abc import Sequence
 from typing import Any
 
@@ -14,9 +13,9 @@ import gymnasium as gym
 import numpy as np
 
 import rip_gym
+from rip_gym.envs.make import make_env, parse_env_overrides, parse_overrides
 from rip_gym.evaluation import compare
 from rip_gym.evaluation import evaluate as evaluation
-from rip_gym.envs.make import make_env, parse_env_overrides, parse_overrides
 from rip_gym.policies.base import Policy
 from rip_gym.policies.registry import make_policy, policy_names
 
@@ -27,8 +26,8 @@ SIMPLE_POLICIES = ("constant", "random")
 
 def simulate(args: argparse.Namespace) -> int:
     """One episode of a policy; prints a summary, saves a plot and a GIF."""
-    from rip_gym.plotting import plot_trajectory
     from rip_gym.envs.render import Renderer, save_gif
+    from rip_gym.plotting import plot_trajectory
 
     env = make_env(args.env)
     policy = _simulation_policy(args, env)

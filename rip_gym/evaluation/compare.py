@@ -45,8 +45,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from rip_gym.evaluation import evaluate as ev
 from rip_gym.envs.make import make_env
+from rip_gym.evaluation import evaluate as ev
 from rip_gym.files import atomic_open
 
 __all__ = [

@@ -43,7 +43,7 @@ from tqdm import tqdm
 
 from rip_gym.envs.make import make_env
 from rip_gym.files import atomic_open
-from rip_gym.policies.balancer import wrap
+from rip_gym.model.angles import wrap
 from rip_gym.policies.hybrid import BALANCE
 
 __all__ = [

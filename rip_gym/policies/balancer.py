@@ -30,6 +30,7 @@ import gymnasium as gym
 import numba
 import numpy as np
 
+from rip_gym.model.angles import wrap, wrap_k
 from rip_gym.model.dynamics import discretize, linearize
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import Policy
@@ -47,7 +48,6 @@ __all__ = [
     "quantization_std",
     "upright_model",
     "velocity_noise_input",
-    "wrap",
 ]
 
 #: Output matrix: the encoders measure the two angles, nothing else.
@@ -73,16 +73,6 @@ TORQUE_MAX = 0.45
 ACCELERATION_NOISE = (10.0, 20.0)
 
 
-def wrap(angle: np.ndarray | float) -> np.ndarray | float:
-    """Angle(s) wrapped to [−π, π)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
-
-
-@numba.njit(cache=True, inline="always")
-def _wrap_k(a):
-    return a - 2.0 * np.pi * np.floor((a + np.pi) / (2.0 * np.pi))
-
-
 @numba.njit(cache=True)
 def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post):
     """One sample of the balancer, compiled (a few µs less than NumPy per call).
@@ -92,12 +82,12 @@ def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post):
     ``u = −K x̂[k|k]`` and overwrites ``prior`` with the next prediction.
     """
     # The innovation is wrapped, so wrapped readings and arm windings cancel out.
-    n1 = _wrap_k(e1 - prior[0])
-    n2 = _wrap_k(e2 - prior[1])
+    n1 = wrap_k(e1 - prior[0])
+    n2 = wrap_k(e2 - prior[1])
     for i in range(4):
         post[i] = prior[i] + M[i, 0] * n1 + M[i, 1] * n2
-    post[0] = _wrap_k(post[0])
-    post[1] = _wrap_k(post[1])
+    post[0] = wrap_k(post[0])
+    post[1] = wrap_k(post[1])
     u = 0.0
     for i in range(4):
         u -= K[i] * post[i]

@@ -36,8 +36,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from rip_gym.model.angles import wrap
 from rip_gym.model.params import PendulumParams
-from rip_gym.policies.balancer import LQRBalancer, wrap
+from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.base import Policy
 
 __all__ = [

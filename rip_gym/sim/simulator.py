@@ -26,6 +26,7 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
+from rip_gym.model.angles import wrap_k
 from rip_gym.model.dynamics import mass_k
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.sim.plant import plant_step_k
@@ -67,12 +68,6 @@ _WORK = 15
 
 
 @numba.njit(cache=True, inline="always")
-def _wrap(a):
-    # floor, not %, which numba lowers to a slower fmod with sign fix-ups
-    return a - 2.0 * np.pi * np.floor((a + np.pi) / (2.0 * np.pi))
-
-
-@numba.njit(cache=True, inline="always")
 def _clip(v, bound):
     return min(max(v, -bound), bound)
 
@@ -98,7 +93,7 @@ def _sense(k, w, noise, cfg, icfg, obs, first):
     v1 = _clip(w[6] + noise[2], VELOCITY_BOUND)
     v2 = _clip(w[7] + noise[3], VELOCITY_BOUND)
     if icfg[4] == 0:
-        obs[0], obs[1], obs[2], obs[3] = _wrap(y1), _wrap(y2), v1, v2
+        obs[0], obs[1], obs[2], obs[3] = wrap_k(y1), wrap_k(y2), v1, v2
     else:
         obs[0], obs[1], obs[2], obs[3] = np.cos(y1), np.sin(y1), np.cos(y2), np.sin(y2)
         obs[4], obs[5] = v1, v2
@@ -111,7 +106,7 @@ def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     # The disturbance acts on the arm beside the amplifier, so it is not saturated.
     plant_step_k(k, w[0:4], u + cfg[9] + noise[4], cfg[0], icfg[0], tmp)
     _sense(k, w, noise, cfg, icfg, obs, False)
-    th1 = _wrap(w[8]) if cfg[4] != 0.0 else 0.0
+    th1 = wrap_k(w[8]) if cfg[4] != 0.0 else 0.0
     w[12] = u
     w[13] = (
         cfg[3] * np.sin(w[9])
