@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from rip_gym.cli import compare as compare_command
 from rip_gym.evaluation import compare as cmp
 
 UP = np.pi / 2
@@ -22,7 +23,7 @@ def states_with_errors(errors):
 
 def parse(argv):
     parser = argparse.ArgumentParser()
-    cmp.configure_parser(parser)
+    compare_command.configure(parser)
     return parser.parse_args(argv)
 
 
@@ -95,7 +96,7 @@ def test_run_writes_outputs_reproducibly(tmp_path, tiny_scenarios, capsys):
     outs = [tmp_path / "one", tmp_path / "two"]
     for out, workers in zip(outs, (1, 2)):  # in-process and in a pool: the same numbers
         argv = ["--policies", "zero,energy,td3", "--scenarios", str(tiny_scenarios), "--seeds", "2"]
-        assert cmp.run(parse([*argv, "--workers", str(workers), "--out", str(out), "--no-progress"])) == 0
+        assert compare_command.run(parse([*argv, "--workers", str(workers), "--out", str(out), "--no-progress"])) == 0
     printed = capsys.readouterr().out
     assert "| energy | nominal |" in printed and "skipped td3 (nominal, coarse)" in printed
 

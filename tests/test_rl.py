@@ -12,7 +12,8 @@ import pytest
 import rip_gym  # noqa: F401  (registers the env)
 from rip_gym.cli.main import main
 from rip_gym.policies import make_policy, observation_to_state
-from rip_gym.training import rl
+from rip_gym.policies import trained
+from rip_gym.training import curves, hyperparameters, train
 
 # Tiny nets, buffer and episodes: the plumbing is under test, not the learning.
 SHORT_EPISODES = ["--env", "max_episode_steps=100"]
@@ -24,7 +25,7 @@ WATCH = ["--eval-every", "200", "--eval-episodes", "1", "--final-episodes", "2",
 
 
 def _curve_steps(out):
-    return [row["steps"] for row in rl.read_learning_curve(out / "learning_curve.csv")]
+    return [row["steps"] for row in curves.read_learning_curve(out / "learning_curve.csv")]
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +50,7 @@ def test_train_writes_model_curve_and_checkpoint(sac_run):
     assert first["curve"] == [0, 200, 400, 500]  # and at the end
     assert first["state"]["steps"] == 500
     final = json.loads((out / "final_eval.json").read_text())
-    assert final["aggregate"]["episodes"] == 2 and final["seed"] == rl.EVAL_SEED
+    assert final["aggregate"]["episodes"] == 2 and final["seed"] == train.EVAL_SEED
     with zipfile.ZipFile(out / "model.zip") as archive:
         assert "policy.pth" in archive.namelist()
 
@@ -57,12 +58,12 @@ def test_train_writes_model_curve_and_checkpoint(sac_run):
 def test_resume_continues_where_the_checkpoint_left_off(sac_run):
     out, _ = sac_run
     assert _curve_steps(out) == [0, 200, 400, 500, 600, 800, 1000]
-    rows = rl.read_learning_curve(out / "learning_curve.csv")
+    rows = curves.read_learning_curve(out / "learning_curve.csv")
     assert all(
         a["wall_time_s"] < b["wall_time_s"] for a, b in itertools.pairwise(rows)
     )  # wall time adds up too
     assert json.loads((out / "checkpoint" / "state.json").read_text())["steps"] == 1000
-    model = rl.algorithm_class("sac").load(out / "model.zip", device="cpu")
+    model = trained.algorithm_class("sac").load(out / "model.zip", device="cpu")
     assert model.num_timesteps == 1000
     assert model.learning_starts == 100  # the saved run's hyperparameters, not the defaults
     with open(out / "checkpoint" / "replay_buffer.pkl", "rb") as f:
@@ -71,7 +72,7 @@ def test_resume_continues_where_the_checkpoint_left_off(sac_run):
 
 
 def test_an_interrupted_run_resumes_from_its_checkpoint(tmp_path, monkeypatch, capsys):
-    evaluate, calls = rl._evaluate_model, []
+    evaluate, calls = train._evaluate_model, []
 
     def interrupted_at_the_third(*args, **kwargs):  # as Ctrl-C (or SIGTERM) at 400 steps
         calls.append(None)
@@ -79,7 +80,7 @@ def test_an_interrupted_run_resumes_from_its_checkpoint(tmp_path, monkeypatch, c
             raise KeyboardInterrupt
         return evaluate(*args, **kwargs)
 
-    monkeypatch.setattr(rl, "_evaluate_model", interrupted_at_the_third)
+    monkeypatch.setattr(train, "_evaluate_model", interrupted_at_the_third)
     out, args = tmp_path / "sac", [*SHORT_EPISODES, *TINY_HP, *WATCH]
     assert main(["train", "sac", "--steps", "1000", "--out", str(out), *args]) == 130
     assert "--resume" in capsys.readouterr().err
@@ -88,7 +89,7 @@ def test_an_interrupted_run_resumes_from_its_checkpoint(tmp_path, monkeypatch, c
     monkeypatch.undo()
     assert main(["train", "sac", "--steps", "600", "--out", str(out), "--resume", *WATCH]) == 0
     assert _curve_steps(out) == [0, 200, 600]
-    assert rl.algorithm_class("sac").load(out / "model.zip").num_timesteps == 600
+    assert trained.algorithm_class("sac").load(out / "model.zip").num_timesteps == 600
 
 
 def test_a_run_is_not_overwritten_and_resume_needs_the_same_settings(sac_run, capsys):
@@ -110,7 +111,7 @@ def test_unknown_algorithm_lists_the_allowed(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "a2c" in err and "['ppo', 'sac', 'td3']" in err
     with pytest.raises(ValueError, match="allowed"):
-        rl.algorithm_class("dqn")
+        trained.algorithm_class("dqn")
 
 
 def test_ppo_trains_without_a_replay_buffer(tmp_path):
@@ -123,23 +124,23 @@ def test_ppo_trains_without_a_replay_buffer(tmp_path):
 
 
 def test_parse_hyperparameters_nests_dotted_keys():
-    hp = rl.parse_hyperparameters(["gamma=0.995", "ent_coef=auto_0.1", "policy_kwargs.net_arch=[64, 64]"])
+    hp = hyperparameters.parse_hyperparameters(["gamma=0.995", "ent_coef=auto_0.1", "policy_kwargs.net_arch=[64, 64]"])
     assert hp == {"gamma": 0.995, "ent_coef": "auto_0.1", "policy_kwargs": {"net_arch": [64, 64]}}
-    merged = rl.hyperparameters("sac", hp)
-    assert merged["gamma"] == 0.995 and merged["batch_size"] == rl.HYPERPARAMETERS["sac"]["batch_size"]
+    merged = hyperparameters.hyperparameters("sac", hp)
+    assert merged["gamma"] == 0.995 and merged["batch_size"] == hyperparameters.HYPERPARAMETERS["sac"]["batch_size"]
     assert merged["policy_kwargs"] == {"net_arch": [64, 64]}
-    assert rl.HYPERPARAMETERS["sac"]["gamma"] == 0.99  # the defaults are not touched
+    assert hyperparameters.HYPERPARAMETERS["sac"]["gamma"] == 0.99  # the defaults are not touched
 
 
 @pytest.mark.parametrize("items", [["gamma"], ["=1"], ["gamma=1", "gamma.x=2"]])
 def test_bad_hyperparameter_items_raise(items):
     with pytest.raises(ValueError, match="--hp"):
-        rl.parse_hyperparameters(items)
+        hyperparameters.parse_hyperparameters(items)
 
 
 def test_unknown_hyperparameter_lists_the_allowed():
     with pytest.raises(ValueError, match=r"unknown sac hyperparameter\(s\) \['n_epochs'\]; allowed: .*gamma"):
-        rl.hyperparameters("sac", {"n_epochs": 3})
+        hyperparameters.hyperparameters("sac", {"n_epochs": 3})
 
 
 def test_help_documents_the_hyperparameters(capsys):
@@ -159,14 +160,14 @@ def test_a_trained_model_is_a_policy(sac_run):
     np.testing.assert_array_equal(action, expected)
     assert policy.act(observation_to_state(obs, "trig")) == pytest.approx(float(action[0]) * 0.45, abs=1e-6)
     assert isinstance(
-        rl.load_sb3_policy(out / "model.zip", env), rl.SB3Policy
+        trained.load_sb3_policy(out / "model.zip", env), trained.SB3Policy
     )  # algorithm read from the file
 
 
 def test_a_model_needs_its_observation_layout(sac_run):
     out, _ = sac_run
     with pytest.raises(ValueError, match="observation_space"):
-        rl.load_sb3_policy(out / "model.zip", gym.make("RotaryInvertedPendulum-v0", obs_mode="angles"))
+        trained.load_sb3_policy(out / "model.zip", gym.make("RotaryInvertedPendulum-v0", obs_mode="angles"))
 
 
 def test_a_missing_model_says_how_to_get_one(tmp_path):
@@ -178,13 +179,13 @@ def test_a_missing_model_says_how_to_get_one(tmp_path):
 def test_state_to_observation_inverts_observation_to_state(mode):
     state = np.array([2.0, -1.0, 3.5, -7.0])
     np.testing.assert_allclose(
-        observation_to_state(rl.state_to_observation(state, mode), mode), state, rtol=1e-6
+        observation_to_state(trained.state_to_observation(state, mode), mode), state, rtol=1e-6
     )
 
 
-@pytest.mark.skipif(not (rl.MODELS_DIR / "sac.zip").exists(), reason="no shipped models/sac.zip")
+@pytest.mark.skipif(not (trained.MODELS_DIR / "sac.zip").exists(), reason="no shipped models/sac.zip")
 def test_the_shipped_sac_model_swings_up():
     from rip_gym.evaluation.evaluate import evaluate
 
-    report = evaluate("sac", episodes=2, seed=rl.EVAL_SEED, progress=False)
+    report = evaluate("sac", episodes=2, seed=train.EVAL_SEED, progress=False)
     assert report["aggregate"]["swung_up"] == 2

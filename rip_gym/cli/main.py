@@ -1,231 +1,105 @@
-"""The ``rip-gym`` command line."""
+"""Layer 7: the ``rip-gym`` entry point: rip-gym's own subcommands and those of installed plugins.
+
+A subcommand is a function ``configure(parser)`` that adds its options to an
+``argparse`` parser, sets its ``description`` and ``parser.set_defaults(run=fn)``, where
+``fn(args) -> int`` is the exit code. rip-gym's own are listed in :data:`COMMANDS`;
+a plugin declares its own in its package metadata, as ``ilc`` declares ``learn``::
+
+    [project.entry-points."rip_gym.commands"]
+    learn = "ilc.cli:configure_parser"
+
+Only the chosen subcommand is imported and configured, so ``rip-gym --help`` (and any
+subcommand but a plugin's own) imports no plugin. ``--import MODULE`` (repeatable) and
+``$RIP_GYM_PLUGINS`` import modules first, for the policies they register.
+"""
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import pathlib
+import importlib.metadata
 import sys
 from collections.abc import Sequence
-from typing import Any
-
-import gymnasium as gym
-import numpy as np
 
 import rip_gym
-from rip_gym.envs.make import make_env, parse_env_overrides, parse_overrides
-from rip_gym.evaluation import compare
-from rip_gym.evaluation import evaluate as evaluation
-from rip_gym.policies.base import Policy
-from rip_gym.policies.registry import make_policy, policy_names
+from rip_gym.policies.registry import PLUGINS_VARIABLE, import_plugins, load_entry_point
 
-__all__ = ["main"]
+__all__ = ["COMMANDS", "COMMAND_GROUP", "commands", "main"]
 
-SIMPLE_POLICIES = ("constant", "random")
-
-
-def simulate(args: argparse.Namespace) -> int:
-    """One episode of a policy; prints a summary, saves a plot and a GIF."""
-    from rip_gym.envs.render import Renderer, save_gif
-    from rip_gym.plotting import plot_trajectory
-
-    env = make_env(args.env)
-    policy = _simulation_policy(args, env)
-    result = evaluation.run_episode(env, policy, seed=args.seed)
-    metrics = evaluation.episode_metrics(result)
-    states, torques, dt = result.states, result.torques, result.dt
-    out = pathlib.Path(args.out)
-    title = f"rip-gym simulate: {args.policy}" + (f" {args.torque:g} N·m" if args.policy == "constant" else "")
-    png = plot_trajectory(result.times, states, np.append(torques, torques[-1]), out / "simulate.png", title=title)
-    up = metrics["swing_up_time"]
-    print(f"episode: {len(torques)} steps of {dt * 1e3:g} ms ({len(torques) * dt:g} s), policy {args.policy}, seed {args.seed}")
-    print(f"swung up and held: {f'yes, from {up:.2f} s' if up is not None else 'no'}; return {metrics['return']:.1f}")
-    print(f"max |u| {metrics['max_abs_torque']:.3f} N·m, ∫u² dt {metrics['control_effort']:.4f} N²·m²·s")
-    print(
-        f"pendulum angle: min {np.degrees(states[:, 1].min()):.1f}°, max {np.degrees(states[:, 1].max()):.1f}°; "
-        f"arm travel {np.degrees(states[-1, 0] - states[0, 0]):.1f}°"
-    )
-    print(f"final state (θ1, θ2, θ̇1, θ̇2): {np.array2string(states[-1], precision=3)}")
-    print(f"compute per step: median {metrics['compute_median_us']:.1f} µs, p99 {metrics['compute_p99_us']:.1f} µs")
-    print(f"plot: {png}")
-    if not args.no_gif:
-        every = max(1, round(1.0 / (args.gif_fps * dt)))
-        p = env.unwrapped.params
-        renderer = Renderer(p.l1, p.l2, env.unwrapped.torque_limit)
-        frames = [renderer.frame(x[0], x[1], u, time=t) for t, x, u in zip(result.times, states, torques)][::every]
-        print(f"animation: {save_gif(frames, out / 'simulate.gif', fps=1.0 / (every * dt))}")
-    env.close()
-    return 0
+#: The entry-point group in which installed packages declare subcommands.
+COMMAND_GROUP = "rip_gym.commands"
+#: rip-gym's own subcommands: name → (one-line help, ``"module:configure"``).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("run one episode of a policy; save a plot and a GIF", "rip_gym.cli.simulate:configure"),
+    "evaluate": ("run seeded episodes of a policy; print and save metrics", "rip_gym.cli.evaluate:configure"),
+    "compare": ("run policies × scenarios × seeds; table, CSV, JSON, plots", "rip_gym.cli.compare:configure"),
+    "train": (
+        "train a stable-baselines3 baseline (sac, ppo, td3) on the native vector env",
+        "rip_gym.cli.train:configure",
+    ),
+}
 
 
-class _ConstantPolicy(Policy):
-    """A constant torque (N·m)."""
+def commands() -> dict[str, tuple[str, str]]:
+    """Every subcommand, rip-gym's own and the plugins': name → (help, ``"module:attr"``).
 
-    def __init__(self, env: gym.Env, torque: float) -> None:
-        super().__init__(env)
-        self.torque = torque
-
-    def act(self, state: np.ndarray) -> float:
-        return self.torque
-
-
-class _RandomPolicy:
-    """Uniform random actions from the env's action space, seeded with the episode."""
-
-    def __init__(self, env: gym.Env, seed: int) -> None:
-        self.space = env.action_space
-        self.space.seed(seed)
-
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True):
-        return self.space.sample(), state
+    A plugin's help names where it comes from: its entry point is not imported here.
+    """
+    found = dict(COMMANDS)
+    for ep in importlib.metadata.entry_points(group=COMMAND_GROUP):
+        if ep.name not in found:  # rip-gym's own names stay what they are
+            source = ep.dist.name if ep.dist is not None else ep.value.partition(":")[0]
+            found[ep.name] = (f"(a plugin command of {source}: {ep.value})", ep.value)
+    return found
 
 
-def _simulation_policy(args: argparse.Namespace, env: gym.Env) -> Any:
-    if args.policy == "constant":
-        return _ConstantPolicy(env, args.torque)
-    if args.policy == "random":
-        return _RandomPolicy(env, args.seed)
-    return make_policy(args.policy, env)
+def _chosen(argv: Sequence[str], names: Sequence[str]) -> str | None:
+    """The subcommand named in `argv`: its first word that is not an option or ``--import``'s value."""
+    skip = False
+    for word in argv:
+        if skip:
+            skip = False
+        elif word == "--import":
+            skip = True
+        elif not word.startswith("-"):
+            return word if word in names else None
+    return None
 
 
-def evaluate(args: argparse.Namespace) -> int:
-    """Seeded episodes of a registered policy; prints the metrics, optionally saves JSON."""
-    report = evaluation.evaluate(
-        args.policy,
-        parse_env_overrides(args.env),
-        episodes=args.episodes,
-        seed=args.seed,
-        policy_kwargs=parse_overrides(args.policy_arg, "--policy-arg"),
-        tolerance=args.tolerance,
-        min_hold=args.min_hold,
-    )
-    print(
-        f"policy {report['policy']}, {args.episodes} episode(s) from seed {args.seed}; swung up: "
-        f"|wrap(θ2 − π/2)| < {args.tolerance:g} rad to the end, held >= {args.min_hold:g} s"
-    )
-    print(evaluation.format_report(report))
-    if args.json:
-        print(f"metrics: {evaluation.save_json(report, args.json)}")
-    return 0
-
-
-def train(args: argparse.Namespace) -> int:
-    """Train a stable-baselines3 baseline on the native vector env; see ``rip_gym.training.rl``."""
-    from rip_gym.training import rl
-
-    config = rl.TrainConfig(
-        algo=args.algo,
-        total_steps=args.steps,
-        num_envs=args.num_envs,
-        seed=args.seed,
-        hp=rl.parse_hyperparameters(args.hp),
-        env=parse_env_overrides(args.env),
-        progress=not args.no_progress,
-        **{name: getattr(args, name) for name, _, _ in _TRAIN_WATCH},
-    )
-    out = args.out or f"results/train/{args.algo}"
-    try:
-        summary = rl.train(config, out, resume=args.resume)
-    except KeyboardInterrupt:
-        print(f"rip-gym train: interrupted; checkpoint in {out}/checkpoint (see --resume)", file=sys.stderr)
-        return 130
-    print(
-        f"{args.algo}: {summary['steps']} steps in {summary['wall_time_s']:.0f} s; final evaluation "
-        f"({config.final_episodes} episodes from seed {config.eval_seed}): "
-        f"success {summary['success_rate']:.0%}, mean return {summary['return_mean']:.1f}"
-    )
-    print(f"model: {summary['model']}\nlearning curve: {summary['curve']}")
-    return 0
-
-
-def _add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:
-    parser.add_argument(option, action="append", default=[], metavar="KEY=VALUE", help=text)
-
-
-def _parser() -> argparse.ArgumentParser:
+def _parser(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rip-gym", description=rip_gym.__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    sim = sub.add_parser("simulate", help="run one episode of a policy; save a plot and a GIF")
-    sim.add_argument(
-        "--policy", default="nmpc", metavar="POLICY",
-        help=f"{', '.join(SIMPLE_POLICIES)} torque, or a registered policy: {', '.join(policy_names())} (default nmpc)",
+    parser.add_argument("--version", action="version", version=f"rip-gym {rip_gym.__version__}")
+    parser.add_argument(
+        "--import", dest="imports", action="append", default=[], metavar="MODULE",
+        help=f"import MODULE first, for the policies it registers (repeatable; also ${PLUGINS_VARIABLE})",
     )  # fmt: skip
-    sim.add_argument("--torque", type=float, default=0.2, help="N·m for --policy constant (default 0.2)")
-    sim.add_argument("--seed", type=int, default=0)
-    _add_key_values(sim, "--env", "env keyword, repeatable")
-    sim.add_argument("--out", default="results/simulate", help="output folder (default results/simulate)")
-    sim.add_argument("--gif-fps", type=float, default=25.0, help="animation frame rate (default 25)")
-    sim.add_argument("--no-gif", action="store_true", help="skip the animation")
-    sim.set_defaults(run=simulate)
-    ev = sub.add_parser("evaluate", help="run seeded episodes of a policy; print and save metrics")
-    ev.add_argument("policy", help=f"registered policy: {', '.join(policy_names())}")
-    ev.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
-    ev.add_argument("--seed", type=int, default=0, help="seed of the first episode; episode j uses seed + j")
-    _add_key_values(ev, "--env", "env keyword, repeatable")
-    _add_key_values(ev, "--policy-arg", "policy keyword, repeatable (params.m2=0.05 sets the policy's model)")
-    tol, hold = evaluation.TOLERANCE, evaluation.MIN_HOLD
-    ev.add_argument("--tolerance", type=float, default=tol, help=f"upright tolerance, rad (default {tol})")
-    ev.add_argument("--min-hold", type=float, default=hold, help=f"shortest hold, s (default {hold})")
-    ev.add_argument("--json", metavar="FILE", help="also write the metrics as JSON (atomically)")
-    ev.set_defaults(run=evaluate)
-    _add_train(sub)
-    from ilc.cli import configure_parser as configure_learn  # only when the command line runs
-
-    configure_learn(sub.add_parser("learn", help="learn the ILC swing-up on the plant, a line per trial"))
-    compare.configure_parser(sub.add_parser("compare", help="run policies × scenarios × seeds; table, CSV, JSON, plots"))
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, (text, entry_point) in found.items():
+        own = name in COMMANDS  # a plugin's configure sets its own description
+        command = sub.add_parser(name, help=text, description=text if own else None)
+        if name == chosen:
+            load_entry_point(entry_point)(command)
     return parser
-
-
-# (TrainConfig field, option, help) of the integer options that watch a training.
-_TRAIN_WATCH = (
-    ("eval_every", "--eval-every", "env steps between evaluations"),
-    ("eval_episodes", "--eval-episodes", "episodes of each evaluation"),
-    ("final_episodes", "--final-episodes", "episodes of the final evaluation"),
-    ("eval_seed", "--eval-seed", "seed of the first evaluation episode"),
-    ("checkpoint_every", "--checkpoint-every", "env steps between checkpoints"),
-    ("threads", "--threads", "torch threads"),
-)
-
-
-def _add_train(sub: Any) -> None:
-    from rip_gym.training import rl  # light: stable-baselines3 is imported only when training
-
-    tr = sub.add_parser(
-        "train",
-        help="train a stable-baselines3 baseline (sac, ppo, td3) on the native vector env",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="default hyperparameters (override with --hp KEY=VALUE; see rip_gym/training/rl.py for why):\n"
-        + rl.hyperparameters_help()
-        + "\n\naction_noise is the std of Gaussian noise on the normalized torque. Output: config.json, "
-        "learning_curve.csv/.png, checkpoint/, model.zip, final_eval.json. With --resume the saved run's "
-        "hyperparameters, env settings, env count and seed are kept.",
-    )
-    tr.add_argument("algo", help=f"algorithm: {', '.join(rl.ALGORITHMS)}")
-    tr.add_argument("--steps", type=int, help="total env steps to train to (default: per algorithm, below)")
-    tr.add_argument("--num-envs", type=int, help="envs of the vector env (default: per algorithm, below)")
-    tr.add_argument("--seed", type=int, default=0, help="seed of the model and the training envs (default 0)")
-    _add_key_values(tr, "--hp", "hyperparameter, repeatable (gamma=0.995, policy_kwargs.net_arch=[64,64])")
-    _add_key_values(tr, "--env", "env keyword, repeatable, for training and evaluation")
-    tr.add_argument("--out", help="output folder (default results/train/ALGO)")
-    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    defaults = {f.name: f.default for f in dataclasses.fields(rl.TrainConfig)}
-    for name, option, text in _TRAIN_WATCH:
-        tr.add_argument(option, type=int, default=defaults[name], help=f"{text} (default {defaults[name]})")
-    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
-    tr.set_defaults(run=train)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``rip-gym``; returns the exit code (2 for bad arguments, 1 for a
-    policy whose package is not installed)."""
-    args = _parser().parse_args(argv)
+    policy or command whose package is not installed)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    prog = "rip-gym"
     try:
+        early = argparse.ArgumentParser(add_help=False)
+        early.add_argument("--import", dest="imports", action="append", default=[])
+        import_plugins(early.parse_known_args(argv)[0].imports)
+        found = commands()
+        chosen = _chosen(argv, list(found))
+        prog = f"rip-gym {chosen}" if chosen else prog
+        args = _parser(found, chosen).parse_args(argv)
         return args.run(args)
     except ValueError as err:
-        print(f"rip-gym {args.command}: error: {err}", file=sys.stderr)
+        print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
     except ImportError as err:  # e.g. the rl extra not installed: not a usage error
-        print(f"rip-gym {args.command}: cannot import what {args.command} needs: {err}", file=sys.stderr)
+        print(f"{prog}: cannot import what it needs: {err}", file=sys.stderr)
         return 1
 
 

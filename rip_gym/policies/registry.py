@@ -1,54 +1,80 @@
-"""Policies by name, as Gymnasium finds environments: entry-point strings, resolved late.
+"""Layer 4: policies by name, as Gymnasium finds environments: entry-point strings, resolved late.
 
 A name maps to ``"module:attr"``, where ``attr`` is a callable ``(env, **kwargs) ->
 Policy`` (a :class:`~rip_gym.policies.base.Policy` subclass or a factory). The module
-is imported only by :func:`make_policy`, so ``rip_gym`` never imports ``nmpc`` (or
-``ilc``) on its own, and the layers depend one way. A user's policy registers the
-same way::
+is imported only by :func:`make_policy`. Names come from three places:
 
-    register_policy("mine", "my_package.control:MyPolicy")
-    policy = make_policy("mine", env, gain=2.0)
+- rip-gym's own policies, registered below;
+- installed plugins: every entry point of the group ``rip_gym.policies`` in the
+  package metadata, e.g. in a plugin's ``pyproject.toml``::
 
-Registered now:
+      [project.entry-points."rip_gym.policies"]
+      mine = "my_package.control:MyPolicy"
+
+  which is how the paper's controllers arrive (``nmpc``, ``nmpc-alone`` and ``ilc``
+  are entry points of the ``nmpc`` and ``ilc`` packages), so that ``rip_gym`` names
+  them only as strings in its metadata and never imports them on its own;
+- :func:`register_policy` at run time (a script, or a module loaded by
+  ``rip-gym --import MODULE`` or the ``RIP_GYM_PLUGINS`` environment variable)::
+
+      register_policy("mine", "my_package.control:MyPolicy")
+      policy = make_policy("mine", env, gain=2.0)
+
+:func:`registrations` and :func:`restore` carry the run-time registrations into the
+worker processes of ``rip-gym compare``.
+
+rip-gym's own:
 
 ``zero``
     No input (:class:`~rip_gym.policies.base.ZeroPolicy`).
 ``lqr``
     The linear balancer alone (:class:`~rip_gym.policies.balancer.LQRBalancer`).
-``nmpc``
-    The paper's NMPC handing over to the balancer near the top
-    (:func:`~rip_gym.policies.hybrid.make_nmpc_hybrid`).
-``nmpc-alone``
-    The paper's NMPC on its own (``nmpc.policy.NMPCPolicy``).
 ``energy``
     Åström–Furuta energy pumping handing over to the balancer near the top
     (:func:`~rip_gym.policies.hybrid.make_hybrid` of
     :class:`~rip_gym.policies.energy.EnergySwingUp`).
-``ilc``
-    Iterative learning control: learns the swing-up on the env first (or takes the
-    ``path=`` run file), then plays it and hands over to the balancer
-    (``ilc.policy.make_ilc_policy``).
 ``sac``, ``ppo``, ``td3``
     A stable-baselines3 model, ``models/<algo>.zip`` of the repository or the
-    ``path=`` argument (:func:`rip_gym.training.rl.shipped_model`).
+    ``path=`` argument (:func:`rip_gym.policies.trained.shipped_model`).
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import inspect
+import os
 import re
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 
 from rip_gym.policies.base import Policy
 
-__all__ = ["load_entry_point", "make_policy", "policy_names", "register_policy"]
+__all__ = [
+    "ENTRY_POINT_GROUP",
+    "PLUGINS_VARIABLE",
+    "import_plugins",
+    "load_entry_point",
+    "make_policy",
+    "policy_names",
+    "register_policy",
+    "registrations",
+    "restore",
+]
+
+#: The entry-point group in which installed packages declare their policies.
+ENTRY_POINT_GROUP = "rip_gym.policies"
+#: Environment variable naming modules to import for their registrations (comma-separated).
+PLUGINS_VARIABLE = "RIP_GYM_PLUGINS"
 
 _ENTRY_POINT = re.compile(r"^[A-Za-z_][\w.]*:[A-Za-z_][\w.]*$")
 _REGISTRY: dict[str, str | Callable[..., Policy]] = {}
+# Names registered at run time (not rip-gym's own, not entry points): what workers must be told.
+_RUNTIME: set[str] = set()
+_discovered = False
 
 
 def register_policy(name: str, entry_point: str | Callable[..., Policy], overwrite: bool = False) -> None:
@@ -70,6 +96,12 @@ def register_policy(name: str, entry_point: str | Callable[..., Policy], overwri
         If `name` is taken (and not `overwrite`), empty, or `entry_point` is neither
         callable nor a ``"module:attr"`` string.
     """
+    _discover()
+    _register(name, entry_point, overwrite)
+    _RUNTIME.add(name)
+
+
+def _register(name: str, entry_point: str | Callable[..., Policy], overwrite: bool = False) -> None:
     if not isinstance(name, str) or not name:
         raise ValueError(f"policy name must be a non-empty string, got {name!r}")
     if name in _REGISTRY and not overwrite:
@@ -81,9 +113,71 @@ def register_policy(name: str, entry_point: str | Callable[..., Policy], overwri
     _REGISTRY[name] = entry_point
 
 
+def _discover() -> None:
+    """Register the entry points of installed packages, once; imports none of them."""
+    global _discovered
+    if _discovered:
+        return
+    _discovered = True
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in _REGISTRY:  # rip-gym's own names stay what they are
+            warnings.warn(
+                f"entry point {ep.name!r} = {ep.value!r} of {ENTRY_POINT_GROUP!r} ignored: "
+                f"the name is taken by {_REGISTRY[ep.name]!r}",
+                stacklevel=3,
+            )
+            continue
+        _register(ep.name, ep.value)
+
+
 def policy_names() -> list[str]:
-    """The registered names, sorted."""
+    """The registered names (rip-gym's own, installed plugins', run-time), sorted."""
+    _discover()
     return sorted(_REGISTRY)
+
+
+def import_plugins(modules: Sequence[str] = ()) -> list[str]:
+    """Import `modules` and those named by ``$RIP_GYM_PLUGINS`` for their registrations.
+
+    Parameters
+    ----------
+    modules : sequence of str
+        Module names (``my_package.control``), e.g. from ``rip-gym --import``.
+
+    Returns
+    -------
+    list of str
+        The modules imported, in order.
+
+    Raises
+    ------
+    ValueError
+        If one cannot be imported (the message names it and the error).
+    """
+    from_env = [m.strip() for m in os.environ.get(PLUGINS_VARIABLE, "").split(",") if m.strip()]
+    names = list(dict.fromkeys([*from_env, *modules]))
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except ImportError as err:
+            source = f"${PLUGINS_VARIABLE}" if name in from_env else "--import"
+            raise ValueError(f"cannot import plugin module {name!r} ({source}): {err}") from None
+    return names
+
+
+def registrations() -> dict[str, str | Callable[..., Policy]]:
+    """The policies registered at run time (by :func:`register_policy`), by name.
+
+    Installed plugins and rip-gym's own are found again by any process; these are
+    what a worker process must be given (:func:`restore`).
+    """
+    return {name: _REGISTRY[name] for name in sorted(_RUNTIME) if name in _REGISTRY}
+
+
+def restore(entries: Mapping[str, str | Callable[..., Policy]]) -> None:
+    """Register `entries` (from :func:`registrations`), replacing what the names held."""
+    for name, entry_point in entries.items():
+        register_policy(name, entry_point, overwrite=True)
 
 
 def load_entry_point(entry_point: str) -> Callable[..., Any]:
@@ -130,7 +224,7 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
     ImportError
         If the entry point's module cannot be imported (e.g. ``nmpc`` not installed).
     """
-    if name not in _REGISTRY:
+    if name not in policy_names():
         raise ValueError(f"unknown policy {name!r}; allowed: {policy_names()}")
     entry_point = _REGISTRY[name]
     factory = load_entry_point(entry_point) if isinstance(entry_point, str) else entry_point
@@ -143,12 +237,9 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
     return factory(env, **kwargs)
 
 
-register_policy("zero", "rip_gym.policies.base:ZeroPolicy")
-register_policy("lqr", "rip_gym.policies.balancer:LQRBalancer")
-register_policy("nmpc", "rip_gym.policies.hybrid:make_nmpc_hybrid")
-register_policy("nmpc-alone", "nmpc.policy:NMPCPolicy")
-register_policy("energy", "rip_gym.policies.energy:make_energy_hybrid")
-register_policy("ilc", "ilc.policy:make_ilc_policy")
-register_policy("sac", "rip_gym.training.rl:load_sac")
-register_policy("ppo", "rip_gym.training.rl:load_ppo")
-register_policy("td3", "rip_gym.training.rl:load_td3")
+_register("zero", "rip_gym.policies.base:ZeroPolicy")
+_register("lqr", "rip_gym.policies.balancer:LQRBalancer")
+_register("energy", "rip_gym.policies.energy:make_energy_hybrid")
+_register("sac", "rip_gym.policies.trained:load_sac")
+_register("ppo", "rip_gym.policies.trained:load_ppo")
+_register("td3", "rip_gym.policies.trained:load_td3")

@@ -1,0 +1,46 @@
+"""Layer 7: ``rip-gym evaluate``, seeded episodes of a registered policy and their metrics."""
+
+from __future__ import annotations
+
+import argparse
+
+from rip_gym.cli.options import add_key_values, policies_help
+from rip_gym.envs.make import parse_env_overrides, parse_overrides
+from rip_gym.evaluation import evaluate as evaluation
+
+__all__ = ["configure", "evaluate"]
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``rip-gym evaluate`` to `parser` and set :func:`evaluate` as its ``run``."""
+    parser.add_argument("policy", help=f"registered policy: {policies_help()}")
+    parser.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode; episode j uses seed + j")
+    add_key_values(parser, "--env", "env keyword, repeatable")
+    add_key_values(parser, "--policy-arg", "policy keyword, repeatable (params.m2=0.05 sets the policy's model)")
+    tol, hold = evaluation.TOLERANCE, evaluation.MIN_HOLD
+    parser.add_argument("--tolerance", type=float, default=tol, help=f"upright tolerance, rad (default {tol})")
+    parser.add_argument("--min-hold", type=float, default=hold, help=f"shortest hold, s (default {hold})")
+    parser.add_argument("--json", metavar="FILE", help="also write the metrics as JSON (atomically)")
+    parser.set_defaults(run=evaluate)
+
+
+def evaluate(args: argparse.Namespace) -> int:
+    """Seeded episodes of a registered policy; prints the metrics, optionally saves JSON; returns 0."""
+    report = evaluation.evaluate(
+        args.policy,
+        parse_env_overrides(args.env),
+        episodes=args.episodes,
+        seed=args.seed,
+        policy_kwargs=parse_overrides(args.policy_arg, "--policy-arg"),
+        tolerance=args.tolerance,
+        min_hold=args.min_hold,
+    )
+    print(
+        f"policy {report['policy']}, {args.episodes} episode(s) from seed {args.seed}; swung up: "
+        f"|wrap(θ2 − π/2)| < {args.tolerance:g} rad to the end, held >= {args.min_hold:g} s"
+    )
+    print(evaluation.format_report(report))
+    if args.json:
+        print(f"metrics: {evaluation.save_json(report, args.json)}")
+    return 0

@@ -1,0 +1,83 @@
+"""Layer 7: ``rip-gym train``, a stable-baselines3 baseline trained on the native vector env.
+
+stable-baselines3 and torch are imported only when the training starts, so that
+``rip-gym train --help`` stays light.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+from rip_gym.cli.options import add_key_values
+from rip_gym.envs.make import parse_env_overrides
+from rip_gym.policies.trained import ALGORITHMS
+from rip_gym.training.hyperparameters import hyperparameters_help, parse_hyperparameters
+from rip_gym.training.train import TrainConfig
+from rip_gym.training.train import train as run_training
+
+__all__ = ["configure", "train"]
+
+
+# (TrainConfig field, option, help) of the integer options that watch a training.
+_TRAIN_WATCH = (
+    ("eval_every", "--eval-every", "env steps between evaluations"),
+    ("eval_episodes", "--eval-episodes", "episodes of each evaluation"),
+    ("final_episodes", "--final-episodes", "episodes of the final evaluation"),
+    ("eval_seed", "--eval-seed", "seed of the first evaluation episode"),
+    ("checkpoint_every", "--checkpoint-every", "env steps between checkpoints"),
+    ("threads", "--threads", "torch threads"),
+)
+
+
+def configure(tr: argparse.ArgumentParser) -> None:
+    """Add the options of ``rip-gym train`` to `tr` and set :func:`train` as its ``run``."""
+    tr.formatter_class = argparse.RawDescriptionHelpFormatter
+    tr.epilog = (
+        "default hyperparameters (override with --hp KEY=VALUE; see rip_gym/training/hyperparameters.py for why):\n"
+        + hyperparameters_help()
+        + "\n\naction_noise is the std of Gaussian noise on the normalized torque. Output: config.json, "
+        "learning_curve.csv/.png, checkpoint/, model.zip, final_eval.json. With --resume the saved run's "
+        "hyperparameters, env settings, env count and seed are kept."
+    )
+    tr.add_argument("algo", help=f"algorithm: {', '.join(ALGORITHMS)}")
+    tr.add_argument("--steps", type=int, help="total env steps to train to (default: per algorithm, below)")
+    tr.add_argument("--num-envs", type=int, help="envs of the vector env (default: per algorithm, below)")
+    tr.add_argument("--seed", type=int, default=0, help="seed of the model and the training envs (default 0)")
+    add_key_values(tr, "--hp", "hyperparameter, repeatable (gamma=0.995, policy_kwargs.net_arch=[64,64])")
+    add_key_values(tr, "--env", "env keyword, repeatable, for training and evaluation")
+    tr.add_argument("--out", help="output folder (default results/train/ALGO)")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
+    for name, option, text in _TRAIN_WATCH:
+        tr.add_argument(option, type=int, default=defaults[name], help=f"{text} (default {defaults[name]})")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tr.set_defaults(run=train)
+
+
+def train(args: argparse.Namespace) -> int:
+    """Train a stable-baselines3 baseline on the native vector env (:mod:`rip_gym.training.train`); returns the exit code."""
+    config = TrainConfig(
+        algo=args.algo,
+        total_steps=args.steps,
+        num_envs=args.num_envs,
+        seed=args.seed,
+        hp=parse_hyperparameters(args.hp),
+        env=parse_env_overrides(args.env),
+        progress=not args.no_progress,
+        **{name: getattr(args, name) for name, _, _ in _TRAIN_WATCH},
+    )
+    out = args.out or f"results/train/{args.algo}"
+    try:
+        summary = run_training(config, out, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"rip-gym train: interrupted; checkpoint in {out}/checkpoint (see --resume)", file=sys.stderr)
+        return 130
+    print(
+        f"{args.algo}: {summary['steps']} steps in {summary['wall_time_s']:.0f} s; final evaluation "
+        f"({config.final_episodes} episodes from seed {config.eval_seed}): "
+        f"success {summary['success_rate']:.0%}, mean return {summary['return_mean']:.1f}"
+    )
+    print(f"model: {summary['model']}\nlearning curve: {summary['curve']}")
+    return 0

@@ -1,0 +1,170 @@
+"""Layer 4: trained stable-baselines3 models as policies, and the models shipped in ``models/``.
+
+A model is used through the same ``predict`` as every controller; :func:`shipped_model`
+makes the registry's ``sac``, ``ppo`` and ``td3`` factories. stable-baselines3 is
+imported only when a model is loaded, so the registry stays light.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import pathlib
+import zipfile
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rip_gym.model.angles import wrap
+from rip_gym.policies.base import Policy
+
+__all__ = [
+    "ALGORITHMS",
+    "MODELS_DIR",
+    "SB3Policy",
+    "algorithm_class",
+    "check_algorithm",
+    "load_sb3_policy",
+    "shipped_model",
+    "state_to_observation",
+]
+
+ALGORITHMS = ("ppo", "sac", "td3")
+#: Shipped models, ``models/<algo>.zip`` in the repository.
+MODELS_DIR = pathlib.Path(__file__).resolve().parents[2] / "models"
+
+
+def check_algorithm(algo: str) -> str:
+    """`algo` if it is one of :data:`ALGORITHMS`; else a ValueError listing them."""
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algo!r}; allowed: {list(ALGORITHMS)}")
+    return algo
+
+
+def algorithm_class(algo: str) -> type:
+    """The stable-baselines3 class of `algo` (``"ppo"``, ``"sac"`` or ``"td3"``).
+
+    Raises
+    ------
+    ValueError
+        For another name; the message lists the allowed ones.
+    """
+    import stable_baselines3
+
+    return getattr(stable_baselines3, check_algorithm(algo).upper())
+
+
+def state_to_observation(state: np.ndarray, obs_mode: str) -> np.ndarray:
+    """The observation (float32) that a measured (θ1, θ2, θ̇1, θ̇2) gives; the inverse of
+    :func:`rip_gym.policies.base.observation_to_state` up to angle wrapping."""
+    th1, th2, w1, w2 = np.asarray(state, dtype=np.float64)
+    if obs_mode == "trig":
+        obs = [math.cos(th1), math.sin(th1), math.cos(th2), math.sin(th2), w1, w2]
+    elif obs_mode == "angles":
+        obs = [th1, th2, w1, w2]
+        obs[:2] = wrap(obs[:2])
+    else:
+        raise ValueError(f"unknown obs_mode {obs_mode!r}; allowed: ['angles', 'trig']")
+    return np.asarray(obs, dtype=np.float32)
+
+
+class SB3Policy(Policy):
+    """A stable-baselines3 model under the policy interface; ``predict`` is the model's.
+
+    Parameters
+    ----------
+    model : stable_baselines3 BaseAlgorithm
+        A trained model whose observation space is that of `env`.
+    env : gym.Env
+        The rip-gym env it will control.
+
+    Raises
+    ------
+    ValueError
+        If the model's observation or action space differs from the env's (e.g. a
+        model trained with ``obs_mode="trig"`` on an ``"angles"`` env).
+    """
+
+    def __init__(self, model: Any, env: gym.Env) -> None:
+        super().__init__(env)
+        for name in ("observation_space", "action_space"):
+            ours, theirs = getattr(model, name), getattr(env, name)
+            if ours.shape != theirs.shape:
+                raise ValueError(
+                    f"the model's {name} {ours} does not match the env's {theirs} "
+                    f"(obs_mode {self.obs_mode!r})"
+                )
+        self.model = model
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """The model's ``predict``: normalized action (1,) for one observation."""
+        return self.model.predict(
+            observation, state=state, episode_start=episode_start, deterministic=deterministic
+        )
+
+    def act(self, state: np.ndarray) -> float:
+        """Torque (N·m) of the deterministic policy at the measured (θ1, θ2, θ̇1, θ̇2)."""
+        action, _ = self.predict(state_to_observation(state, self.obs_mode))
+        return float(np.clip(action[0], -1.0, 1.0)) * self.torque_limit
+
+    def __repr__(self) -> str:
+        return f"SB3Policy({type(self.model).__name__})"
+
+
+def _algo_of_zip(path: pathlib.Path) -> str:
+    """The algorithm a saved model belongs to, from its policy class's module."""
+    with zipfile.ZipFile(path) as archive:
+        data = json.loads(archive.read("data"))
+    module = data.get("policy_class", {}).get("__module__", "")
+    for algo in ALGORITHMS:
+        if f".{algo}." in f".{module}.":
+            return algo
+    raise ValueError(f"cannot tell the algorithm of {path} (policy module {module!r}); pass algo=")
+
+
+def load_sb3_policy(path: str | os.PathLike[str], env: gym.Env, algo: str | None = None) -> SB3Policy:
+    """Load a saved stable-baselines3 model as a policy for `env`.
+
+    Parameters
+    ----------
+    path : path-like
+        A ``.zip`` written by ``model.save`` (``rip-gym train`` writes ``model.zip``).
+    env : gym.Env
+        The rip-gym env to control; its observation space must be the model's.
+    algo : {"ppo", "sac", "td3"} or None
+        The algorithm; None reads it from the file.
+
+    Raises
+    ------
+    ValueError
+        If the file does not exist, or its algorithm or spaces do not fit.
+    """
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise ValueError(f"no model file {path}; train one with `rip-gym train` or pass path=")
+    model = algorithm_class(algo or _algo_of_zip(path)).load(path, device="cpu")
+    return SB3Policy(model, env)
+
+
+def shipped_model(algo: str) -> Callable[..., SB3Policy]:
+    """A registry factory ``(env, path=None) -> SB3Policy`` of ``models/<algo>.zip``."""
+    check_algorithm(algo)
+
+    def factory(env: gym.Env, path: str | os.PathLike[str] | None = None) -> SB3Policy:
+        return load_sb3_policy(MODELS_DIR / f"{algo}.zip" if path is None else path, env, algo)
+
+    factory.__name__ = factory.__qualname__ = f"shipped_model({algo!r})"
+    factory.__doc__ = f"The {algo.upper()} model of models/{algo}.zip (or `path`) as a policy."
+    return factory
+
+
+load_sac, load_ppo, load_td3 = (shipped_model(a) for a in ("sac", "ppo", "td3"))
