@@ -1,4 +1,4 @@
-"""Iterative learning control of the swing-up (Jung & Wen 2003, Section 2 and Appendix A).
+"""Plugin ilc, layer 5: iterative learning control of the swing-up (Jung & Wen 2003, Section 2 and Appendix A).
 
 - :mod:`ilc.basis`: the input's basis functions (Laguerre, Fourier), ``u = Ψ λ``;
 - :mod:`ilc.openloop`: the open-loop swing-up on the model, Newton-Raphson on λ;

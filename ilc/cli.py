@@ -1,4 +1,4 @@
-"""``rip-gym learn``: the ILC learning alone, one line per trial, saved after every trial.
+"""Plugin ilc, layer 7: ``rip-gym learn``: the ILC learning alone, one line per trial, saved after every trial.
 
 The command's options and its action, for ``rip_gym.cli.main`` to mount as a subcommand::
 

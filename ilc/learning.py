@@ -1,4 +1,4 @@
-"""Iterative refinement on the plant (Jung & Wen, Section 2.2), saved and resumable.
+"""Plugin ilc, layer 5: iterative refinement on the plant (Jung & Wen, Section 2.2), saved and resumable.
 
 The learning loop:
 

@@ -1,4 +1,4 @@
-"""Open-loop swing-up on the model: Newton-Raphson on the basis coefficients (Section 2.1).
+"""Plugin ilc, layer 1: open-loop swing-up on the model: Newton-Raphson on the basis coefficients (Section 2.1).
 
 The discrete model ``x_{k+1} = F(x_k, u_k)`` (:mod:`rip_gym.model.discrete`, Hamiltonian
 state x = (θ1, θ2, p1, p2), viscous friction only) runs M = T/dt steps from x0 under

@@ -1,4 +1,4 @@
-"""Playback of a learned feedforward as rip-gym policies.
+"""Plugin ilc, layer 5: playback of a learned feedforward as rip-gym policies.
 
 :class:`ILCPolicy`
     Plays the input u_0 … u_{M−1} (N·m) by step count, one per ``act``, then holds 0.

@@ -1,4 +1,4 @@
-"""Gradient-based NMPC of Jung & Wen (2003), Section 3, for rip-gym.
+"""Plugin nmpc, layer 4: gradient-based NMPC of Jung & Wen (2003), Section 3, for rip-gym.
 
 ``NMPCPolicy(env)`` is the controller (a ``rip_gym.policies.base.Policy``);
 ``nmpc.newton`` holds the compiled Newton step it runs every sample.

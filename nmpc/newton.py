@@ -1,4 +1,4 @@
-"""The compiled core of the paper's NMPC (Jung & Wen, Section 3): one Newton step a sample.
+"""Plugin nmpc, layer 1: the compiled core of the paper's NMPC (Jung & Wen, Section 3): one Newton step a sample.
 
 Everything here is a function of arrays; :mod:`nmpc.policy` wraps it for the env.
 The internal model is the discrete map ``x⁺ = F(x, u)`` of :mod:`rip_gym.model.discrete`

@@ -1,4 +1,4 @@
-"""The paper's NMPC (Jung & Wen, Section 3) as a rip-gym policy.
+"""Plugin nmpc, layer 4: the paper's NMPC (Jung & Wen, Section 3) as a rip-gym policy.
 
 Each call of :meth:`NMPCPolicy.act` turns the measured state (encoder angles, washout
 velocities in the default env) into the Hamiltonian state through the model's M(θ2),

@@ -1,4 +1,4 @@
-"""rip-gym: the rotary inverted (Furuta) pendulum of Jung & Wen (2003) as a Gymnasium benchmark.
+"""Layer 1: rip-gym: the rotary inverted (Furuta) pendulum of Jung & Wen (2003) as a Gymnasium benchmark.
 
 ``import rip_gym`` registers ``RotaryInvertedPendulum-v0`` (single env) with its native
 vector env, so ``gym.make("RotaryInvertedPendulum-v0")`` and

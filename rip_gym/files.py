@@ -1,4 +1,4 @@
-"""Files written so that readers never see a half-written one."""
+"""Layer 0: files written so that readers never see a half-written one."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Trajectory plots in the layout of Jung & Wen's figures.
+"""Layer 0: trajectory plots in the layout of Jung & Wen's figures.
 
 :func:`plot_trajectory` stacks the four states and the torque over a shared time
 axis, optionally with further runs (e.g. experiments over a simulation) overlaid.

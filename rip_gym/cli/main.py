@@ -66,7 +66,7 @@ def _chosen(argv: Sequence[str], names: Sequence[str]) -> str | None:
 
 
 def _parser(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rip-gym", description=rip_gym.__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="rip-gym", description=importlib.metadata.metadata("rip-gym")["Summary"])
     parser.add_argument("--version", action="version", version=f"rip-gym {rip_gym.__version__}")
     parser.add_argument(
         "--import", dest="imports", action="append", default=[], metavar="MODULE",

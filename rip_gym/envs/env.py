@@ -1,4 +1,4 @@
-"""The Gymnasium environment of the rotary inverted (Furuta) pendulum."""
+"""Layer 3: the Gymnasium environment of the rotary inverted (Furuta) pendulum."""
 
 from __future__ import annotations
 

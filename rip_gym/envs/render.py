@@ -1,4 +1,4 @@
-"""Frames and animations of the rotary inverted (Furuta) pendulum.
+"""Layer 3: frames and animations of the rotary inverted (Furuta) pendulum.
 
 :class:`Renderer` draws a 3-D perspective view of the apparatus into an RGB array
 (headless, on an off-screen pygame Surface) and can show such frames in a window;

@@ -1,4 +1,4 @@
-"""The native vector environment as a stable-baselines3 ``VecEnv`` (needs the ``rl`` extra)."""
+"""Layer 3: the native vector environment as a stable-baselines3 ``VecEnv`` (needs the ``rl`` extra)."""
 
 from __future__ import annotations
 

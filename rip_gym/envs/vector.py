@@ -1,4 +1,4 @@
-"""The native vector environment, and its adapter for stable-baselines3.
+"""Layer 3: the native vector environment, and its adapter for stable-baselines3.
 
 :class:`RotaryInvertedPendulumVectorEnv` steps ``num_envs`` rigs in one compiled pass
 (in two halves on two threads from 256 rigs on) with the physics and sensors of the single env; it is

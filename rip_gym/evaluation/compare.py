@@ -1,4 +1,4 @@
-"""Policies compared across scenarios: ``rip-gym compare``.
+"""Layer 5: policies compared across scenarios: ``rip-gym compare``.
 
 A scenario is a named set of env keyword arguments (``rip_gym/evaluation/scenarios.toml``, or a
 user's TOML file of the same form: one table per scenario). Every policy runs the
@@ -35,6 +35,7 @@ import math
 import multiprocessing
 import os
 import pathlib
+import pickle
 import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -46,6 +47,7 @@ from tqdm import tqdm
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation import evaluate as ev
 from rip_gym.files import atomic_open
+from rip_gym.policies.registry import make_policy, policy_names, registrations, restore
 
 __all__ = [
     "DEFAULT_OUT",
@@ -212,8 +214,6 @@ def run_task(task: Task) -> dict[str, Any]:
         ``"trajectory"`` (``{"seed", "t", "theta2"}`` of the first episode). ``"skipped"``: the policy could not be built;
         ``"failed"``: an episode raised. ``reason`` says why (None if ok).
     """
-    from rip_gym.policies.registry import make_policy
-
     head = {"policy": task.policy, "scenario": task.scenario, "env": task.env, "seeds": list(task.seeds)}
     env = make_env(**task.env)
     try:
@@ -289,8 +289,6 @@ def compare(
     ValueError
         For an unknown policy name, no seeds, or ``workers < 1``.
     """
-    from rip_gym.policies.registry import policy_names
-
     unknown = sorted(set(policies) - set(policy_names()))
     if unknown:
         raise ValueError(f"unknown policies {unknown}; allowed: {policy_names()}")
@@ -298,6 +296,8 @@ def compare(
         raise ValueError("give at least one seed")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
+    if workers > 1:
+        _check_sendable(registrations())
     tasks = [Task(p, s, dict(kw), tuple(seeds)) for s, kw in scenarios.items() for p in policies]
     cache = None if out is None else pathlib.Path(out) / "cache"
     results: list[dict[str, Any] | None] = [None if fresh else _cached(cache, t) for t in tasks]
@@ -334,13 +334,35 @@ def _run_all(
     # spawn, not fork: the parent may hold threads (torch's, the vector env's worker)
     # whose locks a forked child would inherit held, and hang on.
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), initializer=_init_worker, mp_context=context) as pool:
+    # A worker finds rip-gym's own policies and the installed plugins' by itself; the
+    # run-time registrations (a script's, --import's) it is given.
+    pool = ProcessPoolExecutor(
+        max_workers=min(workers, len(todo)),
+        initializer=_init_worker,
+        initargs=(registrations(),),
+        mp_context=context,
+    )
+    with pool:
         futures = {pool.submit(run_task, tasks[i]): i for i in todo}
         for future in as_completed(futures):
             yield futures[future], future.result()
 
 
-def _init_worker() -> None:
+def _check_sendable(entries: Mapping[str, Any]) -> None:
+    """Raise ValueError for a run-time registration that worker processes cannot receive."""
+    for name, entry_point in entries.items():
+        try:
+            pickle.dumps(entry_point)
+        except (pickle.PicklingError, AttributeError, TypeError) as err:
+            raise ValueError(
+                f"policy {name!r} is registered as {entry_point!r}, which worker processes cannot "
+                f"import ({err}): register it as 'module:attr' or as a module-level function, "
+                "or run with workers=1"
+            ) from None
+
+
+def _init_worker(entries: Mapping[str, Any]) -> None:
+    restore(entries)
     # One core per worker: more BLAS/torch threads would only contend for the
     # cores and inflate the compute times measured.
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):

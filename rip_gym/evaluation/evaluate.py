@@ -1,4 +1,4 @@
-"""Episodes and metrics, the same for every policy (controllers and stable-baselines3 models).
+"""Layer 5: episodes and metrics, the same for every policy (controllers and stable-baselines3 models).
 
 :func:`run_episode` records one episode; :func:`evaluate` runs seeded episodes
 (episode j resets the env with ``seed + j``) and reports per-episode and aggregate

@@ -1,4 +1,4 @@
-"""Discrete-time maps of the controllers' model, with analytic Jacobians.
+"""Layer 1: discrete-time maps of the controllers' model, with analytic Jacobians.
 
 ``x⁺ = F(x, u)`` over one sample ``dt`` with the input held, for the Hamiltonian state
 x = (θ1, θ2, p1, p2) and viscous friction only (the controllers' model has no Coulomb

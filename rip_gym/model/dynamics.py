@@ -1,4 +1,4 @@
-"""Continuous dynamics of the Furuta pendulum in Hamiltonian form (Jung & Wen, App. B).
+"""Layer 1: continuous dynamics of the Furuta pendulum in Hamiltonian form (Jung & Wen, App. B).
 
 State ``x = (θ1, θ2, p1, p2)`` with generalized momentum ``p = M(θ2) θ̇``::
 

@@ -1,4 +1,4 @@
-"""Physical parameter sets of the rotary inverted pendulum (Jung & Wen, Appendix B).
+"""Layer 1: physical parameter sets of the rotary inverted pendulum (Jung & Wen, Appendix B).
 
 One source of truth for the model: the environment's plant, the NMPC and the ILC all
 read their numbers from a :class:`PendulumParams`. Instances are immutable and

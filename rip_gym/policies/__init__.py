@@ -1,4 +1,4 @@
-"""Controllers as policies with stable-baselines3's ``predict`` interface.
+"""Layer 4: controllers as policies with stable-baselines3's ``predict`` interface.
 
 ``make_policy(name, env)`` builds one by name (``zero``, ``lqr``, ``nmpc``,
 ``nmpc-alone``, or a user's, after ``register_policy``).

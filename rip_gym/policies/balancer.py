@@ -1,4 +1,4 @@
-"""The linear balancer: discrete LQR with a steady-state Kalman filter on the encoder angles.
+"""Layer 4: the linear balancer: discrete LQR with a steady-state Kalman filter on the encoder angles.
 
 Near the upright the paper replaces NMPC by "a full-order linear observer-based
 balancer" (Jung & Wen, Sections 4-5). This is one: the model is the upright

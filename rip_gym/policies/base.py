@@ -1,4 +1,4 @@
-"""The policy interface shared by every controller and every stable-baselines3 model.
+"""Layer 4: the policy interface shared by every controller and every stable-baselines3 model.
 
 A policy maps an observation of the env to the env's normalized action::
 

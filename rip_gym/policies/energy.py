@@ -1,4 +1,4 @@
-"""Energy-based swing-up (Åström & Furuta, 2000), adapted to this model's coordinates.
+"""Layer 4: energy-based swing-up (Åström & Furuta, 2000), adapted to this model's coordinates.
 
 The pendulum's own energy, in the arm's frame, with zero at upright rest::
 

@@ -1,4 +1,4 @@
-"""Swing-up far from the top, the linear balancer near it: the paper's NMPC + balancer.
+"""Layer 4: swing-up far from the top, the linear balancer near it: the paper's NMPC + balancer.
 
 :class:`HybridPolicy` runs a swing-up policy until the measured state enters the
 capture region, hands over to an :class:`~rip_gym.policies.balancer.LQRBalancer`

@@ -1,4 +1,4 @@
-"""The simulated hardware: torque saturation, zero-order hold, RK4 substeps, Coulomb friction.
+"""Layer 2: the simulated hardware: torque saturation, zero-order hold, RK4 substeps, Coulomb friction.
 
 The plant integrates the full model (viscous and Coulomb friction) over one control
 period ``dt`` in ``substeps`` fixed RK4 steps, the saturated torque held.

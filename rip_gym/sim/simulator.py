@@ -1,4 +1,4 @@
-"""A batch of simulated rigs: plant, sensors, observation and reward in one compiled pass.
+"""Layer 2: a batch of simulated rigs: plant, sensors, observation and reward in one compiled pass.
 
 Both the single environment (n = 1) and the native vector environment run on a
 :class:`Simulator`, so the physics and the sensing exist once. Per rig it holds the
