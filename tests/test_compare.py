@@ -96,7 +96,8 @@ def test_run_writes_outputs_reproducibly(tmp_path, tiny_scenarios, capsys):
     outs = [tmp_path / "one", tmp_path / "two"]
     for out, workers in zip(outs, (1, 2)):  # in-process and in a pool: the same numbers
         argv = ["--policies", "zero,energy,td3", "--scenarios", str(tiny_scenarios), "--seeds", "2"]
-        assert compare_command.run(parse([*argv, "--workers", str(workers), "--out", str(out), "--no-progress"])) == 0
+        # td3 (no model shipped) was asked for and skipped: exit 1, the others' outputs written
+        assert compare_command.run(parse([*argv, "--workers", str(workers), "--out", str(out), "--no-progress"])) == 1
     printed = capsys.readouterr().out
     assert "| energy | nominal |" in printed and "skipped td3 (nominal, coarse)" in printed
 

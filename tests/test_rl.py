@@ -144,8 +144,7 @@ def test_unknown_hyperparameter_lists_the_allowed():
 
 
 def test_help_documents_the_hyperparameters(capsys):
-    with pytest.raises(SystemExit):
-        main(["train", "--help"])
+    assert main(["train", "--help"]) == 0
     text = capsys.readouterr().out
     assert "gradient_steps=2" in text and "--hp" in text and "ppo: 32 envs" in text
 

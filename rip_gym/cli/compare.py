@@ -3,35 +3,49 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
-from rip_gym.evaluation.compare import DEFAULT_OUT, compare, format_table, load_scenarios, write_outputs
+from rip_gym.cli.options import existing_file, integer, output_folder
+from rip_gym.evaluation.compare import (
+    DEFAULT_OUT,
+    FAILED,
+    OK,
+    SKIPPED,
+    compare,
+    format_table,
+    load_scenarios,
+    write_outputs,
+)
 from rip_gym.policies.registry import policy_names
 
 __all__ = ["configure", "run"]
 
 
 def _names(text: str) -> list[str]:
-    return [name.strip() for name in text.split(",") if name.strip()]
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"no policy names in {text!r}; give A,B,... (see rip-gym evaluate --help)")
+    return names
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym compare`` to `parser` and set :func:`run` as its ``run``."""
     parser.add_argument(
-        "--policies",
-        type=_names,
-        metavar="A,B,...",
-        help="comma-separated policy names (default: all registered)",
-    )
+        "--policies", type=_names, metavar="A,B,...",
+        help="comma-separated policy names (default: all registered; those that cannot be built here are skipped)",
+    )  # fmt: skip
     parser.add_argument(
-        "--scenarios", metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
+        "--scenarios", type=existing_file, metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
     )
-    parser.add_argument("--seeds", type=int, default=20, help="episodes per policy and scenario (default 20)")
+    parser.add_argument("--seeds", type=integer(1), default=20, help="episodes per policy and scenario (default 20)")
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the first episode; episode j uses seed + j"
+        "--seed", type=integer(0), default=0, help="seed of the first episode; episode j uses seed + j"
     )
-    parser.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
-    parser.add_argument("--out", default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    parser.add_argument("--workers", type=integer(1), default=2, help="worker processes (default 2)")
+    parser.add_argument(
+        "--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
+    )
     parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(run=run)
@@ -40,29 +54,40 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """``rip-gym compare``: run the comparison, print the table, write the outputs.
 
+    Returns
+    -------
+    int
+        0 if every task ran, or was skipped (a model or package missing here) without
+        having been asked for by ``--policies``; 1 if a task failed, a requested
+        policy was skipped, or nothing ran (then no output is written, so an earlier
+        run's stays); 130 if interrupted (finished tasks stay in ``OUT/cache``).
+
     Raises
     ------
     ValueError
-        For a bad scenario file, an unknown policy, ``--seeds < 1`` or ``--workers < 1``.
+        For a bad scenario file or an unknown policy.
     """
-    if args.seeds < 1:
-        raise ValueError(f"--seeds must be >= 1, got {args.seeds}")
     scenarios = load_scenarios(args.scenarios)
     policies = args.policies or policy_names()
     start = time.perf_counter()
-    results = compare(
-        policies,
-        scenarios,
-        range(args.seed, args.seed + args.seeds),
-        workers=args.workers,
-        out=args.out,
-        progress=False if getattr(args, "no_progress", False) else None,
-        fresh=args.fresh,
-    )
+    try:
+        results = compare(
+            policies, scenarios, range(args.seed, args.seed + args.seeds), workers=args.workers, out=args.out,
+            progress=False if args.no_progress else None, fresh=args.fresh,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"rip-gym compare: interrupted; finished tasks are in {args.out}/cache: run again to resume",
+              file=sys.stderr)  # fmt: skip
+        return 130
     wall = time.perf_counter() - start
-    paths = write_outputs(results, args.out, scenarios)
     print(format_table(results))
-    print(f"\n{len(policies)} policies × {len(scenarios)} scenarios × {args.seeds} seeds in {wall:.1f} s")
-    for name, path in paths.items():
+    ran = sorted({r["policy"] for r in results if r["status"] == OK})
+    if not ran:
+        print(f"\nno task ran; nothing written to {args.out}", file=sys.stderr)
+        return 1
+    print(f"\n{len(ran)} policies × {len(scenarios)} scenarios × {args.seeds} seeds in {wall:.1f} s")
+    for name, path in write_outputs(results, args.out, scenarios).items():
         print(f"{name}: {path}")
-    return 0
+    failed = any(r["status"] == FAILED for r in results)
+    requested = args.policies is not None and any(r["status"] == SKIPPED for r in results)
+    return 1 if failed or requested else 0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from rip_gym.cli.options import add_key_values, policies_help
+from rip_gym.cli.options import add_key_values, integer, output_file, policies_help, real
 from rip_gym.envs.make import parse_env_overrides, parse_overrides
 from rip_gym.evaluation import evaluate as evaluation
 
@@ -14,14 +14,24 @@ __all__ = ["configure", "evaluate"]
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym evaluate`` to `parser` and set :func:`evaluate` as its ``run``."""
     parser.add_argument("policy", help=f"registered policy: {policies_help()}")
-    parser.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the first episode; episode j uses seed + j")
+    parser.add_argument("--episodes", type=integer(1), default=10, help="number of episodes (default 10)")
+    parser.add_argument(
+        "--seed", type=integer(0), default=0, help="seed of the first episode; episode j uses seed + j"
+    )
     add_key_values(parser, "--env", "env keyword, repeatable")
-    add_key_values(parser, "--policy-arg", "policy keyword, repeatable (params.m2=0.05 sets the policy's model)")
+    add_key_values(
+        parser, "--policy-arg", "policy keyword, repeatable (params.m2=0.05 sets the policy's model)"
+    )
     tol, hold = evaluation.TOLERANCE, evaluation.MIN_HOLD
-    parser.add_argument("--tolerance", type=float, default=tol, help=f"upright tolerance, rad (default {tol})")
-    parser.add_argument("--min-hold", type=float, default=hold, help=f"shortest hold, s (default {hold})")
-    parser.add_argument("--json", metavar="FILE", help="also write the metrics as JSON (atomically)")
+    parser.add_argument(
+        "--tolerance", type=real(0.0), default=tol, help=f"upright tolerance, rad (default {tol})"
+    )
+    parser.add_argument(
+        "--min-hold", type=real(0.0, strict=False), default=hold, help=f"shortest hold, s (default {hold})"
+    )
+    parser.add_argument(
+        "--json", type=output_file, metavar="FILE", help="also write the metrics as JSON (atomically)"
+    )
     parser.set_defaults(run=evaluate)
 
 

@@ -21,6 +21,7 @@ import sys
 from collections.abc import Sequence
 
 import rip_gym
+from rip_gym.cli.options import OneLineParser
 from rip_gym.policies.registry import PLUGINS_VARIABLE, import_plugins, load_entry_point
 
 __all__ = ["COMMANDS", "COMMAND_GROUP", "commands", "main"]
@@ -66,7 +67,7 @@ def _chosen(argv: Sequence[str], names: Sequence[str]) -> str | None:
 
 
 def _parser(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="rip-gym", description=importlib.metadata.metadata("rip-gym")["Summary"])
+    parser = OneLineParser(prog="rip-gym", description=importlib.metadata.metadata("rip-gym")["Summary"])
     parser.add_argument("--version", action="version", version=f"rip-gym {rip_gym.__version__}")
     parser.add_argument(
         "--import", dest="imports", action="append", default=[], metavar="MODULE",
@@ -93,11 +94,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         found = commands()
         chosen = _chosen(argv, list(found))
         prog = f"rip-gym {chosen}" if chosen else prog
-        args = _parser(found, chosen).parse_args(argv)
+        try:
+            args = _parser(found, chosen).parse_args(argv)
+        except SystemExit as done:  # --help, --version, or a bad argument (already reported)
+            return int(done.code or 0)
         return args.run(args)
-    except ValueError as err:
+    except (ValueError, OSError) as err:  # bad input, or a file that cannot be read or written
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # what was finished is saved by the command's own handler
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
     except ImportError as err:  # e.g. the rl extra not installed: not a usage error
         print(f"{prog}: cannot import what it needs: {err}", file=sys.stderr)
         return 1

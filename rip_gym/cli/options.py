@@ -1,12 +1,40 @@
-"""Layer 7: what every subcommand shares: ``KEY=VALUE`` options and the policy list of ``--help``."""
+"""Layer 7: what every subcommand shares: checked option types, one-line errors, the policy list.
+
+Every bad value is refused while the arguments are parsed, before any work starts or any
+file is written: one line on stderr naming the option, what was given and what is
+allowed, and exit status 2.
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import pathlib
+import sys
+from collections.abc import Callable
+from typing import NoReturn
 
 from rip_gym.policies.registry import policy_names
 
-__all__ = ["add_key_values", "policies_help"]
+__all__ = [
+    "OneLineParser",
+    "add_key_values",
+    "existing_file",
+    "integer",
+    "output_folder",
+    "output_file",
+    "policies_help",
+    "real",
+]
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line (no usage block), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
+        sys.exit(2)
 
 
 def add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:
@@ -17,3 +45,78 @@ def add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> N
 def policies_help() -> str:
     """The registered policy names, comma-separated (found without importing any plugin)."""
     return ", ".join(policy_names())
+
+
+def integer(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer ≥ `minimum`."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{value} is below {minimum}; allowed: integers >= {minimum}")
+        return value
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+def real(minimum: float, strict: bool = True) -> Callable[[str], float]:
+    """An argparse type: a finite real number > `minimum` (≥ if not `strict`)."""
+    bound = f"{'>' if strict else '>='} {minimum:g}"
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(value) or value < minimum or (strict and value == minimum):
+            raise argparse.ArgumentTypeError(f"{text} is not allowed; allowed: finite numbers {bound}")
+        return value
+
+    parse.__name__ = f"number {bound}"
+    return parse
+
+
+def existing_file(text: str) -> pathlib.Path:
+    """An argparse type: a file that exists (not a folder)."""
+    path = pathlib.Path(text)
+    if not path.exists():
+        raise argparse.ArgumentTypeError(f"no such file: {text}")
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text} is not a file")
+    return path
+
+
+def _writable_place(path: pathlib.Path) -> None:
+    """Raise ArgumentTypeError unless `path` could be made: its nearest existing ancestor
+    is a writable folder (nothing is created here)."""
+    parent = path
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{path}: {parent} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{path}: no permission to write in {parent}")
+
+
+def output_folder(text: str) -> pathlib.Path:
+    """An argparse type: a folder that exists and is writable, or that could be made."""
+    path = pathlib.Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
+    _writable_place(path)
+    return path
+
+
+def output_file(text: str) -> pathlib.Path:
+    """An argparse type: a file path that can be written (its folder exists or could be made)."""
+    path = pathlib.Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a folder, not a file")
+    _writable_place(path.parent)
+    if path.exists() and not os.access(path, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{text}: no permission to overwrite it")
+    return path

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import math
 import pathlib
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from rip_gym.cli.options import add_key_values, policies_help
+from rip_gym.cli.options import add_key_values, integer, output_folder, policies_help, real
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation import evaluate as evaluation
 from rip_gym.policies.base import Policy
@@ -26,11 +27,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--policy", default="nmpc", metavar="POLICY",
         help=f"{', '.join(SIMPLE_POLICIES)} torque, or a registered policy: {policies_help()} (default nmpc)",
     )  # fmt: skip
-    parser.add_argument("--torque", type=float, default=0.2, help="N·m for --policy constant (default 0.2)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--torque", type=real(-math.inf), default=0.2, help="N·m for --policy constant (default 0.2)"
+    )
+    parser.add_argument("--seed", type=integer(0), default=0, help="seed of the episode (default 0)")
     add_key_values(parser, "--env", "env keyword, repeatable")
-    parser.add_argument("--out", default="results/simulate", help="output folder (default results/simulate)")
-    parser.add_argument("--gif-fps", type=float, default=25.0, help="animation frame rate (default 25)")
+    parser.add_argument(
+        "--out",
+        type=output_folder,
+        default="results/simulate",
+        help="output folder (default results/simulate)",
+    )
+    parser.add_argument("--gif-fps", type=real(0.0), default=25.0, help="animation frame rate (default 25)")
     parser.add_argument("--no-gif", action="store_true", help="skip the animation")
     parser.set_defaults(run=simulate)
 
@@ -46,24 +54,36 @@ def simulate(args: argparse.Namespace) -> int:
     metrics = evaluation.episode_metrics(result)
     states, torques, dt = result.states, result.torques, result.dt
     out = pathlib.Path(args.out)
-    title = f"rip-gym simulate: {args.policy}" + (f" {args.torque:g} N·m" if args.policy == "constant" else "")
-    png = plot_trajectory(result.times, states, np.append(torques, torques[-1]), out / "simulate.png", title=title)
+    title = f"rip-gym simulate: {args.policy}" + (
+        f" {args.torque:g} N·m" if args.policy == "constant" else ""
+    )
+    png = plot_trajectory(
+        result.times, states, np.append(torques, torques[-1]), out / "simulate.png", title=title
+    )
     up = metrics["swing_up_time"]
-    print(f"episode: {len(torques)} steps of {dt * 1e3:g} ms ({len(torques) * dt:g} s), policy {args.policy}, seed {args.seed}")
-    print(f"swung up and held: {f'yes, from {up:.2f} s' if up is not None else 'no'}; return {metrics['return']:.1f}")
+    print(
+        f"episode: {len(torques)} steps of {dt * 1e3:g} ms ({len(torques) * dt:g} s), policy {args.policy}, seed {args.seed}"
+    )
+    print(
+        f"swung up and held: {f'yes, from {up:.2f} s' if up is not None else 'no'}; return {metrics['return']:.1f}"
+    )
     print(f"max |u| {metrics['max_abs_torque']:.3f} N·m, ∫u² dt {metrics['control_effort']:.4f} N²·m²·s")
     print(
         f"pendulum angle: min {np.degrees(states[:, 1].min()):.1f}°, max {np.degrees(states[:, 1].max()):.1f}°; "
         f"arm travel {np.degrees(states[-1, 0] - states[0, 0]):.1f}°"
     )
     print(f"final state (θ1, θ2, θ̇1, θ̇2): {np.array2string(states[-1], precision=3)}")
-    print(f"compute per step: median {metrics['compute_median_us']:.1f} µs, p99 {metrics['compute_p99_us']:.1f} µs")
+    print(
+        f"compute per step: median {metrics['compute_median_us']:.1f} µs, p99 {metrics['compute_p99_us']:.1f} µs"
+    )
     print(f"plot: {png}")
     if not args.no_gif:
         every = max(1, round(1.0 / (args.gif_fps * dt)))
         p = env.unwrapped.params
         renderer = Renderer(p.l1, p.l2, env.unwrapped.torque_limit)
-        frames = [renderer.frame(x[0], x[1], u, time=t) for t, x, u in zip(result.times, states, torques)][::every]
+        frames = [renderer.frame(x[0], x[1], u, time=t) for t, x, u in zip(result.times, states, torques)][
+            ::every
+        ]
         print(f"animation: {save_gif(frames, out / 'simulate.gif', fps=1.0 / (every * dt))}")
     env.close()
     return 0
@@ -87,7 +107,9 @@ class _RandomPolicy:
         self.space = env.action_space
         self.space.seed(seed)
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True):
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ):
         return self.space.sample(), state
 
 

@@ -10,7 +10,7 @@ import argparse
 import dataclasses
 import sys
 
-from rip_gym.cli.options import add_key_values
+from rip_gym.cli.options import add_key_values, integer, output_folder
 from rip_gym.envs.make import parse_env_overrides
 from rip_gym.policies.trained import ALGORITHMS
 from rip_gym.training.hyperparameters import hyperparameters_help, parse_hyperparameters
@@ -42,16 +42,25 @@ def configure(tr: argparse.ArgumentParser) -> None:
         "hyperparameters, env settings, env count and seed are kept."
     )
     tr.add_argument("algo", help=f"algorithm: {', '.join(ALGORITHMS)}")
-    tr.add_argument("--steps", type=int, help="total env steps to train to (default: per algorithm, below)")
-    tr.add_argument("--num-envs", type=int, help="envs of the vector env (default: per algorithm, below)")
-    tr.add_argument("--seed", type=int, default=0, help="seed of the model and the training envs (default 0)")
+    tr.add_argument(
+        "--steps", type=integer(1), help="total env steps to train to (default: per algorithm, below)"
+    )
+    tr.add_argument(
+        "--num-envs", type=integer(1), help="envs of the vector env (default: per algorithm, below)"
+    )
+    tr.add_argument(
+        "--seed", type=integer(0), default=0, help="seed of the model and the training envs (default 0)"
+    )
     add_key_values(tr, "--hp", "hyperparameter, repeatable (gamma=0.995, policy_kwargs.net_arch=[64,64])")
     add_key_values(tr, "--env", "env keyword, repeatable, for training and evaluation")
-    tr.add_argument("--out", help="output folder (default results/train/ALGO)")
+    tr.add_argument("--out", type=output_folder, help="output folder (default results/train/ALGO)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
     for name, option, text in _TRAIN_WATCH:
-        tr.add_argument(option, type=int, default=defaults[name], help=f"{text} (default {defaults[name]})")
+        minimum = 0 if name == "eval_seed" else 1
+        tr.add_argument(
+            option, type=integer(minimum), default=defaults[name], help=f"{text} (default {defaults[name]})"
+        )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.set_defaults(run=train)
 

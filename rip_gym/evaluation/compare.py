@@ -8,8 +8,9 @@ same table, compute times excepted.
 
 Each (policy, scenario) pair is one task, run in a worker process with all its
 seeds, so that a policy's model or gains are built once per task. A policy that
-cannot be built (a missing model file, a missing package) is reported as skipped,
-with the reason, rather than stopping the comparison.
+cannot be built here (a missing model file: ``PolicyUnavailable``; a missing package:
+``ImportError``) is reported as skipped, any other error as failed, each with the
+reason, rather than stopping the comparison.
 
 Metrics are those of :mod:`rip_gym.evaluation.evaluate`, plus the fraction of time balanced,
 :func:`upright_fraction`, computed from the true states for every policy (hybrid
@@ -20,8 +21,15 @@ the control period ``dt``, the budget of a real-time controller.
 Output, in ``--out``: ``table.md`` (also printed), ``results.csv``,
 ``results.json``, ``success.png`` (success rate per scenario) and
 ``trajectories.png`` (θ2 of the first seed in the nominal scenario, per policy);
-``cache/`` keeps each task's result, keyed on its settings, so that an interrupted
-or extended comparison reruns only what is missing (``--fresh`` ignores it).
+``cache/`` keeps each task's result, keyed on everything that decides it (the env
+keywords, the seeds, the metrics' settings, and the policy's :func:`policy_fingerprint`:
+rip-gym's version and source, the source of the policy's package, the model files it
+loads), so that an interrupted or extended comparison reruns only what is missing
+and a changed policy or model is run again (``--fresh`` ignores the cache).
+
+Ctrl-C or SIGTERM stops the workers at once (they ignore Ctrl-C themselves and die
+with their parent, even one killed by SIGKILL) and keeps every finished task in the
+cache.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import hashlib
+import importlib.util
 import io
 import json
 import math
@@ -37,6 +46,8 @@ import os
 import pathlib
 import pickle
 import re
+import sys
+import traceback
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
@@ -47,7 +58,16 @@ from tqdm import tqdm
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation import evaluate as ev
 from rip_gym.files import atomic_open
-from rip_gym.policies.registry import make_policy, policy_names, registrations, restore
+from rip_gym.policies.base import PolicyUnavailable
+from rip_gym.policies.registry import (
+    entry_point,
+    load_entry_point,
+    make_policy,
+    policy_names,
+    registrations,
+    restore,
+)
+from rip_gym.signals import sigterm_as_interrupt, worker_process
 
 __all__ = [
     "DEFAULT_OUT",
@@ -57,6 +77,7 @@ __all__ = [
     "compare",
     "format_table",
     "load_scenarios",
+    "policy_fingerprint",
     "run_task",
     "upright_fraction",
     "write_outputs",
@@ -68,7 +89,7 @@ DEFAULT_OUT = "results/compare"
 #: The scenario whose first episode is plotted per policy.
 NOMINAL = "nominal"
 # Part of the cache key: bump it when a change alters the results of the same settings.
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2
 
 OK, SKIPPED, FAILED = "ok", "skipped", "failed"
 
@@ -175,18 +196,22 @@ class Task:
         Its env keyword arguments (``gym.make``'s, incl. ``max_episode_steps``).
     seeds : tuple of int
         The episodes' reset seeds.
+    fingerprint : str
+        :func:`policy_fingerprint` of the policy, so a changed policy misses the cache.
     """
 
     policy: str
     scenario: str
     env: dict[str, Any]
     seeds: tuple[int, ...]
+    fingerprint: str = ""
 
     def settings(self) -> dict[str, Any]:
         """Everything the result depends on (the cache key's input)."""
         return {
             "version": _CACHE_VERSION,
             "policy": self.policy,
+            "fingerprint": self.fingerprint,
             "env": self.env,
             "seeds": list(self.seeds),
             "tolerance": ev.TOLERANCE,
@@ -211,25 +236,76 @@ def run_task(task: Task) -> dict[str, Any]:
         ``{"policy", "scenario", "env", "seeds", "status", "reason"}`` and, when
         ``status`` is ``"ok"``: ``"policy_info"`` (the policy's ``info``, if any),
         ``"dt"``, ``"episodes"`` (per-episode metrics), ``"aggregate"`` and
-        ``"trajectory"`` (``{"seed", "t", "theta2"}`` of the first episode). ``"skipped"``: the policy could not be built;
-        ``"failed"``: an episode raised. ``reason`` says why (None if ok).
+        ``"trajectory"`` (``{"seed", "t", "theta2"}`` of the first episode). ``"skipped"``:
+        the policy cannot be built here (``PolicyUnavailable``, ``ImportError``);
+        ``"failed"``: any other error. ``reason`` says why (None if ok), for a failure
+        with where it was raised.
     """
     head = {"policy": task.policy, "scenario": task.scenario, "env": task.env, "seeds": list(task.seeds)}
     env = make_env(**task.env)
     try:
         try:
             agent = make_policy(task.policy, env)
-        except Exception as err:  # noqa: BLE001 -- any reason (no model file, no package): report it, go on
-            return {**head, "status": SKIPPED, "reason": f"{type(err).__name__}: {err}"}
-        try:
             body = _run_episodes(env, agent, task.seeds)
+        except (PolicyUnavailable, ImportError) as err:  # not here: a missing model file or package
+            return {**head, "status": SKIPPED, "reason": f"{type(err).__name__}: {err}"}
         except Exception as err:  # noqa: BLE001 -- one broken policy must not lose the others' results
-            return {**head, "status": FAILED, "reason": f"{type(err).__name__}: {err}"}
+            return {**head, "status": FAILED, "reason": _failure(err)}
     finally:
         env.close()
     # e.g. ILC's learning trials, as rip_gym.evaluation.evaluate.evaluate reports them
     info = dict(getattr(agent, "info", None) or {})
     return {**head, "status": OK, "reason": None, "policy_info": info, **body}
+
+
+def _failure(err: BaseException) -> str:
+    """The error and the innermost frame that raised it, one line."""
+    frame = traceback.extract_tb(err.__traceback__)[-1]
+    return f"{type(err).__name__}: {err} (at {frame.filename}:{frame.lineno}, in {frame.name})"
+
+
+def _sources(module: str) -> list[pathlib.Path]:
+    """The Python files of the top-level package (or the single module) that holds `module`."""
+    top = module.split(".")[0]
+    loaded = sys.modules.get(top)
+    if loaded is not None:
+        places = list(getattr(loaded, "__path__", [])) or [getattr(loaded, "__file__", None)]
+    else:
+        spec = importlib.util.find_spec(top)
+        places = (list(spec.submodule_search_locations or []) or [spec.origin]) if spec else []
+    files: list[pathlib.Path] = []
+    for place in filter(None, places):
+        place = pathlib.Path(place)
+        files += sorted(place.rglob("*.py")) if place.is_dir() else [place]
+    return files
+
+
+def policy_fingerprint(name: str) -> str:
+    """SHA-256 of what decides a policy's results besides the env and the seeds.
+
+    That is rip-gym's version and source code, the source of the package its entry
+    point lives in (``nmpc``, a plugin's, a script's), and the files its factory names
+    in a ``data_files`` attribute (the shipped models).
+
+    Raises
+    ------
+    ValueError
+        For an unknown policy name.
+    """
+    import rip_gym
+
+    entry = entry_point(name)
+    module = entry.partition(":")[0] if isinstance(entry, str) else getattr(entry, "__module__", "")
+    try:
+        factory = load_entry_point(entry) if isinstance(entry, str) else entry
+    except ImportError:  # the task will be skipped; its code cannot have changed
+        factory = None
+    digest = hashlib.sha256(f"rip-gym {rip_gym.__version__}\n{entry!r}\n".encode())
+    files = dict.fromkeys([*_sources("rip_gym"), *(_sources(module) if module else [])])
+    for path in [*files, *map(pathlib.Path, getattr(factory, "data_files", ()))]:
+        digest.update(f"{path.name}\n".encode())
+        digest.update(path.read_bytes() if path.is_file() else b"(missing)")
+    return digest.hexdigest()
 
 
 def _run_episodes(env: Any, agent: Any, seeds: Sequence[int]) -> dict[str, Any]:
@@ -298,14 +374,14 @@ def compare(
         raise ValueError(f"workers must be >= 1, got {workers}")
     if workers > 1:
         _check_sendable(registrations())
-    tasks = [Task(p, s, dict(kw), tuple(seeds)) for s, kw in scenarios.items() for p in policies]
+    prints = {p: policy_fingerprint(p) for p in policies}
+    tasks = [Task(p, s, dict(kw), tuple(seeds), prints[p]) for s, kw in scenarios.items() for p in policies]
     cache = None if out is None else pathlib.Path(out) / "cache"
     results: list[dict[str, Any] | None] = [None if fresh else _cached(cache, t) for t in tasks]
     todo = [i for i, r in enumerate(results) if r is None]
     disable = None if progress is None else not progress
-    with tqdm(
-        total=len(tasks), initial=len(tasks) - len(todo), desc="compare", unit="task", disable=disable
-    ) as bar:
+    bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="compare", unit="task", disable=disable)
+    with bar, sigterm_as_interrupt():
         for i, result in _run_all(tasks, todo, workers):
             results[i] = result
             if cache is not None and result["status"] == OK:  # a skip may be fixed later (a model trained)
@@ -342,26 +418,41 @@ def _run_all(
         initargs=(registrations(),),
         mp_context=context,
     )
-    with pool:
+    try:
         futures = {pool.submit(run_task, tasks[i]): i for i in todo}
         for future in as_completed(futures):
             yield futures[future], future.result()
+    except BaseException:  # Ctrl-C, SIGTERM, a consumer that stops: no task is worth waiting for
+        _stop(pool)
+        raise
+    pool.shutdown()
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Kill the workers now, not after their tasks: what is finished is in the cache already."""
+    processes = list((pool._processes or {}).values())  # no public way to terminate a pool
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.kill()
+    for process in processes:
+        process.join(timeout=5.0)
 
 
 def _check_sendable(entries: Mapping[str, Any]) -> None:
     """Raise ValueError for a run-time registration that worker processes cannot receive."""
-    for name, entry_point in entries.items():
+    for name, entry in entries.items():
         try:
-            pickle.dumps(entry_point)
+            pickle.dumps(entry)
         except (pickle.PicklingError, AttributeError, TypeError) as err:
             raise ValueError(
-                f"policy {name!r} is registered as {entry_point!r}, which worker processes cannot "
+                f"policy {name!r} is registered as {entry!r}, which worker processes cannot "
                 f"import ({err}): register it as 'module:attr' or as a module-level function, "
                 "or run with workers=1"
             ) from None
 
 
 def _init_worker(entries: Mapping[str, Any]) -> None:
+    worker_process()
     restore(entries)
     # One core per worker: more BLAS/torch threads would only contend for the
     # cores and inflate the compute times measured.

@@ -17,7 +17,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["Policy", "ZeroPolicy", "observation_to_state", "env_settings"]
+__all__ = ["Policy", "PolicyUnavailable", "ZeroPolicy", "observation_to_state", "env_settings"]
+
+
+class PolicyUnavailable(ValueError):
+    """A policy that cannot be built on this machine: a model or run file it needs is missing.
+
+    ``rip-gym compare`` reports such a policy as skipped (as it does one whose package is
+    not installed, an ``ImportError``) rather than failed.
+    """
 
 
 def env_settings(env: gym.Env) -> tuple[float, float, str]:

@@ -57,6 +57,7 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "PLUGINS_VARIABLE",
     "import_plugins",
+    "entry_point",
     "load_entry_point",
     "make_policy",
     "policy_names",
@@ -134,6 +135,19 @@ def policy_names() -> list[str]:
     """The registered names (rip-gym's own, installed plugins', run-time), sorted."""
     _discover()
     return sorted(_REGISTRY)
+
+
+def entry_point(name: str) -> str | Callable[..., Policy]:
+    """What `name` is registered to: a ``"module:attr"`` string or a callable.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name (the message lists the registered ones).
+    """
+    if name not in policy_names():
+        raise ValueError(f"unknown policy {name!r}; allowed: {policy_names()}")
+    return _REGISTRY[name]
 
 
 def import_plugins(modules: Sequence[str] = ()) -> list[str]:
@@ -224,14 +238,12 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
     ImportError
         If the entry point's module cannot be imported (e.g. ``nmpc`` not installed).
     """
-    if name not in policy_names():
-        raise ValueError(f"unknown policy {name!r}; allowed: {policy_names()}")
-    entry_point = _REGISTRY[name]
-    factory = load_entry_point(entry_point) if isinstance(entry_point, str) else entry_point
+    entry = entry_point(name)
+    factory = load_entry_point(entry) if isinstance(entry, str) else entry
     try:
         inspect.signature(factory).bind(env, **kwargs)
     except TypeError as err:  # checked before the call, so a TypeError inside still surfaces as such
-        raise ValueError(f"policy {name!r} ({entry_point}) does not take these arguments: {err}") from None
+        raise ValueError(f"policy {name!r} ({entry}) does not take these arguments: {err}") from None
     except ValueError:  # no signature to inspect (some builtins): let the call decide
         pass
     return factory(env, **kwargs)

@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from rip_gym.model.angles import wrap
-from rip_gym.policies.base import Policy
+from rip_gym.policies.base import Policy, PolicyUnavailable
 
 __all__ = [
     "ALGORITHMS",
@@ -145,12 +145,14 @@ def load_sb3_policy(path: str | os.PathLike[str], env: gym.Env, algo: str | None
 
     Raises
     ------
+    PolicyUnavailable
+        If the file does not exist (a ValueError).
     ValueError
-        If the file does not exist, or its algorithm or spaces do not fit.
+        If its algorithm or spaces do not fit.
     """
     path = pathlib.Path(path)
     if not path.is_file():
-        raise ValueError(f"no model file {path}; train one with `rip-gym train` or pass path=")
+        raise PolicyUnavailable(f"no model file {path}; train one with `rip-gym train` or pass path=")
     model = algorithm_class(algo or _algo_of_zip(path)).load(path, device="cpu")
     return SB3Policy(model, env)
 
@@ -164,6 +166,7 @@ def shipped_model(algo: str) -> Callable[..., SB3Policy]:
 
     factory.__name__ = factory.__qualname__ = f"shipped_model({algo!r})"
     factory.__doc__ = f"The {algo.upper()} model of models/{algo}.zip (or `path`) as a policy."
+    factory.data_files = (MODELS_DIR / f"{algo}.zip",)  # part of what decides its results (a cache key)
     return factory
 
 

@@ -141,14 +141,28 @@ def hyperparameters(algo: str, overrides: Mapping[str, Any] | None = None) -> di
     Raises
     ------
     ValueError
-        For an unknown algorithm, or a key that the algorithm's class does not take
-        (the message lists those it does).
+        For an unknown algorithm, a key that the algorithm's class does not take (the
+        message lists those it does), or a value of another kind than the default's (a
+        string where the class's default is a number, say).
     """
-    allowed = sorted(set(inspect.signature(algorithm_class(algo).__init__).parameters) - _RESERVED)
+    parameters = inspect.signature(algorithm_class(algo).__init__).parameters
+    allowed = sorted(set(parameters) - _RESERVED)
     unknown = sorted(set(overrides or {}) - set(allowed))
     if unknown:
         raise ValueError(f"unknown {algo} hyperparameter(s) {unknown}; allowed: {allowed}")
+    for key, value in (overrides or {}).items():
+        _check_kind(key, value, HYPERPARAMETERS[algo].get(key, parameters[key].default))
     return _merge(HYPERPARAMETERS[algo], overrides or {})
+
+
+def _check_kind(key: str, value: Any, default: Any) -> None:
+    """Raise ValueError if `value` is not a number where `default` is one (or a bool where it is one)."""
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ValueError(f"hyperparameter {key}={value!r}: allowed: True or False")
+    elif isinstance(default, (int, float)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"hyperparameter {key}={value!r}: allowed: a number (default {default!r})")
 
 
 def sb3_kwargs(hp: Mapping[str, Any]) -> dict[str, Any]:

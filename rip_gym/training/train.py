@@ -24,15 +24,13 @@ stable-baselines3 and torch are imported only by the functions that need them, s
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import json
 import math
 import os
 import pathlib
-import signal
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -40,6 +38,7 @@ import numpy as np
 
 from rip_gym.files import atomic_open
 from rip_gym.policies.trained import SB3Policy, algorithm_class, check_algorithm
+from rip_gym.signals import sigterm_as_interrupt
 from rip_gym.training.curves import plot_learning_curve, read_learning_curve, write_learning_curve
 from rip_gym.training.hyperparameters import NUM_ENVS, TOTAL_STEPS, hyperparameters, sb3_kwargs
 
@@ -252,24 +251,6 @@ def _make_callback(
     return Watch()
 
 
-@contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """A ``kill`` (SIGTERM) stops training as Ctrl-C does, so the checkpoint is written."""
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        previous = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread: leave signals alone
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def _build(config: TrainConfig, paths: _Paths, resume: bool) -> tuple[Any, list[dict[str, float]], float]:
     """(model, learning-curve rows so far, wall time so far) for a new or resumed run."""
     from stable_baselines3.common.vec_env import VecMonitor
@@ -279,13 +260,16 @@ def _build(config: TrainConfig, paths: _Paths, resume: bool) -> tuple[Any, list[
     cls = algorithm_class(config.algo)
     venv = VecMonitor(SB3VecEnv(config.num_envs, **config.env))
     if not resume:
-        model = cls(
-            "MlpPolicy",
-            venv,
-            seed=config.seed,
-            device="cpu",
-            **sb3_kwargs(hyperparameters(config.algo, config.hp)),
-        )
+        try:
+            model = cls(
+                "MlpPolicy",
+                venv,
+                seed=config.seed,
+                device="cpu",
+                **sb3_kwargs(hyperparameters(config.algo, config.hp)),
+            )
+        except (AssertionError, TypeError) as err:  # SB3's own checks of a value
+            raise ValueError(f"stable-baselines3 refused the hyperparameters {config.hp}: {err}") from None
         return model, [], 0.0
     model = cls.load(paths.ckpt_model, env=venv, device="cpu")
     if config.algo in _OFF_POLICY:
@@ -368,7 +352,7 @@ def train(config: TrainConfig, out: str | os.PathLike[str], resume: bool = False
     watch = _make_callback(config, paths, rows, wall_before)
     remaining = max(config.total_steps - model.num_timesteps, 0)
     try:
-        with _sigterm_as_interrupt():
+        with sigterm_as_interrupt():
             try:
                 model.learn(remaining, callback=watch, reset_num_timesteps=False)
             except KeyboardInterrupt:
