@@ -1,0 +1,62 @@
+"""Every subcommand refuses bad input with one line on stderr and exit status 2, before any work."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from rip_gym.cli.main import main
+
+A_FILE = "a_file.txt"
+CASES = [
+    (["simulate", "--seed", "-1"], "--seed: -1 is below 0; allowed: integers >= 0"),
+    (["evaluate", "zero", "--seed", "-1"], "--seed: -1 is below 0"),
+    (["evaluate", "zero", "--episodes", "0"], "--episodes: 0 is below 1"),
+    (["evaluate", "zero", "--tolerance", "-1"], "--tolerance: -1 is not allowed; allowed: finite numbers > 0"),
+    (["evaluate", "zero", "--min-hold", "-1"], "--min-hold: -1 is not allowed; allowed: finite numbers >= 0"),
+    (["evaluate", "zero", "--tolerance", "nan"], "--tolerance: nan is not allowed"),
+    (["compare", "--seed", "-1"], "--seed: -1 is below 0"),
+    (["compare", "--seeds", "abc"], "--seeds: 'abc' is not an integer"),
+    (["compare", "--scenarios", "missing.toml"], "--scenarios: no such file: missing.toml"),
+    (["compare", "--scenarios", "."], "--scenarios: . is not a file"),
+    (["compare", "--policies", ","], "no policy names"),
+    (["compare", "--out", f"{A_FILE}/sub"], f"--out: {A_FILE}/sub: {A_FILE} is a file, not a folder"),
+    (["simulate", "--out", A_FILE], f"--out: {A_FILE} is a file, not a folder"),
+    (["evaluate", "zero", "--json", "."], "--json: . is a folder, not a file"),
+    (["train", "sac", "--seed", "-1"], "--seed: -1 is below 0"),
+    (["train", "sac", "--steps", "0"], "--steps: 0 is below 1"),
+    (["train", "sac", "--hp", "learning_rate=abc", "--out", "tr"], "learning_rate='abc': allowed: a number"),
+    (["train", "sac", "--hp", "gradient_steps=True", "--out", "tr"], "gradient_steps=True: allowed: a number"),
+    (["evaluate", "zero", "--env", "dt=oops"], "dt"),
+    (["bogus"], "invalid choice: 'bogus'"),
+]
+
+
+@pytest.mark.parametrize("argv, message", CASES, ids=[" ".join(a) for a, _ in CASES])
+def test_bad_input_is_one_line_and_exit_2(argv, message, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / A_FILE).write_text("not a folder\n")
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before  # no work started, nothing written
+
+
+def test_an_unwritable_place_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(os, "access", lambda path, mode: False)  # as a read-only folder is (root ignores modes)
+    assert main(["simulate", "--out", "somewhere"]) == 2
+    assert "no permission to write in ." in capsys.readouterr().err
+
+
+def test_a_missing_file_named_by_a_policy_argument_is_one_line(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "evaluate", "sac", "--policy-arg",
+                          "path=missing.zip", "--episodes", "1"], capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "missing.zip" in out.stderr
+
+
+def test_version():
+    out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "--version"], capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.startswith("rip-gym 0.")
