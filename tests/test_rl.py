@@ -45,8 +45,9 @@ def sac_run(tmp_path_factory):
 def test_train_writes_model_curve_and_checkpoint(sac_run):
     out, first = sac_run
     for name in ("config.json", "learning_curve.csv", "learning_curve.png", "model.zip", "final_eval.json",
-                 "model.zip", "replay_buffer.pkl", "state.json"):  # fmt: skip
+                 "model_500.zip", "replay_buffer_500.pkl", "state.json"):  # fmt: skip
         assert name in first["files"]
+    assert first["state"]["model"] == "model_500.zip" and first["state"]["replay_buffer"] == "replay_buffer_500.pkl"
     assert first["curve"] == [0, 200, 400, 500]  # and at the end
     assert first["state"]["steps"] == 500
     final = json.loads((out / "final_eval.json").read_text())
@@ -66,7 +67,10 @@ def test_resume_continues_where_the_checkpoint_left_off(sac_run):
     model = trained.algorithm_class("sac").load(out / "model.zip", device="cpu")
     assert model.num_timesteps == 1000
     assert model.learning_starts == 100  # the saved run's hyperparameters, not the defaults
-    with open(out / "checkpoint" / "replay_buffer.pkl", "rb") as f:
+    assert sorted(p.name for p in (out / "checkpoint").iterdir()) == [
+        "model_1000.zip", "replay_buffer_1000.pkl", "state.json"
+    ]  # the older checkpoints' files are gone
+    with open(out / "checkpoint" / "replay_buffer_1000.pkl", "rb") as f:
         buffer = pickle.load(f)
     assert buffer.pos * buffer.n_envs == 1000  # the first run's transitions were kept
 
@@ -119,7 +123,7 @@ def test_ppo_trains_without_a_replay_buffer(tmp_path):
     hp = ["--num-envs", "2", "--hp", "n_steps=64", "--hp", "batch_size=64", "--hp", "n_epochs=1"]
     watch = ["--eval-every", "128", "--eval-episodes", "1", "--final-episodes", "1", "--no-progress"]
     assert main(["train", "ppo", "--steps", "256", "--out", str(out), *hp, *SHORT_EPISODES, *watch]) == 0
-    assert (out / "model.zip").exists() and not (out / "checkpoint" / "replay_buffer.pkl").exists()
+    assert (out / "model.zip").exists() and not list((out / "checkpoint").glob("replay_buffer*"))
     assert _curve_steps(out) == [0, 128, 256]
 
 
@@ -188,3 +192,28 @@ def test_the_shipped_sac_model_swings_up():
 
     report = evaluate("sac", episodes=2, seed=train.EVAL_SEED, progress=False)
     assert report["aggregate"]["swung_up"] == 2
+
+
+@pytest.mark.parametrize("killed_before", ["model", "state"])
+def test_a_kill_during_a_checkpoint_leaves_a_model_and_buffer_of_one_step(tmp_path, monkeypatch, killed_before):
+    out = tmp_path / "sac"
+    write_json, atomic_open = train._write_json, train.atomic_open
+
+    def kill_at_400(path, *data):
+        state_at_400 = bool(data) and path.name == "state.json" and data[0]["steps"] == 400
+        if (state_at_400 and killed_before == "state") or (path.name == "model_400.zip" and killed_before == "model"):
+            raise SystemExit("killed")  # as a kill -9 in the middle of the checkpoint at step 400
+        return (write_json if data else atomic_open)(path, *data)
+
+    monkeypatch.setattr(train, "_write_json", kill_at_400)
+    monkeypatch.setattr(train, "atomic_open", kill_at_400)
+    with pytest.raises(SystemExit):
+        main(["train", "sac", "--steps", "600", "--out", str(out), *SHORT_EPISODES, *TINY_HP, *WATCH])
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    model = trained.algorithm_class("sac").load(out / "checkpoint" / state["model"], device="cpu")
+    with open(out / "checkpoint" / state["replay_buffer"], "rb") as f:
+        buffer = pickle.load(f)
+    assert state["steps"] == model.num_timesteps == buffer.pos * buffer.n_envs == 200
+    monkeypatch.undo()
+    assert main(["train", "sac", "--steps", "600", "--out", str(out), "--resume", *WATCH]) == 0
+    assert json.loads((out / "checkpoint" / "state.json").read_text())["steps"] == 600

@@ -6,7 +6,7 @@ writes into one output folder::
     config.json           what was trained: algorithm, hyperparameters, env settings, seed
     learning_curve.csv    steps, wall time, returns and success rate of each evaluation
     learning_curve.png    the same, plotted at the end
-    checkpoint/           model.zip, replay_buffer.pkl (SAC, TD3) and state.json
+    checkpoint/           state.json, and the model_STEPS.zip and replay_buffer_STEPS.pkl (SAC, TD3) it names
     model.zip             the final model
     final_eval.json       metrics of the final evaluation (``rip_gym.evaluation.evaluate``)
 
@@ -135,8 +135,6 @@ class _Paths:
         self.model = self.out / "model.zip"
         self.final = self.out / "final_eval.json"
         self.checkpoint = self.out / "checkpoint"
-        self.ckpt_model = self.checkpoint / "model.zip"
-        self.ckpt_buffer = self.checkpoint / "replay_buffer.pkl"
         self.ckpt_state = self.checkpoint / "state.json"
 
 
@@ -161,13 +159,20 @@ def _mean_train_return(model: Any) -> float:
 
 
 def _save_checkpoint(model: Any, config: TrainConfig, paths: _Paths, wall_time: float) -> None:
-    """Buffer, model, then the state: a state file always names a model at least as new."""
+    """Model and buffer under names of their step, then the state that names them, then the
+    older files go: a kill at any moment leaves a state whose model and buffer are of one step."""
+    steps = int(model.num_timesteps)
+    files = {"model": f"model_{steps}.zip"}
     if config.algo in _OFF_POLICY:
-        with atomic_open(paths.ckpt_buffer) as f:
+        files["replay_buffer"] = f"replay_buffer_{steps}.pkl"
+        with atomic_open(paths.checkpoint / files["replay_buffer"]) as f:
             model.save_replay_buffer(f)
-    with atomic_open(paths.ckpt_model) as f:
+    with atomic_open(paths.checkpoint / files["model"]) as f:
         model.save(f)
-    _write_json(paths.ckpt_state, {"steps": int(model.num_timesteps), "wall_time_s": wall_time})
+    _write_json(paths.ckpt_state, {"steps": steps, "wall_time_s": wall_time, **files})
+    for old in [*paths.checkpoint.glob("model_*.zip"), *paths.checkpoint.glob("replay_buffer_*.pkl")]:
+        if old.name not in files.values():
+            old.unlink(missing_ok=True)
 
 
 def _next(steps: int, every: int) -> int:
@@ -217,10 +222,15 @@ def _make_callback(
             if steps >= self.next_eval:
                 self.next_eval = _next(steps, self.config.eval_every)
                 self.evaluate()
+            return True
+
+        def _on_rollout_end(self) -> None:
+            # Not in _on_step: SB3 stores a step's transitions after the step's callback,
+            # and a checkpoint's buffer must hold all the model's steps.
+            steps = self.model.num_timesteps
             if steps >= self.next_checkpoint:
                 self.next_checkpoint = _next(steps, self.config.checkpoint_every)
                 self.checkpoint()
-            return True
 
         def evaluate(self) -> None:
             agg = _evaluate_model(self.model, self.config, self.config.eval_episodes)["aggregate"]
@@ -271,12 +281,12 @@ def _build(config: TrainConfig, paths: _Paths, resume: bool) -> tuple[Any, list[
         except (AssertionError, TypeError) as err:  # SB3's own checks of a value
             raise ValueError(f"stable-baselines3 refused the hyperparameters {config.hp}: {err}") from None
         return model, [], 0.0
-    model = cls.load(paths.ckpt_model, env=venv, device="cpu")
+    state = json.loads(paths.ckpt_state.read_text())
+    model = cls.load(paths.checkpoint / state["model"], env=venv, device="cpu")
     if config.algo in _OFF_POLICY:
-        model.load_replay_buffer(paths.ckpt_buffer)
+        model.load_replay_buffer(paths.checkpoint / state["replay_buffer"])
     # A fresh stream, not the start's again.
     model.set_random_seed(_resume_seed(config.seed, model.num_timesteps))
-    state = json.loads(paths.ckpt_state.read_text())
     rows = (
         [r for r in read_learning_curve(paths.curve) if r["steps"] <= model.num_timesteps]
         if paths.curve.exists()
