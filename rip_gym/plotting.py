@@ -34,7 +34,13 @@ _OVERLAY_STYLES = [
     {"color": "tab:orange", "linestyle": (0, (5, 1, 1, 1, 1, 1)), "linewidth": 1.0},
     {"color": "tab:purple", "linestyle": (0, (3, 1)), "linewidth": 1.0},
 ]
-_YLABELS = ("x1 (deg)", "x2 (deg)", "x3 (rad/sec)", "x4 (rad/sec)", "u (N-m)")
+_YLABELS = (
+    "x1, arm\n(deg)",
+    "x2, pendulum\n(deg)",
+    "x3, arm rate\n(rad/sec)",
+    "x4, pendulum\nrate (rad/sec)",
+    "u, torque\n(N-m)",
+)
 
 
 def _series(
@@ -71,6 +77,13 @@ def _columns(states: np.ndarray, torque: np.ndarray) -> list[np.ndarray]:
     ]
 
 
+def _references(lo: float, hi: float) -> list[tuple[float, str]]:
+    """(angle in degrees, line style) of every hanging ("--") and upright ("-") angle in [lo, hi]."""
+    turns = range(int(np.floor((lo - 90.0) / 360.0)), int(np.ceil((hi + 90.0) / 360.0)) + 1)
+    levels = [(k * 360.0 + base, style) for k in turns for base, style in ((-90.0, "--"), (90.0, "-"))]
+    return [(level, style) for level, style in levels if lo <= level <= hi]
+
+
 def plot_trajectory(
     t: np.ndarray,
     states: np.ndarray,
@@ -81,9 +94,11 @@ def plot_trajectory(
 ) -> pathlib.Path:
     """Plot a run as in the paper's figures and save it as a PNG, atomically.
 
-    Five stacked panels share the time axis: x1 = θ1 (deg), x2 = θ2 (deg, with
-    dashed lines at -90° hanging and +90° upright), x3 = θ̇1 (rad/s), x4 = θ̇2 (rad/s)
-    and u (N·m).
+    Five stacked panels share the time axis, labelled with the paper's names and
+    what they are: x1 = θ1 the arm (deg), x2 = θ2 the pendulum (deg, with a dashed
+    line at every hanging angle −90° + k·360° and a solid one at every upright
+    +90° + k·360° in the plotted range, so a pendulum caught a turn over, at −270°,
+    is seen upright too), x3 = θ̇1 (rad/s), x4 = θ̇2 (rad/s) and u (N·m).
 
     Parameters
     ----------
@@ -137,10 +152,11 @@ def plot_trajectory(
     for ax, ylabel in zip(axes, _YLABELS):
         ax.set_ylabel(ylabel)
         ax.grid(True, linewidth=0.4, alpha=0.5)
-    for level in (-90.0, 90.0):
-        axes[1].axhline(level, color="0.45", linestyle="--", linewidth=0.8, zorder=1)
-    # Ticks every 90° mark hanging and upright, as long as that leaves a few ticks.
     lo, hi = axes[1].get_ylim()
+    for level, style in _references(lo, hi):
+        axes[1].axhline(level, color="0.45", linestyle=style, linewidth=0.8, zorder=1)
+    axes[1].set_ylim(lo, hi)
+    # Ticks every 90° mark hanging and upright, as long as that leaves a few ticks.
     if (hi - lo) / 90.0 <= 8:
         axes[1].yaxis.set_major_locator(MultipleLocator(90.0))
     axes[-1].set_xlabel("time (sec)")

@@ -45,48 +45,48 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def simulate(args: argparse.Namespace) -> int:
     """One episode of a policy; prints a summary, saves a plot and a GIF; returns the exit code."""
-    from rip_gym.envs.render import Renderer, save_gif
     from rip_gym.plotting import plot_trajectory
 
     env = make_env(args.env)
-    policy = _simulation_policy(args, env)
-    result = evaluation.run_episode(env, policy, seed=args.seed)
+    try:
+        result = evaluation.run_episode(env, _simulation_policy(args, env), seed=args.seed)
+        out = pathlib.Path(args.out)
+        title = f"rip-gym simulate: {args.policy}" + (f" {args.torque:g} N·m" if args.policy == "constant" else "")
+        torques = np.append(result.torques, result.torques[-1])
+        _print_summary(args, result)
+        print(f"plot: {plot_trajectory(result.times, result.states, torques, out / 'simulate.png', title=title)}")
+        if not args.no_gif:
+            print(f"animation: {_save_animation(env, result, out / 'simulate.gif', args.gif_fps)}")
+    finally:
+        env.close()
+    return 0
+
+
+def _print_summary(args: argparse.Namespace, result: evaluation.EpisodeResult) -> None:
     metrics = evaluation.episode_metrics(result)
-    states, torques, dt = result.states, result.torques, result.dt
-    out = pathlib.Path(args.out)
-    title = f"rip-gym simulate: {args.policy}" + (
-        f" {args.torque:g} N·m" if args.policy == "constant" else ""
-    )
-    png = plot_trajectory(
-        result.times, states, np.append(torques, torques[-1]), out / "simulate.png", title=title
-    )
+    states, n, dt = np.degrees(result.states[:, :2]), len(result.torques), result.dt
     up = metrics["swing_up_time"]
-    print(
-        f"episode: {len(torques)} steps of {dt * 1e3:g} ms ({len(torques) * dt:g} s), policy {args.policy}, seed {args.seed}"
-    )
-    print(
-        f"swung up and held: {f'yes, from {up:.2f} s' if up is not None else 'no'}; return {metrics['return']:.1f}"
-    )
+    print(f"episode: {n} steps of {dt * 1e3:g} ms ({n * dt:g} s), policy {args.policy}, seed {args.seed}")
+    print(f"swung up and held: {f'yes, from {up:.2f} s' if up is not None else 'no'}; return {metrics['return']:.1f}")
     print(f"max |u| {metrics['max_abs_torque']:.3f} N·m, ∫u² dt {metrics['control_effort']:.4f} N²·m²·s")
     print(
-        f"pendulum angle: min {np.degrees(states[:, 1].min()):.1f}°, max {np.degrees(states[:, 1].max()):.1f}°; "
-        f"arm travel {np.degrees(states[-1, 0] - states[0, 0]):.1f}°"
+        f"pendulum angle: min {states[:, 1].min():.1f}°, max {states[:, 1].max():.1f}°; "
+        f"arm angle: min {states[:, 0].min():.1f}°, max {states[:, 0].max():.1f}°"
     )
-    print(f"final state (θ1, θ2, θ̇1, θ̇2): {np.array2string(states[-1], precision=3)}")
-    print(
-        f"compute per step: median {metrics['compute_median_us']:.1f} µs, p99 {metrics['compute_p99_us']:.1f} µs"
-    )
-    print(f"plot: {png}")
-    if not args.no_gif:
-        every = max(1, round(1.0 / (args.gif_fps * dt)))
-        p = env.unwrapped.params
-        renderer = Renderer(p.l1, p.l2, env.unwrapped.torque_limit)
-        frames = [renderer.frame(x[0], x[1], u, time=t) for t, x, u in zip(result.times, states, torques)][
-            ::every
-        ]
-        print(f"animation: {save_gif(frames, out / 'simulate.gif', fps=1.0 / (every * dt))}")
-    env.close()
-    return 0
+    print(f"final state (θ1, θ2, θ̇1, θ̇2): {np.array2string(result.states[-1], precision=3)}")
+    print(f"compute per step: median {metrics['compute_median_us']:.1f} µs, p99 {metrics['compute_p99_us']:.1f} µs")
+
+
+def _save_animation(env: gym.Env, result: evaluation.EpisodeResult, path: pathlib.Path, fps: float) -> pathlib.Path:
+    """The GIF of the episode at about `fps`; only the frames it shows are drawn."""
+    from rip_gym.envs.render import Renderer, save_gif
+
+    every = max(1, round(1.0 / (fps * result.dt)))
+    p = env.unwrapped.params
+    renderer = Renderer(p.l1, p.l2, env.unwrapped.torque_limit)
+    x, u, t = result.states, result.torques, result.times
+    frames = [renderer.frame(x[k, 0], x[k, 1], u[k], time=t[k]) for k in range(0, len(u), every)]
+    return save_gif(frames, path, fps=1.0 / (every * result.dt))
 
 
 class _ConstantPolicy(Policy):

@@ -79,6 +79,7 @@ __all__ = [
     "load_scenarios",
     "policy_fingerprint",
     "run_task",
+    "success_figure",
     "upright_fraction",
     "write_outputs",
 ]
@@ -596,7 +597,13 @@ def _save_figure(fig: Any, path: pathlib.Path) -> pathlib.Path:
 
 
 def plot_success(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> pathlib.Path:
-    """Grouped bars of the success rate (%): one group per scenario, one bar per policy."""
+    """Grouped bars of the success rate (%): one group per scenario, one bar per policy,
+    each labelled with its value (so that a 0 % bar is seen too)."""
+    return _save_figure(success_figure(results), pathlib.Path(path))
+
+
+def success_figure(results: Sequence[Mapping[str, Any]]) -> Any:
+    """The matplotlib figure of :func:`plot_success`."""
     done = [r for r in results if r["status"] == OK]
     scenarios = list(dict.fromkeys(r["scenario"] for r in results))
     policies = list(dict.fromkeys(r["policy"] for r in done))
@@ -606,15 +613,16 @@ def plot_success(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[s
     x = np.arange(len(scenarios))
     for k, policy in enumerate(policies):
         heights = [100 * rate.get((policy, s), math.nan) for s in scenarios]
-        ax.bar(x + (k - (len(policies) - 1) / 2) * width, heights, width, label=policy)
+        bars = ax.bar(x + (k - (len(policies) - 1) / 2) * width, heights, width, label=policy)
+        ax.bar_label(bars, fmt="%.0f", fontsize="x-small", padding=1)
     ax.set_xticks(x, scenarios)
-    ax.set_ylim(0, 105)
+    ax.set_ylim(0, 112)  # room for the labels of 100 % bars
     ax.set_ylabel("success rate (%)")
     ax.set_title("swung up and held, per scenario")
     ax.grid(True, axis="y", linewidth=0.4, alpha=0.5)
     if policies:
         ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))  # clear of the bars
-    return _save_figure(fig, pathlib.Path(path))
+    return fig
 
 
 def wrapped_degrees(t: Sequence[float], angles: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
