@@ -6,32 +6,11 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
-from rip_gym.sim.simulator import Simulator, SimulatorBacked, check_settings
+from rip_gym.envs.common import ACTION_SPACE, SimulatorBacked, check_action
+from rip_gym.sim.simulator import STATE_SLOTS, W_REWARD, W_TERMINATED, W_TORQUE, Simulator, check_settings
 
 __all__ = ["RotaryInvertedPendulumEnv", "ACTION_SPACE", "check_action"]
-
-#: Normalized torque: 1 is the torque limit; beyond ±1 the amplifier saturates.
-ACTION_SPACE = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-
-
-def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """The action as a float64 array of `shape`, or a ValueError naming what is allowed.
-
-    The trailing axis of length 1 may be left out (a scalar for the single env).
-    """
-    try:
-        a = None if action is None else np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        a = None
-    if a is None or a.shape not in (shape, shape[:-1]):
-        got = getattr(action, "shape", None) or type(action).__name__
-        raise ValueError(
-            f"action must be an array of shape {shape} (normalized torque in [-1, 1], "
-            f"saturating beyond), got {got!r}"
-        )
-    return a.reshape(-1)
 
 
 class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]):
@@ -143,11 +122,11 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
         w = self.sim.W[0]
         if self.render_mode == "human":
             self.render()
-        return self.sim.obs[0].copy(), float(w[13]), bool(w[14]), False, self._info()
+        return self.sim.obs[0].copy(), float(w[W_REWARD]), bool(w[W_TERMINATED]), False, self._info()
 
     def _info(self) -> dict[str, Any]:
         w = self.sim.W[0]
-        return {"state": w[8:12].copy(), "torque": float(w[12])}
+        return {"state": w[STATE_SLOTS].copy(), "torque": float(w[W_TORQUE])}
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:

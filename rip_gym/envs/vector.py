@@ -1,4 +1,4 @@
-"""Layer 3: the native vector environment, and its adapter for stable-baselines3.
+"""Layer 3: the native vector environment.
 
 :class:`RotaryInvertedPendulumVectorEnv` steps ``num_envs`` rigs in one compiled pass
 (in two halves on two threads from 256 rigs on) with the physics and sensors of the single env; it is
@@ -17,8 +17,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from rip_gym.envs.env import ACTION_SPACE, check_action
-from rip_gym.sim.simulator import Simulator, SimulatorBacked, check_settings
+from rip_gym.envs.common import ACTION_SPACE, SimulatorBacked, check_action
+from rip_gym.sim.simulator import W_REWARD, W_TERMINATED, Simulator, check_settings
 
 __all__ = ["RotaryInvertedPendulumVectorEnv"]
 
@@ -105,8 +105,8 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
             raise RuntimeError("call reset() before step()")
         self.sim.step(check_action(actions, (self.num_envs, 1)), self.np_randoms)
         self._steps += 1
-        reward = self.sim.W[:, 13].copy()
-        terminated = self.sim.W[:, 14] > 0.5
+        reward = self.sim.W[:, W_REWARD].copy()
+        terminated = self.sim.W[:, W_TERMINATED] > 0.5
         truncated = self._steps >= self.max_episode_steps
         if self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP:
             obs = self._reset_done(self._done)
@@ -128,7 +128,8 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         return self.sim.obs.copy()
 
     def _info(self) -> dict[str, Any]:
-        return {"state": self.sim.W[:, 8:12].copy(), "torque": self.sim.W[:, 12].copy()}
+        state, torque = self._state_and_torque()
+        return {"state": state, "torque": torque}
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One frame per sub-env (``render_mode="rgb_array"``)."""

@@ -1,4 +1,4 @@
-"""Layer 2: sensors: incremental encoders and velocity estimators (Sections 4.2.3 and 5).
+"""Layer 2: incremental encoders and velocity estimators (Sections 4.2.3 and 5).
 
 Only the joint angles are measured. An encoder with ``counts`` counts per revolution
 reports the angle rounded to the nearest multiple of ``2π/counts``, counted over

@@ -2,15 +2,16 @@
 
 Both the single environment (n = 1) and the native vector environment run on a
 :class:`Simulator`, so the physics and the sensing exist once. Per rig it holds the
-packed plant parameters ``K[i]`` and a work row ``W[i]``::
+packed plant parameters ``K[i]`` and a work row ``W[i]``, whose slots have names
+(module-level integers, which numba folds into the kernels as constants)::
 
-    W[i, 0:4]   plant state (θ1, θ2, p1, p2), unwrapped
-    W[i, 4:6]   previous encoder readings (rad, unwrapped)
-    W[i, 6:8]   velocity estimator states (rad/s)
-    W[i, 8:12]  true state (θ1, θ2, θ̇1, θ̇2)
-    W[i, 12]    applied, saturated torque (N·m)
-    W[i, 13]    reward of the last step
-    W[i, 14]    1.0 if the last step terminated the episode
+    W_PLANT .. +3            plant state (θ1, θ2, p1, p2), unwrapped
+    W_READING1, W_READING2   previous encoder readings (rad, unwrapped)
+    W_ESTIMATE1, W_ESTIMATE2 velocity estimator states (rad/s)
+    W_THETA1 .. W_DTHETA2    true state (θ1, θ2, θ̇1, θ̇2); STATE_SLOTS in Python
+    W_TORQUE                 applied, saturated torque (N·m)
+    W_REWARD                 reward of the last step
+    W_TERMINATED             1.0 if the last step terminated the episode
 """
 
 from __future__ import annotations
@@ -38,7 +39,19 @@ from rip_gym.sim.sensors import (
     washout_pole,
 )
 
-__all__ = ["Simulator", "SimulatorBacked", "check_settings", "OBS_MODES", "REWARD_WEIGHTS", "VELOCITY_BOUND"]
+__all__ = [
+    "Simulator",
+    "check_settings",
+    "OBS_MODES",
+    "REWARD_WEIGHTS",
+    "VELOCITY_BOUND",
+    "STATE_SLOTS",
+    "W_TORQUE",
+    "W_REWARD",
+    "W_TERMINATED",
+    "W_THETA1",
+    "W_THETA2",
+]
 
 OBS_MODES = {"angles": 0, "trig": 1}
 #: Default reward weights; see the environment's docstring for the formula.
@@ -58,7 +71,18 @@ WORKER_SHARE = 0.4
 PARALLEL_FROM = 256 if (os.cpu_count() or 1) > 1 else 1 << 62
 #: Half-width of the uniform noise of the default start, hanging at rest (rad, rad/s).
 START_NOISE = 0.05
-_WORK = 15
+
+# The work row's slots (see the module docstring).
+W_PLANT = 0
+W_READING1, W_READING2 = 4, 5
+W_ESTIMATE1, W_ESTIMATE2 = 6, 7
+W_THETA1, W_THETA2, W_DTHETA1, W_DTHETA2 = 8, 9, 10, 11
+W_TORQUE = 12
+W_REWARD = 13
+W_TERMINATED = 14
+W_SIZE = 15
+#: The true state (θ1, θ2, θ̇1, θ̇2) in a work row, for Python code.
+STATE_SLOTS = slice(W_THETA1, W_DTHETA2 + 1)
 
 # The kernels take the configuration as two arrays, since numba unboxes each argument
 # on every call and the single env's step has a budget of a few microseconds:
@@ -75,23 +99,24 @@ def _clip(v, bound):
 @numba.njit(cache=True, inline="always")
 def _sense(k, w, noise, cfg, icfg, obs, first):
     """True state, encoder readings, velocity estimates and observation of one rig."""
-    m11, m12, m22, _, _, _, _ = mass_k(k, w[1])
+    th1, th2, p1, p2 = w[W_PLANT], w[W_PLANT + 1], w[W_PLANT + 2], w[W_PLANT + 3]
+    m11, m12, m22, _, _, _, _ = mass_k(k, th2)
     det = m11 * m22 - m12 * m12
-    w[8], w[9] = w[0], w[1]
-    w[10] = (m22 * w[2] - m12 * w[3]) / det
-    w[11] = (m11 * w[3] - m12 * w[2]) / det
-    y1 = encoder_k(w[0], icfg[1]) + noise[0]
-    y2 = encoder_k(w[1], icfg[2]) + noise[1]
+    w[W_THETA1], w[W_THETA2] = th1, th2
+    w[W_DTHETA1] = (m22 * p1 - m12 * p2) / det
+    w[W_DTHETA2] = (m11 * p2 - m12 * p1) / det
+    y1 = encoder_k(th1, icfg[1]) + noise[0]
+    y2 = encoder_k(th2, icfg[2]) + noise[1]
     exact = icfg[3] == 2
     if first:
-        w[6] = w[10] if exact else 0.0
-        w[7] = w[11] if exact else 0.0
+        w[W_ESTIMATE1] = w[W_DTHETA1] if exact else 0.0
+        w[W_ESTIMATE2] = w[W_DTHETA2] if exact else 0.0
     else:
-        w[6] = estimate_k(y1, w[4], w[6], w[10], icfg[3], cfg[2], cfg[0])
-        w[7] = estimate_k(y2, w[5], w[7], w[11], icfg[3], cfg[2], cfg[0])
-    w[4], w[5] = y1, y2
-    v1 = _clip(w[6] + noise[2], VELOCITY_BOUND)
-    v2 = _clip(w[7] + noise[3], VELOCITY_BOUND)
+        w[W_ESTIMATE1] = estimate_k(y1, w[W_READING1], w[W_ESTIMATE1], w[W_DTHETA1], icfg[3], cfg[2], cfg[0])
+        w[W_ESTIMATE2] = estimate_k(y2, w[W_READING2], w[W_ESTIMATE2], w[W_DTHETA2], icfg[3], cfg[2], cfg[0])
+    w[W_READING1], w[W_READING2] = y1, y2
+    v1 = _clip(w[W_ESTIMATE1] + noise[2], VELOCITY_BOUND)
+    v2 = _clip(w[W_ESTIMATE2] + noise[3], VELOCITY_BOUND)
     if icfg[4] == 0:
         obs[0], obs[1], obs[2], obs[3] = wrap_k(y1), wrap_k(y2), v1, v2
     else:
@@ -104,18 +129,13 @@ def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     a = min(max(a, -1.0), 1.0)
     u = a * cfg[1]
     # The disturbance acts on the arm beside the amplifier, so it is not saturated.
-    plant_step_k(k, w[0:4], u + cfg[9] + noise[4], cfg[0], icfg[0], tmp)
+    plant_step_k(k, w[W_PLANT : W_PLANT + 4], u + cfg[9] + noise[4], cfg[0], icfg[0], tmp)
     _sense(k, w, noise, cfg, icfg, obs, False)
-    th1 = wrap_k(w[8]) if cfg[4] != 0.0 else 0.0
-    w[12] = u
-    w[13] = (
-        cfg[3] * np.sin(w[9])
-        - cfg[4] * th1 * th1
-        - cfg[5] * w[10] * w[10]
-        - cfg[6] * w[11] * w[11]
-        - cfg[7] * a * a
-    )
-    w[14] = 1.0 if abs(w[8]) > cfg[8] else 0.0
+    th1 = wrap_k(w[W_THETA1]) if cfg[4] != 0.0 else 0.0
+    w1, w2 = w[W_DTHETA1], w[W_DTHETA2]
+    w[W_TORQUE] = u
+    w[W_REWARD] = cfg[3] * np.sin(w[W_THETA2]) - cfg[4] * th1 * th1 - cfg[5] * w1 * w1 - cfg[6] * w2 * w2 - cfg[7] * a * a
+    w[W_TERMINATED] = 1.0 if abs(w[W_THETA1]) > cfg[8] else 0.0
 
 
 @numba.njit(cache=True)
@@ -144,10 +164,10 @@ def step_serial_k(K, W, act, noise, cfg, icfg, obs):
 def reset_k(k, w, state, noise, cfg, icfg, obs):
     """Put one rig at rest-frame state (θ1, θ2, θ̇1, θ̇2) and take its first reading."""
     m11, m12, m22, _, _, _, _ = mass_k(k, state[1])
-    w[0], w[1] = state[0], state[1]
-    w[2] = m11 * state[2] + m12 * state[3]
-    w[3] = m12 * state[2] + m22 * state[3]
-    w[12] = w[13] = w[14] = 0.0
+    w[W_PLANT], w[W_PLANT + 1] = state[0], state[1]
+    w[W_PLANT + 2] = m11 * state[2] + m12 * state[3]
+    w[W_PLANT + 3] = m12 * state[2] + m22 * state[3]
+    w[W_TORQUE] = w[W_REWARD] = w[W_TERMINATED] = 0.0
     _sense(k, w, noise, cfg, icfg, obs, True)
 
 
@@ -282,7 +302,7 @@ class Simulator:
         self.icfg = np.array([self.substeps, *self.encoder_counts, estimator, mode], dtype=np.int64)
         self.observation_space = _observation_space(obs_mode)
         self.K = np.tile(self.params.packed(), (self.num, 1))
-        self.W = np.zeros((self.num, _WORK))
+        self.W = np.zeros((self.num, W_SIZE))
         self.obs = np.zeros((self.num, self.observation_space.shape[0]), dtype=np.float32)
         # Per rig: angle noise (2, rad), velocity noise (2, rad/s), disturbance torque (N·m).
         self.noise = np.zeros((self.num, 5))
@@ -364,42 +384,3 @@ def _observation_space(obs_mode: str) -> spaces.Box:
     else:
         high = np.array([1, 1, 1, 1, v, v], dtype=np.float32)
     return spaces.Box(-high, high, dtype=np.float32)
-
-
-
-class SimulatorBacked:
-    """What the single and the vector env share: the settings of their
-    :class:`Simulator` in ``self.sim``, and the drawing of its rigs."""
-
-    sim: Simulator
-    _renderer: Any = None
-
-    def _frame(self, i: int) -> np.ndarray:
-        """RGB frame of rig i; the renderer is made on first use, so that envs that
-        never render never import pygame."""
-        if self._renderer is None:
-            from rip_gym.envs.render import Renderer
-
-            self._renderer = Renderer(self.sim.params.l1, self.sim.params.l2, self.sim.torque_limit)
-        w = self.sim.W[i]
-        return self._renderer.frame(w[8], w[9], w[12])
-
-    @property
-    def params(self) -> PendulumParams:
-        """The plant's nominal parameters (before any randomization)."""
-        return self.sim.params
-
-    @property
-    def dt(self) -> float:
-        """Control period (s)."""
-        return self.sim.dt
-
-    @property
-    def torque_limit(self) -> float:
-        """Torque (N·m) of action 1."""
-        return self.sim.torque_limit
-
-    @property
-    def obs_mode(self) -> str:
-        """Observation layout, ``"trig"`` or ``"angles"``."""
-        return self.sim.obs_mode
