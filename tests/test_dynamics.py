@@ -263,8 +263,9 @@ def test_arm_held_frequency_value():
 
 
 def test_hanging_frequency_arm_held_by_simulation():
-    # Arm held by a huge arm inertia; friction off; small oscillation about -π/2.
-    held = DEFAULT.replace(I33_1=1e3, Fv1=0.0, Fc1=0.0, Fv2=0.0, Fc2=0.0)
+    # Arm held by a huge arm mass (a possible link, unlike a huge inertia on a light
+    # one); friction off; small oscillation about -π/2.
+    held = DEFAULT.replace(m1=1e6, Fv1=0.0, Fc1=0.0, Fv2=0.0, Fc2=0.0)
     dt = 1e-3
     x0 = momenta([0.0, -np.pi / 2 + 1e-3, 0.0, 0.0], held)
     X, _, _ = rollout(x0, np.zeros(3000), held.packed(), dt, "rk4", jacobians=False)

@@ -3,15 +3,17 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
+from rip_gym.checks import real
 from rip_gym.model.params import PendulumParams
 from rip_gym.sim.simulator import STATE_SLOTS, W_THETA1, W_THETA2, W_TORQUE, Simulator
 
-__all__ = ["ACTION_SPACE", "check_action", "SimulatorBacked"]
+__all__ = ["ACTION_SPACE", "check_action", "check_render_mode", "check_episode_steps", "SimulatorBacked"]
 
 #: Normalized torque: 1 is the torque limit; beyond ±1 the amplifier saturates.
 ACTION_SPACE = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -33,6 +35,17 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
             f"saturating beyond), got {got!r}"
         )
     return a.reshape(-1)
+
+
+def check_render_mode(render_mode: Any, allowed: Sequence[str]) -> None:
+    """Raise ValueError naming the allowed modes unless `render_mode` is one of them or None."""
+    if render_mode is not None and (not isinstance(render_mode, str) or render_mode not in allowed):
+        raise ValueError(f"unknown render_mode {render_mode!r}; allowed: {list(allowed)} or None")
+
+
+def check_episode_steps(max_episode_steps: Any) -> int:
+    """`max_episode_steps` as an int, or a ValueError unless it is a positive integer."""
+    return real("max_episode_steps", max_episode_steps, 0, strict=True, integer=True)
 
 
 class SimulatorBacked:

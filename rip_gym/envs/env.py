@@ -7,7 +7,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rip_gym.envs.common import ACTION_SPACE, SimulatorBacked, check_action
+from rip_gym.envs.common import (
+    ACTION_SPACE,
+    SimulatorBacked,
+    check_action,
+    check_episode_steps,
+    check_render_mode,
+)
 from rip_gym.sim.simulator import STATE_SLOTS, W_REWARD, W_TERMINATED, W_TORQUE, Simulator, check_settings
 
 __all__ = ["RotaryInvertedPendulumEnv", "ACTION_SPACE", "check_action"]
@@ -66,8 +72,8 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     sin θ2 is −1 hanging and +1 upright, so balancing earns about +1 a step.
 
     ## Episode end
-    Truncation after ``max_episode_steps`` (``gym.make``'s argument; registered as
-    1000 steps, the paper's 5 s). No termination by default: the paper's arm travels
+    Truncation after ``max_episode_steps`` (``gym.make``'s argument, registered as
+    1000 steps, the paper's 5 s; given to the class itself, the env truncates on its own). No termination by default: the paper's arm travels
     −300°, so the arm is unlimited; ``arm_limit`` (rad) terminates an episode when
     |θ1| exceeds it.
 
@@ -94,10 +100,11 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 200}  # 1/dt: real time
 
-    def __init__(self, render_mode: str | None = None, **settings: Any) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unknown render_mode {render_mode!r}; allowed: {self.metadata['render_modes']} or None")
+    def __init__(self, render_mode: str | None = None, max_episode_steps: int | None = None, **settings: Any) -> None:
+        check_render_mode(render_mode, self.metadata["render_modes"])
         check_settings(settings, also=("render_mode", "max_episode_steps"))
+        self.max_episode_steps = None if max_episode_steps is None else check_episode_steps(max_episode_steps)
+        self._elapsed = 0
         self.sim = Simulator(1, **settings)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.sim.dt)}
@@ -111,6 +118,7 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
         super().reset(seed=seed)
         self._rngs = [self.np_random]
         self.sim.reset_rig(0, self.np_random, (options or {}).get("state"))
+        self._elapsed = 0
         if self.render_mode == "human":
             self.render()
         return self.sim.obs[0].copy(), self._info()
@@ -120,9 +128,11 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
             raise RuntimeError("call reset() before step()")
         self.sim.step(check_action(action, (1,)), self._rngs)
         w = self.sim.W[0]
+        self._elapsed += 1
+        truncated = self.max_episode_steps is not None and self._elapsed >= self.max_episode_steps
         if self.render_mode == "human":
             self.render()
-        return self.sim.obs[0].copy(), float(w[W_REWARD]), bool(w[W_TERMINATED]), False, self._info()
+        return self.sim.obs[0].copy(), float(w[W_REWARD]), bool(w[W_TERMINATED]), truncated, self._info()
 
     def _info(self) -> dict[str, Any]:
         w = self.sim.W[0]

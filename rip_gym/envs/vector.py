@@ -17,7 +17,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from rip_gym.envs.common import ACTION_SPACE, SimulatorBacked, check_action
+from rip_gym.envs.common import ACTION_SPACE, SimulatorBacked, check_action, check_episode_steps, check_render_mode
 from rip_gym.sim.simulator import W_REWARD, W_TERMINATED, Simulator, check_settings
 
 __all__ = ["RotaryInvertedPendulumVectorEnv"]
@@ -51,17 +51,15 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
     ) -> None:
         check_settings(settings, also=("num_envs", "max_episode_steps", "autoreset_mode", "render_mode"))
         self.sim = Simulator(num_envs, **settings)
-        if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) or max_episode_steps < 1:
-            raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
+        max_episode_steps = check_episode_steps(max_episode_steps)
         modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
-        mode = next((m for m in modes if autoreset_mode in (m, m.value)), None)
+        mode = next((m for m in modes if isinstance(autoreset_mode, (str, AutoresetMode)) and autoreset_mode in (m, m.value)), None)
         if mode is None:
             raise ValueError(f"unknown autoreset_mode {autoreset_mode!r}; allowed: {[m.value for m in modes]}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"unknown render_mode {render_mode!r}; allowed: {self.metadata['render_modes']} or None")
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": round(1.0 / self.sim.dt)}
         self.num_envs = self.sim.num
-        self.max_episode_steps = int(max_episode_steps)
+        self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
         self.single_action_space = ACTION_SPACE
         self.action_space = batch_space(ACTION_SPACE, self.num_envs)

@@ -18,7 +18,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["PendulumParams", "PRESETS", "get_params", "PACKED_FIELDS", "pack"]
+from rip_gym.checks import REAL, is_real
+
+__all__ = ["PendulumParams", "PRESETS", "get_params", "PACKED_FIELDS", "pack", "geometry_errors"]
 
 # Order of the packed coefficient vector read by the compiled kernels (dynamics.py):
 #   m11 = K0 + KC cos²θ2 + KS sin²θ2 + 2 KSC sinθ2 cosθ2
@@ -71,9 +73,11 @@ class PendulumParams:
     g: float = 9.81
 
     def __post_init__(self) -> None:
-        errors = _validation_errors(self)
+        errors = _validation_errors(self.as_dict())
         if errors:
             raise ValueError("invalid pendulum parameters: " + "; ".join(errors))
+        for name, value in self.as_dict().items():  # NumPy scalars and ints stored as float
+            object.__setattr__(self, name, float(value))
 
     def replace(self, **overrides: float) -> PendulumParams:
         """Return a validated copy with the given fields replaced.
@@ -84,7 +88,7 @@ class PendulumParams:
             If a name is not a field, or the new set is not physical.
         """
         _check_names(overrides)
-        return dataclasses.replace(self, **{k: float(v) for k, v in overrides.items()})
+        return dataclasses.replace(self, **overrides)
 
     def packed(self) -> np.ndarray:
         """Coefficient vector of :data:`PACKED_FIELDS` for the compiled kernels."""
@@ -149,24 +153,54 @@ def min_inertia_determinant(packed: np.ndarray) -> np.ndarray:
 
 _POSITIVE = ("m1", "l1", "lc1", "I33_1", "m2", "l2", "lc2", "I11_2", "I22_2", "I33_2", "g")
 _NON_NEGATIVE = ("Fv1", "Fc1", "Fv2", "Fc2")
+#: Per link: mass, length, centre of mass, moments of inertia about the centre of mass.
+_LINKS = (("m1", "l1", "lc1", ("I33_1",)), ("m2", "l2", "lc2", ("I11_2", "I22_2", "I33_2")))
 
 
-def _validation_errors(p: PendulumParams) -> list[str]:
-    errors = []
-    for name, value in p.as_dict().items():
-        if not isinstance(value, (int, float)) or not np.isfinite(value):
-            errors.append(f"{name}={value!r} must be a finite number")
+def _validation_errors(p: Mapping[str, Any]) -> list[str]:
+    errors = [f"{n}={v!r} must be {REAL}, finite" for n, v in p.items() if not (is_real(v) and _finite(v))]
     if errors:
         return errors
-    errors += [f"{n}={getattr(p, n)} must be > 0" for n in _POSITIVE if getattr(p, n) <= 0]
-    errors += [f"{n}={getattr(p, n)} must be >= 0" for n in _NON_NEGATIVE if getattr(p, n) < 0]
-    if not errors and min_inertia_determinant(p.packed()) <= 0:
+    errors += [f"{n}={p[n]} must be > 0" for n in _POSITIVE if p[n] <= 0]
+    errors += [f"{n}={p[n]} must be >= 0" for n in _NON_NEGATIVE if p[n] < 0]
+    if errors:
+        return errors
+    errors += geometry_errors(p, p)
+    if min_inertia_determinant(pack(p)) <= 0:
         errors.append("the inertia matrix M(theta2) is not positive definite for every theta2")
     return errors
 
 
+def geometry_errors(low: Mapping[str, float], high: Mapping[str, float]) -> list[str]:
+    """What makes a link impossible, for every parameter set between `low` and `high`.
+
+    A link of length l reaches from its joint to its end, so its centre of mass lies
+    on it: 0 < lc <= l; and no part of it is farther than l from its centre of mass,
+    so each moment of inertia about the centre of mass is at most m l². These bounds
+    hold whatever the link's shape; the paper's values meet them with room (I33_1 is
+    1% of m1 l1²). The products of inertia are left to the check that M(θ2) is
+    positive definite (the paper's frame for them is not stated). Each bound is
+    monotone in every parameter, so checking the worst corner of the box [`low`,
+    `high`] checks every set in it; pass the same set twice for one set.
+    """
+    errors = []
+    for m, l, lc, moments in _LINKS:
+        reach = low[m] * low[l] ** 2
+        if high[lc] > low[l]:
+            errors.append(f"{lc}={high[lc]:g} must be <= {l}={low[l]:g} (the centre of mass lies on the link)")
+        errors += [f"{i}={high[i]:g} must be <= {m}*{l}**2 = {reach:g}" for i in moments if high[i] > reach]
+    return errors
+
+
+def _finite(value: Any) -> bool:
+    try:
+        return bool(np.isfinite(float(value)))
+    except OverflowError:  # an int beyond float's range
+        return False
+
+
 def _check_names(names: Mapping[str, Any]) -> None:
-    unknown = sorted(set(names) - set(PendulumParams.field_names()))
+    unknown = [n for n in names if n not in PendulumParams.field_names()]
     if unknown:
         raise ValueError(
             f"unknown parameter name(s) {unknown}; allowed: {list(PendulumParams.field_names())}"
@@ -209,6 +243,7 @@ def get_params(spec: str | PendulumParams | Mapping[str, float] | None = None) -
     if isinstance(spec, Mapping):
         overrides = dict(spec)
         base = get_params(overrides.pop("preset", "default"))
+        _check_names(overrides)  # before the ** call, which takes only string keys
         return base.replace(**overrides)
     raise TypeError(
         f"params must be a preset name, a PendulumParams or a mapping of overrides, not {type(spec).__name__}"

@@ -27,9 +27,10 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
+from rip_gym.checks import REAL, is_real, real
 from rip_gym.model.angles import wrap_k
 from rip_gym.model.dynamics import mass_k
-from rip_gym.model.params import PendulumParams, get_params
+from rip_gym.model.params import PendulumParams, geometry_errors, get_params
 from rip_gym.sim.plant import plant_step_k
 from rip_gym.sim.sensors import (
     DEFAULT_WASHOUT_CUTOFF,
@@ -172,27 +173,11 @@ def reset_k(k, w, state, noise, cfg, icfg, obs):
 
 
 def _positive(name: str, value: Any, integer: bool = False) -> float | int:
-    ok = isinstance(value, (int, np.integer)) if integer else isinstance(value, (int, float, np.number))
-    if not ok or isinstance(value, bool) or not math.isfinite(value) or value <= 0:
-        kind = "a positive integer" if integer else "a positive finite number"
-        raise ValueError(f"{name} must be {kind}, got {value!r}")
-    return int(value) if integer else float(value)
-
-
-def _non_negative(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value) or value < 0:
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return float(value)
-
-
-def _finite(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    return float(value)
+    return real(name, value, 0.0, strict=True, integer=integer)
 
 
 def _choice(name: str, value: Any, allowed: Mapping[str, int]) -> int:
-    if value not in allowed:
+    if not isinstance(value, str) or value not in allowed:
         raise ValueError(f"unknown {name} {value!r}; allowed: {list(allowed)}")
     return allowed[value]
 
@@ -204,34 +189,59 @@ def _encoder_counts(value: Any) -> tuple[int, int]:
     return tuple(0 if c is None else _positive("encoder_counts", c, integer=True) for c in pair)
 
 
+def _unknown(names: Any, allowed: Sequence[str]) -> list[Any]:
+    """The entries of `names` not in `allowed` (keys of any type, so not sorted)."""
+    return [n for n in names if n not in allowed]
+
+
 def _spreads(randomize: Any) -> dict[str, float]:
     """Relative spread per physical parameter from the `randomize` keyword."""
     names = [n for n in PendulumParams.field_names() if n != "g"]
     if randomize is None or randomize is False:
         return {}
     if isinstance(randomize, Mapping):
-        unknown = sorted(set(randomize) - set(names))
+        unknown = _unknown(randomize, names)
         if unknown:
             raise ValueError(f"randomize names unknown parameter(s) {unknown}; allowed: {names}")
         spreads = dict(randomize)
-    else:
+    elif is_real(randomize):
         spreads = {n: randomize for n in names}
+    else:
+        raise ValueError(f"randomize must be None, a relative spread ({REAL}) or a mapping {{name: spread}}, got {randomize!r}")
     for n, s in spreads.items():
-        if _non_negative(f"randomize[{n!r}]", s) >= 1.0:
+        if real(f"randomize[{n!r}]", s, 0.0) >= 1.0:
             raise ValueError(f"randomize[{n!r}] is a relative spread and must be < 1, got {s!r}")
     return {n: float(s) for n, s in spreads.items() if s > 0}
 
 
-def _reward_weights(weights: Mapping[str, float] | None) -> list[float]:
+def _reward_weights(weights: Any) -> list[float]:
+    if weights is not None and not isinstance(weights, Mapping):
+        raise ValueError(f"reward_weights must be None or a mapping {{name: weight}}; allowed names: {list(REWARD_WEIGHTS)}")
     weights = dict(weights or {})
-    unknown = sorted(set(weights) - set(REWARD_WEIGHTS))
+    unknown = _unknown(weights, list(REWARD_WEIGHTS))
     if unknown:
         raise ValueError(f"unknown reward weight(s) {unknown}; allowed: {list(REWARD_WEIGHTS)}")
     merged = {**REWARD_WEIGHTS, **weights}
-    for n, v in merged.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float, np.number)) or not math.isfinite(v):
-            raise ValueError(f"reward weight {n!r} must be a finite number, got {v!r}")
-    return [float(merged[n]) for n in REWARD_WEIGHTS]
+    return [real(f"reward_weights[{n!r}]", merged[n]) for n in REWARD_WEIGHTS]
+
+
+def _check_spread_geometry(params: PendulumParams, spreads: Mapping[str, float]) -> None:
+    """Refuse spreads that can draw an impossible link (see :func:`geometry_errors`)."""
+    values = params.as_dict()
+    ends = [{n: v * (1 + sign * spreads.get(n, 0.0)) for n, v in values.items()} for sign in (-1, 1)]
+    low = {n: min(a, b) for (n, a), b in zip(ends[0].items(), ends[1].values())}
+    high = {n: max(a, b) for (n, a), b in zip(ends[0].items(), ends[1].values())}
+    errors = geometry_errors(low, high)
+    if errors:
+        raise ValueError(f"randomize can draw impossible links ({'; '.join(errors)}); allowed: smaller spreads")
+
+
+def _params(spec: Any) -> PendulumParams:
+    """The plant's parameters, every refusal a ValueError that names the keyword."""
+    try:
+        return get_params(spec)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"params: {err}") from None
 
 
 def check_settings(settings: Mapping[str, Any], also: Sequence[str] = ()) -> None:
@@ -278,7 +288,7 @@ class Simulator:
         torque_noise: float = 0.0,
     ) -> None:
         self.num = _positive("num_envs", num, integer=True)
-        self.params = get_params(params)
+        self.params = _params(params)
         self.dt = _positive("dt", dt)
         self.substeps = _positive("substeps", substeps, integer=True)
         self.torque_limit = _positive("torque_limit", torque_limit)
@@ -286,14 +296,15 @@ class Simulator:
         self.velocity_estimator = velocity_estimator
         estimator = _choice("velocity_estimator", velocity_estimator, ESTIMATORS)
         self.washout_cutoff = _positive("washout_cutoff", washout_cutoff)
-        self.angle_noise = _non_negative("angle_noise", angle_noise)
-        self.velocity_noise = _non_negative("velocity_noise", velocity_noise)
+        self.angle_noise = real("angle_noise", angle_noise, 0.0)
+        self.velocity_noise = real("velocity_noise", velocity_noise, 0.0)
         self.spreads = _spreads(randomize)
+        _check_spread_geometry(self.params, self.spreads)
         self.obs_mode = obs_mode
         mode = _choice("obs_mode", obs_mode, OBS_MODES)
         self.arm_limit = None if arm_limit is None else _positive("arm_limit", arm_limit)
-        self.torque_bias = _finite("torque_bias", torque_bias)
-        self.torque_noise = _non_negative("torque_noise", torque_noise)
+        self.torque_bias = real("torque_bias", torque_bias)
+        self.torque_noise = real("torque_noise", torque_noise, 0.0)
         self.cfg = np.array(
             [self.dt, self.torque_limit, washout_pole(self.washout_cutoff, self.dt)]
             + _reward_weights(reward_weights)

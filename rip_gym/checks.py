@@ -1,0 +1,44 @@
+"""Layer 0: one rule for the numbers users give, in every layer: a number is a real number.
+
+A real number is an ``int``, a ``float`` or a NumPy integer or floating scalar; not a
+bool (``True`` is not a length or a torque) and not a string (``"0.1"`` is not
+converted: a typo should not pass as a number). Every refusal is a ``ValueError``
+that names the argument and what it allows.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["REAL", "is_real", "real"]
+
+#: How the messages name a real number.
+REAL = "a real number (int, float or NumPy real scalar; not bool or str)"
+
+
+def is_real(value: Any) -> bool:
+    """Whether `value` is a real number in the sense of this module (finite or not)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def real(name: str, value: Any, low: float = -math.inf, strict: bool = False, integer: bool = False) -> float | int:
+    """`value` as a finite float (an int if `integer`) that is ≥ `low` (> `low` if `strict`).
+
+    Raises
+    ------
+    ValueError
+        Naming `name` and what it allows, for anything else.
+    """
+    kind = "an integer (int or NumPy integer; not bool)" if integer else REAL
+    bound = "" if low == -math.inf else f" {'>' if strict else '>='} {low:g}"
+    ok = is_real(value) and (isinstance(value, (int, np.integer)) or not integer)
+    try:
+        number = float(value) if ok else math.nan
+    except OverflowError:  # an int beyond float's range
+        number = math.nan
+    if not (math.isfinite(number) and (number > low if strict else number >= low)):
+        raise ValueError(f"{name} must be {kind}, finite{bound}; got {value!r}")
+    return int(value) if integer else number
