@@ -1,8 +1,8 @@
 """Layer 0: one rule for the numbers users give, in every layer: a number is a real number.
 
 A real number is an ``int``, a ``float`` or a NumPy integer or floating scalar; not a
-bool (``True`` is not a length or a torque) and not a string (``"0.1"`` is not
-converted: a typo should not pass as a number). Every refusal is a ``ValueError``
+bool (``True`` is not a length or a torque), not a string (``"0.1"`` is not
+converted: a typo should not pass as a number) and not a NumPy timedelta. Every refusal is a ``ValueError``
 that names the argument and what it allows.
 """
 
@@ -21,7 +21,9 @@ REAL = "a real number (int, float or NumPy real scalar; not bool or str)"
 
 def is_real(value: Any) -> bool:
     """Whether `value` is a real number in the sense of this module (finite or not)."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    # np.timedelta64 is a NumPy signed integer type, but a duration, not a number.
+    real_type = isinstance(value, (int, float, np.integer, np.floating))
+    return real_type and not isinstance(value, (bool, np.bool_, np.timedelta64))
 
 
 def real(name: str, value: Any, low: float = -math.inf, strict: bool = False, integer: bool = False) -> float | int:

@@ -85,3 +85,151 @@ def test_geometry_of_the_presets_and_of_randomized_envs_is_possible():
     env = RotaryInvertedPendulumEnv(randomize=0.1)
     for seed in range(20):
         env.reset(seed=seed)  # every draw inside the box is a possible link
+
+
+# ---------------------------------------------------------------- actions (item 6)
+
+torch = pytest.importorskip("torch")
+
+REFUSED_ACTIONS = [
+    "0.5",
+    b"1",
+    np.datetime64("2020-01-01"),
+    np.timedelta64(1, "s"),
+    True,
+    np.bool_(False),
+    np.array([True]),
+    np.ma.masked_array([0.5], mask=[True]),
+    np.ma.masked_array([0.5], mask=[False]),
+    np.array([0.5], dtype=object),
+    np.array([0.5 + 0.0j]),
+    0.5 + 0.0j,
+    np.complex128(0.5),
+    ["0.5"],
+    None,
+    {"torque": 0.5},
+    torch.tensor([0.5], requires_grad=True),
+]
+
+
+@pytest.mark.parametrize("action", REFUSED_ACTIONS, ids=lambda a: type(a).__name__ + repr(getattr(a, "dtype", "")))
+def test_only_real_numbers_are_actions_and_a_refused_one_changes_nothing(action):
+    env = gym.make(ID, torque_noise=0.02, angle_noise=1e-3, velocity_noise=0.05)
+    twin = gym.make(ID, torque_noise=0.02, angle_noise=1e-3, velocity_noise=0.05)
+    env.reset(seed=4)
+    twin.reset(seed=4)
+    before = env.unwrapped.sim.W.copy()
+    with pytest.raises(ValueError, match=r"action must be real numbers of shape \(1,\) or \(\).*\[-1, 1\]"):
+        env.step(action)
+    np.testing.assert_array_equal(env.unwrapped.sim.W, before)
+    np.testing.assert_array_equal(env.step(0.3)[0], twin.step(0.3)[0])
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 10**400, -(10**400)], ids=["nan", "inf", "1e400", "-1e400"])
+def test_a_non_finite_action_leaves_the_generator_as_it_was(bad):
+    # Issue 9: the NaN was refused but the noise had been drawn, so the next
+    # observation differed from a twin's by up to 3.45.
+    kwargs = {"torque_noise": 0.05, "angle_noise": 1e-3, "velocity_noise": 0.1, "randomize": 0.05}
+    env, twin = gym.make(ID, **kwargs), gym.make(ID, **kwargs)
+    env.reset(seed=2)
+    twin.reset(seed=2)
+    with pytest.raises(ValueError, match="action must be finite"):
+        env.step(np.array([bad]) if isinstance(bad, float) else bad)
+    for _ in range(20):
+        a, b = env.step(0.7), twin.step(0.7)
+        np.testing.assert_array_equal(a[0], b[0])
+        assert a[1] == b[1]
+    venv = RotaryInvertedPendulumVectorEnv(300, torque_noise=0.05)  # the two-thread kernel
+    vtwin = RotaryInvertedPendulumVectorEnv(300, torque_noise=0.05)
+    venv.reset(seed=1)
+    vtwin.reset(seed=1)
+    actions = np.zeros((300, 1))
+    actions[7] = np.nan
+    with pytest.raises(ValueError, match="sub-environment 7"):
+        venv.step(actions)
+    np.testing.assert_array_equal(venv.step(np.zeros((300, 1)))[0], vtwin.step(np.zeros((300, 1)))[0])
+
+
+def test_a_refused_start_state_leaves_the_generator_as_it_was():
+    env, twin = gym.make(ID, randomize=0.05, angle_noise=1e-3), gym.make(ID, randomize=0.05, angle_noise=1e-3)
+    env.reset(seed=3)
+    twin.reset(seed=3)
+    with pytest.raises(ValueError, match="options\\['state'\\]"):
+        env.reset(options={"state": (0.0, np.nan, 0.0, 0.0)})
+    np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])
+
+
+ACCEPTED = [
+    (0.5, 0.5),
+    (1, 1.0),
+    (np.float32(0.5), 0.5),
+    (np.float16(0.5), 0.5),
+    (np.int64(-1), -1.0),
+    (np.uint8(1), 1.0),
+    (np.array(0.5), 0.5),
+    (np.array([0.5], dtype=np.float32), 0.5),
+    (np.array([2], dtype=np.int32), 1.0),  # saturates
+    ([0.5], 0.5),
+    (torch.tensor([0.5]), 0.5),
+    (torch.tensor(0.5, dtype=torch.float64), 0.5),
+    (torch.tensor([0.5], requires_grad=True).detach(), 0.5),
+]
+
+
+@pytest.mark.parametrize("action, value", ACCEPTED, ids=lambda a: type(a).__name__)
+def test_real_number_actions_of_every_kind_are_the_same_action(action, value):
+    env, ref = gym.make(ID), gym.make(ID)
+    env.reset(seed=5)
+    ref.reset(seed=5)
+    np.testing.assert_array_equal(env.step(action)[0], ref.step(np.array([value], dtype=np.float32))[0])
+
+
+def test_vector_actions_take_n_or_n_by_1_of_real_numbers():
+    envs, ref = RotaryInvertedPendulumVectorEnv(3), RotaryInvertedPendulumVectorEnv(3)
+    envs.reset(seed=0)
+    ref.reset(seed=0)
+    for action in (np.full(3, 0.5), [0.5, 0.5, 0.5], torch.full((3, 1), 0.5)):
+        np.testing.assert_array_equal(envs.step(action)[0], ref.step(np.full((3, 1), 0.5))[0])
+    for bad in (np.full(3, True), np.full((3, 1), "0.5"), np.full(3, 0.5 + 1j), torch.zeros((3, 1), requires_grad=True)):
+        with pytest.raises(ValueError, match=r"action must be real numbers of shape \(3, 1\) or \(3,\)"):
+            envs.step(bad)
+
+
+# ---------------------------------------------------- vector env = single env (item 2)
+
+EVERY_OPTION = {
+    "torque_noise": 0.01,
+    "angle_noise": 1e-3,
+    "velocity_noise": 0.05,
+    "torque_bias": 0.01,
+    "randomize": 0.05,
+    "encoder_counts": 512,
+    "arm_limit": 0.4,
+}
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_native_vector_env_is_the_sync_vector_env_across_autoresets_bit_for_bit(mode):
+    # Issue 9: with noise on, the observations parted at the first autoreset (noise
+    # was drawn for sub-envs about to be reset). Episodes of 3 steps, and the arm
+    # limit ends some earlier, so there are many autoresets of both kinds.
+    native = gym.make_vec(ID, 3, vectorization_mode="vector_entry_point", max_episode_steps=3, autoreset_mode=mode, **EVERY_OPTION)
+    sync = gym.make_vec(
+        ID, 3, vectorization_mode="sync", max_episode_steps=3, vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode(mode)}, **EVERY_OPTION
+    )
+    a, b = native.reset(seed=0), sync.reset(seed=0)
+    np.testing.assert_array_equal(a[0], b[0])
+    actions = np.random.default_rng(0).uniform(-1, 1, (40, 3, 1))
+    actions[::5] = 1.0  # the arm limit is reached now and then
+    ends = 0
+    for act in actions:
+        a, b = native.step(act), sync.step(act)
+        for x, y in zip(a[:4], b[:4]):
+            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(a[4]["state"], b[4]["state"])
+        if mode == "SameStep" and (a[2] | a[3]).any():
+            done = a[4]["_final_obs"]
+            np.testing.assert_array_equal(done, b[4]["_final_obs"])
+            np.testing.assert_array_equal(a[4]["final_obs"][done], np.stack(list(b[4]["final_obs"][done])))
+        ends += int((a[2] | a[3]).sum())
+    assert ends > 20 and np.asarray(a[2]).dtype == bool

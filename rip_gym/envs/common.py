@@ -3,13 +3,15 @@
 
 from __future__ import annotations
 
+import math
+import reprlib
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
-from rip_gym.checks import real
+from rip_gym.checks import is_real, real
 from rip_gym.model.params import PendulumParams
 from rip_gym.sim.simulator import STATE_SLOTS, W_THETA1, W_THETA2, W_TORQUE, Simulator
 
@@ -20,21 +22,45 @@ ACTION_SPACE = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
-    """The action as a float64 array of `shape`, or a ValueError naming what is allowed.
+    """The action as a flat float64 array, or a ValueError naming what is allowed.
 
-    The trailing axis of length 1 may be left out (a scalar for the single env).
+    Allowed: real numbers only, of `shape` or with its trailing axis of length 1 left
+    out (a scalar for the single env): a Python or NumPy real scalar, a list, a NumPy
+    array of an integer or floating dtype, or a CPU torch tensor that does not require
+    grad (the env is not differentiable, so a tensor with grad is refused rather than
+    detached behind the caller's back). Refused: bools, strings, bytes, datetimes,
+    complex numbers, object and masked arrays. Non-finite values (an int too large for
+    a float counts as infinite) are refused by the step, before anything changes.
     """
-    try:
-        a = None if action is None else np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        a = None
+    kind = action.dtype.kind if type(action) is np.ndarray else None
+    a = action if kind is not None and kind in _REAL_KINDS else _real_array(action)
     if a is None or a.shape not in (shape, shape[:-1]):
-        got = getattr(action, "shape", None) or type(action).__name__
+        got = f"{type(action).__name__} of shape {a.shape}" if a is not None else reprlib.repr(action)
         raise ValueError(
-            f"action must be an array of shape {shape} (normalized torque in [-1, 1], "
-            f"saturating beyond), got {got!r}"
+            f"action must be real numbers of shape {shape} or {shape[:-1]} (normalized torque in [-1, 1], "
+            f"saturating beyond): a number, a list, an int or float array, or a torch tensor without grad "
+            f"(not bool, str, bytes, datetime, complex, object or masked); got {got}"
         )
-    return a.reshape(-1)
+    return np.asarray(a, dtype=np.float64).reshape(-1)
+
+
+_REAL_KINDS = "iuf"  # NumPy dtype kinds of real numbers: signed, unsigned, floating
+
+
+def _real_array(action: Any) -> np.ndarray | None:
+    """`action` as an array of real numbers, or None if it is anything else."""
+    if is_real(action):
+        try:
+            return np.asarray(float(action))
+        except OverflowError:  # an int beyond float's range: infinite, refused as such
+            return np.asarray(math.inf)
+    if isinstance(action, np.ma.MaskedArray) or getattr(action, "requires_grad", False) is True:
+        return None
+    try:
+        a = np.asarray(action)
+    except (TypeError, ValueError, RuntimeError):  # ragged lists, GPU tensors, ...
+        return None
+    return a if a.dtype.kind in _REAL_KINDS else None
 
 
 def check_render_mode(render_mode: Any, allowed: Sequence[str]) -> None:

@@ -101,7 +101,13 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self.np_randoms:
             raise RuntimeError("call reset() before step()")
-        self.sim.step(check_action(actions, (self.num_envs, 1)), self.np_randoms)
+        actions = check_action(actions, (self.num_envs, 1))
+        resetting = self._done if self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP else None
+        if resetting is not None and resetting.any():
+            # These sub-envs reset instead of stepping: their actions are ignored, as by
+            # Gymnasium's vector envs, and their generators draw only for the reset.
+            actions = np.where(resetting, 0.0, actions)
+        self.sim.step(actions, self.np_randoms, skip=resetting)
         self._steps += 1
         reward = self.sim.W[:, W_REWARD].copy()
         terminated = self.sim.W[:, W_TERMINATED] > 0.5

@@ -324,27 +324,43 @@ class Simulator:
         self._pool: ThreadPoolExecutor | None = None
 
     def reset_rig(self, i: int, rng: np.random.Generator, state: Any = None) -> None:
-        """Draw rig i's parameters (if randomized) and start (unless `state` is given)."""
+        """Draw rig i's parameters (if randomized) and start (unless `state` is given).
+
+        A `state` is checked before anything is drawn, so a refused one leaves `rng` as it was.
+        """
+        start = None if state is None else _initial_state(state)
         if self.spreads:
             self.K[i] = self._draw_params(rng)
-        if state is None:
-            state = rng.uniform(-START_NOISE, START_NOISE, 4)
-            state[1] -= np.pi / 2
-        else:
-            state = _initial_state(state)
+        if start is None:
+            start = rng.uniform(-START_NOISE, START_NOISE, 4)
+            start[1] -= np.pi / 2
         self._draw_noise(i, rng)
-        reset_k(self.K[i], self.W[i], state, self.noise[i], self.cfg, self.icfg, self.obs[i])
+        reset_k(self.K[i], self.W[i], start, self.noise[i], self.cfg, self.icfg, self.obs[i])
 
-    def step(self, actions: np.ndarray, rngs: Sequence[np.random.Generator]) -> None:
-        """Advance every rig by dt under the normalized actions (n,), float64."""
+    def step(
+        self, actions: np.ndarray, rngs: Sequence[np.random.Generator], skip: np.ndarray | None = None
+    ) -> None:
+        """Advance every rig by dt under the normalized actions (n,), float64.
+
+        No noise is drawn for the rigs marked in `skip` (n,) bool, which the caller is
+        about to reset: their step is thrown away, and their generators must not move.
+        A non-finite action raises ValueError before anything changes: the rigs and
+        the generators `rngs` are left as they were.
+        """
+        # The kernel refuses non-finite actions before it steps; the noise is drawn
+        # before the kernel runs, so with noise the actions are checked here first.
+        if self._noisy or self.num >= PARALLEL_FROM:
+            self._check_finite(actions, _first_bad(actions))
         if self._noisy:
             for i, rng in enumerate(rngs):
-                self._draw_noise(i, rng)
-        bad = _first_bad(actions) if self.num >= PARALLEL_FROM else -1
-        if bad < 0 and self.num >= PARALLEL_FROM:
+                if skip is None or not skip[i]:
+                    self._draw_noise(i, rng)
+        if self.num >= PARALLEL_FROM:
             self._step_halves(actions)
-        elif bad < 0:
-            bad = step_serial_k(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self.obs)
+        else:
+            self._check_finite(actions, step_serial_k(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self.obs))
+
+    def _check_finite(self, actions: np.ndarray, bad: int) -> None:
         if bad >= 0:
             raise ValueError(
                 f"action must be finite, in [-1, 1] (it saturates beyond), got {float(actions[bad])}"
