@@ -233,3 +233,60 @@ def test_native_vector_env_is_the_sync_vector_env_across_autoresets_bit_for_bit(
             np.testing.assert_array_equal(a[4]["final_obs"][done], np.stack(list(b[4]["final_obs"][done])))
         ends += int((a[2] | a[3]).sum())
     assert ends > 20 and np.asarray(a[2]).dtype == bool
+
+
+# ------------------------------------------------------- copying and pickling (item 4)
+
+
+def _copies(obj):
+    import copy
+    import pickle
+
+    import cloudpickle
+
+    return [copy.deepcopy(obj), pickle.loads(pickle.dumps(obj)), cloudpickle.loads(cloudpickle.dumps(obj))]
+
+
+def test_the_env_copies_and_pickles_in_every_state_and_copies_go_on_alike():
+    # Issue 9: deepcopy failed after render() (the renderer kept pygame's modules).
+    env = gym.make(ID, render_mode="rgb_array", torque_noise=0.02)
+    fresh = _copies(env)  # before any reset
+    first = env.reset(seed=0)[0]
+    for copy_ in fresh:
+        np.testing.assert_array_equal(copy_.reset(seed=0)[0], first)
+    env.step(0.4)
+    frame = env.render()
+    copies = _copies(env)
+    after = env.step(0.2)[0]
+    for copy_ in copies:
+        np.testing.assert_array_equal(copy_.render(), frame)  # a renderer made anew: the same pixels
+        np.testing.assert_array_equal(copy_.step(0.2)[0], after)
+
+
+@pytest.mark.parametrize("make", [lambda: _native(300), lambda: _sb3(300)], ids=["native", "sb3"])
+def test_vector_envs_of_two_threads_copy_and_pickle_after_stepping(make):
+    # Issue 9: from 256 sub-envs on, the thread pool made after the first step
+    # stopped deepcopy and cloudpickle, of the native vector env and of SB3VecEnv.
+    envs = make()
+    envs.reset()
+    zeros = np.zeros((300, 1), dtype=np.float32)
+    envs.step(zeros)
+    copies = _copies(envs)
+    after = envs.step(zeros)[0]
+    for copy_ in copies:
+        np.testing.assert_array_equal(copy_.step(zeros)[0], after)
+    _copies(copies[0])  # a copy that has stepped copies too
+
+
+def _native(n):
+    envs = RotaryInvertedPendulumVectorEnv(n, torque_noise=0.01)
+    envs.reset(seed=0)
+    return envs
+
+
+def _sb3(n):
+    from rip_gym.envs.sb3 import SB3VecEnv
+
+    venv = SB3VecEnv(n, torque_noise=0.01)
+    venv.seed(0)
+    return venv

@@ -323,6 +323,10 @@ class Simulator:
         self._halves = (slice(split, self.num), slice(0, split))  # (this thread's, the worker's)
         self._pool: ThreadPoolExecutor | None = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        # A thread pool neither copies nor pickles; a copy makes its own on first use.
+        return {**self.__dict__, "_pool": None}
+
     def reset_rig(self, i: int, rng: np.random.Generator, state: Any = None) -> None:
         """Draw rig i's parameters (if randomized) and start (unless `state` is given).
 

@@ -93,6 +93,14 @@ class Renderer:
         self._hud = Hud(pygame, self.width, self.height, self)
         self._window = Window(pygame)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # pygame's modules, Surfaces and fonts neither copy nor pickle: a copy is made
+        # anew from the arguments (without the window, which it opens on first show).
+        return {"args": (self.l1, self.l2, self.torque_limit, self.width, self.height)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(*state["args"])
+
     def project(self, points: npt.ArrayLike) -> np.ndarray:
         """Pixel coordinates of world points.
 
