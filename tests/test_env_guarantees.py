@@ -226,13 +226,26 @@ def test_native_vector_env_is_the_sync_vector_env_across_autoresets_bit_for_bit(
         a, b = native.step(act), sync.step(act)
         for x, y in zip(a[:4], b[:4]):
             np.testing.assert_array_equal(x, y)
-        np.testing.assert_array_equal(a[4]["state"], b[4]["state"])
+        _assert_same_info(a[4], b[4])
         if mode == "SameStep" and (a[2] | a[3]).any():
             done = a[4]["_final_obs"]
             np.testing.assert_array_equal(done, b[4]["_final_obs"])
             np.testing.assert_array_equal(a[4]["final_obs"][done], np.stack(list(b[4]["final_obs"][done])))
         ends += int((a[2] | a[3]).sum())
     assert ends > 20 and np.asarray(a[2]).dtype == bool
+
+
+def _assert_same_info(native, sync):
+    """Infos equal key by key, masks included (item 7), final observations aside (an
+    object array of rows in Gymnasium's sync env, compared by the caller)."""
+    assert set(native) == set(sync)
+    for key, value in native.items():
+        if key == "final_obs":
+            continue
+        if isinstance(value, dict):
+            _assert_same_info(value, sync[key])
+        else:
+            np.testing.assert_array_equal(value, sync[key], err_msg=key)
 
 
 # ------------------------------------------------------- copying and pickling (item 4)
@@ -290,3 +303,54 @@ def _sb3(n):
     venv = SB3VecEnv(n, torque_noise=0.01)
     venv.seed(0)
     return venv
+
+
+# ------------------------------------------------------------ vector conventions (item 7)
+
+
+def test_native_vector_info_carries_the_masks_of_gymnasiums_convention():
+    envs = RotaryInvertedPendulumVectorEnv(2, max_episode_steps=2, autoreset_mode="SameStep")
+    _, info = envs.reset(seed=0)
+    assert set(info) == {"state", "_state", "torque", "_torque"} and info["_state"].all() and info["_torque"].all()
+    envs.step(np.zeros((2, 1)))
+    info = envs.step(np.zeros((2, 1)))[4]
+    assert info["_final_info"].all() and info["final_info"]["_state"].all()
+
+
+def test_sb3_infos_hold_state_and_torque_the_last_steps_at_an_episode_end():
+    from rip_gym.envs.sb3 import SB3VecEnv
+
+    venv = SB3VecEnv(2, max_episode_steps=3, encoder_counts=None, velocity_estimator="exact", obs_mode="angles")
+    venv.seed(0)
+    venv.reset()
+    for t in range(3):
+        obs, _, dones, infos = venv.step(np.full((2, 1), 0.5, np.float32))
+        for i in range(2):
+            assert infos[i]["torque"] == pytest.approx(0.225)
+            seen = infos[i]["terminal_observation"] if dones[i] else obs[i]
+            np.testing.assert_allclose(seen[1:], infos[i]["state"][1:], atol=1e-6)  # exact sensing: obs = state
+    assert dones.all()
+
+
+def test_sb3_env_method_and_set_attr_honour_indices():
+    from rip_gym.envs.sb3 import SB3VecEnv
+
+    venv = SB3VecEnv(3)
+    venv.seed(0)
+    venv.reset()
+    before = venv.step(np.full((3, 1), 0.8, np.float32))[0]
+    (obs1, info1), = venv.env_method("reset", seed=5, indices=[1])
+    single_obs, single_info = gym.make(ID).reset(seed=5)
+    np.testing.assert_array_equal(obs1, single_obs)
+    np.testing.assert_array_equal(info1["state"], single_info["state"])
+    after = venv.step(np.zeros((3, 1), np.float32))[0]
+    ref = SB3VecEnv(3)
+    ref.seed(0)
+    ref.reset()
+    ref.step(np.full((3, 1), 0.8, np.float32))
+    np.testing.assert_array_equal(after[[0, 2]], ref.step(np.zeros((3, 1), np.float32))[0][[0, 2]])  # only 1 was reset
+    assert not np.array_equal(after[1], before[1])
+    venv.set_attr("render_mode", None, indices=[0, 1, 2])
+    for call in (lambda: venv.set_attr("render_mode", None, indices=[0]), lambda: venv.env_method("close", indices=[2])):
+        with pytest.raises(ValueError, match=r"indices must be None or all of range\(3\).*allowed.*reset"):
+            call()

@@ -117,7 +117,7 @@ def test_sb3_adapter_follows_the_vecenv_contract():
     assert obs.shape == (3, 6) and obs.dtype == np.float32
     for _ in range(3):
         obs, rewards, dones, infos = venv.step(np.zeros((3, 1), np.float32))
-        assert not dones.any() and infos == [{}, {}, {}]
+        assert not dones.any() and [set(info) for info in infos] == [{"state", "torque"}] * 3
     obs, rewards, dones, infos = venv.step(np.zeros((3, 1), np.float32))
     assert dones.all() and rewards.dtype == np.float32
     for i in range(3):

@@ -21,7 +21,16 @@ class SB3VecEnv(VecEnv):
     in ``infos[i]["terminal_observation"]`` (and a time-out in
     ``infos[i]["TimeLimit.truncated"]``), so the vector env runs in ``"SameStep"``
     mode underneath. Keywords are those of :class:`RotaryInvertedPendulumVectorEnv`.
+
+    ``infos[i]`` holds ``"state"`` and ``"torque"`` as the single env's info (at the
+    end of an episode: its last step's, beside the terminal observation).
+    ``env_method`` runs ``"reset"`` and ``"render"`` for the sub-envs in ``indices``
+    alone; the sub-envs share one configuration, so other methods and ``set_attr``
+    take ``indices`` only when they name every sub-env.
     """
+
+    #: Methods that ``env_method`` runs for some sub-envs alone.
+    PER_ENV_METHODS = ("reset", "render")
 
     def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
         self.venv = RotaryInvertedPendulumVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
@@ -42,7 +51,11 @@ class SB3VecEnv(VecEnv):
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         obs, reward, terminated, truncated, info = self.venv.step(self._actions)
         dones = terminated | truncated
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        state, torque = info["state"], info["torque"]
+        if dones.any():
+            state = np.where(dones[:, None], info["final_info"]["state"], state)
+            torque = np.where(dones, info["final_info"]["torque"], torque)
+        infos: list[dict[str, Any]] = [{"state": s, "torque": t} for s, t in zip(state, torque.tolist())]
         for i in np.flatnonzero(dones):
             infos[i]["terminal_observation"] = info["final_obs"][i]
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
@@ -55,11 +68,34 @@ class SB3VecEnv(VecEnv):
         return [getattr(self.venv, attr_name)] * len(self._get_indices(indices))
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        self._all_of(self._get_indices(indices), "set_attr")
         setattr(self.venv, attr_name, value)
 
     def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
-        result = getattr(self.venv, method_name)(*method_args, **method_kwargs)
-        return [result] * len(self._get_indices(indices))
+        chosen = list(self._get_indices(indices))
+        if method_name == "reset":
+            return self._reset_some(chosen, *method_args, **method_kwargs)
+        if method_name == "render":
+            frames = self.venv.render(*method_args, **method_kwargs)
+            return [None if frames is None else frames[i] for i in chosen]
+        self._all_of(chosen, f"env_method({method_name!r})")
+        return [getattr(self.venv, method_name)(*method_args, **method_kwargs)] * len(chosen)
+
+    def _reset_some(self, chosen: list[int], seed: int | None = None, options: dict[str, Any] | None = None) -> list[Any]:
+        """Reset the sub-envs `chosen` alone, each as the single env's ``reset(seed=seed)``."""
+        mask = np.zeros(self.num_envs, dtype=bool)
+        mask[chosen] = True
+        seeds = [seed if m else None for m in mask]
+        obs, info = self.venv.reset(seed=seeds, options={**(options or {}), "reset_mask": mask})
+        return [(obs[i], {"state": info["state"][i], "torque": float(info["torque"][i])}) for i in chosen]
+
+    def _all_of(self, chosen: Sequence[int], what: str) -> None:
+        if sorted(chosen) != list(range(self.num_envs)):
+            raise ValueError(
+                f"{what} applies to every sub-env (they share one configuration): indices must be None "
+                f"or all of range({self.num_envs}), got {list(chosen)}; allowed for some sub-envs: "
+                f"env_method with {list(self.PER_ENV_METHODS)}"
+            )
 
     def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
         return [False] * len(self._get_indices(indices))

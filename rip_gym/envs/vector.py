@@ -18,7 +18,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rip_gym.envs.common import ACTION_SPACE, SimulatorBacked, check_action, check_episode_steps, check_render_mode
-from rip_gym.sim.simulator import W_REWARD, W_TERMINATED, Simulator, check_settings
+from rip_gym.sim.simulator import W_REWARD, W_TERMINATED, Simulator, check_settings, initial_state
 
 __all__ = ["RotaryInvertedPendulumVectorEnv"]
 
@@ -34,7 +34,8 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
     in ``info["final_obs"]`` masked by ``info["_final_obs"]``).
 
     ``info`` holds ``"state"`` (num_envs, 4) and ``"torque"`` (num_envs,), as the
-    single env's. Sub-env i's random draws come from its own generator
+    single env's, each with its mask (``"_state"``, ``"_torque"``) in Gymnasium's
+    vector convention. Sub-env i's random draws come from its own generator
     ``np_randoms[i]``, seeded with ``seed + i`` by ``reset(seed=seed)`` (or with
     ``seed[i]`` for a list).
     """
@@ -68,28 +69,47 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         self.np_randoms: list[np.random.Generator] = []
         self._steps = np.zeros(self.num_envs, dtype=np.int64)
         self._done = np.zeros(self.num_envs, dtype=bool)
+        self._everyone = np.ones(self.num_envs, dtype=bool)
+        self._everyone.flags.writeable = False  # shared by every info's masks
 
     def reset(
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every sub-env. ``options`` may hold ``"state"``: one (4,) start for all,
-        or a (num_envs, 4) array; and ``"reset_mask"`` (num_envs,) bool to reset only some."""
-        seeds = self._seeds(seed)
-        if seed is not None or not self.np_randoms:
-            self.np_randoms = [seeding.np_random(s)[0] for s in seeds]
-            self._np_random = self.np_randoms[0]
+        or a (num_envs, 4) array; and ``"reset_mask"`` (num_envs,) bool to reset only some.
+
+        As in Gymnasium's vector envs, a reset sub-env whose seed is None keeps its
+        generator (the first reset makes them all); the options are checked before
+        anything changes.
+        """
         options = options or {}
         mask = np.asarray(options.get("reset_mask", np.ones(self.num_envs, dtype=bool)), dtype=bool)
         if mask.shape != (self.num_envs,):
             raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}")
-        states = options.get("state")
-        if states is not None and np.ndim(states) == 1:
-            states = [states] * self.num_envs
+        starts = self._starts(options.get("state"))
+        seeds = self._seeds(seed)
+        if not self.np_randoms:
+            self.np_randoms = [seeding.np_random(s)[0] for s in seeds]
+        else:
+            for i in np.flatnonzero(mask):
+                if seeds[i] is not None:
+                    self.np_randoms[i] = seeding.np_random(seeds[i])[0]
+        self._np_random = self.np_randoms[0]
         for i in np.flatnonzero(mask):
-            self.sim.reset_rig(i, self.np_randoms[i], None if states is None else states[i])
+            self.sim.reset_rig(i, self.np_randoms[i], starts[i])
         self._steps[mask] = 0
         self._done[mask] = False
         return self.sim.obs.copy(), self._info()
+
+    def _starts(self, states: Any) -> list[np.ndarray | None]:
+        """Checked start states per sub-env (None: the default, drawn)."""
+        if states is None:
+            return [None] * self.num_envs
+        if np.ndim(states) == 1:
+            return [initial_state(states)] * self.num_envs
+        if np.shape(states)[:1] != (self.num_envs,):
+            raise ValueError(f"options['state'] must be one (4,) start or {self.num_envs} of them, got {np.shape(states)}")
+        return [initial_state(s) for s in states]
 
     def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
         if seed is None or isinstance(seed, (int, np.integer)):
@@ -121,7 +141,7 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         done = terminated | truncated
         final = {}
         if done.any():
-            final = {"final_obs": self.sim.obs.copy(), "_final_obs": done, "final_info": self._info(), "_final_info": done}
+            final = {"final_obs": self.sim.obs.copy(), "_final_obs": done, "final_info": self._info(done), "_final_info": done}
         obs = self._reset_done(done)
         return obs, reward, terminated, truncated, {**self._info(), **final}
 
@@ -131,9 +151,15 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         self._steps[done] = 0
         return self.sim.obs.copy()
 
-    def _info(self) -> dict[str, Any]:
+    def _info(self, mask: np.ndarray | None = None) -> dict[str, Any]:
+        """The infos of the sub-envs in `mask` (all if None), in Gymnasium's vector
+        layout: each key batched, with a ``_key`` mask; the rest zero, as Gymnasium's."""
         state, torque = self._state_and_torque()
-        return {"state": state, "torque": torque}
+        if mask is None:
+            mask = self._everyone
+        else:
+            state[~mask], torque[~mask] = 0.0, 0.0
+        return {"state": state, "_state": mask, "torque": torque, "_torque": mask}
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One frame per sub-env (``render_mode="rgb_array"``)."""

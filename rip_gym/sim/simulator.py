@@ -43,6 +43,7 @@ from rip_gym.sim.sensors import (
 __all__ = [
     "Simulator",
     "check_settings",
+    "initial_state",
     "OBS_MODES",
     "REWARD_WEIGHTS",
     "VELOCITY_BOUND",
@@ -332,7 +333,7 @@ class Simulator:
 
         A `state` is checked before anything is drawn, so a refused one leaves `rng` as it was.
         """
-        start = None if state is None else _initial_state(state)
+        start = None if state is None else initial_state(state)
         if self.spreads:
             self.K[i] = self._draw_params(rng)
         if start is None:
@@ -398,7 +399,8 @@ class Simulator:
             raise ValueError(f"randomize drew a non-physical parameter set; use a smaller spread ({err})") from None
 
 
-def _initial_state(state: Any) -> np.ndarray:
+def initial_state(state: Any) -> np.ndarray:
+    """A start state (θ1, θ2, θ̇1, θ̇2) as a new float64 array, or a ValueError."""
     s = np.asarray(state, dtype=np.float64)
     if s.shape != (4,) or not np.all(np.isfinite(s)):
         raise ValueError(
