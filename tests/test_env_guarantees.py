@@ -354,3 +354,94 @@ def test_sb3_env_method_and_set_attr_honour_indices():
     for call in (lambda: venv.set_attr("render_mode", None, indices=[0]), lambda: venv.env_method("close", indices=[2])):
         with pytest.raises(ValueError, match=r"indices must be None or all of range\(3\).*allowed.*reset"):
             call()
+
+
+# ------------------------------------------------- the RK4 substep and the guard (item 1)
+
+
+@pytest.mark.parametrize(
+    "kwargs, substeps",
+    [
+        ({"dt": 0.1, "substeps": 1}, 20),
+        ({"dt": 0.046875, "substeps": 1, "params": {"Fv1": 0.005}}, 10),
+        ({"dt": 0.2}, 39),
+        ({"dt": 1}, 194),
+        ({"dt": 0.005, "params": {"Fv2": 1.0}}, 47),  # a stiff pendulum bearing
+    ],
+)
+def test_a_substep_beyond_the_rk4_bound_is_refused_naming_it(kwargs, substeps):
+    # Issue 9: dt=0.1, substeps=1 gave a reward of -8.9e8 and then NaN observations.
+    with pytest.raises(ValueError, match=rf"largest allowed, [0-9.e-]+ s.*allowed: substeps >= {substeps} for dt="):
+        gym.make(ID, **kwargs)
+    gym.make(ID, **(kwargs | {"substeps": substeps}))  # and the number it names is enough
+
+
+def test_the_default_and_the_papers_periods_stay_allowed():
+    from rip_gym.sim.plant import max_substep
+
+    assert max_substep(PRESETS["default"], 100.0) == pytest.approx(0.00516, abs=1e-5)
+    assert max_substep(PRESETS["jung_wen_2003_printed"], 100.0) == pytest.approx(0.00487, abs=1e-5)
+    for dt in (0.004, 0.005, 0.006, 0.01):
+        gym.make(ID, dt=dt)
+        gym.make(ID, dt=dt, params="jung_wen_2003_printed", substeps=3)
+    with pytest.raises(ValueError, match=r"randomize can draw parameters that need an RK4 substep"):
+        gym.make(ID, dt=0.01, randomize=0.1)
+
+
+@pytest.mark.parametrize("params", [{}, {"Fv1": 0.11409}, {"Fv1": 0.0, "m2": 0.08}, {"Fv2": 0.01}])
+def test_at_the_largest_substep_rk4_follows_a_fine_reference(params):
+    # Accuracy, not only stability: one substep of h_max from states across the
+    # speed range agrees with 64 substeps to 2% of the range in speed and 0.02 rad
+    # (a substep moves up to 0.5 rad at the range's edge), and a 0.5 s
+    # bang-bang swing (shorter than the chaos needs to part them) to 0.1 rad.
+    from rip_gym.model.params import get_params
+    from rip_gym.sim.plant import max_substep, simulate
+
+    p = get_params(params | {"Fc1": 0.0})
+    h = max_substep(p, 100.0)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        s = np.r_[0.0, rng.uniform(-np.pi, np.pi), rng.uniform(-100, 100, 2)]
+        u = rng.uniform(-0.45, 0.45, 1)
+        err = simulate(s, u, p, h, 1)[-1] - simulate(s, u, p, h, 64)[-1]
+        assert np.abs(err[2:]).max() < 2.0 and np.abs(err[:2]).max() < 0.02
+    u = 0.45 * np.sign(np.sin(np.arange(100) * h * 12.9))
+    s0 = np.array([0.0, -np.pi / 2 + 0.3, 0.0, 0.0])
+    np.testing.assert_allclose(simulate(s0, u, p, h, 1)[:, :2], simulate(s0, u, p, h, 64)[:, :2], atol=0.1)
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"params": {"Fv1": 0.0}, "torque_limit": 2.0}, {"torque_bias": 1e6}, {"torque_limit": 1e300}]
+)
+def test_a_runaway_step_is_not_taken_and_ends_the_episode(kwargs):
+    env = gym.make(ID, **kwargs)
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="ran away"):
+        for _ in range(3000):
+            before = env.unwrapped.sim.W.copy()
+            obs, reward, terminated, _, info = env.step(1.0)
+            assert env.observation_space.contains(obs) and np.isfinite(reward)
+            if terminated:
+                break
+    assert terminated
+    np.testing.assert_array_equal(info["state"], before[0, 8:12])  # held where the step began
+    assert np.abs(info["state"][2:]).max() <= 100.0
+
+
+def test_a_runaway_sub_env_ends_alone_in_the_vector_env():
+    envs = RotaryInvertedPendulumVectorEnv(2, params={"Fv1": 0.0}, torque_limit=2.0)
+    envs.reset(seed=0)
+    with pytest.warns(UserWarning, match=r"sub-environment\(s\) \[0\] ran away"):
+        for _ in range(200):
+            obs, _, terminated, _, _ = envs.step(np.array([[1.0], [0.0]]))
+            assert np.all(np.isfinite(obs)) and envs.single_observation_space.contains(obs[0])
+            if terminated.any():
+                break
+    assert terminated.tolist() == [True, False]
+
+
+def test_start_states_outside_the_guards_ranges_are_refused():
+    env = gym.make(ID)
+    for state in ((0.0, 0.0, 101.0, 0.0), (2e8, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, "1"), (np.nan, 0, 0, 0)):
+        with pytest.raises(ValueError, match=r"options\['state'\].*within ±100 rad/s"):
+            env.reset(seed=0, options={"state": state})

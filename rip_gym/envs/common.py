@@ -8,14 +8,15 @@ import reprlib
 from collections.abc import Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from rip_gym.checks import is_real, real
 from rip_gym.model.params import PendulumParams
-from rip_gym.sim.simulator import STATE_SLOTS, W_THETA1, W_THETA2, W_TORQUE, Simulator
+from rip_gym.sim.simulator import ANGLE_RANGE, STATE_SLOTS, VELOCITY_BOUND, W_THETA1, W_THETA2, W_TORQUE, Simulator
 
-__all__ = ["ACTION_SPACE", "check_action", "check_render_mode", "check_episode_steps", "SimulatorBacked"]
+__all__ = ["ACTION_SPACE", "check_action", "check_render_mode", "check_episode_steps", "warn_runaway", "SimulatorBacked"]
 
 #: Normalized torque: 1 is the torque limit; beyond ±1 the amplifier saturates.
 ACTION_SPACE = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -32,8 +33,8 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     complex numbers, object and masked arrays. Non-finite values (an int too large for
     a float counts as infinite) are refused by the step, before anything changes.
     """
-    kind = action.dtype.kind if type(action) is np.ndarray else None
-    a = action if kind is not None and kind in _REAL_KINDS else _real_array(action)
+    # The common case first, cheaply: a NumPy array of floats (SB3's, Gymnasium's samples).
+    a = action if type(action) is np.ndarray and action.dtype.kind in "iuf" else _real_array(action)
     if a is None or a.shape not in (shape, shape[:-1]):
         got = f"{type(action).__name__} of shape {a.shape}" if a is not None else reprlib.repr(action)
         raise ValueError(
@@ -72,6 +73,14 @@ def check_render_mode(render_mode: Any, allowed: Sequence[str]) -> None:
 def check_episode_steps(max_episode_steps: Any) -> int:
     """`max_episode_steps` as an int, or a ValueError unless it is a positive integer."""
     return real("max_episode_steps", max_episode_steps, 0, strict=True, integer=True)
+
+
+def warn_runaway(which: str) -> None:
+    """Warn that a step of `which` ran away and was not taken (the episode ends)."""
+    gym.logger.warn(
+        f"{which} ran away (a speed beyond ±{VELOCITY_BOUND:g} rad/s, an angle beyond ±{ANGLE_RANGE:g} rad, or "
+        "not finite): the step was not taken and the episode terminated; lower the torque or the substep"
+    )
 
 
 class SimulatorBacked:

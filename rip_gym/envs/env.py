@@ -13,8 +13,9 @@ from rip_gym.envs.common import (
     check_action,
     check_episode_steps,
     check_render_mode,
+    warn_runaway,
 )
-from rip_gym.sim.simulator import STATE_SLOTS, W_REWARD, W_TERMINATED, W_TORQUE, Simulator, check_settings
+from rip_gym.sim.simulator import STATE_SLOTS, W_REWARD, W_RUNAWAY, W_TERMINATED, W_TORQUE, Simulator, check_settings
 
 __all__ = ["RotaryInvertedPendulumEnv", "ACTION_SPACE", "check_action"]
 
@@ -39,6 +40,13 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     Every ``dt`` (default 5 ms, the paper's) the action is saturated to [−1, 1], scaled
     by ``torque_limit`` and held (zero-order hold) over ``substeps`` RK4 steps; Coulomb
     friction by the stick-slip scheme of ``rip_gym.sim.plant``.
+
+    The substep ``dt/substeps`` must not exceed the largest one RK4 is stable and
+    accurate with for the plant's parameters, ``rip_gym.sim.plant.max_substep``:
+    2.6155 / (2 ρ), ρ the fastest eigenvalue of the linearization over every θ2 and
+    speeds up to ±100 rad/s (5.16 ms for ``params="default"``, 4.87 ms for the printed
+    set); longer raises ``ValueError`` naming it and the substeps needed. With
+    ``randomize`` it is checked at 16 corners of the spread box too.
 
     ## Action space
     ``Box(-1, 1, (1,), float32)``: torque / ``torque_limit``. Values beyond ±1
@@ -73,7 +81,14 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
 
     ## Episode end
     Truncation after ``max_episode_steps`` (``gym.make``'s argument, registered as
-    1000 steps, the paper's 5 s; given to the class itself, the env truncates on its own). No termination by default: the paper's arm travels
+    1000 steps, the paper's 5 s; given to the class itself, the env truncates on its own).
+
+    A step that runs away (a true speed beyond ±100 rad/s, the range the substep bound
+    holds over; an angle beyond ±1e8 rad; or a non-finite state, say from a huge
+    ``torque_limit`` or ``torque_bias``) is not taken: the rig stays where the step
+    began, the observation and reward are those of that state (finite, in the space),
+    the episode terminates and a warning says so. ``reset(options={"state": ...})``
+    refuses starts outside those ranges. No termination by default: the paper's arm travels
     −300°, so the arm is unlimited; ``arm_limit`` (rad) terminates an episode when
     |θ1| exceeds it.
 
@@ -128,11 +143,15 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
             raise RuntimeError("call reset() before step()")
         self.sim.step(check_action(action, (1,)), self._rngs)
         w = self.sim.W[0]
-        self._elapsed += 1
-        truncated = self.max_episode_steps is not None and self._elapsed >= self.max_episode_steps
+        terminated, truncated = bool(w[W_TERMINATED]), False
+        if terminated and w[W_RUNAWAY]:
+            warn_runaway("the pendulum")
+        if self.max_episode_steps is not None:
+            self._elapsed += 1
+            truncated = self._elapsed >= self.max_episode_steps
         if self.render_mode == "human":
             self.render()
-        return self.sim.obs[0].copy(), float(w[W_REWARD]), bool(w[W_TERMINATED]), truncated, self._info()
+        return self.sim.obs[0].copy(), float(w[W_REWARD]), terminated, truncated, self._info()
 
     def _info(self) -> dict[str, Any]:
         w = self.sim.W[0]

@@ -17,8 +17,15 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from rip_gym.envs.common import ACTION_SPACE, SimulatorBacked, check_action, check_episode_steps, check_render_mode
-from rip_gym.sim.simulator import W_REWARD, W_TERMINATED, Simulator, check_settings, initial_state
+from rip_gym.envs.common import (
+    ACTION_SPACE,
+    SimulatorBacked,
+    check_action,
+    check_episode_steps,
+    check_render_mode,
+    warn_runaway,
+)
+from rip_gym.sim.simulator import W_REWARD, W_RUNAWAY, W_TERMINATED, Simulator, check_settings, initial_state
 
 __all__ = ["RotaryInvertedPendulumVectorEnv"]
 
@@ -132,6 +139,8 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         reward = self.sim.W[:, W_REWARD].copy()
         terminated = self.sim.W[:, W_TERMINATED] > 0.5
         truncated = self._steps >= self.max_episode_steps
+        if terminated.any() and (ran := np.flatnonzero(self.sim.W[:, W_RUNAWAY] > 0.5)).size:
+            warn_runaway(f"sub-environment(s) {ran.tolist()}")
         if self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP:
             obs = self._reset_done(self._done)
             reward[self._done] = 0.0

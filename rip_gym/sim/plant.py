@@ -11,6 +11,10 @@ contact simulators: a stuck joint stays exactly at rest until the other torques 
 exceed ``Fc``, a sliding joint never reverses under friction alone, and the scheme
 neither chatters nor stiffens the step, whatever ``Fc``.
 
+The substep h = dt/substeps must keep RK4 stable and accurate: :func:`max_substep`
+gives the largest allowed for a parameter set, from the fastest eigenvalue of the
+linearization over every pendulum angle and the speed range (see there).
+
 A joint that is at rest when a substep begins (speed below :data:`REST_SPEED`) and
 would stick is held: the substep is integrated with that joint locked (its speed zero,
 its angle unchanged), so that it neither creeps by the ½ (u/m) h² of the smooth step
@@ -19,14 +23,34 @@ nor kicks the other joint through the inertia coupling.
 
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 
 from rip_gym.model.discrete import rk4_k
-from rip_gym.model.dynamics import mass_k, momenta, velocities
+from rip_gym.model.dynamics import mass_k, momenta, rhs_jacobian_k, velocities
 from rip_gym.model.params import PendulumParams
 
-__all__ = ["simulate", "plant_step_k", "coulomb_impulse_k", "REST_SPEED"]
+__all__ = [
+    "simulate",
+    "plant_step_k",
+    "coulomb_impulse_k",
+    "max_substep",
+    "max_substep_packed",
+    "REST_SPEED",
+    "RK4_HALF_DISC",
+    "SUBSTEP_MARGIN",
+]
+
+#: Radius of the largest half-disc of the left half-plane inside RK4's stability region
+#: |1 + z + z²/2 + z³/6 + z⁴/24| <= 1: its boundary is nearest to 0 at 123° (2.6155),
+#: against 2.785 on the negative real axis and 2.828 on the imaginary one.
+RK4_HALF_DISC = 2.6155
+#: Factor to spare against RK4's stability limit.
+SUBSTEP_MARGIN = 2.0
+#: Grid of the pendulum angle over which :func:`max_substep` takes the fastest eigenvalue.
+_ANGLES = 48
 
 #: A joint with Coulomb friction slower than this (rad/s) at the start of a substep is
 #: at rest, and is held for the substep if its friction can hold it.
@@ -123,6 +147,49 @@ def plant_step_k(k, x, u, dt, substeps, tmp):
         else:
             x[:] = tmp
             coulomb_impulse_k(k, x, h)
+
+
+@numba.njit(cache=True)
+def _jacobians_k(k, speed, J):
+    """J[i] = ∂ẋ/∂x over θ2 on a grid of _ANGLES and both speeds in {−speed, 0, speed}."""
+    f = np.empty(4)
+    i = 0
+    for a in range(_ANGLES):
+        th2 = 2.0 * np.pi * a / _ANGLES
+        m11, m12, m22, _, _, _, _ = mass_k(k, th2)
+        for w1 in (-speed, 0.0, speed):
+            for w2 in (-speed, 0.0, speed):
+                rhs_jacobian_k(k, th2, m11 * w1 + m12 * w2, m12 * w1 + m22 * w2, 0.0, f, J[i])
+                i += 1
+
+
+def max_substep(params: PendulumParams, speed: float) -> float:
+    """Largest RK4 substep (s) for the plant `params` at joint speeds up to `speed` (rad/s).
+
+    h_max = RK4_HALF_DISC / (SUBSTEP_MARGIN · ρ), ρ the largest |λ| of the
+    linearization ∂ẋ/∂x (in the integrated coordinates θ, p; input and Coulomb
+    friction do not enter it) over θ2 on a grid of 48 angles and (θ̇1, θ̇2) in
+    {−speed, 0, speed}². Every hλ then lies within half of RK4's stability region,
+    and the fastest growing modes (upright gravity, fast spin) are followed to about
+    1% a substep (|hλ| <= 1.31: RK4's amplification against e^{hλ}). ρ grows about
+    linearly with the speed (Coriolis terms): for the default set 19/s at rest and
+    253/s at 100 rad/s, where it sits at the speed corners, so the corners and a
+    coarse angle grid find it (a 360 × 21² grid agrees to 0.02%).
+    """
+    return max_substep_packed(params.packed(), speed)
+
+
+def max_substep_packed(packed: np.ndarray, speed: float) -> float:
+    """:func:`max_substep` of a packed parameter vector (12,)."""
+    return _max_substep(tuple(packed.tolist()), float(speed))
+
+
+@functools.lru_cache(maxsize=256)
+def _max_substep(packed: tuple[float, ...], speed: float) -> float:
+    J = np.empty((_ANGLES * 9, 4, 4))
+    _jacobians_k(np.array(packed), speed, J)
+    rho = np.abs(np.linalg.eigvals(J)).max()
+    return RK4_HALF_DISC / (SUBSTEP_MARGIN * rho)
 
 
 @numba.njit(cache=True)

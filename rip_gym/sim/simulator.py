@@ -12,6 +12,7 @@ packed plant parameters ``K[i]`` and a work row ``W[i]``, whose slots have names
     W_TORQUE                 applied, saturated torque (N·m)
     W_REWARD                 reward of the last step
     W_TERMINATED             1.0 if the last step terminated the episode
+    W_RUNAWAY                1.0 if the last step ran away (and was not taken)
 """
 
 from __future__ import annotations
@@ -30,8 +31,8 @@ from gymnasium import spaces
 from rip_gym.checks import REAL, is_real, real
 from rip_gym.model.angles import wrap_k
 from rip_gym.model.dynamics import mass_k
-from rip_gym.model.params import PendulumParams, geometry_errors, get_params
-from rip_gym.sim.plant import plant_step_k
+from rip_gym.model.params import PendulumParams, geometry_errors, get_params, min_inertia_determinant, pack
+from rip_gym.sim.plant import SUBSTEP_MARGIN, max_substep, max_substep_packed, plant_step_k
 from rip_gym.sim.sensors import (
     DEFAULT_WASHOUT_CUTOFF,
     ESTIMATORS,
@@ -64,8 +65,13 @@ REWARD_WEIGHTS = {
     "pendulum_velocity": 1e-3,
     "torque": 1e-2,
 }
-#: Velocity estimates are clipped to ±VELOCITY_BOUND (rad/s) in the observation.
+#: Velocity estimates are clipped to ±VELOCITY_BOUND (rad/s) in the observation. It is
+#: also the speed range of the plant: the substep bound holds up to it, and a step that
+#: leaves it runs away (see RotaryInvertedPendulumEnv's docstring).
 VELOCITY_BOUND = 100.0
+#: A step that winds a joint beyond this (rad, 16 million turns) runs away too: further
+#: out, float64 rounding would move a wrapped angle outside [−π, π).
+ANGLE_RANGE = 1e8
 #: Share of the rigs the worker thread steps: waking it takes ~40 µs here, so it gets
 #: less and usually finishes first, and this thread seldom waits for a wake-up.
 WORKER_SHARE = 0.4
@@ -82,7 +88,8 @@ W_THETA1, W_THETA2, W_DTHETA1, W_DTHETA2 = 8, 9, 10, 11
 W_TORQUE = 12
 W_REWARD = 13
 W_TERMINATED = 14
-W_SIZE = 15
+W_RUNAWAY = 15
+W_SIZE = 16
 #: The true state (θ1, θ2, θ̇1, θ̇2) in a work row, for Python code.
 STATE_SLOTS = slice(W_THETA1, W_DTHETA2 + 1)
 
@@ -99,16 +106,21 @@ def _clip(v, bound):
 
 
 @numba.njit(cache=True, inline="always")
-def _sense(k, w, noise, cfg, icfg, obs, first):
-    """True state, encoder readings, velocity estimates and observation of one rig."""
+def _true_state(k, w):
+    """The true state (θ1, θ2, θ̇1, θ̇2) of one rig from its plant state."""
     th1, th2, p1, p2 = w[W_PLANT], w[W_PLANT + 1], w[W_PLANT + 2], w[W_PLANT + 3]
     m11, m12, m22, _, _, _, _ = mass_k(k, th2)
     det = m11 * m22 - m12 * m12
     w[W_THETA1], w[W_THETA2] = th1, th2
     w[W_DTHETA1] = (m22 * p1 - m12 * p2) / det
     w[W_DTHETA2] = (m11 * p2 - m12 * p1) / det
-    y1 = encoder_k(th1, icfg[1]) + noise[0]
-    y2 = encoder_k(th2, icfg[2]) + noise[1]
+
+
+@numba.njit(cache=True, inline="always")
+def _sense(k, w, noise, cfg, icfg, obs, first):
+    """Encoder readings, velocity estimates and observation of one rig, from its true state."""
+    y1 = encoder_k(w[W_THETA1], icfg[1]) + noise[0]
+    y2 = encoder_k(w[W_THETA2], icfg[2]) + noise[1]
     exact = icfg[3] == 2
     if first:
         w[W_ESTIMATE1] = w[W_DTHETA1] if exact else 0.0
@@ -127,17 +139,39 @@ def _sense(k, w, noise, cfg, icfg, obs, first):
 
 
 @numba.njit(cache=True, inline="always")
+def _in_range(w):
+    """Whether the true state is finite and within the speed and angle ranges (NaN fails every test)."""
+    # & rather than `and`: no branches in the hot loop
+    speeds = (abs(w[W_DTHETA1]) <= VELOCITY_BOUND) & (abs(w[W_DTHETA2]) <= VELOCITY_BOUND)
+    return speeds & (abs(w[W_THETA1]) <= ANGLE_RANGE) & (abs(w[W_THETA2]) <= ANGLE_RANGE)
+
+
+@numba.njit(cache=True)
+def _put_back(k, w, x0, x1, x2, x3):
+    """Undo a step that ran away: the plant state as it began. Not inlined: it is rare."""
+    w[W_PLANT], w[W_PLANT + 1], w[W_PLANT + 2], w[W_PLANT + 3] = x0, x1, x2, x3
+    _true_state(k, w)
+
+
+@numba.njit(cache=True, inline="always")
 def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     a = min(max(a, -1.0), 1.0)
     u = a * cfg[1]
+    x = w[W_PLANT : W_PLANT + 4]
+    x0, x1, x2, x3 = x[0], x[1], x[2], x[3]  # put back if the step runs away
     # The disturbance acts on the arm beside the amplifier, so it is not saturated.
-    plant_step_k(k, w[W_PLANT : W_PLANT + 4], u + cfg[9] + noise[4], cfg[0], icfg[0], tmp)
+    plant_step_k(k, x, u + cfg[9] + noise[4], cfg[0], icfg[0], tmp)
+    _true_state(k, w)
+    runaway = not _in_range(w)
+    if runaway:
+        _put_back(k, w, x0, x1, x2, x3)
     _sense(k, w, noise, cfg, icfg, obs, False)
     th1 = wrap_k(w[W_THETA1]) if cfg[4] != 0.0 else 0.0
     w1, w2 = w[W_DTHETA1], w[W_DTHETA2]
     w[W_TORQUE] = u
     w[W_REWARD] = cfg[3] * np.sin(w[W_THETA2]) - cfg[4] * th1 * th1 - cfg[5] * w1 * w1 - cfg[6] * w2 * w2 - cfg[7] * a * a
-    w[W_TERMINATED] = 1.0 if abs(w[W_THETA1]) > cfg[8] else 0.0
+    w[W_TERMINATED] = 1.0 if runaway or abs(w[W_THETA1]) > cfg[8] else 0.0
+    w[W_RUNAWAY] = 1.0 if runaway else 0.0
 
 
 @numba.njit(cache=True)
@@ -169,7 +203,8 @@ def reset_k(k, w, state, noise, cfg, icfg, obs):
     w[W_PLANT], w[W_PLANT + 1] = state[0], state[1]
     w[W_PLANT + 2] = m11 * state[2] + m12 * state[3]
     w[W_PLANT + 3] = m12 * state[2] + m22 * state[3]
-    w[W_TORQUE] = w[W_REWARD] = w[W_TERMINATED] = 0.0
+    w[W_TORQUE] = w[W_REWARD] = w[W_TERMINATED] = w[W_RUNAWAY] = 0.0
+    _true_state(k, w)
     _sense(k, w, noise, cfg, icfg, obs, True)
 
 
@@ -224,6 +259,43 @@ def _reward_weights(weights: Any) -> list[float]:
         raise ValueError(f"unknown reward weight(s) {unknown}; allowed: {list(REWARD_WEIGHTS)}")
     merged = {**REWARD_WEIGHTS, **weights}
     return [real(f"reward_weights[{n!r}]", merged[n]) for n in REWARD_WEIGHTS]
+
+
+def _check_substep(params: PendulumParams, dt: float, substeps: int) -> float:
+    """The largest allowed RK4 substep for `params`; a ValueError if dt/substeps exceeds it."""
+    h_max = max_substep(params, VELOCITY_BOUND)
+    if dt / substeps > h_max:
+        raise ValueError(
+            f"the RK4 substep dt/substeps = {dt:g}/{substeps} = {dt / substeps:.4g} s is longer than the largest "
+            f"allowed, {h_max:.4g} s for these params (RK4 stable with a factor {SUBSTEP_MARGIN:g} to spare at "
+            f"speeds up to {VELOCITY_BOUND:g} rad/s); allowed: substeps >= {math.ceil(dt / h_max)} for dt={dt:g}"
+        )
+    return h_max
+
+
+#: Corners of the randomization box at which the substep bound is checked too.
+SPREAD_CORNERS = 16
+
+
+def _check_spread_substep(params: PendulumParams, spreads: Mapping[str, float], h: float) -> None:
+    """Refuse spreads whose draws may need a shorter substep than `h`.
+
+    Checked at the nominal set (by the caller) and at SPREAD_CORNERS corners of the
+    box, drawn from a generator of its own (the env's stream is untouched): a sample,
+    not a proof; a draw beyond it that ran away would end its episode (the guard).
+    """
+    if not spreads:
+        return
+    corners = np.random.default_rng(0).choice([-1.0, 1.0], (SPREAD_CORNERS, len(spreads)))
+    values = params.as_dict()
+    for signs in corners:
+        drawn = {**values, **{n: values[n] * (1 + sign * s) for sign, (n, s) in zip(signs, spreads.items())}}
+        k = pack(drawn)
+        if min_inertia_determinant(k) > 0 and h > (h_max := max_substep_packed(k, VELOCITY_BOUND)):
+            raise ValueError(
+                f"randomize can draw parameters that need an RK4 substep <= {h_max:.4g} s, but dt/substeps = "
+                f"{h:.4g} s; allowed: more substeps or smaller spreads"
+            )
 
 
 def _check_spread_geometry(params: PendulumParams, spreads: Mapping[str, float]) -> None:
@@ -292,15 +364,19 @@ class Simulator:
         self.params = _params(params)
         self.dt = _positive("dt", dt)
         self.substeps = _positive("substeps", substeps, integer=True)
+        self.max_substep = _check_substep(self.params, dt, self.substeps)
         self.torque_limit = _positive("torque_limit", torque_limit)
         self.encoder_counts = _encoder_counts(encoder_counts)
         self.velocity_estimator = velocity_estimator
         estimator = _choice("velocity_estimator", velocity_estimator, ESTIMATORS)
         self.washout_cutoff = _positive("washout_cutoff", washout_cutoff)
         self.angle_noise = real("angle_noise", angle_noise, 0.0)
+        if self.angle_noise > math.pi:  # beyond, a reading says nothing (and could wrap out of [-π, π))
+            raise ValueError(f"angle_noise (the std of the reading's noise, rad) must be <= π, got {angle_noise!r}")
         self.velocity_noise = real("velocity_noise", velocity_noise, 0.0)
         self.spreads = _spreads(randomize)
         _check_spread_geometry(self.params, self.spreads)
+        _check_spread_substep(self.params, self.spreads, self.dt / self.substeps)
         self.obs_mode = obs_mode
         mode = _choice("obs_mode", obs_mode, OBS_MODES)
         self.arm_limit = None if arm_limit is None else _positive("arm_limit", arm_limit)
@@ -320,6 +396,8 @@ class Simulator:
         self.noise = np.zeros((self.num, 5))
         self._noise_std = np.array([self.angle_noise] * 2 + [self.velocity_noise] * 2 + [self.torque_noise])
         self._noisy = bool(self._noise_std.any())
+        self._parallel = self.num >= PARALLEL_FROM
+        self._check_first = self._noisy or self._parallel  # see step()
         split = int(self.num * WORKER_SHARE)
         self._halves = (slice(split, self.num), slice(0, split))  # (this thread's, the worker's)
         self._pool: ThreadPoolExecutor | None = None
@@ -354,18 +432,20 @@ class Simulator:
         """
         # The kernel refuses non-finite actions before it steps; the noise is drawn
         # before the kernel runs, so with noise the actions are checked here first.
-        if self._noisy or self.num >= PARALLEL_FROM:
-            self._check_finite(actions, _first_bad(actions))
+        if self._check_first:
+            self._refuse_non_finite(actions, _first_bad(actions))
         if self._noisy:
             for i, rng in enumerate(rngs):
                 if skip is None or not skip[i]:
                     self._draw_noise(i, rng)
-        if self.num >= PARALLEL_FROM:
+        if self._parallel:
             self._step_halves(actions)
-        else:
-            self._check_finite(actions, step_serial_k(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self.obs))
+            return
+        bad = step_serial_k(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self.obs)
+        if bad >= 0:
+            self._refuse_non_finite(actions, bad)
 
-    def _check_finite(self, actions: np.ndarray, bad: int) -> None:
+    def _refuse_non_finite(self, actions: np.ndarray, bad: int) -> None:
         if bad >= 0:
             raise ValueError(
                 f"action must be finite, in [-1, 1] (it saturates beyond), got {float(actions[bad])}"
@@ -401,13 +481,19 @@ class Simulator:
 
 def initial_state(state: Any) -> np.ndarray:
     """A start state (θ1, θ2, θ̇1, θ̇2) as a new float64 array, or a ValueError."""
-    s = np.asarray(state, dtype=np.float64)
-    if s.shape != (4,) or not np.all(np.isfinite(s)):
+    try:
+        s = np.array(state)
+    except (TypeError, ValueError):  # ragged
+        s = np.full(0, np.nan)
+    s = s.astype(np.float64) if s.dtype.kind in "iuf" else np.full(0, np.nan)  # real numbers only
+    bounds = (ANGLE_RANGE, ANGLE_RANGE, VELOCITY_BOUND, VELOCITY_BOUND)
+    if s.shape != (4,) or not np.all(np.abs(s) <= bounds):  # NaN fails the comparison
         raise ValueError(
-            f"options['state'] must be 4 finite numbers (theta1, theta2, dtheta1, dtheta2) "
-            f"in rad and rad/s, got {state!r}"
+            f"options['state'] must be 4 finite numbers (theta1, theta2, dtheta1, dtheta2) in rad and "
+            f"rad/s, the angles within ±{ANGLE_RANGE:g} rad and the speeds within ±{VELOCITY_BOUND:g} rad/s, "
+            f"got {state!r}"
         )
-    return s.copy()
+    return s
 
 
 def _observation_space(obs_mode: str) -> spaces.Box:
