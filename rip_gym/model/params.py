@@ -167,7 +167,7 @@ def _validation_errors(p: Mapping[str, Any]) -> list[str]:
         return errors
     errors += geometry_errors(p, p)
     if min_inertia_determinant(pack(p)) <= 0:
-        errors.append("the inertia matrix M(theta2) is not positive definite for every theta2")
+        errors.append("the inertia matrix M(theta2) must be positive definite for every theta2, and is not")
     return errors
 
 

@@ -256,7 +256,7 @@ def _reward_weights(weights: Any) -> list[float]:
     weights = dict(weights or {})
     unknown = _unknown(weights, list(REWARD_WEIGHTS))
     if unknown:
-        raise ValueError(f"unknown reward weight(s) {unknown}; allowed: {list(REWARD_WEIGHTS)}")
+        raise ValueError(f"unknown reward_weights name(s) {unknown}; allowed: {list(REWARD_WEIGHTS)}")
     merged = {**REWARD_WEIGHTS, **weights}
     return [real(f"reward_weights[{n!r}]", merged[n]) for n in REWARD_WEIGHTS]
 
@@ -476,7 +476,7 @@ class Simulator:
         try:
             return PendulumParams(**values).packed()
         except ValueError as err:
-            raise ValueError(f"randomize drew a non-physical parameter set; use a smaller spread ({err})") from None
+            raise ValueError(f"randomize drew a non-physical parameter set ({err}); allowed: smaller spreads") from None
 
 
 def initial_state(state: Any) -> np.ndarray:
