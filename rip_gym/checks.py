@@ -26,7 +26,9 @@ def is_real(value: Any) -> bool:
     return real_type and not isinstance(value, (bool, np.bool_, np.timedelta64))
 
 
-def real(name: str, value: Any, low: float = -math.inf, strict: bool = False, integer: bool = False) -> float | int:
+def real(
+    name: str, value: Any, low: float = -math.inf, strict: bool = False, integer: bool = False
+) -> float | int:
     """`value` as a finite float (an int if `integer`) that is ≥ `low` (> `low` if `strict`).
 
     Raises

@@ -3,7 +3,6 @@ one rule, and refused with a ValueError that names what is allowed; a refused st
 nothing; the vector envs follow the single env and Gymnasium's conventions; every env
 copies and pickles; no setting lets a NaN or a runaway state reach an observation."""
 
-import math
 
 import gymnasium as gym
 import numpy as np
@@ -65,7 +64,9 @@ def test_every_refused_setting_is_a_value_error_naming_the_keyword(kwargs, match
 
 
 def test_numbers_are_real_numbers_everywhere_numpy_scalars_included():
-    env = RotaryInvertedPendulumEnv(dt=np.float32(0.004), substeps=np.int64(2), params={"m1": np.float32(0.1)})
+    env = RotaryInvertedPendulumEnv(
+        dt=np.float32(0.004), substeps=np.int64(2), params={"m1": np.float32(0.1)}
+    )
     assert env.dt == pytest.approx(0.004) and type(env.dt) is float
     assert env.params.m1 == pytest.approx(0.1) and type(env.params.m1) is float
     assert PendulumParams(m1=np.int64(1)).m1 == 1.0 and type(PendulumParams(m1=np.int64(1)).m1) is float
@@ -112,7 +113,9 @@ REFUSED_ACTIONS = [
 ]
 
 
-@pytest.mark.parametrize("action", REFUSED_ACTIONS, ids=lambda a: type(a).__name__ + repr(getattr(a, "dtype", "")))
+@pytest.mark.parametrize(
+    "action", REFUSED_ACTIONS, ids=lambda a: type(a).__name__ + repr(getattr(a, "dtype", ""))
+)
 def test_only_real_numbers_are_actions_and_a_refused_one_changes_nothing(action):
     env = gym.make(ID, torque_noise=0.02, angle_noise=1e-3, velocity_noise=0.05)
     twin = gym.make(ID, torque_noise=0.02, angle_noise=1e-3, velocity_noise=0.05)
@@ -190,7 +193,12 @@ def test_vector_actions_take_n_or_n_by_1_of_real_numbers():
     ref.reset(seed=0)
     for action in (np.full(3, 0.5), [0.5, 0.5, 0.5], torch.full((3, 1), 0.5)):
         np.testing.assert_array_equal(envs.step(action)[0], ref.step(np.full((3, 1), 0.5))[0])
-    for bad in (np.full(3, True), np.full((3, 1), "0.5"), np.full(3, 0.5 + 1j), torch.zeros((3, 1), requires_grad=True)):
+    for bad in (
+        np.full(3, True),
+        np.full((3, 1), "0.5"),
+        np.full(3, 0.5 + 1j),
+        torch.zeros((3, 1), requires_grad=True),
+    ):
         with pytest.raises(ValueError, match=r"action must be real numbers of shape \(3, 1\) or \(3,\)"):
             envs.step(bad)
 
@@ -213,9 +221,21 @@ def test_native_vector_env_is_the_sync_vector_env_across_autoresets_bit_for_bit(
     # Issue 9: with noise on, the observations parted at the first autoreset (noise
     # was drawn for sub-envs about to be reset). Episodes of 3 steps, and the arm
     # limit ends some earlier, so there are many autoresets of both kinds.
-    native = gym.make_vec(ID, 3, vectorization_mode="vector_entry_point", max_episode_steps=3, autoreset_mode=mode, **EVERY_OPTION)
+    native = gym.make_vec(
+        ID,
+        3,
+        vectorization_mode="vector_entry_point",
+        max_episode_steps=3,
+        autoreset_mode=mode,
+        **EVERY_OPTION,
+    )
     sync = gym.make_vec(
-        ID, 3, vectorization_mode="sync", max_episode_steps=3, vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode(mode)}, **EVERY_OPTION
+        ID,
+        3,
+        vectorization_mode="sync",
+        max_episode_steps=3,
+        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode(mode)},
+        **EVERY_OPTION,
     )
     a, b = native.reset(seed=0), sync.reset(seed=0)
     np.testing.assert_array_equal(a[0], b[0])
@@ -311,7 +331,11 @@ def _sb3(n):
 def test_native_vector_info_carries_the_masks_of_gymnasiums_convention():
     envs = RotaryInvertedPendulumVectorEnv(2, max_episode_steps=2, autoreset_mode="SameStep")
     _, info = envs.reset(seed=0)
-    assert set(info) == {"state", "_state", "torque", "_torque"} and info["_state"].all() and info["_torque"].all()
+    assert (
+        set(info) == {"state", "_state", "torque", "_torque"}
+        and info["_state"].all()
+        and info["_torque"].all()
+    )
     envs.step(np.zeros((2, 1)))
     info = envs.step(np.zeros((2, 1)))[4]
     assert info["_final_info"].all() and info["final_info"]["_state"].all()
@@ -320,7 +344,9 @@ def test_native_vector_info_carries_the_masks_of_gymnasiums_convention():
 def test_sb3_infos_hold_state_and_torque_the_last_steps_at_an_episode_end():
     from rip_gym.envs.sb3 import SB3VecEnv
 
-    venv = SB3VecEnv(2, max_episode_steps=3, encoder_counts=None, velocity_estimator="exact", obs_mode="angles")
+    venv = SB3VecEnv(
+        2, max_episode_steps=3, encoder_counts=None, velocity_estimator="exact", obs_mode="angles"
+    )
     venv.seed(0)
     venv.reset()
     for t in range(3):
@@ -328,7 +354,9 @@ def test_sb3_infos_hold_state_and_torque_the_last_steps_at_an_episode_end():
         for i in range(2):
             assert infos[i]["torque"] == pytest.approx(0.225)
             seen = infos[i]["terminal_observation"] if dones[i] else obs[i]
-            np.testing.assert_allclose(seen[1:], infos[i]["state"][1:], atol=1e-6)  # exact sensing: obs = state
+            np.testing.assert_allclose(
+                seen[1:], infos[i]["state"][1:], atol=1e-6
+            )  # exact sensing: obs = state
     assert dones.all()
 
 
@@ -339,7 +367,7 @@ def test_sb3_env_method_and_set_attr_honour_indices():
     venv.seed(0)
     venv.reset()
     before = venv.step(np.full((3, 1), 0.8, np.float32))[0]
-    (obs1, info1), = venv.env_method("reset", seed=5, indices=[1])
+    ((obs1, info1),) = venv.env_method("reset", seed=5, indices=[1])
     single_obs, single_info = gym.make(ID).reset(seed=5)
     np.testing.assert_array_equal(obs1, single_obs)
     np.testing.assert_array_equal(info1["state"], single_info["state"])
@@ -348,10 +376,15 @@ def test_sb3_env_method_and_set_attr_honour_indices():
     ref.seed(0)
     ref.reset()
     ref.step(np.full((3, 1), 0.8, np.float32))
-    np.testing.assert_array_equal(after[[0, 2]], ref.step(np.zeros((3, 1), np.float32))[0][[0, 2]])  # only 1 was reset
+    np.testing.assert_array_equal(
+        after[[0, 2]], ref.step(np.zeros((3, 1), np.float32))[0][[0, 2]]
+    )  # only 1 was reset
     assert not np.array_equal(after[1], before[1])
     venv.set_attr("render_mode", None, indices=[0, 1, 2])
-    for call in (lambda: venv.set_attr("render_mode", None, indices=[0]), lambda: venv.env_method("close", indices=[2])):
+    for call in (
+        lambda: venv.set_attr("render_mode", None, indices=[0]),
+        lambda: venv.env_method("close", indices=[2]),
+    ):
         with pytest.raises(ValueError, match=r"indices must be None or all of range\(3\).*allowed.*reset"):
             call()
 
@@ -371,7 +404,9 @@ def test_sb3_env_method_and_set_attr_honour_indices():
 )
 def test_a_substep_beyond_the_rk4_bound_is_refused_naming_it(kwargs, substeps):
     # Issue 9: dt=0.1, substeps=1 gave a reward of -8.9e8 and then NaN observations.
-    with pytest.raises(ValueError, match=rf"largest allowed, [0-9.e-]+ s.*allowed: substeps >= {substeps} for dt="):
+    with pytest.raises(
+        ValueError, match=rf"largest allowed, [0-9.e-]+ s.*allowed: substeps >= {substeps} for dt="
+    ):
         gym.make(ID, **kwargs)
     gym.make(ID, **(kwargs | {"substeps": substeps}))  # and the number it names is enough
 

@@ -30,7 +30,10 @@ def _floats(lo, hi):
 FIELDS = list(PendulumParams.field_names())
 KEYWORDS = {
     "params": (
-        st.one_of(st.sampled_from([None, *PRESETS, "nope"]), st.dictionaries(st.sampled_from(FIELDS), _floats(-0.01, 0.3), max_size=2))
+        st.one_of(
+            st.sampled_from([None, *PRESETS, "nope"]),
+            st.dictionaries(st.sampled_from(FIELDS), _floats(-0.01, 0.3), max_size=2),
+        )
     ),
     "dt": (_floats(1e-4, 0.03)),
     "substeps": (st.integers(-1, 6)),
@@ -40,9 +43,17 @@ KEYWORDS = {
     "washout_cutoff": (_floats(0.0, 1e3)),
     "angle_noise": (_floats(0.0, 4.0)),
     "velocity_noise": (_floats(0.0, 1e3)),
-    "randomize": (st.one_of(st.none(), _floats(0.0, 0.15), st.dictionaries(st.sampled_from(FIELDS), _floats(0, 0.5), max_size=2))),
+    "randomize": (
+        st.one_of(
+            st.none(),
+            _floats(0.0, 0.15),
+            st.dictionaries(st.sampled_from(FIELDS), _floats(0, 0.5), max_size=2),
+        )
+    ),
     "obs_mode": (st.sampled_from(["trig", "angles", "pixels"])),
-    "reward_weights": (st.dictionaries(st.sampled_from([*REWARD_WEIGHTS, "speed"]), _floats(-10, 10), max_size=2)),
+    "reward_weights": (
+        st.dictionaries(st.sampled_from([*REWARD_WEIGHTS, "speed"]), _floats(-10, 10), max_size=2)
+    ),
     "arm_limit": (st.one_of(st.none(), _floats(0.0, 10.0))),
     "torque_bias": (_floats(-1e3, 1e3)),
     "torque_noise": (_floats(0.0, 10.0)),
@@ -62,7 +73,11 @@ def env_keywords(draw):
 ACTIONS = st.one_of(
     _floats(-3, 3),
     st.floats(allow_nan=True, allow_infinity=True),
-    st.builds(lambda v, dtype: np.array([v], dtype=dtype), _floats(-2, 2), st.sampled_from([np.float32, np.float64, np.int8])),
+    st.builds(
+        lambda v, dtype: np.array([v], dtype=dtype),
+        _floats(-2, 2),
+        st.sampled_from([np.float32, np.float64, np.int8]),
+    ),
     st.builds(np.array, st.lists(_floats(-2, 2), max_size=2)),
     JUNK,
 )

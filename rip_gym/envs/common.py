@@ -14,9 +14,24 @@ from gymnasium import spaces
 
 from rip_gym.checks import is_real, real
 from rip_gym.model.params import PendulumParams
-from rip_gym.sim.simulator import ANGLE_RANGE, STATE_SLOTS, VELOCITY_BOUND, W_THETA1, W_THETA2, W_TORQUE, Simulator
+from rip_gym.sim.simulator import (
+    ANGLE_RANGE,
+    STATE_SLOTS,
+    VELOCITY_BOUND,
+    W_THETA1,
+    W_THETA2,
+    W_TORQUE,
+    Simulator,
+)
 
-__all__ = ["ACTION_SPACE", "check_action", "check_render_mode", "check_episode_steps", "warn_runaway", "SimulatorBacked"]
+__all__ = [
+    "ACTION_SPACE",
+    "check_action",
+    "check_render_mode",
+    "check_episode_steps",
+    "warn_runaway",
+    "SimulatorBacked",
+]
 
 #: Normalized torque: 1 is the torque limit; beyond ±1 the amplifier saturates.
 ACTION_SPACE = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -78,7 +93,8 @@ def check_episode_steps(max_episode_steps: Any) -> int:
 def warn_runaway(which: str) -> None:
     """Warn that a step of `which` ran away and was not taken (the episode ends)."""
     gym.logger.warn(
-        f"{which} ran away (a speed beyond ±{VELOCITY_BOUND:g} rad/s, an angle beyond ±{ANGLE_RANGE:g} rad, or "
+        f"{which} ran away (a speed beyond ±{VELOCITY_BOUND:g} rad/s, an angle beyond "
+        f"±{ANGLE_RANGE:g} rad, or "
         "not finite): the step was not taken and the episode terminated; lower the torque or the substep"
     )
 

@@ -15,7 +15,15 @@ from rip_gym.envs.common import (
     check_render_mode,
     warn_runaway,
 )
-from rip_gym.sim.simulator import STATE_SLOTS, W_REWARD, W_RUNAWAY, W_TERMINATED, W_TORQUE, Simulator, check_settings
+from rip_gym.sim.simulator import (
+    STATE_SLOTS,
+    W_REWARD,
+    W_RUNAWAY,
+    W_TERMINATED,
+    W_TORQUE,
+    Simulator,
+    check_settings,
+)
 
 __all__ = ["RotaryInvertedPendulumEnv", "ACTION_SPACE", "check_action"]
 
@@ -115,7 +123,9 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 200}  # 1/dt: real time
 
-    def __init__(self, render_mode: str | None = None, max_episode_steps: int | None = None, **settings: Any) -> None:
+    def __init__(
+        self, render_mode: str | None = None, max_episode_steps: int | None = None, **settings: Any
+    ) -> None:
         check_render_mode(render_mode, self.metadata["render_modes"])
         check_settings(settings, also=("render_mode", "max_episode_steps"))
         self.max_episode_steps = None if max_episode_steps is None else check_episode_steps(max_episode_steps)

@@ -33,7 +33,9 @@ class SB3VecEnv(VecEnv):
     PER_ENV_METHODS = ("reset", "render")
 
     def __init__(self, num_envs: int = 1, **kwargs: Any) -> None:
-        self.venv = RotaryInvertedPendulumVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+        self.venv = RotaryInvertedPendulumVectorEnv(
+            num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **kwargs
+        )
         self.render_mode = self.venv.render_mode
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
         self._actions: np.ndarray | None = None
@@ -71,7 +73,9 @@ class SB3VecEnv(VecEnv):
         self._all_of(self._get_indices(indices), "set_attr")
         setattr(self.venv, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
+    ) -> list[Any]:
         chosen = list(self._get_indices(indices))
         if method_name == "reset":
             return self._reset_some(chosen, *method_args, **method_kwargs)
@@ -81,7 +85,9 @@ class SB3VecEnv(VecEnv):
         self._all_of(chosen, f"env_method({method_name!r})")
         return [getattr(self.venv, method_name)(*method_args, **method_kwargs)] * len(chosen)
 
-    def _reset_some(self, chosen: list[int], seed: int | None = None, options: dict[str, Any] | None = None) -> list[Any]:
+    def _reset_some(
+        self, chosen: list[int], seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> list[Any]:
         """Reset the sub-envs `chosen` alone, each as the single env's ``reset(seed=seed)``."""
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[chosen] = True
@@ -103,4 +109,3 @@ class SB3VecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         frames = self.venv.render()
         return list(frames) if frames is not None else [None] * self.num_envs
-

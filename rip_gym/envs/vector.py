@@ -61,9 +61,18 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         self.sim = Simulator(num_envs, **settings)
         max_episode_steps = check_episode_steps(max_episode_steps)
         modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
-        mode = next((m for m in modes if isinstance(autoreset_mode, (str, AutoresetMode)) and autoreset_mode in (m, m.value)), None)
+        mode = next(
+            (
+                m
+                for m in modes
+                if isinstance(autoreset_mode, (str, AutoresetMode)) and autoreset_mode in (m, m.value)
+            ),
+            None,
+        )
         if mode is None:
-            raise ValueError(f"unknown autoreset_mode {autoreset_mode!r}; allowed: {[m.value for m in modes]}")
+            raise ValueError(
+                f"unknown autoreset_mode {autoreset_mode!r}; allowed: {[m.value for m in modes]}"
+            )
         check_render_mode(render_mode, self.metadata["render_modes"])
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": round(1.0 / self.sim.dt)}
         self.num_envs = self.sim.num
@@ -115,7 +124,9 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         if np.ndim(states) == 1:
             return [initial_state(states)] * self.num_envs
         if np.shape(states)[:1] != (self.num_envs,):
-            raise ValueError(f"options['state'] must be one (4,) start or {self.num_envs} of them, got {np.shape(states)}")
+            raise ValueError(
+                f"options['state'] must be one (4,) start or {self.num_envs} of them, got {np.shape(states)}"
+            )
         return [initial_state(s) for s in states]
 
     def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
@@ -150,7 +161,12 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         done = terminated | truncated
         final = {}
         if done.any():
-            final = {"final_obs": self.sim.obs.copy(), "_final_obs": done, "final_info": self._info(done), "_final_info": done}
+            final = {
+                "final_obs": self.sim.obs.copy(),
+                "_final_obs": done,
+                "final_info": self._info(done),
+                "_final_info": done,
+            }
         obs = self._reset_done(done)
         return obs, reward, terminated, truncated, {**self._info(), **final}
 

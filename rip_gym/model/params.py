@@ -187,7 +187,9 @@ def geometry_errors(low: Mapping[str, float], high: Mapping[str, float]) -> list
     for m, l, lc, moments in _LINKS:
         reach = low[m] * low[l] ** 2
         if high[lc] > low[l]:
-            errors.append(f"{lc}={high[lc]:g} must be <= {l}={low[l]:g} (the centre of mass lies on the link)")
+            errors.append(
+                f"{lc}={high[lc]:g} must be <= {l}={low[l]:g} (the centre of mass lies on the link)"
+            )
         errors += [f"{i}={high[i]:g} must be <= {m}*{l}**2 = {reach:g}" for i in moments if high[i] > reach]
     return errors
 

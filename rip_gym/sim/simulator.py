@@ -169,7 +169,13 @@ def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     th1 = wrap_k(w[W_THETA1]) if cfg[4] != 0.0 else 0.0
     w1, w2 = w[W_DTHETA1], w[W_DTHETA2]
     w[W_TORQUE] = u
-    w[W_REWARD] = cfg[3] * np.sin(w[W_THETA2]) - cfg[4] * th1 * th1 - cfg[5] * w1 * w1 - cfg[6] * w2 * w2 - cfg[7] * a * a
+    w[W_REWARD] = (
+        cfg[3] * np.sin(w[W_THETA2])
+        - cfg[4] * th1 * th1
+        - cfg[5] * w1 * w1
+        - cfg[6] * w2 * w2
+        - cfg[7] * a * a
+    )
     w[W_TERMINATED] = 1.0 if runaway or abs(w[W_THETA1]) > cfg[8] else 0.0
     w[W_RUNAWAY] = 1.0 if runaway else 0.0
 
@@ -243,7 +249,10 @@ def _spreads(randomize: Any) -> dict[str, float]:
     elif is_real(randomize):
         spreads = {n: randomize for n in names}
     else:
-        raise ValueError(f"randomize must be None, a relative spread ({REAL}) or a mapping {{name: spread}}, got {randomize!r}")
+        raise ValueError(
+            f"randomize must be None, a relative spread ({REAL}) or a mapping {{name: spread}}, "
+            f"got {randomize!r}"
+        )
     for n, s in spreads.items():
         if real(f"randomize[{n!r}]", s, 0.0) >= 1.0:
             raise ValueError(f"randomize[{n!r}] is a relative spread and must be < 1, got {s!r}")
@@ -252,7 +261,10 @@ def _spreads(randomize: Any) -> dict[str, float]:
 
 def _reward_weights(weights: Any) -> list[float]:
     if weights is not None and not isinstance(weights, Mapping):
-        raise ValueError(f"reward_weights must be None or a mapping {{name: weight}}; allowed names: {list(REWARD_WEIGHTS)}")
+        raise ValueError(
+            f"reward_weights must be None or a mapping {{name: weight}}; "
+            f"allowed names: {list(REWARD_WEIGHTS)}"
+        )
     weights = dict(weights or {})
     unknown = _unknown(weights, list(REWARD_WEIGHTS))
     if unknown:
@@ -266,9 +278,10 @@ def _check_substep(params: PendulumParams, dt: float, substeps: int) -> float:
     h_max = max_substep(params, VELOCITY_BOUND)
     if dt / substeps > h_max:
         raise ValueError(
-            f"the RK4 substep dt/substeps = {dt:g}/{substeps} = {dt / substeps:.4g} s is longer than the largest "
-            f"allowed, {h_max:.4g} s for these params (RK4 stable with a factor {SUBSTEP_MARGIN:g} to spare at "
-            f"speeds up to {VELOCITY_BOUND:g} rad/s); allowed: substeps >= {math.ceil(dt / h_max)} for dt={dt:g}"
+            f"the RK4 substep dt/substeps = {dt:g}/{substeps} = {dt / substeps:.4g} s is longer than "
+            f"the largest allowed, {h_max:.4g} s for these params (RK4 stable with a factor "
+            f"{SUBSTEP_MARGIN:g} to spare at speeds up to {VELOCITY_BOUND:g} rad/s); "
+            f"allowed: substeps >= {math.ceil(dt / h_max)} for dt={dt:g}"
         )
     return h_max
 
@@ -306,7 +319,9 @@ def _check_spread_geometry(params: PendulumParams, spreads: Mapping[str, float])
     high = {n: max(a, b) for (n, a), b in zip(ends[0].items(), ends[1].values())}
     errors = geometry_errors(low, high)
     if errors:
-        raise ValueError(f"randomize can draw impossible links ({'; '.join(errors)}); allowed: smaller spreads")
+        raise ValueError(
+            f"randomize can draw impossible links ({'; '.join(errors)}); allowed: smaller spreads"
+        )
 
 
 def _params(spec: Any) -> PendulumParams:
@@ -372,7 +387,9 @@ class Simulator:
         self.washout_cutoff = _positive("washout_cutoff", washout_cutoff)
         self.angle_noise = real("angle_noise", angle_noise, 0.0)
         if self.angle_noise > math.pi:  # beyond, a reading says nothing (and could wrap out of [-π, π))
-            raise ValueError(f"angle_noise (the std of the reading's noise, rad) must be <= π, got {angle_noise!r}")
+            raise ValueError(
+                f"angle_noise (the std of the reading's noise, rad) must be <= π, got {angle_noise!r}"
+            )
         self.velocity_noise = real("velocity_noise", velocity_noise, 0.0)
         self.spreads = _spreads(randomize)
         _check_spread_geometry(self.params, self.spreads)
@@ -459,7 +476,8 @@ class Simulator:
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rip-gym")
         first, second = (
-            (self.K[h], self.W[h], actions[h], self.noise[h], self.cfg, self.icfg, self.obs[h]) for h in self._halves
+            (self.K[h], self.W[h], actions[h], self.noise[h], self.cfg, self.icfg, self.obs[h])
+            for h in self._halves
         )
         other = self._pool.submit(step_serial_k, *second)
         step_serial_k(*first)
@@ -476,7 +494,9 @@ class Simulator:
         try:
             return PendulumParams(**values).packed()
         except ValueError as err:
-            raise ValueError(f"randomize drew a non-physical parameter set ({err}); allowed: smaller spreads") from None
+            raise ValueError(
+                f"randomize drew a non-physical parameter set ({err}); allowed: smaller spreads"
+            ) from None
 
 
 def initial_state(state: Any) -> np.ndarray:

@@ -44,7 +44,9 @@ class Camera:
         self.position = target + distance * direction
         if not 0.0 < elevation_deg < 90.0 or self.position[2] <= 0.0:
             # The scene's visibility rules assume the camera looks down on the arm's plane.
-            raise ValueError(f"CAMERA_ELEVATION_DEG={elevation_deg} must put the camera above the arm's plane")
+            raise ValueError(
+                f"CAMERA_ELEVATION_DEG={elevation_deg} must put the camera above the arm's plane"
+            )
         forward = -direction
         right = np.cross(forward, [0.0, 0.0, 1.0])
         right /= np.linalg.norm(right)
@@ -57,7 +59,9 @@ class Camera:
         self.view_horizontal /= np.linalg.norm(self.view_horizontal)
         self._fit(l1, l2, z_ground, reach, size, strip_height)
 
-    def _fit(self, l1: float, l2: float, z_ground: float, reach: float, size: tuple[int, int], strip: int) -> None:
+    def _fit(
+        self, l1: float, l2: float, z_ground: float, reach: float, size: tuple[int, int], strip: int
+    ) -> None:
         # The places the pendulum can reach form a surface of revolution: height
         # l2 sin φ at radius hypot(l1, l2 cos φ).
         width, height = size

@@ -47,7 +47,9 @@ def pendulum_tip(theta1: float, theta2: float, l1: float, l2: float) -> np.ndarr
     return arm_tip(theta1, l1) + l2 * (math.cos(theta2) * tangent + math.sin(theta2) * vertical)
 
 
-def ring_points(radius: float, z: float, start: float = 0.0, stop: float = 2 * math.pi, n: int = 48) -> np.ndarray:
+def ring_points(
+    radius: float, z: float, start: float = 0.0, stop: float = 2 * math.pi, n: int = 48
+) -> np.ndarray:
     """`n` points (n, 3) of the horizontal circle (arc from `start` to `stop`) of `radius` at height `z`."""
     ang = np.linspace(start, stop, n)
     return np.stack([radius * np.cos(ang), radius * np.sin(ang), np.full_like(ang, z)], axis=1)

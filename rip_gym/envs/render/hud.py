@@ -46,7 +46,9 @@ class Hud:
         self.pg.draw.rect(surf, pal.HUD_COLOR, (left, top, right - left, bar_h), 1)
         self.pg.draw.line(surf, pal.TEXT_COLOR, (centre, top - 3), (centre, top + bar_h + 2), 1)
         if self._small_font is not None:
-            label = self._small_font.render(f"u {torque:+.3f} N-m", True, pal.TEXT_COLOR, pal.BACKGROUND_COLOR)
+            label = self._small_font.render(
+                f"u {torque:+.3f} N-m", True, pal.TEXT_COLOR, pal.BACKGROUND_COLOR
+            )
             surf.blit(label, (round(0.03 * w), top + bar_h // 2 - label.get_height() // 2))
         if time is not None and self._font is not None:
             text = self._font.render(f"t = {float(time):.2f} s", True, pal.TEXT_COLOR, pal.BACKGROUND_COLOR)

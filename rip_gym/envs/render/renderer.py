@@ -67,7 +67,9 @@ class Renderer:
     # moves right at the front of the base, as the torque bar does.
     CAMERA_AZIMUTH_DEG: float = -60.0
 
-    def __init__(self, l1: float, l2: float, torque_limit: float, width: int = 500, height: int = 500) -> None:
+    def __init__(
+        self, l1: float, l2: float, torque_limit: float, width: int = 500, height: int = 500
+    ) -> None:
         for name, value in (("l1", l1), ("l2", l2), ("torque_limit", torque_limit)):
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
@@ -89,7 +91,9 @@ class Renderer:
             self.CAMERA_ELEVATION_DEG, self.CAMERA_AZIMUTH_DEG,
         )  # fmt: skip
         self._canvas = Canvas(pygame, self.width, self.height)
-        self._scene = Scene(self.l1, self.l2, z_ground, self._camera, self._canvas, self, self.CAMERA_AZIMUTH_DEG)
+        self._scene = Scene(
+            self.l1, self.l2, z_ground, self._camera, self._canvas, self, self.CAMERA_AZIMUTH_DEG
+        )
         self._hud = Hud(pygame, self.width, self.height, self)
         self._window = Window(pygame)
 

@@ -25,7 +25,14 @@ class Scene:
     """
 
     def __init__(
-        self, l1: float, l2: float, z_ground: float, camera: Camera, canvas: Canvas, palette: Any, azimuth_deg: float
+        self,
+        l1: float,
+        l2: float,
+        z_ground: float,
+        camera: Camera,
+        canvas: Canvas,
+        palette: Any,
+        azimuth_deg: float,
     ) -> None:
         self.l1, self.l2, self.z_ground = l1, l2, z_ground
         self.camera, self.canvas, self.palette = camera, canvas, palette
@@ -102,12 +109,16 @@ class Scene:
         first, second = [(0.0, s)], [(s, 1.0)]
         return (first, second, bob_behind) if hp > 0.0 else (second, first, bob_behind)
 
-    def _world_rod(self, surf: Any, a: np.ndarray, b: np.ndarray, width: float, color: tuple[int, int, int]) -> None:
+    def _world_rod(
+        self, surf: Any, a: np.ndarray, b: np.ndarray, width: float, color: tuple[int, int, int]
+    ) -> None:
         (pa, pb), (da, db) = self.camera.screen(np.stack([a, b]))
         px = self.camera.pixels
         self.canvas.rod(surf, pa, pb, 0.5 * px(width, da), 0.5 * px(width, db), color)
 
-    def _draw_pendulum(self, surf: Any, spans: list[Span], pivot: np.ndarray, tip: np.ndarray, bob: bool) -> None:
+    def _draw_pendulum(
+        self, surf: Any, spans: list[Span], pivot: np.ndarray, tip: np.ndarray, bob: bool
+    ) -> None:
         d = tip - pivot
         bob_screen, bob_depth = self.camera.screen(tip[None])
         # Rod and bob are ordered by depth: the rod passes in front of the bob when
@@ -118,7 +129,9 @@ class Scene:
         if bob and not rod_first:
             self.canvas.disc(surf, bob_screen[0], bob_px, self.palette.BOB_COLOR)
         for s0, s1 in spans:
-            self._world_rod(surf, pivot + s0 * d, pivot + s1 * d, self._pendulum_width, self.palette.PENDULUM_COLOR)
+            self._world_rod(
+                surf, pivot + s0 * d, pivot + s1 * d, self._pendulum_width, self.palette.PENDULUM_COLOR
+            )
         if bob and rod_first:
             self.canvas.disc(surf, bob_screen[0], bob_px, self.palette.BOB_COLOR)
 
@@ -126,7 +139,9 @@ class Scene:
         self._world_rod(surf, origin, pivot, self._arm_width, self.palette.ARM_COLOR)
         # Hub on the motor shaft: makes the arm's rotation centre readable.
         centre, depth = self.camera.screen(origin[None])
-        self.canvas.disc(surf, centre[0], 0.9 * self.camera.pixels(self._arm_width, depth[0]), self.palette.ARM_COLOR)
+        self.canvas.disc(
+            surf, centre[0], 0.9 * self.camera.pixels(self._arm_width, depth[0]), self.palette.ARM_COLOR
+        )
 
     def _draw_column(self, surf: Any) -> None:
         for pts, color in self._column_polys:
