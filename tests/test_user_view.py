@@ -21,7 +21,7 @@ def test_simulate_draws_only_the_frames_of_the_animation(tmp_path, monkeypatch):
     frame = render.Renderer.frame
     monkeypatch.setattr(render.Renderer, "frame", lambda self, *a, **k: drawn.append(1) or frame(self, *a, **k))
     assert main(["simulate", "--policy", "zero", "--out", str(tmp_path), "--gif-fps", "25"]) == 0
-    assert len(drawn) == 125  # 1000 steps of 5 ms at 25 frames/s: every 8th, not all 1000
+    assert len(drawn) == 125 + 8  # 1000 steps of 5 ms at 25 frames/s: every 8th (not all 1000), and 8 for the palette
 
 
 def test_the_pendulum_panel_marks_every_upright_and_hanging_angle_in_range():

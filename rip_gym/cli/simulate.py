@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import pathlib
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -84,9 +85,21 @@ def _save_animation(env: gym.Env, result: evaluation.EpisodeResult, path: pathli
     every = max(1, round(1.0 / (fps * result.dt)))
     p = env.unwrapped.params
     renderer = Renderer(p.l1, p.l2, env.unwrapped.torque_limit)
-    x, u, t = result.states, result.torques, result.times
-    frames = [renderer.frame(x[k, 0], x[k, 1], u[k], time=t[k]) for k in range(0, len(u), every)]
-    return save_gif(frames, path, fps=1.0 / (every * result.dt))
+    return save_gif(_Frames(renderer, result, every), path, fps=1.0 / (every * result.dt))
+
+
+class _Frames(Sequence[np.ndarray]):
+    """Every `every`-th step of an episode as frames, drawn when asked for (not all held at once)."""
+
+    def __init__(self, renderer: Any, result: evaluation.EpisodeResult, every: int) -> None:
+        self.renderer, self.result, self.steps = renderer, result, range(0, len(result.torques), every)
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def __getitem__(self, i: int) -> np.ndarray:  # type: ignore[override]
+        k, r = self.steps[i], self.result
+        return self.renderer.frame(r.states[k, 0], r.states[k, 1], r.torques[k], time=r.times[k])
 
 
 class _ConstantPolicy(Policy):

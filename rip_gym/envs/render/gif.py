@@ -21,7 +21,9 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: fl
     Parameters
     ----------
     frames : sequence of np.ndarray
-        uint8 RGB arrays, all of one shape (height, width, 3).
+        uint8 RGB arrays, all of one shape (height, width, 3); read by index, once
+        each (and a few twice, for the palette), so a lazy sequence that draws a
+        frame when asked for it keeps only one RGB frame in memory at a time.
     path : str or os.PathLike
         Output file; missing parent folders are made.
     fps : float
@@ -49,28 +51,27 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: fl
     """
     from PIL import Image
 
-    frames = list(frames)
-    if not frames:
+    if len(frames) == 0:
         raise ValueError("save_gif needs at least one frame, got an empty sequence")
-    for i, f in enumerate(frames):
-        check_frame(f, f"frames[{i}]")
-        if f.shape != frames[0].shape:
-            raise ValueError(
-                f"all frames must have the same shape; frames[0] is {frames[0].shape}, "
-                f"frames[{i}] is {f.shape}"
-            )
     if not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
         raise ValueError(f"fps must be a positive finite number, got {fps!r}")
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-
-    sample = frames[:: max(1, len(frames) // 8)][:8]
+    picked = range(0, len(frames), max(1, len(frames) // 8))[:8]
+    sample = [frames[i] for i in picked]
+    shape = np.shape(sample[0])
+    sample = [_checked(frame, i, shape) for i, frame in zip(picked, sample)]
     palette_source = Image.fromarray(np.concatenate(sample, axis=0))
     # The enums are Pillow >= 9.1; the plain 0s are their values in older releases.
     mediancut = getattr(getattr(Image, "Quantize", None), "MEDIANCUT", 0)
     no_dither = getattr(getattr(Image, "Dither", None), "NONE", 0)
     palette = palette_source.quantize(colors=256, method=mediancut)
-    images = [Image.fromarray(f).quantize(palette=palette, dither=no_dither) for f in frames]
+    # One frame at a time, each kept only as its 1-byte-a-pixel palette image: a lazy
+    # sequence of frames (rendered on access) never has its RGB frames all in memory.
+    images = [
+        Image.fromarray(_checked(frames[i], i, shape)).quantize(palette=palette, dither=no_dither)
+        for i in range(len(frames))
+    ]
     duration = max(10, round(100.0 / fps) * 10)
     with atomic_open(path) as fh:
         images[0].save(
@@ -83,3 +84,10 @@ def save_gif(frames: Sequence[np.ndarray], path: str | os.PathLike[str], fps: fl
             disposal=1,
         )
     return path
+
+
+def _checked(frame: np.ndarray, i: int, shape: tuple[int, ...]) -> np.ndarray:
+    check_frame(frame, f"frames[{i}]")
+    if frame.shape != shape:
+        raise ValueError(f"all frames must have the same shape; frames[0] is {shape}, frames[{i}] is {frame.shape}")
+    return frame
