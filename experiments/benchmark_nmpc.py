@@ -24,7 +24,8 @@ import numpy as np
 import rip_gym
 from experiments.machine import machine_summary
 from nmpc import NMPCPolicy
-from nmpc.newton import hamiltonian_target, wrap_k
+from rip_gym.model.angles import wrap
+from rip_gym.model.dynamics import UPRIGHT, momenta
 
 IDEAL = dict(encoder_counts=None, velocity_estimator="exact", obs_mode="angles")
 DT = 0.005
@@ -62,7 +63,7 @@ def episode_seconds(env_kwargs: dict, seed: int = 0, steps: int = 1000) -> tuple
     for i in range(steps):
         action, _ = pol.predict(obs)
         obs, _, _, _, info = env.step(action)
-        if t_up is None and abs(wrap_k(info["state"][1] - np.pi / 2)) < 0.2:
+        if t_up is None and abs(wrap(info["state"][1] - np.pi / 2)) < 0.2:
             t_up = (i + 1) * DT
     return time.perf_counter() - t0, t_up
 
@@ -83,7 +84,7 @@ def casadi_solver(k: np.ndarray, steps: int, gamma: float = 0.45, u_max: float =
     step = ca.Function("F", [x, u], [x + DT * f])
     U, x0 = ca.SX.sym("U", steps), ca.SX.sym("x0", 4)
     xM = step.fold(steps)(x0, U.T)
-    xd = hamiltonian_target(rip_gym.model.dynamics.UPRIGHT, k)
+    xd = momenta(UPRIGHT, k)
     e = xM - xd
     e = ca.vertcat(ca.atan2(ca.sin(e[0]), ca.cos(e[0])), ca.atan2(ca.sin(e[1]), ca.cos(e[1])), e[2], e[3])
     z = gamma * ca.sumsqr(ca.fmax(ca.fabs(U) - u_max, 0))
@@ -100,13 +101,13 @@ def casadi_times_ms(steps: int = 80, episode_steps: int = 200, seed: int = 0) ->
     u = np.zeros(steps)
     times, t_up = np.empty(episode_steps), None
     for i in range(episode_steps):
-        x0 = hamiltonian_target(obs.astype(np.float64), k)
+        x0 = momenta(obs.astype(np.float64), k)
         t0 = time.perf_counter_ns()
         u = np.asarray(solver(x0=u, p=x0)["x"]).reshape(-1)
         times[i] = time.perf_counter_ns() - t0
         obs, _, _, _, info = env.step(np.array([np.clip(u[0], -0.45, 0.45) / 0.45], dtype=np.float32))
         u = np.r_[u[1:], 0.0]  # shift, append u_d = 0
-        if t_up is None and abs(wrap_k(info["state"][1] - np.pi / 2)) < 0.2:
+        if t_up is None and abs(wrap(info["state"][1] - np.pi / 2)) < 0.2:
             t_up = (i + 1) * DT
     return times / 1e6, t_up
 

@@ -43,7 +43,7 @@ from experiments.nmpc_common import (
     write_sweep_csvs,
     write_text,
 )
-from nmpc.policy import horizon_steps
+from rip_gym.model.shooting import horizon_steps
 
 HORIZONS = (0.30, 0.35, 0.40, 0.45)  # s
 SAMPLING_TIMES = (0.004, 0.005, 0.006)  # s

@@ -65,18 +65,17 @@ from ilc.openloop import (
     ILCSettings,
     OpenLoopResult,
     endpoint_error,
-    first_step,
     gradient,
     newton_direction_lambda,
     solve_open_loop,
     weighted_norm,
 )
 from ilc.policy import ILCHybridPolicy
-from nmpc.newton import penalty
 from rip_gym.evaluation.evaluate import EpisodeResult, max_abs_torque, run_episode, swing_up_time
 from rip_gym.files import atomic_open
 from rip_gym.model.discrete import METHODS, rollout_k
 from rip_gym.model.dynamics import momenta
+from rip_gym.model.shooting import first_step, penalty
 from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.base import observation_to_state
 from rip_gym.policies.hybrid import BALANCE
@@ -647,7 +646,7 @@ def _next_trial(run: LearningRun, record: TrialRecord) -> tuple[np.ndarray, floa
         return best.coefficients + eta * best.direction, eta, best.index
     d, _, _ = learning_direction(trial.coefficients, record.measured, record.episode.torques, settings)
     trial.direction = d
-    eta = options.step * first_step(d, settings.psi(), options.max_input_step)
+    eta = options.step * first_step(settings.psi() @ d, options.max_input_step)
     return trial.coefficients + eta * d, eta, trial.index
 
 

@@ -1,6 +1,6 @@
-"""Open-loop swing-up on the model: Newton-Raphson on the basis coefficients (Section 2.1).
+"""Plugin ilc, layer 1: the open-loop swing-up on the model, Newton-Raphson on the basis coefficients.
 
-The discrete model ``x_{k+1} = F(x_k, u_k)`` (:mod:`rip_gym.model.discrete`, Hamiltonian
+Section 2.1 on the parts of :mod:`rip_gym.model.shooting`. The discrete model ``x_{k+1} = F(x_k, u_k)`` (:mod:`rip_gym.model.discrete`, Hamiltonian
 state x = (θ1, θ2, p1, p2), viscous friction only) runs M = T/dt steps from x0 under
 ``u = Ψ λ`` (:mod:`ilc.basis`). With ``φ_M(x0, u)`` its end state:
 
@@ -16,7 +16,7 @@ End-point error
     turn of the arm will do. The pendulum's error is not wrapped by default
     (``wrap_pendulum=False``): the target is θ2 = +π/2 on the branch of the start
     (−π/2), so the solver does not drift to inputs that spin the pendulum over the
-    top before stopping it.
+    top before stopping it (:func:`rip_gym.model.shooting.endpoint_error_k`).
 Gradient
     ``L(λ) = C (∂φ_M/∂u) Ψ`` (4, N) from the step Jacobians along the trajectory
     (:func:`rip_gym.model.discrete.rollout`, :func:`rip_gym.model.discrete.terminal_sensitivity`);
@@ -24,15 +24,15 @@ Gradient
     row is zero when the arm is free.
 Penalty
     ``h(u) = γ (|u| − u_max)²`` beyond u_max, ``z = Σ_k h(u_k)``,
-    ``G = ∂z/∂λ = Ψᵀ ∂z/∂u`` (:func:`nmpc.newton.penalty`, whose gradient is with
+    ``G = ∂z/∂λ = Ψᵀ ∂z/∂u`` (:func:`rip_gym.model.shooting.penalty`, whose gradient is with
     respect to the pulse inputs u).
 Newton direction
     ``d``, the minimum-norm solution of ``[L; G] d = −[e; z]``
-    (:func:`nmpc.newton.newton_direction`: row-equilibrated, zero rows such as the
+    (:func:`rip_gym.model.shooting.newton_direction`: row-equilibrated, zero rows such as the
     free arm's or G inside the bound dropped); the update is ``λ ← λ + η d``, the
     paper's ``λ − η v`` with ``v = −d``.
 Armijo rule
-    η halves from 1 until the merit ``‖D e‖² + z`` decreases, down to ``min_step``;
+    (:func:`rip_gym.model.shooting.armijo_rule`) η halves from 1 until the merit ``‖D e‖² + z`` decreases, down to ``min_step``;
     ``D = diag(1, 1, τ, τ)`` with τ = ``velocity_weight`` (s) weighs a velocity error
     like the angle it makes in τ. For a full-rank ``[L; G]`` the direction is one of
     descent for any such D (the derivative along d is ``−2‖D e‖² − z``). If no step
@@ -57,11 +57,18 @@ from typing import Any
 import numpy as np
 
 from ilc.basis import Basis, LaguerreBasis, make_basis
-from nmpc.newton import newton_direction, penalty
-from nmpc.policy import horizon_steps
 from rip_gym.model.discrete import METHODS, rollout, terminal_sensitivity
 from rip_gym.model.dynamics import momenta, rhs_jacobian_k, velocities
 from rip_gym.model.params import PendulumParams, get_params
+from rip_gym.model.shooting import (
+    armijo_rule,
+    endpoint_error_k,
+    first_step,
+    horizon_steps,
+    newton_direction,
+    penalty,
+    positive,
+)
 
 __all__ = [
     "DEFAULT_BASIS",
@@ -71,7 +78,6 @@ __all__ = [
     "OpenLoopResult",
     "endpoint_error",
     "error_jacobian",
-    "first_step",
     "gradient",
     "model_trajectory",
     "newton_direction_lambda",
@@ -85,10 +91,6 @@ HANGING = np.array([0.0, -np.pi / 2, 0.0, 0.0])
 DEFAULT_BASIS = LaguerreBasis(30, 0.9)
 DEFAULT_PARAMS = get_params("default")
 _UPRIGHT_ANGLE = np.pi / 2
-
-
-def _wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2.0 * np.pi) - np.pi)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -174,9 +176,7 @@ class ILCSettings:
             raise ValueError(f"unknown method {self.method!r}; allowed: {sorted(METHODS)}")
         horizon_steps(self.horizon, self.dt)
         for name in ("gamma", "u_max", "velocity_weight", "tolerance", "input_tolerance"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+            positive(name, getattr(self, name))
         if not (0.0 < self.min_step <= 1.0):
             raise ValueError(f"min_step must lie in (0, 1], got {self.min_step!r}")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
@@ -231,10 +231,13 @@ class ILCSettings:
 
 def endpoint_error(state: np.ndarray, settings: ILCSettings) -> np.ndarray:
     """e (4,) of an end state (θ1, θ2, θ̇1, θ̇2): arm, pendulum angle, the two rates."""
-    s = np.asarray(state, dtype=float)
-    arm = 0.0 if settings.arm_target is None else _wrap(s[0] - settings.arm_target)
-    swing = s[1] - _UPRIGHT_ANGLE
-    return np.array([arm, _wrap(swing) if settings.wrap_pendulum else swing, s[2], s[3]])
+    free = settings.arm_target is None
+    target = np.array([0.0 if free else settings.arm_target, _UPRIGHT_ANGLE, 0.0, 0.0])
+    e = np.empty(4)
+    endpoint_error_k(np.asarray(state, dtype=float), target, settings.wrap_pendulum, e)
+    if free:
+        e[0] = 0.0
+    return e
 
 
 def weighted_norm(e: np.ndarray, settings: ILCSettings) -> float:
@@ -378,14 +381,6 @@ def _converged(e: np.ndarray, coefficients: np.ndarray, settings: ILCSettings) -
     return weighted_norm(e, settings) <= settings.tolerance and excess <= settings.input_tolerance
 
 
-def first_step(d: np.ndarray, psi: np.ndarray, max_change: float | None) -> float:
-    """The first trial η: 1, or less so that the input Ψ η d changes by at most `max_change` (N·m)."""
-    if max_change is None:
-        return 1.0
-    change = float(np.max(np.abs(psi @ d)))
-    return min(1.0, max_change / change) if change > 0 else 1.0
-
-
 def solve_open_loop(
     settings: ILCSettings | None = None,
     x0: np.ndarray = HANGING,
@@ -466,11 +461,15 @@ def _iterate(
     """One Newton iteration: (η, λ, e, z, merit) after it; η = 0 and λ kept if no decrease."""
     X, A, B = _rollout(lam, settings, x0_h, jacobians=True)
     d, _ = newton_direction_lambda(gradient(A, B, X[-1], psi, settings), e, lam, psi, settings)
-    eta = first_step(d, psi, settings.max_input_step)
-    while eta >= settings.min_step:
-        trial = lam + eta * d
-        e_t, z_t, merit_t = _evaluate(trial, settings, x0_h)
-        if merit_t < merit:
-            return eta, trial, e_t, z_t, merit_t
-        eta *= 0.5
-    return 0.0, lam, e, z, merit
+    tried: dict[float, tuple[np.ndarray, float, float]] = {}
+
+    def trial(eta: float, _: tuple[()]) -> float:
+        tried[eta] = _evaluate(lam + eta * d, settings, x0_h)
+        return tried[eta][2]
+
+    first = first_step(psi @ d, settings.max_input_step)
+    eta, merit_t, _ = armijo_rule(trial)((), merit, first, settings.min_step)
+    if eta == 0.0:
+        return 0.0, lam, e, z, merit
+    e_t, z_t, _ = tried[eta]
+    return eta, lam + eta * d, e_t, z_t, merit_t

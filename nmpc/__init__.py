@@ -1,10 +1,11 @@
-"""Gradient-based NMPC of Jung & Wen (2003), Section 3, for rip-gym.
+"""Plugin nmpc, layer 4: the gradient-based NMPC of Jung & Wen (2003), Section 3, for rip-gym.
 
-``NMPCPolicy(env)`` is the controller (a ``rip_gym.policies.base.Policy``);
-``nmpc.newton`` holds the compiled Newton step it runs every sample.
+- :mod:`nmpc.receding`: one receding-horizon sample, compiled (the Newton step of
+  :mod:`rip_gym.model.shooting`, the saturated first input, the shift);
+- :mod:`nmpc.policy`: :class:`NMPCPolicy` (``env``) around it, the registry's ``"nmpc-alone"``.
 """
 
-from nmpc.newton import equilibrium_input, newton_direction, newton_step, penalty
-from nmpc.policy import NMPCPolicy, horizon_steps
+from nmpc.policy import NMPCPolicy
+from nmpc.receding import equilibrium_input
 
-__all__ = ["NMPCPolicy", "horizon_steps", "equilibrium_input", "newton_direction", "newton_step", "penalty"]
+__all__ = ["NMPCPolicy", "equilibrium_input"]

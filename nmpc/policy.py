@@ -1,8 +1,8 @@
-"""The paper's NMPC (Jung & Wen, Section 3) as a rip-gym policy.
+"""Plugin nmpc, layer 4: the paper's NMPC (Jung & Wen, Section 3) as a rip-gym policy.
 
 Each call of :meth:`NMPCPolicy.act` turns the measured state (encoder angles, washout
 velocities in the default env) into the Hamiltonian state through the model's M(θ2),
-takes one Newton step on the horizon's input sequence (:mod:`nmpc.newton`), applies
+takes one Newton step on the horizon's input sequence (:mod:`nmpc.receding`), applies
 the first input saturated to ±0.45 N·m, and shifts the sequence by one sample,
 appending the equilibrium input u_d.
 
@@ -16,51 +16,20 @@ the neighbourhood resumes the full horizon with a sensible tail.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from nmpc.newton import (
-    BRANCHES,
-    DEFAULT_DAMPING,
-    DEFAULT_MIN_STEP,
-    INFO_FIELDS,
-    equilibrium_input,
-    hamiltonian_target,
-    nmpc_step_k,
-    wrap_k,
-)
+from nmpc.receding import BRANCHES, INFO_FIELDS, equilibrium_input, nmpc_step_k
 from rip_gym.model.discrete import METHODS
-from rip_gym.model.dynamics import UPRIGHT
+from rip_gym.model.dynamics import UPRIGHT, momenta
 from rip_gym.model.params import PendulumParams, get_params
+from rip_gym.model.shooting import DEFAULT_DAMPING, DEFAULT_MIN_STEP, horizon_steps, positive, wrap_k
 from rip_gym.policies.base import Policy
 
-__all__ = ["NMPCPolicy", "horizon_steps"]
-
-
-def _positive(name: str, value: float) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0.0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-    return value
-
-
-def horizon_steps(horizon: float, dt: float, name: str = "horizon") -> int:
-    """Number of steps M = round(horizon / dt) of a horizon (s).
-
-    Raises
-    ------
-    ValueError
-        If dt or horizon is not finite and positive, or the horizon is shorter than dt.
-    """
-    dt = _positive("dt", dt)
-    horizon = _positive(name, horizon)
-    if horizon < dt * (1.0 - 1e-9):  # the tolerance forgives round-off in T = M·dt
-        raise ValueError(f"{name}={horizon!r} s is shorter than one sample dt={dt!r} s")
-    return int(round(horizon / dt))
+__all__ = ["NMPCPolicy"]
 
 
 class _Workspace:
@@ -95,7 +64,7 @@ class NMPCPolicy(Policy):
     method : {"euler", "rk4"}
         Discretization of the internal model; the paper's finite difference is Euler.
     damping : float
-        Tikhonov δ of the equilibrated 5×5 normal equations (``nmpc.newton``).
+        Tikhonov δ of the equilibrated 5×5 normal equations (``rip_gym.model.shooting``).
     min_step : float
         Smallest Armijo step η in (0, 1]; below it the sequence is kept for this sample.
     horizon_near : float or None
@@ -144,21 +113,21 @@ class NMPCPolicy(Policy):
             raise ValueError(f"horizon_near={horizon_near!r} s must not exceed horizon={horizon!r} s")
         if method not in METHODS:
             raise ValueError(f"unknown method {method!r}; allowed: {sorted(METHODS)}")
-        self.gamma = _positive("gamma", gamma)
-        self.u_max = _positive("u_max", u_max)
-        self.saturation = _positive("saturation", saturation)
-        self.damping = _positive("damping", damping)
-        self.min_step = _positive("min_step", min_step)
+        self.gamma = positive("gamma", gamma)
+        self.u_max = positive("u_max", u_max)
+        self.saturation = positive("saturation", saturation)
+        self.damping = positive("damping", damping)
+        self.min_step = positive("min_step", min_step)
         if self.min_step > 1.0:
             raise ValueError(f"min_step must be in (0, 1], got {min_step!r}")
-        self.near_threshold = _positive("near_threshold", near_threshold)
+        self.near_threshold = positive("near_threshold", near_threshold)
         if pendulum_branch not in BRANCHES:
             raise ValueError(f"unknown pendulum_branch {pendulum_branch!r}; allowed: {sorted(BRANCHES)}")
         self.pendulum_branch = pendulum_branch
         self.method = method
         self.params = get_params(params)
         self._k = self.params.packed()
-        self.target = hamiltonian_target(UPRIGHT, self._k)
+        self.target = momenta(UPRIGHT, self._k)
         self.equilibrium_input, self.equilibrium_residual = equilibrium_input(
             self._k, self.target, self.dt, method
         )
@@ -187,7 +156,7 @@ class NMPCPolicy(Policy):
 
     @property
     def last_solve_info(self) -> dict[str, float]:
-        """Diagnostics of the last :meth:`act`: ``nmpc.newton.INFO_FIELDS`` by name.
+        """Diagnostics of the last :meth:`act`: ``nmpc.receding.INFO_FIELDS`` by name.
 
         ``error_norm`` (‖e‖ before the step), ``error_norm_after``, ``merit``,
         ``merit_after``, ``step`` (η; 0 if no decrease was found), ``armijo_iterations``,

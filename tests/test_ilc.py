@@ -34,16 +34,15 @@ from ilc.learning import (
 from ilc.openloop import (
     HANGING,
     endpoint_error,
-    first_step,
     gradient,
     model_trajectory,
     newton_direction_lambda,
     weighted_norm,
 )
 from ilc.openloop import _iterate as newton_iteration
-from nmpc.newton import penalty
 from rip_gym.model.discrete import rollout
 from rip_gym.model.dynamics import momenta
+from rip_gym.model.shooting import first_step, penalty
 from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.hybrid import BALANCE, SWING_UP
 
@@ -276,7 +275,7 @@ def test_learning_update_reduces_the_measured_error_on_a_mismatched_plant(soluti
     d, e, _ = learning_direction(solution.coefficients, first.measured, first.episode.torques, SETTINGS)
     np.testing.assert_array_equal(e, first.trial.end_error)
     options = LearningOptions()
-    eta = options.step * first_step(d, SETTINGS.psi(), options.max_input_step)  # the learning's step
+    eta = options.step * first_step(SETTINGS.psi() @ d, options.max_input_step)  # the learning's step
     second = run_trial(env, solution.coefficients + eta * d, SETTINGS, 0, balancer, start=HANGING)
     assert second.trial.error_norm < 0.7 * first.trial.error_norm
 

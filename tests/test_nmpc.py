@@ -6,15 +6,17 @@ import numpy as np
 import pytest
 
 import rip_gym
-from nmpc import NMPCPolicy, equilibrium_input, horizon_steps, newton_direction, newton_step, penalty
-from nmpc.newton import hamiltonian_target, shift_k, wrap_k
+from nmpc import NMPCPolicy, equilibrium_input
+from nmpc.receding import shift_k
+from rip_gym.model.angles import wrap
 from rip_gym.model.discrete import rollout, terminal_sensitivity
-from rip_gym.model.dynamics import UPRIGHT
+from rip_gym.model.dynamics import UPRIGHT, momenta
 from rip_gym.model.params import get_params
+from rip_gym.model.shooting import horizon_steps, newton_direction, newton_step, penalty
 
 DT = 0.005
 K = get_params("default").packed()
-XD = hamiltonian_target(UPRIGHT, K)
+XD = momenta(UPRIGHT, K)
 HANGING = np.array([0.0, -np.pi / 2, 0.0, 0.0])
 IDEAL = dict(encoder_counts=None, velocity_estimator="exact", obs_mode="angles")
 
@@ -34,7 +36,7 @@ def merit(x0, u, gamma=0.45, u_max=0.1):
 
 def random_case(rng, M=80):
     state = np.array([rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi), *rng.normal(0, 3, 2)])
-    return hamiltonian_target(state, K), rng.normal(0, 0.2, M)
+    return momenta(state, K), rng.normal(0, 0.2, M)
 
 
 # --- shift and equilibrium input ----------------------------------------------------
@@ -53,7 +55,7 @@ def test_policy_step_is_newton_step_then_saturate_then_shift():
     pol._u[:] = rng.normal(0, 0.3, pol.steps)
     u_before = pol.input_sequence
     state = np.array([0.3, -1.0, 2.0, -5.0])
-    v, _ = newton_step(K, hamiltonian_target(state, K), u_before, DT, XD)
+    v, _ = newton_step(K, momenta(state, K), u_before, DT, XD)
     torque = pol.act(state)
     assert torque == pytest.approx(np.clip(v[0], -0.45, 0.45), abs=1e-12)
     np.testing.assert_allclose(pol.input_sequence[:-1], v[1:], atol=1e-12)
@@ -115,13 +117,13 @@ def test_penalty_is_zero_within_the_bound():
 def sensitivity(x0, u):
     X, A, B = rollout(x0, u, K, DT, "euler")
     e = X[-1] - XD
-    e[:2] = wrap_k(e[0]), wrap_k(e[1])
+    e[:2] = wrap(e[0]), wrap(e[1])
     return terminal_sensitivity(A, B), e
 
 
 def test_newton_direction_zeroes_the_linearized_error_when_unconstrained():
     u = np.zeros(80)
-    S, e = sensitivity(hamiltonian_target(HANGING, K), u)
+    S, e = sensitivity(momenta(HANGING, K), u)
     z, G = penalty(u, 0.45, 0.1)
     assert z == 0
     d, delta = newton_direction(S, G, e, z)
@@ -296,7 +298,7 @@ def swing_up_time(env, pol, seed, seconds=5.0):
         action, _ = pol.predict(obs)
         obs, _, _, _, info = env.step(action)
         assert abs(info["torque"]) <= 0.45 + 1e-12
-        if abs(wrap_k(info["state"][1] - np.pi / 2)) < 0.2:
+        if abs(wrap(info["state"][1] - np.pi / 2)) < 0.2:
             return (i + 1) * env.unwrapped.dt
     return None
 
@@ -315,6 +317,6 @@ def test_nmpc_stays_up_with_ideal_sensing():
     err = []
     for _ in range(1000):
         obs, _, _, _, info = env.step(pol.predict(obs)[0])
-        err.append(abs(wrap_k(info["state"][1] - np.pi / 2)))
+        err.append(abs(wrap(info["state"][1] - np.pi / 2)))
     # Coulomb friction of the plant (not in the model) leaves a limit cycle of ~0.11 rad.
     assert max(err[400:]) < 0.2

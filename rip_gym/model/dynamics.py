@@ -62,6 +62,13 @@ def velocity_k(k, th2, p1, p2):
 
 
 @jit
+def momentum_k(k, th2, w1, w2):
+    """p = M(θ2) θ̇."""
+    m11, m12, m22, _, _, _, _ = mass_k(k, th2)
+    return m11 * w1 + m12 * w2, m12 * w1 + m22 * w2
+
+
+@jit
 def rhs_k(k, th2, p1, p2, u):
     """Time derivative of (θ1, θ2, p1, p2) with viscous friction, no Coulomb friction."""
     m11, m12, m22, dm11, dm12, _, _ = mass_k(k, th2)
@@ -117,10 +124,8 @@ def mass_matrix(theta2: float, params: PendulumParams) -> np.ndarray:
 def momenta_k(k, Y, X):
     """X[t] = (θ1, θ2, M(θ2) θ̇) of the rows Y[t] = (θ1, θ2, θ̇1, θ̇2)."""
     for t in range(Y.shape[0]):
-        m11, m12, m22, _, _, _, _ = mass_k(k, Y[t, 1])
         X[t, 0], X[t, 1] = Y[t, 0], Y[t, 1]
-        X[t, 2] = m11 * Y[t, 2] + m12 * Y[t, 3]
-        X[t, 3] = m12 * Y[t, 2] + m22 * Y[t, 3]
+        X[t, 2], X[t, 3] = momentum_k(k, Y[t, 1], Y[t, 2], Y[t, 3])
 
 
 @numba.njit(cache=True)
