@@ -16,6 +16,7 @@ from rip_gym.policies import (
     HybridPolicy,
     LQRBalancer,
     Policy,
+    make_hybrid,
     make_policy,
     register_policy,
     registry,
@@ -265,6 +266,16 @@ def test_hybrid_checks_its_parts(env):
         HybridPolicy(FakeSwingUp(make(dt=0.004)), LQRBalancer(env))
     with pytest.raises(ValueError, match="rate"):
         CaptureRegion(rate=0.0)
+
+
+def test_make_hybrid_builds_both_parts_from_the_swing_up_class(env):
+    factory = make_hybrid(FakeSwingUp)
+    hybrid = factory(env, swing_up={"torque": 0.3}, balancer={"params": {"m2": 0.05}}, release=0.5)
+    assert isinstance(hybrid.swing_up, FakeSwingUp) and hybrid.swing_up.torque == 0.3
+    assert hybrid.balancer.params.m2 == 0.05 and hybrid.release == 0.5
+    assert factory.__name__ == f"make_hybrid({__name__}.FakeSwingUp)"
+    with pytest.raises(TypeError):  # the shared params go to the swing-up too
+        factory(env, params="default")
 
 
 # --- the registry ------------------------------------------------------------------------

@@ -144,4 +144,4 @@ class EnergySwingUp(Policy):
 
 
 #: Energy pumping handing over to the LQR balancer (the registry's ``"energy"``).
-make_energy_hybrid = make_hybrid("rip_gym.policies.energy:EnergySwingUp")
+make_energy_hybrid = make_hybrid(EnergySwingUp)

@@ -50,7 +50,6 @@ __all__ = [
     "HybridPolicy",
     "in_capture_region",
     "make_hybrid",
-    "make_nmpc_hybrid",
     "next_mode",
 ]
 
@@ -124,7 +123,7 @@ class HybridPolicy(Policy):
     Parameters
     ----------
     swing_up : Policy
-        Controls outside the balancer's reign (e.g. ``nmpc.policy.NMPCPolicy``).
+        Controls outside the balancer's reign (e.g. the paper's NMPC).
     balancer : LQRBalancer
         Takes over inside `capture`; its filter starts at the measured state.
     capture : CaptureRegion or mapping
@@ -189,15 +188,20 @@ class HybridPolicy(Policy):
         return f"HybridPolicy({self.swing_up!r}, {self.balancer!r}, capture={self.capture}, release={self.release})"
 
 
-def make_hybrid(swing_up_entry_point: str) -> Callable[..., HybridPolicy]:
-    """A factory ``(env, **kwargs) -> HybridPolicy`` around the swing-up ``"module:attr"``.
+def make_hybrid(swing_up_policy: Callable[..., Policy]) -> Callable[..., HybridPolicy]:
+    """A factory ``(env, **kwargs) -> HybridPolicy`` around a swing-up policy class.
 
-    The swing-up is imported when the factory is called, not before, so that
-    ``rip_gym`` does not import the packages of its swing-up policies (``nmpc``).
+    A swing-up outside ``rip_gym`` (a plugin's) builds its factory in its own package,
+    so that ``rip_gym`` imports nothing of it.
 
     The factory takes ``env`` and, by keyword: ``params`` (the model of both policies;
     left to their defaults if None), ``swing_up`` and ``balancer`` (mappings of keyword
     arguments of each), ``capture`` and ``release`` (of :class:`HybridPolicy`).
+
+    Parameters
+    ----------
+    swing_up_policy : callable
+        ``(env, **kwargs) -> Policy``, e.g. a :class:`~rip_gym.policies.base.Policy` subclass.
     """
 
     def factory(
@@ -208,16 +212,11 @@ def make_hybrid(swing_up_entry_point: str) -> Callable[..., HybridPolicy]:
         capture: CaptureRegion | Mapping[str, float] = DEFAULT_CAPTURE,
         release: float = DEFAULT_RELEASE,
     ) -> HybridPolicy:
-        from rip_gym.policies.registry import load_entry_point
-
         shared = {} if params is None else {"params": params}
-        swing = load_entry_point(swing_up_entry_point)(env, **{**shared, **(swing_up or {})})
+        swing = swing_up_policy(env, **{**shared, **(swing_up or {})})
         return HybridPolicy(swing, LQRBalancer(env, **{**shared, **(balancer or {})}), capture, release)
 
-    factory.__name__ = factory.__qualname__ = f"make_hybrid({swing_up_entry_point!r})"
-    factory.__doc__ = f"HybridPolicy of {swing_up_entry_point} and the LQR balancer; see make_hybrid."
+    name = f"{swing_up_policy.__module__}.{swing_up_policy.__qualname__}"
+    factory.__name__ = factory.__qualname__ = f"make_hybrid({name})"
+    factory.__doc__ = f"HybridPolicy of {name} and the LQR balancer; see make_hybrid."
     return factory
-
-
-#: The paper's NMPC handing over to the balancer (the registry's ``"nmpc"``).
-make_nmpc_hybrid = make_hybrid("nmpc.policy:NMPCPolicy")

@@ -145,7 +145,7 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
 
 register_policy("zero", "rip_gym.policies.base:ZeroPolicy")
 register_policy("lqr", "rip_gym.policies.balancer:LQRBalancer")
-register_policy("nmpc", "rip_gym.policies.hybrid:make_nmpc_hybrid")
+register_policy("nmpc", "nmpc.hybrid:make_nmpc_hybrid")
 register_policy("nmpc-alone", "nmpc.policy:NMPCPolicy")
 register_policy("energy", "rip_gym.policies.energy:make_energy_hybrid")
 register_policy("ilc", "ilc.policy:make_ilc_policy")
