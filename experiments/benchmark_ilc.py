@@ -23,7 +23,8 @@ import numpy as np
 from experiments.ilc_common import plant_env
 from experiments.machine import machine_summary
 from ilc import FourierBasis, ILCSettings, LearningOptions, learn, solve_open_loop
-from ilc.learning import learning_direction, make_env, run_trial, trial_seed
+from ilc.trials import run_trial, trial_env, trial_seed
+from ilc.update import learning_direction
 from rip_gym.policies.balancer import LQRBalancer
 
 
@@ -55,7 +56,7 @@ def main() -> None:
     print(solve_report("Fourier N=10", settings.replace(basis=FourierBasis(10))))
 
     options = LearningOptions()
-    env = make_env(settings, options, plant_env("experiment"))
+    env = trial_env(settings, options, plant_env("experiment"))
     balancer = LQRBalancer(env, params=settings.params)
     lam = solve_open_loop(settings).coefficients
     record = run_trial(env, lam, settings, trial_seed(0, 0), balancer)

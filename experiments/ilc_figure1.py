@@ -7,7 +7,7 @@ Learns with the default :class:`ilc.ILCSettings` and :class:`ilc.LearningOptions
 iterations 0 … 3 (not stopping at an earlier capture), then replays each trial (same
 input, same reset seed, so the same run) for the figures. Writes, in the output folder:
 
-- ``learned.json``: the learning run (:mod:`ilc.learning`'s run file; resumable, and
+- ``learned.json``: the learning run (:mod:`ilc.runfile`'s run file; resumable, and
   the feedforward that :func:`ilc.policy.make_ilc_policy` plays by default);
 - ``fig01_ilc_iteration3.png``: states and input over 5 s of the trial after the third
   iteration, in the paper's layout (true states; the balancer takes over after the
@@ -42,8 +42,8 @@ from experiments.nmpc_common import (
     write_text,
 )
 from ilc import ILCSettings, LearningOptions, LearningRun, learn
-from ilc.learning import TrialRecord, make_env, run_trial
 from ilc.openloop import model_trajectory
+from ilc.trials import TrialRecord, run_trial, trial_env
 from rip_gym.plotting import plot_trajectory
 from rip_gym.policies.balancer import LQRBalancer
 
@@ -53,7 +53,7 @@ ITERATION = 3
 
 def replay(run: LearningRun) -> list[TrialRecord]:
     """Run the trials of `run` again (same coefficients and reset seeds: the same runs)."""
-    env = make_env(run.settings, run.options, run.env_kwargs)
+    env = trial_env(run.settings, run.options, run.env_kwargs)
     try:
         balancer = LQRBalancer(env, params=run.settings.params)
         return [

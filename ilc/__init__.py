@@ -1,11 +1,14 @@
-"""Iterative learning control of the swing-up (Jung & Wen 2003, Section 2 and Appendix A).
+"""Plugin ilc, layer 5: iterative learning control of the swing-up (Jung & Wen 2003, Section 2).
 
 - :mod:`ilc.basis`: the input's basis functions (Laguerre, Fourier), ``u = Ψ λ``;
 - :mod:`ilc.openloop`: the open-loop swing-up on the model, Newton-Raphson on λ;
-- :mod:`ilc.learning`: its refinement on the plant from measured end-point errors,
-  saved after every trial and resumable;
-- :mod:`ilc.policy`: playback of the learned input, with the hand-over to the balancer;
-  ``make_policy("ilc", env)`` learns on the env first;
+- :mod:`ilc.trials`: trials on the plant and what they measure;
+- :mod:`ilc.update`: the update from a trial, the model linearized along it;
+- :mod:`ilc.runfile`: the record of a learning run and its JSON file;
+- :mod:`ilc.learning`: the learning loop, saved after every trial and resumable;
+- :mod:`ilc.playback`: playback of the learned input, with the hand-over to the balancer;
+- :mod:`ilc.policy`: the registry's ``"ilc"`` (``make_policy("ilc", env)``), which
+  learns on the env first;
 - :mod:`ilc.cli`: the options and action of ``rip-gym learn``.
 
 Quick start::
@@ -16,9 +19,11 @@ Quick start::
 """
 
 from ilc.basis import BASES, Basis, FourierBasis, LaguerreBasis, make_basis
-from ilc.learning import LearningOptions, LearningRun, Trial, learn, load_run, save_run
+from ilc.learning import learn
 from ilc.openloop import HANGING, ILCSettings, OpenLoopResult, solve_open_loop
-from ilc.policy import ILCHybridPolicy, ILCPolicy, make_ilc_policy
+from ilc.playback import ILCHybridPolicy, ILCPolicy
+from ilc.policy import make_ilc_policy
+from ilc.runfile import LearningOptions, LearningRun, Trial, load_run, save_run
 
 __all__ = [
     "BASES",

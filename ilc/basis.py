@@ -1,4 +1,4 @@
-"""Basis functions of the open-loop input: ``u = Ψ λ`` (Jung & Wen, eq. 2-3 and Appendix A).
+"""Plugin ilc, layer 0: basis functions of the open-loop input, ``u = Ψ λ`` (eq. 2-3, Appendix A).
 
 A :class:`Basis` turns a horizon of M samples into the matrix ``Ψ`` (M, N) whose
 column n is the n-th basis function sampled at k = 0 … M−1, so that the input is

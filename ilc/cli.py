@@ -1,14 +1,15 @@
-"""``rip-gym learn``: the ILC learning alone, one line per trial, saved after every trial.
+"""Plugin ilc, layer 7: ``rip-gym learn``, the ILC learning alone, one line per trial.
 
-The command's options and its action, for ``rip_gym.cli.main`` to mount as a subcommand::
+The run is saved after every trial. The command's options and its action, for
+``rip_gym.cli.main`` to mount as a subcommand::
 
     from ilc.cli import configure_parser
     configure_parser(subparsers.add_parser("learn"))   # sets ``run`` as the action
 
-The trials run on :data:`ilc.learning.DEFAULT_ENV` (the paper's Euler velocity
+The trials run on :data:`ilc.trials.DEFAULT_ENV` (the paper's Euler velocity
 estimates, angle observations) with the ``--env`` overrides on top; the ILC settings
 take the env's dt and torque limit (:func:`ilc.learning.settings_for`). The run file
-(:func:`ilc.learning.save_run`, written atomically after every trial) holds the
+(:func:`ilc.runfile.save_run`, written atomically after every trial) holds the
 settings and the learned feedforward; ``rip-gym evaluate ilc --policy-arg path=FILE``
 plays it.
 """
@@ -21,16 +22,10 @@ import sys
 from tqdm import tqdm
 
 from ilc.basis import BASES, make_basis
-from ilc.learning import (
-    DEFAULT_ENV,
-    LearningOptions,
-    LearningRun,
-    TrialRecord,
-    learn_on,
-    settings_for,
-    summary,
-)
+from ilc.learning import learn_on, settings_for
 from ilc.openloop import DEFAULT_BASIS
+from ilc.runfile import LearningOptions, LearningRun, summary
+from ilc.trials import DEFAULT_ENV, TrialRecord
 from rip_gym.envs.make import make_env
 
 __all__ = ["DEFAULT_OUT", "DESCRIPTION", "configure_parser", "format_trial", "run"]

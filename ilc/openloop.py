@@ -1,7 +1,8 @@
 """Plugin ilc, layer 1: the open-loop swing-up on the model, Newton-Raphson on the basis coefficients.
 
-Section 2.1 on the parts of :mod:`rip_gym.model.shooting`. The discrete model ``x_{k+1} = F(x_k, u_k)`` (:mod:`rip_gym.model.discrete`, Hamiltonian
-state x = (θ1, θ2, p1, p2), viscous friction only) runs M = T/dt steps from x0 under
+Section 2.1, from the parts of :mod:`rip_gym.model.shooting`. The discrete model
+``x_{k+1} = F(x_k, u_k)`` (:mod:`rip_gym.model.discrete`, Hamiltonian state
+x = (θ1, θ2, p1, p2), viscous friction only) runs M = T/dt steps from x0 under
 ``u = Ψ λ`` (:mod:`ilc.basis`). With ``φ_M(x0, u)`` its end state:
 
 End-point error
@@ -32,7 +33,8 @@ Newton direction
     free arm's or G inside the bound dropped); the update is ``λ ← λ + η d``, the
     paper's ``λ − η v`` with ``v = −d``.
 Armijo rule
-    (:func:`rip_gym.model.shooting.armijo_rule`) η halves from 1 until the merit ``‖D e‖² + z`` decreases, down to ``min_step``;
+    η halves from 1 until the merit ``‖D e‖² + z`` decreases, down to ``min_step``
+    (:func:`rip_gym.model.shooting.armijo_rule`);
     ``D = diag(1, 1, τ, τ)`` with τ = ``velocity_weight`` (s) weighs a velocity error
     like the angle it makes in τ. For a full-rank ``[L; G]`` the direction is one of
     descent for any such D (the derivative along d is ``−2‖D e‖² − z``). If no step

@@ -30,7 +30,15 @@ from rip_gym.model.discrete import METHODS, rollout_k
 from rip_gym.model.dynamics import momentum_k
 from rip_gym.model.shooting import STEP_FIELDS, newton_step_k, wrap_k
 
-__all__ = ["BRANCHES", "CFG_FIELDS", "ICFG_FIELDS", "INFO_FIELDS", "equilibrium_input", "nmpc_step_k", "shift_k"]
+__all__ = [
+    "BRANCHES",
+    "CFG_FIELDS",
+    "ICFG_FIELDS",
+    "INFO_FIELDS",
+    "equilibrium_input",
+    "nmpc_step_k",
+    "shift_k",
+]
 
 #: Entries of the diagnostics vector of :func:`nmpc_step_k`: those of the Newton step,
 #: then the applied (saturated) first input (N·m).

@@ -22,15 +22,6 @@ from ilc import (
     make_ilc_policy,
     solve_open_loop,
 )
-from ilc.learning import (
-    centered_velocities,
-    jacobians_along,
-    learning_direction,
-    make_env,
-    measured_states,
-    run_trial,
-    trial_seed,
-)
 from ilc.openloop import (
     HANGING,
     endpoint_error,
@@ -40,6 +31,8 @@ from ilc.openloop import (
     weighted_norm,
 )
 from ilc.openloop import _iterate as newton_iteration
+from ilc.trials import centered_velocities, measured_states, run_trial, trial_env, trial_seed
+from ilc.update import jacobians_along, learning_direction
 from rip_gym.model.discrete import rollout
 from rip_gym.model.dynamics import momenta
 from rip_gym.model.shooting import first_step, penalty
@@ -261,7 +254,7 @@ def test_measured_states_unwrap_and_centered_rates():
 @pytest.fixture(scope="module")
 def mismatched():
     options = LearningOptions()
-    env = make_env(SETTINGS, options, {**M2_PLUS_10, "encoder_counts": None})
+    env = trial_env(SETTINGS, options, {**M2_PLUS_10, "encoder_counts": None})
     yield env, LQRBalancer(env, params=SETTINGS.params)
     env.close()
 

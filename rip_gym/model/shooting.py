@@ -275,7 +275,9 @@ def armijo_rule(trial: Callable[..., float]) -> Callable[..., tuple[float, float
         tuple, the data of the trial (numba inlines a call on a tuple, not on ``*args``).
     """
 
-    def search(args: tuple[Any, ...], merit: float, first: float, min_step: float) -> tuple[float, float, int]:
+    def search(
+        args: tuple[Any, ...], merit: float, first: float, min_step: float
+    ) -> tuple[float, float, int]:
         eta = first
         trials = 0
         while eta >= min_step:
@@ -335,7 +337,9 @@ _armijo_k = numba.njit(inline="always")(armijo_rule(_trial_merit_k))
 
 
 @numba.njit(cache=True)
-def newton_step_k(k, x0, u, dt, method, xd, wrap_pendulum, gamma, umax, damping, min_step, X, A, B, S, W, info):
+def newton_step_k(
+    k, x0, u, dt, method, xd, wrap_pendulum, gamma, umax, damping, min_step, X, A, B, S, W, info
+):
     """One damped Newton step with Armijo halving on the sequence u (M,), in place.
 
     Parameters
@@ -430,7 +434,8 @@ def newton_direction(
     """
     S = np.ascontiguousarray(S, dtype=float)
     d = np.empty(S.shape[1])
-    delta = direction_k(S, np.ascontiguousarray(G, dtype=float), np.asarray(e, float), float(z), float(damping), d)
+    G, e = np.ascontiguousarray(G, dtype=float), np.asarray(e, dtype=float)
+    delta = direction_k(S, G, e, float(z), float(damping), d)
     return d, float(delta)
 
 

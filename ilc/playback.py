@@ -1,0 +1,127 @@
+"""Plugin ilc, layer 4: playback of a learned feedforward as rip-gym policies.
+
+:class:`ILCPolicy`
+    Plays the input u_0 … u_{M−1} (N·m) by step count, one per ``act``, then holds 0.
+    Alone, or as the swing-up of :class:`rip_gym.policies.hybrid.HybridPolicy`, which
+    hands over to the balancer as soon as the pendulum enters the capture region.
+    (HybridPolicy resets its swing-up when the balancer lets go, which restarts the
+    playback; :class:`ILCHybridPolicy` does not.)
+:class:`ILCHybridPolicy`
+    The learning's trial policy: the playback, open loop, for all of its M samples;
+    from then on the hand-over of HybridPolicy between holding 0 and the
+    :class:`~rip_gym.policies.balancer.LQRBalancer`. The learning measures the
+    open-loop end state at sample M, so the balancer must not act before it; playing
+    a learned input the same way reproduces the conditions it was learned under.
+
+:func:`ilc.policy.make_ilc_policy` builds the latter for an env, learning it there
+first or from a run file; it is the registry's ``"ilc"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rip_gym.model.params import PendulumParams
+from rip_gym.policies.balancer import LQRBalancer
+from rip_gym.policies.base import Policy, ZeroPolicy
+from rip_gym.policies.hybrid import DEFAULT_CAPTURE, DEFAULT_RELEASE, CaptureRegion, HybridPolicy
+
+__all__ = ["ILCHybridPolicy", "ILCPolicy"]
+
+
+class ILCPolicy(Policy):
+    """Open-loop playback: u[k] at the k-th ``act`` since :meth:`reset`, then 0.
+
+    Parameters
+    ----------
+    env : gym.Env
+        A rip-gym env (its dt should be the one the input was made for).
+    inputs : (M,) array
+        Torques (N·m); they are saturated by the env, not here.
+
+    Attributes
+    ----------
+    step : int
+        Samples played since the last reset.
+    """
+
+    def __init__(self, env: gym.Env, inputs: np.ndarray) -> None:
+        super().__init__(env)
+        u = np.array(inputs, dtype=float).reshape(-1)
+        if u.size == 0 or not np.all(np.isfinite(u)):
+            raise ValueError("inputs must be a non-empty sequence of finite torques (N·m)")
+        u.flags.writeable = False
+        self.inputs = u
+        self.reset()
+
+    def reset(self) -> None:
+        """Start the playback again."""
+        self.step = 0
+
+    @property
+    def playing(self) -> bool:
+        """Whether samples of the input are left."""
+        return self.step < len(self.inputs)
+
+    def act(self, state: np.ndarray) -> float:
+        torque = float(self.inputs[self.step]) if self.playing else 0.0
+        self.step += 1
+        return torque
+
+    def __repr__(self) -> str:
+        return f"ILCPolicy(steps={len(self.inputs)}, dt={self.dt}, max|u|={np.max(np.abs(self.inputs)):.3f})"
+
+
+class ILCHybridPolicy(HybridPolicy):
+    """Playback open loop to its end, then HybridPolicy's hand-over (zero input ↔ balancer).
+
+    Parameters
+    ----------
+    env : gym.Env
+        The rip-gym env.
+    inputs : (M,) array
+        The feedforward (N·m).
+    balancer : LQRBalancer or None
+        None builds one for `env` with the model `params`.
+    params : str, PendulumParams or mapping
+        The balancer's model, if it is built here.
+    capture, release :
+        As for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
+
+    Attributes
+    ----------
+    playback : ILCPolicy
+        The open-loop part; ``mode`` is ``"swing-up"`` while it plays.
+    info : dict
+        How the input was learned (filled by :func:`ilc.policy.make_ilc_policy`; reported by
+        :func:`rip_gym.evaluation.evaluate.evaluate`).
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        inputs: np.ndarray,
+        balancer: LQRBalancer | None = None,
+        params: str | PendulumParams | Mapping[str, float] | None = "default",
+        capture: CaptureRegion | Mapping[str, float] = DEFAULT_CAPTURE,
+        release: float = DEFAULT_RELEASE,
+    ) -> None:
+        self.playback = ILCPolicy(env, inputs)  # before super(), whose reset() resets it
+        self.info: dict[str, Any] = {}
+        super().__init__(ZeroPolicy(env), balancer or LQRBalancer(env, params=params), capture, release)
+
+    def reset(self) -> None:
+        super().reset()
+        self.playback.reset()
+
+    def act(self, state: np.ndarray) -> float:
+        if self.playback.playing:
+            return self.playback.act(state)
+        return super().act(state)
+
+    def __repr__(self) -> str:
+        return f"ILCHybridPolicy({self.playback!r}, {self.balancer!r}, capture={self.capture}, release={self.release})"
