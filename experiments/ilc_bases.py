@@ -32,32 +32,32 @@ Writes ``bases.md`` (also printed), ``bases.csv``, ``bases_sensitivity.csv``,
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from experiments.common import (
+    count_text,
+    figure,
+    fmt,
+    markdown_table,
+    mean_or_none,
+    parser,
+    save_figure,
+    write_csv,
+    write_text,
+)
 from experiments.ilc_common import (
     DEFAULT_OUT,
     PLANTS,
     Cell,
     capture_rate,
-    count_text,
     first_captures,
     plant_env,
     run_cells,
     slug,
-)
-from experiments.nmpc_common import (
-    figure,
-    fmt,
-    markdown_table,
-    mean_or_none,
-    save_figure,
-    write_csv,
-    write_text,
 )
 from ilc import (
     Basis,
@@ -246,13 +246,7 @@ def plot_grid(rows: Sequence[dict[str, Any]], path: pathlib.Path) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    p.add_argument(
-        "--out", type=pathlib.Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
-    )
-    p.add_argument(
-        "--seeds", type=int, default=10, help="learning runs per plant and configuration (default 10)"
-    )
+    p = parser(__doc__, DEFAULT_OUT, seeds=10)
     p.add_argument("--starts", type=int, default=20, help="random starts of the model solve (default 20)")
     args = p.parse_args(argv)
     out: pathlib.Path = args.out

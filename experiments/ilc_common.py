@@ -1,19 +1,20 @@
-"""Shared pieces of the ILC experiments (Section 5.1): plants, sweeps of learning runs, files.
+"""The ILC experiments (Section 5.1): plants, sweeps of learning runs, cached per run.
 
 The scripts ``ilc_figure1``, ``ilc_convergence`` and ``ilc_bases`` build on this module.
 
 Plants
 ------
-All are the env with the paper's Euler velocity estimates (``velocity_estimator="euler"``),
-1024-count encoders, Coulomb friction (which the ILC model leaves out) and RK4 substeps
-(against the model's Euler map), started as the env resets: hanging, ±0.05 rad and
-rad/s of uniform noise, a new draw every trial. They differ in their parameters
-against the ``"default"`` set that the ILC model and the balancer use
-(:data:`PLANTS`):
+All are the experiment rig of :mod:`experiments.plants` sensed as the learning expects
+(:data:`ilc.trials.DEFAULT_ENV`: the paper's Euler velocity estimates of its ILC runs,
+angle observations): 1024-count encoders, Coulomb friction (which the ILC model leaves
+out) and RK4 substeps (against the model's Euler map), started as the env resets:
+hanging, ±0.05 rad and rad/s of uniform noise, a new draw every trial. They differ in
+their parameters against the ``"default"`` set that the ILC model and the balancer
+use (:data:`PLANTS`):
 
 ``experiment`` (the default experiment plant)
-    The stand-in for the paper's hardware shared with the NMPC experiments
-    (:func:`experiments.nmpc_common.experiment_params`): m2 + 5 %, Fv1 × 1.5, Fc1 × 1.5.
+    The experiment plant's mismatch (:func:`experiments.plants.experiment_params`):
+    m2 + 5 %, Fv1 × 1.5, Fc1 × 1.5.
 ``nominal``
     The ``"default"`` parameters: the only mismatch is the model's (Coulomb friction,
     discretization) and the sensing.
@@ -24,16 +25,16 @@ against the ``"default"`` set that the ILC model and the balancer use
 
 Sweeps
 ------
-Every learning run goes to its own run file, ``<out>/runs/<cell>/seed<k>.json``
-(:mod:`ilc.learning`), after each trial: an interrupted sweep resumes where it stopped,
-and a finished one is read back. A file made with other settings is recomputed. The
-cache is keyed on the settings, not on the code: after changing the ILC code, delete
-``<out>/runs``.
+Every learning run of a sweep is cached in a file of its own,
+``<out>/runs/<cell>/seed<k>.json`` (:func:`experiments.common.cached`: the run as
+:meth:`ilc.runfile.LearningRun.to_dict` gives it, with the settings it was learned
+with): an interrupted sweep resumes with the runs it has not done, and a finished one
+is read back. A file made with other settings is recomputed. The cache is keyed on the
+settings, not on the code: after changing the ILC code, delete ``<out>/runs``.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import pathlib
 from collections.abc import Iterable, Mapping, Sequence
@@ -42,9 +43,10 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-import rip_gym
-from experiments.nmpc_common import experiment_params
+from experiments.common import Job, run_jobs
+from experiments.plants import experiment_env, experiment_params, scaled
 from ilc import ILCSettings, LearningOptions, LearningRun, learn
+from ilc.trials import DEFAULT_ENV
 
 __all__ = [
     "DEFAULT_OUT",
@@ -54,7 +56,6 @@ __all__ = [
     "capture_rate",
     "error_table",
     "first_captures",
-    "parser",
     "plant_env",
     "run_cells",
     "slug",
@@ -64,19 +65,13 @@ __all__ = [
 #: Default output folder of the ILC experiments.
 DEFAULT_OUT = pathlib.Path("results/ilc")
 
-
-def _scaled(**factors: float) -> dict[str, float]:
-    nominal = rip_gym.get_params("default").as_dict()
-    return {name: nominal[name] * factor for name, factor in factors.items()}
-
-
 #: Plant parameter overrides of ``"default"`` by name (see the module docstring).
 PLANTS: dict[str, dict[str, float]] = {
     "experiment": experiment_params(),
     "nominal": {},
-    "masses +10 %": _scaled(m1=1.1, m2=1.1),
-    "masses -10 %": _scaled(m1=0.9, m2=0.9),
-    "Coulomb x2": _scaled(Fc1=2.0),
+    "masses +10 %": scaled(m1=1.1, m2=1.1),
+    "masses -10 %": scaled(m1=0.9, m2=0.9),
+    "Coulomb x2": scaled(Fc1=2.0),
 }
 
 #: Columns of :func:`trial_rows` (after the cell's own).
@@ -104,10 +99,10 @@ def slug(text: str) -> str:
 
 
 def plant_env(name: str) -> dict[str, Any]:
-    """Env keywords of the plant `name` of :data:`PLANTS` (over ``ilc.learning.DEFAULT_ENV``)."""
+    """Env keywords of the plant `name` of :data:`PLANTS`: the experiment rig, as the learning senses it."""
     if name not in PLANTS:
         raise ValueError(f"unknown plant {name!r}; allowed: {list(PLANTS)}")
-    return {"params": dict(PLANTS[name])}
+    return experiment_env(**{**DEFAULT_ENV, "params": dict(PLANTS[name])})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,26 +127,23 @@ class Cell:
     meta: Mapping[str, Any]
 
 
-def _learn(cell: Cell, seed: int, path: pathlib.Path, bar: tqdm) -> LearningRun:
-    def advance(_record: Any) -> None:
-        bar.update(1)
+def _job(cell: Cell, seed: int, out: pathlib.Path) -> Job:
+    """The learning run of `cell` with `seed`, cached as a dict; it advances the bar by trials."""
 
-    try:
-        run = learn(
-            cell.settings, cell.options, cell.env_kwargs, seed, path, progress=False, on_trial=advance
-        )
-    except ValueError:  # a run file of other settings: recompute
-        run = learn(
-            cell.settings,
-            cell.options,
-            cell.env_kwargs,
-            seed,
-            path,
-            resume=False,
-            progress=False,
-            on_trial=advance,
-        )
-    return run
+    def compute(bar: tqdm) -> dict[str, Any]:
+        def advance(_record: Any) -> None:
+            bar.update(1)
+
+        run = learn(cell.settings, cell.options, cell.env_kwargs, seed, progress=False, on_trial=advance)
+        return run.to_dict()
+
+    config = {
+        "settings": cell.settings.to_dict(),
+        "options": cell.options.to_dict(),
+        "env": cell.env_kwargs,
+        "seed": seed,
+    }
+    return Job(out / "runs" / cell.name / f"seed{seed}.json", config, compute, cell.options.max_trials)
 
 
 def run_cells(
@@ -164,29 +156,14 @@ def run_cells(
     list of list of LearningRun
         Per cell, the runs of the seeds in order.
     """
-    total = sum(c.options.max_trials for c in cells) * len(seeds)
-    results = []
-    with tqdm(total=total, desc=desc, unit="trial") as bar:
-        for cell in cells:
-            runs = []
-            for seed in seeds:
-                before = bar.n
-                run = _learn(cell, int(seed), out / "runs" / cell.name / f"seed{seed}.json", bar)
-                # Trials read back from a file, and those a capture made unnecessary.
-                bar.update(before + cell.options.max_trials - bar.n)
-                runs.append(run)
-            results.append(runs)
-    return results
+    results = run_jobs([_job(cell, int(seed), out) for cell in cells for seed in seeds], desc, "trial")
+    runs = iter(LearningRun.from_dict(result) for result in results)
+    return [[next(runs) for _ in seeds] for _ in cells]
 
 
 def first_captures(runs: Iterable[LearningRun]) -> list[int | None]:
     """The iteration (trial index) of each run's first capture, None if none."""
     return [run.captured_at for run in runs]
-
-
-def count_text(rate: float, n: int) -> str:
-    """A rate over n runs as ``"k/n"``, for the tables."""
-    return f"{round(rate * n)}/{n}"
 
 
 def capture_rate(runs: Sequence[LearningRun], within: int) -> float:
@@ -224,15 +201,3 @@ def error_table(runs: Sequence[LearningRun], iterations: int) -> np.ndarray:
         for t in run.trials[:iterations]:
             out[i, t.index] = t.error_norm
     return out
-
-
-def parser(description: str | None, seeds: int) -> argparse.ArgumentParser:
-    """Command line of the scripts: ``--out`` and ``--seeds``."""
-    p = argparse.ArgumentParser(description=(description or "").strip().splitlines()[0])
-    p.add_argument(
-        "--out", type=pathlib.Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
-    )
-    p.add_argument(
-        "--seeds", type=int, default=seeds, help=f"learning runs per cell, seeds 0 … N−1 (default {seeds})"
-    )
-    return p

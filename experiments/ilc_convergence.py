@@ -33,28 +33,29 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from experiments.ilc_common import (
-    PLANTS,
-    TRIAL_COLUMNS,
-    Cell,
-    capture_rate,
+from experiments.common import (
     count_text,
-    error_table,
-    first_captures,
-    parser,
-    plant_env,
-    run_cells,
-    slug,
-    trial_rows,
-)
-from experiments.nmpc_common import (
     figure,
     fmt,
     markdown_table,
     mean_or_none,
+    parser,
     save_figure,
     write_csv,
     write_text,
+)
+from experiments.ilc_common import (
+    DEFAULT_OUT,
+    PLANTS,
+    TRIAL_COLUMNS,
+    Cell,
+    capture_rate,
+    error_table,
+    first_captures,
+    plant_env,
+    run_cells,
+    slug,
+    trial_rows,
 )
 from ilc import Basis, ILCSettings, LaguerreBasis, LearningOptions, LearningRun
 from ilc.openloop import DEFAULT_BASIS
@@ -166,8 +167,7 @@ def plot(
         left.semilogy(
             iterations, [row[f"error_median_{k}"] for k in iterations], marker="o", label=row["plant"]
         )
-        firsts = first_captures(plant_runs)
-        rate = [sum(c is not None and c <= k for c in firsts) / len(firsts) for k in iterations]
+        rate = [capture_rate(plant_runs, k) for k in iterations]
         right.plot(iterations, rate, marker="o", label=row["plant"])
     left.set(xlabel="iteration", ylabel="median ‖D e‖ (rad)", title="measured end-point error")
     right.set(xlabel="iteration", ylabel="captured within ≤ k", ylim=(-0.05, 1.05), title="capture")
@@ -180,7 +180,7 @@ def plot(
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    args = parser(__doc__, seeds=20).parse_args(argv)
+    args = parser(__doc__, DEFAULT_OUT, seeds=20).parse_args(argv)
     out: pathlib.Path = args.out
     settings = ILCSettings()
     seeds = list(range(args.seeds))

@@ -22,25 +22,14 @@ input, same reset seed, so the same run) for the figures. Writes, in the output 
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 from collections.abc import Sequence
 
 import numpy as np
 
+from experiments.common import figure, fmt, markdown_table, parser, save_figure, write_csv, write_text
+from experiments.episodes import TRAJECTORY_COLUMNS, episode_summary, trajectory, trajectory_rows
 from experiments.ilc_common import DEFAULT_OUT, PLANTS, plant_env
-from experiments.nmpc_common import (
-    TRAJECTORY_COLUMNS,
-    episode_summary,
-    figure,
-    fmt,
-    markdown_table,
-    save_figure,
-    trajectory,
-    trajectory_rows,
-    write_csv,
-    write_text,
-)
 from ilc import ILCSettings, LearningOptions, LearningRun, learn
 from ilc.openloop import model_trajectory
 from ilc.trials import TrialRecord, run_trial, trial_env
@@ -125,28 +114,18 @@ def iteration_table(records: Sequence[TrialRecord]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    p = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
-    p.add_argument(
-        "--out", type=pathlib.Path, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
-    )
+    p = parser(__doc__, DEFAULT_OUT)
     p.add_argument("--seed", type=int, default=0, help="seed of the learning run (default 0)")
     p.add_argument("--plant", default="experiment", choices=list(PLANTS), help="plant (default experiment)")
     args = p.parse_args(argv)
     out: pathlib.Path = args.out
     settings = ILCSettings()
     options = LearningOptions(max_trials=ITERATION + 1, stop_on_capture=False)
+    plant, path = plant_env(args.plant), out / "learned.json"
     try:
-        run = learn(settings, options, plant_env(args.plant), args.seed, out / "learned.json", progress=True)
-    except ValueError:  # a run file of other settings
-        run = learn(
-            settings,
-            options,
-            plant_env(args.plant),
-            args.seed,
-            out / "learned.json",
-            resume=False,
-            progress=True,
-        )
+        run = learn(settings, options, plant, args.seed, path, progress=True)
+    except ValueError:  # a run file of other settings: learn afresh
+        run = learn(settings, options, plant, args.seed, path, resume=False, progress=True)
     records = replay(run)
     final = records[ITERATION]
     t, x, u = trajectory(final.episode)

@@ -1,7 +1,7 @@
 """Figures 2-10 of Jung & Wen, Section 5.2: the NMPC swing-up, simulated and "experimental".
 
 Run: ``python -m experiments.nmpc_figures [--out DIR]`` (default ``results/nmpc/``).
-Plants as in :mod:`experiments.nmpc_common`; NMPC with the paper's settings
+Plants as in :mod:`experiments.plants`; NMPC with the paper's settings
 (T = 0.4 s, ts = 5 ms, M = 80, γ = 0.45, umax = 0.1 N·m, saturation ±0.45 N·m).
 
 Writes, in the output folder:
@@ -28,23 +28,18 @@ from typing import Any
 from tqdm import tqdm
 
 import rip_gym
-from experiments.nmpc_common import (
+from experiments.common import figure, markdown_table, parser, save_figure, write_csv, write_text
+from experiments.episodes import (
+    DURATION,
     EPISODE_COLUMNS,
     TRAJECTORY_COLUMNS,
-    base_parser,
     episode_summary,
-    experiment_env,
-    experiment_params,
-    figure,
-    markdown_table,
     run_policy,
-    save_figure,
-    simulation_env,
     trajectory,
     trajectory_rows,
-    write_csv,
-    write_text,
 )
+from experiments.nmpc_common import DEFAULT_OUT
+from experiments.plants import experiment_env, experiment_params, simulation_env
 from rip_gym.envs.render import Renderer, save_gif
 from rip_gym.evaluation.evaluate import EpisodeResult
 from rip_gym.plotting import plot_trajectory
@@ -91,7 +86,7 @@ def run_all(jobs: Sequence[Job], duration: float) -> dict[str, EpisodeResult]:
 
 
 def behaviour(s: dict[str, Any]) -> str:
-    """One line on what the pendulum did, from :func:`~experiments.nmpc_common.episode_summary`."""
+    """One line on what the pendulum did, from :func:`~experiments.episodes.episode_summary`."""
     if not s["swung_up"]:
         return "never swung up"
     text = f"swung up at {s['first_swing_up_time']:.2f} s after {s['swings']} swing{'' if s['swings'] == 1 else 's'}"
@@ -194,18 +189,18 @@ def summarize(jobs: Sequence[Job], results: dict[str, EpisodeResult]) -> list[di
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the episodes, write the figures, the animation and the tables; print the summary."""
-    parser = base_parser(__doc__)
-    parser.add_argument(
+    p = parser(__doc__, DEFAULT_OUT, duration=DURATION)
+    p.add_argument(
         "--seed", type=int, default=0, help="seed of the simulation and of the first run (default 0)"
     )
-    parser.add_argument(
+    p.add_argument(
         "--runs", type=int, choices=range(1, 5), default=4, help="NMPC-alone experiment runs (Fig. 3-6)"
     )
-    parser.add_argument(
+    p.add_argument(
         "--balancer-runs", type=int, choices=range(1, 3), default=2, help="NMPC + balancer runs (Fig. 9-10)"
     )
-    parser.add_argument("--gif-fps", type=float, default=50.0, help="animation frame rate (default 50)")
-    args = parser.parse_args(argv)
+    p.add_argument("--gif-fps", type=float, default=50.0, help="animation frame rate (default 50)")
+    args = p.parse_args(argv)
     jobs = make_jobs(args.seed, args.runs, args.balancer_runs)
     results = run_all(jobs, args.duration)
     rows = summarize(jobs, results)

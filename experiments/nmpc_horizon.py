@@ -8,7 +8,7 @@ position and had some success."
 Run: ``python -m experiments.nmpc_horizon [--out DIR] [--seeds N]``.
 
 NMPC alone (no balancer; T = 0.4 s, ts = 5 ms, the paper's settings otherwise) on the
-experiment plant of :mod:`experiments.nmpc_common`, with ``horizon_near`` ∈ {None
+experiment plant of :mod:`experiments.plants`, with ``horizon_near`` ∈ {None
 (the paper's fixed horizon), 0.2, 0.1, 0.05} s used while |wrap(θ2 − π/2)| < 0.3 rad
 (``NMPCPolicy``'s ``near_threshold``), over seeded 5 s episodes (seeds 0 … N−1,
 default 50). Three sensing variants of the same (mismatched) plant, to tell the
@@ -31,19 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from experiments.nmpc_common import (
-    Cell,
-    base_parser,
-    experiment_env,
-    figure,
-    fmt,
-    markdown_table,
-    rate,
-    run_cells,
-    save_figure,
-    write_sweep_csvs,
-    write_text,
-)
+from experiments.common import count_text, figure, fmt, markdown_table, parser, save_figure
+from experiments.episodes import DURATION
+from experiments.nmpc_common import DEFAULT_OUT, Cell, run_cells, write_sweep
+from experiments.plants import experiment_env
 
 HORIZONS_NEAR = (None, 0.2, 0.1, 0.05)  # s; None: the full T everywhere
 SENSING = {
@@ -85,9 +76,9 @@ def table(results: Sequence[Mapping[str, Any]]) -> str:
         [
             r["sensing"],
             _label(r["horizon_near"]),
-            rate(r, "held_rate"),
+            count_text(r["held_rate"], r["n"]),
             fmt(r["falls_mean"], ".1f"),
-            rate(r, "swung_up_rate"),
+            count_text(r["swung_up_rate"], r["n"]),
             fmt(r["first_swing_up_time_mean"]),
             fmt(r["capture_time_mean"]),
         ]
@@ -144,30 +135,19 @@ def plot(results: Sequence[Mapping[str, Any]], path: pathlib.Path) -> pathlib.Pa
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run (or resume) the comparison, print and write the table, the CSVs and the plot."""
-    parser = base_parser(__doc__)
-    parser.add_argument(
-        "--seeds", type=int, default=50, help="seeded episodes per configuration (default 50)"
-    )
-    parser.add_argument(
+    p = parser(__doc__, DEFAULT_OUT, seeds=50, duration=DURATION)
+    p.add_argument(
         "--horizons-near",
         type=_near,
         nargs="+",
         default=HORIZONS_NEAR,
         help="near-top horizons in s, 'none' for the fixed one",
     )
-    parser.add_argument("--sensing", nargs="+", choices=list(SENSING), default=list(SENSING))
-    args = parser.parse_args(argv)
+    p.add_argument("--sensing", nargs="+", choices=list(SENSING), default=list(SENSING))
+    args = p.parse_args(argv)
     cells = make_cells(args.sensing, args.horizons_near)
     results = run_cells(cells, range(args.seeds), args.duration, args.out / "cache" / "horizon", "horizon")
-    text = table(results)
-    print(text)
-    paths = [
-        write_text(text, args.out / "horizon.md"),
-        *write_sweep_csvs(results, META, args.out / "horizon"),
-        plot(results, args.out / "horizon.png"),
-    ]
-    for path in paths:
-        print(f"wrote {path}")
+    write_sweep(results, META, table(results), args.out / "horizon", plot, args.out / "horizon.png")
     return 0
 
 

@@ -7,13 +7,13 @@ time to reach the swing-up position) does vary with the choice of these paramete
 Run: ``python -m experiments.nmpc_robustness [--out DIR] [--seeds N]``.
 
 Every cell (T, ts) runs the same seeded episodes (seeds 0 … N−1, default N = 50) of
-5 s on the experiment plant of :mod:`experiments.nmpc_common` with env ``dt = ts`` and
+5 s on the experiment plant of :mod:`experiments.plants` with env ``dt = ts`` and
 the NMPC's horizon T (M = round(T / ts) steps, the other NMPC settings the paper's),
 for NMPC + linear balancer (policy ``"nmpc"``) and for NMPC alone (``"nmpc-alone"``).
 Per cell: the swing-up rate (reached |θ2 − π/2| < 0.2 rad), the capture rate (upright
 from some time to the end, for ≥ 0.5 s: ``rip_gym.evaluation.evaluate.swing_up_time``), the mean
 time to capture, the number of swings before the first swing-up (half-swings:
-direction reversals of θ2 by more than 0.05 rad; see ``nmpc_common``) and the mean
+direction reversals of θ2 by more than 0.05 rad; see ``experiments.episodes``) and the mean
 number of falls.
 
 Resumable: each (policy, T, ts) cell's per-episode results go to
@@ -29,20 +29,10 @@ import pathlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from experiments.nmpc_common import (
-    Cell,
-    base_parser,
-    experiment_env,
-    figure,
-    fmt,
-    markdown_table,
-    nmpc_policy_kwargs,
-    rate,
-    run_cells,
-    save_figure,
-    write_sweep_csvs,
-    write_text,
-)
+from experiments.common import count_text, figure, fmt, markdown_table, parser, save_figure
+from experiments.episodes import DURATION
+from experiments.nmpc_common import DEFAULT_OUT, Cell, nmpc_policy_kwargs, run_cells, write_sweep
+from experiments.plants import experiment_env
 from rip_gym.model.shooting import horizon_steps
 
 HORIZONS = (0.30, 0.35, 0.40, 0.45)  # s
@@ -94,7 +84,7 @@ def _grid(
 
 def _cell_text(r: Mapping[str, Any]) -> str:
     """Compact cell of the grid table: captured k/n, mean swings, mean time to capture."""
-    text = f"{rate(r, 'held_rate')} captured"
+    text = f"{count_text(r['held_rate'], r['n'])} captured"
     if r["swings_mean"] is not None:
         text += f", {r['swings_mean']:.1f} swings"
     return text + (f", {r['capture_time_mean']:.2f} s" if r["capture_time_mean"] is not None else "")
@@ -107,8 +97,8 @@ def _full_row(r: Mapping[str, Any]) -> list[Any]:
         f"{r['T']:.2f}",
         f"{r['ts_ms']:g}",
         r["M"],
-        rate(r, "swung_up_rate"),
-        rate(r, "held_rate"),
+        count_text(r["swung_up_rate"], r["n"]),
+        count_text(r["held_rate"], r["n"]),
         fmt(r["capture_time_mean"]),
         fmt(r["first_swing_up_time_mean"]),
         fmt(r["swings_mean"], ".1f"),
@@ -165,27 +155,17 @@ def plot_capture(results: Sequence[Mapping[str, Any]], path: pathlib.Path) -> pa
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run (or resume) the sweep, print and write the tables, the CSVs and the heat map."""
-    parser = base_parser(__doc__)
-    parser.add_argument(
-        "--seeds", type=int, default=50, help="seeded episodes per cell, seeds 0..N-1 (default 50)"
-    )
-    parser.add_argument("--horizons", type=float, nargs="+", default=HORIZONS, help="horizons T (s)")
-    parser.add_argument("--sampling-times", type=float, nargs="+", default=SAMPLING_TIMES, help="ts (s)")
-    parser.add_argument("--policies", nargs="+", choices=list(POLICIES), default=list(POLICIES))
-    args = parser.parse_args(argv)
+    p = parser(__doc__, DEFAULT_OUT, seeds=50, duration=DURATION)
+    p.add_argument("--horizons", type=float, nargs="+", default=HORIZONS, help="horizons T (s)")
+    p.add_argument("--sampling-times", type=float, nargs="+", default=SAMPLING_TIMES, help="ts (s)")
+    p.add_argument("--policies", nargs="+", choices=list(POLICIES), default=list(POLICIES))
+    args = p.parse_args(argv)
     cells = make_cells(args.policies, args.horizons, args.sampling_times)
     results = run_cells(
         cells, range(args.seeds), args.duration, args.out / "cache" / "robustness", "robustness"
     )
-    text = tables(results)
-    print(text)
-    paths = [
-        write_text(text, args.out / "robustness.md"),
-        *write_sweep_csvs(results, META, args.out / "robustness"),
-        plot_capture(results, args.out / "robustness_capture.png"),
-    ]
-    for path in paths:
-        print(f"wrote {path}")
+    figure_path = args.out / "robustness_capture.png"
+    write_sweep(results, META, tables(results), args.out / "robustness", plot_capture, figure_path)
     return 0
 
 

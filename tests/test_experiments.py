@@ -1,4 +1,4 @@
-"""The Section 5.2 experiment scripts on tiny configurations, and their shared helpers."""
+"""The Section 5.2 experiment scripts on tiny configurations, their shared helpers and plants."""
 
 import csv
 import json
@@ -6,8 +6,16 @@ import json
 import numpy as np
 import pytest
 
-from experiments import nmpc_common as common
-from experiments import nmpc_figures, nmpc_horizon, nmpc_robustness
+from experiments import (
+    common,
+    episodes,
+    ilc_common,
+    nmpc_common,
+    nmpc_figures,
+    nmpc_horizon,
+    nmpc_robustness,
+    plants,
+)
 
 TINY = ["--duration", "0.3"]
 
@@ -27,7 +35,7 @@ def rows(path):
 
 def test_phases_count_swing_ups_and_falls_with_hysteresis():
     errors = np.array([3.0, 0.1, 0.5, 1.0, 0.15, 2.0, 3.0, 0.1, 1.0])
-    p = common.phases(errors)
+    p = episodes.phases(errors)
     assert p.swing_ups == (1, 7)  # 0.15 at 4 is no new swing-up: no fall since 1
     assert p.falls == (5,)
 
@@ -35,8 +43,8 @@ def test_phases_count_swing_ups_and_falls_with_hysteresis():
 def test_swings_ignore_wiggles_smaller_than_the_hysteresis():
     t = np.linspace(0, 2, 401)
     theta2 = -np.pi / 2 + 0.5 * np.sin(2 * np.pi * 2 * t) + 0.01 * np.sin(2 * np.pi * 40 * t)
-    assert common.swings_before(theta2) == 8  # 4 periods: 8 extremes, each a reversal
-    assert common.swings_before(theta2, end=0) == 0
+    assert episodes.swings_before(theta2) == 8  # 4 periods: 8 extremes, each a reversal
+    assert episodes.swings_before(theta2, end=0) == 0
 
 
 def test_cached_recomputes_only_for_another_config(tmp_path):
@@ -53,11 +61,29 @@ def test_cached_recomputes_only_for_another_config(tmp_path):
     assert json.loads(path.read_text())["config"] == {"seeds": [0, 1, 2]}
 
 
+
+def test_run_jobs_computes_each_job_once_and_keeps_their_order(tmp_path):
+    calls = []
+
+    def job(i):
+        return common.Job(tmp_path / f"{i}.json", {"i": i}, lambda bar: calls.append(i) or {"i": i}, 2)
+
+    assert common.run_jobs([job(1), job(0)], "jobs", "unit") == [{"i": 1}, {"i": 0}]
+    assert common.run_jobs([job(1), job(0)], "jobs", "unit") == [{"i": 1}, {"i": 0}]  # from the cache
+    assert calls == [1, 0]
+
 def test_experiment_plant_is_the_documented_mismatch():
-    params = common.experiment_env()["params"]
+    params = plants.experiment_env()["params"]
     assert params["m2"] == pytest.approx(0.04474 * 1.05)
     assert params["Fv1"] == pytest.approx(0.01 * 1.5)
     assert params["Fc1"] == pytest.approx(0.008 * 1.5)
+
+
+def test_the_ilc_experiments_run_on_the_same_rig_with_euler_rates():
+    assert ilc_common.plant_env("experiment") == plants.experiment_env(velocity_estimator="euler")
+    nominal = ilc_common.plant_env("nominal")
+    assert nominal == {**plants.experiment_env(velocity_estimator="euler"), "params": {}}
+    assert ilc_common.PLANTS["Coulomb x2"] == {"Fc1": pytest.approx(0.016)}
 
 
 # --- the scripts ----------------------------------------------------------------------
@@ -86,7 +112,7 @@ def test_figures(tmp_path):
         "fig03",
         "fig09",
     ]
-    assert header(tmp_path / "nmpc_trajectories.csv") == list(common.TRAJECTORY_COLUMNS)
+    assert header(tmp_path / "nmpc_trajectories.csv") == list(episodes.TRAJECTORY_COLUMNS)
     assert len(rows(tmp_path / "nmpc_trajectories.csv")) == 4 * 60  # 4 runs of 0.3 s at 5 ms
 
 
@@ -98,8 +124,8 @@ def test_robustness_writes_tables_and_resumes(tmp_path, capsys):
     stamps = [p.stat().st_mtime_ns for p in cache]
     assert nmpc_robustness.main(argv) == 0  # resumed: every cell from the cache
     assert [p.stat().st_mtime_ns for p in cache] == stamps
-    assert header(tmp_path / "robustness.csv") == [*nmpc_robustness.META, *common.STAT_COLUMNS]
-    assert header(tmp_path / "robustness_episodes.csv") == [*nmpc_robustness.META, *common.EPISODE_COLUMNS]
+    assert header(tmp_path / "robustness.csv") == [*nmpc_robustness.META, *nmpc_common.STAT_COLUMNS]
+    assert header(tmp_path / "robustness_episodes.csv") == [*nmpc_robustness.META, *episodes.EPISODE_COLUMNS]
     assert [r["M"] for r in rows(tmp_path / "robustness.csv")] == ["60", "60"]
     assert (tmp_path / "robustness_capture.png").stat().st_size > 0
     assert "NMPC + linear balancer" in (tmp_path / "robustness.md").read_text()
@@ -120,8 +146,8 @@ def test_horizon(tmp_path):
         "washout",
     ]
     assert nmpc_horizon.main(argv) == 0
-    assert header(tmp_path / "horizon.csv") == [*nmpc_horizon.META, *common.STAT_COLUMNS]
+    assert header(tmp_path / "horizon.csv") == [*nmpc_horizon.META, *nmpc_common.STAT_COLUMNS]
     assert [r["horizon_near"] for r in rows(tmp_path / "horizon.csv")] == ["", "0.1"]
-    assert header(tmp_path / "horizon_episodes.csv") == [*nmpc_horizon.META, *common.EPISODE_COLUMNS]
+    assert header(tmp_path / "horizon_episodes.csv") == [*nmpc_horizon.META, *episodes.EPISODE_COLUMNS]
     assert (tmp_path / "horizon.png").stat().st_size > 0
     assert "0.4 s (fixed)" in (tmp_path / "horizon.md").read_text()
