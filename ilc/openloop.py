@@ -64,6 +64,7 @@ from rip_gym.model.dynamics import momenta, rhs_jacobian_k, velocities
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.model.shooting import (
     armijo_rule,
+    check_input_cap,
     endpoint_error_k,
     first_step,
     horizon_steps,
@@ -183,8 +184,7 @@ class ILCSettings:
             raise ValueError(f"min_step must lie in (0, 1], got {self.min_step!r}")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
             raise ValueError(f"max_iterations must be an integer >= 0, got {self.max_iterations!r}")
-        if self.max_input_step is not None and not self.max_input_step > 0:
-            raise ValueError(f"max_input_step must be > 0 N·m or None, got {self.max_input_step!r}")
+        check_input_cap("max_input_step", self.max_input_step)
         if self.arm_target is not None and not math.isfinite(self.arm_target):
             raise ValueError(f"arm_target must be a finite angle or None, got {self.arm_target!r}")
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ilc.openloop import ILCSettings
 from rip_gym.files import atomic_open
-from rip_gym.model.shooting import positive
+from rip_gym.model.shooting import check_input_cap, positive
 
 __all__ = [
     "FORMAT",
@@ -86,8 +86,7 @@ class LearningOptions:
             raise ValueError(f"max_trials must be an integer >= 1, got {self.max_trials!r}")
         for name in ("step", "duration"):
             positive(name, getattr(self, name))
-        if self.max_input_step is not None and not self.max_input_step > 0:
-            raise ValueError(f"max_input_step must be > 0 N·m or None, got {self.max_input_step!r}")
+        check_input_cap("max_input_step", self.max_input_step)
         check_rates(self.rates)
 
     def to_dict(self) -> dict[str, Any]:

@@ -26,21 +26,10 @@ from nmpc.receding import BRANCHES, INFO_FIELDS, equilibrium_input, nmpc_step_k
 from rip_gym.model.discrete import METHODS
 from rip_gym.model.dynamics import UPRIGHT, momenta
 from rip_gym.model.params import PendulumParams, get_params
-from rip_gym.model.shooting import DEFAULT_DAMPING, DEFAULT_MIN_STEP, horizon_steps, positive, wrap_k
+from rip_gym.model.shooting import DEFAULT_DAMPING, DEFAULT_MIN_STEP, horizon_steps, positive, work_arrays, wrap_k
 from rip_gym.policies.base import Policy
 
 __all__ = ["NMPCPolicy"]
-
-
-class _Workspace:
-    """Work arrays of the Newton step for one horizon length m."""
-
-    def __init__(self, m: int) -> None:
-        self.X = np.empty((m + 1, 4))
-        self.A = np.empty((m, 4, 4))
-        self.B = np.empty((m, 4))
-        self.S = np.empty((4, m))
-        self.W = np.empty((3, m))
 
 
 class NMPCPolicy(Policy):
@@ -131,7 +120,7 @@ class NMPCPolicy(Policy):
         self.equilibrium_input, self.equilibrium_residual = equilibrium_input(
             self._k, self.target, self.dt, method
         )
-        self._work = {m: _Workspace(m) for m in {self.steps, self.steps_near}}
+        self._work = {m: work_arrays(m) for m in {self.steps, self.steps_near}}
         self._u = np.zeros(self.steps)
         self._info = np.full(len(INFO_FIELDS), np.nan)
         self._cfg = np.array(
@@ -178,10 +167,9 @@ class NMPCPolicy(Policy):
         m = self.steps
         if self.steps_near != m and abs(wrap_k(s[1] - self.target[1])) < self.near_threshold:
             m = self.steps_near
-        w = self._work[m]
-        torque = nmpc_step_k(
-            self._k, self._cfg, self._icfg[m], self.target, s, self._u, w.X, w.A, w.B, w.S, w.W, self._info
-        )
+        X, A, B, S, W = self._work[m]
+        icfg, info = self._icfg[m], self._info
+        torque = nmpc_step_k(self._k, self._cfg, icfg, self.target, s, self._u, X, A, B, S, W, info)
         if torque != torque:
             raise ValueError(f"state must be finite, got {s}")
         return torque

@@ -72,6 +72,7 @@ __all__ = [
     "armijo_rule",
     "direction_k",
     "endpoint_error_k",
+    "check_input_cap",
     "first_step",
     "horizon_steps",
     "newton_direction",
@@ -80,6 +81,7 @@ __all__ = [
     "penalty",
     "penalty_k",
     "positive",
+    "work_arrays",
     "wrap_k",
 ]
 
@@ -291,6 +293,13 @@ def armijo_rule(trial: Callable[..., float]) -> Callable[..., tuple[float, float
     return search
 
 
+def check_input_cap(name: str, max_change: float | None) -> float | None:
+    """`max_change`, a cap (N·m) of :func:`first_step`, checked to be > 0 or None (no cap)."""
+    if max_change is not None and not max_change > 0:
+        raise ValueError(f"{name} must be > 0 N·m or None, got {max_change!r}")
+    return max_change
+
+
 def first_step(change: np.ndarray, max_change: float | None) -> float:
     """The first trial η: 1, or less so that the input change η·`change` is at most `max_change` (N·m).
 
@@ -352,7 +361,7 @@ def newton_step_k(
     wrap_pendulum : wrap the pendulum's angle error (see :func:`endpoint_error_k`)
     gamma, umax : penalty weight and threshold (N·m)
     damping, min_step : δ of :func:`direction_k` and the smallest η tried
-    X, A, B, S, W : work arrays (M+1, 4), (M, 4, 4), (M, 4), (4, M), (3, M)
+    X, A, B, S, W : work arrays (M+1, 4), (M, 4, 4), (M, 4), (4, M), (3, M): :func:`work_arrays`
     info : diagnostics, :data:`STEP_FIELDS` written to its first entries
     """
     M = u.shape[0]
@@ -385,6 +394,11 @@ def newton_step_k(
 
 
 # --- Python wrappers (not on the hot path): ILC, tests, diagnostics -------------------
+
+
+def work_arrays(M: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The work arrays X, A, B, S, W of :func:`newton_step_k` for a horizon of M steps."""
+    return np.empty((M + 1, 4)), np.empty((M, 4, 4)), np.empty((M, 4)), np.empty((4, M)), np.empty((3, M))
 
 
 def penalty(u: np.ndarray, gamma: float, u_max: float) -> tuple[float, np.ndarray]:
@@ -482,12 +496,10 @@ def newton_step(
         :data:`STEP_FIELDS` by name.
     """
     v = np.array(u, dtype=float).reshape(-1)
-    M = len(v)
     info = np.full(len(STEP_FIELDS), np.nan)
     newton_step_k(
         np.asarray(k, float), np.asarray(x0, float), v, float(dt), METHODS[method],
         np.asarray(xd, float), bool(wrap_pendulum), float(gamma), float(u_max),
-        float(damping), float(min_step), np.empty((M + 1, 4)), np.empty((M, 4, 4)),
-        np.empty((M, 4)), np.empty((4, M)), np.empty((3, M)), info,
+        float(damping), float(min_step), *work_arrays(len(v)), info,
     )  # fmt: skip
     return v, dict(zip(STEP_FIELDS, info.tolist()))
