@@ -172,10 +172,7 @@ def run_trial(
     policy = ILCHybridPolicy(env, inputs, balancer=balancer)
     options = None if start is None else {"state": np.asarray(start, dtype=float)}
     episode = run_episode(recorder, policy, seed=seed, options=options)
-    obs_mode = env.unwrapped.obs_mode
-    measured = measured_states([observation_to_state(o, obs_mode) for o in recorder.observations])
-    if rates == "centered":
-        measured = centered_velocities(measured, settings.dt)
+    measured = _measured(recorder.observations, env.unwrapped.obs_mode, settings.dt, rates)
     M = settings.steps
     if len(episode.torques) < M:
         raise RuntimeError(f"the trial ended after {len(episode.torques)} samples, before the horizon's {M}")
@@ -197,6 +194,12 @@ def run_trial(
         base=base,
     )
     return TrialRecord(trial, episode, measured)
+
+
+def _measured(observations: list[np.ndarray], obs_mode: str, dt: float, rates: str) -> np.ndarray:
+    """The measured states of a trial's observations, angles unwrapped, with the `rates` asked for."""
+    measured = measured_states([observation_to_state(o, obs_mode) for o in observations])
+    return centered_velocities(measured, dt) if rates == "centered" else measured
 
 
 def _capture_time(episode: EpisodeResult) -> float | None:
