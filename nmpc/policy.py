@@ -23,10 +23,11 @@ import gymnasium as gym
 import numpy as np
 
 from nmpc.receding import BRANCHES, INFO_FIELDS, equilibrium_input, nmpc_step_k
+from rip_gym.model.angles import wrap
 from rip_gym.model.discrete import METHODS
 from rip_gym.model.dynamics import UPRIGHT, momenta
 from rip_gym.model.params import PendulumParams, get_params
-from rip_gym.model.shooting import DEFAULT_DAMPING, DEFAULT_MIN_STEP, horizon_steps, positive, work_arrays, wrap_k
+from rip_gym.model.shooting import DEFAULT_DAMPING, DEFAULT_MIN_STEP, horizon_steps, positive, work_arrays
 from rip_gym.policies.base import Policy
 
 __all__ = ["NMPCPolicy"]
@@ -165,7 +166,7 @@ class NMPCPolicy(Policy):
         if s.shape != (4,):
             raise ValueError(f"state must have shape (4,) (θ1, θ2, θ̇1, θ̇2), got {s.shape}")
         m = self.steps
-        if self.steps_near != m and abs(wrap_k(s[1] - self.target[1])) < self.near_threshold:
+        if self.steps_near != m and abs(wrap(s[1] - self.target[1])) < self.near_threshold:
             m = self.steps_near
         X, A, B, S, W = self._work[m]
         icfg, info = self._icfg[m], self._info

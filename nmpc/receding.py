@@ -26,9 +26,10 @@ import math
 import numba
 import numpy as np
 
+from rip_gym.model.angles import wrap_k
 from rip_gym.model.discrete import METHODS, rollout_k
 from rip_gym.model.dynamics import momentum_k
-from rip_gym.model.shooting import STEP_FIELDS, newton_step_k, wrap_k
+from rip_gym.model.shooting import STEP_FIELDS, newton_step_k
 
 __all__ = [
     "BRANCHES",

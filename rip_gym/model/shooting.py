@@ -62,6 +62,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from rip_gym.model.angles import wrap_k
 from rip_gym.model.discrete import METHODS, euler_k, rk4_k, rollout_k, terminal_sensitivity_k
 
 __all__ = [
@@ -82,7 +83,6 @@ __all__ = [
     "penalty_k",
     "positive",
     "work_arrays",
-    "wrap_k",
 ]
 
 #: Tikhonov damping δ of the equilibrated (unit-diagonal) 5×5 normal equations.
@@ -136,12 +136,6 @@ def horizon_steps(horizon: float, dt: float, name: str = "horizon") -> int:
 
 
 # --- compiled parts -------------------------------------------------------------------
-
-
-@numba.njit(cache=True)
-def wrap_k(a):
-    """Angle a wrapped to [−π, π)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
 @numba.njit(cache=True)
