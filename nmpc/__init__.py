@@ -1,10 +1,14 @@
-"""Plugin nmpc, layer 4: gradient-based NMPC of Jung & Wen (2003), Section 3, for rip-gym.
+"""Plugin nmpc, layer 4: the gradient-based NMPC of Jung & Wen (2003), Section 3, for rip-gym.
 
-``NMPCPolicy(env)`` is the controller (a ``rip_gym.policies.base.Policy``);
-``nmpc.newton`` holds the compiled Newton step it runs every sample.
+- :mod:`nmpc.receding`: one receding-horizon sample, compiled (the Newton step of
+  :mod:`rip_gym.model.shooting`, the saturated first input, the shift);
+- :mod:`nmpc.policy`: :class:`NMPCPolicy` (``env``) around it, the registry's ``"nmpc-alone"``;
+- :mod:`nmpc.hybrid`: :data:`make_nmpc_hybrid`, the NMPC handing over to the linear
+  balancer near the top, the registry's ``"nmpc"``.
 """
 
-from nmpc.newton import equilibrium_input, newton_direction, newton_step, penalty
-from nmpc.policy import NMPCPolicy, horizon_steps
+from nmpc.hybrid import make_nmpc_hybrid
+from nmpc.policy import NMPCPolicy
+from nmpc.receding import equilibrium_input
 
-__all__ = ["NMPCPolicy", "horizon_steps", "equilibrium_input", "newton_direction", "newton_step", "penalty"]
+__all__ = ["NMPCPolicy", "equilibrium_input", "make_nmpc_hybrid"]

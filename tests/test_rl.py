@@ -11,8 +11,7 @@ import pytest
 
 import rip_gym  # noqa: F401  (registers the env)
 from rip_gym.cli.main import main
-from rip_gym.policies import make_policy, observation_to_state
-from rip_gym.policies import trained
+from rip_gym.policies import make_policy, observation_to_state, trained
 from rip_gym.training import curves, hyperparameters, train
 
 # Tiny nets, buffer and episodes: the plumbing is under test, not the learning.

@@ -3,6 +3,9 @@
 import numpy as np
 
 from rip_gym.cli.main import main
+from rip_gym.envs.make import make_env
+from rip_gym.evaluation.evaluate import run_episode
+from rip_gym.policies.registry import make_policy
 from rip_gym.envs import render
 from rip_gym.evaluation.compare import success_figure
 from rip_gym.plotting import _references
@@ -12,8 +15,11 @@ def test_simulate_reports_the_arm_range_not_its_net_travel(tmp_path, capsys):
     assert main(["simulate", "--no-gif", "--out", str(tmp_path)]) == 0
     line = next(x for x in capsys.readouterr().out.splitlines() if x.startswith("pendulum angle"))
     arm_min, arm_max = (float(v.rstrip("°")) for v in line.split("arm angle: min ")[1].split(", max "))
-    # NMPC swings the arm out to about 122° and brings it back: net travel is a few degrees
-    assert arm_min < 5.0 and 100.0 < arm_max < 140.0
+    env = make_env()
+    states = np.degrees(run_episode(env, make_policy("nmpc", env), seed=0).states[:, 0])
+    assert (arm_min, arm_max) == (round(states.min(), 1), round(states.max(), 1))
+    # NMPC swings the arm out by about 120° and brings it back: the net travel is a few degrees
+    assert arm_max - arm_min > 100.0 and abs(states[-1] - states[0]) < 20.0
 
 
 def test_simulate_draws_only_the_frames_of_the_animation(tmp_path, monkeypatch):
