@@ -75,3 +75,15 @@ def test_learn_command_runs_the_ilc_learning(tmp_path, capsys):
     assert main(["learn", "--out", str(out), "--no-progress", "--max-trials", "4"]) == 0
     text = capsys.readouterr().out
     assert "trial 0" in text and "ilc: learned in" in text and out.exists()
+
+
+def test_dotted_keys_set_entries_of_a_mapping_and_a_clash_is_an_error():
+    from rip_gym.envs.make import parse_overrides
+
+    assert parse_overrides(["reward_weights.upright=2", "reward_weights.torque=0"], "--env") == {
+        "reward_weights": {"upright": 2, "torque": 0}
+    }
+    with pytest.raises(ValueError, match="--env sets 'params' both as a value and as a mapping"):
+        parse_overrides(["params=default", "params.m2=0.05"], "--env")
+    with pytest.raises(ValueError, match=r"--hp takes KEY=VALUE \(e.g. gamma"):
+        parse_overrides(["gamma"], "--hp", "gamma=0.995")

@@ -30,29 +30,31 @@ def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
     return parse_overrides(items, "--env")
 
 
-def parse_overrides(items: Sequence[str], option: str) -> dict[str, Any]:
+def parse_overrides(items: Sequence[str], option: str, example: str = "dt=0.004 or params.m2=0.05") -> dict[str, Any]:
     """Keyword arguments from the ``KEY=VALUE`` strings of a command-line `option`.
 
-    Values are Python literals (:func:`literal`) or else strings; ``params.NAME=VALUE``
-    overrides one model parameter (``params.m2=0.05``).
+    Values are Python literals (:func:`literal`) or else strings; a dotted key sets one
+    entry of a mapping: ``params.m2=0.05`` overrides one model parameter,
+    ``policy_kwargs.net_arch=[64, 64]`` one entry of a hyperparameter's mapping.
 
     Raises
     ------
     ValueError
-        For an item without ``=``.
+        For an item without ``=`` (the message shows `example`), or a key set both as
+        a value and as a mapping (``params=PRESET`` before ``params.NAME=VALUE``).
     """
     kwargs: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"{option} takes KEY=VALUE (e.g. dt=0.004 or params.m2=0.05), got {item!r}")
-        if key.startswith("params."):
-            params = kwargs.setdefault("params", {})
-            if not isinstance(params, dict):
-                raise ValueError("give either params=PRESET or params.NAME=VALUE overrides, not both")
-            params[key.removeprefix("params.")] = literal(text)
-        else:
-            kwargs[key] = literal(text)
+            raise ValueError(f"{option} takes KEY=VALUE (e.g. {example}), got {item!r}")
+        *parents, leaf = key.split(".")
+        node = kwargs
+        for part in parents:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"{option} sets {part!r} both as a value and as a mapping: give one or the other")
+        node[leaf] = literal(text)
     return kwargs
 
 

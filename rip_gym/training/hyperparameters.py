@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from rip_gym.envs.make import literal
+from rip_gym.envs.make import parse_overrides
 from rip_gym.policies.trained import ALGORITHMS, algorithm_class
 
 __all__ = [
@@ -105,24 +105,9 @@ def parse_hyperparameters(items: Sequence[str]) -> dict[str, Any]:
     Raises
     ------
     ValueError
-        For an item without ``=``.
+        For an item without ``=``, or a key set both as a value and as a mapping.
     """
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ValueError(
-                f"--hp takes KEY=VALUE (e.g. gamma=0.995 or policy_kwargs.net_arch=[64,64]), got {item!r}"
-            )
-        *parents, leaf = key.split(".")
-        node = out
-        for part in parents:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise ValueError(f"--hp sets {part!r} both as a value and as a mapping")
-        node[leaf] = literal(text)
-    return out
+    return parse_overrides(items, "--hp", "gamma=0.995 or policy_kwargs.net_arch=[64,64]")
 
 
 def _merge(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
