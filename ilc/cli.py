@@ -26,6 +26,7 @@ from ilc.learning import learn_on, settings_for
 from ilc.openloop import DEFAULT_BASIS
 from ilc.runfile import LearningOptions, LearningRun, summary
 from ilc.trials import DEFAULT_ENV, TrialRecord
+from rip_gym.cli.options import integer, output_file, real
 from rip_gym.envs.make import make_env
 
 __all__ = ["DEFAULT_OUT", "DESCRIPTION", "configure_parser", "format_trial", "run"]
@@ -46,25 +47,28 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         "--env", action="append", default=[], metavar="KEY=VALUE",
         help="env keyword of the learning plant, repeatable (params.m2=0.05, dt=0.004)",
     )  # fmt: skip
-    parser.add_argument("--seed", type=int, default=0, help="seed of the trials' starts (default 0)")
-    parser.add_argument("--out", default=DEFAULT_OUT, help=f"run file, JSON (default {DEFAULT_OUT})")
+    parser.add_argument("--seed", type=integer(0), default=0, help="seed of the trials' starts (default 0)")
+    parser.add_argument(
+        "--out", type=output_file, default=DEFAULT_OUT,
+        help=f"run file, JSON (default {DEFAULT_OUT}); an existing one is continued with --resume, never overwritten",
+    )  # fmt: skip
     parser.add_argument(
         "--resume", action="store_true", help="continue --out if it exists (same configuration)"
     )
     default_trials = LearningOptions().max_trials
     parser.add_argument(
-        "--max-trials", type=int, default=default_trials, help=f"trials at most (default {default_trials})"
+        "--max-trials", type=integer(1), default=default_trials, help=f"trials at most (default {default_trials})"
     )
     parser.add_argument(
         "--basis", choices=sorted(BASES), default=DEFAULT_BASIS.kind,
         help=f"basis of the input (default {DEFAULT_BASIS.kind})",
     )  # fmt: skip
     parser.add_argument(
-        "--basis-size", type=int, default=DEFAULT_BASIS.n_functions,
+        "--basis-size", type=integer(1), default=DEFAULT_BASIS.n_functions,
         help=f"number of basis functions N (default {DEFAULT_BASIS.n_functions})",
     )  # fmt: skip
     parser.add_argument(
-        "--pole", type=float, default=DEFAULT_BASIS.pole,
+        "--pole", type=real(0.0), default=DEFAULT_BASIS.pole,
         help=f"Laguerre pole a (default {DEFAULT_BASIS.pole}; ignored for fourier)",
     )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (the trial lines stay)")
@@ -89,7 +93,15 @@ def run(args: argparse.Namespace) -> int:
     int
         0, also when not captured within ``--max-trials`` (the summary says so); 130
         if interrupted (the trials so far are saved: ``--resume`` goes on).
+
+    Raises
+    ------
+    ValueError
+        If ``--out`` holds a run and ``--resume`` is not given: as ``rip-gym train``,
+        a run is continued or left alone, never overwritten.
     """
+    if args.out.exists() and not args.resume:
+        raise ValueError(f"{args.out} holds a run already: pass --resume to continue it, or another --out")
     env = make_env(args.env, **DEFAULT_ENV)  # only read for its configuration
     try:
         settings = settings_for(env, basis=make_basis(_basis_fields(args)))

@@ -29,6 +29,9 @@ CASES = [
     (["train", "sac", "--hp", "learning_rate=abc", "--out", "tr"], "learning_rate='abc': allowed: a number"),
     (["train", "sac", "--hp", "gradient_steps=True", "--out", "tr"], "gradient_steps=True: allowed: a number"),
     (["evaluate", "zero", "--env", "dt=oops"], "dt"),
+    (["learn", "--seed", "-1"], "--seed: -1 is below 0"),
+    (["learn", "--max-trials", "0"], "--max-trials: 0 is below 1"),
+    (["learn", "--out", "."], "--out: . is a folder, not a file"),
     (["bogus"], "invalid choice: 'bogus'"),
 ]
 

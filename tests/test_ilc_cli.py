@@ -1,8 +1,8 @@
 """``rip-gym learn`` (:mod:`ilc.cli`) and ``rip-gym evaluate ilc`` (the registry's ``ilc``):
 learning on the evaluated env, seeded, saved and played back from the run file."""
 
-import argparse
 import json
+import pathlib
 
 import gymnasium as gym
 import numpy as np
@@ -11,6 +11,7 @@ import pytest
 import rip_gym
 from ilc import load_run
 from ilc.cli import DEFAULT_OUT, configure_parser, run
+from rip_gym.cli.options import OneLineParser
 from rip_gym.evaluation.evaluate import evaluate, run_episode, swing_up_time
 from rip_gym.policies.registry import make_policy
 
@@ -18,14 +19,14 @@ M2_PLUS_10 = "params.m2=0.049214"
 
 
 def _args(*argv):
-    parser = argparse.ArgumentParser(prog="rip-gym learn")
+    parser = OneLineParser(prog="rip-gym learn")
     configure_parser(parser)
     return parser.parse_args(argv)
 
 
 def test_parser_defaults_and_action():
     args = _args()
-    assert args.out == DEFAULT_OUT and args.seed == 0 and not args.resume and args.env == []
+    assert args.out == pathlib.Path(DEFAULT_OUT) and args.seed == 0 and not args.resume and args.env == []
     assert args.basis == "laguerre" and args.basis_size == 30 and args.run is run
 
 
@@ -52,8 +53,17 @@ def test_run_with_a_fourier_basis_and_bad_options(tmp_path, capsys):
     out = tmp_path / "f.json"
     assert run(_args("--basis", "fourier", "--basis-size", "10", "--out", str(out), "--no-progress")) == 0
     assert load_run(out).settings.basis.settings() == {"kind": "fourier", "n_functions": 10}
-    with pytest.raises(ValueError, match="max_trials"):
-        run(_args("--max-trials", "0", "--out", str(out)))
+    with pytest.raises(SystemExit, match="2"):
+        _args("--max-trials", "0", "--out", str(tmp_path / "g.json"))
+    assert "--max-trials: 0 is below 1" in capsys.readouterr().err
+
+
+def test_an_existing_run_file_is_continued_with_resume_never_overwritten(tmp_path, capsys):
+    out = tmp_path / "f.json"
+    out.write_text("an earlier run\n")
+    with pytest.raises(ValueError, match="holds a run already: pass --resume to continue it, or another --out"):
+        run(_args("--out", str(out), "--no-progress"))
+    assert out.read_text() == "an earlier run\n"
 
 
 @pytest.fixture(scope="module")
