@@ -31,14 +31,8 @@ from typing import Any
 import numpy as np
 
 from rip_gym.envs.make import make_env
-from rip_gym.evaluation.evaluate import (
-    TOLERANCE,
-    EpisodeResult,
-    max_abs_torque,
-    run_episode,
-    swing_up_time,
-    upright_error,
-)
+from rip_gym.evaluation.episodes import EpisodeResult, run_episode
+from rip_gym.evaluation.evaluate import TOLERANCE, max_abs_torque, swing_up_time, upright_error
 from rip_gym.policies.registry import make_policy
 
 __all__ = [

@@ -41,7 +41,7 @@ from experiments.episodes import (
 from experiments.nmpc_common import DEFAULT_OUT
 from experiments.plants import experiment_env, experiment_params, simulation_env
 from rip_gym.envs.render import Renderer, save_gif
-from rip_gym.evaluation.evaluate import EpisodeResult
+from rip_gym.evaluation.episodes import EpisodeResult
 from rip_gym.plotting import plot_trajectory
 
 OVERLAY_TIME = 2.0  # s, Figures 7-8

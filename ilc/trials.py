@@ -31,7 +31,8 @@ from ilc.openloop import ILCSettings, endpoint_error, weighted_norm
 from ilc.playback import ILCHybridPolicy
 from ilc.runfile import LearningOptions, Trial, check_rates
 from rip_gym.envs.make import make_env
-from rip_gym.evaluation.evaluate import EpisodeResult, max_abs_torque, run_episode, swing_up_time
+from rip_gym.evaluation.episodes import EpisodeResult, run_episode
+from rip_gym.evaluation.evaluate import max_abs_torque, swing_up_time
 from rip_gym.model.shooting import penalty
 from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.base import observation_to_state

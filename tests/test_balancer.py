@@ -9,7 +9,8 @@ import pytest
 import scipy.linalg
 
 import rip_gym
-from rip_gym.evaluation.evaluate import run_episode, upright_error
+from rip_gym.evaluation.episodes import run_episode
+from rip_gym.evaluation.evaluate import upright_error
 from rip_gym.model.params import get_params
 from rip_gym.policies import (
     CaptureRegion,

@@ -32,6 +32,8 @@ CASES = [
     (["learn", "--seed", "-1"], "--seed: -1 is below 0"),
     (["learn", "--max-trials", "0"], "--max-trials: 0 is below 1"),
     (["learn", "--out", "."], "--out: . is a folder, not a file"),
+    (["evaluate", "zero", "--batch", "0"], "--batch: 0 is below 1"),
+    (["compare", "--batch", "x"], "--batch: 'x' is not an integer"),
     (["bogus"], "invalid choice: 'bogus'"),
 ]
 

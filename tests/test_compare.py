@@ -132,7 +132,7 @@ def test_cached_results_are_reused(tmp_path, monkeypatch):
     first = cmp.compare(["zero"], scenarios, [3], workers=1, out=tmp_path, progress=False)
     assert len(list((tmp_path / "cache").glob("zero--nominal--*.json"))) == 1
 
-    def fail(task):
+    def fail(task, batch=None):
         raise AssertionError("ran a cached task")
 
     monkeypatch.setattr(cmp, "run_task", fail)

@@ -9,6 +9,7 @@ import pytest
 
 import rip_gym
 from rip_gym.cli.main import main
+from rip_gym.evaluation import episodes
 from rip_gym.evaluation import evaluate as ev
 from rip_gym.policies import ZeroPolicy
 
@@ -83,7 +84,7 @@ def test_compute_time_and_mode_stats():
 
 def test_episode_and_aggregate_metrics_of_a_hand_made_episode():
     t, s = trajectory(np.r_[np.full(100, 1.0), np.zeros(201)])
-    result = ev.EpisodeResult(
+    result = episodes.EpisodeResult(
         seed=7, dt=DT, times=t, states=s, torques=np.full(300, 0.2), rewards=np.ones(300),
         compute_times=np.full(300, 2e-5), modes=("swing-up",) * 100 + ("balance",) * 200, terminated=False,
     )  # fmt: skip
@@ -102,11 +103,11 @@ def test_episode_and_aggregate_metrics_of_a_hand_made_episode():
 
 def test_run_episode_records_an_episode():
     env = gym.make(rip_gym.ENV_ID, max_episode_steps=50)
-    result = ev.run_episode(env, ZeroPolicy(env), seed=3)
+    result = episodes.run_episode(env, ZeroPolicy(env), seed=3)
     assert result.states.shape == (51, 4) and result.torques.shape == (50,) and result.rewards.shape == (50,)
     assert result.times[-1] == pytest.approx(50 * DT) and result.modes is None and not result.terminated
     assert np.all(result.torques == 0.0) and np.all(result.compute_times > 0)
-    again = ev.run_episode(env, ZeroPolicy(env), seed=3)
+    again = episodes.run_episode(env, ZeroPolicy(env), seed=3)
     np.testing.assert_array_equal(result.states, again.states)
 
 

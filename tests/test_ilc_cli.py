@@ -12,7 +12,8 @@ import rip_gym
 from ilc import load_run
 from ilc.cli import DEFAULT_OUT, configure_parser, run
 from rip_gym.cli.options import OneLineParser
-from rip_gym.evaluation.evaluate import evaluate, run_episode, swing_up_time
+from rip_gym.evaluation.episodes import run_episode
+from rip_gym.evaluation.evaluate import evaluate, swing_up_time
 from rip_gym.policies.registry import make_policy
 
 M2_PLUS_10 = "params.m2=0.049214"

@@ -6,7 +6,7 @@ from rip_gym.cli.main import main
 from rip_gym.envs import render
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation.compare import success_figure
-from rip_gym.evaluation.evaluate import run_episode
+from rip_gym.evaluation.episodes import run_episode
 from rip_gym.plotting import _references
 from rip_gym.policies.registry import make_policy
 

@@ -6,7 +6,7 @@ import argparse
 import sys
 import time
 
-from rip_gym.cli.options import existing_file, integer, output_folder
+from rip_gym.cli.options import add_batch, existing_file, integer, output_folder
 from rip_gym.evaluation.compare import (
     DEFAULT_OUT,
     FAILED,
@@ -48,6 +48,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_batch(parser)
     parser.set_defaults(run=run)
 
 
@@ -73,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         results = compare(
             policies, scenarios, range(args.seed, args.seed + args.seeds), workers=args.workers, out=args.out,
-            progress=False if args.no_progress else None, fresh=args.fresh,
+            progress=False if args.no_progress else None, fresh=args.fresh, batch=args.batch,
         )  # fmt: skip
     except KeyboardInterrupt:
         print(f"rip-gym compare: interrupted; finished tasks are in {args.out}/cache: run again to resume",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from rip_gym.cli.options import add_key_values, integer, output_file, policies_help, real
+from rip_gym.cli.options import add_batch, add_key_values, integer, output_file, policies_help, real
 from rip_gym.envs.make import parse_env_overrides, parse_overrides
 from rip_gym.evaluation import evaluate as evaluation
 
@@ -32,6 +32,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--json", type=output_file, metavar="FILE", help="also write the metrics as JSON (atomically)"
     )
+    add_batch(parser)
     parser.set_defaults(run=evaluate)
 
 
@@ -45,6 +46,7 @@ def evaluate(args: argparse.Namespace) -> int:
         policy_kwargs=parse_overrides(args.policy_arg, "--policy-arg"),
         tolerance=args.tolerance,
         min_hold=args.min_hold,
+        batch=args.batch,
     )
     print(
         f"policy {report['policy']}, {args.episodes} episode(s) from seed {args.seed}; swung up: "

@@ -19,6 +19,7 @@ from rip_gym.policies.registry import policy_names
 
 __all__ = [
     "OneLineParser",
+    "add_batch",
     "add_key_values",
     "existing_file",
     "integer",
@@ -120,3 +121,17 @@ def output_file(text: str) -> pathlib.Path:
     if path.exists() and not os.access(path, os.W_OK):
         raise argparse.ArgumentTypeError(f"{text}: no permission to overwrite it")
     return path
+
+
+def add_batch(parser: argparse.ArgumentParser) -> None:
+    """``--batch N|auto``: episodes at once on the native vector env, for a batched policy."""
+    count = integer(1)
+
+    def parse(text: str) -> int | None:
+        return None if text == "auto" else count(text)
+
+    parser.add_argument(
+        "--batch", type=parse, default=None, metavar="N",
+        help="episodes run at once on the native vector env, for a policy that takes a batch: "
+        "auto (default: all, up to 1000), or N; 1 runs them one at a time (same results but for compute times)",
+    )  # fmt: skip

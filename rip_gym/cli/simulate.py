@@ -14,6 +14,7 @@ import numpy as np
 from rip_gym.cli.options import add_key_values, integer, output_folder, policies_help, real
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation import evaluate as evaluation
+from rip_gym.evaluation.episodes import EpisodeResult, run_episode
 from rip_gym.policies.base import Policy
 from rip_gym.policies.registry import make_policy
 
@@ -50,7 +51,7 @@ def simulate(args: argparse.Namespace) -> int:
 
     env = make_env(args.env)
     try:
-        result = evaluation.run_episode(env, _simulation_policy(args, env), seed=args.seed)
+        result = run_episode(env, _simulation_policy(args, env), seed=args.seed)
         out = pathlib.Path(args.out)
         title = f"rip-gym simulate: {args.policy}" + (f" {args.torque:g} N·m" if args.policy == "constant" else "")
         torques = np.append(result.torques, result.torques[-1])
@@ -63,7 +64,7 @@ def simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _print_summary(args: argparse.Namespace, result: evaluation.EpisodeResult) -> None:
+def _print_summary(args: argparse.Namespace, result: EpisodeResult) -> None:
     metrics = evaluation.episode_metrics(result)
     states, n, dt = np.degrees(result.states[:, :2]), len(result.torques), result.dt
     up = metrics["swing_up_time"]
@@ -78,7 +79,7 @@ def _print_summary(args: argparse.Namespace, result: evaluation.EpisodeResult) -
     print(f"compute per step: median {metrics['compute_median_us']:.1f} µs, p99 {metrics['compute_p99_us']:.1f} µs")
 
 
-def _save_animation(env: gym.Env, result: evaluation.EpisodeResult, path: pathlib.Path, fps: float) -> pathlib.Path:
+def _save_animation(env: gym.Env, result: EpisodeResult, path: pathlib.Path, fps: float) -> pathlib.Path:
     """The GIF of the episode at about `fps`; only the frames it shows are drawn."""
     from rip_gym.envs.render import Renderer, save_gif
 
@@ -91,7 +92,7 @@ def _save_animation(env: gym.Env, result: evaluation.EpisodeResult, path: pathli
 class _Frames(Sequence[np.ndarray]):
     """Every `every`-th step of an episode as frames, drawn when asked for (not all held at once)."""
 
-    def __init__(self, renderer: Any, result: evaluation.EpisodeResult, every: int) -> None:
+    def __init__(self, renderer: Any, result: EpisodeResult, every: int) -> None:
         self.renderer, self.result, self.steps = renderer, result, range(0, len(result.torques), every)
 
     def __len__(self) -> int:

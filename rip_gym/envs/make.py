@@ -14,7 +14,7 @@ import gymnasium as gym
 
 import rip_gym
 
-__all__ = ["literal", "make_env", "parse_env_overrides", "parse_overrides"]
+__all__ = ["literal", "make_env", "make_vector_env", "parse_env_overrides", "parse_overrides"]
 
 
 def literal(text: str) -> Any:
@@ -62,3 +62,15 @@ def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:
     """``gym.make`` the rip-gym env with ``KEY=VALUE`` overrides on top of `kwargs`."""
     kwargs.update(parse_env_overrides(overrides))
     return gym.make(rip_gym.ENV_ID, **kwargs)
+
+
+def make_vector_env(num_envs: int, **kwargs: Any) -> gym.vector.VectorEnv:
+    """The native vector env of `num_envs` rigs from the keywords of :func:`make_env`.
+
+    ``max_episode_steps`` defaults to the registered env's, so that sub-env i reset
+    with seed s runs the episode that ``make_env(**kwargs)`` reset with seed s runs.
+    """
+    from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
+
+    kwargs.setdefault("max_episode_steps", gym.spec(rip_gym.ENV_ID).max_episode_steps)
+    return RotaryInvertedPendulumVectorEnv(num_envs=num_envs, **kwargs)

@@ -57,6 +57,7 @@ from tqdm import tqdm
 
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation import evaluate as ev
+from rip_gym.evaluation.episodes import record
 from rip_gym.files import atomic_open
 from rip_gym.policies.base import PolicyUnavailable
 from rip_gym.policies.registry import (
@@ -228,8 +229,9 @@ class Task:
         return f"{stem}--{digest[:16]}.json"
 
 
-def run_task(task: Task) -> dict[str, Any]:
-    """Run all episodes of a task; the result is JSON-able.
+def run_task(task: Task, batch: int | None = None) -> dict[str, Any]:
+    """Run all episodes of a task (`batch` of them at once: :func:`rip_gym.evaluation.episodes.record`);
+    the result is JSON-able.
 
     Returns
     -------
@@ -247,7 +249,7 @@ def run_task(task: Task) -> dict[str, Any]:
     try:
         try:
             agent = make_policy(task.policy, env)
-            body = _run_episodes(env, agent, task.seeds)
+            body = _run_episodes(env, task, agent, batch)
         except (PolicyUnavailable, ImportError) as err:  # not here: a missing model file or package
             return {**head, "status": SKIPPED, "reason": f"{type(err).__name__}: {err}"}
         except Exception as err:  # noqa: BLE001 -- one broken policy must not lose the others' results
@@ -309,14 +311,18 @@ def policy_fingerprint(name: str) -> str:
     return digest.hexdigest()
 
 
-def _run_episodes(env: Any, agent: Any, seeds: Sequence[int]) -> dict[str, Any]:
+def _run_episodes(env: Any, task: Task, agent: Any, batch: int | None) -> dict[str, Any]:
     rows, compute, trajectory = [], [], None
-    for seed in seeds:
-        result = ev.run_episode(env, agent, seed)
-        rows.append({**ev.episode_metrics(result), "upright_fraction": upright_fraction(result.states)})
-        compute.append(result.compute_times)
-        if trajectory is None:
-            trajectory = {"seed": seed, "t": result.times.tolist(), "theta2": result.states[:, 1].tolist()}
+    for group in record(env, task.env, agent, task.seeds, batch):
+        for result in group:
+            rows.append({**ev.episode_metrics(result), "upright_fraction": upright_fraction(result.states)})
+            compute.append(result.compute_times)
+            if trajectory is None:
+                trajectory = {
+                    "seed": result.seed,
+                    "t": result.times.tolist(),
+                    "theta2": result.states[:, 1].tolist(),
+                }
     dt = float(env.unwrapped.dt)
     aggregate = ev.aggregate_metrics(rows, np.concatenate(compute))
     aggregate["upright_fraction_mean"] = float(np.mean([r["upright_fraction"] for r in rows]))
@@ -336,6 +342,7 @@ def compare(
     out: str | os.PathLike[str] | None = DEFAULT_OUT,
     progress: bool | None = None,
     fresh: bool = False,
+    batch: int | None = None,
 ) -> list[dict[str, Any]]:
     """Run every policy in every scenario over the same seeds.
 
@@ -355,6 +362,10 @@ def compare(
         Progress bar over the tasks; None shows it only on a terminal.
     fresh : bool
         Ignore (and overwrite) cached results.
+    batch : int or None
+        Episodes of a task run at once on the native vector env, for a batched policy
+        (None: automatic, 1: one at a time); the results are the same but for the
+        compute times, so the cache serves either.
 
     Returns
     -------
@@ -383,7 +394,7 @@ def compare(
     disable = None if progress is None else not progress
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="compare", unit="task", disable=disable)
     with bar, sigterm_as_interrupt():
-        for i, result in _run_all(tasks, todo, workers):
+        for i, result in _run_all(tasks, todo, workers, batch):
             results[i] = result
             if cache is not None and result["status"] == OK:  # a skip may be fixed later (a model trained)
                 ev.save_json(result, cache / tasks[i].key())
@@ -402,11 +413,11 @@ def _cached(cache: pathlib.Path | None, task: Task) -> dict[str, Any] | None:
 
 
 def _run_all(
-    tasks: Sequence[Task], todo: Sequence[int], workers: int
+    tasks: Sequence[Task], todo: Sequence[int], workers: int, batch: int | None
 ) -> Iterator[tuple[int, dict[str, Any]]]:
     if workers == 1 or len(todo) <= 1:
         for i in todo:
-            yield i, run_task(tasks[i])
+            yield i, run_task(tasks[i], batch)
         return
     # spawn, not fork: the parent may hold threads (torch's, the vector env's worker)
     # whose locks a forked child would inherit held, and hang on.
@@ -420,7 +431,7 @@ def _run_all(
         mp_context=context,
     )
     try:
-        futures = {pool.submit(run_task, tasks[i]): i for i in todo}
+        futures = {pool.submit(run_task, tasks[i], batch): i for i in todo}
         for future in as_completed(futures):
             yield futures[future], future.result()
     except BaseException:  # Ctrl-C, SIGTERM, a consumer that stops: no task is worth waiting for

@@ -1,8 +1,9 @@
-"""Layer 5: episodes and metrics, the same for every policy (controllers and stable-baselines3 models).
+"""Layer 5: metrics of episodes, the same for every policy (controllers and stable-baselines3 models).
 
-:func:`run_episode` records one episode; :func:`evaluate` runs seeded episodes
-(episode j resets the env with ``seed + j``) and reports per-episode and aggregate
-metrics. The same seeds give the same numbers, except the compute times.
+:func:`evaluate` runs seeded episodes (:mod:`rip_gym.evaluation.episodes`: episode j
+resets the env with ``seed + j``, one at a time or in batches) and reports
+per-episode and aggregate metrics. The same seeds give the same numbers, except the
+compute times.
 
 Metrics of an episode, from the true state sampled every ``dt`` (t_0 = 0 the reset):
 
@@ -27,21 +28,19 @@ balance fraction, handovers
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import json
 import math
 import os
 import pathlib
-import time
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
 from rip_gym.envs.make import make_env
+from rip_gym.evaluation.episodes import EpisodeResult, record
 from rip_gym.files import atomic_open
 from rip_gym.model.angles import wrap
 from rip_gym.policies.hybrid import BALANCE
@@ -49,7 +48,6 @@ from rip_gym.policies.hybrid import BALANCE
 __all__ = [
     "MIN_HOLD",
     "TOLERANCE",
-    "EpisodeResult",
     "aggregate_metrics",
     "compute_time_stats",
     "control_effort",
@@ -59,7 +57,6 @@ __all__ = [
     "held_from",
     "max_abs_torque",
     "mode_stats",
-    "run_episode",
     "save_json",
     "swing_up_time",
     "upright_error",
@@ -69,91 +66,6 @@ __all__ = [
 TOLERANCE = 0.2
 #: Shortest held interval (s) that counts as swung up.
 MIN_HOLD = 0.5
-
-
-@dataclasses.dataclass
-class EpisodeResult:
-    """One recorded episode of n steps.
-
-    Attributes
-    ----------
-    seed : int or None
-        The reset's seed.
-    dt : float
-        Control period (s).
-    times : (n + 1,) ndarray
-        Sample times (s), 0 at the reset.
-    states : (n + 1, 4) ndarray
-        True (θ1, θ2, θ̇1, θ̇2) at the sample times, angles unwrapped.
-    torques : (n,) ndarray
-        Applied torque (N·m), held from ``times[k]`` to ``times[k + 1]``.
-    rewards : (n,) ndarray
-    compute_times : (n,) ndarray
-        Wall time (s) of each ``predict``.
-    modes : tuple of str, or None
-        The policy's ``mode`` after each ``predict``, if it has one.
-    terminated : bool
-        Whether the episode ended by termination rather than truncation.
-    """
-
-    seed: int | None
-    dt: float
-    times: np.ndarray
-    states: np.ndarray
-    torques: np.ndarray
-    rewards: np.ndarray
-    compute_times: np.ndarray
-    modes: tuple[str, ...] | None
-    terminated: bool
-
-
-def run_episode(
-    env: gym.Env, policy: Any, seed: int | None = None, options: Mapping[str, Any] | None = None
-) -> EpisodeResult:
-    """Run `policy` on `env` for one episode, until it terminates or is truncated.
-
-    Parameters
-    ----------
-    env : gym.Env
-        A rip-gym env with a time limit (``gym.make`` adds one).
-    policy : object
-        Anything with stable-baselines3's ``predict(observation, state,
-        episode_start, deterministic)``; ``episode_start`` is true on the first step,
-        which resets a :class:`~rip_gym.policies.base.Policy`.
-    seed : int or None
-        Seed of ``env.reset``.
-    options : mapping or None
-        Options of ``env.reset`` (e.g. ``{"state": (θ1, θ2, θ̇1, θ̇2)}``).
-    """
-    obs, info = env.reset(seed=seed, options=None if options is None else dict(options))
-    states, torques, rewards, compute, modes = [info["state"]], [], [], [], []
-    has_mode = hasattr(policy, "mode")
-    memory, start, terminated, truncated = None, True, False, False
-    while not (terminated or truncated):
-        t0 = time.perf_counter()
-        action, memory = policy.predict(
-            obs, state=memory, episode_start=np.array([start]), deterministic=True
-        )
-        compute.append(time.perf_counter() - t0)
-        if has_mode:
-            modes.append(policy.mode)
-        obs, reward, terminated, truncated, info = env.step(action)
-        states.append(info["state"])
-        torques.append(info["torque"])
-        rewards.append(reward)
-        start = False
-    dt = env.unwrapped.dt
-    return EpisodeResult(
-        seed=seed,
-        dt=dt,
-        times=np.arange(len(states)) * dt,
-        states=np.array(states),
-        torques=np.array(torques, dtype=float),
-        rewards=np.array(rewards, dtype=float),
-        compute_times=np.array(compute),
-        modes=tuple(modes) if has_mode else None,
-        terminated=bool(terminated),
-    )
 
 
 def upright_error(states: np.ndarray) -> np.ndarray:
@@ -283,6 +195,7 @@ def evaluate(
     tolerance: float = TOLERANCE,
     min_hold: float = MIN_HOLD,
     progress: bool | None = None,
+    batch: int | None = None,
 ) -> dict[str, Any]:
     """Run seeded episodes of a policy and report the metrics.
 
@@ -304,6 +217,10 @@ def evaluate(
         Definition of swung up (rad, s); see the module's docstring.
     progress : bool or None
         Progress bar over episodes; None shows it only on a terminal.
+    batch : int or None
+        Episodes run at once on the native vector env, for a batched policy
+        (:func:`rip_gym.evaluation.episodes.batch_size`): None picks it, 1 runs them one
+        at a time; the metrics are the same but for the compute times.
 
     Returns
     -------
@@ -332,10 +249,12 @@ def evaluate(
             agent, name = policy(env, **policy_kwargs), getattr(policy, "__name__", repr(policy))
         rows, compute = [], []
         disable = None if progress is None else not progress
-        for j in tqdm(range(episodes), desc=f"evaluate {name}", unit="episode", disable=disable):
-            result = run_episode(env, agent, seed + j)
-            rows.append({"episode": j, **episode_metrics(result, tolerance, min_hold)})
-            compute.append(result.compute_times)
+        with tqdm(total=episodes, desc=f"evaluate {name}", unit="episode", disable=disable) as bar:
+            for group in record(env, env_kwargs, agent, range(seed, seed + episodes), batch):
+                for result in group:
+                    rows.append({"episode": len(rows), **episode_metrics(result, tolerance, min_hold)})
+                    compute.append(result.compute_times)
+                bar.update(len(group))
     finally:
         env.close()
     return {
