@@ -17,6 +17,7 @@ from rip_gym.evaluation.compare import (
     load_scenarios,
     write_outputs,
 )
+from rip_gym.jobs import BACKENDS
 from rip_gym.policies.registry import policy_names
 
 __all__ = ["configure", "run"]
@@ -42,7 +43,17 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seed", type=integer(0), default=0, help="seed of the first episode; episode j uses seed + j"
     )
-    parser.add_argument("--workers", type=integer(1), default=2, help="worker processes (default 2)")
+    parser.add_argument(
+        "--workers", type=integer(1), default=2, help="worker processes, or CPUs of a local Ray instance (default 2)"
+    )
+    parser.add_argument(
+        "--backend", choices=BACKENDS, default="local",
+        help="local: a pool of worker processes (default); ray: Ray tasks (needs the ray extra)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--address", metavar="ADDR",
+        help="Ray cluster to run on (auto, ray://HOST:10001); default: a local Ray instance of --workers CPUs",
+    )  # fmt: skip
     parser.add_argument(
         "--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
     )
@@ -75,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         results = compare(
             policies, scenarios, range(args.seed, args.seed + args.seeds), workers=args.workers, out=args.out,
             progress=False if args.no_progress else None, fresh=args.fresh, batch=args.batch,
+            backend=args.backend, address=args.address,
         )  # fmt: skip
     except KeyboardInterrupt:
         print(f"rip-gym compare: interrupted; finished tasks are in {args.out}/cache: run again to resume",

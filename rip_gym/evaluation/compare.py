@@ -41,15 +41,13 @@ import importlib.util
 import io
 import json
 import math
-import multiprocessing
 import os
 import pathlib
 import pickle
 import re
 import sys
 import traceback
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -59,6 +57,7 @@ from rip_gym.envs.make import make_env
 from rip_gym.evaluation import evaluate as ev
 from rip_gym.evaluation.episodes import record
 from rip_gym.files import atomic_open
+from rip_gym.jobs import run_jobs
 from rip_gym.policies.base import PolicyUnavailable
 from rip_gym.policies.registry import (
     entry_point,
@@ -68,7 +67,6 @@ from rip_gym.policies.registry import (
     registrations,
     restore,
 )
-from rip_gym.signals import sigterm_as_interrupt, worker_process
 
 __all__ = [
     "DEFAULT_OUT",
@@ -343,6 +341,8 @@ def compare(
     progress: bool | None = None,
     fresh: bool = False,
     batch: int | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> list[dict[str, Any]]:
     """Run every policy in every scenario over the same seeds.
 
@@ -355,7 +355,8 @@ def compare(
     seeds : sequence of int
         The reset seed of each episode, the same in every task.
     workers : int
-        Worker processes; 1 runs the tasks in this process.
+        Worker processes (CPUs of a local Ray instance); 1 runs the tasks in this
+        process with the local backend.
     out : path or None
         Folder whose ``cache/`` keeps each successful task's result; None for no cache.
     progress : bool or None
@@ -366,6 +367,11 @@ def compare(
         Episodes of a task run at once on the native vector env, for a batched policy
         (None: automatic, 1: one at a time); the results are the same but for the
         compute times, so the cache serves either.
+    backend : {"local", "ray"}
+        Where the tasks run (:func:`rip_gym.jobs.run_jobs`): a local process pool, or
+        Ray; the results and the cache are the same.
+    address : str or None
+        The Ray cluster (``backend="ray"``); None starts a local Ray instance.
 
     Returns
     -------
@@ -384,7 +390,7 @@ def compare(
         raise ValueError("give at least one seed")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    if workers > 1:
+    if workers > 1 and backend == "local":  # Ray sends callables by value (cloudpickle)
         _check_sendable(registrations())
     prints = {p: policy_fingerprint(p) for p in policies}
     tasks = [Task(p, s, dict(kw), tuple(seeds), prints[p]) for s, kw in scenarios.items() for p in policies]
@@ -393,8 +399,12 @@ def compare(
     todo = [i for i, r in enumerate(results) if r is None]
     disable = None if progress is None else not progress
     bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), desc="compare", unit="task", disable=disable)
-    with bar, sigterm_as_interrupt():
-        for i, result in _run_all(tasks, todo, workers, batch):
+    with bar:
+        # A worker finds rip-gym's own policies and the installed plugins' by itself; the
+        # run-time registrations (a script's, --import's) it is given.
+        jobs = [(tasks[i], batch) for i in todo]
+        for k, result in run_jobs(run_task, jobs, workers, backend, address, restore, (registrations(),)):
+            i = todo[k]
             results[i] = result
             if cache is not None and result["status"] == OK:  # a skip may be fixed later (a model trained)
                 ev.save_json(result, cache / tasks[i].key())
@@ -412,44 +422,6 @@ def _cached(cache: pathlib.Path | None, task: Task) -> dict[str, Any] | None:
         return None
 
 
-def _run_all(
-    tasks: Sequence[Task], todo: Sequence[int], workers: int, batch: int | None
-) -> Iterator[tuple[int, dict[str, Any]]]:
-    if workers == 1 or len(todo) <= 1:
-        for i in todo:
-            yield i, run_task(tasks[i], batch)
-        return
-    # spawn, not fork: the parent may hold threads (torch's, the vector env's worker)
-    # whose locks a forked child would inherit held, and hang on.
-    context = multiprocessing.get_context("spawn")
-    # A worker finds rip-gym's own policies and the installed plugins' by itself; the
-    # run-time registrations (a script's, --import's) it is given.
-    pool = ProcessPoolExecutor(
-        max_workers=min(workers, len(todo)),
-        initializer=_init_worker,
-        initargs=(registrations(),),
-        mp_context=context,
-    )
-    try:
-        futures = {pool.submit(run_task, tasks[i], batch): i for i in todo}
-        for future in as_completed(futures):
-            yield futures[future], future.result()
-    except BaseException:  # Ctrl-C, SIGTERM, a consumer that stops: no task is worth waiting for
-        _stop(pool)
-        raise
-    pool.shutdown()
-
-
-def _stop(pool: ProcessPoolExecutor) -> None:
-    """Kill the workers now, not after their tasks: what is finished is in the cache already."""
-    processes = list((pool._processes or {}).values())  # no public way to terminate a pool
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.kill()
-    for process in processes:
-        process.join(timeout=5.0)
-
-
 def _check_sendable(entries: Mapping[str, Any]) -> None:
     """Raise ValueError for a run-time registration that worker processes cannot receive."""
     for name, entry in entries.items():
@@ -461,15 +433,6 @@ def _check_sendable(entries: Mapping[str, Any]) -> None:
                 f"import ({err}): register it as 'module:attr' or as a module-level function, "
                 "or run with workers=1"
             ) from None
-
-
-def _init_worker(entries: Mapping[str, Any]) -> None:
-    worker_process()
-    restore(entries)
-    # One core per worker: more BLAS/torch threads would only contend for the
-    # cores and inflate the compute times measured.
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
 
 
 # --- output ------------------------------------------------------------------------------
