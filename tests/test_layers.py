@@ -16,12 +16,9 @@ import pytest
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGES = ("rip_gym", "nmpc", "ilc")
 PLUGINS = ("nmpc", "ilc")
-# rip_gym's folders and top-level modules, and their layers.
+# rip_gym's folders and their layers; the modules beside them (files, plotting, jobs, ...)
+# are utilities of layer 0.
 FOLDERS = {
-    "rip_gym.files": 0,
-    "rip_gym.plotting": 0,
-    "rip_gym.signals": 0,
-    "rip_gym.checks": 0,
     "rip_gym": 1,  # the package itself registers the env by its entry-point string
     "rip_gym.model": 1,
     "rip_gym.sim": 2,
@@ -93,6 +90,9 @@ def declared_layer(name: str) -> tuple[str | None, int]:
 
 
 def folder_layer(name: str) -> int:
+    path = (ROOT / name.replace(".", "/")).with_suffix(".py")
+    if path.is_file() and path.parent == ROOT / "rip_gym":
+        return 0
     key = max((k for k in FOLDERS if name == k or name.startswith(k + ".")), key=len)
     return FOLDERS[key]
 
