@@ -12,8 +12,10 @@ import sys
 
 from rip_gym.cli.options import add_key_values, integer, output_folder
 from rip_gym.envs.make import parse_env_overrides
+from rip_gym.jobs import BACKENDS
 from rip_gym.policies.trained import ALGORITHMS
 from rip_gym.training.hyperparameters import hyperparameters_help, parse_hyperparameters
+from rip_gym.training.sweep import parse_seeds, train_seeds
 from rip_gym.training.train import TrainConfig
 from rip_gym.training.train import train as run_training
 
@@ -29,6 +31,13 @@ _TRAIN_WATCH = (
     ("checkpoint_every", "--checkpoint-every", "env steps between checkpoints"),
     ("threads", "--threads", "torch threads"),
 )
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        return parse_seeds(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def configure(tr: argparse.ArgumentParser) -> None:
@@ -55,6 +64,14 @@ def configure(tr: argparse.ArgumentParser) -> None:
     add_key_values(tr, "--env", "env keyword, repeatable, for training and evaluation")
     tr.add_argument("--out", type=output_folder, help="output folder (default results/train/ALGO)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
+    tr.add_argument(
+        "--seeds", type=_seeds, metavar="A-B|A,B,...",
+        help="one run per seed into OUT/seed_S (finished seeds are kept, interrupted ones resume) "
+        "and their aggregate learning curve; replaces --seed",
+    )  # fmt: skip
+    tr.add_argument("--workers", type=integer(1), default=2, help="seeds trained at once with --seeds (default 2)")
+    tr.add_argument("--backend", choices=BACKENDS, default="local", help="where --seeds run: local (default) or ray")
+    tr.add_argument("--address", metavar="ADDR", help="Ray cluster for --backend ray (default: a local instance)")
     defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
     for name, option, text in _TRAIN_WATCH:
         minimum = 0 if name == "eval_seed" else 1
@@ -66,7 +83,8 @@ def configure(tr: argparse.ArgumentParser) -> None:
 
 
 def train(args: argparse.Namespace) -> int:
-    """Train a stable-baselines3 baseline on the native vector env (:mod:`rip_gym.training.train`); returns the exit code."""
+    """Train a stable-baselines3 baseline on the native vector env (:mod:`rip_gym.training.train`),
+    or one run per seed of ``--seeds`` (:mod:`rip_gym.training.sweep`); returns the exit code."""
     config = TrainConfig(
         algo=args.algo,
         total_steps=args.steps,
@@ -78,6 +96,10 @@ def train(args: argparse.Namespace) -> int:
         **{name: getattr(args, name) for name, _, _ in _TRAIN_WATCH},
     )
     out = args.out or f"results/train/{args.algo}"
+    if args.seeds is not None:
+        return _sweep(config, args, out)
+    if args.backend != "local" or args.address:
+        raise ValueError("--backend and --address are for a sweep over --seeds")
     try:
         summary = run_training(config, out, resume=args.resume)
     except KeyboardInterrupt:
@@ -89,4 +111,19 @@ def train(args: argparse.Namespace) -> int:
         f"success {summary['success_rate']:.0%}, mean return {summary['return_mean']:.1f}"
     )
     print(f"model: {summary['model']}\nlearning curve: {summary['curve']}")
+    return 0
+
+
+def _sweep(config: TrainConfig, args: argparse.Namespace, out: str) -> int:
+    try:
+        runs = train_seeds(config, args.seeds, out, args.workers, args.backend, args.address,
+                           progress=not args.no_progress)  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"rip-gym train: interrupted; each seed's checkpoint is in {out}/seed_S: run again to resume",
+              file=sys.stderr)  # fmt: skip
+        return 130
+    for run in runs:
+        print(f"seed {run['seed']}: {run['steps']} steps, success {run['success_rate']:.0%}, "
+              f"mean return {run['return_mean']:.1f}; model {run['model']}")  # fmt: skip
+    print(f"learning curves: {out}/learning_curves.png, {out}/learning_curves.csv")
     return 0

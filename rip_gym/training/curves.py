@@ -16,7 +16,14 @@ import numpy as np
 
 from rip_gym.files import atomic_open
 
-__all__ = ["CURVE_FIELDS", "plot_learning_curve", "read_learning_curve", "write_learning_curve"]
+__all__ = [
+    "CURVE_FIELDS",
+    "plot_learning_curve",
+    "plot_seed_curves",
+    "read_learning_curve",
+    "seed_spread",
+    "write_learning_curve",
+]
 
 CURVE_FIELDS = (
     "steps",
@@ -84,4 +91,45 @@ def plot_learning_curve(
     plt.close(fig)
     with atomic_open(png_path) as f:
         f.write(buf.getvalue())
+    return pathlib.Path(png_path)
+
+
+def seed_spread(curves: Sequence[Sequence[Mapping[str, float]]], key: str) -> dict[str, np.ndarray]:
+    """``{"steps", "mean", "min", "max"}`` of `key` across the runs' curves, at the steps all share.
+
+    Runs of one configuration evaluate at the same steps; a run cut short (interrupted)
+    shortens the aggregate to the steps it reached.
+    """
+    shared = sorted(set.intersection(*(set(r["steps"] for r in rows) for rows in curves))) if curves else []
+    values = np.array([[next(r[key] for r in rows if r["steps"] == s) for s in shared] for rows in curves])
+    if not shared:
+        return {"steps": np.zeros(0), "mean": np.zeros(0), "min": np.zeros(0), "max": np.zeros(0)}
+    return {"steps": np.array(shared), "mean": values.mean(0), "min": values.min(0), "max": values.max(0)}
+
+
+def plot_seed_curves(
+    csv_paths: Sequence[str | os.PathLike[str]], png_path: str | os.PathLike[str], title: str = "learning curves"
+) -> pathlib.Path:
+    """Success rate and mean return of several seeds' runs: each run thin, their mean bold,
+    the band from the lowest to the highest run shaded; written atomically."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    curves = [read_learning_curve(p) for p in csv_paths]
+    fig = Figure(figsize=(6.4, 5.2), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(2, 1, sharex=True)
+    for ax, key, label in zip(axes, ("success_rate", "return_mean"), ("success rate (eval)", "mean return (eval)")):
+        for rows in curves:
+            ax.plot([r["steps"] for r in rows], [r[key] for r in rows], color="0.6", linewidth=0.7)
+        spread = seed_spread(curves, key)
+        ax.fill_between(spread["steps"], spread["min"], spread["max"], alpha=0.25, label="range over seeds")
+        ax.plot(spread["steps"], spread["mean"], linewidth=2.0, label=f"mean of {len(curves)} seeds")
+        ax.set(ylabel=label)
+        ax.grid(alpha=0.3)
+    axes[0].set(ylim=(-0.05, 1.05), title=title)
+    axes[1].set(xlabel="env steps")
+    axes[1].legend(fontsize="small")
+    with atomic_open(png_path) as f:
+        fig.savefig(f, format="png")
     return pathlib.Path(png_path)
