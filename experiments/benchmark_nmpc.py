@@ -16,7 +16,9 @@ Run: ``python -m experiments.benchmark_nmpc``. Prints
 
 from __future__ import annotations
 
+import argparse
 import time
+from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -46,12 +48,16 @@ def step_times_us(steps: int, episode_steps: int = 1000, seed: int = 0) -> np.nd
         t0 = time.perf_counter_ns()
         torque = pol.act(state)
         times[i] = time.perf_counter_ns() - t0
-        obs, *_ = env.step(np.array([torque / 0.45], dtype=np.float32))
+        obs, _, terminated, truncated, _ = env.step(np.array([torque / 0.45], dtype=np.float32))
+        if terminated or truncated:  # e.g. the runaway guard: time the steps of a new episode
+            obs, _ = env.reset()
+            pol.reset()
     return times / 1e3
 
 
-def episode_seconds(env_kwargs: dict, seed: int = 0, steps: int = 1000) -> tuple[float, float | None]:
-    """Wall time of a closed-loop episode (env + predict + NMPC) and the swing-up time (s)."""
+def episode_seconds(env_kwargs: dict, seed: int = 0, steps: int = 1000) -> tuple[float, float | None, int]:
+    """Wall time of a closed-loop episode (env + predict + NMPC), the swing-up time (s) and the
+    steps taken (fewer than `steps` if the episode terminated)."""
     env = gym.make(rip_gym.ENV_ID, max_episode_steps=steps, **env_kwargs)
     pol = NMPCPolicy(env)
     obs, _ = env.reset(seed=seed)
@@ -60,12 +66,15 @@ def episode_seconds(env_kwargs: dict, seed: int = 0, steps: int = 1000) -> tuple
     obs, _ = env.reset(seed=seed)
     t_up = None
     t0 = time.perf_counter()
-    for i in range(steps):
+    taken = 0
+    for taken in range(1, steps + 1):
         action, _ = pol.predict(obs)
-        obs, _, _, _, info = env.step(action)
+        obs, _, terminated, _, info = env.step(action)
         if t_up is None and abs(wrap(info["state"][1] - np.pi / 2)) < 0.2:
-            t_up = (i + 1) * DT
-    return time.perf_counter() - t0, t_up
+            t_up = taken * DT
+        if terminated:
+            break
+    return time.perf_counter() - t0, t_up, taken
 
 
 def casadi_solver(k: np.ndarray, steps: int, gamma: float = 0.45, u_max: float = 0.1):
@@ -112,7 +121,8 @@ def casadi_times_ms(steps: int = 80, episode_steps: int = 200, seed: int = 0) ->
     return times / 1e6, t_up
 
 
-def main() -> None:
+def main(argv: Sequence[str] | None = None) -> None:
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
     print(f"machine: {machine_summary()}")
     print("one NMPC step (NMPCPolicy.act), µs, in a 1000-step closed loop, ideal sensing:")
     medians = {}
@@ -121,8 +131,9 @@ def main() -> None:
         medians[steps] = float(np.median(t))
         print(f"  M = {steps:3d}: median {np.median(t):7.1f}   p99 {np.percentile(t, 99):7.1f}   max {t.max():8.1f}")
     for name, kwargs in (("ideal sensing", IDEAL), ("default env (1024 counts, washout)", {})):
-        seconds, t_up = episode_seconds(kwargs)
-        print(f"1000-step closed-loop episode, {name}: {seconds:.3f} s (pendulum within 0.2 rad of upright at {t_up} s)")
+        seconds, t_up, taken = episode_seconds(kwargs)
+        print(f"closed-loop episode of {taken} steps (1000 unless it terminated), {name}: {seconds:.3f} s "
+              f"(pendulum within 0.2 rad of upright at {t_up} s)")  # fmt: skip
     try:
         import casadi
     except ImportError:

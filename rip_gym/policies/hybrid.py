@@ -14,7 +14,7 @@ estimates)::
 
 0.3 rad is the NMPC's ``near_threshold``, the neighbourhood the paper hands over in.
 The rate bound is loose on purpose: the NMPC does not slow the pendulum before the
-top but swings it through at 11-30 rad/s (20 seeds, default env), and on entering the
+top but swings it through at 10–28 rad/s (20 seeds, default env), and on entering the
 region a pendulum moves towards upright, which the balancer catches at far higher
 speeds than one moving away (from 0.3 rad, m2 + 10 %: up to 24-32 rad/s towards,
 depending on the arm's speed within ±5 rad/s, but 16-20 rad/s away). With a bound of
