@@ -15,6 +15,9 @@
 
 :func:`ilc.policy.make_ilc_policy` builds the latter for an env, learning it there
 first or from a run file; it is the registry's ``"ilc"``.
+
+Both take a batch of envs, each with its own playback clock; the hybrid's playback and
+hand-over are one compiled call per sample (:func:`ilc_hybrid_k`).
 """
 
 from __future__ import annotations
@@ -23,17 +26,41 @@ from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 
 from rip_gym.model.params import PendulumParams
 from rip_gym.policies.balancer import LQRBalancer
-from rip_gym.policies.base import Policy, ZeroPolicy
-from rip_gym.policies.hybrid import DEFAULT_CAPTURE, DEFAULT_RELEASE, CaptureRegion, HybridPolicy
+from rip_gym.policies.base import BatchPolicy, ZeroPolicy
+from rip_gym.policies.hybrid import (
+    DEFAULT_CAPTURE,
+    DEFAULT_RELEASE,
+    SWING,
+    CaptureRegion,
+    HybridPolicy,
+    hybrid_reset_row_k,
+    hybrid_turn_k,
+)
 
-__all__ = ["ILCHybridPolicy", "ILCPolicy"]
+__all__ = ["ILCHybridPolicy", "ILCPolicy", "ilc_hybrid_k"]
 
 
-class ILCPolicy(Policy):
+@numba.njit(cache=True, nogil=True)
+def ilc_hybrid_k(hconsts, hrows, bconsts, brows, inputs, clock, states, starts, torques, first, stride):
+    """:class:`ILCHybridPolicy` for the envs first, first + stride, …: each env's playback
+    (clock (n,), samples played) to its end, then the hand-over between zero input and the balancer."""
+    for i in range(first, states.shape[0], stride):
+        if starts[i]:
+            clock[i] = 0
+            hybrid_reset_row_k(hrows, brows, i)
+        if clock[i] < inputs.shape[0]:
+            torques[i] = inputs[clock[i]]
+            clock[i] += 1
+        elif hybrid_turn_k(hconsts, hrows, bconsts, brows, i, states[i], False, torques) & SWING:
+            torques[i] = 0.0
+
+
+class ILCPolicy(BatchPolicy):
     """Open-loop playback: u[k] at the k-th ``act`` since :meth:`reset`, then 0.
 
     Parameters
@@ -46,7 +73,7 @@ class ILCPolicy(Policy):
     Attributes
     ----------
     step : int
-        Samples played since the last reset.
+        Samples played since the last reset (env 0).
     """
 
     def __init__(self, env: gym.Env, inputs: np.ndarray) -> None:
@@ -58,19 +85,30 @@ class ILCPolicy(Policy):
         self.inputs = u
         self.reset()
 
-    def reset(self) -> None:
-        """Start the playback again."""
-        self.step = 0
+    def _allocate(self, n: int) -> None:
+        """Every env's playback at its first sample."""
+        super()._allocate(n)
+        self._clock = np.zeros(n, dtype=np.int64)
+
+    def _kernel_data(self, thread: int) -> tuple:
+        return self.inputs, self._clock
+
+    def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
+        """Each env's next sample of the input, or 0 after its end; the states are not read."""
+        self._clock[starts] = 0
+        last = len(self.inputs) - 1
+        torques[:] = np.where(self._clock <= last, self.inputs[np.minimum(self._clock, last)], 0.0)
+        self._clock += 1
+
+    @property
+    def step(self) -> int:
+        """Samples env 0 has played since its start."""
+        return int(self._clock[0])
 
     @property
     def playing(self) -> bool:
-        """Whether samples of the input are left."""
+        """Whether samples of the input are left (env 0)."""
         return self.step < len(self.inputs)
-
-    def act(self, state: np.ndarray) -> float:
-        torque = float(self.inputs[self.step]) if self.playing else 0.0
-        self.step += 1
-        return torque
 
     def __repr__(self) -> str:
         return f"ILCPolicy(steps={len(self.inputs)}, dt={self.dt}, max|u|={np.max(np.abs(self.inputs)):.3f})"
@@ -114,14 +152,17 @@ class ILCHybridPolicy(HybridPolicy):
         self.info: dict[str, Any] = {}
         super().__init__(ZeroPolicy(env), balancer or LQRBalancer(env, params=params), capture, release)
 
-    def reset(self) -> None:
-        super().reset()
-        self.playback.reset()
+    def _allocate(self, n: int) -> None:
+        """Every env at the start of its playback, in swing-up."""
+        super()._allocate(n)
+        self.playback._allocate(n)
 
-    def act(self, state: np.ndarray) -> float:
-        if self.playback.playing:
-            return self.playback.act(state)
-        return super().act(state)
+    def _kernel_data(self, thread: int) -> tuple:
+        return (*super()._kernel_data(thread), *self.playback._kernel_data(thread))
+
+    def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
+        """The playback of each env, then its hand-over."""
+        self.run_split(ilc_hybrid_k, states, starts, torques)
 
     def __repr__(self) -> str:
         return f"ILCHybridPolicy({self.playback!r}, {self.balancer!r}, capture={self.capture}, release={self.release})"

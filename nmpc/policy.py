@@ -22,18 +22,43 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from nmpc.receding import BRANCHES, INFO_FIELDS, equilibrium_input, nmpc_step_k
-from rip_gym.model.angles import wrap
+import numba
+
+from nmpc.receding import (
+    BRANCHES,
+    INFO_FIELDS,
+    equilibrium_input,
+    nmpc_batch_k,
+    nmpc_reset_row_k,
+    nmpc_row_k,
+)
 from rip_gym.model.discrete import METHODS
 from rip_gym.model.dynamics import UPRIGHT, momenta
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.model.shooting import DEFAULT_DAMPING, DEFAULT_MIN_STEP, horizon_steps, positive, work_arrays
-from rip_gym.policies.base import Policy
+from rip_gym.policies.base import BatchPolicy
+from rip_gym.policies.hybrid import FRESH, SWING, hybrid_turn_k
 
-__all__ = ["NMPCPolicy"]
+__all__ = ["PARALLEL_FROM", "NMPCPolicy", "nmpc_hybrid_k"]
+
+#: From this many envs on, a batch is split across two threads: an env's NMPC sample
+#: takes 20-60 µs, and waking the worker thread about 40 µs.
+PARALLEL_FROM = 4
 
 
-class NMPCPolicy(Policy):
+@numba.njit(cache=True, nogil=True)
+def nmpc_hybrid_k(hconsts, hrows, bconsts, brows, consts, rows, work, states, starts, torques, first, stride):
+    """The hand-over to the balancer (:func:`~rip_gym.policies.hybrid.hybrid_turn_k`) with the NMPC
+    outside its reign, for the envs first, first + stride, …: the paper's NMPC + balancer."""
+    for i in range(first, states.shape[0], stride):
+        turn = hybrid_turn_k(hconsts, hrows, bconsts, brows, i, states[i], starts[i], torques)
+        if turn & FRESH:
+            nmpc_reset_row_k(rows, i)
+        if turn & SWING:
+            torques[i] = nmpc_row_k(consts, rows, work, i, states[i])
+
+
+class NMPCPolicy(BatchPolicy):
     """Gradient-based NMPC of Jung & Wen (Section 3): one Newton step per sample.
 
     Parameters
@@ -81,6 +106,10 @@ class NMPCPolicy(Policy):
         x_d, upright at rest, in the Hamiltonian state (θ1, θ2, p1, p2).
     """
 
+    parallel_from = PARALLEL_FROM
+    #: Its compiled hand-over to the balancer, for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
+    hybrid_kernel = staticmethod(nmpc_hybrid_k)
+
     def __init__(
         self,
         env: gym.Env,
@@ -121,59 +150,52 @@ class NMPCPolicy(Policy):
         self.equilibrium_input, self.equilibrium_residual = equilibrium_input(
             self._k, self.target, self.dt, method
         )
-        self._work = {m: work_arrays(m) for m in {self.steps, self.steps_near}}
-        self._u = np.zeros(self.steps)
-        self._info = np.full(len(INFO_FIELDS), np.nan)
         self._cfg = np.array(
             [self.dt, self.gamma, self.u_max, self.saturation, self.damping, self.min_step,
              self.equilibrium_input]
         )  # fmt: skip
-        # One integer configuration per horizon length, so act() only picks one.
-        self._icfg = {
-            m: np.array([METHODS[method], m, BRANCHES[pendulum_branch]], dtype=np.int64)
-            for m in self._work
-        }
+        icfg, icfg_near = (
+            np.array([METHODS[method], m, BRANCHES[pendulum_branch]], dtype=np.int64)
+            for m in (self.steps, self.steps_near)
+        )
+        self._consts = (self._k, self._cfg, icfg, icfg_near, self.target, self.near_threshold)
+        self._works: dict[int, tuple] = {}
+        self.reset()
 
-    def reset(self) -> None:
-        """Zero the input sequence (the paper's initial guess) and the diagnostics."""
-        self._u[:] = 0.0
-        self._info[:] = np.nan
+    def _allocate(self, n: int) -> None:
+        """Zero input sequences (the paper's initial guess) and no diagnostics."""
+        super()._allocate(n)
+        self._rows = (np.zeros((n, self.steps)), np.full((n, len(INFO_FIELDS)), np.nan))
+
+    def _kernel_data(self, thread: int) -> tuple:
+        if thread not in self._works:
+            full = work_arrays(self.steps)
+            self._works[thread] = (full, work_arrays(self.steps_near) if self.steps_near != self.steps else full)
+        return self._consts, self._rows, self._works[thread]
+
+    def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
+        """One NMPC sample of each env."""
+        self.run_split(nmpc_batch_k, states, starts, torques)
+
+    @property
+    def _u(self) -> np.ndarray:
+        """Env 0's input sequence (M,), N·m, itself (not a copy)."""
+        return self._rows[0][0]
 
     @property
     def input_sequence(self) -> np.ndarray:
-        """Copy of the current predictive input sequence (M,), N·m, after the last shift."""
+        """Copy of env 0's predictive input sequence (M,), N·m, after the last shift."""
         return self._u.copy()
 
     @property
     def last_solve_info(self) -> dict[str, float]:
-        """Diagnostics of the last :meth:`act`: ``nmpc.receding.INFO_FIELDS`` by name.
+        """Diagnostics of env 0's last sample: ``nmpc.receding.INFO_FIELDS`` by name.
 
         ``error_norm`` (‖e‖ before the step), ``error_norm_after``, ``merit``,
         ``merit_after``, ``step`` (η; 0 if no decrease was found), ``armijo_iterations``,
         ``penalty`` (z), ``damping`` (δ used), ``horizon`` (steps) and ``torque``.
         """
-        return dict(zip(INFO_FIELDS, self._info.tolist()))
-
-    def act(self, state: np.ndarray) -> float:
-        """One NMPC sample: torque (N·m) for the measured (θ1, θ2, θ̇1, θ̇2).
-
-        Raises
-        ------
-        ValueError
-            If the state does not have 4 finite entries.
-        """
-        s = np.asarray(state, dtype=np.float64)
-        if s.shape != (4,):
-            raise ValueError(f"state must have shape (4,) (θ1, θ2, θ̇1, θ̇2), got {s.shape}")
-        m = self.steps
-        if self.steps_near != m and abs(wrap(s[1] - self.target[1])) < self.near_threshold:
-            m = self.steps_near
-        X, A, B, S, W = self._work[m]
-        icfg, info = self._icfg[m], self._info
-        torque = nmpc_step_k(self._k, self._cfg, icfg, self.target, s, self._u, X, A, B, S, W, info)
-        if torque != torque:
-            raise ValueError(f"state must be finite, got {s}")
-        return torque
+        return dict(zip(INFO_FIELDS, self._rows[1][0].tolist()))
 
     def __repr__(self) -> str:
         extra: dict[str, Any] = {}

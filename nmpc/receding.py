@@ -17,6 +17,10 @@ the horizon are the unknowns, and each sample (:func:`nmpc_step_k`)
    measured angle, unwrapped, instead of any upright (:data:`BRANCHES`);
 3. applies the first input, saturated, and shifts: the sequence drops its first element
    and appends the equilibrium input u_d (:func:`shift_k`, :func:`equilibrium_input`).
+
+:func:`nmpc_row_k` takes that sample for one env of a batch, each env with its own
+input sequence and diagnostics and each thread with its own work arrays;
+:func:`nmpc_batch_k` for every env of a batch in one call.
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ __all__ = [
     "ICFG_FIELDS",
     "INFO_FIELDS",
     "equilibrium_input",
+    "nmpc_batch_k",
+    "nmpc_reset_row_k",
+    "nmpc_row_k",
     "nmpc_step_k",
     "shift_k",
 ]
@@ -96,6 +103,40 @@ def nmpc_step_k(k, cfg, icfg, xd, state, u, X, A, B, S, W, info):
     shift_k(u, cfg[6])
     info[_TORQUE] = torque
     return torque
+
+
+# A batch's per-env rows, as the kernels below unpack them: ``(U, info)``, the input
+# sequences (n, M) and the diagnostics (n, len(INFO_FIELDS)); its constants: ``(k, cfg,
+# icfg, icfg_near, xd, near_threshold)``, with the integer configurations of the full
+# horizon and of the short one near the top; a thread's work arrays: ``(full, near)``,
+# the arrays of :func:`nmpc_step_k` for each of the two horizons.
+
+
+@numba.njit(cache=True)
+def nmpc_reset_row_k(rows, i):
+    """Env i starts afresh: a zero input sequence (the paper's initial guess), no diagnostics."""
+    U, info = rows
+    U[i, :] = 0.0
+    info[i, :] = np.nan
+
+
+@numba.njit(cache=True)
+def nmpc_row_k(consts, rows, work, i, state):
+    """One NMPC sample of env i (:func:`nmpc_step_k`): the short horizon within near_threshold of the target."""
+    k, cfg, icfg, icfg_near, xd, near = consts
+    U, info = rows
+    short = icfg_near[1] != icfg[1] and abs(wrap_k(state[1] - xd[1])) < near
+    X, A, B, S, W = work[1] if short else work[0]
+    return nmpc_step_k(k, cfg, icfg_near if short else icfg, xd, state, U[i], X, A, B, S, W, info[i])
+
+
+@numba.njit(cache=True, nogil=True)
+def nmpc_batch_k(consts, rows, work, states, starts, torques, first, stride):
+    """Torques of the envs first, first + stride, …; those in `starts` start afresh first."""
+    for i in range(first, states.shape[0], stride):
+        if starts[i]:
+            nmpc_reset_row_k(rows, i)
+        torques[i] = nmpc_row_k(consts, rows, work, i, states[i])
 
 
 def equilibrium_input(

@@ -30,10 +30,10 @@ import gymnasium as gym
 import numba
 import numpy as np
 
-from rip_gym.model.angles import wrap, wrap_k
+from rip_gym.model.angles import wrap_k
 from rip_gym.model.dynamics import discretize, linearize
 from rip_gym.model.params import PendulumParams, get_params
-from rip_gym.policies.base import Policy
+from rip_gym.policies.base import BatchPolicy
 
 __all__ = [
     "ACCELERATION_NOISE",
@@ -41,6 +41,10 @@ __all__ = [
     "STATE_MAX",
     "TORQUE_MAX",
     "LQRBalancer",
+    "balancer_batch_k",
+    "balancer_initialize_row_k",
+    "balancer_reset_row_k",
+    "balancer_row_k",
     "bryson_weights",
     "filter_step_k",
     "kalman_gain",
@@ -98,6 +102,56 @@ def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post):
             acc += Ad[i, j] * post[j]
         prior[i] = acc
     return u
+
+
+# The balancer's per-env rows, as its kernels unpack them: ``(prior, estimate, reference,
+# last, ready)``, the filter's prediction and update (n, 4) in error coordinates, the arm
+# reference θ1_ref (n,), the last torque (n,) and whether the filter has been started
+# (n,); its constants: ``(Ad, Bd[:, 0], M, K[0], saturation)``.
+
+
+@numba.njit(cache=True)
+def balancer_reset_row_k(rows, i):
+    """Env i forgets its estimate; its next sample starts the filter at its measurement."""
+    _, estimate, reference, last, ready = rows
+    ready[i] = False
+    estimate[i, :] = 0.0
+    reference[i] = 0.0
+    last[i] = 0.0
+
+
+@numba.njit(cache=True)
+def balancer_initialize_row_k(rows, i, state):
+    """Start env i's filter at the measured (θ1, θ2, θ̇1, θ̇2); its arm reference is θ1."""
+    prior, _, reference, last, ready = rows
+    reference[i] = state[0]
+    prior[i, 0] = 0.0
+    prior[i, 1] = wrap_k(state[1] - np.pi / 2)
+    prior[i, 2] = state[2]
+    prior[i, 3] = state[3]
+    last[i] = 0.0
+    ready[i] = True
+
+
+@numba.njit(cache=True)
+def balancer_row_k(consts, rows, i, state):
+    """Env i's torque (N·m) from the angles of its measured state; a fresh filter starts there."""
+    Ad, Bd, M, K, saturation = consts
+    prior, estimate, reference, last, ready = rows
+    if not ready[i]:
+        balancer_initialize_row_k(rows, i, state)
+    u = filter_step_k(Ad, Bd, M, K, prior[i], state[0] - reference[i], state[1] - np.pi / 2, saturation, estimate[i])
+    last[i] = u
+    return u
+
+
+@numba.njit(cache=True, nogil=True)
+def balancer_batch_k(consts, rows, states, starts, torques, first, stride):
+    """Torques of the envs first, first + stride, … of a batch; those in `starts` reset first."""
+    for i in range(first, states.shape[0], stride):
+        if starts[i]:
+            balancer_reset_row_k(rows, i)
+        torques[i] = balancer_row_k(consts, rows, i, states[i])
 
 
 def upright_model(params: PendulumParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -214,7 +268,7 @@ def kalman_gain(
     return M, P, np.asarray(E)
 
 
-class LQRBalancer(Policy):
+class LQRBalancer(BatchPolicy):
     """Discrete LQR with a current-form Kalman filter on the encoder angles.
 
     Parameters
@@ -274,15 +328,18 @@ class LQRBalancer(Policy):
         RN = np.diag(_positive_pair("angle_noise", angle_noise) ** 2)
         M, self.P, self.observer_poles = kalman_gain(self.Ad, velocity_noise_input(self.dt), MEASURED, QN, RN)
         self.M = np.ascontiguousarray(M)
-        self._k, self._bd = self.K[0].copy(), self.Bd[:, 0].copy()
+        self._consts = (self.Ad, self.Bd[:, 0].copy(), self.M, self.K[0].copy(), self.saturation)
         self.reset()
 
-    def reset(self) -> None:
-        """Forget the estimate; the next :meth:`act` initializes it from its measurement."""
-        self._prior: np.ndarray | None = None
-        self._estimate = np.zeros(4)
-        self.arm_reference = 0.0
-        self.last_torque = 0.0
+    def _allocate(self, n: int) -> None:
+        super()._allocate(n)
+        self._rows = (np.zeros((n, 4)), np.zeros((n, 4)), np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool))
+
+    def _kernel_data(self, thread: int) -> tuple:
+        return self._consts, self._rows
+
+    def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
+        self.run_split(balancer_batch_k, states, starts, torques)
 
     def initialize(self, state: np.ndarray) -> None:
         """Start the filter at a measured state, at hand-over; the arm reference is its θ1.
@@ -290,35 +347,39 @@ class LQRBalancer(Policy):
         Parameters
         ----------
         state : (4,) array_like
-            Measured (θ1, θ2, θ̇1, θ̇2). Its velocities (the env's estimates) are used
-            only here, as the initial estimate; from then on the filter reads angles.
+            Measured (θ1, θ2, θ̇1, θ̇2) of env 0 (the single env). Its velocities (the
+            env's estimates) are used only here, as the initial estimate; from then on
+            the filter reads angles.
         """
-        s = _state(state)
-        self.arm_reference = float(s[0])
-        self._prior = np.array([0.0, wrap(s[1] - np.pi / 2), s[2], s[3]])
-        self.last_torque = 0.0
+        balancer_initialize_row_k(self._rows, 0, _state(state))
+
+    @property
+    def _prior(self) -> np.ndarray:
+        """The filter's prediction x̂[k+1|k] (4,) of env 0, in error coordinates."""
+        return self._rows[0][0]
+
+    @property
+    def _estimate(self) -> np.ndarray:
+        """The filter's update x̂[k|k] (4,) of env 0, in error coordinates."""
+        return self._rows[1][0]
+
+    @property
+    def arm_reference(self) -> float:
+        """θ1_ref (rad) of env 0: its arm angle at the start of the filter."""
+        return float(self._rows[2][0])
+
+    @property
+    def last_torque(self) -> float:
+        """Env 0's torque (N·m) of the last sample (0 before any)."""
+        return float(self._rows[3][0])
 
     @property
     def estimate(self) -> np.ndarray:
-        """Filtered (θ1, θ2, θ̇1, θ̇2) of the last :meth:`act`; θ1 within π of the arm reference."""
+        """Filtered (θ1, θ2, θ̇1, θ̇2) of env 0 after the last sample; θ1 within π of the arm reference."""
         return self._estimate + np.array([self.arm_reference, np.pi / 2, 0.0, 0.0])
 
-    def act(self, state: np.ndarray) -> float:
-        """Torque (N·m) from the measured angles of `state` (its velocities are ignored)."""
-        if self._prior is None:
-            self.initialize(state)
-        th1, th2 = float(state[0]), float(state[1])
-        if not (math.isfinite(th1) and math.isfinite(th2)):
-            raise ValueError(f"state must be 4 finite numbers (θ1, θ2, θ̇1, θ̇2), got {state!r}")
-        u = filter_step_k(
-            self.Ad, self._bd, self.M, self._k, self._prior,
-            th1 - self.arm_reference, th2 - np.pi / 2, self.saturation, self._estimate,
-        )  # fmt: skip
-        self.last_torque = u
-        return u
-
     def __repr__(self) -> str:
-        return f"LQRBalancer(dt={self.dt}, K={np.array2string(self._k, precision=4)}, params={self.params!r})"
+        return f"LQRBalancer(dt={self.dt}, K={np.array2string(self.K[0], precision=4)}, params={self.params!r})"
 
 
 def _positive_pair(name: str, value: float | Sequence[float]) -> np.ndarray:

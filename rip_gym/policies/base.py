@@ -8,16 +8,36 @@ exactly as ``stable_baselines3`` models do, so classical controllers and RL base
 run through the same evaluation loop; ``reset()`` is called at each episode start.
 Controllers are built from the env they will run in and read ``dt``, the torque limit
 and the observation layout from it.
+
+A policy whose class says ``batched = True`` also takes a batch, as stable-baselines3's
+models do: observations (n, obs_dim) and ``episode_start`` (n,) give actions (n, 1),
+one env per row (a True in ``episode_start`` resets that env's internal state). The
+built-in controllers are :class:`BatchPolicy`: their per-env state lives in arrays of n
+rows and one compiled kernel steps them all, so the single env is the batch of one and
+a batch gives every env exactly the numbers it gets alone.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["Policy", "PolicyUnavailable", "ZeroPolicy", "observation_to_state", "env_settings"]
+__all__ = [
+    "BatchPolicy",
+    "Policy",
+    "PolicyUnavailable",
+    "ZeroPolicy",
+    "env_settings",
+    "episode_starts",
+    "observation_to_state",
+    "observations_to_states",
+]
+
+_OBS_SIZES = {"angles": 4, "trig": 6}
 
 
 class PolicyUnavailable(ValueError):
@@ -37,6 +57,37 @@ def env_settings(env: gym.Env) -> tuple[float, float, str]:
     return base.dt, base.torque_limit, base.obs_mode
 
 
+def observations_to_states(observations: np.ndarray, obs_mode: str) -> np.ndarray:
+    """Measured (θ1, θ2, θ̇1, θ̇2) (n, 4) from observations (n, obs_dim) or one (obs_dim,) (n = 1).
+
+    Raises
+    ------
+    ValueError
+        If the observations have the wrong shape for `obs_mode` or are not finite.
+    """
+    size = _OBS_SIZES.get(obs_mode)
+    if size is None:
+        raise ValueError(f"unknown obs_mode {obs_mode!r}; allowed: {list(_OBS_SIZES)}")
+    obs = np.asarray(observations, dtype=np.float64)
+    if obs.shape != (size,) and not (obs.ndim == 2 and obs.shape[1] == size):
+        raise ValueError(
+            f"observation must have shape ({size},) or (n, {size}) for obs_mode={obs_mode!r}, got {obs.shape}"
+        )
+    if not np.all(np.isfinite(obs)):
+        raise ValueError(f"observation must be finite, got {obs}")
+    obs = obs.reshape(-1, size)
+    if obs_mode == "angles":
+        return obs.copy()
+    # NumPy's arctan2 (SIMD on some machines) rounds unlike the C library's atan2, and
+    # gives each element the same bits whatever the array's length: so the conversion
+    # stays here, in NumPy, and a batch converts each row as a single observation.
+    states = np.empty((len(obs), 4))
+    states[:, 0] = np.arctan2(obs[:, 1], obs[:, 0])
+    states[:, 1] = np.arctan2(obs[:, 3], obs[:, 2])
+    states[:, 2:] = obs[:, 4:]
+    return states
+
+
 def observation_to_state(observation: np.ndarray, obs_mode: str) -> np.ndarray:
     """Measured (θ1, θ2, θ̇1, θ̇2) from one observation; angles in [−π, π).
 
@@ -45,17 +96,30 @@ def observation_to_state(observation: np.ndarray, obs_mode: str) -> np.ndarray:
     ValueError
         If the observation has the wrong shape for `obs_mode` or is not finite.
     """
-    obs = np.asarray(observation, dtype=np.float64)
-    size = {"angles": 4, "trig": 6}.get(obs_mode)
-    if size is None:
-        raise ValueError(f"unknown obs_mode {obs_mode!r}; allowed: ['angles', 'trig']")
-    if obs.shape != (size,):
-        raise ValueError(f"observation must have shape ({size},) for obs_mode={obs_mode!r}, got {obs.shape}")
-    if not np.all(np.isfinite(obs)):
-        raise ValueError(f"observation must be finite, got {obs}")
-    if obs_mode == "angles":
-        return obs.copy()
-    return np.array([np.arctan2(obs[1], obs[0]), np.arctan2(obs[3], obs[2]), obs[4], obs[5]])
+    size = _OBS_SIZES.get(obs_mode)
+    if size is not None and np.shape(observation) != (size,):
+        raise ValueError(
+            f"observation must have shape ({size},) for obs_mode={obs_mode!r}, got {np.shape(observation)}"
+        )
+    return observations_to_states(observation, obs_mode)[0]
+
+
+def episode_starts(episode_start: np.ndarray | bool | None, n: int) -> np.ndarray:
+    """``episode_start`` of a predict as a bool array (n,): None is no start, a scalar is for all.
+
+    Raises
+    ------
+    ValueError
+        If it has neither n entries nor one.
+    """
+    if episode_start is None:
+        return np.zeros(n, dtype=bool)
+    starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+    if starts.size == 1:
+        return np.full(n, bool(starts[0]))
+    if starts.shape != (n,):
+        raise ValueError(f"episode_start must have one entry per observation ({n}), got shape {starts.shape}")
+    return starts
 
 
 class Policy:
@@ -64,7 +128,15 @@ class Policy:
     Subclasses implement :meth:`act`, from the measured state (θ1, θ2, θ̇1, θ̇2) to the
     torque in N·m; the base turns observations into states and torques into the
     env's normalized, clipped action.
+
+    Attributes
+    ----------
+    batched : bool
+        Whether :meth:`predict` takes a batch of observations (n, obs_dim); False here,
+        so a subclass that implements :meth:`act` controls one env.
     """
+
+    batched: bool = False
 
     def __init__(self, env: gym.Env) -> None:
         self.dt, self.torque_limit, self.obs_mode = env_settings(env)
@@ -91,8 +163,136 @@ class Policy:
         return action, state
 
 
-class ZeroPolicy(Policy):
-    """No input: the pendulum stays hanging (the comparison's floor)."""
+def _worker() -> ThreadPoolExecutor:
+    """The one worker thread that takes the second part of every split batch."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rip-gym-policy")
+    return _POOL
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+class BatchPolicy(Policy):
+    """A policy of n envs at once, one compiled kernel for all of them (``batched = True``).
+
+    The per-env state is held in arrays of :attr:`num_envs` rows (:meth:`_allocate`), and
+    :meth:`_compute` gives the torques of every row in one call; :meth:`act`, the
+    single-env interface, is the batch of one, so a batch and n single envs compute the
+    same numbers. The batch may change its size only where every env starts an episode
+    (or before the first step after a reset).
+
+    Subclasses implement :meth:`_allocate` and :meth:`_compute`.
+
+    Attributes
+    ----------
+    num_envs : int
+        Rows of the internal state: the batch size of the last :meth:`predict` (1 after
+        :meth:`reset`).
+    parallel_from : float
+        From this many envs on, :meth:`run_split` steps the batch on two threads.
+    """
+
+    batched = True
+    parallel_from: float = np.inf
+
+    def reset(self) -> None:
+        """Forget everything: back to one env at the start of an episode."""
+        self._allocate(1)
+
+    def _allocate(self, n: int) -> None:
+        """Make the internal state of n envs, each at the start of an episode."""
+        self.num_envs = n
+        self._fresh = True
+
+    def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
+        """Write the torques (n,) (N·m) for the measured states (n, 4), resetting the envs in `starts` first."""
+        raise NotImplementedError
+
+    def act_batch(self, states: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """Torques (n,) (N·m) for the measured (θ1, θ2, θ̇1, θ̇2) of n envs (n, 4).
+
+        Parameters
+        ----------
+        states : (n, 4) float64 array
+            Finite measured states, one env per row.
+        starts : (n,) bool array
+            True for an env at the start of an episode: its internal state is reset first.
+
+        Raises
+        ------
+        ValueError
+            If n differs from :attr:`num_envs` while some env does not start an episode.
+        """
+        n = len(states)
+        if n != self.num_envs:
+            if not (self._fresh or starts.all()):
+                raise ValueError(
+                    f"the batch holds {self.num_envs} envs; its size may change to {n} only where every "
+                    "env starts an episode (episode_start all True) or after reset()"
+                )
+            self._allocate(n)
+        self._fresh = False
+        torques = np.empty(n)
+        self._compute(np.ascontiguousarray(states, dtype=np.float64), starts, torques)
+        return torques
 
     def act(self, state: np.ndarray) -> float:
-        return 0.0
+        """Torque (N·m) for one measured (θ1, θ2, θ̇1, θ̇2): the batch of one.
+
+        Raises
+        ------
+        ValueError
+            If the state does not have 4 finite entries, or the policy holds a batch of
+            more than one env (call :meth:`reset` first).
+        """
+        s = np.asarray(state, dtype=np.float64)
+        if s.shape != (4,) or not np.all(np.isfinite(s)):
+            raise ValueError(f"state must have shape (4,): 4 finite numbers (θ1, θ2, θ̇1, θ̇2), got {state!r}")
+        return float(self.act_batch(s.reshape(1, 4), np.zeros(1, dtype=bool))[0])
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """Normalized actions (n, 1) for observations (n, obs_dim), or (1,) for one (obs_dim,)."""
+        states = observations_to_states(observation, self.obs_mode)
+        torques = self.act_batch(states, episode_starts(episode_start, len(states)))
+        actions = np.clip((torques / self.torque_limit).astype(np.float32), -1.0, 1.0)
+        return (actions if np.ndim(observation) == 1 else actions.reshape(-1, 1)), state
+
+    def _kernel_data(self, thread: int) -> tuple:
+        """The arguments of this policy's compiled kernels for `thread` (0 or 1): its
+        constants, its per-env rows and the thread's own work arrays, as a kernel unpacks them."""
+        return ()
+
+    def run_split(self, kernel: Callable[..., Any], *batch: np.ndarray) -> None:
+        """Run a compiled batch kernel, on two threads from :attr:`parallel_from` envs on.
+
+        ``kernel(*self._kernel_data(t), *batch, t, threads)`` steps the envs t,
+        t + threads, …; the kernel releases the GIL (``nogil``). Interleaved rows share
+        the load of envs that cost unequally (an NMPC swing-up next to a cheap
+        balancer), and the threads block, not spin, while they wait, so a core taken by
+        another process costs at most the gain.
+        """
+        if len(batch[0]) < self.parallel_from:
+            kernel(*self._kernel_data(0), *batch, 0, 1)
+            return
+        other = _worker().submit(kernel, *self._kernel_data(1), *batch, 1, 2)
+        kernel(*self._kernel_data(0), *batch, 0, 2)
+        other.result()
+
+
+class ZeroPolicy(BatchPolicy):
+    """No input: the pendulum stays hanging (the comparison's floor)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.reset()
+
+    def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
+        torques[:] = 0.0

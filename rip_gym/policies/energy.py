@@ -52,16 +52,20 @@ import math
 from collections.abc import Mapping
 
 import gymnasium as gym
+import numba
 import numpy as np
 
 from rip_gym.model.params import PendulumParams, get_params
-from rip_gym.policies.base import Policy
-from rip_gym.policies.hybrid import make_hybrid
+from rip_gym.policies.base import BatchPolicy
+from rip_gym.policies.hybrid import SWING, hybrid_turn_k, make_hybrid
 
 __all__ = [
     "ARM_DAMPING",
     "GAIN",
     "EnergySwingUp",
+    "energy_batch_k",
+    "energy_hybrid_k",
+    "energy_row_k",
     "make_energy_hybrid",
     "pendulum_energy",
     "pumping_direction",
@@ -86,7 +90,40 @@ def pumping_direction(theta2: float, theta2_dot: float) -> float:
     return -1.0 if theta2_dot * math.sin(theta2) < 0.0 else 1.0
 
 
-class EnergySwingUp(Policy):
+@numba.njit(cache=True)
+def energy_row_k(consts, state):
+    """The law's torque (N·m) for one measured state; ``consts`` = (m22, m2 g lc2, k, d, u_max, 2.0).
+
+    The arithmetic is :func:`pendulum_energy`'s and :func:`pumping_direction`'s, in their
+    order. The exponent 2.0 comes as data: CPython's ``w**2`` calls the C library's pow,
+    which rounds unlike ``w * w`` about once in a thousand, and a constant exponent would
+    be compiled into ``w * w``.
+    """
+    m22, mgl, gain, damping, saturation, two = consts
+    th2, w1, w2 = state[1], state[2], state[3]
+    energy = 0.5 * m22 * w2**two + mgl * (math.sin(th2) - 1.0)
+    direction = -1.0 if w2 * math.sin(th2) < 0.0 else 1.0
+    u = gain * (0.0 - energy) * direction - damping * w1
+    return min(max(u, -saturation), saturation)
+
+
+@numba.njit(cache=True, nogil=True)
+def energy_batch_k(consts, states, starts, torques, first, stride):
+    """Torques of the envs first, first + stride, … (the law keeps no state, so `starts` is unused)."""
+    for i in range(first, states.shape[0], stride):
+        torques[i] = energy_row_k(consts, states[i])
+
+
+@numba.njit(cache=True, nogil=True)
+def energy_hybrid_k(hconsts, hrows, bconsts, brows, consts, states, starts, torques, first, stride):
+    """The hand-over to the balancer (:func:`~rip_gym.policies.hybrid.hybrid_turn_k`) with the
+    energy pumping outside its reign, for the envs first, first + stride, …"""
+    for i in range(first, states.shape[0], stride):
+        if hybrid_turn_k(hconsts, hrows, bconsts, brows, i, states[i], starts[i], torques) & SWING:
+            torques[i] = energy_row_k(consts, states[i])
+
+
+class EnergySwingUp(BatchPolicy):
     """Åström–Furuta energy pumping: ``u = sat(k (E_up − E) sgn(θ̇2 sin θ2) − d θ̇1)``.
 
     Parameters
@@ -108,6 +145,9 @@ class EnergySwingUp(Policy):
         For a gain that is not > 0, a negative damping or saturation not > 0.
     """
 
+    #: Its compiled hand-over to the balancer, for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
+    hybrid_kernel = staticmethod(energy_hybrid_k)
+
     def __init__(
         self,
         env: gym.Env,
@@ -128,13 +168,18 @@ class EnergySwingUp(Policy):
         )
         if not self.saturation > 0:
             raise ValueError(f"saturation must be > 0 N·m, got {saturation!r}")
+        p = self.params
+        # m22 and m2 g lc2 as pendulum_energy computes them, so the kernel rounds alike.
+        m22, mgl = p.m2 * p.lc2**2 + p.I11_2, p.m2 * p.g * p.lc2
+        self._consts = (m22, mgl, self.gain, self.arm_damping, self.saturation, 2.0)
+        self.reset()
 
-    def act(self, state: np.ndarray) -> float:
-        """Torque (N·m) pumping the measured state's energy toward the upright's."""
-        _, th2, w1, w2 = state
-        error = 0.0 - pendulum_energy(th2, w2, self.params)  # E_up = 0 by the choice of offset
-        u = self.gain * error * pumping_direction(th2, w2) - self.arm_damping * w1
-        return float(min(max(u, -self.saturation), self.saturation))
+    def _kernel_data(self, thread: int) -> tuple:
+        return (self._consts,)
+
+    def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
+        """Torques pumping each measured state's energy toward the upright's."""
+        self.run_split(energy_batch_k, states, starts, torques)
 
     def __repr__(self) -> str:
         return (

@@ -24,6 +24,12 @@ spinning faster than the balancer can catch is left to the swing-up.
 Release when ``|wrap(θ2 − π/2)| > 0.6 rad``: the balancer's catches from the capture
 region overshoot to 0.4-0.5 rad, and beyond 0.6 rad its linear model's gravity
 (sin θ ≈ θ) is off by more than 6 %.
+
+The hand-over is compiled (:func:`hybrid_turn_k`, one env of a batch), so that a swing-up
+with a compiled row (the energy pumping, the NMPC) runs with the balancer as one compiled
+call per sample for all envs: its class names that kernel ``hybrid_kernel``, built as
+:func:`hybrid_zero_k` is, with the swing-up's row where that has zero. Any other
+swing-up runs in Python, one env.
 """
 
 from __future__ import annotations
@@ -34,27 +40,46 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 
-from rip_gym.model.angles import wrap
+from rip_gym.model.angles import wrap_k
 from rip_gym.model.params import PendulumParams
-from rip_gym.policies.balancer import LQRBalancer
-from rip_gym.policies.base import Policy
+from rip_gym.policies.balancer import (
+    LQRBalancer,
+    balancer_initialize_row_k,
+    balancer_reset_row_k,
+    balancer_row_k,
+)
+from rip_gym.policies.base import BatchPolicy, Policy, ZeroPolicy
 
 __all__ = [
     "BALANCE",
     "DEFAULT_CAPTURE",
     "DEFAULT_RELEASE",
+    "FRESH",
+    "MODES",
+    "SWING",
     "SWING_UP",
     "CaptureRegion",
     "HybridPolicy",
+    "hybrid_reset_row_k",
+    "hybrid_turn_k",
+    "hybrid_zero_k",
+    "in_capture_k",
     "in_capture_region",
     "make_hybrid",
     "next_mode",
+    "next_mode_k",
 ]
 
 SWING_UP = "swing-up"
 BALANCE = "balance"
+#: The modes by their codes in the compiled hand-over (0: swing-up, 1: balance).
+MODES = (SWING_UP, BALANCE)
+#: Flags of an env's turn (:func:`hybrid_turn_k`): the swing-up computes the torque;
+#: the swing-up starts afresh first (the episode's start, or the balancer let go).
+SWING, FRESH = 1, 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,13 +114,23 @@ DEFAULT_CAPTURE = CaptureRegion()
 DEFAULT_RELEASE = 0.6
 
 
+@numba.njit(cache=True)
+def in_capture_k(state, angle, rate, arm_rate):
+    """Whether the measured (θ1, θ2, θ̇1, θ̇2) lies within the capture bounds (all strict)."""
+    return abs(wrap_k(state[1] - np.pi / 2)) < angle and abs(state[3]) < rate and abs(state[2]) < arm_rate
+
+
+@numba.njit(cache=True)
+def next_mode_k(mode, state, angle, rate, arm_rate, release):
+    """The hysteresis on mode codes (:data:`MODES`): :func:`next_mode`'s rule, compiled."""
+    if mode == 0:
+        return 1 if in_capture_k(state, angle, rate, arm_rate) else 0
+    return 0 if abs(wrap_k(state[1] - np.pi / 2)) > release else 1
+
+
 def in_capture_region(state: np.ndarray, region: CaptureRegion) -> bool:
     """Whether the measured (θ1, θ2, θ̇1, θ̇2) lies in the capture region."""
-    return bool(
-        abs(wrap(state[1] - np.pi / 2)) < region.angle
-        and abs(state[3]) < region.rate
-        and abs(state[2]) < region.arm_rate
-    )
+    return bool(in_capture_k(np.asarray(state, dtype=np.float64), region.angle, region.rate, region.arm_rate))
 
 
 def next_mode(mode: str, state: np.ndarray, capture: CaptureRegion, release: float) -> str:
@@ -112,12 +147,64 @@ def next_mode(mode: str, state: np.ndarray, capture: CaptureRegion, release: flo
     release : float
         Balance → swing-up when |wrap(θ2 − π/2)| > release (rad).
     """
-    if mode == SWING_UP:
-        return BALANCE if in_capture_region(state, capture) else SWING_UP
-    return SWING_UP if abs(wrap(state[1] - np.pi / 2)) > release else BALANCE
+    s = np.asarray(state, dtype=np.float64)
+    return MODES[next_mode_k(MODES.index(mode), s, capture.angle, capture.rate, capture.arm_rate, release)]
 
 
-class HybridPolicy(Policy):
+# The hand-over's per-env rows, as its kernels unpack them: ``(modes, handovers, turns)``,
+# the mode codes (n,) int8, the mode changes since the episode's start (n,) and the last
+# turn's flags (n,) int8; its constants: ``(capture angle, rate, arm rate, release)``.
+
+
+@numba.njit(cache=True)
+def hybrid_reset_row_k(rows, brows, i):
+    """Env i starts an episode: in swing-up, no hand-over yet, its balancer reset."""
+    modes, handovers, _ = rows
+    modes[i] = 0
+    handovers[i] = 0
+    balancer_reset_row_k(brows, i)
+
+
+@numba.njit(cache=True)
+def hybrid_turn_k(consts, rows, bconsts, brows, i, state, start, torques):
+    """Env i's hand-over for one sample: the balancer's torque into torques[i], or the swing-up's turn.
+
+    A start resets env i's mode and balancer; a capture starts the balancer's filter at
+    the measured state. Returns the flags :data:`SWING` (the swing-up is to compute
+    torques[i]) and :data:`FRESH` (it is to start afresh first: the episode's start, or
+    the balancer let go, when the swing-up's warm start, NMPC's input sequence, dates
+    from the capture), also kept in the turns row.
+    """
+    modes, handovers, turns = rows
+    turn = 0
+    if start:
+        hybrid_reset_row_k(rows, brows, i)
+        turn = FRESH
+    mode = next_mode_k(modes[i], state, consts[0], consts[1], consts[2], consts[3])
+    if mode != modes[i]:
+        handovers[i] += 1
+        modes[i] = mode
+        if mode == 1:
+            balancer_initialize_row_k(brows, i, state)
+        else:
+            turn |= FRESH
+    if mode == 1:
+        torques[i] = balancer_row_k(bconsts, brows, i, state)
+    else:
+        turn |= SWING
+    turns[i] = turn
+    return turn
+
+
+@numba.njit(cache=True, nogil=True)
+def hybrid_zero_k(consts, rows, bconsts, brows, states, starts, torques, first, stride):
+    """The hand-over for the envs first, first + stride, …, with no input outside the balancer's reign."""
+    for i in range(first, states.shape[0], stride):
+        if hybrid_turn_k(consts, rows, bconsts, brows, i, states[i], starts[i], torques) & SWING:
+            torques[i] = 0.0
+
+
+class HybridPolicy(BatchPolicy):
     """A swing-up policy handing over to a linear balancer near the top, and back.
 
     Parameters
@@ -135,9 +222,15 @@ class HybridPolicy(Policy):
     Attributes
     ----------
     mode : str
-        ``"swing-up"`` or ``"balance"``: who computed the last torque.
+        ``"swing-up"`` or ``"balance"``: who computed the last torque (of env 0, the single env).
+    modes : (n,) ndarray of str
+        The mode of each env of the batch.
     handovers : int
-        Number of mode changes since :meth:`reset`.
+        Number of mode changes since the episode's start (env 0).
+    batched : bool
+        True if the swing-up has a compiled hand-over kernel (``hybrid_kernel``; the
+        zero input, the energy pumping, the NMPC); else the swing-up runs in Python and
+        the policy controls one env.
     """
 
     def __init__(
@@ -161,31 +254,77 @@ class HybridPolicy(Policy):
                 f"release must lie between the capture angle {self.capture.angle} and π rad, got {release!r}"
             )
         self.release = float(release)
+        self._consts = (self.capture.angle, self.capture.rate, self.capture.arm_rate, self.release)
+        self._kernel = _fused_kernel(swing_up)
+        self.batched = self._kernel is not None
+        if self.batched:
+            self.parallel_from = swing_up.parallel_from
         self.reset()
 
-    def reset(self) -> None:
-        """Reset both policies; the episode starts in swing-up."""
-        self.swing_up.reset()
-        self.balancer.reset()
-        self.mode = SWING_UP
-        self.handovers = 0
+    def _allocate(self, n: int) -> None:
+        """Every env in swing-up, with both policies reset."""
+        super()._allocate(n)
+        self._rows = (np.zeros(n, dtype=np.int8), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int8))
+        self.balancer._allocate(n)
+        if self.batched:
+            self.swing_up._allocate(n)
+        else:
+            self.swing_up.reset()
 
-    def act(self, state: np.ndarray) -> float:
-        """Torque (N·m) of whichever policy is in charge after this sample's hand-over check."""
-        mode = next_mode(self.mode, state, self.capture, self.release)
-        if mode != self.mode:
-            self.handovers += 1
-            if mode == BALANCE:
-                self.balancer.initialize(state)
-            else:
-                # The swing-up's warm start (NMPC's input sequence) dates from the
-                # capture; start it afresh, as at the episode's start.
-                self.swing_up.reset()
-            self.mode = mode
-        return (self.balancer if mode == BALANCE else self.swing_up).act(state)
+    def _kernel_data(self, thread: int) -> tuple:
+        swing = self.swing_up._kernel_data(thread) if self.batched else ()
+        return (self._consts, self._rows, *self.balancer._kernel_data(thread), *swing)
+
+    def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
+        """The hand-over and whichever policy is in charge, for each env."""
+        if self.batched:
+            self.run_split(self._kernel, states, starts, torques)
+            return
+        if len(states) != 1:
+            raise ValueError(f"{self.swing_up!r} is not batched: its hybrid controls one env, got {len(states)}")
+        self.run_split(hybrid_zero_k, states, starts, torques)
+        turn = self._rows[2][0]
+        if turn & FRESH:
+            self.swing_up.reset()
+        if turn & SWING:
+            torques[0] = self.swing_up.act(states[0])
+
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: Any = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """As :meth:`BatchPolicy.predict` if :attr:`batched`, else as :meth:`Policy.predict` (one env)."""
+        if self.batched:
+            return super().predict(observation, state, episode_start, deterministic)
+        return Policy.predict(self, observation, state, episode_start, deterministic)
+
+    @property
+    def mode(self) -> str:
+        """Who computed env 0's last torque, ``"swing-up"`` or ``"balance"``."""
+        return MODES[self._rows[0][0]]
+
+    @property
+    def modes(self) -> np.ndarray:
+        """Each env's :attr:`mode` (n,)."""
+        return np.array(MODES)[self._rows[0]]
+
+    @property
+    def handovers(self) -> int:
+        """Env 0's mode changes since its episode's start."""
+        return int(self._rows[1][0])
 
     def __repr__(self) -> str:
         return f"HybridPolicy({self.swing_up!r}, {self.balancer!r}, capture={self.capture}, release={self.release})"
+
+
+def _fused_kernel(swing_up: Policy) -> Callable[..., None] | None:
+    """The compiled hand-over with `swing_up` in it (``hybrid_kernel`` of its class), or None."""
+    if isinstance(swing_up, ZeroPolicy):
+        return hybrid_zero_k
+    return getattr(swing_up, "hybrid_kernel", None) if swing_up.batched else None
 
 
 def make_hybrid(swing_up_policy: Callable[..., Policy]) -> Callable[..., HybridPolicy]:
