@@ -88,6 +88,11 @@ class SB3Policy(Policy):
         model trained with ``obs_mode="trig"`` on an ``"angles"`` env).
     """
 
+    #: The model's predict takes a batch (n, obs_dim); its actions need not be, bit for
+    #: bit, those of one observation at a time (a matrix product's rounding may depend on
+    #: the batch size): see tests/test_policy_batch.py for what this machine gives.
+    batched = True
+
     def __init__(self, model: Any, env: gym.Env) -> None:
         super().__init__(env)
         for name in ("observation_space", "action_space"):
@@ -106,7 +111,7 @@ class SB3Policy(Policy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        """The model's ``predict``: normalized action (1,) for one observation."""
+        """The model's ``predict``: normalized actions (n, 1) for observations (n, obs_dim), (1,) for one."""
         return self.model.predict(
             observation, state=state, episode_start=episode_start, deterministic=deterministic
         )
