@@ -42,8 +42,8 @@ from rip_gym.policies.hybrid import FRESH, SWING, hybrid_turn_k
 __all__ = ["PARALLEL_FROM", "NMPCPolicy", "nmpc_hybrid_k"]
 
 #: From this many envs on, a batch is split across two threads: an env's NMPC sample
-#: takes 20-60 µs, and waking the worker thread about 40 µs.
-PARALLEL_FROM = 4
+#: takes 20-60 µs (a balancing env's 1 µs), and waking the worker thread about 40 µs.
+PARALLEL_FROM = 16
 
 
 @numba.njit(cache=True, nogil=True)

@@ -84,7 +84,7 @@ CASES = {
     "nmpc-alone": ("nmpc-alone", {}, {}, 2, 250),
     "nmpc one env": ("nmpc", {}, {}, 1, 300),
     "nmpc serial": ("nmpc", {}, {}, 3, 400),
-    "nmpc two threads": ("nmpc", {}, {}, 6, 400),
+    "nmpc two threads": ("nmpc", {}, {}, 17, 300),
     "nmpc mismatch": ("nmpc", M2_PLUS_10, {}, 4, 400),
     "nmpc captured and released": ("nmpc", {}, FLICKER, 6, 600),
     "nmpc short horizon near the top": ("nmpc", {"obs_mode": "angles"}, {"swing_up": {"horizon_near": 0.1}}, 4, 400),
@@ -97,6 +97,8 @@ CASES = {
 def test_a_batch_is_n_single_envs_bit_for_bit(case):
     name, env_kwargs, policy_kwargs, n, steps = CASES[case]
     make = factory(name, **policy_kwargs)
+    if "two threads" in case:
+        assert n >= make(make_env()).parallel_from  # the batch is split across the two threads
     batch = run_vector(make, env_kwargs, n, 11, steps)
     single = run_singles(make, env_kwargs, n, 11, steps)
     for what, a, b in zip(("actions", "states", "modes"), batch, single):
