@@ -20,9 +20,8 @@ from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
-import numpy as np
-
 import numba
+import numpy as np
 
 from nmpc.receding import (
     BRANCHES,
