@@ -13,6 +13,8 @@ compiled dynamics need, so that the hot loops never touch Python objects.
 from __future__ import annotations
 
 import dataclasses
+import json
+import pathlib
 from collections.abc import Mapping
 from typing import Any
 
@@ -221,8 +223,9 @@ def get_params(spec: str | PendulumParams | Mapping[str, float] | None = None) -
     Parameters
     ----------
     spec : str, PendulumParams, mapping or None
-        A preset name of :data:`PRESETS`, a parameter set (returned as is), a mapping
-        of field overrides of ``"default"`` (it may name a base preset under the key
+        A preset name of :data:`PRESETS`, a path ending in ``.json`` (a params file,
+        :func:`load_params_file`), a parameter set (returned as is), a mapping of field
+        overrides of ``"default"`` (it may name a base preset under the key
         ``"preset"``), or None for ``"default"``.
 
     Returns
@@ -239,6 +242,8 @@ def get_params(spec: str | PendulumParams | Mapping[str, float] | None = None) -
     if isinstance(spec, PendulumParams):
         return spec
     if isinstance(spec, str):
+        if spec.endswith(".json"):
+            return load_params_file(spec)
         if spec not in PRESETS:
             raise ValueError(f"unknown parameter preset {spec!r}; allowed: {sorted(PRESETS)}")
         return PRESETS[spec]
@@ -250,3 +255,30 @@ def get_params(spec: str | PendulumParams | Mapping[str, float] | None = None) -
     raise TypeError(
         f"params must be a preset name, a PendulumParams or a mapping of overrides, not {type(spec).__name__}"
     )
+
+
+def load_params_file(path: str | pathlib.Path) -> PendulumParams:
+    """Load a JSON params file, as ``rip-gym identify --params-out`` writes it.
+
+    The file holds ``{"params": {field: value, ...}, ...}`` (other top-level keys,
+    such as ``"std"`` and ``"fit"``, are ignored) or a flat ``{field: value, ...}``;
+    either mapping is resolved by :func:`get_params`, so it may be partial (overrides of
+    ``"default"``) and may name a base ``"preset"``.
+
+    Raises
+    ------
+    ValueError
+        If the file is missing or not JSON, holds no mapping, or the parameters are
+        unknown or not physical; the message names the file.
+    """
+    try:
+        data = json.loads(pathlib.Path(path).read_text())
+    except (OSError, ValueError) as err:
+        raise ValueError(f"cannot read the params file {str(path)!r}: {err}") from None
+    fields = data.get("params", data) if isinstance(data, dict) else None
+    if not isinstance(fields, dict):
+        raise ValueError(f"params file {str(path)!r} must hold a JSON object of parameters, or one under 'params'")
+    try:
+        return get_params(fields)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"params file {str(path)!r}: {err}") from None

@@ -1,0 +1,170 @@
+"""Layer 7: ``rip-gym record`` and ``rip-gym identify``, record → identify → control from the command line.
+
+``configure_record`` and ``configure_identify`` each fill a (sub)parser and set its
+``run`` to a function ``(args) -> exit code``; bad input raises ``ValueError``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import warnings
+
+from rip_gym.envs.make import make_env, parse_overrides
+from rip_gym.identification import BASE, Identification, identify, load_runs, record, record_minari, write_csv
+from rip_gym.identification.base import CONVENTION_FIELDS, base_of
+from rip_gym.policies.registry import make_policy, policy_names
+
+__all__ = ["configure_identify", "configure_record", "format_identification"]
+
+
+def _key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:
+    parser.add_argument(option, action="append", default=[], metavar="KEY=VALUE", help=text)
+
+
+def configure_record(parser: argparse.ArgumentParser) -> None:
+    """Options of ``rip-gym record POLICY``."""
+    parser.description = (
+        "Record seeded episodes of a registered policy as CSV runs (t, u, theta1, theta2, theta1_dot, "
+        "theta2_dot: the encoder angles as measured, unwrapped, and the applied torque), one file an "
+        "episode, for rip-gym identify; optionally also as a Minari dataset. For identification use the "
+        "excitation policy 'excite' with 20 s episodes: --env max_episode_steps=4000."
+    )
+    parser.add_argument("policy", help=f"registered policy: {', '.join(policy_names())}")
+    parser.add_argument("--episodes", type=int, default=1, help="number of episodes (default 1)")
+    parser.add_argument(
+        "--seed", type=int, default=0, help="seed of the first episode; episode j uses seed + j"
+    )
+    _key_values(parser, "--env", "env keyword, repeatable (max_episode_steps=4000, params=FILE, ...)")
+    _key_values(parser, "--policy-arg", "policy keyword, repeatable (signal='chirp', amplitude=0.15, ...)")
+    parser.add_argument(
+        "--out", default="results/record", help="folder of the CSV runs (default results/record)"
+    )
+    parser.add_argument(
+        "--minari", metavar="DATASET_ID",
+        help="also save a Minari dataset (needs the minari extra), e.g. rip-gym/excite-v0; it goes to "
+        "MINARI_DATASETS_PATH or ~/.minari/datasets, where minari.load_dataset finds it",
+    )  # fmt: skip
+    parser.set_defaults(run=run_record)
+
+
+def run_record(args: argparse.Namespace) -> int:
+    """Record the episodes and write them."""
+    env = make_env(args.env)
+    policy = make_policy(args.policy, env, **parse_overrides(args.policy_arg, "--policy-arg"))
+    settings = {"policy": args.policy, "policy_args": " ".join(args.policy_arg), "env": " ".join(args.env)}
+    if args.minari:
+        runs, dataset = record_minari(
+            policy, env, args.minari, args.episodes, args.seed, settings, algorithm_name=args.policy,
+            author="rip-gym record", description=f"rip-gym record {args.policy}; " + "; ".join(
+                f"{k}: {v}" for k, v in settings.items() if v
+            ),
+        )  # fmt: skip
+    else:
+        runs = record(policy, env, args.episodes, args.seed, settings)
+    out = pathlib.Path(args.out)
+    for j, run in enumerate(runs):
+        path = write_csv(run, out / f"run_{j:03d}.csv")
+        print(
+            f"{path}: {len(run)} samples of {run.dt * 1e3:g} ms, max |u| {abs(run.u).max():.3f} N·m, "
+            f"θ1 in [{run.theta1.min():.2f}, {run.theta1.max():.2f}] rad, "
+            f"θ2 in [{run.theta2.min():.2f}, {run.theta2.max():.2f}] rad"
+        )
+    if args.minari:
+        print(
+            f"Minari dataset {dataset.id}: {dataset.total_episodes} episode(s), {dataset.total_steps} steps"
+        )
+    env.close()
+    return 0
+
+
+def configure_identify(parser: argparse.ArgumentParser) -> None:
+    """Options of ``rip-gym identify RUN_OR_DIR ...``."""
+    parser.description = (
+        "Estimate the base parameters of the Appendix-B model (m11 at θ2 = 0 and ±90°, its sin 2θ2 part, "
+        "the coupling m12, m22, m2·g·lc2 and the four friction coefficients) from recorded runs, with "
+        "standard errors, and a full parameter set for params=FILE; print the fit on held-out data."
+    )
+    parser.add_argument("runs", nargs="+", metavar="RUN_OR_DIR", help="CSV run files, or folders of them")
+    parser.add_argument("--holdout", type=float, default=0.2,
+                        help="share of each run, at its end, held out to measure the fit (default 0.2)")  # fmt: skip
+    parser.add_argument("--validate", action="append", default=[], metavar="RUN_OR_DIR",
+                        help="runs held out whole to measure the fit on (then all of RUN_OR_DIR are fitted)")  # fmt: skip
+    parser.add_argument(
+        "--reference", default="default", help="parameter preset or file: prior and convention"
+    )
+    parser.add_argument(
+        "--cutoff", type=float, default=10.0, help="derivative filter cutoff, Hz (default 10)"
+    )
+    parser.add_argument(
+        "--window", type=float, default=1.0, help="simulation windows of the fit, s (default 1)"
+    )
+    parser.add_argument("--linear", action="store_true", help="stage 1 (linear least squares) only")
+    parser.add_argument("--json", metavar="OUT", help="write params, std, base, base_std and fit as JSON")
+    parser.add_argument("--params-out", metavar="FILE", help="write a params file (.json) for params=FILE")
+    parser.add_argument(
+        "--plot", metavar="OUT.png", help="plot measured against re-simulated held-out angles"
+    )
+    parser.set_defaults(run=run_identify)
+
+
+def run_identify(args: argparse.Namespace) -> int:
+    """Identify, print the estimates and the fit, write the requested files."""
+    for option, path in (("--json", args.json), ("--params-out", args.params_out)):
+        if path and not path.endswith(".json"):
+            raise ValueError(
+                f"{option} {path!r} must end in .json (params=FILE recognizes a params file by it)"
+            )
+    runs = load_runs(args.runs)
+    holdout = load_runs(args.validate) if args.validate else args.holdout
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ident = identify(runs, holdout, reference=args.reference, cutoff=args.cutoff, window=args.window,
+                         refine=not args.linear)  # fmt: skip
+    print(format_identification(ident, len(runs)))
+    for warning in caught:
+        print(f"warning: {warning.message}")
+    if args.json:
+        print(f"report: {ident.save(args.json)}")
+    if args.params_out:
+        print(
+            f"params: {ident.save(args.params_out, params_only=True)} (--env params=FILE, --policy-arg params=FILE)"
+        )
+    if args.plot:
+        from rip_gym.identification.plot import plot_fit
+
+        print(f"plot: {plot_fit(ident, args.plot, title='rip-gym identify: held-out data')}")
+    return 0
+
+
+def format_identification(ident: Identification, runs: int) -> str:
+    """The estimates ± standard errors beside the reference's, the derived set and the fit."""
+    reference = dict(zip(BASE, base_of(ident.reference)))
+    stage = "linear least squares and simulation error" if ident.fit["refined"] else "linear least squares"
+    lines = [
+        f"identified from {runs} run(s) by {stage} in {ident.fit['time_s']:.2f} s",
+        f"{'base parameter':<15}{'estimate':>12}  {'± std':<10}{'reference':>12}{'ratio':>8}",
+    ]
+    for name in BASE:
+        value, std, ref = ident.base[name], ident.base_std[name], reference[name]
+        ratio = f"{value / ref:8.3f}" if ref else f"{'-':>8}"
+        flag = "  (not excited)" if name in ident.not_excited else ""
+        lines.append(f"{name:<15}{value:12.5g}  ± {std:<8.2g}{ref:12.5g}{ratio}{flag}")
+    kept = ", ".join(CONVENTION_FIELDS)
+    lines.append(f"parameter set ({kept} kept from the reference; see rip_gym.identification.base):")
+    lines.append("  " + ", ".join(
+        f"{name} {value:.5g}" + (f" ± {ident.std[name]:.2g}" if ident.std[name] is not None else "")
+        for name, value in ident.params.as_dict().items() if name not in CONVENTION_FIELDS
+    ))  # fmt: skip
+    fit = ident.fit
+    if fit["windows"]:
+        percent = ", ".join(
+            f"{label} {fit[name]:.1f} %" if fit[name] is not None else f"{label} - (does not move)"
+            for name, label in (("theta1", "θ1"), ("theta2", "θ2"))
+        )
+        lines.append(
+            f"fit on held-out data (free simulation, {fit['windows']} window(s) of {fit['window_s']:g} s): {percent}"
+        )
+    else:
+        lines.append(f"fit on held-out data: none (no held-out window of {fit['window_s']:g} s)")
+    return "\n".join(lines)

@@ -1,0 +1,140 @@
+"""Layer 5, identification: the base parameters that data determine, and the convention that maps them back to a parameter set.
+
+The model of Appendix B (``rip_gym.model.dynamics``) reaches the motion only through
+the inertia matrix, the gravity torque and the friction laws::
+
+    m11(θ2) = m11_0 cos²θ2 + m11_90 sin²θ2 + 2 m11_sc sinθ2 cosθ2
+    m12(θ2) = m12_s sinθ2 + m12_c cosθ2,      m22,      gravity torque mgl cosθ2
+    friction Fv1 θ̇1 + Fc1 sgn θ̇1 on the arm, Fv2 θ̇2 + Fc2 sgn θ̇2 on the pendulum
+
+so these eleven numbers, the **base parameters** (:data:`BASE`), are all that any
+record of torques and angles can determine, and each of them can be (the torque, known
+in N·m, fixes the scale that the homogeneous pendulum equation alone would leave free):
+
+============  ==========================================  ==========================
+name          in the paper's parameters                   seen through
+============  ==========================================  ==========================
+``m11_0``     m1 lc1² + I33,1 + m2 l1² + m2 lc2² + I33,2  arm inertia, pendulum level
+``m11_90``    m1 lc1² + I33,1 + m2 l1² + I22,2            arm inertia, pendulum vertical
+``m11_sc``    I23,2                                       m11 between those
+``m12_s``     I12,2 − m2 l1 lc2                           the arm–pendulum coupling
+``m12_c``     I13,2                                       the coupling's cosine part
+``m22``       m2 lc2² + I11,2                             the pendulum's inertia
+``mgl``       m2 g lc2                                    the pendulum's gravity torque
+``Fv1`` …     as they are                                 the friction laws
+============  ==========================================  ==========================
+
+The thirteen inertial fields of :class:`~rip_gym.model.params.PendulumParams` are
+more than the seven inertial base parameters, so no data tell, e.g., m1 from lc1 or
+I22,2 from the rest of m11. :func:`params_from_base` resolves them by one convention,
+chosen so that the set stays physical (every mass, length and moment positive) and the
+``"default"`` preset maps to itself: keep ``m1``, ``l2``, ``g`` and ``I12_2`` of a
+reference set (``"default"``), and its shape ratios ``I11_2 / (m2 lc2²)`` and
+``I33_1 / (m1 lc1²)``; then::
+
+    I13_2 = m12_c,  I23_2 = m11_sc
+    m2 lc2 = mgl / g,  m2 lc2² = m22 / (1 + I11_2/(m2 lc2²))  →  m2, lc2, I11_2
+    l1 = (I12_2 − m12_s) / (m2 lc2)
+    I33_2 − I22_2 = m11_0 − m11_90 − m2 lc2²: the reference I22_2, raised if need be
+                    so that I33_2 > 0
+    m1 lc1² + I33_1 = m11_90 − I22_2 − m2 l1²  →  lc1, I33_1
+
+The controllers read only the packed coefficients (``PendulumParams.packed``), which
+depend on the base parameters alone, so any convention controls alike.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rip_gym.model.params import PRESETS, PendulumParams
+
+__all__ = ["BASE", "CONVENTION_FIELDS", "base_of", "packed_of", "params_from_base", "scales"]
+
+BASE = ("m11_0", "m11_90", "m11_sc", "m12_s", "m12_c", "m22", "mgl", "Fv1", "Fc1", "Fv2", "Fc2")
+#: Fields that :func:`params_from_base` copies from the reference set: no data determine them.
+CONVENTION_FIELDS = ("m1", "l2", "g", "I12_2")
+
+
+def base_of(params: PendulumParams) -> np.ndarray:
+    """The base parameters (:data:`BASE`, in that order) of a parameter set."""
+    k0, kc, ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2 = params.packed()
+    return np.array([k0 + kc, k0 + ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2])
+
+
+def packed_of(base: np.ndarray) -> np.ndarray:
+    """The kernels' packed coefficients (``PendulumParams.packed``) of base parameters.
+
+    m11 = K0 + KC cos² + KS sin² + …, so K0 = 0, KC = m11_0 and KS = m11_90 give the same
+    m11 as any set with these base parameters.
+    """
+    b = np.asarray(base, dtype=float)
+    return np.array([0.0, b[0], b[1], *b[2:]])
+
+
+def scales(reference: PendulumParams) -> np.ndarray:
+    """A typical size of each base parameter: that of `reference`, or where it is zero
+    or incidental a related one.
+
+    The products of inertia m11_sc and m12_c take the coupling |m12_s| (they are
+    parts of the same m11 and m12, and zero or nearly so on the paper's rig), and the
+    pendulum's Coulomb friction Fc2 (zero on the paper's rig) the torque of its
+    viscous friction at 1 rad/s. They size the prior of the fit and its excitation test.
+    """
+    s = np.abs(base_of(reference))
+    coupling = s[BASE.index("m12_s")]
+    s[BASE.index("m11_sc")] = s[BASE.index("m12_c")] = coupling
+    s[BASE.index("Fc2")] = max(s[BASE.index("Fc2")], s[BASE.index("Fv2")] * 1.0)
+    if not np.all(s > 0):
+        raise ValueError(f"the reference set gives a base parameter of size zero: {dict(zip(BASE, s))}")
+    return s
+
+
+def params_from_base(base: np.ndarray, reference: PendulumParams = PRESETS["default"]) -> PendulumParams:
+    """The parameter set with these base parameters, by the module's convention.
+
+    Raises
+    ------
+    ValueError
+        If no physical set has these base parameters under the convention: m22 or
+        mgl not positive, a coupling m12_s of the wrong sign (l1 would not be
+        positive), or an arm inertia too small for the pendulum's share.
+    """
+    b = dict(zip(BASE, np.asarray(base, dtype=float)))
+    r = reference
+    if b["m22"] <= 0 or b["mgl"] <= 0:
+        raise ValueError(f"identified m22 = {b['m22']:.4g} and mgl = {b['mgl']:.4g} must be positive")
+    m2_lc2 = b["mgl"] / r.g
+    m2_lc2_sq = b["m22"] / (1.0 + r.I11_2 / (r.m2 * r.lc2**2))
+    lc2 = m2_lc2_sq / m2_lc2
+    m2 = m2_lc2 / lc2
+    l1 = (r.I12_2 - b["m12_s"]) / m2_lc2
+    if l1 <= 0:
+        raise ValueError(
+            f"identified coupling m12_s = {b['m12_s']:.4g} gives l1 = {l1:.4g} <= 0; "
+            "is θ2 measured in the model's direction (θ2 = -π/2 hanging, +π/2 upright)?"
+        )
+    excess = b["m11_0"] - b["m11_90"] - m2_lc2_sq  # = I33_2 - I22_2
+    i22 = r.I22_2 + max(0.0, -excess)
+    arm = b["m11_90"] - i22 - m2 * l1**2  # = m1 lc1² + I33_1
+    if arm <= 0:
+        raise ValueError(
+            f"identified arm inertia m11_90 = {b['m11_90']:.4g} leaves no inertia for the arm itself "
+            f"(the pendulum's m2 l1² + I22_2 is {m2 * l1**2 + i22:.4g})"
+        )
+    m1_lc1_sq = arm / (1.0 + r.I33_1 / (r.m1 * r.lc1**2))
+    return r.replace(
+        m2=m2,
+        lc2=lc2,
+        I11_2=b["m22"] - m2_lc2_sq,
+        l1=l1,
+        I22_2=i22,
+        I33_2=i22 + excess,
+        I13_2=b["m12_c"],
+        I23_2=b["m11_sc"],
+        lc1=math.sqrt(m1_lc1_sq / r.m1),
+        I33_1=arm - m1_lc1_sq,
+        **{name: b[name] for name in ("Fv1", "Fc1", "Fv2", "Fc2")},
+    )

@@ -1,0 +1,499 @@
+"""Layer 5, identification: the base parameters from recorded runs, in two stages, with standard errors and a fit on held-out data.
+
+:func:`identify` estimates the base parameters (``rip_gym.identification.base``)
+from one or more :class:`~rip_gym.identification.runs.Run` and maps them to a full
+:class:`~rip_gym.model.params.PendulumParams` by that module's convention.
+
+Stage 1, linear. The equations of motion are linear in the base parameters
+(``rip_gym.identification.regressor``): weighted least squares on the filtered
+regressor, each equation weighted by its residual's spread (two passes). It is fast
+and needs no starting point, but filtered accelerations of quantized angles make it
+biased by several per cent (errors in the regressor), so it only starts stage 2.
+
+Stage 2, simulation error. The data are cut into windows of ``window`` seconds; each
+window's initial state (angles and rates) is free, and ``scipy.optimize.least_squares``
+fits the base parameters so that the plant, simulated from those states under the
+recorded torques, reproduces the measured angles. The plant is the env's own
+(``rip_gym.sim.plant.plant_step_k``: RK4 with stick-slip Coulomb friction), compiled;
+the Jacobian is taken by finite differences in 15 simulations (one per parameter, and
+one per state component, for all windows at once, since windows do not interact).
+Short windows keep the problem nearly linear (a pendulum's phase error grows with
+time); a window of 1 s still holds several swings.
+
+Both stages put a weak Gaussian prior on each base parameter: centred on the
+reference set's (``"default"``), with a standard deviation of its size
+(``base.scales``). Data that excite a parameter outweigh that prior by far; for a
+parameter they do not excite, the estimate stays near the reference, its standard
+error stays near that size, and :class:`NotExcitedWarning` says so (standard error
+above :data:`EXCITATION_TOLERANCE` of the size).
+
+Standard errors are from the stage-2 Jacobian, with the noise level estimated from
+the residual; they assume white residuals (quantization is nearly white), so they
+are too small where the model is wrong.
+
+Fit. Held-out data (the last ``holdout`` share of each run, or separate runs) are
+cut into windows of :data:`VALIDATION_WINDOW` seconds, each simulated freely from its
+initial state (the filtered angles and rates) under the recorded torque, and compared
+per angle: fit = 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖) %, with ȳ each window's mean, the
+norms taken over all windows together.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import time
+import warnings
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numba
+import numpy as np
+import scipy.optimize
+import scipy.sparse
+
+from rip_gym.files import atomic_open
+from rip_gym.identification.base import BASE, CONVENTION_FIELDS, base_of, packed_of, params_from_base, scales
+from rip_gym.identification.regressor import filtered_derivatives, lowpass, regressor
+from rip_gym.identification.runs import Run
+from rip_gym.model.dynamics import mass_k
+from rip_gym.model.params import PendulumParams, get_params
+from rip_gym.sim.plant import plant_step_k
+
+__all__ = ["EXCITATION_TOLERANCE", "VALIDATION_WINDOW", "Identification", "NotExcitedWarning", "identify"]
+
+#: A base parameter whose standard error exceeds this share of its size is not excited.
+EXCITATION_TOLERANCE = 0.1
+#: Length (s) of the free simulations on held-out data.
+VALIDATION_WINDOW = 2.0
+#: An angle whose rms spread over the held-out windows is below this (rad), far below
+#: any encoder's resolution, does not move, and has no fit.
+STILL = 1e-6
+#: Nominal angle noise (rad) that weighs the simulation error against the prior; the
+#: quantization of a 1024-count encoder is 2π/1024/√12 = 1.8 mrad.
+ANGLE_NOISE = 1e-3
+#: Spread (rad, rad, rad/s, rad/s) by which the free initial states are scaled.
+STATE_SCALE = np.array([0.01, 0.01, 0.5, 0.5])
+#: Finite-difference step, in the scaled unknowns (parameter sizes, STATE_SCALE): large
+#: enough that a stick-slip decision flipped by the step stays small beside the change.
+FD_STEP = 1e-4
+#: Lower bounds of the base parameters, as shares of their size: inertias and gravity
+#: stay positive, frictions non-negative.
+_LOWER = np.array([1e-3, 1e-3, -np.inf, -np.inf, -np.inf, 1e-3, 1e-3, 0.0, 0.0, 0.0, 0.0])
+
+
+class NotExcitedWarning(UserWarning):
+    """The data do not determine a base parameter; it stays near the reference's value."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ValidationWindow:
+    """One held-out window: times (L,), torques (L,), measured and simulated angles (L, 2)."""
+
+    run: str
+    t: np.ndarray
+    u: np.ndarray
+    measured: np.ndarray
+    simulated: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class Identification:
+    """The result of :func:`identify`.
+
+    Attributes
+    ----------
+    params : PendulumParams
+        The full set, by the convention of ``rip_gym.identification.base``.
+    std : dict
+        Standard error of each field of ``params``; None for the fields the convention
+        copies from the reference (``CONVENTION_FIELDS``), which no data determine.
+    base, base_std : dict
+        The base parameters (``BASE``) and their standard errors.
+    linear : dict
+        The stage-1 (linear least squares) estimates of the base parameters.
+    not_excited : tuple of str
+        Base parameters the data do not determine.
+    fit : dict
+        ``theta1``, ``theta2``: fit (%) on held-out windows (None without held-out
+        data); ``windows``, ``window_s``; ``residual_rad``: the stage-2 residual's rms
+        per angle; ``refined``, ``time_s``.
+    validation : tuple of ValidationWindow
+        The held-out windows, measured and re-simulated.
+    reference : PendulumParams
+        The set that sized the prior and supplied the convention's fields.
+    """
+
+    params: PendulumParams
+    std: dict[str, float | None]
+    base: dict[str, float]
+    base_std: dict[str, float]
+    linear: dict[str, float]
+    not_excited: tuple[str, ...]
+    fit: dict[str, Any]
+    validation: tuple[ValidationWindow, ...]
+    reference: PendulumParams
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"params", "std", "base", "base_std", "fit"}``, with PendulumParams field names."""
+        return {
+            "params": self.params.as_dict(),
+            "std": self.std,
+            "base": self.base,
+            "base_std": self.base_std,
+            "fit": self.fit,
+        }
+
+    def save(self, path: str | pathlib.Path, params_only: bool = False) -> pathlib.Path:
+        """Write :meth:`to_json` (or only its ``"params"``) to `path`, atomically;
+        ``params=PATH`` loads either."""
+        data = self.to_json()
+        path = pathlib.Path(path)
+        with atomic_open(path) as fh:
+            fh.write(
+                (json.dumps({"params": data["params"]} if params_only else data, indent=2) + "\n").encode()
+            )
+        return path
+
+
+@dataclasses.dataclass
+class _Prepared:
+    """A run with its filtered angles, rates and accelerations (n, 2), the samples
+    [0, fit_stop) to fit and [val_start, n) to validate on."""
+
+    run: Run
+    theta: np.ndarray
+    rate: np.ndarray
+    accel: np.ndarray
+    fit_stop: int
+    val_start: int
+
+
+def identify(
+    runs: Sequence[Run],
+    holdout: float | Sequence[Run] = 0.2,
+    *,
+    reference: str | PendulumParams | Mapping[str, float] = "default",
+    cutoff: float = 10.0,
+    window: float = 1.0,
+    substeps: int = 2,
+    refine: bool = True,
+) -> Identification:
+    """Estimate the base parameters from `runs` and map them to a parameter set.
+
+    Parameters
+    ----------
+    runs : sequence of Run
+        Recorded runs (angles and applied torque).
+    holdout : float or sequence of Run
+        The share of each run, at its end, held out of the fit to measure it (0 for
+        none), or separate runs to measure it on (then all of `runs` are fitted).
+    reference : preset name, PendulumParams or mapping
+        Centre and size of the prior, and the fields the convention keeps.
+    cutoff : float
+        Cutoff (Hz) of the derivative filter of stage 1.
+    window : float
+        Length (s) of stage 2's simulation windows.
+    substeps : int
+        RK4 steps per sample of the simulated plant.
+    refine : bool
+        Run stage 2 (False: the linear estimate only).
+
+    Returns
+    -------
+    Identification
+
+    Raises
+    ------
+    ValueError
+        For no runs, a holdout outside [0, 1), runs too short for a window, or base
+        parameters that no physical set has (see ``params_from_base``).
+    """
+    started = time.perf_counter()
+    ref = get_params(reference)
+    prior, size = base_of(ref), scales(ref)
+    fitted, validated = _split(runs, holdout, cutoff)
+    beta, cov = _linear_stage(fitted, cutoff, prior, size)
+    linear = beta
+    residual = (np.nan, np.nan)
+    if refine:
+        beta, cov, residual = _refine(fitted, beta, prior, size, window, substeps)
+    base_std = np.sqrt(np.diag(cov))
+    not_excited = tuple(name for name, s, z in zip(BASE, base_std, size) if s > EXCITATION_TOLERANCE * z)
+    for name in not_excited:
+        i = BASE.index(name)
+        warnings.warn(
+            f"the data do not excite {name}: its standard error {base_std[i]:.3g} is more than "
+            f"{EXCITATION_TOLERANCE:.0%} of its size {size[i]:.3g}; it stays near the reference's {prior[i]:.4g}",
+            NotExcitedWarning,
+            stacklevel=2,
+        )
+    params = params_from_base(beta, ref)
+    windows = tuple(_validate(validated, packed_of(beta), substeps))
+    fit = {
+        **_fit_percent(windows),
+        "windows": len(windows),
+        "window_s": VALIDATION_WINDOW,
+        "residual_rad": [float(r) for r in residual],
+        "refined": refine,
+        "time_s": time.perf_counter() - started,
+    }
+    return Identification(
+        params=params,
+        std=_field_std(beta, cov, ref),
+        base=dict(zip(BASE, map(float, beta))),
+        base_std=dict(zip(BASE, map(float, base_std))),
+        linear=dict(zip(BASE, map(float, linear))),
+        not_excited=not_excited,
+        fit=fit,
+        validation=windows,
+        reference=ref,
+    )
+
+
+def _split(
+    runs: Sequence[Run], holdout: float | Sequence[Run], cutoff: float
+) -> tuple[list[_Prepared], list[_Prepared]]:
+    """The prepared runs to fit and to validate on."""
+    runs = list(runs)
+    if not runs or not all(isinstance(r, Run) for r in runs):
+        raise ValueError("identify needs one or more Run records")
+    if isinstance(holdout, (int, float)) and not isinstance(holdout, bool):
+        if not 0 <= holdout < 1:
+            raise ValueError(
+                f"holdout must be a share in [0, 1) of each run, or a list of runs, got {holdout!r}"
+            )
+        prepared = [_prepare(r, cutoff, len(r) - round(holdout * len(r))) for r in runs]
+        return prepared, [p for p in prepared if p.val_start < len(p.run)]
+    held = list(holdout)
+    if not all(isinstance(r, Run) for r in held):
+        raise ValueError("holdout must be a share in [0, 1) of each run, or a list of Run records")
+    return [_prepare(r, cutoff, len(r)) for r in runs], [
+        _prepare(r, cutoff, _edge(r.dt, cutoff)) for r in held
+    ]
+
+
+def _edge(dt: float, cutoff: float) -> int:
+    """Samples at each end of a record where the zero-phase filter is unreliable: two
+    periods of the cutoff."""
+    return round(2.0 / (cutoff * dt))
+
+
+def _prepare(run: Run, cutoff: float, split: int) -> _Prepared:
+    theta, rate, accel = filtered_derivatives(run.angles, run.dt, cutoff)
+    return _Prepared(run, theta, rate, accel, fit_stop=split, val_start=split)
+
+
+def _linear_stage(
+    prepared: Sequence[_Prepared], cutoff: float, prior: np.ndarray, size: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stage 1: the base parameters and their covariance by weighted, regularized least squares."""
+    arm, pendulum, torque = [], [], []
+    for p in prepared:
+        rows = np.column_stack([*regressor(p.theta, p.rate, p.accel), p.run.u])
+        edge = _edge(p.run.dt, cutoff)
+        rows = lowpass(rows, p.run.dt, cutoff)[edge : p.fit_stop - edge]
+        arm.append(rows[:, :11])
+        pendulum.append(rows[:, 11:22])
+        torque.append(rows[:, 22])
+    if sum(len(a) for a in arm) < len(BASE):
+        raise ValueError(
+            f"too few samples to fit: each run needs more than {2 * _edge(prepared[0].run.dt, cutoff)}"
+        )
+    # In the scaled unknowns z = (β − prior)/size the prior is the identity.
+    a1, a2 = np.concatenate(arm) * size, np.concatenate(pendulum) * size
+    y1 = np.concatenate(torque) - a1 @ (prior / size)
+    y2 = -a2 @ (prior / size)
+    sigma = np.array([1e-3, 1e-3])  # N·m, a first guess of each equation's error
+    for _ in range(2):
+        information = a1.T @ a1 / sigma[0] ** 2 + a2.T @ a2 / sigma[1] ** 2 + np.eye(len(BASE))
+        z = np.linalg.solve(information, a1.T @ y1 / sigma[0] ** 2 + a2.T @ y2 / sigma[1] ** 2)
+        sigma = np.maximum(
+            [np.sqrt(np.mean((y1 - a1 @ z) ** 2)), np.sqrt(np.mean((y2 - a2 @ z) ** 2))], 1e-12
+        )
+    information = a1.T @ a1 / sigma[0] ** 2 + a2.T @ a2 / sigma[1] ** 2 + np.eye(len(BASE))
+    beta = np.maximum(prior + z * size, _LOWER * size)
+    return beta, np.linalg.inv(information) * np.outer(size, size)
+
+
+@numba.njit(cache=True)
+def _simulate_windows_k(k, x0, u, starts, length, dt, substeps, out):
+    """out[w, j] = (θ1, θ2) j samples after starts[w], from the state x0[w] = (θ1, θ2,
+    θ̇1, θ̇2) at starts[w], under the torques u[starts[w] + j] (each held for dt[w])."""
+    x = np.empty(4)
+    tmp = np.empty(4)
+    for w in range(starts.shape[0]):
+        m11, m12, m22, _, _, _, _ = mass_k(k, x0[w, 1])
+        x[0], x[1] = x0[w, 0], x0[w, 1]
+        x[2] = m11 * x0[w, 2] + m12 * x0[w, 3]
+        x[3] = m12 * x0[w, 2] + m22 * x0[w, 3]
+        for j in range(length):
+            out[w, j, 0], out[w, j, 1] = x[0], x[1]
+            if j + 1 < length:
+                plant_step_k(k, x, u[starts[w] + j], dt[w], substeps, tmp)
+
+
+@dataclasses.dataclass
+class _Windows:
+    """Windows of `length` samples over the concatenated torques `u` of several runs."""
+
+    u: np.ndarray
+    starts: np.ndarray
+    dt: np.ndarray
+    x0: np.ndarray
+    measured: np.ndarray
+    length: int
+
+    def simulate(self, k: np.ndarray, x0: np.ndarray, substeps: int) -> np.ndarray:
+        out = np.empty((len(self.starts), self.length, 2))
+        _simulate_windows_k(k, x0, self.u, self.starts, self.length, self.dt, substeps, out)
+        return out
+
+
+def _windows_over(
+    prepared: Sequence[_Prepared], spans: Sequence[tuple[int, int]], seconds: float
+) -> _Windows:
+    """Back-to-back windows of `seconds` over the samples [lo, hi) of each prepared run."""
+    length = round(seconds / prepared[0].run.dt) if prepared else 0
+    us, starts, dts, x0, measured, offset = [], [], [], [], [], 0
+    for p, (lo, hi) in zip(prepared, spans):
+        for s in range(lo, hi - length + 1, length):
+            starts.append(offset + s)
+            dts.append(p.run.dt)
+            x0.append(np.concatenate([p.theta[s], p.rate[s]]))
+            measured.append(p.run.angles[s : s + length])
+        us.append(p.run.u)
+        offset += len(p.run)
+    return _Windows(
+        u=np.concatenate(us) if us else np.zeros(0),
+        starts=np.array(starts, dtype=np.int64),
+        dt=np.array(dts),
+        x0=np.array(x0).reshape(-1, 4),
+        measured=np.array(measured).reshape(-1, length, 2),
+        length=length,
+    )
+
+
+def _refine(
+    prepared: Sequence[_Prepared],
+    beta0: np.ndarray,
+    prior: np.ndarray,
+    size: np.ndarray,
+    window: float,
+    substeps: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage 2: minimize the simulation error over windows with free initial states.
+
+    The unknowns are scaled, z = ((β − prior)/size, (x0 − x0_data)/STATE_SCALE per
+    window); the residual is the angle error over ANGLE_NOISE, then the prior's z_β.
+    Returns the base parameters, their covariance (the initial states marginalized
+    out) and the rms residual per angle (rad).
+    """
+    win = _windows_over(prepared, [(0, p.fit_stop) for p in prepared], window)
+    nw, nb = len(win.starts), len(BASE)
+    if nw == 0:
+        raise ValueError(f"runs are too short for a single stage-2 window of {window:g} s")
+
+    def unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return packed_of(prior + z[:nb] * size), win.x0 + z[nb:].reshape(nw, 4) * STATE_SCALE
+
+    def residuals(z: np.ndarray) -> np.ndarray:
+        k, x0 = unpack(z)
+        return np.concatenate(
+            [((win.simulate(k, x0, substeps) - win.measured) / ANGLE_NOISE).ravel(), z[:nb]]
+        )
+
+    def jacobian(z: np.ndarray) -> scipy.sparse.csr_matrix:
+        k, x0 = unpack(z)
+        base = win.simulate(k, x0, substeps)
+        params = []
+        for j in range(nb):
+            moved = z.copy()
+            moved[j] += FD_STEP
+            params.append(win.simulate(unpack(moved)[0], x0, substeps) - base)
+        states = []
+        for c in range(4):
+            moved = x0.copy()
+            moved[:, c] += FD_STEP * STATE_SCALE[c]
+            states.append(win.simulate(k, moved, substeps) - base)
+        return _sparse_jacobian(np.stack(params, -1), np.stack(states, -1), FD_STEP * ANGLE_NOISE)
+
+    lower = np.concatenate([(_LOWER * size - prior) / size, np.full(4 * nw, -np.inf)])
+    z0 = np.concatenate([np.maximum((beta0 - prior) / size, lower[:nb] + 1e-9), np.zeros(4 * nw)])
+    # lsmr on the sparse Jacobian (each window's states touch only its rows), solved to
+    # full accuracy: the dense SVD of 'exact' is slow when another process holds a core,
+    # and lsmr's default loose tolerances cost hundreds of iterations.
+    result = scipy.optimize.least_squares(
+        residuals, z0, jac=jacobian, bounds=(lower, np.inf), method="trf", x_scale=1.0,
+        tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12, "regularize": False},
+    )  # fmt: skip
+    if result.status <= 0:
+        warnings.warn(f"stage 2 did not converge: {result.message}", RuntimeWarning, stacklevel=3)
+    error = result.fun[:-nb].reshape(nw, win.length, 2) * ANGLE_NOISE
+    # Fisher information with the noise level estimated from the residual (the prior keeps unit weight).
+    data_jac = result.jac[:-nb] * (ANGLE_NOISE / np.sqrt(np.mean(error**2)))
+    information = (data_jac.T @ data_jac).toarray()
+    information[:nb, :nb] += np.eye(nb)
+    cov_z = np.linalg.inv(information)[:nb, :nb]
+    return prior + result.x[:nb] * size, cov_z * np.outer(size, size), np.sqrt(np.mean(error**2, axis=(0, 1)))
+
+
+def _sparse_jacobian(params: np.ndarray, states: np.ndarray, step: float) -> scipy.sparse.csr_matrix:
+    """The Jacobian of the residual from the simulated changes (windows, L, 2, ·) of a
+    step in each parameter and in one state component of all windows at once: a dense
+    block for the parameters, one diagonal block per window for its states, and the
+    prior's identity below."""
+    nw, nb = params.shape[0], params.shape[-1]
+    rows_per_window = params.shape[1] * params.shape[2]
+    rows = nw * rows_per_window
+    state_rows = np.repeat(np.arange(rows).reshape(nw, rows_per_window, 1), 4, axis=2)
+    state_cols = np.broadcast_to(nb + 4 * np.arange(nw)[:, None, None] + np.arange(4), state_rows.shape)
+    values = np.concatenate([params.ravel() / step, states.ravel() / step, np.ones(nb)])
+    row = np.concatenate([np.repeat(np.arange(rows), nb), state_rows.ravel(), rows + np.arange(nb)])
+    col = np.concatenate([np.tile(np.arange(nb), rows), state_cols.ravel(), np.arange(nb)])
+    return scipy.sparse.csr_matrix((values, (row, col)), shape=(rows + nb, nb + 4 * nw))
+
+
+def _validate(prepared: Sequence[_Prepared], k: np.ndarray, substeps: int) -> list[ValidationWindow]:
+    """Free simulations of the held-out windows."""
+    out = []
+    for p in prepared:
+        win = _windows_over([p], [(p.val_start, len(p.run))], VALIDATION_WINDOW)
+        if len(win.starts) == 0:
+            continue
+        simulated = win.simulate(k, win.x0, substeps)
+        for i, s in enumerate(win.starts):
+            sl = slice(s, s + win.length)
+            out.append(ValidationWindow(p.run.name, p.run.t[sl], p.run.u[sl], win.measured[i], simulated[i]))
+    return out
+
+
+def _fit_percent(windows: Sequence[ValidationWindow]) -> dict[str, float | None]:
+    """Fit (%) per angle over all windows; None if there are none or the angle does not
+    move (an rms spread below :data:`STILL`)."""
+    if not windows:
+        return {"theta1": None, "theta2": None}
+    error = sum(np.sum((w.measured - w.simulated) ** 2, axis=0) for w in windows)
+    spread = sum(np.sum((w.measured - w.measured.mean(axis=0)) ** 2, axis=0) for w in windows)
+    samples = sum(len(w.t) for w in windows)
+    return {
+        name: (float(100.0 * (1.0 - np.sqrt(e / s))) if s > samples * STILL**2 else None)
+        for name, e, s in zip(("theta1", "theta2"), error, spread)
+    }
+
+
+def _field_std(beta: np.ndarray, cov: np.ndarray, reference: PendulumParams) -> dict[str, float | None]:
+    """Standard errors of the parameter set's fields, by the delta method through the convention."""
+    names = PendulumParams.field_names()
+    center = np.array([getattr(params_from_base(beta, reference), n) for n in names])
+    jac = np.empty((len(names), len(BASE)))
+    for j in range(len(BASE)):
+        step = 1e-6 * max(abs(beta[j]), np.sqrt(cov[j, j]), 1e-12)
+        moved = beta.copy()
+        moved[j] += step
+        jac[:, j] = (
+            np.array([getattr(params_from_base(moved, reference), n) for n in names]) - center
+        ) / step
+    std = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", jac, cov, jac), 0.0))
+    return {n: None if n in CONVENTION_FIELDS else float(s) for n, s in zip(names, std)}

@@ -1,0 +1,381 @@
+"""Layer 5, identification: recorded runs, their CSV files, recording them from an env, and Minari datasets.
+
+A :class:`Run` is what a rig's log holds: sample times, the applied torque, and the
+encoder angles, unwrapped; optionally the rates a velocity estimator gave. Sample k
+is taken at ``t[k]``, and ``u[k]`` is the torque applied from ``t[k]`` to
+``t[k + 1]`` (zero-order hold, as the env and a real-time loop apply it).
+
+CSV file, one a run, for interchange with hardware logs::
+
+    # source: rip-gym record
+    # dt: 0.005
+    t,u,theta1,theta2,theta1_dot,theta2_dot
+    0,0.0123,0,-1.5708,0,0
+    ...
+
+in seconds, N·m, rad and rad/s; angles in the model's convention (θ2 = −π/2
+hanging, +π/2 upright; θ1 and θ2 counted over any number of turns); columns in any
+order, ``theta1_dot`` and ``theta2_dot`` optional (both or neither). Lines starting
+with ``#`` are comments; a comment ``# key: value`` is a setting, kept in
+:attr:`Run.settings`. Samples must be evenly spaced (each step within 1 % of the median).
+
+A Minari dataset (:func:`record_minari`, the ``minari`` extra) holds the env's own
+observations, actions and rewards, for offline-RL and imitation libraries.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import pathlib
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rip_gym.files import atomic_open
+from rip_gym.policies.base import env_settings, observation_to_state
+
+__all__ = ["COLUMNS", "RATE_COLUMNS", "Run", "load_runs", "read_csv", "record", "record_minari", "write_csv"]
+
+COLUMNS = ("t", "u", "theta1", "theta2")
+RATE_COLUMNS = ("theta1_dot", "theta2_dot")
+#: Largest relative deviation of one sampling step from the median step.
+DT_TOLERANCE = 0.01
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Run:
+    """One recorded run of n samples (SI units, radians).
+
+    Attributes
+    ----------
+    t : (n,) ndarray
+        Sample times (s), evenly spaced.
+    u : (n,) ndarray
+        Applied torque (N·m), held from ``t[k]`` to ``t[k + 1]``.
+    theta1, theta2 : (n,) ndarrays
+        Encoder angles (rad), unwrapped.
+    theta1_dot, theta2_dot : (n,) ndarrays or None
+        Estimated rates (rad/s), if the log has them; identification does not use them.
+    settings : dict of str
+        The ``# key: value`` comments of the file (or the recording's settings).
+    name : str
+        Where the run came from (a file name), for messages.
+
+    Raises
+    ------
+    ValueError
+        For arrays of unequal length, fewer than 2 samples, values that are not
+        finite, or uneven sampling.
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    theta1: np.ndarray
+    theta2: np.ndarray
+    theta1_dot: np.ndarray | None = None
+    theta2_dot: np.ndarray | None = None
+    settings: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    name: str = "run"
+
+    def __post_init__(self) -> None:
+        for column in COLUMNS + RATE_COLUMNS:
+            value = getattr(self, column)
+            if value is not None:
+                object.__setattr__(self, column, np.asarray(value, dtype=float))
+        object.__setattr__(self, "settings", {str(k): str(v) for k, v in dict(self.settings).items()})
+        _check_run(self)
+
+    @property
+    def dt(self) -> float:
+        """Sampling period (s), the median step of ``t``."""
+        return float(np.median(np.diff(self.t)))
+
+    @property
+    def angles(self) -> np.ndarray:
+        """(n, 2) array of (θ1, θ2)."""
+        return np.column_stack([self.theta1, self.theta2])
+
+    @property
+    def has_rates(self) -> bool:
+        return self.theta1_dot is not None
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def slice(self, start: int, stop: int) -> Run:
+        """The samples start … stop − 1 as a run of their own."""
+        columns = {
+            c: None if getattr(self, c) is None else getattr(self, c)[start:stop]
+            for c in COLUMNS + RATE_COLUMNS
+        }
+        return Run(**columns, settings=self.settings, name=f"{self.name}[{start}:{stop}]")
+
+
+def _check_run(run: Run) -> None:
+    n = len(run.t)
+    if (run.theta1_dot is None) != (run.theta2_dot is None):
+        raise ValueError(f"{run.name}: give both rates theta1_dot and theta2_dot, or neither")
+    for column in COLUMNS + RATE_COLUMNS:
+        value = getattr(run, column)
+        if value is None:
+            continue
+        if value.shape != (n,):
+            raise ValueError(f"{run.name}: column {column} has shape {value.shape}, t has ({n},)")
+        bad = np.flatnonzero(~np.isfinite(value))
+        if bad.size:
+            raise ValueError(
+                f"{run.name}: column {column} is not finite at sample {bad[0]} ({value[bad[0]]})"
+            )
+    if n < 2:
+        raise ValueError(f"{run.name}: a run needs at least 2 samples, got {n}")
+    steps = np.diff(run.t)
+    dt = np.median(steps)
+    uneven = np.flatnonzero(~(np.abs(steps - dt) <= DT_TOLERANCE * dt))
+    if dt <= 0 or uneven.size:
+        k = int(uneven[0]) if uneven.size else 0
+        raise ValueError(
+            f"{run.name}: samples must be evenly spaced in increasing time; step {k} "
+            f"(t = {run.t[k]:g} to {run.t[k + 1]:g} s) differs from the median step {dt:g} s by more than "
+            f"{DT_TOLERANCE:.0%}"
+        )
+
+
+def write_csv(run: Run, path: str | pathlib.Path) -> pathlib.Path:
+    """Write `run` as a CSV file (atomically), its settings as ``# key: value`` comments."""
+    columns = COLUMNS + (RATE_COLUMNS if run.has_rates else ())
+    text = io.StringIO()
+    for key, value in run.settings.items():
+        text.write(f"# {key}: {value}\n".replace("\n", " ").rstrip() + "\n")
+    text.write(",".join(columns) + "\n")
+    np.savetxt(text, np.column_stack([getattr(run, c) for c in columns]), fmt="%.12g", delimiter=",")
+    path = pathlib.Path(path)
+    with atomic_open(path) as fh:
+        fh.write(text.getvalue().encode())
+    return path
+
+
+def read_csv(path: str | pathlib.Path) -> Run:
+    """Read one run's CSV file.
+
+    Raises
+    ------
+    ValueError
+        For a missing file, a header without the columns t, u, theta1 and theta2 or
+        with unknown or repeated ones, a row of the wrong length, a value that is not
+        a finite number (the message names the file, the line and the column), or a
+        run that :class:`Run` rejects.
+    """
+    path = pathlib.Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as err:
+        raise ValueError(f"cannot read run file {str(path)!r}: {err}") from None
+    settings: dict[str, str] = {}
+    header: list[str] | None = None
+    rows: list[list[float]] = []
+    for number, line in enumerate(lines, start=1):
+        text = line.strip()
+        if text.startswith("#"):
+            key, sep, value = text[1:].partition(":")
+            if sep and key.strip():
+                settings[key.strip()] = value.strip()
+            continue
+        if not text:
+            continue
+        if header is None:
+            header = _header(path, number, text)
+            continue
+        rows.append(_row(path, number, text, header))
+    if header is None or not rows:
+        raise ValueError(
+            f"{path}: no {'header line' if header is None else 'data rows'} ({','.join(COLUMNS)})"
+        )
+    data = np.array(rows)
+    return Run(**{c: data[:, header.index(c)] if c in header else None for c in COLUMNS + RATE_COLUMNS},
+               settings=settings, name=str(path))  # fmt: skip
+
+
+def _header(path: pathlib.Path, number: int, text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",")]
+    allowed = COLUMNS + RATE_COLUMNS
+    unknown = [n for n in names if n not in allowed]
+    missing = [n for n in COLUMNS if n not in names]
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if unknown or missing or repeated:
+        raise ValueError(
+            f"{path}:{number}: header {text!r}: "
+            + "; ".join(
+                f"{what} column(s) {cols}"
+                for what, cols in (("unknown", unknown), ("missing", missing), ("repeated", repeated))
+                if cols
+            )
+            + f"; columns are {', '.join(COLUMNS)} and optionally {', '.join(RATE_COLUMNS)}"
+        )
+    return names
+
+
+def _row(path: pathlib.Path, number: int, text: str, header: Sequence[str]) -> list[float]:
+    fields = text.split(",")
+    if len(fields) != len(header):
+        raise ValueError(f"{path}:{number}: {len(fields)} values, the header has {len(header)} columns")
+    values = []
+    for column, field in zip(header, fields):
+        try:
+            value = float(field)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise ValueError(f"{path}:{number}: column {column}: {field.strip()!r} is not a finite number")
+        values.append(value)
+    return values
+
+
+def load_runs(paths: Iterable[str | pathlib.Path]) -> list[Run]:
+    """Runs from CSV files and folders (every ``*.csv`` in a folder, sorted by name).
+
+    Raises
+    ------
+    ValueError
+        For a path that does not exist, a folder without CSV files, or a bad file.
+    """
+    runs = []
+    for path in map(pathlib.Path, paths):
+        if path.is_dir():
+            files = sorted(path.glob("*.csv"))
+            if not files:
+                raise ValueError(f"folder {str(path)!r} has no *.csv run files")
+            runs += [read_csv(f) for f in files]
+        elif path.exists():
+            runs.append(read_csv(path))
+        else:
+            raise ValueError(f"no run file or folder {str(path)!r}")
+    if not runs:
+        raise ValueError("no runs given")
+    return runs
+
+
+@dataclasses.dataclass
+class _Episode:
+    """What one episode gave: the observations (n + 1), actions, rewards, ends and torques (n)."""
+
+    seed: int
+    observations: list[np.ndarray]
+    actions: list[np.ndarray]
+    rewards: list[float]
+    terminations: list[bool]
+    truncations: list[bool]
+    torques: list[float]
+
+
+def _episodes(policy: Any, env: gym.Env, episodes: int, seed: int) -> list[_Episode]:
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    out = []
+    for j in range(episodes):
+        obs, _ = env.reset(seed=seed + j)
+        ep, done = _Episode(seed + j, [obs], [], [], [], [], []), False
+        while not done:
+            action, _ = policy.predict(obs, episode_start=np.array([not ep.actions]), deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            for buffer, value in zip(
+                (ep.observations, ep.actions, ep.rewards, ep.terminations, ep.truncations, ep.torques),
+                (obs, np.asarray(action), float(reward), bool(terminated), bool(truncated), info["torque"]),
+            ):
+                buffer.append(value)
+            done = terminated or truncated
+        out.append(ep)
+    return out
+
+
+def _run_of(ep: _Episode, env: gym.Env, settings: Mapping[str, Any] | None) -> Run:
+    """The run a rig's log would hold: the measured angles before each step, unwrapped."""
+    dt, torque_limit, obs_mode = env_settings(env)
+    y = np.array([observation_to_state(obs, obs_mode) for obs in ep.observations[:-1]])
+    recorded = {"source": "rip-gym record", "dt": dt, "torque_limit": torque_limit, "seed": ep.seed}
+    return Run(
+        t=dt * np.arange(len(y)), u=np.array(ep.torques),
+        theta1=np.unwrap(y[:, 0]), theta2=np.unwrap(y[:, 1]), theta1_dot=y[:, 2], theta2_dot=y[:, 3],
+        settings={**recorded, **(settings or {})}, name=f"episode {ep.seed}",
+    )  # fmt: skip
+
+
+def record(
+    policy: Any, env: gym.Env, episodes: int = 1, seed: int = 0, settings: Mapping[str, Any] | None = None
+) -> list[Run]:
+    """Run `policy` on `env` for seeded episodes and record what a rig's log would hold.
+
+    The angles are the encoder readings of the observation (either ``obs_mode``),
+    unwrapped; the rates are the observation's velocity estimates; the torque is the
+    applied, saturated one (``info["torque"]``). Episode j resets with ``seed + j``.
+
+    Parameters
+    ----------
+    policy : object
+        Anything with stable-baselines3's ``predict`` (every registered policy).
+    env : gym.Env
+        A rip-gym env with a time limit (``gym.make``'s ``max_episode_steps``).
+    episodes, seed : int
+    settings : mapping, optional
+        Extra settings kept in each run (written as CSV comments).
+
+    Returns
+    -------
+    list of Run
+    """
+    return [_run_of(ep, env, settings) for ep in _episodes(policy, env, episodes, seed)]
+
+
+def record_minari(
+    policy: Any,
+    env: gym.Env,
+    dataset_id: str,
+    episodes: int = 1,
+    seed: int = 0,
+    settings: Mapping[str, Any] | None = None,
+    **metadata: Any,
+) -> tuple[list[Run], Any]:
+    """:func:`record`, and the same episodes as a Minari dataset ``dataset_id``.
+
+    The dataset holds the env's observations, actions, rewards and episode ends, and
+    is written where ``minari.load_dataset`` finds it (the folder of
+    ``MINARI_DATASETS_PATH``, else ``~/.minari/datasets``); `metadata` goes to
+    ``minari.create_dataset_from_buffers`` (e.g. ``algorithm_name``, ``description``).
+
+    Returns
+    -------
+    runs : list of Run
+    dataset : minari.MinariDataset
+
+    Raises
+    ------
+    ImportError
+        If Minari is not installed (``pip install 'rip-gym[minari]'``).
+    """
+    try:
+        import minari
+        from minari.data_collector import EpisodeBuffer
+    except ImportError as err:
+        raise ImportError(
+            f"Minari datasets need the minari extra: pip install 'rip-gym[minari]' ({err})"
+        ) from None
+    recorded = _episodes(policy, env, episodes, seed)
+    buffers = [
+        EpisodeBuffer(
+            id=j,
+            seed=ep.seed,
+            observations=ep.observations,
+            actions=ep.actions,
+            rewards=ep.rewards,
+            terminations=ep.terminations,
+            truncations=ep.truncations,
+        )
+        for j, ep in enumerate(recorded)
+    ]
+    dataset = minari.create_dataset_from_buffers(
+        dataset_id, buffers, env=env.spec, eval_env=env.spec, **metadata
+    )
+    return [_run_of(ep, env, settings) for ep in recorded], dataset

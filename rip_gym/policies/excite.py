@@ -1,0 +1,170 @@
+"""Layer 4: excitation for system identification, a multisine, chirp or PRBS torque with a weak arm-centring term.
+
+The torque is ``u = sat(s(t) − k (θ1 + θ̇1 / ω0))``: a test signal s of peak
+``amplitude`` and a spring-damper that keeps the arm near θ1 = 0, saturated at the
+torque limit. The signal is one period of ``period`` seconds, repeated, drawn from
+``np.random.default_rng(seed)`` when the policy is made, and replayed from its start
+each episode, so the same seed gives the same torques for the same motion:
+
+``"multisine"``
+    The harmonics of 1/period within ``band`` (Hz), of equal amplitude and random
+    phases, scaled to the peak.
+``"chirp"``
+    A logarithmic sweep over ``band`` in one period.
+``"prbs"``
+    A random binary ±amplitude held for 1/(2 f_max) (f_max = ``band[1]``), flat in
+    power up to about f_max; ``band[0]`` is not used.
+
+Centring. The spring k = ``centring`` · torque_limit / ``arm_limit`` takes the
+``centring`` share of the torque limit at the travel limit; its damper corner ω0 is
+the bottom of the band (2π ``band[0]``), so below the band, where a free arm would
+drift, the term holds the arm, and within the band it is a mild extra damping (both
+are in the recorded torque, so the fit sees them). The default signal, 0.1 N·m over
+0.5–5 Hz with centring 0.2 of a ±π travel, swings the default pendulum by about
+±60° around hanging and keeps the arm within ±π on rigs whose masses and lengths
+differ by ±20 % and whose friction is 0.5 to 2 times the default
+(``tests/test_identify.py``). The arm angle is unwrapped from the observation's
+wrapped one, so a turn beyond ±π is still pulled back.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+import scipy.signal
+
+from rip_gym.model.angles import wrap
+from rip_gym.policies.base import Policy
+
+__all__ = ["SIGNALS", "ExcitationPolicy", "excitation_signal"]
+
+SIGNALS = ("multisine", "chirp", "prbs")
+
+
+def excitation_signal(
+    signal: str, n: int, dt: float, band: Sequence[float], rng: np.random.Generator
+) -> np.ndarray:
+    """One period of `n` samples of the named signal, of peak 1.
+
+    Raises
+    ------
+    ValueError
+        For an unknown signal, or a multisine whose band holds no harmonic of 1/(n dt).
+    """
+    t = dt * np.arange(n)
+    f0, f1 = band
+    if signal == "multisine":
+        period = n * dt
+        harmonics = np.arange(math.ceil(f0 * period), math.floor(f1 * period) + 1) / period
+        if harmonics.size == 0:
+            raise ValueError(f"band {tuple(band)} Hz holds no harmonic of 1/period = {1 / period:g} Hz")
+        phases = rng.uniform(0.0, 2.0 * np.pi, harmonics.size)
+        s = np.sin(2.0 * np.pi * np.outer(t, harmonics) + phases).sum(axis=1)
+    elif signal == "chirp":
+        s = scipy.signal.chirp(t, f0=f0, t1=n * dt, f1=f1, method="logarithmic")
+    elif signal == "prbs":
+        hold = max(1, round(1.0 / (2.0 * f1 * dt)))
+        s = np.repeat(rng.choice([-1.0, 1.0], size=-(-n // hold)), hold)[:n]
+    else:
+        raise ValueError(f"unknown signal {signal!r}; allowed: {list(SIGNALS)}")
+    return s / np.abs(s).max()
+
+
+class ExcitationPolicy(Policy):
+    """A test signal with weak arm centring, for identification (see the module docstring).
+
+    Parameters
+    ----------
+    env : gym.Env
+        The rip-gym env it will excite (its dt and torque limit).
+    signal : {"multisine", "chirp", "prbs"}
+    amplitude : float
+        Peak of the test signal (N·m), at most the torque limit.
+    band : (float, float)
+        Frequency band (Hz), 0 < f_min < f_max <= the Nyquist frequency 1/(2 dt).
+    arm_limit : float
+        Arm travel (rad) at which the centring spring takes ``centring`` of the
+        torque limit.
+    centring : float
+        That share, in [0, 1); 0 turns the centring off.
+    period : float
+        Period (s) of the test signal.
+    seed : int
+        Seed of the signal's random phases (multisine) or bits (PRBS).
+
+    Raises
+    ------
+    ValueError
+        For any argument outside these ranges.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        signal: str = "multisine",
+        amplitude: float = 0.1,
+        band: Sequence[float] = (0.5, 5.0),
+        arm_limit: float = math.pi,
+        centring: float = 0.2,
+        period: float = 10.0,
+        seed: int = 0,
+    ) -> None:
+        super().__init__(env)
+        f0, f1 = _band(band, self.dt)
+        if not 0 < amplitude <= self.torque_limit:
+            raise ValueError(
+                f"amplitude must be in (0, torque_limit = {self.torque_limit:g}] N·m, got {amplitude!r}"
+            )
+        if not (arm_limit > 0 and math.isfinite(arm_limit)):
+            raise ValueError(f"arm_limit must be a positive number of rad, got {arm_limit!r}")
+        if not 0 <= centring < 1:
+            raise ValueError(f"centring must be in [0, 1), got {centring!r}")
+        n = round(period / self.dt)
+        if not n >= 2:
+            raise ValueError(f"period must hold at least two samples of {self.dt:g} s, got {period!r}")
+        self.signal, self.band, self.arm_limit, self.centring, self.seed = (
+            signal,
+            (f0, f1),
+            arm_limit,
+            centring,
+            seed,
+        )
+        self.values = amplitude * excitation_signal(signal, n, self.dt, (f0, f1), np.random.default_rng(seed))
+        self.stiffness = centring * self.torque_limit / arm_limit
+        self.damping = self.stiffness / (2.0 * np.pi * f0)
+        self.reset()
+
+    def reset(self) -> None:
+        self._step = 0
+        self._arm: float | None = None
+
+    def act(self, state: np.ndarray) -> float:
+        theta1 = float(state[0]) if self._arm is None else self._arm + float(wrap(state[0] - self._arm))
+        self._arm = theta1
+        u = (
+            self.values[self._step % len(self.values)]
+            - self.stiffness * theta1
+            - self.damping * float(state[2])
+        )
+        self._step += 1
+        return float(np.clip(u, -self.torque_limit, self.torque_limit))
+
+    def __repr__(self) -> str:
+        return (
+            f"ExcitationPolicy({self.signal!r}, amplitude={np.abs(self.values).max():g}, band={self.band}, "
+            f"arm_limit={self.arm_limit:g}, centring={self.centring:g}, seed={self.seed})"
+        )
+
+
+def _band(band: Sequence[float], dt: float) -> tuple[float, float]:
+    try:
+        f0, f1 = (float(f) for f in band)
+    except (TypeError, ValueError):
+        raise ValueError(f"band must be two frequencies (f_min, f_max) in Hz, got {band!r}") from None
+    nyquist = 0.5 / dt
+    if not 0 < f0 < f1 <= nyquist:
+        raise ValueError(f"band must satisfy 0 < f_min < f_max <= {nyquist:g} Hz (Nyquist), got {band!r}")
+    return f0, f1
