@@ -16,9 +16,10 @@ fits the base parameters so that the plant, simulated from those states under th
 recorded torques, reproduces the measured angles. The plant is the env's own
 (``rip_gym.sim.plant.plant_step_k``: RK4 with stick-slip Coulomb friction), compiled;
 the Jacobian is taken by finite differences in 15 simulations (one per parameter, and
-one per state component, for all windows at once, since windows do not interact).
-Short windows keep the problem nearly linear (a pendulum's phase error grows with
-time); a window of 1 s still holds several swings.
+one per state component for all windows at once, since windows do not interact), and
+is sparse, so the trust-region steps are solved by LSMR. Short windows keep the
+problem nearly linear (a pendulum's phase error grows with time); a window of 1 s
+still holds two swings.
 
 Both stages put a weak Gaussian prior on each base parameter: centred on the
 reference set's (``"default"``), with a standard deviation of its size
@@ -32,10 +33,12 @@ the residual; they assume white residuals (quantization is nearly white), so the
 are too small where the model is wrong.
 
 Fit. Held-out data (the last ``holdout`` share of each run, or separate runs) are
-cut into windows of :data:`VALIDATION_WINDOW` seconds, each simulated freely from its
-initial state (the filtered angles and rates) under the recorded torque, and compared
-per angle: fit = 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖) %, with ȳ each window's mean, the
-norms taken over all windows together.
+cut into windows of :data:`VALIDATION_WINDOW` seconds. Each is simulated freely under
+the recorded torque from its initial state, which is estimated from the
+:data:`STATE_ESTIMATE` seconds before the window (a simulation fitted to the angles
+there), so no sample of the window itself shapes its simulation. Per angle, fit =
+100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖) %, with ȳ each window's mean, the norms taken over all
+windows together.
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ import scipy.optimize
 import scipy.sparse
 
 from rip_gym.files import atomic_open
-from rip_gym.identification.base import BASE, CONVENTION_FIELDS, base_of, packed_of, params_from_base, scales
+from rip_gym.identification.base import BASE, base_of, packed_of, params_from_base, scales
 from rip_gym.identification.regressor import filtered_derivatives, lowpass, regressor
 from rip_gym.identification.runs import Run
 from rip_gym.model.dynamics import mass_k
@@ -67,6 +70,8 @@ __all__ = ["EXCITATION_TOLERANCE", "VALIDATION_WINDOW", "Identification", "NotEx
 EXCITATION_TOLERANCE = 0.1
 #: Length (s) of the free simulations on held-out data.
 VALIDATION_WINDOW = 2.0
+#: Data (s) before each held-out window from which its initial state is estimated.
+STATE_ESTIMATE = 0.25
 #: An angle whose rms spread over the held-out windows is below this (rad), far below
 #: any encoder's resolution, does not move, and has no fit.
 STILL = 1e-6
@@ -77,7 +82,11 @@ ANGLE_NOISE = 1e-3
 STATE_SCALE = np.array([0.01, 0.01, 0.5, 0.5])
 #: Finite-difference step, in the scaled unknowns (parameter sizes, STATE_SCALE): large
 #: enough that a stick-slip decision flipped by the step stays small beside the change.
-FD_STEP = 1e-4
+FD_STEP = 1e-6
+#: Relative change of the cost at which stage 2 stops: the cost is a sum of squares of
+#: thousands of residuals of unit variance, so 1e-6 of it is far below a change of one
+#: standard error in any parameter (a change of 1/2 in the cost).
+FTOL = 1e-6
 #: Lower bounds of the base parameters, as shares of their size: inertias and gravity
 #: stay positive, frictions non-negative.
 _LOWER = np.array([1e-3, 1e-3, -np.inf, -np.inf, -np.inf, 1e-3, 1e-3, 0.0, 0.0, 0.0, 0.0])
@@ -108,7 +117,8 @@ class Identification:
         The full set, by the convention of ``rip_gym.identification.base``.
     std : dict
         Standard error of each field of ``params``; None for the fields the convention
-        copies from the reference (``CONVENTION_FIELDS``), which no data determine.
+        copies from the reference (``CONVENTION_FIELDS``, and I22_2 unless it had to be
+        raised), which no data determine.
     base, base_std : dict
         The base parameters (``BASE``) and their standard errors.
     linear : dict
@@ -264,13 +274,16 @@ def _split(
             raise ValueError(
                 f"holdout must be a share in [0, 1) of each run, or a list of runs, got {holdout!r}"
             )
-        prepared = [_prepare(r, cutoff, len(r) - round(holdout * len(r))) for r in runs]
+        prepared = [
+            _prepare(r, cutoff, max(len(r) - round(holdout * len(r)), round(STATE_ESTIMATE / r.dt)))
+            for r in runs
+        ]
         return prepared, [p for p in prepared if p.val_start < len(p.run)]
     held = list(holdout)
     if not all(isinstance(r, Run) for r in held):
         raise ValueError("holdout must be a share in [0, 1) of each run, or a list of Run records")
     return [_prepare(r, cutoff, len(r)) for r in runs], [
-        _prepare(r, cutoff, _edge(r.dt, cutoff)) for r in held
+        _prepare(r, cutoff, round(STATE_ESTIMATE / r.dt)) for r in held
     ]
 
 
@@ -350,15 +363,27 @@ class _Windows:
         _simulate_windows_k(k, x0, self.u, self.starts, self.length, self.dt, substeps, out)
         return out
 
+    def head(self, i: int, length: int) -> _Windows:
+        """Window i alone, its first `length` samples."""
+        return dataclasses.replace(
+            self, starts=self.starts[i : i + 1], dt=self.dt[i : i + 1], x0=self.x0[i : i + 1],
+            measured=self.measured[i : i + 1, :length], length=length,
+        )  # fmt: skip
+
 
 def _windows_over(
-    prepared: Sequence[_Prepared], spans: Sequence[tuple[int, int]], seconds: float
+    prepared: Sequence[_Prepared],
+    spans: Sequence[tuple[int, int]],
+    seconds: float,
+    stride: float | None = None,
 ) -> _Windows:
-    """Back-to-back windows of `seconds` over the samples [lo, hi) of each prepared run."""
-    length = round(seconds / prepared[0].run.dt) if prepared else 0
+    """Windows of `seconds`, one every `stride` seconds (default: back to back), within
+    the samples [lo, hi) of each prepared run."""
+    dt = prepared[0].run.dt if prepared else 1.0
+    length, step = round(seconds / dt), round((stride or seconds) / dt)
     us, starts, dts, x0, measured, offset = [], [], [], [], [], 0
     for p, (lo, hi) in zip(prepared, spans):
-        for s in range(lo, hi - length + 1, length):
+        for s in range(lo, hi - length + 1, step):
             starts.append(offset + s)
             dts.append(p.run.dt)
             x0.append(np.concatenate([p.theta[s], p.rate[s]]))
@@ -425,7 +450,7 @@ def _refine(
     # full accuracy: the dense SVD of 'exact' is slow when another process holds a core,
     # and lsmr's default loose tolerances cost hundreds of iterations.
     result = scipy.optimize.least_squares(
-        residuals, z0, jac=jacobian, bounds=(lower, np.inf), method="trf", x_scale=1.0,
+        residuals, z0, jac=jacobian, bounds=(lower, np.inf), method="trf", x_scale=1.0, ftol=FTOL,
         tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12, "regularize": False},
     )  # fmt: skip
     if result.status <= 0:
@@ -456,17 +481,36 @@ def _sparse_jacobian(params: np.ndarray, states: np.ndarray, step: float) -> sci
 
 
 def _validate(prepared: Sequence[_Prepared], k: np.ndarray, substeps: int) -> list[ValidationWindow]:
-    """Free simulations of the held-out windows."""
+    """Free simulations of the held-out windows, each from the state at its start as
+    estimated from the STATE_ESTIMATE seconds before it."""
     out = []
     for p in prepared:
-        win = _windows_over([p], [(p.val_start, len(p.run))], VALIDATION_WINDOW)
-        if len(win.starts) == 0:
-            continue
-        simulated = win.simulate(k, win.x0, substeps)
-        for i, s in enumerate(win.starts):
-            sl = slice(s, s + win.length)
-            out.append(ValidationWindow(p.run.name, p.run.t[sl], p.run.u[sl], win.measured[i], simulated[i]))
+        lead, length = round(STATE_ESTIMATE / p.run.dt), round(VALIDATION_WINDOW / p.run.dt)
+        win = _windows_over([p], [(p.val_start - lead, len(p.run))], STATE_ESTIMATE + VALIDATION_WINDOW,
+                            stride=VALIDATION_WINDOW)  # fmt: skip
+        simulated = win.simulate(k, _past_states(win, lead, k, substeps), substeps)
+        for i, s in enumerate(win.starts + lead):
+            sl = slice(s, s + length)
+            out.append(
+                ValidationWindow(
+                    p.run.name, p.run.t[sl], p.run.u[sl], win.measured[i, lead:], simulated[i, lead:]
+                )
+            )
     return out
+
+
+def _past_states(win: _Windows, lead: int, k: np.ndarray, substeps: int) -> np.ndarray:
+    """Each window's initial state, fitted so that its first `lead` steps match the
+    measured angles (from the filtered state as a start)."""
+    states = win.x0.copy()
+    for i in range(len(states)):
+        head = win.head(i, lead + 1)
+
+        def error(z: np.ndarray, head: _Windows = head, i: int = i) -> np.ndarray:
+            return (head.simulate(k, (win.x0[i] + z * STATE_SCALE)[None], substeps) - head.measured).ravel()
+
+        states[i] += scipy.optimize.least_squares(error, np.zeros(4), method="lm").x * STATE_SCALE
+    return states
 
 
 def _fit_percent(windows: Sequence[ValidationWindow]) -> dict[str, float | None]:
@@ -496,4 +540,5 @@ def _field_std(beta: np.ndarray, cov: np.ndarray, reference: PendulumParams) -> 
             np.array([getattr(params_from_base(moved, reference), n) for n in names]) - center
         ) / step
     std = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", jac, cov, jac), 0.0))
-    return {n: None if n in CONVENTION_FIELDS else float(s) for n, s in zip(names, std)}
+    # A field that no base parameter moves (those the convention keeps) has no standard error.
+    return {n: float(s) if np.any(row) else None for n, s, row in zip(names, std, jac)}

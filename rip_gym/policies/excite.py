@@ -19,12 +19,17 @@ Centring. The spring k = ``centring`` · torque_limit / ``arm_limit`` takes the
 ``centring`` share of the torque limit at the travel limit; its damper corner ω0 is
 the bottom of the band (2π ``band[0]``), so below the band, where a free arm would
 drift, the term holds the arm, and within the band it is a mild extra damping (both
-are in the recorded torque, so the fit sees them). The default signal, 0.1 N·m over
-0.5–5 Hz with centring 0.2 of a ±π travel, swings the default pendulum by about
-±60° around hanging and keeps the arm within ±π on rigs whose masses and lengths
-differ by ±20 % and whose friction is 0.5 to 2 times the default
-(``tests/test_identify.py``). The arm angle is unwrapped from the observation's
-wrapped one, so a turn beyond ±π is still pulled back.
+are in the recorded torque, so the fit sees them). The arm angle is unwrapped from
+the observation's wrapped one, so a turn beyond ±π is still pulled back.
+
+Defaults. Over 0.5–5 Hz, with centring 0.2 of a ±π travel and the peaks of
+:data:`DEFAULT_AMPLITUDE`, the 20 s signals swing the pendulum to 40–105° from hanging
+and keep the arm within ±1.6 rad, on the default rig and on rigs whose masses and
+lengths differ by ±20 % and whose friction is 0.5–2 times the default
+(``tests/test_identify.py`` checks the limits). Larger peaks send the pendulum over
+the top (multisine 0.25 N·m: 193°, chirp 0.15 N·m: several turns), where its motion
+is chaotic and a free simulation of the identified model drifts from the data within
+the 2 s of a held-out window.
 """
 
 from __future__ import annotations
@@ -42,6 +47,10 @@ from rip_gym.policies.base import Policy
 __all__ = ["SIGNALS", "ExcitationPolicy", "excitation_signal"]
 
 SIGNALS = ("multisine", "chirp", "prbs")
+#: Peak torque (N·m) of each signal by default: each swings the default pendulum to
+#: about ±60-110° from hanging and not over the top, which would make the motion
+#: chaotic (the signals' peak-to-rms ratios differ, about 3.5, 1.4 and 1).
+DEFAULT_AMPLITUDE = {"multisine": 0.15, "chirp": 0.1, "prbs": 0.05}
 
 
 def excitation_signal(
@@ -81,8 +90,9 @@ class ExcitationPolicy(Policy):
     env : gym.Env
         The rip-gym env it will excite (its dt and torque limit).
     signal : {"multisine", "chirp", "prbs"}
-    amplitude : float
-        Peak of the test signal (N·m), at most the torque limit.
+    amplitude : float or None
+        Peak of the test signal (N·m), at most the torque limit; None for the signal's
+        :data:`DEFAULT_AMPLITUDE`.
     band : (float, float)
         Frequency band (Hz), 0 < f_min < f_max <= the Nyquist frequency 1/(2 dt).
     arm_limit : float
@@ -105,7 +115,7 @@ class ExcitationPolicy(Policy):
         self,
         env: gym.Env,
         signal: str = "multisine",
-        amplitude: float = 0.1,
+        amplitude: float | None = None,
         band: Sequence[float] = (0.5, 5.0),
         arm_limit: float = math.pi,
         centring: float = 0.2,
@@ -114,6 +124,9 @@ class ExcitationPolicy(Policy):
     ) -> None:
         super().__init__(env)
         f0, f1 = _band(band, self.dt)
+        if signal not in SIGNALS:
+            raise ValueError(f"unknown signal {signal!r}; allowed: {list(SIGNALS)}")
+        amplitude = DEFAULT_AMPLITUDE[signal] if amplitude is None else amplitude
         if not 0 < amplitude <= self.torque_limit:
             raise ValueError(
                 f"amplitude must be in (0, torque_limit = {self.torque_limit:g}] N·m, got {amplitude!r}"
