@@ -47,12 +47,22 @@ from rip_gym.evaluation.episodes import run_episode
 from rip_gym.evaluation.evaluate import episode_metrics
 from rip_gym.files import atomic_open
 from rip_gym.identification import BASE, Identification, Run, base_of, identify, read_csv, record, write_csv
+from rip_gym.identification.base import scales
 from rip_gym.identification.plot import plot_fit
 from rip_gym.model.params import PRESETS, PendulumParams
 from rip_gym.policies.excite import ExcitationPolicy
 from rip_gym.policies.registry import make_policy
 
-__all__ = ["GOALS", "hidden_rig", "independent_run", "main", "relative_errors", "simulated_runs"]
+__all__ = [
+    "GOALS",
+    "INCIDENTAL",
+    "INERTIAL",
+    "hidden_rig",
+    "independent_run",
+    "main",
+    "relative_errors",
+    "simulated_runs",
+]
 
 DT = 0.005
 COUNTS = 1024
@@ -64,6 +74,9 @@ FRICTION_RANGE = (0.5, 2.0)
 #: The goals: largest relative error per group of base parameters, and the least fit (%).
 GOALS = {"inertia and gravity": 0.03, "Fv1": 0.10, "Fc1": 0.20, "fit": 90.0, "seconds": 10.0}
 INERTIAL = ("m11_0", "m11_90", "m12_s", "m22", "mgl")
+#: Base parameters that are zero or nearly so on these rigs (products of inertia, the
+#: pendulum's Coulomb friction): their error is taken over their size, not their value.
+INCIDENTAL = ("m11_sc", "m12_c", "Fc2")
 #: Speed (rad/s) of the independent plant's smooth Coulomb law Fc tanh(θ̇/ε).
 COULOMB_EPS = 0.01
 
@@ -158,12 +171,10 @@ def independent_run(params: PendulumParams, seconds: float, seed: int, torque_li
 
 
 def relative_errors(ident: Identification, truth: PendulumParams) -> dict[str, float]:
-    """(estimate − true)/true per base parameter; for a true value of zero, the error over
-    the parameter's size (``base.scales``)."""
-    from rip_gym.identification.base import scales
-
+    """(estimate − true)/true per base parameter; for the :data:`INCIDENTAL` ones, the
+    error over the parameter's size (``base.scales``)."""
     true, size = base_of(truth), scales(ident.reference)
-    return {n: (ident.base[n] - t) / (abs(t) if t else s) for n, t, s in zip(BASE, true, size)}
+    return {n: (ident.base[n] - t) / (s if n in INCIDENTAL else abs(t)) for n, t, s in zip(BASE, true, size)}
 
 
 def goals_met(errors: dict[str, float], ident: Identification, seconds: float) -> dict[str, bool]:
@@ -291,7 +302,7 @@ def _markdown(rows: list[dict[str, Any]], control: list[dict[str, Any]]) -> str:
             + " | ".join(f"{100 * row['errors'][n]:+.2f}" for n in BASE)
             + f" | {fit['theta1']:.1f} | {fit['theta2']:.1f} | {row['seconds']:.2f} | {goals} |"
         )
-    lines += ["", "(m11_sc, m12_c and Fc2 are zero or nearly so on these rigs: their error is over their size, "
+    lines += ["", f"({', '.join(INCIDENTAL)} are zero or nearly so on these rigs: their error is over their size, "
               + "`rip_gym.identification.base.scales`.)", "",
               "NMPC + balancer swung up and held, of the episodes per rig:", "",
               "| rig | true parameters | identified | `\"default\"` |", "|---|---|---|---|"]  # fmt: skip

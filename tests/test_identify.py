@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 import rip_gym
+from experiments import identify as experiment
 from experiments.identify import INERTIAL, hidden_rig, independent_run, simulated_runs
 from rip_gym.cli.identify import configure_identify, configure_record
 from rip_gym.identification import (
@@ -239,6 +240,13 @@ def test_identify_rejects_bad_arguments():
         identify([_run(2000)], holdout=1.0)
     with pytest.raises(ValueError, match="too short"):
         identify([_run(150)], holdout=0.0)
+    for kwargs, message in (
+        ({"substeps": 0}, "substeps"),
+        ({"window": 0.0}, "window"),
+        ({"cutoff": 150.0}, "cutoff"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            identify([_run(2000)], **kwargs)
 
 
 # --- params files -----------------------------------------------------------------------
@@ -320,3 +328,19 @@ def test_record_writes_a_minari_dataset_with_the_same_episodes(tmp_path, monkeyp
     run = read_csv(tmp_path / "runs" / "run_001.csv")
     np.testing.assert_allclose(episodes[1].actions[:, 0] * 0.45, run.u, rtol=1e-6)
     assert episodes[1].observations.shape == (201, 6)
+
+
+# --- the experiment ---------------------------------------------------------------------
+
+
+def test_experiment_writes_its_tables_and_plot(tmp_path, capsys):
+    """The smallest configuration: no rig of rip-gym's simulator, only the independent one,
+    and no control episodes."""
+    assert experiment.main(["--rigs", "0", "--seeds", "0", "--out", str(tmp_path)]) == 0
+    assert "rig independent:" in capsys.readouterr().out
+    table = (tmp_path / "identify.md").read_text()
+    assert "| independent |" in table and "| all |" in table
+    rows = (tmp_path / "identify.csv").read_text().splitlines()
+    assert rows[0] == "rig,parameter,true,estimate,std,linear,relative_error" and len(rows) == 1 + len(BASE)
+    assert (tmp_path / "identify.png").stat().st_size > 10_000
+    assert len(load_runs([tmp_path / "independent"])) == 2

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import sys
 import warnings
 
 from rip_gym.envs.make import make_env, parse_overrides
 from rip_gym.identification import BASE, Identification, identify, load_runs, record, record_minari, write_csv
 from rip_gym.identification.base import CONVENTION_FIELDS, base_of
+from rip_gym.identification.fit import DEFAULT_CUTOFF, DEFAULT_HOLDOUT, DEFAULT_WINDOW
 from rip_gym.policies.registry import make_policy, policy_names
 
 __all__ = ["configure_identify", "configure_record", "format_identification"]
@@ -86,19 +88,17 @@ def configure_identify(parser: argparse.ArgumentParser) -> None:
         "standard errors, and a full parameter set for params=FILE; print the fit on held-out data."
     )
     parser.add_argument("runs", nargs="+", metavar="RUN_OR_DIR", help="CSV run files, or folders of them")
-    parser.add_argument("--holdout", type=float, default=0.2,
-                        help="share of each run, at its end, held out to measure the fit (default 0.2)")  # fmt: skip
+    parser.add_argument("--holdout", type=float, default=DEFAULT_HOLDOUT,
+                        help=f"share of each run, at its end, held out to measure the fit (default {DEFAULT_HOLDOUT})")  # fmt: skip
     parser.add_argument("--validate", action="append", default=[], metavar="RUN_OR_DIR",
                         help="runs held out whole to measure the fit on (then all of RUN_OR_DIR are fitted)")  # fmt: skip
     parser.add_argument(
         "--reference", default="default", help="parameter preset or file: prior and convention"
     )
-    parser.add_argument(
-        "--cutoff", type=float, default=10.0, help="derivative filter cutoff, Hz (default 10)"
-    )
-    parser.add_argument(
-        "--window", type=float, default=1.0, help="simulation windows of the fit, s (default 1)"
-    )
+    parser.add_argument("--cutoff", type=float, default=DEFAULT_CUTOFF,
+                        help=f"derivative filter cutoff of the linear stage, Hz (default {DEFAULT_CUTOFF:g})")  # fmt: skip
+    parser.add_argument("--window", type=float, default=DEFAULT_WINDOW,
+                        help=f"simulation windows of the fit, s (default {DEFAULT_WINDOW:g})")  # fmt: skip
     parser.add_argument("--linear", action="store_true", help="stage 1 (linear least squares) only")
     parser.add_argument("--json", metavar="OUT", help="write params, std, base, base_std and fit as JSON")
     parser.add_argument("--params-out", metavar="FILE", help="write a params file (.json) for params=FILE")
@@ -123,7 +123,7 @@ def run_identify(args: argparse.Namespace) -> int:
                          refine=not args.linear)  # fmt: skip
     print(format_identification(ident, len(runs)))
     for warning in caught:
-        print(f"warning: {warning.message}")
+        print(f"rip-gym identify: warning: {warning.message}", file=sys.stderr)
     if args.json:
         print(f"report: {ident.save(args.json)}")
     if args.params_out:
@@ -152,10 +152,12 @@ def format_identification(ident: Identification, runs: int) -> str:
         lines.append(f"{name:<15}{value:12.5g}  ± {std:<8.2g}{ref:12.5g}{ratio}{flag}")
     kept = ", ".join(CONVENTION_FIELDS)
     lines.append(f"parameter set ({kept} kept from the reference; see rip_gym.identification.base):")
-    lines.append("  " + ", ".join(
+    fields = [
         f"{name} {value:.5g}" + (f" ± {ident.std[name]:.2g}" if ident.std[name] is not None else "")
-        for name, value in ident.params.as_dict().items() if name not in CONVENTION_FIELDS
-    ))  # fmt: skip
+        for name, value in ident.params.as_dict().items()
+        if name not in CONVENTION_FIELDS
+    ]
+    lines += ["  " + ", ".join(fields[i : i + 4]) for i in range(0, len(fields), 4)]
     fit = ident.fit
     if fit["windows"]:
         percent = ", ".join(

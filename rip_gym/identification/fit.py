@@ -66,6 +66,10 @@ from rip_gym.sim.plant import plant_step_k
 
 __all__ = ["EXCITATION_TOLERANCE", "VALIDATION_WINDOW", "Identification", "NotExcitedWarning", "identify"]
 
+#: Defaults of :func:`identify`: the held-out share of each run, the derivative filter's
+#: cutoff (Hz; 10 Hz passes the pendulum's 2 Hz and its harmonics and stops most of a
+#: 1024-count encoder's quantization at 5 ms) and the stage-2 window (s).
+DEFAULT_HOLDOUT, DEFAULT_CUTOFF, DEFAULT_WINDOW = 0.2, 10.0, 1.0
 #: A base parameter whose standard error exceeds this share of its size is not excited.
 EXCITATION_TOLERANCE = 0.1
 #: Length (s) of the free simulations on held-out data.
@@ -182,11 +186,11 @@ class _Prepared:
 
 def identify(
     runs: Sequence[Run],
-    holdout: float | Sequence[Run] = 0.2,
+    holdout: float | Sequence[Run] = DEFAULT_HOLDOUT,
     *,
     reference: str | PendulumParams | Mapping[str, float] = "default",
-    cutoff: float = 10.0,
-    window: float = 1.0,
+    cutoff: float = DEFAULT_CUTOFF,
+    window: float = DEFAULT_WINDOW,
     substeps: int = 2,
     refine: bool = True,
 ) -> Identification:
@@ -217,10 +221,15 @@ def identify(
     Raises
     ------
     ValueError
-        For no runs, a holdout outside [0, 1), runs too short for a window, or base
-        parameters that no physical set has (see ``params_from_base``).
+        For no runs, a holdout outside [0, 1), a cutoff at or above the Nyquist
+        frequency, a window or substeps that are not positive, runs too short for a
+        window, or base parameters that no physical set has (see ``params_from_base``).
     """
     started = time.perf_counter()
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
+    if not window > 0:
+        raise ValueError(f"window must be a positive number of seconds, got {window!r}")
     ref = get_params(reference)
     prior, size = base_of(ref), scales(ref)
     fitted, validated = _split(runs, holdout, cutoff)
@@ -228,7 +237,7 @@ def identify(
     linear = beta
     residual = (np.nan, np.nan)
     if refine:
-        beta, cov, residual = _refine(fitted, beta, prior, size, window, substeps)
+        beta, cov, residual = _refine(SimulationError(fitted, beta, prior, size, window, substeps))
     base_std = np.sqrt(np.diag(cov))
     not_excited = tuple(name for name, s, z in zip(BASE, base_std, size) if s > EXCITATION_TOLERANCE * z)
     for name in not_excited:
@@ -400,68 +409,86 @@ def _windows_over(
     )
 
 
-def _refine(
-    prepared: Sequence[_Prepared],
-    beta0: np.ndarray,
-    prior: np.ndarray,
-    size: np.ndarray,
-    window: float,
-    substeps: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stage 2: minimize the simulation error over windows with free initial states.
+class SimulationError:
+    """Stage 2's least-squares problem: the angle error of windows simulated with free
+    initial states, and the prior.
 
-    The unknowns are scaled, z = ((β − prior)/size, (x0 − x0_data)/STATE_SCALE per
-    window); the residual is the angle error over ANGLE_NOISE, then the prior's z_β.
-    Returns the base parameters, their covariance (the initial states marginalized
-    out) and the rms residual per angle (rad).
+    The unknowns are scaled, z = ((β − prior)/size, then (x0 − x0_data)/STATE_SCALE of
+    each window); the residual is the angle error over ANGLE_NOISE, then the prior's
+    z_β. ``z0`` starts from the stage-1 estimate `beta0`, ``lower`` bounds z.
     """
-    win = _windows_over(prepared, [(0, p.fit_stop) for p in prepared], window)
-    nw, nb = len(win.starts), len(BASE)
-    if nw == 0:
-        raise ValueError(f"runs are too short for a single stage-2 window of {window:g} s")
 
-    def unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return packed_of(prior + z[:nb] * size), win.x0 + z[nb:].reshape(nw, 4) * STATE_SCALE
-
-    def residuals(z: np.ndarray) -> np.ndarray:
-        k, x0 = unpack(z)
-        return np.concatenate(
-            [((win.simulate(k, x0, substeps) - win.measured) / ANGLE_NOISE).ravel(), z[:nb]]
+    def __init__(
+        self,
+        prepared: Sequence[_Prepared],
+        beta0: np.ndarray,
+        prior: np.ndarray,
+        size: np.ndarray,
+        window: float,
+        substeps: int,
+    ) -> None:
+        self.win = _windows_over(prepared, [(0, p.fit_stop) for p in prepared], window)
+        if len(self.win.starts) == 0:
+            raise ValueError(f"runs are too short for a single stage-2 window of {window:g} s")
+        self.prior, self.size, self.substeps, self.nb = prior, size, substeps, len(BASE)
+        self.lower = np.concatenate(
+            [(_LOWER * size - prior) / size, np.full(4 * len(self.win.starts), -np.inf)]
         )
+        self.z0 = np.concatenate([np.maximum((beta0 - prior) / size, self.lower[: self.nb] + 1e-9),
+                                  np.zeros(4 * len(self.win.starts))])  # fmt: skip
 
-    def jacobian(z: np.ndarray) -> scipy.sparse.csr_matrix:
-        k, x0 = unpack(z)
-        base = win.simulate(k, x0, substeps)
+    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Packed coefficients and initial states (windows, 4) of the unknowns z."""
+        beta = self.prior + z[: self.nb] * self.size
+        return packed_of(beta), self.win.x0 + z[self.nb :].reshape(-1, 4) * STATE_SCALE
+
+    def residuals(self, z: np.ndarray) -> np.ndarray:
+        k, x0 = self.unpack(z)
+        error = (self.win.simulate(k, x0, self.substeps) - self.win.measured) / ANGLE_NOISE
+        return np.concatenate([error.ravel(), z[: self.nb]])
+
+    def jacobian(self, z: np.ndarray) -> scipy.sparse.csr_matrix:
+        """By forward differences: one simulation per parameter, one per state component
+        (all windows at once)."""
+        k, x0 = self.unpack(z)
+        base = self.win.simulate(k, x0, self.substeps)
         params = []
-        for j in range(nb):
+        for j in range(self.nb):
             moved = z.copy()
             moved[j] += FD_STEP
-            params.append(win.simulate(unpack(moved)[0], x0, substeps) - base)
+            params.append(self.win.simulate(self.unpack(moved)[0], x0, self.substeps) - base)
         states = []
         for c in range(4):
             moved = x0.copy()
             moved[:, c] += FD_STEP * STATE_SCALE[c]
-            states.append(win.simulate(k, moved, substeps) - base)
+            states.append(self.win.simulate(k, moved, self.substeps) - base)
         return _sparse_jacobian(np.stack(params, -1), np.stack(states, -1), FD_STEP * ANGLE_NOISE)
 
-    lower = np.concatenate([(_LOWER * size - prior) / size, np.full(4 * nw, -np.inf)])
-    z0 = np.concatenate([np.maximum((beta0 - prior) / size, lower[:nb] + 1e-9), np.zeros(4 * nw)])
+
+def _refine(problem: SimulationError) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage 2: minimize the simulation error.
+
+    Returns the base parameters, their covariance (the initial states marginalized
+    out) and the rms residual per angle (rad).
+    """
+    nb = problem.nb
     # lsmr on the sparse Jacobian (each window's states touch only its rows), solved to
     # full accuracy: the dense SVD of 'exact' is slow when another process holds a core,
     # and lsmr's default loose tolerances cost hundreds of iterations.
     result = scipy.optimize.least_squares(
-        residuals, z0, jac=jacobian, bounds=(lower, np.inf), method="trf", x_scale=1.0, ftol=FTOL,
-        tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12, "regularize": False},
+        problem.residuals, problem.z0, jac=problem.jacobian, bounds=(problem.lower, np.inf), method="trf",
+        x_scale=1.0, ftol=FTOL, tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12, "regularize": False},
     )  # fmt: skip
     if result.status <= 0:
         warnings.warn(f"stage 2 did not converge: {result.message}", RuntimeWarning, stacklevel=3)
-    error = result.fun[:-nb].reshape(nw, win.length, 2) * ANGLE_NOISE
+    error = result.fun[:-nb].reshape(-1, problem.win.length, 2) * ANGLE_NOISE
     # Fisher information with the noise level estimated from the residual (the prior keeps unit weight).
     data_jac = result.jac[:-nb] * (ANGLE_NOISE / np.sqrt(np.mean(error**2)))
     information = (data_jac.T @ data_jac).toarray()
     information[:nb, :nb] += np.eye(nb)
     cov_z = np.linalg.inv(information)[:nb, :nb]
-    return prior + result.x[:nb] * size, cov_z * np.outer(size, size), np.sqrt(np.mean(error**2, axis=(0, 1)))
+    beta = problem.prior + result.x[:nb] * problem.size
+    return beta, cov_z * np.outer(problem.size, problem.size), np.sqrt(np.mean(error**2, axis=(0, 1)))
 
 
 def _sparse_jacobian(params: np.ndarray, states: np.ndarray, step: float) -> scipy.sparse.csr_matrix:

@@ -101,18 +101,11 @@ class Run:
 
     @property
     def has_rates(self) -> bool:
+        """Whether the run has the rate columns."""
         return self.theta1_dot is not None
 
     def __len__(self) -> int:
         return len(self.t)
-
-    def slice(self, start: int, stop: int) -> Run:
-        """The samples start … stop − 1 as a run of their own."""
-        columns = {
-            c: None if getattr(self, c) is None else getattr(self, c)[start:stop]
-            for c in COLUMNS + RATE_COLUMNS
-        }
-        return Run(**columns, settings=self.settings, name=f"{self.name}[{start}:{stop}]")
 
 
 def _check_run(run: Run) -> None:
@@ -149,7 +142,8 @@ def write_csv(run: Run, path: str | pathlib.Path) -> pathlib.Path:
     columns = COLUMNS + (RATE_COLUMNS if run.has_rates else ())
     text = io.StringIO()
     for key, value in run.settings.items():
-        text.write(f"# {key}: {value}\n".replace("\n", " ").rstrip() + "\n")
+        flat = value.replace("\n", " ")  # a setting is one comment line
+        text.write(f"# {key}: {flat}\n")
     text.write(",".join(columns) + "\n")
     np.savetxt(text, np.column_stack([getattr(run, c) for c in columns]), fmt="%.12g", delimiter=",")
     path = pathlib.Path(path)
