@@ -84,20 +84,25 @@ COULOMB_EPS = 0.01
 def hidden_rig(rng: np.random.Generator, reference: PendulumParams = PRESETS["default"]) -> PendulumParams:
     """A rig unlike `reference`: each mass and length ×U(1 ± SPREAD), each link's inertias
     scaled by its mass × (centre-of-mass factor)², each friction coefficient ×U(0.5, 2)
-    (log-uniform)."""
-    p = reference.as_dict()
-    mass = {i: rng.uniform(1 - SPREAD, 1 + SPREAD) for i in (1, 2)}
-    length = {name: rng.uniform(1 - SPREAD, 1 + SPREAD) for name in ("l1", "lc1", "l2", "lc2")}
-    p["m1"] *= mass[1]
-    p["m2"] *= mass[2]
-    for name, factor in length.items():
-        p[name] *= factor
-    p["I33_1"] *= mass[1] * length["lc1"] ** 2
-    for name in ("I11_2", "I22_2", "I33_2", "I12_2", "I13_2", "I23_2"):
-        p[name] *= mass[2] * length["lc2"] ** 2
-    for name in ("Fv1", "Fc1", "Fv2", "Fc2"):
-        p[name] *= math.exp(rng.uniform(*np.log(FRICTION_RANGE)))
-    return PendulumParams(**p)
+    (log-uniform). A draw that is not physical (a centre of mass beyond its link's
+    end) is drawn again."""
+    while True:
+        p = reference.as_dict()
+        mass = {i: rng.uniform(1 - SPREAD, 1 + SPREAD) for i in (1, 2)}
+        length = {name: rng.uniform(1 - SPREAD, 1 + SPREAD) for name in ("l1", "lc1", "l2", "lc2")}
+        p["m1"] *= mass[1]
+        p["m2"] *= mass[2]
+        for name, factor in length.items():
+            p[name] *= factor
+        p["I33_1"] *= mass[1] * length["lc1"] ** 2
+        for name in ("I11_2", "I22_2", "I33_2", "I12_2", "I13_2", "I23_2"):
+            p[name] *= mass[2] * length["lc2"] ** 2
+        for name in ("Fv1", "Fc1", "Fv2", "Fc2"):
+            p[name] *= math.exp(rng.uniform(*np.log(FRICTION_RANGE)))
+        try:
+            return PendulumParams(**p)
+        except ValueError:
+            continue
 
 
 def rig_env(params: PendulumParams, seconds: float, **settings: Any) -> gym.Env:

@@ -296,7 +296,12 @@ def test_record_identify_control_in_three_commands(tmp_path, capsys):
     assert set(report) >= {"params", "std", "fit"} and set(report["params"]) == set(
         PRESETS["default"].as_dict()
     )
-    assert report["std"]["m1"] is None and report["std"]["m2"] > 0 and report["fit"]["theta2"] >= 90
+    assert (
+        report["std"]["l2"] is None
+        and report["std"]["m1"] > 0
+        and report["std"]["m2"] > 0
+        and report["fit"]["theta2"] >= 90
+    )
     assert out["fit.png"].stat().st_size > 10_000
     env = gym.make(rip_gym.ENV_ID, params=str(rig))
     policy = make_policy("nmpc", env, params=str(out["params.json"]))

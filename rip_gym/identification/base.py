@@ -27,25 +27,23 @@ name          in the paper's parameters                   seen through
 The thirteen inertial fields of :class:`~rip_gym.model.params.PendulumParams` are
 more than the seven inertial base parameters, so no data tell, e.g., m1 from lc1 or
 I22,2 from the rest of m11. :func:`params_from_base` resolves them by one convention,
-chosen so that the set stays physical (every mass, length and moment positive) and the
-``"default"`` preset maps to itself: keep ``m1``, ``l2``, ``g`` and ``I12_2`` of a
-reference set (``"default"``), and its shape ratios ``I11_2 / (m2 lc2²)`` and
-``I33_1 / (m1 lc1²)``; then::
+chosen so that the set stays physical (masses, lengths and moments positive, each
+centre of mass on its link, each moment at most m l²) and the ``"default"`` preset
+maps to itself: keep ``l2``, ``g`` and ``I12_2`` of a reference set (``"default"``),
+and its shapes ``lc1 / l1``, ``I33_1 / (m1 lc1²)`` and ``I11_2 / (m2 lc2²)``; then::
 
     I13_2 = m12_c,  I23_2 = m11_sc
     m2 lc2 = mgl / g,  m2 lc2² = m22 / (1 + I11_2/(m2 lc2²))  →  m2, lc2, I11_2
-    l1 = (I12_2 − m12_s) / (m2 lc2)
+    l1 = (I12_2 − m12_s) / (m2 lc2),  lc1 = l1 · (lc1/l1)
     I33_2 − I22_2 = m11_0 − m11_90 − m2 lc2²: the reference I22_2, raised if need be
                     so that I33_2 > 0
-    m1 lc1² + I33_1 = m11_90 − I22_2 − m2 l1²  →  lc1, I33_1
+    m1 lc1² (1 + I33_1/(m1 lc1²)) = m11_90 − I22_2 − m2 l1²  →  m1, I33_1
 
 The controllers read only the packed coefficients (``PendulumParams.packed``), which
 depend on the base parameters alone, so any convention controls alike.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -55,7 +53,7 @@ __all__ = ["BASE", "CONVENTION_FIELDS", "base_of", "packed_of", "params_from_bas
 
 BASE = ("m11_0", "m11_90", "m11_sc", "m12_s", "m12_c", "m22", "mgl", "Fv1", "Fc1", "Fv2", "Fc2")
 #: Fields that :func:`params_from_base` copies from the reference set: no data determine them.
-CONVENTION_FIELDS = ("m1", "l2", "g", "I12_2")
+CONVENTION_FIELDS = ("l2", "g", "I12_2")
 
 
 def base_of(params: PendulumParams) -> np.ndarray:
@@ -100,7 +98,8 @@ def params_from_base(base: np.ndarray, reference: PendulumParams = PRESETS["defa
     ValueError
         If no physical set has these base parameters under the convention: m22 or
         mgl not positive, a coupling m12_s of the wrong sign (l1 would not be
-        positive), or an arm inertia too small for the pendulum's share.
+        positive), an arm inertia too small for the pendulum's share, or a pendulum
+        whose centre of mass would lie beyond the reference's l2.
     """
     b = dict(zip(BASE, np.asarray(base, dtype=float)))
     r = reference
@@ -124,6 +123,7 @@ def params_from_base(base: np.ndarray, reference: PendulumParams = PRESETS["defa
             f"identified arm inertia m11_90 = {b['m11_90']:.4g} leaves no inertia for the arm itself "
             f"(the pendulum's m2 l1² + I22_2 is {m2 * l1**2 + i22:.4g})"
         )
+    lc1 = l1 * r.lc1 / r.l1
     m1_lc1_sq = arm / (1.0 + r.I33_1 / (r.m1 * r.lc1**2))
     return r.replace(
         m2=m2,
@@ -134,7 +134,8 @@ def params_from_base(base: np.ndarray, reference: PendulumParams = PRESETS["defa
         I33_2=i22 + excess,
         I13_2=b["m12_c"],
         I23_2=b["m11_sc"],
-        lc1=math.sqrt(m1_lc1_sq / r.m1),
+        m1=m1_lc1_sq / lc1**2,
+        lc1=lc1,
         I33_1=arm - m1_lc1_sq,
         **{name: b[name] for name in ("Fv1", "Fc1", "Fv2", "Fc2")},
     )
