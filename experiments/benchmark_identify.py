@@ -59,7 +59,7 @@ def plain_least_squares(run, validation) -> tuple[float, int, np.ndarray]:
     prior, size = base_of(ref), scales(ref)
     started = time.perf_counter()
     prepared, _ = stages._split([run], [validation], 10.0)
-    beta1, _ = stages._linear_stage(prepared, 10.0, prior, size)
+    beta1 = stages._linear_stage(prepared, 10.0, prior, size)[0]
     problem = stages.SimulationError(prepared, beta1, prior, size, 1.0, 2)
     result = scipy.optimize.least_squares(
         problem.residuals,

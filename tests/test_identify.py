@@ -11,6 +11,7 @@ least 90 % by free simulation on held-out 2 s windows.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import warnings
@@ -25,6 +26,7 @@ from experiments.identify import INERTIAL, hidden_rig, independent_run, simulate
 from rip_gym.cli.identify import configure_identify, configure_record
 from rip_gym.identification import (
     BASE,
+    ConventionWarning,
     NotExcitedWarning,
     Run,
     base_of,
@@ -213,13 +215,37 @@ def test_identify_meets_the_goals_on_a_hidden_rig():
     assert any(abs(ident.linear[n] / true[n] - 1) > abs(ident.base[n] / true[n] - 1) for n in INERTIAL)
 
 
-def test_identify_meets_the_goals_on_an_independently_integrated_csv_run(tmp_path):
-    """A plant integrated by solve_ivp with a smooth Coulomb law, written as CSV, held out
-    as the last 20 % of each run."""
+@pytest.fixture(scope="module")
+def independent():
+    """A rig and its 20 s and 10 s runs on a plant integrated by solve_ivp with a smooth
+    Coulomb law (``experiments.identify.independent_run``), not by rip-gym's simulator."""
     truth = hidden_rig(np.random.default_rng(99))
-    for k, seconds in enumerate((20.0, 10.0)):
-        write_csv(independent_run(truth, seconds, seed=k), tmp_path / f"run_{k}.csv")
-    ident = identify(load_runs([tmp_path]), holdout=0.2)
+    return truth, [independent_run(truth, seconds, seed=k) for k, seconds in enumerate((20.0, 10.0))]
+
+
+def test_identify_meets_the_goals_on_an_independently_integrated_csv_run(tmp_path, independent):
+    """Written as CSV, read back, the last 20 % of each run held out."""
+    truth, runs = independent
+    for k, run in enumerate(runs):
+        write_csv(run, tmp_path / f"run_{k}.csv")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ident = identify(load_runs([tmp_path]), holdout=0.2)
+    _assert_goals(ident, truth)
+    assert ident.fit["theta2_offset"] == 0 and ident.fit["torque_shift"] == 0
+
+
+def test_identify_adapts_a_log_zeroed_hanging_with_the_torque_a_sample_late(independent):
+    """A hardware log's conventions: θ2 = 0 hanging, and u[k] the torque applied up to t[k]."""
+    truth, runs = independent
+    logged = [
+        dataclasses.replace(r, theta2=r.theta2 + np.pi / 2, u=np.concatenate([[0.0], r.u[:-1]])) for r in runs
+    ]
+    with pytest.warns(ConventionWarning) as caught:
+        ident = identify(logged[:1], holdout=logged[1:])
+    assert len(caught) == 2 and "θ2 fits far better" in str(caught[0].message)
+    assert "1 sample later" in str(caught[1].message)
+    assert ident.fit["theta2_offset"] == pytest.approx(-np.pi / 2) and ident.fit["torque_shift"] == 1
     _assert_goals(ident, truth)
 
 

@@ -6,11 +6,12 @@ maps them to a full parameter set; ``regressor`` writes the model linear in them
 """
 
 from rip_gym.identification.base import BASE, base_of, params_from_base
-from rip_gym.identification.fit import Identification, NotExcitedWarning, identify
+from rip_gym.identification.fit import ConventionWarning, Identification, NotExcitedWarning, identify
 from rip_gym.identification.runs import Run, load_runs, read_csv, record, record_minari, write_csv
 
 __all__ = [
     "BASE",
+    "ConventionWarning",
     "Identification",
     "NotExcitedWarning",
     "Run",

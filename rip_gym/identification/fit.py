@@ -4,6 +4,12 @@
 from one or more :class:`~rip_gym.identification.runs.Run` and maps them to a full
 :class:`~rip_gym.model.params.PendulumParams` by that module's convention.
 
+Conventions. A log may zero the pendulum elsewhere (an encoder zeroed hanging) or
+stamp the torque one sample off (u[k] the torque applied up to t[k]). Before the
+fit, :func:`identify` tries the θ2 offsets and torque shifts of
+:data:`THETA2_OFFSETS` and :data:`TORQUE_SHIFTS`, keeps the Run convention unless
+another fits far better, and warns (:class:`ConventionWarning`) when it adapts the runs.
+
 Stage 1, linear. The equations of motion are linear in the base parameters
 (``rip_gym.identification.regressor``): weighted least squares on the filtered
 regressor, each equation weighted by its residual's spread (two passes). It is fast
@@ -91,9 +97,24 @@ FD_STEP = 1e-6
 #: thousands of residuals of unit variance, so 1e-6 of it is far below a change of one
 #: standard error in any parameter (a change of 1/2 in the cost).
 FTOL = 1e-6
+#: Conventions a log may follow instead of the Run's: the pendulum's zero elsewhere than
+#: level (an encoder zeroed hanging reads θ2 + π/2), and the torque column one sample
+#: late or early (u[k] the torque applied up to t[k], not from it). Each is taken only if
+#: it fits far better than the Run's: the product of the linear stage's equation errors
+#: (θ2 zero), or the cost of a short simulation-error fit (timing), below
+#: CONVENTION_MARGIN of the Run convention's.
+THETA2_OFFSETS = (0.0, -np.pi / 2, np.pi / 2, np.pi)
+TORQUE_SHIFTS = (0, 1, -1)
+CONVENTION_MARGIN = 0.5
+#: Windows of the short fits that compare the torque timings.
+TIMING_WINDOWS = 4
 #: Lower bounds of the base parameters, as shares of their size: inertias and gravity
 #: stay positive, frictions non-negative.
 _LOWER = np.array([1e-3, 1e-3, -np.inf, -np.inf, -np.inf, 1e-3, 1e-3, 0.0, 0.0, 0.0, 0.0])
+
+
+class ConventionWarning(UserWarning):
+    """The runs fit far better under another θ2 zero or torque timing; identify adapted them."""
 
 
 class NotExcitedWarning(UserWarning):
@@ -232,9 +253,12 @@ def identify(
         raise ValueError(f"window must be a positive number of seconds, got {window!r}")
     ref = get_params(reference)
     prior, size = base_of(ref), scales(ref)
+    offset, shift = _conventions(runs, holdout, cutoff, prior, size, window, substeps)
+    runs = [_aligned(r, shift, offset) for r in runs]
+    holdout = holdout if _is_share(holdout) else [_aligned(r, shift, offset) for r in holdout]
     fitted, validated = _split(runs, holdout, cutoff)
-    beta, cov = _linear_stage(fitted, cutoff, prior, size)
-    linear = beta
+    beta, cov, _ = _linear_stage(fitted, cutoff, prior, size)
+    beta = linear = np.maximum(beta, _LOWER * size)
     residual = (np.nan, np.nan)
     if refine:
         beta, cov, residual = _refine(SimulationError(fitted, beta, prior, size, window, substeps))
@@ -255,6 +279,8 @@ def identify(
         "windows": len(windows),
         "window_s": VALIDATION_WINDOW,
         "residual_rad": [float(r) for r in residual],
+        "theta2_offset": offset,
+        "torque_shift": shift,
         "refined": refine,
         "time_s": time.perf_counter() - started,
     }
@@ -278,7 +304,7 @@ def _split(
     runs = list(runs)
     if not runs or not all(isinstance(r, Run) for r in runs):
         raise ValueError("identify needs one or more Run records")
-    if isinstance(holdout, (int, float)) and not isinstance(holdout, bool):
+    if _is_share(holdout):
         if not 0 <= holdout < 1:
             raise ValueError(
                 f"holdout must be a share in [0, 1) of each run, or a list of runs, got {holdout!r}"
@@ -296,6 +322,76 @@ def _split(
     ]
 
 
+def _is_share(holdout: Any) -> bool:
+    return isinstance(holdout, (int, float)) and not isinstance(holdout, bool)
+
+
+def _aligned(run: Run, shift: int, offset: float) -> Run:
+    """The run with θ2 + offset and u[k] replaced by u[k + shift] (the end that has no
+    such torque repeats its last one)."""
+    if shift == 0 and offset == 0.0:
+        return run
+    u = np.roll(run.u, -shift)
+    if shift > 0:
+        u[-shift:] = run.u[-1]
+    elif shift < 0:
+        u[:-shift] = run.u[0]
+    return dataclasses.replace(run, u=u, theta2=run.theta2 + offset)
+
+
+def _conventions(
+    runs: Sequence[Run],
+    holdout: float | Sequence[Run],
+    cutoff: float,
+    prior: np.ndarray,
+    size: np.ndarray,
+    window: float,
+    substeps: int,
+) -> tuple[float, int]:
+    """The θ2 offset and torque shift that the runs follow (see THETA2_OFFSETS), warning
+    of any other than (0, 0)."""
+    share = holdout if _is_share(holdout) else 0.0
+
+    def prepared(shift: int, offset: float) -> list[_Prepared]:
+        return _split([_aligned(r, shift, offset) for r in runs], share, cutoff)[0]
+
+    def linear_error(offset: float) -> float:
+        # θ2 + π fits as well with the signs of mgl and the coupling flipped: gravity decides.
+        beta, _, sigma = _linear_stage(prepared(0, offset), cutoff, prior, size)
+        return float(np.prod(sigma)) if beta[BASE.index("mgl")] > 0 else np.inf
+
+    def timing_cost(shift: int, offset: float) -> float:
+        fitted = prepared(shift, offset)
+        beta = _linear_stage(fitted, cutoff, prior, size)[0]
+        return _solve(SimulationError(fitted, beta, prior, size, window, substeps, TIMING_WINDOWS)).cost
+
+    offset = _other_if_far_better(THETA2_OFFSETS, linear_error)
+    shift = _other_if_far_better(TORQUE_SHIFTS, lambda shift: timing_cost(shift, offset))
+    if offset:
+        warnings.warn(
+            f"θ2 fits far better shifted by {offset:+.4f} rad: the runs' pendulum zero seems not to be the "
+            "model's (θ2 = -π/2 hanging, +π/2 upright); identify adds the shift to θ2",
+            ConventionWarning,
+            stacklevel=3,
+        )
+    if shift:
+        warnings.warn(
+            f"the torque fits far better {abs(shift)} sample {'later' if shift > 0 else 'earlier'}: u[k] seems "
+            f"to be the torque applied from t[k{-shift:+d}], not from t[k]; identify shifts it",
+            ConventionWarning,
+            stacklevel=3,
+        )
+    return offset, shift
+
+
+def _other_if_far_better(candidates: Sequence[Any], cost: Any) -> Any:
+    """The first candidate (the Run convention), unless another costs less than
+    CONVENTION_MARGIN of it."""
+    costs = [cost(c) for c in candidates]
+    best = int(np.argmin(costs))
+    return candidates[best] if costs[best] < CONVENTION_MARGIN * costs[0] else candidates[0]
+
+
 def _edge(dt: float, cutoff: float) -> int:
     """Samples at each end of a record where the zero-phase filter is unreliable: two
     periods of the cutoff."""
@@ -309,8 +405,9 @@ def _prepare(run: Run, cutoff: float, split: int) -> _Prepared:
 
 def _linear_stage(
     prepared: Sequence[_Prepared], cutoff: float, prior: np.ndarray, size: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Stage 1: the base parameters and their covariance by weighted, regularized least squares."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage 1: the base parameters, their covariance and each equation's error (rms, N·m)
+    by weighted, regularized least squares."""
     arm, pendulum, torque = [], [], []
     for p in prepared:
         rows = np.column_stack([*regressor(p.theta, p.rate, p.accel), p.run.u])
@@ -335,8 +432,7 @@ def _linear_stage(
             [np.sqrt(np.mean((y1 - a1 @ z) ** 2)), np.sqrt(np.mean((y2 - a2 @ z) ** 2))], 1e-12
         )
     information = a1.T @ a1 / sigma[0] ** 2 + a2.T @ a2 / sigma[1] ** 2 + np.eye(len(BASE))
-    beta = np.maximum(prior + z * size, _LOWER * size)
-    return beta, np.linalg.inv(information) * np.outer(size, size)
+    return prior + z * size, np.linalg.inv(information) * np.outer(size, size), sigma
 
 
 @numba.njit(cache=True)
@@ -371,6 +467,13 @@ class _Windows:
         out = np.empty((len(self.starts), self.length, 2))
         _simulate_windows_k(k, x0, self.u, self.starts, self.length, self.dt, substeps, out)
         return out
+
+    def first(self, count: int | None) -> _Windows:
+        """The first `count` windows (all if None)."""
+        if count is None:
+            return self
+        return dataclasses.replace(self, starts=self.starts[:count], dt=self.dt[:count], x0=self.x0[:count],
+                                   measured=self.measured[:count])  # fmt: skip
 
     def head(self, i: int, length: int) -> _Windows:
         """Window i alone, its first `length` samples."""
@@ -415,7 +518,8 @@ class SimulationError:
 
     The unknowns are scaled, z = ((β − prior)/size, then (x0 − x0_data)/STATE_SCALE of
     each window); the residual is the angle error over ANGLE_NOISE, then the prior's
-    z_β. ``z0`` starts from the stage-1 estimate `beta0`, ``lower`` bounds z.
+    z_β. ``z0`` starts from the stage-1 estimate `beta0`, ``lower`` bounds z. Only the
+    first `windows` windows are fitted, if given.
     """
 
     def __init__(
@@ -426,8 +530,9 @@ class SimulationError:
         size: np.ndarray,
         window: float,
         substeps: int,
+        windows: int | None = None,
     ) -> None:
-        self.win = _windows_over(prepared, [(0, p.fit_stop) for p in prepared], window)
+        self.win = _windows_over(prepared, [(0, p.fit_stop) for p in prepared], window).first(windows)
         if len(self.win.starts) == 0:
             raise ValueError(f"runs are too short for a single stage-2 window of {window:g} s")
         self.prior, self.size, self.substeps, self.nb = prior, size, substeps, len(BASE)
@@ -472,13 +577,7 @@ def _refine(problem: SimulationError) -> tuple[np.ndarray, np.ndarray, np.ndarra
     out) and the rms residual per angle (rad).
     """
     nb = problem.nb
-    # lsmr on the sparse Jacobian (each window's states touch only its rows), solved to
-    # full accuracy: the dense SVD of 'exact' is slow when another process holds a core,
-    # and lsmr's default loose tolerances cost hundreds of iterations.
-    result = scipy.optimize.least_squares(
-        problem.residuals, problem.z0, jac=problem.jacobian, bounds=(problem.lower, np.inf), method="trf",
-        x_scale=1.0, ftol=FTOL, tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12, "regularize": False},
-    )  # fmt: skip
+    result = _solve(problem)
     if result.status <= 0:
         warnings.warn(f"stage 2 did not converge: {result.message}", RuntimeWarning, stacklevel=3)
     error = result.fun[:-nb].reshape(-1, problem.win.length, 2) * ANGLE_NOISE
@@ -489,6 +588,16 @@ def _refine(problem: SimulationError) -> tuple[np.ndarray, np.ndarray, np.ndarra
     cov_z = np.linalg.inv(information)[:nb, :nb]
     beta = problem.prior + result.x[:nb] * problem.size
     return beta, cov_z * np.outer(problem.size, problem.size), np.sqrt(np.mean(error**2, axis=(0, 1)))
+
+
+def _solve(problem: SimulationError) -> scipy.optimize.OptimizeResult:
+    # lsmr on the sparse Jacobian (each window's states touch only its rows), solved to
+    # full accuracy: the dense SVD of 'exact' is slow when another process holds a core,
+    # and lsmr's default loose tolerances cost hundreds of iterations.
+    return scipy.optimize.least_squares(
+        problem.residuals, problem.z0, jac=problem.jacobian, bounds=(problem.lower, np.inf), method="trf",
+        x_scale=1.0, ftol=FTOL, tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12, "regularize": False},
+    )  # fmt: skip
 
 
 def _sparse_jacobian(params: np.ndarray, states: np.ndarray, step: float) -> scipy.sparse.csr_matrix:
