@@ -146,6 +146,14 @@ def test_excitation_is_deterministic_given_its_seed_and_peaks_at_its_amplitude()
     np.testing.assert_array_equal(u1, u2)
 
 
+def test_excitation_plays_another_realization_each_episode_and_the_same_for_the_same_seed():
+    env = gym.make(rip_gym.ENV_ID, max_episode_steps=400)
+    first, again = ([r.u for r in record(ExcitationPolicy(env, seed=5), env, 2, seed=0)] for _ in range(2))
+    assert not np.allclose(first[0], first[1])
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [

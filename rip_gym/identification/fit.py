@@ -90,8 +90,9 @@ STILL = 1e-6
 ANGLE_NOISE = 1e-3
 #: Spread (rad, rad, rad/s, rad/s) by which the free initial states are scaled.
 STATE_SCALE = np.array([0.01, 0.01, 0.5, 0.5])
-#: Finite-difference step, in the scaled unknowns (parameter sizes, STATE_SCALE): large
-#: enough that a stick-slip decision flipped by the step stays small beside the change.
+#: Finite-difference step, in the scaled unknowns (parameter sizes, STATE_SCALE): small,
+#: so that a step seldom flips one of the plant's stick-slip decisions (a jump that would
+#: swamp the difference quotient), and far above the simulation's rounding (~1e-13).
 FD_STEP = 1e-6
 #: Relative change of the cost at which stage 2 stops: the cost is a sum of squares of
 #: thousands of residuals of unit variance, so 1e-6 of it is far below a change of one
@@ -251,6 +252,7 @@ def identify(
         raise ValueError(f"substeps must be a positive integer, got {substeps!r}")
     if not window > 0:
         raise ValueError(f"window must be a positive number of seconds, got {window!r}")
+    runs, holdout = _checked(runs, holdout)
     ref = get_params(reference)
     prior, size = base_of(ref), scales(ref)
     offset, shift = _conventions(runs, holdout, cutoff, prior, size, window, substeps)
@@ -297,10 +299,8 @@ def identify(
     )
 
 
-def _split(
-    runs: Sequence[Run], holdout: float | Sequence[Run], cutoff: float
-) -> tuple[list[_Prepared], list[_Prepared]]:
-    """The prepared runs to fit and to validate on."""
+def _checked(runs: Sequence[Run], holdout: float | Sequence[Run]) -> tuple[list[Run], float | list[Run]]:
+    """The runs, and the held-out share or runs, as lists, or a ValueError."""
     runs = list(runs)
     if not runs or not all(isinstance(r, Run) for r in runs):
         raise ValueError("identify needs one or more Run records")
@@ -309,16 +309,25 @@ def _split(
             raise ValueError(
                 f"holdout must be a share in [0, 1) of each run, or a list of runs, got {holdout!r}"
             )
+        return runs, float(holdout)
+    held = list(holdout)
+    if not all(isinstance(r, Run) for r in held):
+        raise ValueError("holdout must be a share in [0, 1) of each run, or a list of Run records")
+    return runs, held
+
+
+def _split(
+    runs: list[Run], holdout: float | list[Run], cutoff: float
+) -> tuple[list[_Prepared], list[_Prepared]]:
+    """The prepared runs to fit and to validate on (inputs as :func:`_checked` returns them)."""
+    if _is_share(holdout):
         prepared = [
             _prepare(r, cutoff, max(len(r) - round(holdout * len(r)), round(STATE_ESTIMATE / r.dt)))
             for r in runs
         ]
         return prepared, [p for p in prepared if p.val_start < len(p.run)]
-    held = list(holdout)
-    if not all(isinstance(r, Run) for r in held):
-        raise ValueError("holdout must be a share in [0, 1) of each run, or a list of Run records")
     return [_prepare(r, cutoff, len(r)) for r in runs], [
-        _prepare(r, cutoff, round(STATE_ESTIMATE / r.dt)) for r in held
+        _prepare(r, cutoff, round(STATE_ESTIMATE / r.dt)) for r in holdout
     ]
 
 
@@ -340,8 +349,8 @@ def _aligned(run: Run, shift: int, offset: float) -> Run:
 
 
 def _conventions(
-    runs: Sequence[Run],
-    holdout: float | Sequence[Run],
+    runs: list[Run],
+    holdout: float | list[Run],
     cutoff: float,
     prior: np.ndarray,
     size: np.ndarray,
@@ -468,19 +477,11 @@ class _Windows:
         _simulate_windows_k(k, x0, self.u, self.starts, self.length, self.dt, substeps, out)
         return out
 
-    def first(self, count: int | None) -> _Windows:
-        """The first `count` windows (all if None)."""
-        if count is None:
-            return self
-        return dataclasses.replace(self, starts=self.starts[:count], dt=self.dt[:count], x0=self.x0[:count],
-                                   measured=self.measured[:count])  # fmt: skip
-
-    def head(self, i: int, length: int) -> _Windows:
-        """Window i alone, its first `length` samples."""
-        return dataclasses.replace(
-            self, starts=self.starts[i : i + 1], dt=self.dt[i : i + 1], x0=self.x0[i : i + 1],
-            measured=self.measured[i : i + 1, :length], length=length,
-        )  # fmt: skip
+    def subset(self, windows: slice, length: int | None = None) -> _Windows:
+        """The windows of the slice, their first `length` samples (all if None)."""
+        length = self.length if length is None else length
+        return dataclasses.replace(self, starts=self.starts[windows], dt=self.dt[windows], x0=self.x0[windows],
+                                   measured=self.measured[windows, :length], length=length)  # fmt: skip
 
 
 def _windows_over(
@@ -532,7 +533,7 @@ class SimulationError:
         substeps: int,
         windows: int | None = None,
     ) -> None:
-        self.win = _windows_over(prepared, [(0, p.fit_stop) for p in prepared], window).first(windows)
+        self.win = _windows_over(prepared, [(0, p.fit_stop) for p in prepared], window).subset(slice(windows))
         if len(self.win.starts) == 0:
             raise ValueError(f"runs are too short for a single stage-2 window of {window:g} s")
         self.prior, self.size, self.substeps, self.nb = prior, size, substeps, len(BASE)
@@ -640,7 +641,7 @@ def _past_states(win: _Windows, lead: int, k: np.ndarray, substeps: int) -> np.n
     measured angles (from the filtered state as a start)."""
     states = win.x0.copy()
     for i in range(len(states)):
-        head = win.head(i, lead + 1)
+        head = win.subset(slice(i, i + 1), lead + 1)
 
         def error(z: np.ndarray, head: _Windows = head, i: int = i) -> np.ndarray:
             return (head.simulate(k, (win.x0[i] + z * STATE_SCALE)[None], substeps) - head.measured).ravel()

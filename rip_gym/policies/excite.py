@@ -2,9 +2,11 @@
 
 The torque is ``u = sat(s(t) − k (θ1 + θ̇1 / ω0))``: a test signal s of peak
 ``amplitude`` and a spring-damper that keeps the arm near θ1 = 0, saturated at the
-torque limit. The signal is one period of ``period`` seconds, repeated, drawn from
-``np.random.default_rng(seed)`` when the policy is made, and replayed from its start
-each episode, so the same seed gives the same torques for the same motion:
+torque limit. The signal is one period of ``period`` seconds, repeated from the start
+of each episode. Episode j after the policy is made (the first reset keeps episode 0)
+plays the realization drawn from ``np.random.default_rng((seed, j))``, so recorded
+episodes differ from each other, and the same seed gives the same torques for the
+same motion, episode by episode:
 
 ``"multisine"``
     The harmonics of 1/period within ``band`` (Hz), of equal amplitude and random
@@ -103,7 +105,7 @@ class ExcitationPolicy(Policy):
     period : float
         Period (s) of the test signal.
     seed : int
-        Seed of the signal's random phases (multisine) or bits (PRBS).
+        Seed of the signal's random phases (multisine) or bits (PRBS), with the episode.
 
     Raises
     ------
@@ -145,16 +147,27 @@ class ExcitationPolicy(Policy):
             centring,
             seed,
         )
-        self.values = amplitude * excitation_signal(signal, n, self.dt, (f0, f1), np.random.default_rng(seed))
+        self.amplitude, self._samples = amplitude, n
         self.stiffness = centring * self.torque_limit / arm_limit
         self.damping = self.stiffness / (2.0 * np.pi * f0)
-        self.reset()
+        self.episode, self.values = 0, self._realization(0)
+        self._fresh = True  # no episode has started: the first reset keeps episode 0
+        self._step, self._arm = 0, None
+
+    def _realization(self, episode: int) -> np.ndarray:
+        rng = np.random.default_rng((self.seed, episode))
+        return self.amplitude * excitation_signal(self.signal, self._samples, self.dt, self.band, rng)
 
     def reset(self) -> None:
-        self._step = 0
-        self._arm: float | None = None
+        """Start the next episode's realization of the signal, from its beginning."""
+        if not self._fresh:
+            self.episode += 1
+            self.values = self._realization(self.episode)
+        self._fresh = False
+        self._step, self._arm = 0, None
 
     def act(self, state: np.ndarray) -> float:
+        self._fresh = False  # an episode is under way, even without a reset
         theta1 = float(state[0]) if self._arm is None else self._arm + float(wrap(state[0] - self._arm))
         self._arm = theta1
         u = (
@@ -167,7 +180,7 @@ class ExcitationPolicy(Policy):
 
     def __repr__(self) -> str:
         return (
-            f"ExcitationPolicy({self.signal!r}, amplitude={np.abs(self.values).max():g}, band={self.band}, "
+            f"ExcitationPolicy({self.signal!r}, amplitude={self.amplitude:g}, band={self.band}, "
             f"arm_limit={self.arm_limit:g}, centring={self.centring:g}, seed={self.seed})"
         )
 
