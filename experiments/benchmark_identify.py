@@ -5,9 +5,10 @@ Run: ``python -m experiments.benchmark_identify``. On one hidden rig
 1024-count encoders to fit and 10 s of another realization held out; prints the wall
 time and the worst relative error of the inertial and gravity base parameters of
 
-* ``identify`` as shipped (both stages, the held-out fit included), the median of 5
-  calls, and its first call in a fresh process with an empty numba cache (compiling);
-* its linear stage alone (``refine=False``);
+* ``identify`` as shipped (the convention check, both stages, the held-out fit), the
+  median of 5 calls, and its first call in a fresh process with an empty numba cache
+  (compiling);
+* its linear stage alone (filtered derivatives and weighted least squares);
 * a plain ``scipy.optimize.least_squares`` on the same simulation error from the same
   start: its default 2-point Jacobian, one simulation per unknown (75 here), and the
   dense ``exact`` trust-region solver, instead of 15 simulations and LSMR on the sparse
@@ -53,14 +54,21 @@ def worst(beta: np.ndarray, truth: np.ndarray) -> float:
     return max(abs(beta[BASE.index(n)] / truth[BASE.index(n)] - 1) for n in INERTIAL)
 
 
-def plain_least_squares(run, validation) -> tuple[float, int, np.ndarray]:
+def linear_stage(run) -> tuple[list, np.ndarray]:
+    """Stage 1 alone: the prepared run (filtered derivatives) and the weighted least
+    squares on the regressor."""
+    ref = PRESETS["default"]
+    prepared, _ = stages._split([run], 0.0, stages.DEFAULT_CUTOFF)
+    return prepared, stages._linear_stage(prepared, stages.DEFAULT_CUTOFF, base_of(ref), scales(ref))[0]
+
+
+def plain_least_squares(run) -> tuple[float, int, np.ndarray]:
     """Stage 2 from the same stage-1 start with scipy's defaults (dense 2-point Jacobian, exact solver)."""
     ref = PRESETS["default"]
     prior, size = base_of(ref), scales(ref)
     started = time.perf_counter()
-    prepared, _ = stages._split([run], [validation], 10.0)
-    beta1 = stages._linear_stage(prepared, 10.0, prior, size)[0]
-    problem = stages.SimulationError(prepared, beta1, prior, size, 1.0, 2)
+    prepared, beta1 = linear_stage(run)
+    problem = stages.SimulationError(prepared, beta1, prior, size, stages.DEFAULT_WINDOW, 2)
     result = scipy.optimize.least_squares(
         problem.residuals,
         problem.z0,
@@ -89,17 +97,16 @@ def main() -> int:
         ident = idents[-1]
         beta = np.array([ident.base[n] for n in BASE])
         print(
-            f"identify (both stages + held-out fit): median {np.median(times):.2f} s, max {max(times):.2f} s "
+            f"identify (convention check, both stages, held-out fit): median {np.median(times):.2f} s, max {max(times):.2f} s "
             f"of {REPEATS}; worst inertial error {worst(beta, true):.2%}, "
             f"fit θ1 {ident.fit['theta1']:.1f} % θ2 {ident.fit['theta2']:.1f} %"
         )
         t0 = time.perf_counter()
-        linear = identify([run], holdout=[validation], refine=False)
-        lin = np.array([linear.base[n] for n in BASE])
+        lin = linear_stage(run)[1]
         print(
             f"linear stage alone: {time.perf_counter() - t0:.2f} s; worst inertial error {worst(lin, true):.2%}"
         )
-    seconds, nfev, plain = plain_least_squares(run, validation)
+    seconds, nfev, plain = plain_least_squares(run)
     print(
         f"plain least_squares (2-point dense Jacobian, exact solver): {seconds:.2f} s, {nfev} evaluations; "
         f"worst inertial error {worst(plain, true):.2%}; the rel. errors of the two differ by at most "

@@ -337,6 +337,12 @@ def test_record_identify_control_in_three_commands(tmp_path, capsys):
         and report["fit"]["theta2"] >= 90
     )
     assert out["fit.png"].stat().st_size > 10_000
+    linear = tmp_path / "linear.json"
+    assert _cli(configure_identify, [str(runs / "run_000.csv"), "--validate", str(runs / "run_001.csv"),
+                                     "--linear", "--json", str(linear)]) == 0  # fmt: skip
+    assert "by linear least squares in" in capsys.readouterr().out
+    strict = json.loads(linear.read_text(), parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+    assert strict["fit"]["refined"] is False and strict["fit"]["residual_rad"] is None
     env = gym.make(rip_gym.ENV_ID, params=str(rig))
     policy = make_policy("nmpc", env, params=str(out["params.json"]))
     assert policy is not None

@@ -8,8 +8,19 @@ the inertia matrix, the gravity torque and the friction laws::
     friction Fv1 θ̇1 + Fc1 sgn θ̇1 on the arm, Fv2 θ̇2 + Fc2 sgn θ̇2 on the pendulum
 
 so these eleven numbers, the **base parameters** (:data:`BASE`), are all that any
-record of torques and angles can determine, and each of them can be (the torque, known
-in N·m, fixes the scale that the homogeneous pendulum equation alone would leave free):
+record of torques and angles can determine. Why no more: the paper's m11 is
+K0 + KC cos²θ2 + KS sin²θ2 + …, and cos² + sin² = 1 folds K0 into the two sums
+m11_0 = K0 + KC and m11_90 = K0 + KS; the thirteen inertial fields enter nowhere else
+than through the seven inertial sums below. Why each of them: in the equations of
+motion (``rip_gym.identification.regressor``) each multiplies its own function of the
+motion (cos²θ2 θ̈1, sin²θ2 θ̈1, sin 2θ2 θ̈1, …, cos θ2, θ̇, sgn θ̇), and these are
+independent along a motion that swings the pendulum, turns the arm both ways and
+stops it now and then; the torque, known in N·m, fixes the scale that the homogeneous
+pendulum equation alone would leave free. What excites them: m11_0, m11_sc and m12_c
+need the pendulum to swing away from vertical (their functions of θ2 vanish at
+θ2 = ±π/2), the Coulomb terms reversals of each joint, the pendulum's friction its
+swinging; :func:`rip_gym.identification.identify` warns of any the
+data leave undetermined.
 
 ============  ==========================================  ==========================
 name          in the paper's parameters                   seen through

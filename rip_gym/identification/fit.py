@@ -107,8 +107,9 @@ FTOL = 1e-6
 THETA2_OFFSETS = (0.0, -np.pi / 2, np.pi / 2, np.pi)
 TORQUE_SHIFTS = (0, 1, -1)
 CONVENTION_MARGIN = 0.5
-#: Windows of the short fits that compare the torque timings.
-TIMING_WINDOWS = 4
+#: Windows and evaluations of the short fits that compare the torque timings: a wrong
+#: timing costs 15-160 times the right one after 8 evaluations already.
+TIMING_WINDOWS, TIMING_EVALUATIONS = 4, 8
 #: Lower bounds of the base parameters, as shares of their size: inertias and gravity
 #: stay positive, frictions non-negative.
 _LOWER = np.array([1e-3, 1e-3, -np.inf, -np.inf, -np.inf, 1e-3, 1e-3, 0.0, 0.0, 0.0, 0.0])
@@ -154,7 +155,9 @@ class Identification:
     fit : dict
         ``theta1``, ``theta2``: fit (%) on held-out windows (None without held-out
         data); ``windows``, ``window_s``; ``residual_rad``: the stage-2 residual's rms
-        per angle; ``refined``, ``time_s``.
+        per angle (None without stage 2); ``theta2_offset``, ``torque_shift``: the
+        conventions the runs were found to follow (0 and 0 for a Run's); ``refined``;
+        ``time_s``, the wall time of the whole fit.
     validation : tuple of ValidationWindow
         The held-out windows, measured and re-simulated.
     reference : PendulumParams
@@ -261,7 +264,7 @@ def identify(
     fitted, validated = _split(runs, holdout, cutoff)
     beta, cov, _ = _linear_stage(fitted, cutoff, prior, size)
     beta = linear = np.maximum(beta, _LOWER * size)
-    residual = (np.nan, np.nan)
+    residual = None
     if refine:
         beta, cov, residual = _refine(SimulationError(fitted, beta, prior, size, window, substeps))
     base_std = np.sqrt(np.diag(cov))
@@ -280,7 +283,7 @@ def identify(
         **_fit_percent(windows),
         "windows": len(windows),
         "window_s": VALIDATION_WINDOW,
-        "residual_rad": [float(r) for r in residual],
+        "residual_rad": None if residual is None else [float(r) for r in residual],
         "theta2_offset": offset,
         "torque_shift": shift,
         "refined": refine,
@@ -372,7 +375,8 @@ def _conventions(
     def timing_cost(shift: int, offset: float) -> float:
         fitted = prepared(shift, offset)
         beta = _linear_stage(fitted, cutoff, prior, size)[0]
-        return _solve(SimulationError(fitted, beta, prior, size, window, substeps, TIMING_WINDOWS)).cost
+        problem = SimulationError(fitted, beta, prior, size, window, substeps, TIMING_WINDOWS)
+        return _solve(problem, TIMING_EVALUATIONS).cost
 
     offset = _other_if_far_better(THETA2_OFFSETS, linear_error)
     shift = _other_if_far_better(TORQUE_SHIFTS, lambda shift: timing_cost(shift, offset))
@@ -591,13 +595,14 @@ def _refine(problem: SimulationError) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return beta, cov_z * np.outer(problem.size, problem.size), np.sqrt(np.mean(error**2, axis=(0, 1)))
 
 
-def _solve(problem: SimulationError) -> scipy.optimize.OptimizeResult:
+def _solve(problem: SimulationError, evaluations: int | None = None) -> scipy.optimize.OptimizeResult:
     # lsmr on the sparse Jacobian (each window's states touch only its rows), solved to
     # full accuracy: the dense SVD of 'exact' is slow when another process holds a core,
     # and lsmr's default loose tolerances cost hundreds of iterations.
     return scipy.optimize.least_squares(
         problem.residuals, problem.z0, jac=problem.jacobian, bounds=(problem.lower, np.inf), method="trf",
         x_scale=1.0, ftol=FTOL, tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12, "regularize": False},
+        max_nfev=evaluations,
     )  # fmt: skip
 
 
