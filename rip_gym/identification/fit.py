@@ -61,6 +61,7 @@ import numba
 import numpy as np
 import scipy.optimize
 import scipy.sparse
+from threadpoolctl import ThreadpoolController
 
 from rip_gym.files import atomic_open
 from rip_gym.identification.base import BASE, base_of, packed_of, params_from_base, scales
@@ -209,6 +210,15 @@ class _Prepared:
     val_start: int
 
 
+#: Stack level of identify's caller for its warnings: identify, then the wrapper that
+#: limits the BLAS threads.
+_CALLER = 3
+
+
+# The fit's arrays are small (at most some 10^5 numbers): BLAS threads gain nothing on
+# them, and while another process holds a core, OpenBLAS's spin-waiting threads made each
+# dot product inside LSMR up to 1000 times slower (a 1 s fit took 20 s). One thread.
+@ThreadpoolController().wrap(limits=1, user_api="blas")
 def identify(
     runs: Sequence[Run],
     holdout: float | Sequence[Run] = DEFAULT_HOLDOUT,
@@ -275,7 +285,7 @@ def identify(
             f"the data do not excite {name}: its standard error {base_std[i]:.3g} is more than "
             f"{EXCITATION_TOLERANCE:.0%} of its size {size[i]:.3g}; it stays near the reference's {prior[i]:.4g}",
             NotExcitedWarning,
-            stacklevel=2,
+            stacklevel=_CALLER,
         )
     params = params_from_base(beta, ref)
     windows = tuple(_validate(validated, packed_of(beta), substeps))
@@ -385,14 +395,14 @@ def _conventions(
             f"θ2 fits far better shifted by {offset:+.4f} rad: the runs' pendulum zero seems not to be the "
             "model's (θ2 = -π/2 hanging, +π/2 upright); identify adds the shift to θ2",
             ConventionWarning,
-            stacklevel=3,
+            stacklevel=_CALLER + 1,
         )
     if shift:
         warnings.warn(
             f"the torque fits far better {abs(shift)} sample {'later' if shift > 0 else 'earlier'}: u[k] seems "
             f"to be the torque applied from t[k{-shift:+d}], not from t[k]; identify shifts it",
             ConventionWarning,
-            stacklevel=3,
+            stacklevel=_CALLER + 1,
         )
     return offset, shift
 
@@ -584,7 +594,7 @@ def _refine(problem: SimulationError) -> tuple[np.ndarray, np.ndarray, np.ndarra
     nb = problem.nb
     result = _solve(problem)
     if result.status <= 0:
-        warnings.warn(f"stage 2 did not converge: {result.message}", RuntimeWarning, stacklevel=3)
+        warnings.warn(f"stage 2 did not converge: {result.message}", RuntimeWarning, stacklevel=_CALLER + 1)
     error = result.fun[:-nb].reshape(-1, problem.win.length, 2) * ANGLE_NOISE
     # Fisher information with the noise level estimated from the residual (the prior keeps unit weight).
     data_jac = result.jac[:-nb] * (ANGLE_NOISE / np.sqrt(np.mean(error**2)))
