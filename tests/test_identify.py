@@ -14,6 +14,7 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 import warnings
 
 import gymnasium as gym
@@ -35,6 +36,7 @@ from rip_gym.identification import (
     params_from_base,
     read_csv,
     record,
+    record_minari,
     write_csv,
 )
 from rip_gym.identification.base import CONVENTION_FIELDS
@@ -389,3 +391,10 @@ def test_experiment_writes_its_tables_and_plot(tmp_path, capsys):
     assert rows[0] == "rig,parameter,true,estimate,std,linear,relative_error" and len(rows) == 1 + len(BASE)
     assert (tmp_path / "identify.png").stat().st_size > 10_000
     assert len(load_runs([tmp_path / "independent"])) == 2
+
+
+def test_minari_export_without_minari_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "minari", None)  # as if it were not installed
+    env = gym.make(rip_gym.ENV_ID, max_episode_steps=10)
+    with pytest.raises(ImportError, match=r"pip install 'rip-gym\[minari\]'"):
+        record_minari(ExcitationPolicy(env), env, "rip-gym/none-v0")
