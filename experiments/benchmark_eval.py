@@ -66,7 +66,7 @@ def per_policy(scale: float) -> list[tuple[str, float, float | None]]:
 def timed_compare(backend: str, seeds: int) -> float:
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        compare(policy_names(), load_scenarios(), range(seeds), workers=2, out=out, progress=False, backend=backend)
+        compare(policy_names(controllers=True), load_scenarios(), range(seeds), workers=2, out=out, progress=False, backend=backend)
         return time.perf_counter() - start
 
 
@@ -100,7 +100,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(f"\n{n} NMPC + balancer episodes of 5 s: {time.perf_counter() - start:.1f} s (batch automatic)")
     seeds = max(2, round(20 * scale))
     local, ray = timed_compare("local", seeds), timed_compare("ray", seeds)
-    print(f"full comparison ({len(policy_names())} policies x 5 scenarios x {seeds} seeds): local pool {local:.1f} s, "
+    print(f"full comparison ({len(policy_names(controllers=True))} policies x 5 scenarios x {seeds} seeds): local pool {local:.1f} s, "
           f"Ray {ray:.1f} s ({100 * (ray / local - 1):+.0f} %)")  # fmt: skip
     wall, done = timed_sweep(round(10_000 * scale))
     print(f"sweep of NMPC + balancer over T x ts x plant: {done} episodes in {wall:.1f} s")

@@ -164,3 +164,10 @@ def test_no_command_but_a_plugins_own_imports_a_plugin():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.splitlines()[-1] == "[]"
     assert {"simulate", "evaluate", "compare", "train"} <= set(COMMANDS)
+
+
+def test_compare_takes_every_controller_by_default_but_not_the_excitation():
+    from rip_gym.policies.registry import policy_names
+
+    assert "excite" in policy_names() and "excite" not in policy_names(controllers=True)
+    assert {"nmpc", "energy", "lqr", "zero"} <= set(policy_names(controllers=True))

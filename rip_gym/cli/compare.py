@@ -34,7 +34,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym compare`` to `parser` and set :func:`run` as its ``run``."""
     parser.add_argument(
         "--policies", type=_names, metavar="A,B,...",
-        help="comma-separated policy names (default: all registered; those that cannot be built here are skipped)",
+        help="comma-separated policy names (default: every registered controller; those that cannot be built here are skipped)",
     )  # fmt: skip
     parser.add_argument(
         "--scenarios", type=existing_file, metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         For a bad scenario file or an unknown policy.
     """
     scenarios = load_scenarios(args.scenarios)
-    policies = args.policies or policy_names()
+    policies = args.policies or policy_names(controllers=True)
     start = time.perf_counter()
     try:
         results = compare(

@@ -37,6 +37,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "train a stable-baselines3 baseline (sac, ppo, td3) on the native vector env",
         "rip_gym.cli.train:configure",
     ),
+    "record": ("record episodes of a policy as CSV runs (or a Minari dataset)", "rip_gym.cli.identify:configure_record"),
+    "identify": ("fit the model's parameters to recorded runs", "rip_gym.cli.identify:configure_identify"),
 }
 
 

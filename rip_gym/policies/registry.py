@@ -33,6 +33,9 @@ rip-gym's own:
     Åström–Furuta energy pumping handing over to the balancer near the top
     (:func:`~rip_gym.policies.hybrid.make_hybrid` of
     :class:`~rip_gym.policies.energy.EnergySwingUp`).
+``excite``
+    Excitation for system identification: a multisine, chirp or PRBS torque with a
+    weak arm-centring term (:class:`~rip_gym.policies.excite.ExcitationPolicy`).
 ``sac``, ``ppo``, ``td3``
     A stable-baselines3 model, ``models/<algo>.zip`` of the repository or the
     ``path=`` argument (:func:`rip_gym.policies.trained.shipped_model`).
@@ -76,6 +79,8 @@ _REGISTRY: dict[str, str | Callable[..., Policy]] = {}
 # Names registered at run time (not rip-gym's own, not entry points): what workers must be told.
 _RUNTIME: set[str] = set()
 _discovered = False
+# Registered, but not controllers: excitation drives the rig to identify it.
+_NOT_CONTROLLERS = frozenset({"excite"})
 
 
 def register_policy(name: str, entry_point: str | Callable[..., Policy], overwrite: bool = False) -> None:
@@ -131,10 +136,12 @@ def _discover() -> None:
         _register(ep.name, ep.value)
 
 
-def policy_names() -> list[str]:
-    """The registered names (rip-gym's own, installed plugins', run-time), sorted."""
+def policy_names(controllers: bool = False) -> list[str]:
+    """The registered names (rip-gym's own, installed plugins', run-time), sorted; with
+    `controllers`, without those that drive the rig for another purpose (``excite``),
+    as ``rip-gym compare`` takes them by default."""
     _discover()
-    return sorted(_REGISTRY)
+    return sorted(n for n in _REGISTRY if not (controllers and n in _NOT_CONTROLLERS))
 
 
 def entry_point(name: str) -> str | Callable[..., Policy]:
@@ -252,6 +259,7 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
 _register("zero", "rip_gym.policies.base:ZeroPolicy")
 _register("lqr", "rip_gym.policies.balancer:LQRBalancer")
 _register("energy", "rip_gym.policies.energy:make_energy_hybrid")
+_register("excite", "rip_gym.policies.excite:ExcitationPolicy")
 _register("sac", "rip_gym.policies.trained:load_sac")
 _register("ppo", "rip_gym.policies.trained:load_ppo")
 _register("td3", "rip_gym.policies.trained:load_td3")
