@@ -282,13 +282,6 @@ def test_make_hybrid_builds_both_parts_from_the_swing_up_class(env):
 # --- the registry ------------------------------------------------------------------------
 
 
-@pytest.fixture
-def clean_registry():
-    saved = dict(registry._REGISTRY)
-    yield
-    registry._REGISTRY.clear()
-    registry._REGISTRY.update(saved)
-
 
 def test_registered_policies():
     assert {"zero", "lqr", "nmpc", "nmpc-alone"} <= set(registry.policy_names())

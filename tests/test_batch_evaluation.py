@@ -80,17 +80,10 @@ def test_evaluate_in_a_batch_reports_the_same_metrics_with_a_call_per_step():
     assert without_compute(one["episodes"]) == without_compute(many["episodes"])
 
 
-def test_compare_in_batches_gives_the_table_of_one_at_a_time(tmp_path):
-    from rip_gym.policies import registry
-
-    saved = dict(registry._REGISTRY)
-    try:
-        registry.register_policy("pump", PumpBatch)
-        runs = [cmp.compare(["pump"], {"a": NOISY}, [0, 1, 2], workers=1, out=None, progress=False, batch=b)
-                for b in (1, None)]  # fmt: skip
-    finally:
-        registry._REGISTRY.clear()
-        registry._REGISTRY.update(saved)
+def test_compare_in_batches_gives_the_table_of_one_at_a_time(clean_registry):
+    clean_registry.register_policy("pump", PumpBatch)
+    runs = [cmp.compare(["pump"], {"a": NOISY}, [0, 1, 2], workers=1, out=None, progress=False, batch=b)
+            for b in (1, None)]  # fmt: skip
     one, many = (r[0] for r in runs)
     assert without_compute(one["episodes"]) == without_compute(many["episodes"]) and one["trajectory"] == many["trajectory"]
 

@@ -14,7 +14,6 @@ import pytest
 from rip_gym.cli import compare as compare_command
 from rip_gym.cli.main import main
 from rip_gym.evaluation import compare as cmp
-from rip_gym.policies import registry
 from rip_gym.policies.base import Policy, ZeroPolicy
 
 SCENARIOS = "[nominal]\nmax_episode_steps = 60\n\n[coarse]\nmax_episode_steps = 60\nencoder_counts = 256\n"
@@ -32,13 +31,6 @@ class Broken(Policy):
             raise RuntimeError("the broken policy broke")
         return 0.0
 
-
-@pytest.fixture()
-def clean_registry():
-    saved = dict(registry._REGISTRY)
-    yield registry
-    registry._REGISTRY.clear()
-    registry._REGISTRY.update(saved)
 
 
 @pytest.fixture()

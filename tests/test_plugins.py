@@ -130,18 +130,12 @@ def test_a_script_registration_reaches_the_compare_workers(tmp_path):
     assert out.stdout.strip() == str(statuses)
 
 
-def test_a_registration_workers_cannot_import_is_refused_before_any_work():
+def test_a_registration_workers_cannot_import_is_refused_before_any_work(clean_registry):
     from rip_gym.evaluation.compare import compare
-    from rip_gym.policies import registry
 
-    saved = dict(registry._REGISTRY)
-    try:
-        registry.register_policy("lambda", lambda env: None)
-        with pytest.raises(ValueError, match="'lambda'.*worker processes cannot import.*module:attr"):
-            compare(["zero"], {"a": {}}, [0], workers=2, out=None, progress=False)
-    finally:
-        registry._REGISTRY.clear()
-        registry._REGISTRY.update(saved)
+    clean_registry.register_policy("lambda", lambda env: None)
+    with pytest.raises(ValueError, match="'lambda'.*worker processes cannot import.*module:attr"):
+        compare(["zero"], {"a": {}}, [0], workers=2, out=None, progress=False)
 
 
 def test_no_command_but_a_plugins_own_imports_a_plugin():
