@@ -6,8 +6,9 @@ machine:
 - episodes per second of each policy one at a time (``batch=1``) and, for a policy that
   takes a batch, n at once on the native vector env (the same episodes, bit for bit);
 - the wall time of 1 000 NMPC + balancer episodes of 5 s (the issue's goal: ≤ 20 s);
-- the wall time of the full comparison (every policy × the shipped scenarios × 20
-  seeds) on the local pool and on Ray (goals: ≤ 15 s; Ray within 20 % of the pool);
+- the wall time of the full comparison (every controller × the shipped scenarios × 20
+  seeds) on the local pool and on Ray: on an instance the run starts, and on one running
+  before (goals: ≤ 15 s; Ray within 20 % of the pool);
 - the wall time of a 10⁴-episode sweep of NMPC + balancer over T × ts × plant (goal ≤ 3 min).
 
 Caches are not used (each comparison runs fresh) and compiled code is warmed first.
@@ -70,6 +71,18 @@ def timed_compare(backend: str, seeds: int) -> float:
         return time.perf_counter() - start
 
 
+def _on_running_ray(seeds: int) -> tuple[float, float]:
+    """Two comparisons on a Ray instance started beforehand (as a cluster is): the first
+    starts Ray's workers, the second reuses them with their imports done."""
+    import ray
+
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        return timed_compare("ray", seeds), timed_compare("ray", seeds)
+    finally:
+        ray.shutdown()
+
+
 def _sweep_cell(horizon: float, dt: float, plant: dict[str, Any], episodes: int) -> float:
     report = evaluate("nmpc", {"dt": dt, **plant}, episodes=episodes, seed=0, progress=False,
                       policy_kwargs={"swing_up": {"horizon": horizon}})  # fmt: skip
@@ -99,9 +112,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     evaluate("nmpc", {}, episodes=n, seed=0, progress=False)
     print(f"\n{n} NMPC + balancer episodes of 5 s: {time.perf_counter() - start:.1f} s (batch automatic)")
     seeds = max(2, round(20 * scale))
-    local, ray = timed_compare("local", seeds), timed_compare("ray", seeds)
-    print(f"full comparison ({len(policy_names(controllers=True))} policies x 5 scenarios x {seeds} seeds): local pool {local:.1f} s, "
-          f"Ray {ray:.1f} s ({100 * (ray / local - 1):+.0f} %)")  # fmt: skip
+    local, cold = timed_compare("local", seeds), timed_compare("ray", seeds)
+    warm = _on_running_ray(seeds)
+    print(f"full comparison ({len(policy_names(controllers=True))} policies x 5 scenarios x {seeds} seeds): "
+          f"local pool {local:.1f} s; Ray starting its own instance {cold:.1f} s ({100 * (cold / local - 1):+.0f} %); "
+          f"Ray on a running instance {warm[0]:.1f} s ({100 * (warm[0] / local - 1):+.0f} %), "
+          f"again with its workers warm {warm[1]:.1f} s")  # fmt: skip
     wall, done = timed_sweep(round(10_000 * scale))
     print(f"sweep of NMPC + balancer over T x ts x plant: {done} episodes in {wall:.1f} s")
 
