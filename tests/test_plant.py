@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rip_gym.model.dynamics import mass_matrix, momenta, velocities
-from rip_gym.model.params import PRESETS
+from rip_gym.model.params import PRESETS, get_params
 from rip_gym.sim.plant import coulomb_impulse_k, plant_step_k, simulate, simulate_k
 
 DT = 0.005
@@ -209,3 +209,15 @@ def test_energy_decreases_with_friction():
     X = simulate(s0, np.zeros(400), DEFAULT, DT)
     E = np.array([paper_energy(DEFAULT, s) for s in X])
     assert np.all(np.diff(E) <= 1e-12) and E[-1] < E[0] - 1e-3
+
+
+def test_simulate_refuses_a_substep_beyond_the_rk4_bound_as_the_env_does():
+    from rip_gym.sim.plant import VELOCITY_BOUND, max_substep, simulate
+
+    p = get_params("default")
+    h_max = max_substep(p, VELOCITY_BOUND)
+    x0 = np.array([0.0, -np.pi / 2, 0.0, 0.0])
+    assert np.all(np.isfinite(simulate(x0, np.full(10, 0.45), p, dt=0.005, substeps=2)))
+    with pytest.raises(ValueError, match=r"largest allowed, 0\.005\d* s.*allowed: substeps >= 20"):
+        simulate(x0, np.full(10, 0.45), p, dt=0.1, substeps=1)
+    assert 0.005 < h_max < 0.0053

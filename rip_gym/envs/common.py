@@ -14,10 +14,10 @@ from gymnasium import spaces
 
 from rip_gym.checks import is_real, real
 from rip_gym.model.params import PendulumParams
+from rip_gym.sim.plant import VELOCITY_BOUND
 from rip_gym.sim.simulator import (
     ANGLE_RANGE,
     STATE_SLOTS,
-    VELOCITY_BOUND,
     W_THETA1,
     W_THETA2,
     W_TORQUE,

@@ -24,6 +24,7 @@ nor kicks the other joint through the inertia coupling.
 from __future__ import annotations
 
 import functools
+import math
 
 import numba
 import numpy as np
@@ -36,6 +37,8 @@ __all__ = [
     "simulate",
     "plant_step_k",
     "coulomb_impulse_k",
+    "VELOCITY_BOUND",
+    "check_substep",
     "max_substep",
     "max_substep_packed",
     "REST_SPEED",
@@ -49,6 +52,10 @@ __all__ = [
 RK4_HALF_DISC = 2.6155
 #: Factor to spare against RK4's stability limit.
 SUBSTEP_MARGIN = 2.0
+#: Velocity estimates are clipped to ±VELOCITY_BOUND (rad/s) in the observation. It is
+#: also the speed range of the plant: the substep bound holds up to it, and a step that
+#: leaves it runs away (see RotaryInvertedPendulumEnv's docstring).
+VELOCITY_BOUND = 100.0
 #: Grid of the pendulum angle over which :func:`max_substep` takes the fastest eigenvalue.
 _ANGLES = 48
 
@@ -192,6 +199,20 @@ def _max_substep(packed: tuple[float, ...], speed: float) -> float:
     return RK4_HALF_DISC / (SUBSTEP_MARGIN * rho)
 
 
+def check_substep(params: PendulumParams, dt: float, substeps: int, speed: float) -> float:
+    """The largest allowed RK4 substep (:func:`max_substep` at `speed`); a ValueError naming
+    it and the substeps needed if dt/substeps exceeds it."""
+    h_max = max_substep(params, speed)
+    if dt / substeps > h_max:
+        raise ValueError(
+            f"the RK4 substep dt/substeps = {dt:g}/{substeps} = {dt / substeps:.4g} s is longer than "
+            f"the largest allowed, {h_max:.4g} s for these params (RK4 stable with a factor "
+            f"{SUBSTEP_MARGIN:g} to spare at speeds up to {speed:g} rad/s); "
+            f"allowed: substeps >= {math.ceil(dt / h_max)} for dt={dt:g}"
+        )
+    return h_max
+
+
 @numba.njit(cache=True)
 def simulate_k(k, x0, u, dt, substeps, X):
     """Plant trajectory X (M+1, 4) from x0 under the torques u (M,), already saturated."""
@@ -225,7 +246,14 @@ def simulate(
     -------
     (M+1, 4) ndarray
         The states (θ1, θ2, θ̇1, θ̇2) at the period boundaries.
+
+    Raises
+    ------
+    ValueError
+        If dt/substeps exceeds the RK4 bound of the env (:func:`check_substep` at
+        :data:`VELOCITY_BOUND`), where the trajectory could grow without limit.
     """
+    check_substep(params, float(dt), int(substeps), VELOCITY_BOUND)
     torque = np.ascontiguousarray(torque, dtype=float).reshape(-1)
     X = np.empty((len(torque) + 1, 4))
     simulate_k(params.packed(), momenta(state0, params), torque, float(dt), int(substeps), X)

@@ -32,7 +32,7 @@ from rip_gym.checks import REAL, is_real, real
 from rip_gym.model.angles import wrap_k
 from rip_gym.model.dynamics import mass_k
 from rip_gym.model.params import PendulumParams, geometry_errors, get_params, min_inertia_determinant, pack
-from rip_gym.sim.plant import SUBSTEP_MARGIN, max_substep, max_substep_packed, plant_step_k
+from rip_gym.sim.plant import VELOCITY_BOUND, check_substep, max_substep_packed, plant_step_k
 from rip_gym.sim.sensors import (
     DEFAULT_WASHOUT_CUTOFF,
     ESTIMATORS,
@@ -47,7 +47,6 @@ __all__ = [
     "initial_state",
     "OBS_MODES",
     "REWARD_WEIGHTS",
-    "VELOCITY_BOUND",
     "STATE_SLOTS",
     "W_TORQUE",
     "W_REWARD",
@@ -65,10 +64,6 @@ REWARD_WEIGHTS = {
     "pendulum_velocity": 1e-3,
     "torque": 1e-2,
 }
-#: Velocity estimates are clipped to ±VELOCITY_BOUND (rad/s) in the observation. It is
-#: also the speed range of the plant: the substep bound holds up to it, and a step that
-#: leaves it runs away (see RotaryInvertedPendulumEnv's docstring).
-VELOCITY_BOUND = 100.0
 #: A step that winds a joint beyond this (rad, 16 million turns) runs away too: further
 #: out, float64 rounding would move a wrapped angle outside [−π, π).
 ANGLE_RANGE = 1e8
@@ -273,19 +268,6 @@ def _reward_weights(weights: Any) -> list[float]:
     return [real(f"reward_weights[{n!r}]", merged[n]) for n in REWARD_WEIGHTS]
 
 
-def _check_substep(params: PendulumParams, dt: float, substeps: int) -> float:
-    """The largest allowed RK4 substep for `params`; a ValueError if dt/substeps exceeds it."""
-    h_max = max_substep(params, VELOCITY_BOUND)
-    if dt / substeps > h_max:
-        raise ValueError(
-            f"the RK4 substep dt/substeps = {dt:g}/{substeps} = {dt / substeps:.4g} s is longer than "
-            f"the largest allowed, {h_max:.4g} s for these params (RK4 stable with a factor "
-            f"{SUBSTEP_MARGIN:g} to spare at speeds up to {VELOCITY_BOUND:g} rad/s); "
-            f"allowed: substeps >= {math.ceil(dt / h_max)} for dt={dt:g}"
-        )
-    return h_max
-
-
 #: Corners of the randomization box at which the substep bound is checked too.
 SPREAD_CORNERS = 16
 
@@ -379,7 +361,7 @@ class Simulator:
         self.params = _params(params)
         self.dt = _positive("dt", dt)
         self.substeps = _positive("substeps", substeps, integer=True)
-        self.max_substep = _check_substep(self.params, dt, self.substeps)
+        self.max_substep = check_substep(self.params, dt, self.substeps, VELOCITY_BOUND)
         self.torque_limit = _positive("torque_limit", torque_limit)
         self.encoder_counts = _encoder_counts(encoder_counts)
         self.velocity_estimator = velocity_estimator
