@@ -348,3 +348,21 @@ def test_make_ilc_policy_from_a_run_file(tmp_path):
         make_ilc_policy(_env(dt=0.004, **M2_PLUS_10), path)
     with pytest.raises(ValueError, match="params.m2"):  # learned on another plant
         make_ilc_policy(_env(), path)
+
+
+def test_the_update_linearizes_along_the_applied_input_not_the_commanded():
+    # With RK4 the step's Jacobians depend on the input (Euler's do not), so a trial whose
+    # input saturated must be linearized at the torque the plant received.
+    from ilc.openloop import HANGING as START
+    from rip_gym.sim.plant import simulate
+
+    settings = SETTINGS.replace(method="rk4")
+    psi = settings.psi() if callable(settings.psi) else settings.psi
+    coefficients = 3.0 * solve_open_loop(settings).coefficients
+    commanded = psi @ coefficients
+    applied = np.clip(commanded, -0.45, 0.45)
+    assert np.abs(commanded).max() > 0.6  # it saturates
+    measured = simulate(START, applied, settings.params, settings.dt)
+    along_applied, *_ = learning_direction(coefficients, measured, applied, settings)
+    along_commanded, *_ = learning_direction(coefficients, measured, commanded, settings)
+    assert np.max(np.abs(along_applied - along_commanded)) > 1e-3 * np.max(np.abs(along_applied))

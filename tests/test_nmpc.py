@@ -320,3 +320,12 @@ def test_nmpc_stays_up_with_ideal_sensing():
         err.append(abs(wrap(info["state"][1] - np.pi / 2)))
     # Coulomb friction of the plant (not in the model) leaves a limit cycle of ~0.11 rad.
     assert max(err[400:]) < 0.2
+
+
+def test_the_step_size_rule_wants_a_strict_decrease():
+    from rip_gym.model.shooting import armijo_rule
+
+    search = armijo_rule(lambda eta, args: args[0])  # every step leaves the merit as it was
+    assert search((1.0,), 1.0, 1.0, 2.0**-10) == (0.0, 1.0, 11)  # none accepted: all 11 halvings tried
+    assert search((0.999,), 1.0, 1.0, 2.0**-10) == (1.0, 0.999, 1)  # a decrease is taken at once
+    assert search((float("nan"),), 1.0, 1.0, 0.25)[0] == 0.0  # a NaN is no decrease
