@@ -6,7 +6,7 @@ import argparse
 import sys
 import time
 
-from rip_gym.cli.options import add_batch, existing_file, integer, output_folder
+from rip_gym.cli.options import add_batch, add_jobs, existing_file, integer, output_folder
 from rip_gym.evaluation.compare import (
     DEFAULT_OUT,
     FAILED,
@@ -17,7 +17,6 @@ from rip_gym.evaluation.compare import (
     load_scenarios,
     write_outputs,
 )
-from rip_gym.jobs import BACKENDS
 from rip_gym.policies.registry import policy_names
 
 __all__ = ["configure", "run"]
@@ -43,17 +42,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seed", type=integer(0), default=0, help="seed of the first episode; episode j uses seed + j"
     )
-    parser.add_argument(
-        "--workers", type=integer(1), default=2, help="worker processes, or CPUs of a local Ray instance (default 2)"
-    )
-    parser.add_argument(
-        "--backend", choices=BACKENDS, default="local",
-        help="local: a pool of worker processes (default); ray: Ray tasks (needs the ray extra)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--address", metavar="ADDR",
-        help="Ray cluster to run on (auto, ray://HOST:10001); default: a local Ray instance of --workers CPUs",
-    )  # fmt: skip
+    add_jobs(parser, "tasks")
     parser.add_argument(
         "--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
     )

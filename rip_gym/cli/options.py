@@ -15,11 +15,13 @@ import sys
 from collections.abc import Callable
 from typing import NoReturn
 
+from rip_gym.jobs import BACKENDS
 from rip_gym.policies.registry import policy_names
 
 __all__ = [
     "OneLineParser",
     "add_batch",
+    "add_jobs",
     "add_key_values",
     "existing_file",
     "integer",
@@ -134,4 +136,20 @@ def add_batch(parser: argparse.ArgumentParser) -> None:
         "--batch", type=parse, default=None, metavar="N",
         help="episodes run at once on the native vector env, for a policy that takes a batch: "
         "auto (default: all, up to 1000), or N; 1 runs them one at a time (same results but for compute times)",
+    )  # fmt: skip
+
+
+def add_jobs(parser: argparse.ArgumentParser, what: str) -> None:
+    """``--workers``, ``--backend`` and ``--address``: where the `what` run (:func:`rip_gym.jobs.run_jobs`)."""
+    parser.add_argument(
+        "--workers", type=integer(1), default=2,
+        help=f"{what} run at once: worker processes, or CPUs of a local Ray instance (default 2)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--backend", choices=BACKENDS, default="local",
+        help=f"where the {what} run: local, a pool of worker processes (default); ray, Ray tasks (the ray extra)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--address", metavar="ADDR",
+        help="Ray cluster to run on (auto, ray://HOST:10001); default: a local Ray instance of --workers CPUs",
     )  # fmt: skip

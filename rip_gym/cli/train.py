@@ -10,9 +10,8 @@ import argparse
 import dataclasses
 import sys
 
-from rip_gym.cli.options import add_key_values, integer, output_folder
+from rip_gym.cli.options import add_jobs, add_key_values, integer, output_folder
 from rip_gym.envs.make import parse_env_overrides
-from rip_gym.jobs import BACKENDS
 from rip_gym.policies.trained import ALGORITHMS
 from rip_gym.training.hyperparameters import hyperparameters_help, parse_hyperparameters
 from rip_gym.training.sweep import parse_seeds, train_seeds
@@ -69,9 +68,7 @@ def configure(tr: argparse.ArgumentParser) -> None:
         help="one run per seed into OUT/seed_S (finished seeds are kept, interrupted ones resume) "
         "and their aggregate learning curve; replaces --seed",
     )  # fmt: skip
-    tr.add_argument("--workers", type=integer(1), default=2, help="seeds trained at once with --seeds (default 2)")
-    tr.add_argument("--backend", choices=BACKENDS, default="local", help="where --seeds run: local (default) or ray")
-    tr.add_argument("--address", metavar="ADDR", help="Ray cluster for --backend ray (default: a local instance)")
+    add_jobs(tr, "seeds of --seeds")
     defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
     for name, option, text in _TRAIN_WATCH:
         minimum = 0 if name == "eval_seed" else 1
