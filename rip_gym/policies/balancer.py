@@ -46,7 +46,9 @@ __all__ = [
     "balancer_reset_row_k",
     "balancer_row_k",
     "bryson_weights",
+    "filter_predict_k",
     "filter_step_k",
+    "filter_update_k",
     "kalman_gain",
     "lqr_gain",
     "quantization_std",
@@ -78,13 +80,9 @@ ACCELERATION_NOISE = (10.0, 20.0)
 
 
 @numba.njit(cache=True)
-def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post):
-    """One sample of the balancer, compiled (a few µs less than NumPy per call).
-
-    From the prediction ``prior`` (4,) and the measured angle errors e1, e2 (rad):
-    writes the update x̂[k|k] into ``post``, returns the saturated torque
-    ``u = −K x̂[k|k]`` and overwrites ``prior`` with the next prediction.
-    """
+def filter_update_k(M, prior, e1, e2, post):
+    """The filter's measurement update: x̂[k|k] into ``post`` from the prediction ``prior`` (4,)
+    and the measured angle errors e1, e2 (rad)."""
     # The innovation is wrapped, so wrapped readings and arm windings cancel out.
     n1 = wrap_k(e1 - prior[0])
     n2 = wrap_k(e2 - prior[1])
@@ -92,15 +90,33 @@ def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post):
         post[i] = prior[i] + M[i, 0] * n1 + M[i, 1] * n2
     post[0] = wrap_k(post[0])
     post[1] = wrap_k(post[1])
-    u = 0.0
-    for i in range(4):
-        u -= K[i] * post[i]
-    u = min(max(u, -saturation), saturation)
+
+
+@numba.njit(cache=True)
+def filter_predict_k(Ad, Bd, post, u, prior):
+    """The filter's time update: ``prior`` ← x̂[k+1|k] = Ad x̂[k|k] + Bd u for the applied torque u (N·m)."""
     for i in range(4):
         acc = Bd[i] * u
         for j in range(4):
             acc += Ad[i, j] * post[j]
         prior[i] = acc
+
+
+@numba.njit(cache=True)
+def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post):
+    """One sample of the balancer, compiled (a few µs less than NumPy per call).
+
+    From the prediction ``prior`` (4,) and the measured angle errors e1, e2 (rad):
+    writes the update x̂[k|k] into ``post`` (:func:`filter_update_k`), returns the
+    saturated torque ``u = −K x̂[k|k]`` and overwrites ``prior`` with the next
+    prediction (:func:`filter_predict_k`).
+    """
+    filter_update_k(M, prior, e1, e2, post)
+    u = 0.0
+    for i in range(4):
+        u -= K[i] * post[i]
+    u = min(max(u, -saturation), saturation)
+    filter_predict_k(Ad, Bd, post, u, prior)
     return u
 
 
