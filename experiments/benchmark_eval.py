@@ -31,7 +31,7 @@ from rip_gym.evaluation.evaluate import evaluate
 from rip_gym.jobs import run_jobs
 from rip_gym.policies.registry import make_policy, policy_names
 
-POLICIES = ("zero", "lqr", "energy", "nmpc", "nmpc-alone", "sac", "ppo")
+POLICIES = ("zero", "lqr", "energy", "nmpc", "nmpc-alone", "nmpc-alone-washout", "sac", "ppo")
 # The paper's ranges (Section 5.2) and two plants: nominal and the experiment-like mismatch.
 HORIZONS = (0.30, 0.35, 0.40, 0.45)
 PERIODS = (0.004, 0.005, 0.006)

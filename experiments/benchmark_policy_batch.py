@@ -26,7 +26,7 @@ from experiments.machine import machine_summary
 from rip_gym.envs.make import make_env, make_vector_env
 from rip_gym.policies import make_policy
 
-POLICIES = ("zero", "lqr", "energy", "nmpc", "nmpc-alone", "ppo", "sac")
+POLICIES = ("zero", "lqr", "energy", "nmpc", "nmpc-alone", "nmpc-alone-washout", "ppo", "sac")
 
 
 def batch_run(name: str, n: int, steps: int) -> tuple[np.ndarray, float]:

@@ -28,6 +28,7 @@ from experiments.episodes import (
 from rip_gym.evaluation.evaluate import TOLERANCE
 
 __all__ = [
+    "ALONE",
     "CACHE_VERSION",
     "DEFAULT_OUT",
     "STAT_COLUMNS",
@@ -43,7 +44,10 @@ DEFAULT_OUT = pathlib.Path("results/nmpc")
 #: Bump when :func:`~experiments.episodes.episode_summary` changes, so that cached
 #: cells are recomputed. The cache is keyed on the settings, not on the code: after
 #: changing a controller, delete ``<out>/cache`` (or bump this).
-CACHE_VERSION = 1
+CACHE_VERSION = 2  # 2: "nmpc-alone" is fed the observer's estimate near the top (issue 10)
+#: The registry's NMPC-alone policies: as the paper ran it (the linear observer's estimate
+#: near the top), and fed the env's velocity estimates everywhere.
+ALONE = ("nmpc-alone", "nmpc-alone-washout")
 #: Aggregate columns of :func:`cell_stats`.
 STAT_COLUMNS = (
     "n",
@@ -62,13 +66,14 @@ STAT_COLUMNS = (
 def nmpc_policy_kwargs(policy: str, **nmpc: Any) -> dict[str, Any]:
     """Keyword arguments of the registry's `policy` that give its NMPC the keywords `nmpc`.
 
-    ``"nmpc-alone"`` takes them directly, ``"nmpc"`` (NMPC + balancer) as ``swing_up``.
+    ``"nmpc-alone"`` (fed the observer's estimate near the top) and ``"nmpc-alone-washout"``
+    take them directly, ``"nmpc"`` (NMPC + balancer) as ``swing_up``.
     """
     if policy == "nmpc":
         return {"swing_up": nmpc} if nmpc else {}
-    if policy == "nmpc-alone":
+    if policy in ALONE:
         return dict(nmpc)
-    raise ValueError(f"policy must be 'nmpc' or 'nmpc-alone', got {policy!r}")
+    raise ValueError(f"policy must be one of {['nmpc', *ALONE]}, got {policy!r}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -6,8 +6,11 @@ Plants as in :mod:`experiments.plants`; NMPC with the paper's settings
 
 Writes, in the output folder:
 
-- ``fig02_simulation.png``: NMPC alone on the analytical model, ideal sensing, 5 s;
-- ``fig03..06_experiment_seed*.png``: NMPC alone on the experiment plant, four seeds;
+- ``fig02_simulation.png``: NMPC alone on the analytical model, ideal sensing, 5 s
+  (policy ``"nmpc-alone-washout"``: fed the measured state, here the exact one);
+- ``fig03..06_experiment_seed*.png``: NMPC alone on the experiment plant, four seeds,
+  as the paper ran it (policy ``"nmpc-alone"``: washout velocities, the linear
+  observer's estimate near the top);
 - ``fig07_states_overlay.png``: those four runs over the simulation, first 2 s (the
   paper's Figure 7 shows the states; the input panel comes with the layout);
 - ``fig08_inputs_overlay.png``: their inputs over the simulation's, one panel a run;
@@ -62,7 +65,7 @@ class Job:
 def make_jobs(seed: int, runs: int, balancer_runs: int) -> list[Job]:
     """The episodes of the figures: the two simulations, `runs` NMPC-alone and `balancer_runs` NMPC + balancer runs."""
     jobs = [
-        Job("fig02", "simulation", "nmpc-alone", "simulation", seed),
+        Job("fig02", "simulation", "nmpc-alone-washout", "simulation", seed),
         Job("sim-balancer", "simulation", "nmpc", "simulation", seed),
     ]
     jobs += [
@@ -169,7 +172,7 @@ def plot_all(
     runs = {(j.policy, j.plant): [] for j in jobs}
     for j in jobs:
         runs[j.policy, j.plant].append((j, results[j.figure]))
-    (_, sim), (_, sim_balancer) = runs["nmpc-alone", "simulation"][0], runs["nmpc", "simulation"][0]
+    (_, sim), (_, sim_balancer) = runs["nmpc-alone-washout", "simulation"][0], runs["nmpc", "simulation"][0]
     balanced = runs["nmpc", "experiment"]
     paths = _plot_alone(sim, runs["nmpc-alone", "experiment"], out) + _plot_balanced(
         sim_balancer, balanced, out

@@ -7,7 +7,8 @@ position and had some success."
 
 Run: ``python -m experiments.nmpc_horizon [--out DIR] [--seeds N]``.
 
-NMPC alone (no balancer; T = 0.4 s, ts = 5 ms, the paper's settings otherwise) on the
+NMPC alone fed the env's velocity estimates everywhere (``"nmpc-alone-washout"``: no
+observer, no balancer; T = 0.4 s, ts = 5 ms, the paper's settings otherwise) on the
 experiment plant of :mod:`experiments.plants`, with ``horizon_near`` ∈ {None
 (the paper's fixed horizon), 0.2, 0.1, 0.05} s used while |wrap(θ2 − π/2)| < 0.3 rad
 (``NMPCPolicy``'s ``near_threshold``), over seeded 5 s episodes (seeds 0 … N−1,
@@ -60,7 +61,7 @@ def make_cells(sensing: Sequence[str], horizons_near: Sequence[float | None]) ->
     return [
         Cell(
             name=f"{s}_near{'none' if h is None else f'{h:.3f}'}",
-            policy="nmpc-alone",
+            policy="nmpc-alone-washout",
             env_kwargs=experiment_env(**SENSING[s]),
             policy_kwargs={"horizon": HORIZON, "horizon_near": h},
             meta={"sensing": s, "horizon_near": h},

@@ -9,7 +9,9 @@ Run: ``python -m experiments.nmpc_robustness [--out DIR] [--seeds N]``.
 Every cell (T, ts) runs the same seeded episodes (seeds 0 … N−1, default N = 50) of
 5 s on the experiment plant of :mod:`experiments.plants` with env ``dt = ts`` and
 the NMPC's horizon T (M = round(T / ts) steps, the other NMPC settings the paper's),
-for NMPC + linear balancer (policy ``"nmpc"``) and for NMPC alone (``"nmpc-alone"``).
+for NMPC + linear balancer (policy ``"nmpc"``), for NMPC alone as the paper ran it
+(``"nmpc-alone"``: the linear observer's estimate near the top) and for NMPC alone fed
+washout velocities everywhere (``"nmpc-alone-washout"``).
 Per cell: the swing-up rate (reached |θ2 − π/2| < 0.2 rad), the capture rate (upright
 from some time to the end, for ≥ 0.5 s: ``rip_gym.evaluation.evaluate.swing_up_time``), the mean
 time to capture, the number of swings before the first swing-up (half-swings:
@@ -37,7 +39,11 @@ from rip_gym.model.shooting import horizon_steps
 
 HORIZONS = (0.30, 0.35, 0.40, 0.45)  # s
 SAMPLING_TIMES = (0.004, 0.005, 0.006)  # s
-POLICIES = {"nmpc": "NMPC + linear balancer", "nmpc-alone": "NMPC alone"}
+POLICIES = {
+    "nmpc": "NMPC + linear balancer",
+    "nmpc-alone": "NMPC alone (observer near the top)",
+    "nmpc-alone-washout": "NMPC alone (washout only)",
+}
 META = ("policy", "T", "ts_ms", "M")
 
 

@@ -2,13 +2,17 @@
 
 - :mod:`nmpc.receding`: one receding-horizon sample, compiled (the Newton step of
   :mod:`rip_gym.model.shooting`, the saturated first input, the shift);
-- :mod:`nmpc.policy`: :class:`NMPCPolicy` (``env``) around it, the registry's ``"nmpc-alone"``;
+- :mod:`nmpc.policy`: :class:`NMPCPolicy` (``env``) around it, fed the measured state (the
+  env's velocity estimates), the registry's ``"nmpc-alone-washout"``;
+- :mod:`nmpc.observed`: :class:`ObservedNMPCPolicy`, the same NMPC fed the linear
+  observer's estimate near the top, as the paper ran it, the registry's ``"nmpc-alone"``;
 - :mod:`nmpc.hybrid`: :data:`make_nmpc_hybrid`, the NMPC handing over to the linear
   balancer near the top, the registry's ``"nmpc"``.
 """
 
 from nmpc.hybrid import make_nmpc_hybrid
+from nmpc.observed import ObservedNMPCPolicy
 from nmpc.policy import NMPCPolicy
 from nmpc.receding import equilibrium_input
 
-__all__ = ["NMPCPolicy", "equilibrium_input", "make_nmpc_hybrid"]
+__all__ = ["NMPCPolicy", "ObservedNMPCPolicy", "equilibrium_input", "make_nmpc_hybrid"]

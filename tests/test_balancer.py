@@ -284,7 +284,7 @@ def test_make_hybrid_builds_both_parts_from_the_swing_up_class(env):
 
 
 def test_registered_policies():
-    assert {"zero", "lqr", "nmpc", "nmpc-alone"} <= set(registry.policy_names())
+    assert {"zero", "lqr", "nmpc", "nmpc-alone", "nmpc-alone-washout"} <= set(registry.policy_names())
     env = make()
     assert type(make_policy("zero", env)).__name__ == "ZeroPolicy"
     lqr = make_policy("lqr", env, params={"m2": 0.05})
@@ -330,8 +330,12 @@ def test_rip_gym_does_not_import_nmpc_or_control():
 def test_nmpc_policies():
     nmpc_policy = pytest.importorskip("nmpc.policy")
     env = make()
-    alone = make_policy("nmpc-alone", env)
-    assert isinstance(alone, nmpc_policy.NMPCPolicy)
+    observed = pytest.importorskip("nmpc.observed")
+    alone = make_policy("nmpc-alone", env, params={"m2": 0.05}, horizon=0.3, acceleration_noise=(5.0, 10.0))
+    assert isinstance(alone, observed.ObservedNMPCPolicy)
+    assert alone.nmpc.params.m2 == alone.observer.params.m2 == 0.05 and alone.nmpc.steps == 60
+    washout = make_policy("nmpc-alone-washout", env)
+    assert type(washout) is nmpc_policy.NMPCPolicy
     hybrid = make_policy("nmpc", env, params={"m2": 0.05}, swing_up={"horizon": 0.3}, capture={"angle": 0.25})
     assert isinstance(hybrid, HybridPolicy) and isinstance(hybrid.swing_up, nmpc_policy.NMPCPolicy)
     assert hybrid.swing_up.params.m2 == hybrid.balancer.params.m2 == 0.05

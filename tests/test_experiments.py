@@ -120,13 +120,15 @@ def test_robustness_writes_tables_and_resumes(tmp_path, capsys):
     argv = [*TINY, "--out", str(tmp_path), "--seeds", "1", "--horizons", "0.3", "--sampling-times", "0.005"]
     assert nmpc_robustness.main(argv) == 0
     cache = sorted((tmp_path / "cache" / "robustness").glob("*.json"))
-    assert [p.name for p in cache] == ["nmpc-alone_T0.300_ts5.0ms.json", "nmpc_T0.300_ts5.0ms.json"]
+    assert [p.name for p in cache] == [
+        "nmpc-alone-washout_T0.300_ts5.0ms.json", "nmpc-alone_T0.300_ts5.0ms.json", "nmpc_T0.300_ts5.0ms.json"
+    ]
     stamps = [p.stat().st_mtime_ns for p in cache]
     assert nmpc_robustness.main(argv) == 0  # resumed: every cell from the cache
     assert [p.stat().st_mtime_ns for p in cache] == stamps
     assert header(tmp_path / "robustness.csv") == [*nmpc_robustness.META, *nmpc_common.STAT_COLUMNS]
     assert header(tmp_path / "robustness_episodes.csv") == [*nmpc_robustness.META, *episodes.EPISODE_COLUMNS]
-    assert [r["M"] for r in rows(tmp_path / "robustness.csv")] == ["60", "60"]
+    assert [r["M"] for r in rows(tmp_path / "robustness.csv")] == ["60", "60", "60"]
     assert (tmp_path / "robustness_capture.png").stat().st_size > 0
     assert "NMPC + linear balancer" in (tmp_path / "robustness.md").read_text()
     assert "NMPC alone" in capsys.readouterr().out

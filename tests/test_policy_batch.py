@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import rip_gym
+from experiments.plants import experiment_env
 from ilc.playback import ILCHybridPolicy, ILCPolicy
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation.episodes import run_episode
@@ -16,6 +17,7 @@ from rip_gym.policies import make_policy
 from rip_gym.policies.hybrid import BALANCE, SWING_UP
 
 M2_PLUS_10 = {"params": {"m2": 0.04474 * 1.1}}
+EXPERIMENT = experiment_env()
 # A balancer too weak to hold the pendulum (0.02 N·m): envs are captured, released and
 # captured again, each at its own times.
 FLICKER = {"balancer": {"saturation": 0.02}}
@@ -81,7 +83,11 @@ CASES = {
     "energy": ("energy", {}, {}, 5, 400),
     "energy mismatch": ("energy", M2_PLUS_10, {}, 4, 400),
     "energy captured and released": ("energy", {}, FLICKER, 6, 600),
+    "nmpc-alone-washout": ("nmpc-alone-washout", {}, {}, 2, 250),
     "nmpc-alone": ("nmpc-alone", {}, {}, 2, 250),
+    # On the experiment plant it falls and is swung up again: the estimate changes at each env's own times.
+    "nmpc-alone observer entered and left": ("nmpc-alone", EXPERIMENT, {}, 5, 450),
+    "nmpc-alone two threads": ("nmpc-alone", EXPERIMENT, {}, 17, 300),
     "nmpc one env": ("nmpc", {}, {}, 1, 300),
     "nmpc serial": ("nmpc", {}, {}, 3, 400),
     "nmpc two threads": ("nmpc", {}, {}, 17, 300),
@@ -103,11 +109,11 @@ def test_a_batch_is_n_single_envs_bit_for_bit(case):
     single = run_singles(make, env_kwargs, n, 11, steps)
     for what, a, b in zip(("actions", "states", "modes"), batch, single):
         assert a.shape == b.shape and np.array_equal(a, b), what
-    if "released" in case:
+    if "released" in case or "left" in case:
         modes = batch[2]
         handovers = (modes[1:] != modes[:-1]).sum(axis=0)
         assert handovers.max() >= 3, handovers  # captured, released and captured again
-        assert any(set(row) == {SWING_UP, BALANCE} for row in modes), "the envs' modes differ at some step"
+        assert any(len(set(row)) == 2 for row in modes), "the envs' modes differ at some step"
 
 
 def test_the_batch_size_changes_only_where_every_env_starts():

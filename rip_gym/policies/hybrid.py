@@ -66,6 +66,7 @@ __all__ = [
     "hybrid_reset_row_k",
     "hybrid_turn_k",
     "hybrid_zero_k",
+    "hysteresis",
     "in_capture_k",
     "in_capture_region",
     "make_hybrid",
@@ -112,6 +113,28 @@ class CaptureRegion:
 DEFAULT_CAPTURE = CaptureRegion()
 #: Pendulum angle error (rad) beyond which the balancer gives control back.
 DEFAULT_RELEASE = 0.6
+
+
+def hysteresis(capture: CaptureRegion | Mapping[str, float], release: float) -> tuple[CaptureRegion, float]:
+    """The hand-over's two thresholds, checked: ``(CaptureRegion, release)``.
+
+    Parameters
+    ----------
+    capture : CaptureRegion or mapping
+        The capture region, or its fields as a mapping.
+    release : float
+        Pendulum angle error (rad) beyond which the region is left.
+
+    Raises
+    ------
+    ValueError
+        If a field of the region is invalid, or `release` does not lie between the
+        capture angle and π rad (which makes the hysteresis).
+    """
+    region = capture if isinstance(capture, CaptureRegion) else CaptureRegion(**capture)
+    if not (region.angle < release < np.pi):
+        raise ValueError(f"release must lie between the capture angle {region.angle} and π rad, got {release!r}")
+    return region, float(release)
 
 
 @numba.njit(cache=True)
@@ -248,12 +271,7 @@ class HybridPolicy(BatchPolicy):
             )
         self.dt, self.torque_limit, self.obs_mode = settings
         self.swing_up, self.balancer = swing_up, balancer
-        self.capture = capture if isinstance(capture, CaptureRegion) else CaptureRegion(**capture)
-        if not (self.capture.angle < release < np.pi):
-            raise ValueError(
-                f"release must lie between the capture angle {self.capture.angle} and π rad, got {release!r}"
-            )
-        self.release = float(release)
+        self.capture, self.release = hysteresis(capture, release)
         self._consts = (self.capture.angle, self.capture.rate, self.capture.arm_rate, self.release)
         self._kernel = _fused_kernel(swing_up)
         self.batched = self._kernel is not None
