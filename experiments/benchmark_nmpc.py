@@ -1,6 +1,7 @@
 """Speed of the paper's NMPC: one Newton step per sample, against CasADi + IPOPT.
 
-Run: ``python -m experiments.benchmark_nmpc``. Prints
+Run: ``python -m experiments.benchmark_nmpc [--merit plain|weighted]`` (the NMPC's
+step-size merit, :data:`nmpc.policy.MERITS`; default the paper's ``plain``). Prints
 
 * median and p99 µs of one NMPC step (``NMPCPolicy.act``: the Python call, the
   compiled rollout with Jacobians, terminal sensitivity, 5×5 solve, Armijo trials and
@@ -26,6 +27,7 @@ import numpy as np
 import rip_gym
 from experiments.machine import machine_summary
 from nmpc import NMPCPolicy
+from nmpc.policy import MERITS
 from rip_gym.model.angles import wrap
 from rip_gym.model.dynamics import UPRIGHT, momenta
 
@@ -33,10 +35,10 @@ IDEAL = dict(encoder_counts=None, velocity_estimator="exact", obs_mode="angles")
 DT = 0.005
 
 
-def step_times_us(steps: int, episode_steps: int = 1000, seed: int = 0) -> np.ndarray:
+def step_times_us(steps: int, episode_steps: int = 1000, seed: int = 0, merit: str = "plain") -> np.ndarray:
     """µs of each ``act`` in a closed-loop episode with horizon M = steps (after a warm-up)."""
     env = gym.make(rip_gym.ENV_ID, max_episode_steps=episode_steps, **IDEAL)
-    pol = NMPCPolicy(env, horizon=steps * DT)
+    pol = NMPCPolicy(env, horizon=steps * DT, merit=merit)
     obs, _ = env.reset(seed=seed)
     for _ in range(20):  # load the compiled code and warm the caches
         pol.act(obs.astype(np.float64))
@@ -55,11 +57,13 @@ def step_times_us(steps: int, episode_steps: int = 1000, seed: int = 0) -> np.nd
     return times / 1e3
 
 
-def episode_seconds(env_kwargs: dict, seed: int = 0, steps: int = 1000) -> tuple[float, float | None, int]:
+def episode_seconds(
+    env_kwargs: dict, seed: int = 0, steps: int = 1000, merit: str = "plain"
+) -> tuple[float, float | None, int]:
     """Wall time of a closed-loop episode (env + predict + NMPC), the swing-up time (s) and the
     steps taken (fewer than `steps` if the episode terminated)."""
     env = gym.make(rip_gym.ENV_ID, max_episode_steps=steps, **env_kwargs)
-    pol = NMPCPolicy(env)
+    pol = NMPCPolicy(env, merit=merit)
     obs, _ = env.reset(seed=seed)
     pol.predict(obs)  # warm-up
     pol.reset()
@@ -122,16 +126,18 @@ def casadi_times_ms(steps: int = 80, episode_steps: int = 200, seed: int = 0) ->
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--merit", choices=MERITS, default="plain", help="the NMPC's step-size merit (default plain)")
+    merit = p.parse_args(argv).merit
     print(f"machine: {machine_summary()}")
-    print("one NMPC step (NMPCPolicy.act), µs, in a 1000-step closed loop, ideal sensing:")
+    print(f"one NMPC step (NMPCPolicy.act, merit {merit}), µs, in a 1000-step closed loop, ideal sensing:")
     medians = {}
     for steps in (80, 160, 320):
-        t = step_times_us(steps)
+        t = step_times_us(steps, merit=merit)
         medians[steps] = float(np.median(t))
         print(f"  M = {steps:3d}: median {np.median(t):7.1f}   p99 {np.percentile(t, 99):7.1f}   max {t.max():8.1f}")
     for name, kwargs in (("ideal sensing", IDEAL), ("default env (1024 counts, washout)", {})):
-        seconds, t_up, taken = episode_seconds(kwargs)
+        seconds, t_up, taken = episode_seconds(kwargs, merit=merit)
         print(f"closed-loop episode of {taken} steps (1000 unless it terminated), {name}: {seconds:.3f} s "
               f"(pendulum within 0.2 rad of upright at {t_up} s)")  # fmt: skip
     try:

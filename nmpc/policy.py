@@ -34,15 +34,28 @@ from nmpc.receding import (
 from rip_gym.model.discrete import METHODS
 from rip_gym.model.dynamics import UPRIGHT, momenta
 from rip_gym.model.params import PendulumParams, get_params
-from rip_gym.model.shooting import DEFAULT_DAMPING, DEFAULT_MIN_STEP, horizon_steps, positive, work_arrays
+from rip_gym.model.shooting import (
+    DEFAULT_DAMPING,
+    DEFAULT_MIN_STEP,
+    horizon_steps,
+    momentum_weight,
+    positive,
+    work_arrays,
+)
 from rip_gym.policies.base import BatchPolicy
 from rip_gym.policies.hybrid import FRESH, SWING, hybrid_turn_k
 
-__all__ = ["PARALLEL_FROM", "NMPCPolicy", "nmpc_hybrid_k"]
+__all__ = ["MERITS", "PARALLEL_FROM", "NMPCPolicy", "nmpc_hybrid_k"]
 
 #: From this many envs on, a batch is split across two threads: an env's NMPC sample
 #: takes 20-60 µs (a balancing env's 1 µs), and waking the worker thread about 40 µs.
 PARALLEL_FROM = 16
+#: The step size's merits (``merit``): "plain" ``‖e‖² + z`` on the Hamiltonian error, the
+#: paper's, which adds rad² to (kg·m²/s)², so the momentum errors barely count; "weighted"
+#: ``e_θ1² + e_θ2² + τ² ‖M(θ_d)⁻¹ e_p‖² + z``, the momentum errors as rate errors at the
+#: target weighed by τ = ``velocity_weight``, as ILC's merit weighs its rate errors
+#: (:func:`rip_gym.model.shooting.momentum_weight`). Only the Armijo test changes.
+MERITS = ("plain", "weighted")
 
 
 @numba.njit(cache=True, nogil=True)
@@ -92,6 +105,11 @@ class NMPCPolicy(BatchPolicy):
         [−π, π), so any upright will do, also one reached after an extra turn.
         ``"current"`` (beyond the paper): the upright nearest to the measured angle,
         unwrapped, so a plan that turns over once more has an error of 2π.
+    merit : {"plain", "weighted"}
+        The step size's merit (:data:`MERITS`); "plain" is the paper's.
+    velocity_weight : float
+        τ (s) of the weighted merit: a rate error counts as the angle it makes in τ
+        (ILC's default, 0.1 s); unused with "plain".
 
     Attributes
     ----------
@@ -103,6 +121,8 @@ class NMPCPolicy(BatchPolicy):
         u_d from ``F(x_d, u_d) = x_d`` for the model's discrete map.
     target : ndarray
         x_d, upright at rest, in the Hamiltonian state (θ1, θ2, p1, p2).
+    merit_weight : ndarray
+        W = τ M(θ_d)⁻¹ (2, 2) of the weighted merit; empty (0, 0) for the plain one.
     """
 
     parallel_from = PARALLEL_FROM
@@ -123,6 +143,8 @@ class NMPCPolicy(BatchPolicy):
         horizon_near: float | None = None,
         near_threshold: float = 0.3,
         pendulum_branch: str = "endpoint",
+        merit: str = "plain",
+        velocity_weight: float = 0.1,
     ) -> None:
         super().__init__(env)
         self.steps = horizon_steps(horizon, self.dt)
@@ -142,6 +164,10 @@ class NMPCPolicy(BatchPolicy):
         if pendulum_branch not in BRANCHES:
             raise ValueError(f"unknown pendulum_branch {pendulum_branch!r}; allowed: {sorted(BRANCHES)}")
         self.pendulum_branch = pendulum_branch
+        if merit not in MERITS:
+            raise ValueError(f"unknown merit {merit!r}; allowed: {list(MERITS)}")
+        self.merit = merit
+        self.velocity_weight = positive("velocity_weight", velocity_weight)
         self.method = method
         self.params = get_params(params)
         self._k = self.params.packed()
@@ -157,7 +183,10 @@ class NMPCPolicy(BatchPolicy):
             np.array([METHODS[method], m, BRANCHES[pendulum_branch]], dtype=np.int64)
             for m in (self.steps, self.steps_near)
         )
-        self._consts = (self._k, self._cfg, icfg, icfg_near, self.target, self.near_threshold)
+        self.merit_weight = (
+            momentum_weight(self._k, self.target[1], self.velocity_weight) if merit == "weighted" else np.empty((0, 0))
+        )
+        self._consts = (self._k, self._cfg, icfg, icfg_near, self.target, self.near_threshold, self.merit_weight)
         self._works: dict[int, tuple] = {}
         self.reset()
 
@@ -200,6 +229,8 @@ class NMPCPolicy(BatchPolicy):
         extra: dict[str, Any] = {}
         if self.steps_near != self.steps:
             extra = {"steps_near": self.steps_near, "near_threshold": self.near_threshold}
+        if self.merit != "plain":
+            extra["merit"] = f"{self.merit!r}, velocity_weight={self.velocity_weight}"
         return (
             f"NMPCPolicy(steps={self.steps}, dt={self.dt}, gamma={self.gamma}, u_max={self.u_max}, "
             f"saturation={self.saturation}, method={self.method!r}, params={self.params!r}"

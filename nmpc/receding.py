@@ -72,14 +72,15 @@ def shift_k(u, ud):
 
 
 @numba.njit(cache=True)
-def nmpc_step_k(k, cfg, icfg, xd, state, u, X, A, B, S, W, info):
+def nmpc_step_k(k, cfg, icfg, xd, weight, state, u, X, A, B, S, W, info):
     """One NMPC sample: measured (θ1, θ2, θ̇1, θ̇2) → applied torque; u updated and shifted.
 
     ``cfg`` and ``icfg`` hold :data:`CFG_FIELDS` and :data:`ICFG_FIELDS` (two arrays,
     since numba unboxes every argument on every call). The Newton step works on the
     first m = icfg[1] entries of u (the active horizon, with work arrays sized for m);
     then the whole of u is shifted, so entries beyond m pass through unchanged.
-    ``info`` gets :data:`INFO_FIELDS`. Returns NaN, with u untouched, if the state is
+    ``weight`` is the merit's (:func:`rip_gym.model.shooting.newton_step_k`: empty for
+    the plain ``‖e‖² + z``, W (2, 2) for the weighted one). ``info`` gets :data:`INFO_FIELDS`. Returns NaN, with u untouched, if the state is
     not finite.
     """
     for i in range(4):
@@ -96,7 +97,7 @@ def nmpc_step_k(k, cfg, icfg, xd, state, u, X, A, B, S, W, info):
         target[1] = x0[1] - wrap_k(x0[1] - xd[1])
     m = icfg[1]
     newton_step_k(
-        k, x0, u[:m], cfg[0], icfg[0], target, wrap_pendulum, cfg[1], cfg[2], cfg[4], cfg[5],
+        k, x0, u[:m], cfg[0], icfg[0], target, wrap_pendulum, cfg[1], cfg[2], cfg[4], cfg[5], weight,
         X, A, B, S, W, info,
     )
     torque = min(max(u[0], -cfg[3]), cfg[3])
@@ -107,8 +108,8 @@ def nmpc_step_k(k, cfg, icfg, xd, state, u, X, A, B, S, W, info):
 
 # A batch's per-env rows, as the kernels below unpack them: ``(U, info)``, the input
 # sequences (n, M) and the diagnostics (n, len(INFO_FIELDS)); its constants: ``(k, cfg,
-# icfg, icfg_near, xd, near_threshold)``, with the integer configurations of the full
-# horizon and of the short one near the top; a thread's work arrays: ``(full, near)``,
+# icfg, icfg_near, xd, near_threshold, weight)``, with the integer configurations of the
+# full horizon and of the short one near the top and the merit's weight; a thread's work arrays: ``(full, near)``,
 # the arrays of :func:`nmpc_step_k` for each of the two horizons.
 
 
@@ -123,11 +124,11 @@ def nmpc_reset_row_k(rows, i):
 @numba.njit(cache=True)
 def nmpc_row_k(consts, rows, work, i, state):
     """One NMPC sample of env i (:func:`nmpc_step_k`): the short horizon within near_threshold of the target."""
-    k, cfg, icfg, icfg_near, xd, near = consts
+    k, cfg, icfg, icfg_near, xd, near, weight = consts
     U, info = rows
     short = icfg_near[1] != icfg[1] and abs(wrap_k(state[1] - xd[1])) < near
     X, A, B, S, W = work[1] if short else work[0]
-    return nmpc_step_k(k, cfg, icfg_near if short else icfg, xd, state, U[i], X, A, B, S, W, info[i])
+    return nmpc_step_k(k, cfg, icfg_near if short else icfg, xd, weight, state, U[i], X, A, B, S, W, info[i])
 
 
 @numba.njit(cache=True, nogil=True)

@@ -10,9 +10,9 @@ from nmpc import NMPCPolicy, equilibrium_input
 from nmpc.receding import shift_k
 from rip_gym.model.angles import wrap
 from rip_gym.model.discrete import rollout, terminal_sensitivity
-from rip_gym.model.dynamics import UPRIGHT, momenta
+from rip_gym.model.dynamics import UPRIGHT, mass_matrix, momenta
 from rip_gym.model.params import get_params
-from rip_gym.model.shooting import horizon_steps, newton_direction, newton_step, penalty
+from rip_gym.model.shooting import horizon_steps, momentum_weight, newton_direction, newton_step, penalty
 
 DT = 0.005
 K = get_params("default").packed()
@@ -25,11 +25,14 @@ def make_env(**kw):
     return gym.make(rip_gym.ENV_ID, **kw)
 
 
-def merit(x0, u, gamma=0.45, u_max=0.1):
-    """‖e‖² + z recomputed from scratch, independently of the kernels."""
+def merit(x0, u, gamma=0.45, u_max=0.1, tau=None):
+    """‖e‖² + z recomputed from scratch, independently of the kernels; with τ the weighted
+    merit: the momentum errors as rate errors at the target, M(θ_d)⁻¹ e_p, times τ."""
     X, _, _ = rollout(x0, u, K, DT, "euler", jacobians=False)
     e = X[-1] - XD
     e[:2] = (e[:2] + np.pi) % (2 * np.pi) - np.pi
+    if tau is not None:
+        e[2:] = tau * np.linalg.solve(mass_matrix(np.pi / 2, get_params("default")), e[2:])
     excess = np.maximum(np.abs(u) - u_max, 0.0)
     return float(e @ e + gamma * np.sum(excess**2))
 
@@ -48,14 +51,16 @@ def test_shift_drops_first_and_appends_ud():
     np.testing.assert_array_equal(u, [1, 2, 3, 4, 0.25])
 
 
-def test_policy_step_is_newton_step_then_saturate_then_shift():
+@pytest.mark.parametrize("merit_name", ["plain", "weighted"])
+def test_policy_step_is_newton_step_then_saturate_then_shift(merit_name):
     env = make_env(**IDEAL)
-    pol = NMPCPolicy(env)
+    pol = NMPCPolicy(env, merit=merit_name, velocity_weight=0.2)
     rng = np.random.default_rng(1)
     pol._u[:] = rng.normal(0, 0.3, pol.steps)
     u_before = pol.input_sequence
     state = np.array([0.3, -1.0, 2.0, -5.0])
-    v, _ = newton_step(K, momenta(state, K), u_before, DT, XD)
+    weight = momentum_weight(K, np.pi / 2, 0.2) if merit_name == "weighted" else None
+    v, _ = newton_step(K, momenta(state, K), u_before, DT, XD, weight=weight)
     torque = pol.act(state)
     assert torque == pytest.approx(np.clip(v[0], -0.45, 0.45), abs=1e-12)
     np.testing.assert_allclose(pol.input_sequence[:-1], v[1:], atol=1e-12)
@@ -162,6 +167,30 @@ def test_armijo_step_strictly_decreases_the_merit():
     assert min(steps) < 1 and sum(s > 0 for s in steps) >= 30  # halving was exercised
 
 
+def test_weighted_merit_counts_momentum_errors_as_rate_errors_and_keeps_the_direction():
+    rng = np.random.default_rng(7)
+    tau = 0.1
+    W = momentum_weight(K, np.pi / 2, tau)
+    np.testing.assert_allclose(W @ mass_matrix(np.pi / 2, get_params("default")), tau * np.eye(2), atol=1e-15)
+    differ = 0
+    for _ in range(40):
+        x0, u = random_case(rng)
+        v, info = newton_step(K, x0, u, DT, XD, weight=W)
+        plain, plain_info = newton_step(K, x0, u, DT, XD)
+        assert info["merit"] == pytest.approx(merit(x0, u, tau=tau), rel=1e-10)
+        assert info["error_norm"] == plain_info["error_norm"]  # the diagnostics' ‖e‖ stays plain
+        if info["step"] > 0:
+            assert info["merit_after"] < info["merit"]
+            assert merit(x0, v, tau=tau) == pytest.approx(info["merit_after"], rel=1e-10)
+        if info["step"] > 0 and plain_info["step"] > 0:
+            # The same direction: the two steps differ only in their length η.
+            np.testing.assert_allclose((v - u) / info["step"], (plain - u) / plain_info["step"], rtol=1e-12, atol=1e-14)
+        differ += info["step"] != plain_info["step"]
+    assert differ > 0  # the weight changes the accepted step somewhere
+    with pytest.raises(ValueError, match="weight"):
+        newton_step(K, x0, u, DT, XD, weight=np.eye(3))
+
+
 def test_sequence_is_kept_when_no_step_decreases_the_merit():
     # With min_step = 1 only the full Newton step is tried; where it overshoots, the
     # sequence must stay as it was rather than let the predicted error grow.
@@ -230,6 +259,8 @@ def test_blown_up_predictions_never_give_nan():
         ({"horizon_near": 0.8}, "must not exceed"),
         ({"horizon_near": 0.0}, "horizon_near"),
         ({"pendulum_branch": "nearest"}, "pendulum_branch"),
+        ({"merit": "scaled"}, "merit"),
+        ({"merit": "weighted", "velocity_weight": 0.0}, "velocity_weight"),
         ({"params": "no-such-preset"}, "preset"),
     ],
 )

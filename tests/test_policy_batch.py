@@ -93,6 +93,7 @@ CASES = {
     "nmpc two threads": ("nmpc", {}, {}, 17, 300),
     "nmpc mismatch": ("nmpc", M2_PLUS_10, {}, 4, 400),
     "nmpc captured and released": ("nmpc", {}, FLICKER, 6, 600),
+    "nmpc weighted merit": ("nmpc", {}, {"swing_up": {"merit": "weighted"}}, 3, 400),
     "nmpc short horizon near the top": ("nmpc", {"obs_mode": "angles"}, {"swing_up": {"horizon_near": 0.1}}, 4, 400),
     "ilc hybrid": (ilc_hybrid, {}, {}, 4, 300),
     "ilc playback": (ilc_playback, {"obs_mode": "angles"}, {}, 3, 80),

@@ -18,7 +18,8 @@ error to zero by Newton steps on the inputs, from the same parts:
    ``(∂φ_M/∂u) Ψ`` and G becomes ``Ψᵀ G`` (ILC, ``ilc.openloop``).
 4. **Armijo's rule** (:func:`armijo_rule`): halve η from a first step (1, or less to
    cap the input change: :func:`first_step`) until the merit ``‖e‖² + z`` strictly
-   decreases, down to a smallest step; none: η = 0, the inputs kept.
+   decreases, down to a smallest step; none: η = 0, the inputs kept. :func:`newton_step_k`
+   may weigh the error first (:func:`momentum_weight`; see "Merit" below).
 
 :func:`newton_step_k` takes one such step on the pulse basis (the M inputs themselves
 the unknowns), compiled: the NMPC's step every sample. :func:`horizon_steps` turns a
@@ -51,6 +52,17 @@ so for J of full row rank the halving ends at any point that is not a solution. 
 the Hamiltonian state of the NMPC the momenta are about 10⁻³ of the angles in size,
 so the angle errors and the penalty dominate its line search; the Newton direction
 itself aims at all four components.)
+
+Weighted merit (beyond the paper; :func:`newton_step_k` with a 2×2 ``weight``):
+``e_θ1² + e_θ2² + ‖W e_p‖² + z`` with ``W = τ M(θ_d)⁻¹`` (:func:`momentum_weight`): the
+momentum errors turned into the rate errors they are at the target, θ̇ = M(θ_d)⁻¹ p, and
+weighed like the angle a rate makes in τ seconds, as ILC's D = diag(1, 1, τ, τ) weighs
+its rate errors. W is fixed, so the merit is a fixed quadratic form ``‖D e‖² + z`` and
+the direction stays one of descent (derivative ``−2‖D e‖² − z``). Only the line search
+changes: for a J of full row rank the minimum-norm direction of ``D J d = −D e`` is that
+of ``J d = −e`` for any invertible D, and the equilibration already makes the solve
+blind to the rows' scales, so weighing the direction too would change nothing but the
+damping's effect.
 """
 
 from __future__ import annotations
@@ -64,6 +76,7 @@ import numpy as np
 
 from rip_gym.model.angles import wrap_k
 from rip_gym.model.discrete import METHODS, euler_k, rk4_k, rollout_k, terminal_sensitivity_k
+from rip_gym.model.dynamics import velocity_k
 
 __all__ = [
     "DEFAULT_DAMPING",
@@ -76,6 +89,7 @@ __all__ = [
     "endpoint_error_k",
     "first_step",
     "horizon_steps",
+    "momentum_weight",
     "newton_direction",
     "newton_step",
     "newton_step_k",
@@ -96,8 +110,8 @@ ROW_DROP = 1e-20
 STEP_FIELDS = (
     "error_norm",  # ‖e‖ of the current sequence, before the step
     "error_norm_after",  # ‖e‖ predicted with the updated sequence
-    "merit",  # ‖e‖² + z before the step
-    "merit_after",  # ‖e‖² + z after the step
+    "merit",  # ‖e‖² + z (‖D e‖² + z if weighted) before the step
+    "merit_after",  # the same after the step
     "step",  # accepted Armijo step η (0: no decrease found, sequence kept)
     "armijo_iterations",  # number of trial rollouts
     "penalty",  # z before the step
@@ -133,6 +147,22 @@ def horizon_steps(horizon: float, dt: float, name: str = "horizon") -> int:
     if horizon < dt * (1.0 - 1e-9):  # the tolerance forgives round-off in T = M·dt
         raise ValueError(f"{name}={horizon!r} s is shorter than one sample dt={dt!r} s")
     return int(round(horizon / dt))
+
+
+def momentum_weight(k: np.ndarray, theta2: float, tau: float) -> np.ndarray:
+    """W = τ M(θ2)⁻¹ (2, 2): momentum errors as the rate errors they are at θ2, weighed by τ (s).
+
+    The ``weight`` of :func:`newton_step_k`'s weighted merit (module docstring), with θ2
+    the target's pendulum angle.
+
+    Raises
+    ------
+    ValueError
+        If τ is not a finite number > 0.
+    """
+    tau = positive("velocity_weight", tau)
+    columns = [velocity_k(np.asarray(k, float), float(theta2), *unit) for unit in ((1.0, 0.0), (0.0, 1.0))]
+    return np.ascontiguousarray(tau * np.array(columns).T)
 
 
 # --- compiled parts -------------------------------------------------------------------
@@ -325,15 +355,25 @@ def _end_state_k(k, x0, u, dt, method, x):
 
 
 @numba.njit(inline="always")
+def _merit_error_k(e, weight):
+    """The error's part of the merit: ‖e‖², or ``e_θ1² + e_θ2² + ‖W e_p‖²`` for a 2×2 weight W
+    (an empty weight: plain)."""
+    if weight.shape[0] == 0:
+        return e[0] ** 2 + e[1] ** 2 + e[2] ** 2 + e[3] ** 2
+    r1 = weight[0, 0] * e[2] + weight[0, 1] * e[3]
+    r2 = weight[1, 0] * e[2] + weight[1, 1] * e[3]
+    return e[0] ** 2 + e[1] ** 2 + r1 * r1 + r2 * r2
+
+
+@numba.njit(inline="always")
 def _trial_merit_k(eta, args):
-    """Merit ‖e‖² + z of the pulse sequence u + η d; the sequence is left in trial, its error in e."""
-    k, x0, u, d, dt, method, xd, wrap_pendulum, gamma, umax, xM, trial, e = args
+    """Merit of the pulse sequence u + η d; the sequence is left in trial, its error in e."""
+    k, x0, u, d, dt, method, xd, wrap_pendulum, gamma, umax, weight, xM, trial, e = args
     for t in range(u.shape[0]):
         trial[t] = u[t] + eta * d[t]
     _end_state_k(k, x0, trial, dt, method, xM)
     endpoint_error_k(xM, xd, wrap_pendulum, e)
-    ee = e[0] ** 2 + e[1] ** 2 + e[2] ** 2 + e[3] ** 2
-    return ee + penalty_k(trial, gamma, umax, trial[:0])
+    return _merit_error_k(e, weight) + penalty_k(trial, gamma, umax, trial[:0])
 
 
 _armijo_k = numba.njit(inline="always")(armijo_rule(_trial_merit_k))
@@ -341,7 +381,7 @@ _armijo_k = numba.njit(inline="always")(armijo_rule(_trial_merit_k))
 
 @numba.njit(cache=True)
 def newton_step_k(
-    k, x0, u, dt, method, xd, wrap_pendulum, gamma, umax, damping, min_step, X, A, B, S, W, info
+    k, x0, u, dt, method, xd, wrap_pendulum, gamma, umax, damping, min_step, weight, X, A, B, S, W, info
 ):
     """One damped Newton step with Armijo halving on the sequence u (M,), in place.
 
@@ -355,6 +395,7 @@ def newton_step_k(
     wrap_pendulum : wrap the pendulum's angle error (see :func:`endpoint_error_k`)
     gamma, umax : penalty weight and threshold (N·m)
     damping, min_step : δ of :func:`direction_k` and the smallest η tried
+    weight : the merit's: empty (0, 0) for ‖e‖² + z, or W (2, 2) (:func:`momentum_weight`)
     X, A, B, S, W : work arrays (M+1, 4), (M, 4, 4), (M, 4), (4, M), (3, M): :func:`work_arrays`
     info : diagnostics, :data:`STEP_FIELDS` written to its first entries
     """
@@ -366,7 +407,7 @@ def newton_step_k(
     endpoint_error_k(X[M], xd, wrap_pendulum, e)
     z = penalty_k(u, gamma, umax, G)
     ee = e[0] ** 2 + e[1] ** 2 + e[2] ** 2 + e[3] ** 2
-    merit = ee + z
+    merit = _merit_error_k(e, weight) + z
     delta = direction_k(S, G, e, z, damping, d)
     info[0] = math.sqrt(ee)
     info[2] = merit
@@ -375,7 +416,7 @@ def newton_step_k(
     info[8] = M
     eta, best, trials = 0.0, merit, 0
     if delta > 0.0:
-        args = (k, x0, u, d, dt, method, xd, wrap_pendulum, gamma, umax, np.empty(4), trial, e)
+        args = (k, x0, u, d, dt, method, xd, wrap_pendulum, gamma, umax, weight, np.empty(4), trial, e)
         eta, best, trials = _armijo_k(args, merit, 1.0, min_step)
     if eta > 0.0:
         u[:] = trial  # the search stopped at the accepted trial: its inputs and error
@@ -459,6 +500,7 @@ def newton_step(
     wrap_pendulum: bool = True,
     damping: float = DEFAULT_DAMPING,
     min_step: float = DEFAULT_MIN_STEP,
+    weight: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, float]]:
     """One Newton step with Armijo halving (:func:`newton_step_k`) on a copy of u.
 
@@ -481,6 +523,8 @@ def newton_step(
         Wrap the pendulum angle error to [−π, π).
     damping, min_step : float
         See :func:`direction_k` and the module docstring.
+    weight : (2, 2) array or None
+        W of the weighted merit (:func:`momentum_weight`); None: the plain ``‖e‖² + z``.
 
     Returns
     -------
@@ -494,6 +538,16 @@ def newton_step(
     newton_step_k(
         np.asarray(k, float), np.asarray(x0, float), v, float(dt), METHODS[method],
         np.asarray(xd, float), bool(wrap_pendulum), float(gamma), float(u_max),
-        float(damping), float(min_step), *work_arrays(len(v)), info,
+        float(damping), float(min_step), _weight(weight), *work_arrays(len(v)), info,
     )  # fmt: skip
     return v, dict(zip(STEP_FIELDS, info.tolist()))
+
+
+def _weight(weight: np.ndarray | None) -> np.ndarray:
+    """The ``weight`` argument of :func:`newton_step_k`: empty for the plain merit, else W (2, 2)."""
+    if weight is None:
+        return np.empty((0, 0))
+    w = np.ascontiguousarray(weight, dtype=float)
+    if w.shape != (2, 2) or not np.all(np.isfinite(w)):
+        raise ValueError(f"weight must be None or a finite (2, 2) array, got {weight!r}")
+    return w
