@@ -1,0 +1,482 @@
+"""The numbers the README publishes, measured again with the configuration it states.
+
+Each test finds one of the README's sentences (or table rows) by its own words, reads
+the numbers in it, runs what the sentence says was run (same seeds, same env, same
+command, through the Python API) and requires the measured numbers to print as the
+README prints them. Everything is seeded, so the match is exact at the printed
+precision; compute times, which vary with the machine, are not pinned.
+
+A changed number fails its test with the sentence, the printed and the measured
+value; a sentence that is no longer there fails with its text and the measured
+values, so that either the README or the code is seen to have moved.
+
+The NMPC-alone tests (``test_nmpc_alone_*``) pin the README's sentences about the
+washout-only NMPC alone as they stand; they are kept apart because the meaning of
+``nmpc-alone`` is changing (issue 10, item 2) and those sentences will be measured
+again.
+"""
+
+import functools
+import json
+import pathlib
+import re
+
+import numpy as np
+import pytest
+
+from experiments.episodes import episode_summary, run_policy
+from experiments.ilc_common import plant_env
+from experiments.ilc_convergence import ITERATIONS, plant_summary
+from experiments.ilc_figure1 import ITERATION, replay
+from experiments.nmpc_common import cell_stats
+from experiments.nmpc_figures import make_jobs
+from experiments.nmpc_robustness import HORIZONS, SAMPLING_TIMES, make_cells
+from experiments.plants import experiment_env, simulation_env
+from ilc import ILCSettings, LearningOptions, learn
+from rip_gym.cli.main import main
+from rip_gym.envs.make import make_env
+from rip_gym.evaluation.compare import Task, load_scenarios, run_task
+from rip_gym.evaluation.episodes import run_batch
+from rip_gym.evaluation.evaluate import evaluate
+from rip_gym.policies.balancer import LQRBalancer, quantization_std
+from rip_gym.policies.registry import make_policy
+
+README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+
+#: A number as the README prints it: signed (ASCII or Unicode minus), decimals, an
+#: optional per cent sign; or "-", a table's empty cell.
+_NUMBER = r"[−-]?\d+(?:\.\d+)?%?|-"
+#: A placeholder of a sentence template: ``{name}`` a number, ``{*}`` any text between.
+_PLACEHOLDER = re.compile(r"\{(\w+|\*)\}")
+
+# NMPC alone, and NMPC + balancer at T = 0.30 s, spin the pendulum through the top until
+# the env's runaway guard ends some episodes, with a warning each time: the published
+# behaviour, not a problem of the test.
+runaways_expected = pytest.mark.filterwarnings("ignore:.*ran away:UserWarning")
+
+
+# --- reading the README ----------------------------------------------------------------
+
+
+def _flat(text):
+    """`text` with every run of white space one space, so that line breaks do not matter."""
+    return " ".join(text.split())
+
+
+def _regex(template):
+    """The regular expression of a sentence template (see :func:`assert_published`)."""
+    parts, end = [], 0
+    for m in _PLACEHOLDER.finditer(template):
+        parts.append(re.escape(template[end : m.start()]))
+        parts.append(".*?" if m[1] == "*" else f"(?P<{m[1]}>{_NUMBER})")
+        end = m.end()
+    parts.append(re.escape(template[end:]))
+    return "".join(parts)
+
+
+def _as_printed(value, printed):
+    """`value` written as `printed` is written: as many decimals, a percentage if that is one.
+
+    None is written "-" (a table's empty cell); a string stands for itself.
+    """
+    if value is None:
+        return "-"
+    if isinstance(value, str):
+        return value
+    number = printed.rstrip("%")
+    decimals = len(number.partition(".")[2])
+    return f"{value:.{decimals}%}" if printed.endswith("%") else f"{value:.{decimals}f}"
+
+
+def assert_published(template, **measured):
+    """Assert that the README has the sentence `template` and prints each measured value in it.
+
+    Parameters
+    ----------
+    template : str
+        The README's words, white space free to differ, with ``{name}`` where the
+        README prints the number `name` and ``{*}`` for text that is not pinned.
+    **measured
+        The measured value of each ``{name}``: a number (compared at the README's
+        printed precision), None (printed "-") or a string (compared as it is).
+    """
+    text = _flat(README.read_text(encoding="utf-8"))
+    match = re.search(_regex(_flat(template)), text)
+    if match is None:
+        pytest.fail(
+            f"README.md has no sentence like «{_flat(template)}»; measured: "
+            + ", ".join(f"{k} = {v}" for k, v in measured.items())
+        )
+    wrong = []
+    for name, value in measured.items():
+        printed = match[name]
+        if printed.replace("−", "-") != _as_printed(value, printed):
+            wrong.append(f"{name}: README {printed}, measured {value} ({_as_printed(value, printed)})")
+    if wrong:
+        pytest.fail(f"README.md «{match[0]}»:\n  " + "\n  ".join(wrong))
+
+
+def same(values):
+    """The one value all of `values` share, else all of them as text (which then fails to match)."""
+    values = list(values)
+    return values[0] if all(v == values[0] for v in values) else ", ".join(map(str, values))
+
+
+# --- measurements shared by several tests -------------------------------------------------
+
+
+@functools.cache
+def nominal(policy):
+    """:func:`rip_gym.evaluation.compare.run_task` of `policy` in the shipped nominal scenario, 20 seeds
+    (``rip-gym compare``'s defaults)."""
+    scenario = load_scenarios()["nominal"]
+    result = run_task(Task(policy, "nominal", dict(scenario), tuple(range(20))))
+    assert result["status"] == "ok", f"{policy}: {result['reason']}"
+    return result
+
+
+@functools.cache
+def figure_run(figure):
+    """(:func:`~experiments.episodes.episode_summary`, the episode) of one run of
+    ``experiments.nmpc_figures`` (its defaults: seed 0, four NMPC-alone and two NMPC + balancer runs)."""
+    job = next(j for j in make_jobs(0, 4, 2) if j.figure == figure)
+    plant = simulation_env() if job.plant == "simulation" else experiment_env()
+    (result,) = run_policy(job.policy, plant, [job.seed])
+    return episode_summary(result), result
+
+
+@functools.cache
+def robustness(policy):
+    """``experiments.nmpc_robustness`` for `policy`: its cells by (T, ts), 50 seeds of 5 s each.
+
+    The episodes of a cell run as one batch; for the controllers a batch gives the
+    episodes of one-at-a-time runs bit for bit (``tests/test_batch_evaluation.py``).
+    """
+    stats = {}
+    for cell in make_cells([policy], HORIZONS, SAMPLING_TIMES):
+        env_kwargs = {**cell.env_kwargs, "max_episode_steps": round(5.0 / cell.env_kwargs["dt"])}
+        env = make_env(**env_kwargs)
+        try:
+            agent = make_policy(cell.policy, env, **cell.policy_kwargs)
+            episodes = [episode_summary(r) for r in run_batch(env_kwargs, agent, range(50))]
+        finally:
+            env.close()
+        stats[cell.meta["T"], cell.meta["ts_ms"]] = {**cell_stats(episodes), "episodes": episodes}
+    return stats
+
+
+@pytest.fixture(scope="module")
+def walk_through(tmp_path_factory):
+    """The README's walk-through record → identify → evaluate, run in a folder of its own:
+    (the identification report, the evaluation with the identified and with the default model)."""
+    folder = tmp_path_factory.mktemp("identification")
+    rig = ["--env", "params.m2=0.052", "--env", "params.Fv1=0.018"]
+    runs, params, report = folder / "runs", folder / "rig.json", folder / "identify.json"
+    record = [
+        "record",
+        "excite",
+        "--episodes",
+        "2",
+        "--env",
+        "max_episode_steps=4000",
+        *rig,
+        "--out",
+        str(runs),
+    ]
+    assert main(record) == 0
+    assert main(["identify", str(runs), "--params-out", str(params), "--json", str(report)]) == 0
+    env = {"params": {"m2": 0.052, "Fv1": 0.018}}
+    identified = evaluate("nmpc", env, episodes=10, policy_kwargs={"params": str(params)}, progress=False)
+    default = evaluate("nmpc", env, episodes=10, progress=False)
+    return json.loads(report.read_text(encoding="utf-8")), identified["aggregate"], default["aggregate"]
+
+
+# --- NMPC + balancer ----------------------------------------------------------------------
+
+
+def test_nmpc_with_the_balancer_on_the_default_env_50_seeds():
+    agg = evaluate("nmpc", episodes=50, progress=False)["aggregate"]
+    assert_published(
+        "**NMPC + balancer, default env, 50 seeds** (`rip-gym evaluate nmpc --episodes 50`): {held}/50 swung up "
+        "and held, mean time to swing up {t_up} s, max |u| {max_u} N·m, ∫u² dt = {effort} N²m²s",
+        held=agg["swung_up"],
+        t_up=agg["swing_up_time_mean"],
+        max_u=agg["max_abs_torque"],
+        effort=agg["control_effort_mean"],
+    )
+
+
+def test_simulate_prints_the_published_swing_up(tmp_path, capsys):
+    assert main(["simulate", "--no-gif", "--out", str(tmp_path)]) == 0
+    summary = re.search(r"swung up and held: yes, from (\d+\.\d+) s", capsys.readouterr().out)
+    assert summary, "rip-gym simulate did not swing up and hold"
+    assert_published("prints a summary (swung up and held from {t_up} s)", t_up=float(summary[1]))
+
+
+def test_figures_9_and_10_nmpc_with_the_balancer_on_the_experiment_plant():
+    fig9, fig10 = figure_run("fig09")[0], figure_run("fig10")[0]
+    assert fig9["held"] and fig10["held"]
+    assert_published(
+        "Figs. 9–10, NMPC with the observer-based balancer on the experiment plant: up at {t9} and {t10} s "
+        "(after {s9} and {s10} half-swings) and held",
+        t9=fig9["first_swing_up_time"],
+        t10=fig10["first_swing_up_time"],
+        s9=fig9["swings"],
+        s10=fig10["swings"],
+    )
+
+
+@runaways_expected
+@pytest.mark.parametrize("T", HORIZONS)
+def test_robustness_table_row_of_nmpc_with_the_balancer(T):
+    cells = robustness("nmpc")
+    measured, row = {}, []
+    for ts in SAMPLING_TIMES:
+        c = cells[T, round(ts * 1e3, 6)]  # keyed as experiments.nmpc_robustness keys its cells
+        k = f"{ts * 1e3:.0f}"
+        measured |= {
+            f"held{k}": round(c["held_rate"] * c["n"]),
+            f"swings{k}": c["swings_mean"],
+            f"t{k}": c["capture_time_mean"],
+        }
+        row.append(f"{{held{k}}}/50, {{swings{k}}}, {{t{k}}} s")
+    assert_published(
+        "captured / mean half-swings before the swing-up / mean time to capture: "
+        "| T (s) | ts = 4 ms | ts = 5 ms | ts = 6 ms | {*} "
+        f"| {T:.2f} | " + " | ".join(row) + " |",
+        **measured,
+    )
+
+
+# --- the comparison, nominal scenario ----------------------------------------------------
+
+CONTROLLERS = ["energy", "ilc", "lqr", "nmpc", "ppo", "sac", "zero"]  # nmpc-alone: below
+
+
+@pytest.mark.parametrize("policy", CONTROLLERS)
+def test_comparison_nominal_success(policy):
+    result = nominal(policy)
+    assert_published(
+        "Success rate (swung up and held to the end): "
+        "| policy | nominal | mismatch | degraded-sensing | disturbance | dt-4ms | {*} "
+        f"| {policy} | {{success}} |",
+        success=result["aggregate"]["swung_up_rate"],
+    )
+
+
+@pytest.mark.parametrize("policy", CONTROLLERS)
+def test_comparison_nominal_row(policy):
+    result = nominal(policy)
+    agg = result["aggregate"]
+    assert_published(
+        "The nominal scenario in full {*} "
+        f"| {policy} | nominal | {{success}} | {{t_up}} | {{balanced}} | {{max_u}} | {{effort}} |",
+        success=agg["swung_up_rate"],
+        t_up=agg["swing_up_time_mean"],
+        balanced=agg["upright_fraction_mean"],
+        max_u=agg["max_abs_torque"],
+        effort=agg["control_effort_mean"],
+    )
+
+
+# --- energy swing-up and the balancer ----------------------------------------------------
+
+
+def test_energy_swing_up_on_the_default_env_20_seeds():
+    agg = evaluate("energy", episodes=20, progress=False)["aggregate"]
+    assert_published(
+        "then the balancer; {held}/20 seeds swung up and held on the default env, mean {t_up} s.",
+        held=agg["swung_up"],
+        t_up=agg["swing_up_time_mean"],
+    )
+
+
+@pytest.fixture(scope="module")
+def balancer():
+    return LQRBalancer(make_env())
+
+
+def test_balancer_gain_and_closed_loop_poles(balancer):
+    k = balancer.K[0]
+    # One modulus per complex pair, smallest first, as the README lists them.
+    moduli = sorted(abs(p) for p in balancer.closed_loop_poles if p.imag >= 0)
+    assert_published(
+        "K = [{k0}, {k1}, {k2}, {k3}], closed-loop poles |z| = {fast} and {slow} (the slow return of the arm)",
+        k0=k[0],
+        k1=k[1],
+        k2=k[2],
+        k3=k[3],
+        fast=moduli[0],
+        slow=moduli[1],
+    )
+
+
+def test_balancer_observer_noise_and_error_poles(balancer):
+    # One modulus per complex pair, largest first, as the README lists them.
+    moduli = sorted((abs(p) for p in balancer.observer_poles if p.imag >= 0), reverse=True)
+    assert_published(
+        "angle noise the 1024-count rounding, {rounding} mrad) gives the velocities; "
+        "error poles |z| = {first}, {second}.",
+        rounding=quantization_std(1024) * 1e3,
+        first=moduli[0],
+        second=moduli[1],
+    )
+
+
+# --- ILC ---------------------------------------------------------------------------------
+
+
+def test_ilc_learns_on_the_default_env_in_two_trials_for_seeds_0_to_4():
+    reports = [
+        evaluate("ilc", episodes=20, policy_kwargs={"seed": s, "verbose": False}, progress=False)
+        for s in range(5)
+    ]
+    captured_at = [r["policy_info"]["captured_at"] for r in reports]
+    assert captured_at == [1] * 5, f"capture after one iteration, seeds 0–4: captured at {captured_at}"
+    assert_published(
+        "Measured on the default env: {trials} trials (capture after one iteration) for each of seeds 0–4, "
+        "and {up}/20 evaluation episodes swung up.",
+        trials=same(r["policy_info"]["learning_trials"] for r in reports),
+        up=same(r["aggregate"]["swung_up"] for r in reports),
+    )
+
+
+def test_ilc_figure_1_after_the_third_iteration():
+    options = LearningOptions(max_trials=ITERATION + 1, stop_on_capture=False)  # as experiments.ilc_figure1
+    run = learn(ILCSettings(), options, plant_env("experiment"), 0, progress=False)
+    final = replay(run)[ITERATION]
+    summary = episode_summary(final.episode)
+    assert final.trial.captured and summary["held"], "Figure 1's trial is not captured by the balancer"
+    # "after two swings" is not pinned: the experiments' swing count gives 6 half-swings.
+    assert_published(
+        "with the input after the third learning iteration: swung up at about {t_up} s {*} "
+        "and captured by the balancer, |u| ≤ {max_u} N·m, well within the limit as in the paper; "
+        "the arm reaches {arm} rad/s.",
+        t_up=summary["first_swing_up_time"],
+        max_u=final.trial.max_abs_torque,
+        arm=float(np.max(np.abs(final.episode.states[:, 2]))),
+    )
+
+
+def test_ilc_convergence_on_the_experiment_plant_20_seeds():
+    options = LearningOptions(max_trials=ITERATIONS, stop_on_capture=False)  # as experiments.ilc_convergence
+    runs = [
+        learn(ILCSettings(), options, plant_env("experiment"), seed, progress=False) for seed in range(20)
+    ]
+    row = plant_summary("experiment", runs)
+    captures = {f"c{k}": round(row[f"captured_within_{k}"] * 20) for k in range(4)}
+    errors = {f"e{k}": row[f"error_median_{k}"] for k in range(ITERATIONS)}
+    errors |= {f"p{k}": row[f"error_p90_{k}"] for k in range(ITERATIONS)}
+    assert_published(
+        "Convergence on the plant (`experiments.ilc_convergence`, 20 seeds each): {*} "
+        "| experiment | {c0}/20 | {c1}/20 | {c2}/20 | {c3}/20 | {first} | "
+        + " | ".join(f"{{e{k}}} ({{p{k}}})" for k in range(ITERATIONS))
+        + " |",
+        **captures,
+        first=row["first_capture_mean"],
+        **errors,
+    )
+    assert_published(
+        "Measured (20 seeds each): capture within 3 learning iterations on the experiment plant {c3}/20",
+        c3=captures["c3"],
+    )
+
+
+# --- system identification ---------------------------------------------------------------
+
+
+def test_identification_walk_through(walk_through):
+    report, identified, default = walk_through
+    assert_published(
+        "here θ1 {theta1} %, θ2 {theta2} %. With `rig.json` the third command swings up and holds "
+        '{held}/10 (mean time to swing up {*} s, against {t_default} s with the `"default"` model)',
+        theta1=report["fit"]["theta1"],
+        theta2=report["fit"]["theta2"],
+        held=identified["swung_up"],
+        t_default=default["swing_up_time_mean"],
+    )
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="README prints 0.61 s; measured 0.6045 s, 0.60 at that precision (rip-gym evaluate's table "
+    "prints 0.605, rounded up once more)",
+)
+def test_identification_mean_swing_up_time_with_the_identified_model(walk_through):
+    _, identified, _ = walk_through
+    assert_published(
+        "With `rig.json` the third command swings up and holds {*} (mean time to swing up {t_up} s,",
+        t_up=identified["swing_up_time_mean"],
+    )
+
+
+# --- NMPC alone (the washout-only variant; to be measured again, see the module's docstring)
+
+
+def test_nmpc_alone_figure_2_on_the_analytical_model():
+    fig2 = figure_run("fig02")[0]
+    assert fig2["held"], "Figure 2's NMPC alone on the model is not held"
+    assert fig2["swings"] == 1, f"Figure 2: {fig2['swings']} half-swings, the README says one swing"
+    assert_published(
+        "Fig. 2, NMPC on the analytical model (no Coulomb friction, ideal sensing): up at {t_up} s "
+        "after one swing, held.",
+        t_up=fig2["first_swing_up_time"],
+    )
+
+
+@runaways_expected
+def test_nmpc_alone_figures_3_to_6_on_the_experiment_plant():
+    runs = [figure_run(f"fig{k:02d}") for k in (3, 4, 5, 6)]
+    s = [summary for summary, _ in runs]
+    assert not any(x["held"] for x in s), "an NMPC-alone run of Figures 3–6 is held at the end"
+    _, run3 = runs[2]
+    assert run3.terminated, "run 3 (seed 2) is not ended by the runaway guard"
+    falls = [x["falls"] for x in s]
+    measured = {f"up{i}": x["first_swing_up_time"] for i, x in enumerate(s)}
+    measured |= {f"fall{i}": x["first_fall_time"] for i, x in enumerate(s)}
+    measured |= {f"again{i}": x["recovery_time"] for i, x in enumerate(s)}
+    assert_published(
+        "Figs. 3–6, NMPC alone on the experiment plant, four seeds: swung up at {up0}, {up1}, {up2} and "
+        "{up3} s, then **falls** (first at {fall0}, {fall1}, {fall2}, {fall3} s) and is **swung up again** "
+        "({again0}, {again1}, {again2}, {again3} s later), {fewest}–{most} times in 5 s, {*} "
+        "In run 3 (seed 2) the spinning speeds up until the pendulum passes 100 rad/s at {end} s",
+        **measured,
+        fewest=min(falls),
+        most=max(falls),
+        end=float(run3.times[-1]),
+    )
+
+
+@runaways_expected
+def test_nmpc_alone_robustness_swung_up_but_never_held():
+    cells = robustness("nmpc-alone").values()
+    ups = [round(c["swung_up_rate"] * c["n"]) for c in cells]
+    assert_published(
+        "NMPC alone: swung up in {fewest}–{most} of 50 in every cell, held in {held} of 50.",
+        fewest=min(ups),
+        most=max(ups),
+        held=same(round(c["held_rate"] * c["n"]) for c in cells),
+    )
+
+
+@runaways_expected
+def test_nmpc_alone_comparison_nominal():
+    result = nominal("nmpc-alone")
+    agg = result["aggregate"]
+    assert_published(
+        "Success rate (swung up and held to the end): {*} | nmpc-alone | {success} |",
+        success=agg["swung_up_rate"],
+    )
+    assert_published(
+        "The nominal scenario in full {*} | nmpc-alone | nominal | {success} | {t_up} | {balanced} | "
+        "{max_u} | {effort} |",
+        success=agg["swung_up_rate"],
+        t_up=agg["swing_up_time_mean"],
+        balanced=agg["upright_fraction_mean"],
+        max_u=agg["max_abs_torque"],
+        effort=agg["control_effort_mean"],
+    )
+    assert_published(
+        "env's runaway guard ends the episode: {ended} of its 20 nominal episodes end early",
+        ended=sum(e["terminated"] for e in result["episodes"]),
+    )
