@@ -397,11 +397,6 @@ def test_identification_walk_through(walk_through):
     )
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="README prints 0.61 s; measured 0.6045 s, 0.60 at that precision (rip-gym evaluate's table "
-    "prints 0.605, rounded up once more)",
-)
 def test_identification_mean_swing_up_time_with_the_identified_model(walk_through):
     _, identified, _ = walk_through
     assert_published(
