@@ -18,7 +18,7 @@ Quick start::
     run.captured_at, [t.error_norm for t in run.trials]
 """
 
-from ilc.basis import BASES, Basis, FourierBasis, LaguerreBasis, make_basis
+from ilc.basis import BASES, Basis, ContinuousLaguerreBasis, FourierBasis, LaguerreBasis, make_basis
 from ilc.learning import learn
 from ilc.openloop import HANGING, ILCSettings, OpenLoopResult, solve_open_loop
 from ilc.playback import ILCHybridPolicy, ILCPolicy
@@ -29,6 +29,7 @@ __all__ = [
     "BASES",
     "HANGING",
     "Basis",
+    "ContinuousLaguerreBasis",
     "FourierBasis",
     "ILCHybridPolicy",
     "ILCPolicy",

@@ -8,7 +8,10 @@ column n is the n-th basis function sampled at k = 0 … M−1, so that the inpu
     The discrete Laguerre functions of Appendix A, by the recursion
     ``L_{k+1} = Ω L_k``, ``L_0 = √(1−a²) (1, a, …, a^{N−1})``, Ω lower triangular with
     a on the diagonal and ``Ω_ij = a^{i−j−1} (a² − 1)`` below it. The set is
-    orthonormal over k = 0 … ∞ (the square root is lost in the printed text).
+    orthonormal over k = 0 … ∞ (the square root is lost in the printed text; the lost
+    root scales every function alike, which changes λ but not the solved input).
+    ``hold=k`` advances the recursion once every k samples (ψ_k = L_{⌊k/hold⌋}/√hold),
+    one reading of the paper's time scale (``experiments/ilc_paper.py``).
     Function i (from 0) is the impulse response, from k = 0, of
     ``(−1)^i √(1−a²)/(1 − a z⁻¹) · ((z⁻¹ − a)/(1 − a z⁻¹))^i``: the paper's
     ``L_i(z) = √(1−a²)/(z − a) · ((a z − 1)/(z − a))^{i−1}`` (i from 1) without its
@@ -21,6 +24,12 @@ column n is the n-th basis function sampled at k = 0 … M−1, so that the inpu
     orthonormal over the horizon. It does not decay: the paper's alternative, which it
     found worse ("Laguerre functions decay exponentially toward the end of the horizon
     ... avoiding control peaking at the end of the horizon").
+:class:`ContinuousLaguerreBasis`
+    The continuous-time Laguerre functions of Appendix A (eq. 17-18),
+    ``f_i(t) = √(2p) e^{−pt} L_{i−1}(2pt)`` with the Laguerre polynomial L_{i−1} and pole
+    p (1/s), sampled at t_k = k ts and scaled by √ts so that the sampled set is
+    orthonormal as ts → 0. With ``p = −ln(a)/τ`` it decays by the paper's a once per
+    time unit τ, another reading of a = 0.9 (``experiments/ilc_paper.py``).
 """
 
 from __future__ import annotations
@@ -33,8 +42,9 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+import scipy.special
 
-__all__ = ["BASES", "Basis", "FourierBasis", "LaguerreBasis", "make_basis"]
+__all__ = ["BASES", "Basis", "ContinuousLaguerreBasis", "FourierBasis", "LaguerreBasis", "make_basis"]
 
 
 class Basis(abc.ABC):
@@ -77,16 +87,23 @@ class LaguerreBasis(Basis):
         N, the number of functions (paper: 10).
     pole : float
         Laguerre pole a in (0, 1), the decay factor (paper: 0.9).
+    hold : int
+        Samples per step of the recursion (1: the paper's, once per sample). With
+        ``hold=k`` each L_j is held for k samples and divided by √k, so the sampled set
+        stays orthonormal.
     """
 
     n_functions: int = 10
     pole: float = 0.9
+    hold: int = 1
     kind = "laguerre"
 
     def __post_init__(self) -> None:
         _check_count(self.n_functions)
         if not (isinstance(self.pole, (int, float)) and 0.0 < self.pole < 1.0):
             raise ValueError(f"the Laguerre pole must lie in (0, 1), got {self.pole!r}")
+        if not (isinstance(self.hold, (int, np.integer)) and self.hold >= 1):
+            raise ValueError(f"hold must be an integer >= 1 (samples per recursion step), got {self.hold!r}")
 
     def omega(self) -> np.ndarray:
         """Ω (N, N): a on the diagonal, ``a^{i−j−1} (a² − 1)`` below it."""
@@ -101,18 +118,60 @@ class LaguerreBasis(Basis):
         return math.sqrt(1.0 - a * a) * a ** np.arange(self.n_functions)
 
     def matrix(self, M: int) -> np.ndarray:
-        return _laguerre_matrix(self.n_functions, float(self.pole), _check_horizon(M))
+        return _laguerre_matrix(self.n_functions, float(self.pole), int(self.hold), _check_horizon(M))
 
 
 @functools.lru_cache(maxsize=64)
-def _laguerre_matrix(n: int, a: float, M: int) -> np.ndarray:
+def _laguerre_matrix(n: int, a: float, hold: int, M: int) -> np.ndarray:
     basis = LaguerreBasis(n, a)
     omega, L = basis.omega(), basis.initial()
-    out = np.empty((M, n))
-    for k in range(M):
-        out[k] = L
+    steps = np.empty((-(-M // hold), n))
+    for k in range(len(steps)):
+        steps[k] = L
         L = omega @ L
+    out = np.repeat(steps, hold, axis=0)[:M] / math.sqrt(hold)
     out.flags.writeable = False  # shared by the cache
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class ContinuousLaguerreBasis(Basis):
+    """Continuous-time Laguerre functions of Appendix A (eq. 17), sampled.
+
+    Parameters
+    ----------
+    n_functions : int
+        N, the number of functions.
+    pole : float
+        Laguerre pole p (1/s), > 0; the functions decay like e^{−pt}.
+    sample_time : float
+        ts (s), the spacing of the samples (the ILC's dt).
+    """
+
+    n_functions: int = 10
+    pole: float = 21.0
+    sample_time: float = 0.005
+    kind = "laguerre-continuous"
+
+    def __post_init__(self) -> None:
+        _check_count(self.n_functions)
+        for name in ("pole", "sample_time"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+    def matrix(self, M: int) -> np.ndarray:
+        return _continuous_laguerre_matrix(
+            self.n_functions, float(self.pole), float(self.sample_time), _check_horizon(M)
+        )
+
+
+@functools.lru_cache(maxsize=64)
+def _continuous_laguerre_matrix(n: int, p: float, ts: float, M: int) -> np.ndarray:
+    t = np.arange(M) * ts
+    columns = [math.sqrt(2.0 * p * ts) * np.exp(-p * t) * scipy.special.eval_laguerre(i, 2.0 * p * t) for i in range(n)]
+    out = np.stack(columns, axis=1)
+    out.flags.writeable = False
     return out
 
 
@@ -157,7 +216,11 @@ def _fourier_matrix(n: int, M: int) -> np.ndarray:
 
 
 #: Basis classes by their ``kind``.
-BASES: dict[str, type[Basis]] = {"laguerre": LaguerreBasis, "fourier": FourierBasis}
+BASES: dict[str, type[Basis]] = {
+    "laguerre": LaguerreBasis,
+    "laguerre-continuous": ContinuousLaguerreBasis,
+    "fourier": FourierBasis,
+}
 
 
 def make_basis(spec: Basis | Mapping[str, Any]) -> Basis:

@@ -8,7 +8,9 @@ The run is saved after every trial. The command's options and its action, for
 
 The trials run on :data:`ilc.trials.DEFAULT_ENV` (the paper's Euler velocity
 estimates, angle observations) with the ``--env`` overrides on top; the ILC settings
-take the env's dt and torque limit (:func:`ilc.learning.settings_for`). The run file
+take the env's dt and torque limit (:func:`ilc.learning.settings_for`) under the
+``--preset`` (:data:`ilc.learning.PRESETS`: ``default`` or ``paper``), whose basis
+``--basis``, ``--basis-size`` and ``--pole`` change when given. The run file
 (:func:`ilc.runfile.save_run`, written atomically after every trial) holds the
 settings and the learned feedforward; ``rip-gym evaluate ilc --policy-arg path=FILE``
 plays it.
@@ -21,9 +23,7 @@ import sys
 
 from tqdm import tqdm
 
-from ilc.basis import BASES, make_basis
-from ilc.learning import learn_on, settings_for
-from ilc.openloop import DEFAULT_BASIS
+from ilc.learning import PRESETS, learn_on, options_for, settings_for
 from ilc.runfile import LearningOptions, LearningRun, summary
 from ilc.trials import DEFAULT_ENV, TrialRecord
 from rip_gym.cli.options import integer, output_file, real
@@ -36,6 +36,8 @@ DESCRIPTION = (
     "Learn the ILC swing-up on the plant (Jung & Wen 2003, Section 2): one line per trial, "
     "the run saved after every trial."
 )
+#: Bases of ``--basis``: those whose fields are N and, for Laguerre, the pole a.
+_CLI_BASES = ("fourier", "laguerre")
 #: Default run file of ``rip-gym learn``.
 DEFAULT_OUT = "results/ilc/learned.json"
 
@@ -60,16 +62,21 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         "--max-trials", type=integer(1), default=default_trials, help=f"trials at most (default {default_trials})"
     )
     parser.add_argument(
-        "--basis", choices=sorted(BASES), default=DEFAULT_BASIS.kind,
-        help=f"basis of the input (default {DEFAULT_BASIS.kind})",
+        "--preset", choices=sorted(PRESETS), default="default",
+        help="ILC settings and update: default (Laguerre N=30, capped update) or paper "
+        "(Section 5.1: Laguerre N=10, a=0.9 per sample, the paper's update); default default",
     )  # fmt: skip
     parser.add_argument(
-        "--basis-size", type=integer(1), default=DEFAULT_BASIS.n_functions,
-        help=f"number of basis functions N (default {DEFAULT_BASIS.n_functions})",
+        "--basis", choices=_CLI_BASES, default=None,
+        help="basis of the input (default the preset's, laguerre)",
     )  # fmt: skip
     parser.add_argument(
-        "--pole", type=real(0.0), default=DEFAULT_BASIS.pole,
-        help=f"Laguerre pole a (default {DEFAULT_BASIS.pole}; ignored for fourier)",
+        "--basis-size", type=integer(1), default=None,
+        help="number of basis functions N (default the preset's: 30, paper 10)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--pole", type=real(0.0), default=None,
+        help="Laguerre pole a (default the preset's, 0.9; ignored for fourier)",
     )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (the trial lines stay)")
     parser.set_defaults(run=run)
@@ -104,8 +111,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"{args.out} holds a run already: pass --resume to continue it, or another --out")
     env = make_env(args.env, **DEFAULT_ENV)  # only read for its configuration
     try:
-        settings = settings_for(env, basis=make_basis(_basis_fields(args)))
-        options = LearningOptions(max_trials=args.max_trials)
+        settings = settings_for(env, args.preset)
+        settings = settings.replace(basis=_basis_fields(args, settings.basis.settings()))
+        options = options_for(args.preset, max_trials=args.max_trials)
         try:
             learned = learn_on(
                 env, args.seed, options, settings, path=args.out, resume=args.resume,
@@ -124,9 +132,14 @@ def _print_trial(record: TrialRecord) -> None:
     tqdm.write(format_trial(record))  # above the progress bar, which stays at the bottom
 
 
-def _basis_fields(args: argparse.Namespace) -> dict[str, object]:
-    fields: dict[str, object] = {"kind": args.basis, "n_functions": args.basis_size}
-    if args.basis == "laguerre":  # the only basis with a pole
+def _basis_fields(args: argparse.Namespace, preset: dict[str, object]) -> dict[str, object]:
+    """The preset's basis with the ``--basis``, ``--basis-size`` and ``--pole`` given."""
+    kind = args.basis or preset["kind"]
+    fields: dict[str, object] = dict(preset) if kind == preset["kind"] else {"kind": kind}
+    if args.basis_size is not None:
+        fields["n_functions"] = args.basis_size
+    fields.setdefault("n_functions", preset["n_functions"])
+    if kind == "laguerre" and args.pole is not None:  # the only basis with a pole
         fields["pole"] = args.pole
     return fields
 

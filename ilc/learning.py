@@ -29,6 +29,24 @@ After every completed trial the run is written, atomically, to its JSON file
 (:mod:`ilc.runfile`). :func:`learn` with ``resume=True`` continues such a file from its
 last completed trial. :func:`learn_on` learns with trials on the configuration of a
 given env (:func:`env_config`, :func:`settings_for`).
+
+**Presets** (:data:`PRESETS`, :func:`settings_for` and :func:`options_for` take a
+name): ``"default"`` is the defaults of :class:`~ilc.openloop.ILCSettings` and
+:class:`~ilc.runfile.LearningOptions` (N = 30 Laguerre functions, the capped update).
+``"paper"`` is Section 5.1 as printed: T = 1.5 s, Laguerre N = 10, a = 0.9, γ = 0.45,
+u_max = 0.45 N·m, and the paper's update (the full Newton step η = 1 with Armijo's rule
+across trials, no cap on the input change). Its basis is the reading of a = 0.9 that the
+paper's formula gives at its sample time: the discrete recursion of Appendix A,
+``L_{k+1} = Ω L_k``, advanced once per ts = 5 ms sample, so that a = 0.9 is the decay
+per 5 ms (a continuous pole of p = −ln(0.9)/ts = 21 1/s; the bilinear map gives the
+same 21 1/s). The paper names no other time unit for a, and Appendix A's discrete set
+is indexed by the sample k of ``u_k = Ψ_k λ``. **On our experiment plant this reading
+does not work as the paper reports**: the model solve stalls (the ten functions hold
+99 % of their energy within the first 1.0 s of the 1.5 s horizon) and the learning
+captures in none of 20 seeds. ``experiments/ilc_paper.py`` sweeps the other readings
+(a per time unit τ = k ts, the recursion held k samples, the continuous basis of
+eq. 17, a = 0.95) and finds none that captures within 3 iterations in ≥ 90 % of seeds
+except in a window of τ too narrow to be a reading rather than a fit (see the README).
 """
 
 from __future__ import annotations
@@ -42,6 +60,7 @@ import gymnasium as gym
 import numpy as np
 from tqdm import tqdm
 
+from ilc.basis import LaguerreBasis
 from ilc.openloop import ILCSettings, OpenLoopResult, solve_open_loop
 from ilc.runfile import LearningOptions, LearningRun, Trial, load_run, plain_json, save_run
 from ilc.trials import DEFAULT_ENV, TrialRecord, run_trial, trial_env, trial_seed
@@ -49,7 +68,35 @@ from ilc.update import learning_direction
 from rip_gym.model.shooting import first_step
 from rip_gym.policies.balancer import LQRBalancer
 
-__all__ = ["env_config", "learn", "learn_on", "settings_for"]
+__all__ = ["PRESETS", "env_config", "learn", "learn_on", "options_for", "preset", "settings_for"]
+
+#: Named learning configurations (see the module docstring): for each, the fields of
+#: :class:`ILCSettings` and of :class:`LearningOptions` it sets over their defaults.
+PRESETS: Mapping[str, tuple[Mapping[str, Any], Mapping[str, Any]]] = {
+    "default": ({}, {}),
+    "paper": (
+        {"horizon": 1.5, "basis": LaguerreBasis(10, 0.9), "gamma": 0.45, "u_max": 0.45},
+        {"step": 1.0, "max_input_step": None, "backtrack": True},
+    ),
+}
+
+
+def preset(name: str) -> tuple[Mapping[str, Any], Mapping[str, Any]]:
+    """The (settings fields, options fields) of the preset `name` of :data:`PRESETS`.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, naming the allowed ones.
+    """
+    if name not in PRESETS:
+        raise ValueError(f"unknown ILC preset {name!r}; allowed: {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+def options_for(name: str = "default", **changes: Any) -> LearningOptions:
+    """:class:`LearningOptions` of the preset `name`, with `changes` (e.g. ``max_trials``) over it."""
+    return LearningOptions(**{**preset(name)[1], **changes})
 
 
 def _next_trial(run: LearningRun, record: TrialRecord) -> tuple[np.ndarray, float, int]:
@@ -207,23 +254,27 @@ def env_config(env: gym.Env) -> dict[str, Any]:
     return plain_json(kwargs)
 
 
-def settings_for(env: gym.Env, **changes: Any) -> ILCSettings:
-    """:class:`ILCSettings` for `env`: its dt, and its torque limit as the penalty's u_max.
+def settings_for(env: gym.Env, name: str = "default", **changes: Any) -> ILCSettings:
+    """:class:`ILCSettings` for `env`: its dt, its torque limit as the penalty's u_max, the preset `name`.
 
     Parameters
     ----------
     env : gym.Env
         A rip-gym env.
+    name : str
+        A preset of :data:`PRESETS`; its fields override the env's (``"paper"`` sets
+        u_max = 0.45 N·m, the paper's).
     **changes
-        Other fields of the settings (e.g. ``basis``).
+        Other fields of the settings (e.g. ``basis``), applied last.
 
     Raises
     ------
     ValueError
-        If the horizon is not a whole number of the env's samples, or a field is invalid.
+        For an unknown preset, if the horizon is not a whole number of the env's
+        samples, or if a field is invalid.
     """
     base = env.unwrapped
-    return ILCSettings(**{"dt": base.dt, "u_max": base.torque_limit, **changes})
+    return ILCSettings(**{"dt": base.dt, "u_max": base.torque_limit, **preset(name)[0], **changes})
 
 
 def learn_on(

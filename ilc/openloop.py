@@ -123,6 +123,8 @@ class ILCSettings:
         means better approximation of u but it also increases the computation load")
         allows it: the solve takes milliseconds. (The Fourier basis with the paper's
         N = 10 does as well here: capture after one iteration in 50 of 50 runs.)
+        The paper's N = 10 is the preset ``"paper"`` of :data:`ilc.learning.PRESETS`;
+        ``experiments/ilc_paper.py`` measures the readings of its time scale.
     gamma, u_max : float
         Penalty weight and threshold (N·m). Paper: 0.45, 0.45.
     method : {"euler", "rk4"}

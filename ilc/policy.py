@@ -13,9 +13,9 @@ from collections.abc import Mapping
 import gymnasium as gym
 import numpy as np
 
-from ilc.learning import learn_on
+from ilc.learning import learn_on, options_for, settings_for
 from ilc.playback import ILCHybridPolicy
-from ilc.runfile import LearningOptions, LearningRun, load_run, summary
+from ilc.runfile import LearningRun, load_run, summary
 from ilc.trials import trial_env
 from rip_gym.policies.hybrid import DEFAULT_CAPTURE, DEFAULT_RELEASE, CaptureRegion
 
@@ -30,6 +30,7 @@ def make_ilc_policy(
     capture: CaptureRegion | Mapping[str, float] = DEFAULT_CAPTURE,
     release: float = DEFAULT_RELEASE,
     verbose: bool = True,
+    preset: str = "default",
 ) -> ILCHybridPolicy:
     """:class:`ILCHybridPolicy` for `env`: learned on it now, or read from a run file.
 
@@ -59,6 +60,11 @@ def make_ilc_policy(
         As for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
     verbose : bool
         Print :func:`ilc.runfile.summary`, the number of trials and the capture.
+    preset : str
+        The learning's configuration, a name of :data:`ilc.learning.PRESETS`:
+        ``"default"`` (N = 30 Laguerre functions, the capped update) or ``"paper"``
+        (Section 5.1's N = 10, a = 0.9 per 5 ms sample, the paper's update; see
+        :mod:`ilc.learning`); unused with `path`.
 
     Returns
     -------
@@ -69,11 +75,13 @@ def make_ilc_policy(
     Raises
     ------
     ValueError
-        If the run file's plant (dt, torque limit, parameters) is not `env`'s.
+        If the run file's plant (dt, torque limit, parameters) is not `env`'s, or the
+        preset is unknown.
     """
+    settings = settings_for(env, preset)  # also checks the preset's name with a path
     if path is None:
-        options = LearningOptions() if max_trials is None else LearningOptions(max_trials=max_trials)
-        run = learn_on(env, seed, options, progress=None if verbose else False)
+        options = options_for(preset, **({} if max_trials is None else {"max_trials": max_trials}))
+        run = learn_on(env, seed, options, settings, progress=None if verbose else False)
     else:
         run = load_run(path)
         check_plant(run, env, path)

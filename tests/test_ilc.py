@@ -10,6 +10,7 @@ import scipy.signal
 
 import rip_gym
 from ilc import (
+    ContinuousLaguerreBasis,
     FourierBasis,
     ILCHybridPolicy,
     ILCPolicy,
@@ -22,6 +23,7 @@ from ilc import (
     make_ilc_policy,
     solve_open_loop,
 )
+from ilc.learning import options_for, settings_for
 from ilc.openloop import (
     HANGING,
     endpoint_error,
@@ -95,13 +97,37 @@ def test_fourier_is_orthonormal_over_the_horizon(n, M):
     np.testing.assert_allclose(psi.T @ psi, np.eye(n), atol=1e-12)
 
 
+def test_held_laguerre_advances_the_recursion_every_k_samples_and_stays_orthonormal():
+    plain, held = LaguerreBasis(6, 0.8).matrix(40), LaguerreBasis(6, 0.8, hold=3).matrix(120)
+    np.testing.assert_allclose(held[::3], plain / np.sqrt(3))
+    np.testing.assert_array_equal(held[1::3], held[::3])
+    long = LaguerreBasis(6, 0.8, hold=3).matrix(3000)
+    np.testing.assert_allclose(long.T @ long, np.eye(6), atol=1e-10)
+
+
+def test_continuous_laguerre_is_appendix_a_sampled():
+    # Eq. 18: F_i(s) = √(2p) (s − p)^(i−1) / (s + p)^i; its impulse response, sampled, times √ts.
+    p, ts = 7.0, 0.005
+    psi = ContinuousLaguerreBasis(4, p, ts).matrix(400)
+    for i in range(4):
+        num = np.sqrt(2 * p) * np.poly(np.full(i, p)) if i else [np.sqrt(2 * p)]
+        _, y = scipy.signal.impulse((num, np.poly(np.full(i + 1, -p))), T=np.arange(400) * ts)
+        np.testing.assert_allclose(psi[:, i], np.sqrt(ts) * y, atol=1e-6)
+    dense = ContinuousLaguerreBasis(4, p, 1e-4).matrix(40000)
+    np.testing.assert_allclose(dense.T @ dense, np.eye(4), atol=2e-3)
+
+
 def test_basis_settings_round_trip_and_bad_input():
-    for basis in (LaguerreBasis(12, 0.8), FourierBasis(5)):
+    for basis in (LaguerreBasis(12, 0.8), LaguerreBasis(5, 0.9, hold=2), ContinuousLaguerreBasis(3, 9.0, 0.004), FourierBasis(5)):
         assert make_basis(json.loads(json.dumps(basis.settings()))) == basis
     with pytest.raises(ValueError, match="pole"):
         LaguerreBasis(10, 1.0)
     with pytest.raises(ValueError, match="n_functions"):
         FourierBasis(0)
+    with pytest.raises(ValueError, match="hold must be an integer >= 1"):
+        LaguerreBasis(10, 0.9, hold=0)
+    with pytest.raises(ValueError, match="pole must be a finite number > 0"):
+        ContinuousLaguerreBasis(10, -1.0)
     with pytest.raises(ValueError, match="unknown basis kind"):
         make_basis({"kind": "wavelet"})
     with pytest.raises(ValueError, match="horizon"):
@@ -211,9 +237,6 @@ def test_open_loop_solve_reports_non_convergence_in_its_result():
     one = solve_open_loop(SETTINGS.replace(max_iterations=1))
     assert not one.converged and "max_iterations=1" in one.message
     assert one.iterations == 1 and one.error_norms[1] < one.error_norms[0]
-    # The paper's N = 10 at a = 0.9 stalls on this model (ilc.openloop.ILCSettings).
-    paper = solve_open_loop(SETTINGS.replace(basis=LaguerreBasis(10, 0.9)))
-    assert not paper.converged and "stalled" in paper.message
     blown = solve_open_loop(SETTINGS, initial=np.full(SETTINGS.basis.n_functions, 1e6))
     assert not blown.converged and "not finite" in blown.message
 
@@ -366,3 +389,38 @@ def test_the_update_linearizes_along_the_applied_input_not_the_commanded():
     along_applied, *_ = learning_direction(coefficients, measured, applied, settings)
     along_commanded, *_ = learning_direction(coefficients, measured, commanded, settings)
     assert np.max(np.abs(along_applied - along_commanded)) > 1e-3 * np.max(np.abs(along_applied))
+
+
+# --- preset=paper (issue 10, item 4) ---------------------------------------------------
+
+
+def test_the_paper_preset_is_section_5_1_read_per_sample():
+    env = _env()
+    paper, default = settings_for(env, "paper"), settings_for(env)
+    assert (paper.horizon, paper.dt, paper.steps, paper.gamma, paper.u_max) == (1.5, 0.005, 300, 0.45, 0.45)
+    assert paper.basis == LaguerreBasis(10, 0.9, hold=1)  # a = 0.9 per 5 ms sample
+    assert default.basis == LaguerreBasis(30, 0.9)  # the default is left as it is
+    assert options_for("paper").max_input_step is None and options_for("paper").step == 1.0
+    assert options_for("default") == LearningOptions() and options_for("paper", max_trials=2).max_trials == 2
+    for bad in (lambda: settings_for(env, "papers"), lambda: options_for("Paper"), lambda: make_ilc_policy(env, preset="x")):
+        with pytest.raises(ValueError, match=r"unknown ILC preset .*allowed: \['default', 'paper'\]"):
+            bad()
+
+
+def test_the_paper_preset_fails_on_the_experiment_plant_as_documented():
+    # The documented failure (ilc.learning, README): at a = 0.9 per sample the ten
+    # functions die out by 1.0 s of the 1.5 s horizon, the model solve stalls far from
+    # upright, and learning on the experiment plant does not capture within 3 iterations.
+    from experiments.ilc_paper import score_ilc
+    from experiments.plants import experiment_env
+
+    paper = settings_for(_env(), "paper")
+    energy = np.cumsum(paper.psi()[:, -1] ** 2) / np.sum(paper.psi()[:, -1] ** 2)
+    assert np.searchsorted(energy, 0.99) == 199
+    solved = solve_open_loop(paper)
+    assert not solved.converged and "stalled" in solved.message and solved.error_norms[-1] > 1.0
+    score = score_ilc(None, experiment_env(velocity_estimator="euler"), [0], "paper")
+    assert score["captured_within_3"] == 0.0 and not score["solve_converged"]
+    # Laguerre against Fourier at the paper's N = 10 (claim (f)): Fourier captures.
+    fourier = score_ilc(None, experiment_env(velocity_estimator="euler"), [0], "paper", "fourier")
+    assert fourier["captured_within_3"] == 1.0 and fourier["max_abs_u"] < 0.45
