@@ -1,4 +1,4 @@
-"""ILC as the paper ran it (Section 5.1): the readings of its basis's time scale, and a score for the calibration.
+"""ILC as the paper ran it (Section 5.1): the readings of a = 0.9's time scale; a score of claims (e), (f).
 
 Run: ``python -m experiments.ilc_paper [--out DIR] [--seeds N]`` (default
 ``results/ilc/``, seeds 0 … 19; about 3 minutes on one core).
@@ -96,7 +96,9 @@ def readings() -> dict[str, Basis]:
         out[f"recursion held {k} samples"] = LaguerreBasis(10, _A, hold=k)
     for k in (1, 2, 2.5, 3, 3.5, 4):
         pole = -math.log(_A) / (k * _TS)
-        out[f"continuous, p = {pole:.1f} 1/s (τ = {k * _TS * 1e3:g} ms)"] = ContinuousLaguerreBasis(10, pole, _TS)
+        out[f"continuous, p = {pole:.1f} 1/s (τ = {k * _TS * 1e3:g} ms)"] = ContinuousLaguerreBasis(
+            10, pole, _TS
+        )
     out["a = 0.95 per sample"] = LaguerreBasis(10, 0.95)
     out["Fourier N = 10"] = FourierBasis(10)
     out["Laguerre N = 30, a = 0.9 (default basis)"] = LaguerreBasis(30, _A)
@@ -222,7 +224,9 @@ def score_ilc(
     return {**_summary(runs), "elapsed": time.perf_counter() - start}
 
 
-def _job(label: str, settings: ILCSettings, plant_env: Mapping[str, Any], seed: int, out: pathlib.Path) -> Job:
+def _job(
+    label: str, settings: ILCSettings, plant_env: Mapping[str, Any], seed: int, out: pathlib.Path
+) -> Job:
     def compute(bar: tqdm) -> dict[str, Any]:
         return run_one(settings, "paper", plant_env, seed)
 
@@ -250,7 +254,9 @@ def plot(rows: Sequence[Mapping[str, Any]], path: pathlib.Path) -> None:
     y = np.arange(len(rows))
     ax.barh(y, [100 * r["captured_within_3"] for r in rows], color="tab:blue")
     ax.axvline(90, color="k", linestyle="--", linewidth=0.8, label="goal 90 %")
-    ax.set_yticks(y, [r["reading"] + ("" if r["solve_converged"] else " (no solve)") for r in rows], fontsize="small")
+    ax.set_yticks(
+        y, [r["reading"] + ("" if r["solve_converged"] else " (no solve)") for r in rows], fontsize="small"
+    )
     ax.invert_yaxis()
     ax.set(xlabel="captured within 3 learning iterations (% of seeds)", xlim=(0, 100))
     ax.set_title("ILC, N = 10 (unless noted), experiment plant", fontsize="medium")
@@ -280,7 +286,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         f"Experiment plant, Euler velocities, seeds 0 … {len(seeds) - 1}; the paper's update "
         f"(preset=paper), iterations 0 … {ITERATIONS}."
     )
-    text = "\n\n".join(["# ILC as the paper ran it", intro, markdown_table(headers, [_row(r["reading"], r) for r in rows])])
+    text = "\n\n".join(
+        ["# ILC as the paper ran it", intro, markdown_table(headers, [_row(r["reading"], r) for r in rows])]
+    )
     write_text(text + "\n", out / "paper.md")
     print(text)
 

@@ -169,7 +169,10 @@ class ContinuousLaguerreBasis(Basis):
 @functools.lru_cache(maxsize=64)
 def _continuous_laguerre_matrix(n: int, p: float, ts: float, M: int) -> np.ndarray:
     t = np.arange(M) * ts
-    columns = [math.sqrt(2.0 * p * ts) * np.exp(-p * t) * scipy.special.eval_laguerre(i, 2.0 * p * t) for i in range(n)]
+    columns = [
+        math.sqrt(2.0 * p * ts) * np.exp(-p * t) * scipy.special.eval_laguerre(i, 2.0 * p * t)
+        for i in range(n)
+    ]
     out = np.stack(columns, axis=1)
     out.flags.writeable = False
     return out

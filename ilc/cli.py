@@ -63,8 +63,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--preset", choices=sorted(PRESETS), default="default",
-        help="ILC settings and update: default (Laguerre N=30, capped update) or paper "
-        "(Section 5.1: Laguerre N=10, a=0.9 per sample, the paper's update); default default",
+        help="ILC settings and update: default (Laguerre N=30, capped update, the default) "
+        "or paper (Section 5.1: Laguerre N=10, a=0.9 per sample, the paper's update)",
     )  # fmt: skip
     parser.add_argument(
         "--basis", choices=_CLI_BASES, default=None,
@@ -133,7 +133,7 @@ def _print_trial(record: TrialRecord) -> None:
 
 
 def _basis_fields(args: argparse.Namespace, preset: dict[str, object]) -> dict[str, object]:
-    """The preset's basis with the ``--basis``, ``--basis-size`` and ``--pole`` given."""
+    """The `preset` basis's settings with the ``--basis``, ``--basis-size`` and ``--pole`` given."""
     kind = args.basis or preset["kind"]
     fields: dict[str, object] = dict(preset) if kind == preset["kind"] else {"kind": kind}
     if args.basis_size is not None:

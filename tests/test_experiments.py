@@ -10,6 +10,7 @@ from experiments import (
     common,
     episodes,
     ilc_common,
+    ilc_paper,
     nmpc_common,
     nmpc_figures,
     nmpc_horizon,
@@ -87,6 +88,30 @@ def test_the_ilc_experiments_run_on_the_same_rig_with_euler_rates():
 
 
 # --- the scripts ----------------------------------------------------------------------
+
+
+def test_ilc_paper_sweeps_the_readings_resumably_and_scores(tmp_path, monkeypatch, capsys):
+    from ilc import FourierBasis, LaguerreBasis
+
+    two = {"per sample (preset=paper)": LaguerreBasis(10, 0.9), "Fourier N = 10": FourierBasis(10)}
+    monkeypatch.setattr(ilc_paper, "readings", lambda: two)
+    ilc_paper.main(["--out", str(tmp_path), "--seeds", "1"])
+    table = (tmp_path / "paper.md").read_text()
+    assert "| per sample (preset=paper) | not converged |" in table
+    assert "| 0/1 |" in table and "| 1/1 |" in table
+    assert [r["captured_within_3"] for r in rows(tmp_path / "paper.csv")] == ["0", "1"]
+    assert (tmp_path / "paper.png").stat().st_size > 0
+    monkeypatch.setattr(ilc_paper, "run_one", None)  # resumed from the cache: nothing is learned again
+    ilc_paper.main(["--out", str(tmp_path), "--seeds", "1"])
+    assert capsys.readouterr().out.count("| 1/1 |") == 2
+    for bad, match in [
+        ({"seeds": []}, "at least one seed"),
+        ({"basis": "wavelet"}, "allowed: 'laguerre', 'fourier'"),
+        ({"preset": "papers"}, r"allowed: \['default', 'paper'\]"),
+    ]:
+        kwargs = {"seeds": [0], **bad}
+        with pytest.raises(ValueError, match=match):
+            ilc_paper.score_ilc(None, plants.experiment_env(velocity_estimator="euler"), **kwargs)
 
 
 def test_figures(tmp_path):

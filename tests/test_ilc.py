@@ -118,7 +118,12 @@ def test_continuous_laguerre_is_appendix_a_sampled():
 
 
 def test_basis_settings_round_trip_and_bad_input():
-    for basis in (LaguerreBasis(12, 0.8), LaguerreBasis(5, 0.9, hold=2), ContinuousLaguerreBasis(3, 9.0, 0.004), FourierBasis(5)):
+    for basis in (
+        LaguerreBasis(12, 0.8),
+        LaguerreBasis(5, 0.9, hold=2),
+        ContinuousLaguerreBasis(3, 9.0, 0.004),
+        FourierBasis(5),
+    ):
         assert make_basis(json.loads(json.dumps(basis.settings()))) == basis
     with pytest.raises(ValueError, match="pole"):
         LaguerreBasis(10, 1.0)
@@ -402,7 +407,11 @@ def test_the_paper_preset_is_section_5_1_read_per_sample():
     assert default.basis == LaguerreBasis(30, 0.9)  # the default is left as it is
     assert options_for("paper").max_input_step is None and options_for("paper").step == 1.0
     assert options_for("default") == LearningOptions() and options_for("paper", max_trials=2).max_trials == 2
-    for bad in (lambda: settings_for(env, "papers"), lambda: options_for("Paper"), lambda: make_ilc_policy(env, preset="x")):
+    for bad in (
+        lambda: settings_for(env, "papers"),
+        lambda: options_for("Paper"),
+        lambda: make_ilc_policy(env, preset="x"),
+    ):
         with pytest.raises(ValueError, match=r"unknown ILC preset .*allowed: \['default', 'paper'\]"):
             bad()
 

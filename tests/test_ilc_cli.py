@@ -28,18 +28,21 @@ def _args(*argv):
 def test_parser_defaults_and_action():
     args = _args()
     assert args.out == pathlib.Path(DEFAULT_OUT) and args.seed == 0 and not args.resume and args.env == []
-    assert args.preset == "default" and args.basis is None and args.basis_size is None and args.run is run
+    assert args.preset == "default" and args.basis is None and args.basis_size is None
+    assert args.run is run
 
 
 def test_learn_with_the_paper_preset_and_evaluate_with_it(tmp_path, capsys):
     out = tmp_path / "paper.json"
     assert run(_args("--preset", "paper", "--max-trials", "1", "--out", str(out), "--no-progress")) == 0
     learned = load_run(out)
-    assert learned.settings.basis.settings() == {"kind": "laguerre", "n_functions": 10, "pole": 0.9, "hold": 1}
+    paper = {"kind": "laguerre", "n_functions": 10, "pole": 0.9, "hold": 1}
+    assert learned.settings.basis.settings() == paper
     assert learned.options.max_input_step is None and learned.settings.gamma == 0.45
     pole = tmp_path / "pole.json"
-    assert run(_args("--preset", "paper", "--pole", "0.95", "--max-trials", "1", "--out", str(pole), "--no-progress")) == 0
-    assert load_run(pole).settings.basis.settings() == {"kind": "laguerre", "n_functions": 10, "pole": 0.95, "hold": 1}
+    argv = ["--preset", "paper", "--pole", "0.95", "--max-trials", "1", "--out", str(pole), "--no-progress"]
+    assert run(_args(*argv)) == 0
+    assert load_run(pole).settings.basis.settings() == {**paper, "pole": 0.95}
     with pytest.raises(SystemExit, match="2"):
         _args("--preset", "papers")
     assert "invalid choice: 'papers'" in capsys.readouterr().err
