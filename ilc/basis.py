@@ -143,13 +143,14 @@ class ContinuousLaguerreBasis(Basis):
     n_functions : int
         N, the number of functions.
     pole : float
-        Laguerre pole p (1/s), > 0; the functions decay like e^{−pt}.
+        Laguerre pole p (1/s), > 0; the functions decay like e^{−pt}. Default
+        −ln(0.9)/5 ms = 21.07 1/s, the paper's a = 0.9 per 5 ms sample.
     sample_time : float
-        ts (s), the spacing of the samples (the ILC's dt).
+        ts (s), the spacing of the samples (the ILC's dt; default 5 ms, the paper's).
     """
 
     n_functions: int = 10
-    pole: float = 21.0
+    pole: float = -math.log(0.9) / 0.005
     sample_time: float = 0.005
     kind = "laguerre-continuous"
 

@@ -180,6 +180,11 @@ class ILCSettings:
         if self.method not in METHODS:
             raise ValueError(f"unknown method {self.method!r}; allowed: {sorted(METHODS)}")
         horizon_steps(self.horizon, self.dt)
+        sampled = getattr(self.basis, "sample_time", self.dt)  # a basis of a continuous time
+        if not math.isclose(sampled, self.dt, rel_tol=1e-9):
+            raise ValueError(
+                f"the basis is sampled every {sampled} s, the settings' dt is {self.dt} s; they must agree"
+            )
         for name in ("gamma", "u_max", "velocity_weight", "tolerance", "input_tolerance"):
             positive(name, getattr(self, name))
         if not (0.0 < self.min_step <= 1.0):

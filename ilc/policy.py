@@ -75,11 +75,11 @@ def make_ilc_policy(
     Raises
     ------
     ValueError
-        If the run file's plant (dt, torque limit, parameters) is not `env`'s, or the
-        preset is unknown.
+        If the run file's plant (dt, torque limit, parameters) is not `env`'s, or
+        (when learning) the preset is unknown.
     """
-    settings = settings_for(env, preset)  # also checks the preset's name with a path
     if path is None:
+        settings = settings_for(env, preset)
         options = options_for(preset, **({} if max_trials is None else {"max_trials": max_trials}))
         run = learn_on(env, seed, options, settings, progress=None if verbose else False)
     else:

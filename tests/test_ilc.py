@@ -115,6 +115,8 @@ def test_continuous_laguerre_is_appendix_a_sampled():
         np.testing.assert_allclose(psi[:, i], np.sqrt(ts) * y, atol=1e-6)
     dense = ContinuousLaguerreBasis(4, p, 1e-4).matrix(40000)
     np.testing.assert_allclose(dense.T @ dense, np.eye(4), atol=2e-3)
+    with pytest.raises(ValueError, match="sampled every 0.004 s, the settings' dt is 0.005 s"):
+        ILCSettings(basis=ContinuousLaguerreBasis(4, p, 0.004))
 
 
 def test_basis_settings_round_trip_and_bad_input():
@@ -132,7 +134,7 @@ def test_basis_settings_round_trip_and_bad_input():
     with pytest.raises(ValueError, match="hold must be an integer >= 1"):
         LaguerreBasis(10, 0.9, hold=0)
     with pytest.raises(ValueError, match="pole must be a finite number > 0"):
-        ContinuousLaguerreBasis(10, -1.0)
+        ContinuousLaguerreBasis(10, -1.0, 0.005)
     with pytest.raises(ValueError, match="unknown basis kind"):
         make_basis({"kind": "wavelet"})
     with pytest.raises(ValueError, match="horizon"):
