@@ -1,7 +1,7 @@
 """ILC as the paper ran it (Section 5.1): the readings of a = 0.9's time scale; a score of claims (e), (f).
 
 Run: ``python -m experiments.ilc_paper [--out DIR] [--seeds N]`` (default
-``results/ilc/``, seeds 0 … 19; about 3 minutes on one core).
+``results/ilc/``, seeds 0 … 19; about 100 s on one core).
 
 The paper prints N = 10 Laguerre functions with a = 0.9 at ts = 5 ms over M = 300, but
 not the time unit of a. Every reading below keeps N = 10, T = 1.5 s, γ = 0.45,
