@@ -1,24 +1,32 @@
 """Layer 1: rip-gym: the rotary inverted (Furuta) pendulum of Jung & Wen (2003) as a Gymnasium benchmark.
 
-``import rip_gym`` registers ``RotaryInvertedPendulum-v0`` (single env) with its native
-vector env, so ``gym.make("RotaryInvertedPendulum-v0")`` and
-``gym.make_vec("RotaryInvertedPendulum-v0", num_envs=N)`` work; without the import,
-``gym.make("rip_gym:RotaryInvertedPendulum-v0")`` imports it.
+``import rip_gym`` registers ``RotaryInvertedPendulum-v1`` (single env) with its native
+vector env, so ``gym.make("RotaryInvertedPendulum-v1")`` and
+``gym.make_vec("RotaryInvertedPendulum-v1", num_envs=N)`` work; without the import,
+``gym.make("rip_gym:RotaryInvertedPendulum-v1")`` imports it.
+
+``RotaryInvertedPendulum-v0`` is the same env with the settings before the calibration
+study (``experiments.calibrate``): a washout cutoff of 100 rad/s instead of 200, so that
+results measured on it stay reproducible.
 """
 
 from gymnasium.envs.registration import register, registry
 
 from rip_gym.model.params import PRESETS, PendulumParams, get_params
 
-__all__ = ["ENV_ID", "PRESETS", "PendulumParams", "get_params"]
+__all__ = ["ENV_ID", "ENV_VERSIONS", "PRESETS", "PendulumParams", "get_params"]
 __version__ = "0.1.0"
 
-ENV_ID = "RotaryInvertedPendulum-v0"
+ENV_ID = "RotaryInvertedPendulum-v1"
+#: Every registered version and its settings over the env's defaults.
+ENV_VERSIONS = {ENV_ID: {}, "RotaryInvertedPendulum-v0": {"washout_cutoff": 100.0}}
 
-if ENV_ID not in registry:
-    register(
-        id=ENV_ID,
-        entry_point="rip_gym.envs.env:RotaryInvertedPendulumEnv",
-        vector_entry_point="rip_gym.envs.vector:RotaryInvertedPendulumVectorEnv",
-        max_episode_steps=1000,
-    )
+for _id, _kwargs in ENV_VERSIONS.items():
+    if _id not in registry:
+        register(
+            id=_id,
+            entry_point="rip_gym.envs.env:RotaryInvertedPendulumEnv",
+            vector_entry_point="rip_gym.envs.vector:RotaryInvertedPendulumVectorEnv",
+            max_episode_steps=1000,
+            kwargs=_kwargs,
+        )

@@ -20,7 +20,7 @@ UP, DOWN = np.pi / 2, -np.pi / 2
 
 @pytest.fixture
 def env():
-    env = gym.make("RotaryInvertedPendulum-v0")
+    env = gym.make("RotaryInvertedPendulum-v1")
     yield env
     env.close()
 

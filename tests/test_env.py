@@ -49,7 +49,7 @@ def test_gymnasium_and_sb3_checkers_pass_without_warnings(kwargs):
 def test_registered_without_import_in_a_fresh_interpreter():
     code = (
         "import gymnasium as gym, sys\n"
-        "env = gym.make('rip_gym:RotaryInvertedPendulum-v0')\n"
+        "env = gym.make('rip_gym:RotaryInvertedPendulum-v1')\n"
         "assert 'rip_gym' in sys.modules and env.spec.max_episode_steps == 1000\n"
         "print(type(env.unwrapped).__name__)"
     )
@@ -327,3 +327,15 @@ def test_input_disturbance_acts_beside_the_amplifier_and_is_seeded():
     for bad in ({"torque_bias": float("nan")}, {"torque_noise": -1.0}):
         with pytest.raises(ValueError, match="torque_"):
             RotaryInvertedPendulumEnv(**bad)
+
+
+def test_v0_is_v1_with_the_washout_cutoff_before_the_calibration():
+    old, new = gym.make("RotaryInvertedPendulum-v0"), gym.make("RotaryInvertedPendulum-v1")
+    assert (old.unwrapped.sim.washout_cutoff, new.unwrapped.sim.washout_cutoff) == (100.0, 200.0)
+    same = gym.make("RotaryInvertedPendulum-v1", washout_cutoff=100.0)
+    for env in (old, same):
+        env.reset(seed=3)
+    trajectories = [[env.step(np.array([0.3]))[0] for _ in range(50)] for env in (old, same)]
+    np.testing.assert_array_equal(*trajectories)
+    vec = gym.make_vec("RotaryInvertedPendulum-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    assert vec.unwrapped.sim.washout_cutoff == 100.0

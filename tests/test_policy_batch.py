@@ -175,8 +175,9 @@ def digest(result):
     return h.hexdigest()[:16]
 
 
-# Computed with the code before batching (main at 046a407): the single env's episodes
-# (states, torques and modes) are unchanged, bit for bit.
+# Computed with the code before batching (main at 046a407), on the env of then, which is
+# RotaryInvertedPendulum-v0 (washout cutoff 100 rad/s): the single env's episodes (states,
+# torques and modes) are unchanged, bit for bit.
 PINNED = [
     ("nmpc", {}, 0, "96a25ca9201f6e33", 821, -0.015707805566489697),
     ("nmpc", {}, 7, "d280c547a4bc0287", 924, -0.020714869536459447),
@@ -192,7 +193,7 @@ PINNED = [
 @pytest.mark.parametrize("name, env_kwargs, seed, expected, balancing, torque", PINNED)
 def test_single_env_episodes_are_those_of_the_code_before_batching(name, env_kwargs, seed, expected, balancing,
                                                                    torque):  # fmt: skip
-    env = make_env(**env_kwargs)
+    env = make_env(**{**rip_gym.ENV_VERSIONS["RotaryInvertedPendulum-v0"], **env_kwargs})
     result = run_episode(env, make_policy(name, env), seed=seed)
     assert len(result.torques) == 1000 and result.torques[100] == torque
     if balancing is not None:

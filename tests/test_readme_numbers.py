@@ -10,10 +10,8 @@ A changed number fails its test with the sentence, the printed and the measured
 value; a sentence that is no longer there fails with its text and the measured
 values, so that either the README or the code is seen to have moved.
 
-The NMPC-alone tests (``test_nmpc_alone_*``) pin the README's sentences about the
-washout-only NMPC alone as they stand; they are kept apart because the meaning of
-``nmpc-alone`` is changing (issue 10, item 2) and those sentences will be measured
-again.
+The NMPC-alone tests (``test_nmpc_alone_*``) pin both variants: ``nmpc-alone``, as
+the paper ran it (the observer near the top), and ``nmpc-alone-washout``.
 """
 
 import functools
@@ -24,6 +22,7 @@ import re
 import numpy as np
 import pytest
 
+from experiments import calibrate
 from experiments.episodes import episode_summary, run_policy
 from experiments.ilc_common import plant_env
 from experiments.ilc_convergence import ITERATIONS, plant_summary
@@ -405,7 +404,7 @@ def test_identification_mean_swing_up_time_with_the_identified_model(walk_throug
     )
 
 
-# --- NMPC alone (the washout-only variant; to be measured again, see the module's docstring)
+# --- NMPC alone: as the paper ran it (``nmpc-alone``) and fed washout only (``nmpc-alone-washout``)
 
 
 def test_nmpc_alone_figure_2_on_the_analytical_model():
@@ -413,57 +412,58 @@ def test_nmpc_alone_figure_2_on_the_analytical_model():
     assert fig2["held"], "Figure 2's NMPC alone on the model is not held"
     assert fig2["swings"] == 1, f"Figure 2: {fig2['swings']} half-swings, the README says one swing"
     assert_published(
-        "Fig. 2, NMPC on the analytical model (no Coulomb friction, ideal sensing): up at {t_up} s "
-        "after one swing, held.",
+        "on the analytical model (no Coulomb friction, ideal sensing): up at {t_up} s after one swing, held.",
         t_up=fig2["first_swing_up_time"],
     )
 
 
 @runaways_expected
 def test_nmpc_alone_figures_3_to_6_on_the_experiment_plant():
-    runs = [figure_run(f"fig{k:02d}") for k in (3, 4, 5, 6)]
-    s = [summary for summary, _ in runs]
+    s = [figure_run(f"fig{k:02d}")[0] for k in (3, 4, 5, 6)]
     assert not any(x["held"] for x in s), "an NMPC-alone run of Figures 3–6 is held at the end"
-    _, run3 = runs[2]
-    assert run3.terminated, "run 3 (seed 2) is not ended by the runaway guard"
     falls = [x["falls"] for x in s]
     measured = {f"up{i}": x["first_swing_up_time"] for i, x in enumerate(s)}
     measured |= {f"fall{i}": x["first_fall_time"] for i, x in enumerate(s)}
     measured |= {f"again{i}": x["recovery_time"] for i, x in enumerate(s)}
     assert_published(
-        "Figs. 3–6, NMPC alone on the experiment plant, four seeds: swung up at {up0}, {up1}, {up2} and "
-        "{up3} s, then **falls** (first at {fall0}, {fall1}, {fall2}, {fall3} s) and is **swung up again** "
-        "({again0}, {again1}, {again2}, {again3} s later), {fewest}–{most} times in 5 s, {*} "
-        "In run 3 (seed 2) the spinning speeds up until the pendulum passes 100 rad/s at {end} s",
+        "on the experiment plant, four seeds: swung up at {up0}, {up1}, {up2} and {up3} s, then **falls** "
+        "(first at {fall0}, {fall1}, {fall2}, {fall3} s) and is **swung up again** "
+        "({again0}, {again1}, {again2}, {again3} s later), {fewest}–{most} times in 5 s,",
         **measured,
         fewest=min(falls),
         most=max(falls),
-        end=float(run3.times[-1]),
     )
 
 
 @runaways_expected
-def test_nmpc_alone_robustness_swung_up_but_never_held():
-    cells = robustness("nmpc-alone").values()
-    ups = [round(c["swung_up_rate"] * c["n"]) for c in cells]
+def test_nmpc_alone_robustness_swung_up_but_rarely_held():
+    cells = {name: robustness(name) for name in ("nmpc-alone", "nmpc-alone-washout")}
+    ups = [round(c["swung_up_rate"] * c["n"]) for cell in cells.values() for c in cell.values()]
+    held = [round(c["held_rate"] * c["n"]) for c in cells["nmpc-alone"].values()]
+    held_at = [f"{T:.2f}/{ts:g}" for (T, ts), c in cells["nmpc-alone"].items() if c["held_rate"] == max(held) / 50]
+    assert held_at == ["0.30/4", "0.30/6"], f"nmpc-alone holds most at T/ts {held_at}, the README says 0.30/4 and 0.30/6"
     assert_published(
-        "NMPC alone: swung up in {fewest}–{most} of 50 in every cell, held in {held} of 50.",
+        "NMPC alone: swung up in {fewest}–{most} of 50 in every cell, held in {low}–{high} of 50 (`nmpc-alone`; "
+        "{high2}/50 at T = 0.30 s, ts = 4 and 6 ms) and {washout} of 50 (`nmpc-alone-washout`).",
         fewest=min(ups),
         most=max(ups),
-        held=same(round(c["held_rate"] * c["n"]) for c in cells),
+        low=min(held),
+        high=max(held),
+        high2=max(held),
+        washout=same(round(c["held_rate"] * c["n"]) for c in cells["nmpc-alone-washout"].values()),
     )
 
 
 @runaways_expected
-def test_nmpc_alone_comparison_nominal():
-    result = nominal("nmpc-alone")
-    agg = result["aggregate"]
+@pytest.mark.parametrize("policy", ["nmpc-alone", "nmpc-alone-washout"])
+def test_nmpc_alone_comparison_nominal(policy):
+    agg = nominal(policy)["aggregate"]
     assert_published(
-        "Success rate (swung up and held to the end): {*} | nmpc-alone | {success} |",
+        "Success rate (swung up and held to the end): {*} | " + policy + " | {success} |",
         success=agg["swung_up_rate"],
     )
     assert_published(
-        "The nominal scenario in full {*} | nmpc-alone | nominal | {success} | {t_up} | {balanced} | "
+        "The nominal scenario in full {*} | " + policy + " | nominal | {success} | {t_up} | {balanced} | "
         "{max_u} | {effort} |",
         success=agg["swung_up_rate"],
         t_up=agg["swing_up_time_mean"],
@@ -471,7 +471,16 @@ def test_nmpc_alone_comparison_nominal():
         max_u=agg["max_abs_torque"],
         effort=agg["control_effort_mean"],
     )
+
+
+@runaways_expected
+def test_nmpc_alone_nominal_falls_and_runaways():
+    runs = {name: calibrate.episodes(name, {"dt": 0.005}, {}, range(20)) for name in ("nmpc-alone", "nmpc-alone-washout")}
+    stats = [calibrate.alone_stats(r) for r in runs.values()]
+    assert all(x["swung_up"] == 1.0 for x in stats)
     assert_published(
-        "env's runaway guard ends the episode: {ended} of its 20 nominal episodes end early",
-        ended=sum(e["terminated"] for e in result["episodes"]),
+        "swing up in every nominal episode and fall again after {balanced} s balanced (mean before the first "
+        "fall), over and over; one of nmpc-alone's 20 nominal episodes spins",
+        balanced=same(round(x["balanced"], 2) for x in stats),
     )
+    assert [sum(r.terminated for r in episodes) for episodes in runs.values()] == [1, 0]

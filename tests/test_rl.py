@@ -154,7 +154,7 @@ def test_help_documents_the_hyperparameters(capsys):
 
 def test_a_trained_model_is_a_policy(sac_run):
     out, _ = sac_run
-    env = gym.make("RotaryInvertedPendulum-v0")
+    env = gym.make("RotaryInvertedPendulum-v1")
     policy = make_policy("sac", env, path=out / "model.zip")
     obs, _ = env.reset(seed=3)
     action, _ = policy.predict(obs)
@@ -169,12 +169,12 @@ def test_a_trained_model_is_a_policy(sac_run):
 def test_a_model_needs_its_observation_layout(sac_run):
     out, _ = sac_run
     with pytest.raises(ValueError, match="observation_space"):
-        trained.load_sb3_policy(out / "model.zip", gym.make("RotaryInvertedPendulum-v0", obs_mode="angles"))
+        trained.load_sb3_policy(out / "model.zip", gym.make("RotaryInvertedPendulum-v1", obs_mode="angles"))
 
 
 def test_a_missing_model_says_how_to_get_one(tmp_path):
     with pytest.raises(ValueError, match="rip-gym train"):
-        make_policy("td3", gym.make("RotaryInvertedPendulum-v0"), path=tmp_path / "none.zip")
+        make_policy("td3", gym.make("RotaryInvertedPendulum-v1"), path=tmp_path / "none.zip")
 
 
 @pytest.mark.parametrize("mode", ["trig", "angles"])

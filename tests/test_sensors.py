@@ -101,7 +101,7 @@ def test_washout_tracks_a_ramp_exactly():
     y = 0.4 + speed * DT * np.arange(200)
     v = run_estimator(y, WASHOUT, a)
     np.testing.assert_allclose(v[100:], speed, rtol=1e-13)
-    err = speed - v[1:20]
+    err = speed - v[1:10]  # while the transient is far above the rounding of v (a^9 ≈ 1e-4 at 200 rad/s)
     np.testing.assert_allclose(err[1:] / err[:-1], a, rtol=1e-9)
 
 

@@ -2,7 +2,7 @@
 
 :class:`RotaryInvertedPendulumVectorEnv` steps ``num_envs`` rigs in one compiled pass
 (in two halves on two threads from 256 rigs on) with the physics and sensors of the single env; it is
-what ``gym.make_vec("RotaryInvertedPendulum-v0", num_envs=N)`` returns. Sub-env i
+what ``gym.make_vec("RotaryInvertedPendulum-v1", num_envs=N)`` returns. Sub-env i
 reset with seed s + i follows the single env reset with that seed, bit for bit.
 """
 

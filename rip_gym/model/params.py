@@ -53,6 +53,10 @@ class PendulumParams:
         constant is then about 0.3 s and its top speed 44 rad/s, so the speeds of the
         swing-up are set by the dynamics and the torque limit, as in the paper's
         figures. ``tests/test_params.py`` checks both top speeds on the simulated plant.
+        The calibration study (``experiments.calibrate``, Fv1 from 0.005 to 0.05) kept
+        it: NMPC + balancer captures most consistently over the paper's T × ts ranges
+        at Fv1 = 0.005-0.01, and the arm's peak speed in the NMPC swing-up (4.7-5.3
+        rad/s) hardly depends on Fv1.
     """
 
     m1: float = 0.11409
