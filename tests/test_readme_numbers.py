@@ -14,6 +14,7 @@ The NMPC-alone tests (``test_nmpc_alone_*``) pin both variants: ``nmpc-alone``, 
 the paper ran it (the observer near the top), and ``nmpc-alone-washout``.
 """
 
+import dataclasses
 import functools
 import json
 import pathlib
@@ -484,3 +485,20 @@ def test_nmpc_alone_nominal_falls_and_runaways():
         balanced=same(round(x["balanced"], 2) for x in stats),
     )
     assert [sum(r.terminated for r in episodes) for episodes in runs.values()] == [1, 0]
+
+
+# --- the calibration study's chosen row
+
+
+@runaways_expected
+def test_the_calibration_studys_chosen_row():
+    chosen = dataclasses.replace(calibrate.TODAY, washout_cutoff=200.0)
+    r = calibrate.score(chosen, range(1000, 1050))
+    assert calibrate.claims_met(r) == "ad"
+    assert_published(
+        "| Fv1 | ω_c | {*} | (f) Laguerre vs Fourier | |---|{*}|---| | {fv} | {wc} | 1 | 0.008 | 1 | washout | ad | "
+        "{a} | {b} | {balanced} | {recovery} | {washout} | {peak} | {travel} | {d} | {swings} |",
+        fv=chosen.Fv1, wc=chosen.washout_cutoff, a=r["a_min_capture"], b=r["b_held"], balanced=r["b_balanced"],
+        recovery=r["b_recovery"], washout=r["b_washout_held"], peak=r["c_arm_peak"], travel=r["c_travel"],
+        d=r["d_held"], swings=r["d_swings"],
+    )  # fmt: skip
