@@ -502,3 +502,23 @@ def test_the_calibration_studys_chosen_row():
         recovery=r["b_recovery"], washout=r["b_washout_held"], peak=r["c_arm_peak"], travel=r["c_travel"],
         d=r["d_held"], swings=r["d_swings"],
     )  # fmt: skip
+
+
+# --- NMPC's step-size merit
+
+
+@runaways_expected
+def test_the_weighted_merit_captures_no_more():
+    captured = {
+        merit: sum(
+            episode_summary(r)["held"]
+            for T in HORIZONS
+            for ts in SAMPLING_TIMES
+            for r in calibrate.episodes("nmpc", experiment_env(dt=ts), {"swing_up": {"horizon": T, "merit": merit}},
+                                        range(20))
+        )
+        for merit in ("plain", "weighted")
+    }  # fmt: skip
+    assert_published(
+        "seeds 0–19, captured {plain}/240 with the plain merit and {weighted}/240 weighted;", **captured
+    )
