@@ -18,7 +18,7 @@ What is swept (each a :class:`Setting` field; the paper does not give it, or mis
     The arm's Coulomb friction (N·m), plant only (the controllers' model has none).
 ``mismatch``
     Size of the experiment plant's mismatch: factor s on the deviations of
-    :data:`experiments.plants.EXPERIMENT_MISMATCH` (s = 1 is today's m2 + 5 %,
+    :data:`experiments.plants.EXPERIMENT_MISMATCH` (s = 1 is the experiment plant's m2 + 5 %,
     Fv1 × 1.5, Fc1 × 1.5; s = 0 the model itself, with Coulomb friction).
 ``velocity_estimator``
     The env's velocity estimates outside the observer's region: ``"washout"`` (the
@@ -39,14 +39,15 @@ Each setting is scored on the paper's claims, each a number (:func:`score`):
     travel (degrees from the start) of NMPC + balancer on the experiment plant; met at
     10–15 rad/s and ≤ 300°.
 (d) ``d_held``, ``d_swings``: Figure 2, NMPC alone on the analytical model with ideal
-    sensing: the share held to the end and the mean half-swings before the swing-up;
+    sensing (``nmpc-alone-washout``, which is then fed the exact state): the share held to the end and the mean half-swings before the swing-up;
     met when all are held.
-(e), (f): ILC with the paper's settings (``experiments.ilc_paper.score_ilc``), when
-    available: captured within 3 learning iterations (≥ 90 %), Laguerre against Fourier.
+(e), (f): ILC with the paper's settings (``experiments.ilc_paper.score_ilc``), with
+    ``--ilc-seeds N``: captured within 3 learning iterations (≥ 90 %), Laguerre against Fourier.
 
-The sweep has two stages. Stage 1 is the grid Fv1 × washout cutoff (heat maps); stage 2
+The sweep has three stages. Stage 1 is the grid Fv1 × washout cutoff (heat maps); stage 2
 varies the observer noise, Fc1 and the mismatch one at a time around stage 1's best
-cell (the most claims met, ties to the nearest of today's values). The default is chosen
+cell (the most claims met, ties to the nearest of the values before the study,
+:data:`TODAY`). The default is chosen
 from stages 1 and 2. Stage 3 is not a candidate: it shows what claim (b) would take
 (exact velocities; and no mismatch or Coulomb friction besides). Every setting's
 result is cached in ``<out>/cache/`` (atomically) as soon as it is done, so an
@@ -273,7 +274,7 @@ def claims_met(result: Mapping[str, Any]) -> str:
 
 
 def stage1() -> list[Setting]:
-    """The grid Fv1 × washout cutoff, the other fields today's."""
+    """The grid Fv1 × washout cutoff, the other fields those of :data:`TODAY`."""
     return [dataclasses.replace(TODAY, Fv1=f, washout_cutoff=c) for f in FV1 for c in CUTOFFS]
 
 
@@ -293,7 +294,7 @@ def stage3(best: Setting) -> list[Setting]:
 
 
 def _distance(s: Setting) -> float:
-    """How far `s` lies from today's values, on log scales (mismatch: linear)."""
+    """How far `s` lies from :data:`TODAY`, on log scales (mismatch: linear)."""
     logs = [
         math.log(getattr(s, f) / getattr(TODAY, f))
         for f in ("Fv1", "washout_cutoff", "observer_noise", "Fc1")
@@ -302,7 +303,7 @@ def _distance(s: Setting) -> float:
 
 
 def best(rows: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
-    """The row meeting the most claims; ties to the one nearest today's values."""
+    """The row meeting the most claims; ties to the one nearest :data:`TODAY`."""
     return min(rows, key=lambda r: (-len(r["met"]), _distance(r["setting"])))
 
 
@@ -445,7 +446,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "## Stage 1: Fv1 × washout cutoff", "", table(first), "",
         "## Stage 2: one at a time around stage 1's best", "", table(second), "",
         "## Stage 3: what NMPC alone would need (not candidates)", "", table(third), "",
-        "## Chosen (the most claims met in stages 1-2, nearest today's values)", "", table([chosen]), "",
+        "## Chosen (the most claims met in stages 1-2, nearest the values before the study)", "", table([chosen]), "",
     ])  # fmt: skip
     print(text)
     for path in (
