@@ -39,8 +39,8 @@ Each setting is scored on the paper's claims, each a number (:func:`score`):
     travel (degrees from the start) of NMPC + balancer on the experiment plant; met at
     10–15 rad/s and ≤ 300°.
 (d) ``d_held``, ``d_swings``: Figure 2, NMPC alone on the analytical model with ideal
-    sensing (``nmpc-alone-washout``, which is then fed the exact state): the share held to the end and the mean half-swings before the swing-up;
-    met when all are held.
+    sensing (``nmpc-alone-washout``, which is then fed the exact state): the share held
+    to the end and the mean half-swings before the swing-up; met when all are held.
 (e), (f): ILC with the paper's settings (``experiments.ilc_paper.score_ilc``), with
     ``--ilc-seeds N``: captured within 3 learning iterations (≥ 90 %), Laguerre against Fourier.
 
@@ -180,7 +180,7 @@ def episodes(
 
 
 def arm_peak_before_swing_up(result: EpisodeResult) -> float:
-    """The arm's peak speed |θ̇1| (rad/s) from the start to the first swing-up (the whole episode if none)."""
+    """The arm's peak speed |θ̇1| (rad/s) from the start to the first swing-up (or the whole episode)."""
     ups = phases(upright_error(result.states)).swing_ups
     end = ups[0] + 1 if ups else len(result.states)
     return float(np.abs(result.states[:end, 2]).max())
@@ -288,7 +288,7 @@ def stage2(best: Setting) -> list[Setting]:
 
 
 def stage3(best: Setting) -> list[Setting]:
-    """What NMPC alone would need to hold: exact velocities, and a plant without unmodelled friction and mismatch."""
+    """What NMPC alone would need: exact velocities, and a plant without Coulomb friction and mismatch."""
     exact = dataclasses.replace(best, velocity_estimator="exact")
     return [exact, dataclasses.replace(exact, mismatch=0.0, Fc1=0.0)]
 
@@ -331,7 +331,8 @@ def run_settings(
         fields = [{f: getattr(s, f) for f in ILC_FIELDS} for s in settings]
         ilc_jobs = [
             Job(cache / ("ilc_" + "_".join(f"{k}{v:g}" for k, v in f.items()) + ".json"),
-                {"version": CACHE_VERSION, "ilc": f, "seeds": ilc_seeds}, lambda _, s=s: score_ilc(s, ilc_seeds), 1)
+                {"version": CACHE_VERSION, "ilc": f, "seeds": ilc_seeds},
+                lambda _, s=s: score_ilc(s, ilc_seeds), 1)
             for s, f in zip(settings, fields)
         ]  # fmt: skip
         results = [r | i for r, i in zip(results, run_jobs(ilc_jobs, desc + " (ILC)", "setting"))]
@@ -345,8 +346,8 @@ COLUMNS = (
     "e_captured_within_3", "f_fourier_captured_within_3", "f_laguerre_better",
 )  # fmt: skip
 HEADERS = (
-    "Fv1", "ω_c", "obs.", "Fc1", "mism.", "velocities", "met", "(a) min capture", "(b) held", "(b) balanced s",
-    "(b) recovery s", "(b) washout held", "(c) arm peak rad/s", "(c) travel °", "(d) held", "(d) swings",
+    "Fv1", "ω_c", "obs.", "Fc1", "mism.", "velocities", "met", "(a) min capture", "(b) held",
+    "(b) balanced s", "(b) recovery s", "(b) washout held", "(c) arm peak rad/s", "(c) travel °", "(d) held", "(d) swings",
     "(e) ≤3 it.", "(f) Laguerre vs Fourier",
 )  # fmt: skip
 
@@ -355,9 +356,9 @@ def _row(r: Mapping[str, Any]) -> list[Any]:
     s = r["setting"]
     return [
         f"{s.Fv1:g}", f"{s.washout_cutoff:g}", f"{s.observer_noise:g}", f"{s.Fc1:g}", f"{s.mismatch:g}",
-        s.velocity_estimator, r["met"] or "–", f"{r['a_min_capture']:.0%}", f"{r['b_held']:.0%}", fmt(r["b_balanced"]),
-        fmt(r["b_recovery"]), f"{r['b_washout_held']:.0%}", f"{r['c_arm_peak']:.1f}", f"{r['c_travel']:.0f}",
-        f"{r['d_held']:.0%}", fmt(r["d_swings"], ".1f"),
+        s.velocity_estimator, r["met"] or "–", f"{r['a_min_capture']:.0%}", f"{r['b_held']:.0%}",
+        fmt(r["b_balanced"]), fmt(r["b_recovery"]), f"{r['b_washout_held']:.0%}", f"{r['c_arm_peak']:.1f}",
+        f"{r['c_travel']:.0f}", f"{r['d_held']:.0%}", fmt(r["d_swings"], ".1f"),
         fmt(r.get("e_captured_within_3"), ".0%"), _versus(r),
     ]  # fmt: skip
 
@@ -446,7 +447,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "## Stage 1: Fv1 × washout cutoff", "", table(first), "",
         "## Stage 2: one at a time around stage 1's best", "", table(second), "",
         "## Stage 3: what NMPC alone would need (not candidates)", "", table(third), "",
-        "## Chosen (the most claims met in stages 1-2, nearest the values before the study)", "", table([chosen]), "",
+        "## Chosen (the most claims met in stages 1-2, nearest the values before the study)", "",
+        table([chosen]), "",
     ])  # fmt: skip
     print(text)
     for path in (
