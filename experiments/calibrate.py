@@ -347,7 +347,8 @@ COLUMNS = (
 )  # fmt: skip
 HEADERS = (
     "Fv1", "ω_c", "obs.", "Fc1", "mism.", "velocities", "met", "(a) min capture", "(b) held",
-    "(b) balanced s", "(b) recovery s", "(b) washout held", "(c) arm peak rad/s", "(c) travel °", "(d) held", "(d) swings",
+    "(b) balanced s", "(b) recovery s", "(b) washout held", "(c) arm peak rad/s", "(c) travel °", "(d) held",
+    "(d) swings",
     "(e) ≤3 it.", "(f) Laguerre vs Fourier",
 )  # fmt: skip
 
