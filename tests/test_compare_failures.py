@@ -151,12 +151,18 @@ def gone(pids, within):
     return True
 
 
+def _default_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_compare(tmp_path):
     (tmp_path / "long.toml").write_text("[a]\nmax_episode_steps = 1000\n\n[b]\n\n[c]\n\n[d]\n\n[e]\n\n[f]\n")
     argv = [sys.executable, "-m", "rip_gym.cli.main", "compare", "--policies", "energy,lqr,zero", "--seeds", "6",
             "--scenarios", "long.toml", "--workers", "2", "--out", "out", "--no-progress"]  # fmt: skip
+    # A shell that starts the tests in the background (`pytest &`) makes them ignore
+    # SIGINT, and the child would inherit that: start it as from a terminal.
     proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)  # fmt: skip
+                            start_new_session=True, preexec_fn=_default_sigint)  # fmt: skip
     deadline = time.monotonic() + 120
     cache = tmp_path / "out" / "cache"
     while not list(cache.glob("*.json")):  # a task finished (not only being written): the workers are busy
