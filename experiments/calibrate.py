@@ -77,14 +77,12 @@ from experiments.common import (
     write_csv,
     write_text,
 )
-from experiments.episodes import DURATION, episode_summary, phases
+from experiments.episodes import DURATION, episode_summary, phases, run_policy
 from experiments.plants import EXPERIMENT_MISMATCH
-from rip_gym.envs.make import make_env
-from rip_gym.evaluation.episodes import EpisodeResult, record
+from rip_gym.evaluation.episodes import EpisodeResult
 from rip_gym.evaluation.evaluate import upright_error
 from rip_gym.model.params import PendulumParams
 from rip_gym.policies.balancer import ACCELERATION_NOISE
-from rip_gym.policies.registry import make_policy
 
 __all__ = [
     "CLAIMS",
@@ -166,19 +164,6 @@ def _observer(s: Setting) -> dict[str, Any]:
     return {"acceleration_noise": [s.observer_noise * a for a in ACCELERATION_NOISE]}
 
 
-def episodes(
-    policy: str, env_kwargs: Mapping[str, Any], policy_kwargs: Mapping[str, Any], seeds: Sequence[int]
-) -> list[EpisodeResult]:
-    """Seeded 5 s episodes of a registered policy, in batches on the native vector env."""
-    kwargs = {**env_kwargs, "max_episode_steps": round(DURATION / env_kwargs["dt"])}
-    env = make_env(**kwargs)
-    try:
-        agent = make_policy(policy, env, **policy_kwargs)
-        return [r for group in record(env, kwargs, agent, list(seeds)) for r in group]
-    finally:
-        env.close()
-
-
 def arm_peak_before_swing_up(result: EpisodeResult) -> float:
     """The arm's peak speed |θ̇1| (rad/s) from the start to the first swing-up (or the whole episode)."""
     ups = phases(upright_error(result.states)).swing_ups
@@ -201,7 +186,7 @@ def score_a(s: Setting, seeds: Sequence[int]) -> dict[str, Any]:
     for T in HORIZONS:
         for ts in SAMPLING_TIMES:
             kwargs = {"params": model_params(s), "swing_up": {"horizon": T}, "balancer": _observer(s)}
-            runs = episodes("nmpc", experiment_plant(s, ts), kwargs, seeds)
+            runs = run_policy("nmpc", experiment_plant(s, ts), seeds, DURATION, kwargs)
             rates[f"T{T:g}_ts{ts * 1e3:g}"] = float(np.mean([episode_summary(r)["held"] for r in runs]))
             if (T, ts) == (0.40, 0.005):
                 travel = max(arm_travel(r) for r in runs)
@@ -223,14 +208,14 @@ def alone_stats(runs: Sequence[EpisodeResult]) -> dict[str, Any]:
 def score_b(s: Setting, seeds: Sequence[int], policy: str = "nmpc-alone") -> dict[str, Any]:
     """Claim (b): NMPC alone on the experiment plant (:func:`alone_stats`), keys prefixed ``b_``."""
     kwargs = {"params": model_params(s), **(_observer(s) if policy == "nmpc-alone" else {})}
-    stats = alone_stats(episodes(policy, experiment_plant(s), kwargs, seeds))
+    stats = alone_stats(run_policy(policy, experiment_plant(s), seeds, DURATION, kwargs))
     prefix = "b_" if policy == "nmpc-alone" else "b_washout_"
     return {prefix + k: v for k, v in stats.items()}
 
 
 def score_cd(s: Setting, seeds: Sequence[int]) -> dict[str, Any]:
     """Claims (c) and (d): NMPC alone on the analytical model: arm peak speed, held share, swings."""
-    runs = episodes("nmpc-alone-washout", simulation_plant(s), {"params": model_params(s)}, seeds)
+    runs = run_policy("nmpc-alone-washout", simulation_plant(s), seeds, DURATION, {"params": model_params(s)})
     rows = [episode_summary(r) for r in runs]
     return {
         "c_arm_peak": float(np.median([arm_peak_before_swing_up(r) for r in runs])),

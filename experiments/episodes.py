@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from rip_gym.envs.make import make_env
-from rip_gym.evaluation.episodes import EpisodeResult, run_episode
+from rip_gym.evaluation.episodes import EpisodeResult, record
 from rip_gym.evaluation.evaluate import TOLERANCE, max_abs_torque, swing_up_time, upright_error
 from rip_gym.policies.registry import make_policy
 
@@ -84,6 +84,11 @@ def run_policy(
 ) -> list[EpisodeResult]:
     """Seeded episodes of a registered policy on one env.
 
+    A batched policy runs them at once on the native vector env
+    (:func:`rip_gym.evaluation.episodes.record`), which gives the controllers' episodes
+    of one-at-a-time runs bit for bit; each step's compute time is then the batch's
+    call divided by the episodes.
+
     Parameters
     ----------
     policy : str
@@ -102,11 +107,11 @@ def run_policy(
     list of EpisodeResult
         One per seed, in order.
     """
-    steps = max(1, round(duration / env_kwargs.get("dt", 0.005)))
-    env = make_env(max_episode_steps=steps, **env_kwargs)
+    kwargs = {**env_kwargs, "max_episode_steps": max(1, round(duration / env_kwargs.get("dt", 0.005)))}
+    env = make_env(**kwargs)
     try:
         agent = make_policy(policy, env, **dict(policy_kwargs or {}))
-        return [run_episode(env, agent, seed=int(s)) for s in seeds]
+        return [r for group in record(env, kwargs, agent, [int(s) for s in seeds]) for r in group]
     finally:
         env.close()
 

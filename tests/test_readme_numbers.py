@@ -36,10 +36,8 @@ from ilc import ILCSettings, LearningOptions, learn
 from rip_gym.cli.main import main
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation.compare import Task, load_scenarios, run_task
-from rip_gym.evaluation.episodes import run_batch
 from rip_gym.evaluation.evaluate import evaluate
 from rip_gym.policies.balancer import LQRBalancer, quantization_std
-from rip_gym.policies.registry import make_policy
 
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
@@ -149,18 +147,12 @@ def figure_run(figure):
 def robustness(policy):
     """``experiments.nmpc_robustness`` for `policy`: its cells by (T, ts), 50 seeds of 5 s each.
 
-    The episodes of a cell run as one batch; for the controllers a batch gives the
-    episodes of one-at-a-time runs bit for bit (``tests/test_batch_evaluation.py``).
+    The episodes of a cell run as one batch (:func:`~experiments.episodes.run_policy`).
     """
     stats = {}
     for cell in make_cells([policy], HORIZONS, SAMPLING_TIMES):
-        env_kwargs = {**cell.env_kwargs, "max_episode_steps": round(5.0 / cell.env_kwargs["dt"])}
-        env = make_env(**env_kwargs)
-        try:
-            agent = make_policy(cell.policy, env, **cell.policy_kwargs)
-            episodes = [episode_summary(r) for r in run_batch(env_kwargs, agent, range(50))]
-        finally:
-            env.close()
+        runs = run_policy(cell.policy, cell.env_kwargs, range(50), 5.0, cell.policy_kwargs)
+        episodes = [episode_summary(r) for r in runs]
         stats[cell.meta["T"], cell.meta["ts_ms"]] = {**cell_stats(episodes), "episodes": episodes}
     return stats
 
@@ -476,7 +468,7 @@ def test_nmpc_alone_comparison_nominal(policy):
 
 @runaways_expected
 def test_nmpc_alone_nominal_falls_and_runaways():
-    runs = {name: calibrate.episodes(name, {"dt": 0.005}, {}, range(20)) for name in ("nmpc-alone", "nmpc-alone-washout")}
+    runs = {name: run_policy(name, {"dt": 0.005}, range(20)) for name in ("nmpc-alone", "nmpc-alone-washout")}
     stats = [calibrate.alone_stats(r) for r in runs.values()]
     assert all(x["swung_up"] == 1.0 for x in stats)
     assert_published(
@@ -509,16 +501,14 @@ def test_the_calibration_studys_chosen_row():
 
 @runaways_expected
 def test_the_weighted_merit_captures_no_more():
+    def held(merit, T, ts):
+        nmpc = {"horizon": T, "merit": merit}
+        runs = run_policy("nmpc", experiment_env(dt=ts), range(20), policy_kwargs={"swing_up": nmpc})
+        return sum(episode_summary(r)["held"] for r in runs)
+
     captured = {
-        merit: sum(
-            episode_summary(r)["held"]
-            for T in HORIZONS
-            for ts in SAMPLING_TIMES
-            for r in calibrate.episodes("nmpc", experiment_env(dt=ts), {"swing_up": {"horizon": T, "merit": merit}},
-                                        range(20))
-        )
-        for merit in ("plain", "weighted")
-    }  # fmt: skip
+        merit: sum(held(merit, T, ts) for T in HORIZONS for ts in SAMPLING_TIMES) for merit in ("plain", "weighted")
+    }
     assert_published(
         "seeds 0–19, captured {plain}/240 with the plain merit and {weighted}/240 weighted;", **captured
     )
