@@ -71,6 +71,7 @@ from experiments.common import (
     figure,
     fmt,
     markdown_table,
+    mean_or_none,
     parser,
     run_jobs,
     save_figure,
@@ -78,6 +79,7 @@ from experiments.common import (
     write_text,
 )
 from experiments.episodes import DURATION, episode_summary, phases, run_policy
+from experiments.nmpc_common import cell_stats
 from experiments.plants import EXPERIMENT_MISMATCH
 from rip_gym.evaluation.episodes import EpisodeResult
 from rip_gym.evaluation.evaluate import upright_error
@@ -176,10 +178,6 @@ def arm_travel(result: EpisodeResult) -> float:
     return float(np.degrees(np.abs(result.states[:, 0] - result.states[0, 0]).max()))
 
 
-def _mean(values: Sequence[float]) -> float | None:
-    return float(np.mean(values)) if len(values) else None
-
-
 def score_a(s: Setting, seeds: Sequence[int]) -> dict[str, Any]:
     """Claim (a): capture rates of NMPC + balancer over the T × ts grid, and the arm's travel."""
     rates, travel = {}, 0.0
@@ -187,7 +185,7 @@ def score_a(s: Setting, seeds: Sequence[int]) -> dict[str, Any]:
         for ts in SAMPLING_TIMES:
             kwargs = {"params": model_params(s), "swing_up": {"horizon": T}, "balancer": _observer(s)}
             runs = run_policy("nmpc", experiment_plant(s, ts), seeds, DURATION, kwargs)
-            rates[f"T{T:g}_ts{ts * 1e3:g}"] = float(np.mean([episode_summary(r)["held"] for r in runs]))
+            rates[f"T{T:g}_ts{ts * 1e3:g}"] = cell_stats([episode_summary(r) for r in runs])["held_rate"]
             if (T, ts) == (0.40, 0.005):
                 travel = max(arm_travel(r) for r in runs)
     return {"a_min_capture": min(rates.values()), "a_capture": rates, "c_travel": travel}
@@ -196,12 +194,13 @@ def score_a(s: Setting, seeds: Sequence[int]) -> dict[str, Any]:
 def alone_stats(runs: Sequence[EpisodeResult]) -> dict[str, Any]:
     """Held share, mean time balanced before the first fall and mean recovery time of NMPC-alone runs."""
     rows = [episode_summary(r) for r in runs]
+    stats = cell_stats(rows)
     fell = [r for r in rows if r["first_fall_time"] is not None and r["first_swing_up_time"] is not None]
     return {
-        "held": float(np.mean([r["held"] for r in rows])),
-        "balanced": _mean([r["first_fall_time"] - r["first_swing_up_time"] for r in fell]),
-        "recovery": _mean([r["recovery_time"] for r in rows if r["recovery_time"] is not None]),
-        "swung_up": float(np.mean([r["swung_up"] for r in rows])),
+        "held": stats["held_rate"],
+        "balanced": mean_or_none(r["first_fall_time"] - r["first_swing_up_time"] for r in fell),
+        "recovery": mean_or_none(r["recovery_time"] for r in rows),
+        "swung_up": stats["swung_up_rate"],
     }
 
 
@@ -216,12 +215,12 @@ def score_b(s: Setting, seeds: Sequence[int], policy: str = "nmpc-alone") -> dic
 def score_cd(s: Setting, seeds: Sequence[int]) -> dict[str, Any]:
     """Claims (c) and (d): NMPC alone on the analytical model: arm peak speed, held share, swings."""
     runs = run_policy("nmpc-alone-washout", simulation_plant(s), seeds, DURATION, {"params": model_params(s)})
-    rows = [episode_summary(r) for r in runs]
+    stats = cell_stats([episode_summary(r) for r in runs])
     return {
         "c_arm_peak": float(np.median([arm_peak_before_swing_up(r) for r in runs])),
-        "d_held": float(np.mean([r["held"] for r in rows])),
-        "d_swings": _mean([r["swings"] for r in rows if r["swung_up"]]),
-        "d_swing_up_time": _mean([r["first_swing_up_time"] for r in rows if r["swung_up"]]),
+        "d_held": stats["held_rate"],
+        "d_swings": stats["swings_mean"],
+        "d_swing_up_time": stats["first_swing_up_time_mean"],
     }
 
 
