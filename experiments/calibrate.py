@@ -80,7 +80,7 @@ from experiments.common import (
 )
 from experiments.episodes import DURATION, episode_summary, phases, run_policy
 from experiments.nmpc_common import cell_stats
-from experiments.plants import EXPERIMENT_MISMATCH
+from experiments.plants import EXPERIMENT_MISMATCH, experiment_env, simulation_env
 from rip_gym.evaluation.episodes import EpisodeResult
 from rip_gym.evaluation.evaluate import upright_error
 from rip_gym.model.params import PendulumParams
@@ -138,28 +138,23 @@ def model_params(s: Setting) -> dict[str, float]:
 
 
 def experiment_plant(s: Setting, dt: float = 0.005) -> dict[str, Any]:
-    """Env keywords of the experiment plant of `s`: the model × the scaled mismatch, 1024 counts, washout."""
+    """Env keywords of the experiment plant of `s` (:func:`experiments.plants.experiment_env`): the
+    model × the scaled mismatch, the setting's washout cutoff and velocity estimates."""
     nominal = PendulumParams().replace(**model_params(s)).as_dict()
     params = {n: nominal[n] * (1.0 + s.mismatch * (f - 1.0)) for n, f in EXPERIMENT_MISMATCH.items()}
-    return {
-        "params": {**model_params(s), **params},
-        "dt": dt,
-        "encoder_counts": 1024,
-        "velocity_estimator": s.velocity_estimator,
-        "washout_cutoff": s.washout_cutoff,
-        "obs_mode": "angles",
-    }
+    return experiment_env(
+        dt,
+        params={**model_params(s), **params},
+        washout_cutoff=s.washout_cutoff,
+        velocity_estimator=s.velocity_estimator,
+    )
 
 
 def simulation_plant(s: Setting, dt: float = 0.005) -> dict[str, Any]:
-    """Env keywords of the simulation of `s`: the controllers' model, no Coulomb friction, ideal sensing."""
-    return {
-        "params": {**model_params(s), "Fc1": 0.0, "Fc2": 0.0},
-        "dt": dt,
-        "encoder_counts": None,
-        "velocity_estimator": "exact",
-        "obs_mode": "angles",
-    }
+    """Env keywords of the simulation of `s` (:func:`experiments.plants.simulation_env`): the
+    controllers' model, no Coulomb friction, ideal sensing."""
+    env = simulation_env(dt)
+    return env | {"params": {**model_params(s), **env["params"]}}
 
 
 def _observer(s: Setting) -> dict[str, Any]:
