@@ -1,4 +1,4 @@
-"""Plugin ilc, layer 0: basis functions of the open-loop input, ``u = Ψ λ`` (eq. 2-3, Appendix A).
+"""Plugin ilc, layer 1: basis functions of the open-loop input, ``u = Ψ λ`` (eq. 2-3, Appendix A).
 
 A :class:`Basis` turns a horizon of M samples into the matrix ``Ψ`` (M, N) whose
 column n is the n-th basis function sampled at k = 0 … M−1, so that the input is
@@ -42,7 +42,9 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-import scipy.special
+
+from rip_gym.model import linalg
+from rip_gym.model.elementary import cos_array, exp_array, log, sin_array
 
 __all__ = ["BASES", "Basis", "ContinuousLaguerreBasis", "FourierBasis", "LaguerreBasis", "make_basis"]
 
@@ -109,13 +111,13 @@ class LaguerreBasis(Basis):
         """Ω (N, N): a on the diagonal, ``a^{i−j−1} (a² − 1)`` below it."""
         a, n = float(self.pole), self.n_functions
         i, j = np.indices((n, n))
-        below = np.where(i > j, a ** np.maximum(i - j - 1, 0) * (a * a - 1.0), 0.0)
+        below = np.where(i > j, linalg.power_series(a, n)[np.maximum(i - j - 1, 0)] * (a * a - 1.0), 0.0)
         return below + a * np.eye(n)
 
     def initial(self) -> np.ndarray:
         """L_0 = √(1 − a²) (1, a, …, a^{N−1})."""
         a = float(self.pole)
-        return math.sqrt(1.0 - a * a) * a ** np.arange(self.n_functions)
+        return math.sqrt(1.0 - a * a) * linalg.power_series(a, self.n_functions)
 
     def matrix(self, M: int) -> np.ndarray:
         return _laguerre_matrix(self.n_functions, float(self.pole), int(self.hold), _check_horizon(M))
@@ -128,7 +130,7 @@ def _laguerre_matrix(n: int, a: float, hold: int, M: int) -> np.ndarray:
     steps = np.empty((-(-M // hold), n))
     for k in range(len(steps)):
         steps[k] = L
-        L = omega @ L
+        L = linalg.matmul(omega, L)
     out = np.repeat(steps, hold, axis=0)[:M] / math.sqrt(hold)
     out.flags.writeable = False  # shared by the cache
     return out
@@ -150,7 +152,7 @@ class ContinuousLaguerreBasis(Basis):
     """
 
     n_functions: int = 10
-    pole: float = -math.log(0.9) / 0.005
+    pole: float = -log(0.9) / 0.005
     sample_time: float = 0.005
     kind = "laguerre-continuous"
 
@@ -170,12 +172,21 @@ class ContinuousLaguerreBasis(Basis):
 @functools.lru_cache(maxsize=64)
 def _continuous_laguerre_matrix(n: int, p: float, ts: float, M: int) -> np.ndarray:
     t = np.arange(M) * ts
-    columns = [
-        math.sqrt(2.0 * p * ts) * np.exp(-p * t) * scipy.special.eval_laguerre(i, 2.0 * p * t)
-        for i in range(n)
-    ]
-    out = np.stack(columns, axis=1)
+    decay = math.sqrt(2.0 * p * ts) * exp_array(-p * t)
+    out = decay[:, None] * _laguerre_polynomials(n, 2.0 * p * t)
     out.flags.writeable = False
+    return out
+
+
+def _laguerre_polynomials(n: int, x: np.ndarray) -> np.ndarray:
+    """(len(x), n): the Laguerre polynomials L_0 … L_{n−1} at x, by their three-term recurrence
+    ``(i + 1) L_{i+1} = (2i + 1 − x) L_i − i L_{i−1}``."""
+    out = np.empty((len(x), n))
+    out[:, 0] = 1.0
+    if n > 1:
+        out[:, 1] = 1.0 - x
+    for i in range(1, n - 1):
+        out[:, i + 1] = ((2 * i + 1 - x) * out[:, i] - i * out[:, i - 1]) / (i + 1)
     return out
 
 
@@ -211,9 +222,9 @@ def _fourier_matrix(n: int, M: int) -> np.ndarray:
     columns = [np.full(M, 1.0 / math.sqrt(M))]
     for j in range(1, n):
         harmonic = (j + 1) // 2
-        trig = np.cos if j % 2 else np.sin
+        trig = cos_array if j % 2 else sin_array
         column = trig(2.0 * np.pi * harmonic * k / M)
-        columns.append(column / np.linalg.norm(column))  # √(2/M), but exact also at the Nyquist harmonic
+        columns.append(column / linalg.norm(column))  # √(2/M), but exact also at the Nyquist harmonic
     out = np.stack(columns, axis=1)
     out.flags.writeable = False
     return out

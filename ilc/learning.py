@@ -65,6 +65,7 @@ from ilc.openloop import ILCSettings, OpenLoopResult, solve_open_loop
 from ilc.runfile import LearningOptions, LearningRun, Trial, load_run, plain_json, save_run
 from ilc.trials import DEFAULT_ENV, TrialRecord, run_trial, trial_env, trial_seed
 from ilc.update import learning_direction
+from rip_gym.model import linalg
 from rip_gym.model.shooting import first_step
 from rip_gym.policies.balancer import LQRBalancer
 
@@ -116,7 +117,7 @@ def _next_trial(run: LearningRun, record: TrialRecord) -> tuple[np.ndarray, floa
         return best.coefficients + eta * best.direction, eta, best.index
     d, _, _ = learning_direction(trial.coefficients, record.measured, record.episode.torques, settings)
     trial.direction = d
-    eta = options.step * first_step(settings.psi() @ d, options.max_input_step)
+    eta = options.step * first_step(linalg.matmul(settings.psi(), d), options.max_input_step)
     return trial.coefficients + eta * d, eta, trial.index
 
 

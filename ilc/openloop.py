@@ -59,6 +59,7 @@ from typing import Any
 import numpy as np
 
 from ilc.basis import Basis, LaguerreBasis, make_basis
+from rip_gym.model import linalg
 from rip_gym.model.discrete import METHODS, rollout, terminal_sensitivity
 from rip_gym.model.dynamics import momenta, rhs_jacobian_k, velocities
 from rip_gym.model.params import PendulumParams, get_params
@@ -251,7 +252,7 @@ def endpoint_error(state: np.ndarray, settings: ILCSettings) -> np.ndarray:
 
 def weighted_norm(e: np.ndarray, settings: ILCSettings) -> float:
     """‖D e‖, the size of an end-point error in rad (rates weighted by τ)."""
-    return float(np.linalg.norm(settings.weights() * np.asarray(e, dtype=float)))
+    return linalg.norm(settings.weights() * np.asarray(e, dtype=float))
 
 
 def error_jacobian(x: np.ndarray, settings: ILCSettings) -> np.ndarray:
@@ -270,7 +271,7 @@ def gradient(
 ) -> np.ndarray:
     """L = C (∂φ_M/∂u) Ψ (4, N) from the step Jacobians A (M, 4, 4), B (M, 4) of a trajectory
     ending at the Hamiltonian state `x_end`."""
-    return error_jacobian(x_end, settings) @ terminal_sensitivity(A, B) @ psi
+    return linalg.matmul(linalg.matmul(error_jacobian(x_end, settings), terminal_sensitivity(A, B)), psi)
 
 
 def newton_direction_lambda(
@@ -285,8 +286,8 @@ def newton_direction_lambda(
     z : float
         The penalty of the current input.
     """
-    z, grad_u = penalty(psi @ coefficients, settings.gamma, settings.u_max)
-    d, _ = newton_direction(L, psi.T @ grad_u, e, z)
+    z, grad_u = penalty(linalg.matmul(psi, coefficients), settings.gamma, settings.u_max)
+    d, _ = newton_direction(L, linalg.matmul(psi.T, grad_u), e, z)
     return d, z
 
 
@@ -366,7 +367,7 @@ def _rollout(
     coefficients: np.ndarray, settings: ILCSettings, x0: np.ndarray, jacobians: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return rollout(
-        x0, settings.psi() @ coefficients, settings.packed, settings.dt, settings.method, jacobians
+        x0, linalg.matmul(settings.psi(), coefficients), settings.packed, settings.dt, settings.method, jacobians
     )
 
 
@@ -376,17 +377,18 @@ def _evaluate(
     """(e, z, merit) of a trial λ, without Jacobians."""
     X, _, _ = _rollout(coefficients, settings, x0, jacobians=False)
     e = endpoint_error(velocities(X[-1], settings.params), settings)
-    z, _ = penalty(settings.psi() @ coefficients, settings.gamma, settings.u_max)
+    z, _ = penalty(linalg.matmul(settings.psi(), coefficients), settings.gamma, settings.u_max)
     return e, z, _merit(e, z, settings)
 
 
 def _merit(e: np.ndarray, z: float, settings: ILCSettings) -> float:
-    value = weighted_norm(e, settings) ** 2 + z
+    error = weighted_norm(e, settings)
+    value = error * error + z
     return value if math.isfinite(value) else math.inf
 
 
 def _converged(e: np.ndarray, coefficients: np.ndarray, settings: ILCSettings) -> bool:
-    excess = float(np.max(np.abs(settings.psi() @ coefficients))) - settings.u_max
+    excess = float(np.max(np.abs(linalg.matmul(settings.psi(), coefficients)))) - settings.u_max
     return weighted_norm(e, settings) <= settings.tolerance and excess <= settings.input_tolerance
 
 
@@ -446,7 +448,7 @@ def solve_open_loop(
     message += f"; end-point error ‖De‖ = {norms[-1]:.3g}, penalty z = {penalties[-1]:.3g}"
     return OpenLoopResult(
         coefficients=lam,
-        inputs=psi @ lam,
+        inputs=linalg.matmul(psi, lam),
         converged=converged,
         message=message,
         errors=np.array(errors),
@@ -476,7 +478,7 @@ def _iterate(
         tried[eta] = _evaluate(lam + eta * d, settings, x0_h)
         return tried[eta][2]
 
-    first = first_step(psi @ d, settings.max_input_step)
+    first = first_step(linalg.matmul(psi, d), settings.max_input_step)
     eta, merit_t, _ = armijo_rule(trial)((), merit, first, settings.min_step)
     if eta == 0.0:
         return 0.0, lam, e, z, merit

@@ -21,6 +21,7 @@ import numpy as np
 
 from ilc.openloop import ILCSettings
 from rip_gym.files import atomic_open
+from rip_gym.model import linalg
 from rip_gym.model.shooting import check_input_cap, positive
 
 __all__ = [
@@ -145,7 +146,7 @@ class Trial:
 
     def merit(self) -> float:
         """‖D e‖² + z, the quantity the backtracking compares."""
-        return self.error_norm**2 + self.penalty
+        return self.error_norm * self.error_norm + self.penalty
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form."""
@@ -226,7 +227,7 @@ class LearningRun:
 
     def feedforward(self) -> np.ndarray:
         """The learned input u = Ψ λ (M,) in N·m (:meth:`learned_trial`)."""
-        return self.settings.psi() @ self.learned_trial().coefficients
+        return linalg.matmul(self.settings.psi(), self.learned_trial().coefficients)
 
     def config(self) -> dict[str, Any]:
         """What a resumed run must agree on (everything but ``max_trials``)."""
@@ -266,7 +267,7 @@ class LearningRun:
                 if learned is None
                 else {
                     "trial": learned.index,
-                    "inputs": (self.settings.psi() @ learned.coefficients).tolist(),
+                    "inputs": linalg.matmul(self.settings.psi(), learned.coefficients).tolist(),
                 },
             }
         )

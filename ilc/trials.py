@@ -33,6 +33,7 @@ from ilc.runfile import LearningOptions, Trial, check_rates
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation.episodes import EpisodeResult, run_episode
 from rip_gym.evaluation.evaluate import max_abs_torque, swing_up_time
+from rip_gym.model import linalg
 from rip_gym.model.shooting import penalty
 from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.base import observation_to_state
@@ -168,7 +169,7 @@ def run_trial(
     """
     check_rates(rates)
     lam = np.asarray(coefficients, dtype=float)
-    inputs = settings.psi() @ lam
+    inputs = linalg.matmul(settings.psi(), lam)
     recorder = _ObservationRecorder(env)
     policy = ILCHybridPolicy(env, inputs, balancer=balancer)
     options = None if start is None else {"state": np.asarray(start, dtype=float)}

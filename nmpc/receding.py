@@ -30,6 +30,7 @@ import math
 import numba
 import numpy as np
 
+from rip_gym.model import linalg
 from rip_gym.model.angles import wrap_k
 from rip_gym.model.discrete import METHODS, rollout_k
 from rip_gym.model.dynamics import momentum_k
@@ -174,9 +175,9 @@ def equilibrium_input(
     for _ in range(iterations):
         rollout_k(k, xd, ud, float(dt), code, X, A, B)
         r = X[1] - xd
-        step = float(B[0] @ r) / float(B[0] @ B[0])
+        step = float(np.sum(B[0] * r)) / float(np.sum(B[0] * B[0]))
         ud[0] -= step
         if abs(step) <= 1e-15 * max(1.0, abs(ud[0])):
             break
     rollout_k(k, xd, ud, float(dt), code, X, A[:0], B[:0])
-    return float(ud[0]), float(np.linalg.norm(X[1] - xd))
+    return float(ud[0]), linalg.norm(X[1] - xd)

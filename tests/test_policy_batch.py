@@ -1,6 +1,6 @@
 """Policies that take a batch (issue 12): n envs of the native vector env stepped with one
 batched predict give, bit for bit, the actions and states of n single envs run one at a
-time; the single-env numbers are those of the code before batching (pinned digests)."""
+time; the single-env episodes are pinned (digests), the same on every CPU."""
 
 import hashlib
 
@@ -175,27 +175,49 @@ def digest(result):
     return h.hexdigest()[:16]
 
 
-# Computed with the code before batching (main at 046a407), on the env of then, which is
-# RotaryInvertedPendulum-v0 (washout cutoff 100 rad/s): the single env's episodes (states,
-# torques and modes) are unchanged, bit for bit.
+# Pinned episodes of the single env (states, torques and modes) on RotaryInvertedPendulum-v0
+# (washout cutoff 100 rad/s), one or more for every shipped controller. They are the same
+# bits on every CPU (tests/test_portability.py; .ci/run runs them again as on another CPU),
+# and they move only with a deliberate change of a controller or of the plant: they were
+# pinned anew when the model's sines and the gains' Riccati solutions became machine-
+# independent (issue 16); before, they were the code's before batching, on AVX-512 only.
 PINNED = [
-    ("nmpc", {}, 0, "96a25ca9201f6e33", 821, -0.015707805566489697),
-    ("nmpc", {}, 7, "d280c547a4bc0287", 924, -0.020714869536459447),
-    ("nmpc", M2_PLUS_10, 1, "47e44dbf6cbb1e96", 875, -0.25549277365207673),
+    ("nmpc", {}, 0, "a77e4a48dd41fd55", 812, 0.3647606045007706),
+    ("nmpc", {}, 7, "d9b7778b8d70d903", 924, -0.020714869536459447),
+    ("nmpc", M2_PLUS_10, 1, "e2ef7b02a82855dd", 875, -0.24534774720668792),
     ("nmpc", {"obs_mode": "angles", "encoder_counts": None, "velocity_estimator": "exact"}, 2,
-     "e2be3731c5754310", 912, 0.004022734751924872),
-    ("energy", {}, 0, "4acbae9b5ff0e767", 951, -0.024657705053687095),
-    ("energy", {"randomize": 0.1}, 4, "d89fbaafde0cb2e8", 950, 0.006773341773077846),
-    ("lqr", {}, 0, "ddb711151196f2aa", None, 0.45),
+     "5e6a669b9b605175", 912, 0.003835076931864023),
+    ("energy", {}, 0, "9ff89a98df1fe621", 951, -0.024657705053687095),
+    ("energy", {"randomize": 0.1}, 4, "a995fe2596c55c79", 950, 0.006773341773077846),
+    ("energy", {"obs_mode": "angles", "torque_noise": 0.01}, 5, "a4ac28d5011e51c6", 950, -0.02690324038267136),
+    ("lqr", {}, 0, "9b0388eb1440b40a", None, 0.45),
+    ("nmpc-alone", {}, 0, "fa30c55ac47808b4", None, 0.3647606045007706),
+    ("nmpc-alone-washout", {}, 1, "663c6f3a26e5752a", None, 0.1877964198589325),
+    ("ilc", {}, 0, "6aaa4e94d81fc801", 700, -0.026793001592159273),
+    ("excite", {}, 0, "4390faabfe23aa6c", None, -0.024087980389595032),
 ]  # fmt: skip
+# SB3 models run torch's float32 kernels, which round per CPU: their first 0.25 s (before
+# the swing-up's chaos) is pinned to 1e-5 N·m, torch's float32 rounding with room.
+SB3_PINNED = {
+    "sac": [-0.438652, -0.441315, 0.134607, -0.132583, 0.0404627, -0.159262],
+    "ppo": [-0.103328, -0.393074, -0.270983, -0.0914258, 0.0792361, 0.0964735],
+}
 
 
+@pytest.mark.pins
 @pytest.mark.parametrize("name, env_kwargs, seed, expected, balancing, torque", PINNED)
-def test_single_env_episodes_are_those_of_the_code_before_batching(name, env_kwargs, seed, expected, balancing,
-                                                                   torque):  # fmt: skip
+def test_single_env_episodes_are_the_pinned_ones(name, env_kwargs, seed, expected, balancing, torque):
     env = make_env(**{**rip_gym.ENV_VERSIONS["RotaryInvertedPendulum-v0"], **env_kwargs})
     result = run_episode(env, make_policy(name, env), seed=seed)
     assert len(result.torques) == 1000 and result.torques[100] == torque
     if balancing is not None:
         assert result.modes.count(BALANCE) == balancing
     assert digest(result) == expected
+
+
+@pytest.mark.pins
+@pytest.mark.parametrize("algo", sorted(SB3_PINNED))
+def test_sb3_episodes_begin_as_pinned_to_float32_rounding(algo):
+    env = make_env()
+    result = run_episode(env, make_policy(algo, env), seed=0)
+    np.testing.assert_allclose(result.torques[:60:10], SB3_PINNED[algo], rtol=0, atol=1e-5)

@@ -39,6 +39,8 @@ from rip_gym.evaluation.compare import Task, load_scenarios, run_task
 from rip_gym.evaluation.evaluate import evaluate
 from rip_gym.policies.balancer import LQRBalancer, quantization_std
 
+pytestmark = pytest.mark.pins
+
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
 #: A number as the README prints it: signed (ASCII or Unicode minus), decimals, an

@@ -582,7 +582,7 @@ def success_figure(results: Sequence[Mapping[str, Any]]) -> Any:
     scenarios = list(dict.fromkeys(r["scenario"] for r in results))
     policies = list(dict.fromkeys(r["policy"] for r in done))
     rate = {(r["policy"], r["scenario"]): r["aggregate"]["swung_up_rate"] for r in done}
-    fig, ax = _figure((max(6.0, 1.2 * len(scenarios) * max(len(policies), 1) ** 0.5), 4.0))
+    fig, ax = _figure((max(6.0, 1.2 * len(scenarios) * math.sqrt(max(len(policies), 1))), 4.0))
     width = 0.8 / max(len(policies), 1)
     x = np.arange(len(scenarios))
     for k, policy in enumerate(policies):

@@ -111,7 +111,7 @@ def swing_up_time(
 def control_effort(torques: np.ndarray, dt: float) -> float:
     """∫u² dt (N²·m²·s) of a torque held over each sample: ``dt Σ u_k²``."""
     u = np.asarray(torques, dtype=float)
-    return float(dt * np.dot(u, u))
+    return float(dt * np.sum(u * u))
 
 
 def max_abs_torque(torques: np.ndarray) -> float:

@@ -117,7 +117,7 @@ def params_from_base(base: np.ndarray, reference: PendulumParams = PRESETS["defa
     if b["m22"] <= 0 or b["mgl"] <= 0:
         raise ValueError(f"identified m22 = {b['m22']:.4g} and mgl = {b['mgl']:.4g} must be positive")
     m2_lc2 = b["mgl"] / r.g
-    m2_lc2_sq = b["m22"] / (1.0 + r.I11_2 / (r.m2 * r.lc2**2))
+    m2_lc2_sq = b["m22"] / (1.0 + r.I11_2 / (r.m2 * r.lc2 * r.lc2))
     lc2 = m2_lc2_sq / m2_lc2
     m2 = m2_lc2 / lc2
     l1 = (r.I12_2 - b["m12_s"]) / m2_lc2
@@ -128,14 +128,14 @@ def params_from_base(base: np.ndarray, reference: PendulumParams = PRESETS["defa
         )
     excess = b["m11_0"] - b["m11_90"] - m2_lc2_sq  # = I33_2 - I22_2
     i22 = r.I22_2 + max(0.0, -excess)
-    arm = b["m11_90"] - i22 - m2 * l1**2  # = m1 lc1² + I33_1
+    arm = b["m11_90"] - i22 - m2 * l1 * l1  # = m1 lc1² + I33_1
     if arm <= 0:
         raise ValueError(
             f"identified arm inertia m11_90 = {b['m11_90']:.4g} leaves no inertia for the arm itself "
-            f"(the pendulum's m2 l1² + I22_2 is {m2 * l1**2 + i22:.4g})"
+            f"(the pendulum's m2 l1² + I22_2 is {m2 * l1 * l1 + i22:.4g})"
         )
     lc1 = l1 * r.lc1 / r.l1
-    m1_lc1_sq = arm / (1.0 + r.I33_1 / (r.m1 * r.lc1**2))
+    m1_lc1_sq = arm / (1.0 + r.I33_1 / (r.m1 * r.lc1 * r.lc1))
     return r.replace(
         m2=m2,
         lc2=lc2,
@@ -145,7 +145,7 @@ def params_from_base(base: np.ndarray, reference: PendulumParams = PRESETS["defa
         I33_2=i22 + excess,
         I13_2=b["m12_c"],
         I23_2=b["m11_sc"],
-        m1=m1_lc1_sq / lc1**2,
+        m1=m1_lc1_sq / (lc1 * lc1),
         lc1=lc1,
         I33_1=arm - m1_lc1_sq,
         **{name: b[name] for name in ("Fv1", "Fc1", "Fv2", "Fc2")},

@@ -28,6 +28,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal
 
+from rip_gym.model.elementary import cos_array, sin_array
+
 __all__ = ["COULOMB_SPEED", "FILTER_ORDER", "filtered_derivatives", "lowpass", "regressor"]
 
 #: Filter order of the zero-phase Butterworth low-pass (doubled by filtfilt).
@@ -85,7 +87,7 @@ def regressor(theta: np.ndarray, rate: np.ndarray, accel: np.ndarray) -> tuple[n
     ``Φ1 β`` is the torque on the arm (N·m) and ``Φ2 β`` is zero along a motion of
     the model; the Coulomb columns use sgn θ̇ saturated below :data:`COULOMB_SPEED`.
     """
-    s, c = np.sin(theta[:, 1]), np.cos(theta[:, 1])
+    s, c = sin_array(theta[:, 1]), cos_array(theta[:, 1])
     s2, c2 = 2.0 * s * c, c * c - s * s  # sin 2θ2, cos 2θ2
     w1, w2 = rate[:, 0], rate[:, 1]
     a1, a2 = accel[:, 0], accel[:, 1]

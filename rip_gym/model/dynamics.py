@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import numba
 import numpy as np
-import scipy.linalg
 
+from rip_gym.model import linalg
+from rip_gym.model.elementary import cos, sin, sincos
 from rip_gym.model.params import PendulumParams
 
 __all__ = [
@@ -42,7 +43,7 @@ jit = numba.njit(cache=True, inline="always")
 @jit
 def mass_k(k, th2):
     """(m11, m12, m22, ∂m11/∂θ2, ∂m12/∂θ2, ∂²m11/∂θ2², ∂²m12/∂θ2²) at θ2."""
-    s, c = np.sin(th2), np.cos(th2)
+    s, c = sincos(th2)
     s2, c2 = 2.0 * s * c, c * c - s * s
     m11 = k[0] + k[1] * c * c + k[2] * s * s + k[3] * s2
     m12 = k[4] * s + k[5] * c
@@ -76,7 +77,7 @@ def rhs_k(k, th2, p1, p2, u):
     w1 = (m22 * p1 - m12 * p2) / det
     w2 = (m11 * p2 - m12 * p1) / det
     dp1 = u - k[8] * w1
-    dp2 = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * np.cos(th2) - k[10] * w2
+    dp2 = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * cos(th2) - k[10] * w2
     return w1, w2, dp1, dp2
 
 
@@ -98,13 +99,13 @@ def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
     f[0] = w1
     f[1] = w2
     f[2] = u - k[8] * w1
-    f[3] = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * np.cos(th2) - k[10] * w2
+    f[3] = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * cos(th2) - k[10] * w2
     for r in range(4):
         J[r, 0] = 0.0
     J[0, 1], J[0, 2], J[0, 3] = dw1, i11, i12
     J[1, 1], J[1, 2], J[1, 3] = dw2, i12, i22
     J[2, 1], J[2, 2], J[2, 3] = -k[8] * dw1, -k[8] * i11, -k[8] * i12
-    explicit = 0.5 * ddm11 * w1 * w1 + ddm12 * w1 * w2 + k[7] * np.sin(th2)
+    explicit = 0.5 * ddm11 * w1 * w1 + ddm12 * w1 * w2 + k[7] * sin(th2)
     J[3, 1] = explicit + g1 * dw1 + g2 * dw2
     J[3, 2] = g1 * i11 + g2 * i12
     J[3, 3] = g1 * i12 + g2 * i22
@@ -179,7 +180,7 @@ def energy(state: np.ndarray, params: PendulumParams) -> np.ndarray:
     e = np.empty(len(s))
     for i, (_, th2, w1, w2) in enumerate(s):
         m11, m12, m22, *_ = mass_k(k, th2)
-        e[i] = 0.5 * (m11 * w1 * w1 + 2 * m12 * w1 * w2 + m22 * w2 * w2) + k[7] * np.sin(th2)
+        e[i] = 0.5 * (m11 * w1 * w1 + 2 * m12 * w1 * w2 + m22 * w2 * w2) + k[7] * sin(th2)
     return e if np.ndim(state) == 2 else e[0]
 
 
@@ -203,9 +204,10 @@ def linearize(params: PendulumParams, theta2: float = np.pi / 2) -> tuple[np.nda
     f, Jp = np.empty(4), np.empty((4, 4))
     rhs_jacobian_k(k, float(theta2), 0.0, 0.0, 0.0, f, Jp)
     # At rest δp = M δθ̇, i.e. δx_p = T δx_v with T = diag(I, M), so A = T⁻¹ Jp T.
-    T = scipy.linalg.block_diag(np.eye(2), mass_matrix(theta2, params))
-    A = np.linalg.solve(T, Jp @ T)
-    B = np.linalg.solve(T, np.array([[0.0], [0.0], [1.0], [0.0]]))
+    T = np.eye(4)
+    T[2:, 2:] = mass_matrix(theta2, params)
+    A = linalg.solve(T, linalg.matmul(Jp, T))
+    B = linalg.solve(T, np.array([[0.0], [0.0], [1.0], [0.0]]))
     return A, B
 
 
@@ -222,5 +224,5 @@ def discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.
     n, m = B.shape
     blk = np.zeros((n + m, n + m))
     blk[:n, :n], blk[:n, n:] = A, B
-    E = scipy.linalg.expm(blk * dt)
+    E = linalg.expm(blk * dt)
     return E[:n, :n], E[:n, n:]

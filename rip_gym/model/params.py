@@ -126,13 +126,13 @@ def pack(p: Mapping[str, Any]) -> np.ndarray:
         :data:`PACKED_FIELDS`.
     """
     cols = [
-        p["m1"] * p["lc1"] ** 2 + p["I33_1"] + p["m2"] * p["l1"] ** 2,
-        p["m2"] * p["lc2"] ** 2 + p["I33_2"],
+        p["m1"] * p["lc1"] * p["lc1"] + p["I33_1"] + p["m2"] * p["l1"] * p["l1"],
+        p["m2"] * p["lc2"] * p["lc2"] + p["I33_2"],
         p["I22_2"],
         p["I23_2"],
         p["I12_2"] - p["m2"] * p["l1"] * p["lc2"],
         p["I13_2"],
-        p["m2"] * p["lc2"] ** 2 + p["I11_2"],
+        p["m2"] * p["lc2"] * p["lc2"] + p["I11_2"],
         p["m2"] * p["g"] * p["lc2"],
         p["Fv1"],
         p["Fc1"],
@@ -150,10 +150,10 @@ def min_inertia_determinant(packed: np.ndarray) -> np.ndarray:
     """
     k = np.atleast_2d(packed).T
     k0, kc, ks, ksc, ms, mc, m22 = k[:7]
-    a0 = m22 * (k0 + 0.5 * (kc + ks)) - 0.5 * (ms**2 + mc**2)
-    a1 = 0.5 * m22 * (kc - ks) - 0.5 * (mc**2 - ms**2)
+    a0 = m22 * (k0 + 0.5 * (kc + ks)) - 0.5 * (ms * ms + mc * mc)
+    a1 = 0.5 * m22 * (kc - ks) - 0.5 * (mc * mc - ms * ms)
     a2 = m22 * ksc - ms * mc
-    out = a0 - np.hypot(a1, a2)
+    out = a0 - np.hypot(a1, a2)  # portable: a check of the set, not on an episode's path
     return out if packed.ndim == 2 else out[0]
 
 
@@ -191,7 +191,7 @@ def geometry_errors(low: Mapping[str, float], high: Mapping[str, float]) -> list
     """
     errors = []
     for m, l, lc, moments in _LINKS:
-        reach = low[m] * low[l] ** 2
+        reach = low[m] * low[l] * low[l]
         if high[lc] > low[l]:
             errors.append(
                 f"{lc}={high[lc]:g} must be <= {l}={low[l]:g} (the centre of mass lies on the link)"

@@ -31,6 +31,7 @@ import numba
 import numpy as np
 
 from rip_gym.model.angles import wrap_k
+from rip_gym.model import linalg
 from rip_gym.model.dynamics import discretize, linearize
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import BatchPolicy
@@ -214,7 +215,7 @@ def bryson_weights(state_max: Sequence[float], torque_max: float) -> tuple[np.nd
         raise ValueError(f"state_max must be 4 finite numbers > 0 (θ1, θ2, θ̇1, θ̇2), got {state_max!r}")
     if not (math.isfinite(torque_max) and torque_max > 0):
         raise ValueError(f"torque_max must be a finite number > 0, got {torque_max!r}")
-    return np.diag(1.0 / x_max**2), np.array([[1.0 / torque_max**2]])
+    return np.diag(1.0 / (x_max * x_max)), np.array([[1.0 / (torque_max * torque_max)]])
 
 
 def lqr_gain(
@@ -232,12 +233,19 @@ def lqr_gain(
     S : (4, 4) ndarray
         Solution of the discrete algebraic Riccati equation.
     E : (4,) ndarray
-        Closed-loop eigenvalues, of ``Ad − Bd K``.
-    """
-    import control  # here, not at the top: it takes a second to import (scipy.signal)
+        Closed-loop eigenvalues, of ``Ad − Bd K`` (from LAPACK, for reading only).
 
-    K, S, E = control.dlqr(Ad, Bd, Q, R)
-    return np.asarray(K), np.asarray(S), np.asarray(E)
+    Notes
+    -----
+    ``control.dlqr``'s result, computed in a fixed order of operations
+    (:mod:`rip_gym.model.linalg`) so that K has the same bits on every CPU.
+    """
+    Ad, Bd, Q, R = (np.asarray(m, dtype=float) for m in (Ad, Bd, Q, R))
+    S = linalg.dare(Ad, Bd, Q, R)
+    BtS = linalg.matmul(Bd.T, S)
+    K = linalg.solve(R + linalg.matmul(BtS, Bd), linalg.matmul(BtS, Ad))
+    # portable: the poles are for reading
+    return K, S, np.linalg.eigvals(Ad - linalg.matmul(Bd, K))
 
 
 def velocity_noise_input(dt: float) -> np.ndarray:
@@ -274,14 +282,19 @@ def kalman_gain(
         Steady-state covariance of the prediction error x − x̂[k|k−1].
     E : (4,) ndarray
         Eigenvalues of the error dynamics, of ``Ad − Ad M C`` (those of
-        ``(I − M C) Ad``, the update error's, are the same).
-    """
-    import control
+        ``(I − M C) Ad``, the update error's, are the same; from LAPACK, for reading only).
 
-    _, P, E = control.dlqe(Ad, G, C, QN, RN)
-    P = np.asarray(P)
-    M = np.linalg.solve(C @ P @ C.T + RN, C @ P).T  # P Cᵀ (C P Cᵀ + RN)⁻¹, P symmetric
-    return M, P, np.asarray(E)
+    Notes
+    -----
+    P is ``control.dlqe``'s, the dual Riccati equation's solution, computed in a fixed
+    order of operations (:mod:`rip_gym.model.linalg`) as :func:`lqr_gain`'s.
+    """
+    Ad, G, C, QN, RN = (np.asarray(m, dtype=float) for m in (Ad, G, C, QN, RN))
+    P = linalg.dare(Ad.T, C.T, linalg.matmul(G, linalg.matmul(QN, G.T)), RN)
+    CP = linalg.matmul(C, P)
+    M = linalg.solve(linalg.matmul(CP, C.T) + RN, CP).T  # P Cᵀ (C P Cᵀ + RN)⁻¹, P symmetric
+    # portable: the poles are for reading
+    return M, P, np.linalg.eigvals(Ad - linalg.matmul(Ad, linalg.matmul(M, C)))
 
 
 class LQRBalancer(BatchPolicy):
@@ -340,8 +353,8 @@ class LQRBalancer(BatchPolicy):
         self.K, self.S, self.closed_loop_poles = lqr_gain(
             self.Ad, self.Bd, *bryson_weights(state_max, torque_max)
         )
-        QN = np.diag(_positive_pair("acceleration_noise", acceleration_noise) ** 2)
-        RN = np.diag(_positive_pair("angle_noise", angle_noise) ** 2)
+        accel, angle = _positive_pair("acceleration_noise", acceleration_noise), _positive_pair("angle_noise", angle_noise)
+        QN, RN = np.diag(accel * accel), np.diag(angle * angle)
         M, self.P, self.observer_poles = kalman_gain(self.Ad, velocity_noise_input(self.dt), MEASURED, QN, RN)
         self.M = np.ascontiguousarray(M)
         self._consts = (self.Ad, self.Bd[:, 0].copy(), self.M, self.K[0].copy(), self.saturation)

@@ -26,6 +26,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from rip_gym.model.elementary import atan2_array
+
 __all__ = [
     "BatchPolicy",
     "Policy",
@@ -78,12 +80,9 @@ def observations_to_states(observations: np.ndarray, obs_mode: str) -> np.ndarra
     obs = obs.reshape(-1, size)
     if obs_mode == "angles":
         return obs.copy()
-    # NumPy's arctan2 (SIMD on some machines) rounds unlike the C library's atan2, and
-    # gives each element the same bits whatever the array's length: so the conversion
-    # stays here, in NumPy, and a batch converts each row as a single observation.
     states = np.empty((len(obs), 4))
-    states[:, 0] = np.arctan2(obs[:, 1], obs[:, 0])
-    states[:, 1] = np.arctan2(obs[:, 3], obs[:, 2])
+    states[:, 0] = atan2_array(obs[:, 1], obs[:, 0])
+    states[:, 1] = atan2_array(obs[:, 3], obs[:, 2])
     states[:, 2:] = obs[:, 4:]
     return states
 

@@ -48,13 +48,13 @@ The arm is left free (it peaks at 10 rad/s, which the balancer takes);
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 
 import gymnasium as gym
 import numba
 import numpy as np
 
+from rip_gym.model.elementary import sin
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import BatchPolicy
 from rip_gym.policies.hybrid import SWING, hybrid_turn_k, make_hybrid
@@ -81,28 +81,26 @@ ARM_DAMPING = 0.0
 
 def pendulum_energy(theta2: float, theta2_dot: float, params: PendulumParams) -> float:
     """E = ½ m22 θ̇2² + m2 g lc2 (sin θ2 − 1) (J); 0 at upright rest, −2 m2 g lc2 hanging."""
-    m22 = params.m2 * params.lc2**2 + params.I11_2
-    return 0.5 * m22 * theta2_dot**2 + params.m2 * params.g * params.lc2 * (math.sin(theta2) - 1.0)
+    m22 = params.m2 * params.lc2 * params.lc2 + params.I11_2
+    return 0.5 * m22 * theta2_dot * theta2_dot + params.m2 * params.g * params.lc2 * (sin(theta2) - 1.0)
 
 
 def pumping_direction(theta2: float, theta2_dot: float) -> float:
     """sgn(θ̇2 sin θ2), with sgn 0 = +1: the torque sign that raises the energy."""
-    return -1.0 if theta2_dot * math.sin(theta2) < 0.0 else 1.0
+    return -1.0 if theta2_dot * sin(theta2) < 0.0 else 1.0
 
 
 @numba.njit(cache=True)
 def energy_row_k(consts, state):
-    """The law's torque (N·m) for one measured state; ``consts`` = (m22, m2 g lc2, k, d, u_max, 2.0).
+    """The law's torque (N·m) for one measured state; ``consts`` = (m22, m2 g lc2, k, d, u_max).
 
     The arithmetic is :func:`pendulum_energy`'s and :func:`pumping_direction`'s, in their
-    order. The exponent 2.0 comes as data: CPython's ``w**2`` calls the C library's pow,
-    which rounds unlike ``w * w`` about once in a thousand, and a constant exponent would
-    be compiled into ``w * w``.
+    order, so the two give the same bits.
     """
-    m22, mgl, gain, damping, saturation, two = consts
+    m22, mgl, gain, damping, saturation = consts
     th2, w1, w2 = state[1], state[2], state[3]
-    energy = 0.5 * m22 * w2**two + mgl * (math.sin(th2) - 1.0)
-    direction = -1.0 if w2 * math.sin(th2) < 0.0 else 1.0
+    energy = 0.5 * m22 * w2 * w2 + mgl * (sin(th2) - 1.0)
+    direction = -1.0 if w2 * sin(th2) < 0.0 else 1.0
     u = gain * (0.0 - energy) * direction - damping * w1
     return min(max(u, -saturation), saturation)
 
@@ -170,8 +168,8 @@ class EnergySwingUp(BatchPolicy):
             raise ValueError(f"saturation must be > 0 N·m, got {saturation!r}")
         p = self.params
         # m22 and m2 g lc2 as pendulum_energy computes them, so the kernel rounds alike.
-        m22, mgl = p.m2 * p.lc2**2 + p.I11_2, p.m2 * p.g * p.lc2
-        self._consts = (m22, mgl, self.gain, self.arm_damping, self.saturation, 2.0)
+        m22, mgl = p.m2 * p.lc2 * p.lc2 + p.I11_2, p.m2 * p.g * p.lc2
+        self._consts = (m22, mgl, self.gain, self.arm_damping, self.saturation)
         self.reset()
 
     def _kernel_data(self, thread: int) -> tuple:

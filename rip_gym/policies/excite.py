@@ -41,9 +41,9 @@ from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
-import scipy.signal
 
 from rip_gym.model.angles import wrap
+from rip_gym.model.elementary import cos_array, exp_array, log, sin_array
 from rip_gym.policies.base import Policy
 
 __all__ = ["SIGNALS", "ExcitationPolicy", "excitation_signal"]
@@ -73,15 +73,24 @@ def excitation_signal(
         if harmonics.size == 0:
             raise ValueError(f"band {tuple(band)} Hz holds no harmonic of 1/period = {1 / period:g} Hz")
         phases = rng.uniform(0.0, 2.0 * np.pi, harmonics.size)
-        s = np.sin(2.0 * np.pi * np.outer(t, harmonics) + phases).sum(axis=1)
+        s = sin_array(2.0 * np.pi * np.outer(t, harmonics) + phases).sum(axis=1)
     elif signal == "chirp":
-        s = scipy.signal.chirp(t, f0=f0, t1=n * dt, f1=f1, method="logarithmic")
+        s = cos_array(_log_chirp_phase(t, f0, f1, n * dt))
     elif signal == "prbs":
         hold = max(1, round(1.0 / (2.0 * f1 * dt)))
         s = np.repeat(rng.choice([-1.0, 1.0], size=-(-n // hold)), hold)[:n]
     else:
         raise ValueError(f"unknown signal {signal!r}; allowed: {list(SIGNALS)}")
     return s / np.abs(s).max()
+
+
+def _log_chirp_phase(t: np.ndarray, f0: float, f1: float, t1: float) -> np.ndarray:
+    """Phase (rad) of a chirp whose frequency goes from f0 at 0 to f1 at t1 geometrically
+    (``scipy.signal.chirp(method="logarithmic")``'s)."""
+    if f0 == f1:
+        return 2.0 * np.pi * f0 * t
+    ratio = log(f1 / f0)
+    return 2.0 * np.pi * f0 * (t1 / ratio) * (exp_array(ratio * (t / t1)) - 1.0)
 
 
 class ExcitationPolicy(Policy):

@@ -8,7 +8,6 @@ imported only when a model is loaded, so the registry stays light.
 from __future__ import annotations
 
 import json
-import math
 import os
 import pathlib
 import zipfile
@@ -19,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 from rip_gym.model.angles import wrap
+from rip_gym.model.elementary import sincos
 from rip_gym.policies.base import Policy, PolicyUnavailable
 
 __all__ = [
@@ -62,7 +62,8 @@ def state_to_observation(state: np.ndarray, obs_mode: str) -> np.ndarray:
     :func:`rip_gym.policies.base.observation_to_state` up to angle wrapping."""
     th1, th2, w1, w2 = np.asarray(state, dtype=np.float64)
     if obs_mode == "trig":
-        obs = [math.cos(th1), math.sin(th1), math.cos(th2), math.sin(th2), w1, w2]
+        (s1, c1), (s2, c2) = sincos(th1), sincos(th2)
+        obs = [c1, s1, c2, s2, w1, w2]
     elif obs_mode == "angles":
         obs = [th1, th2, w1, w2]
         obs[:2] = wrap(obs[:2])

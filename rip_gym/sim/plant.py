@@ -31,6 +31,7 @@ import numpy as np
 
 from rip_gym.model.discrete import rk4_k
 from rip_gym.model.dynamics import mass_k, momenta, rhs_jacobian_k, velocities
+from rip_gym.model.elementary import cos
 from rip_gym.model.params import PendulumParams
 
 __all__ = [
@@ -94,13 +95,13 @@ def coulomb_impulse_k(k, x, h):
 @numba.njit(cache=True, inline="always")
 def _rk4_joint_k(th, p, m, force, gravity, damping, h):
     """RK4 step h of one joint alone: θ̇ = p/m, ṗ = force + gravity cos θ − damping p/m."""
-    a1, b1 = p / m, force + gravity * np.cos(th) - damping * p / m
+    a1, b1 = p / m, force + gravity * cos(th) - damping * p / m
     t2, q2 = th + 0.5 * h * a1, p + 0.5 * h * b1
-    a2, b2 = q2 / m, force + gravity * np.cos(t2) - damping * q2 / m
+    a2, b2 = q2 / m, force + gravity * cos(t2) - damping * q2 / m
     t3, q3 = th + 0.5 * h * a2, p + 0.5 * h * b2
-    a3, b3 = q3 / m, force + gravity * np.cos(t3) - damping * q3 / m
+    a3, b3 = q3 / m, force + gravity * cos(t3) - damping * q3 / m
     t4, q4 = th + h * a3, p + h * b3
-    a4, b4 = q4 / m, force + gravity * np.cos(t4) - damping * q4 / m
+    a4, b4 = q4 / m, force + gravity * cos(t4) - damping * q4 / m
     return th + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4), p + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
 
 
@@ -195,6 +196,7 @@ def max_substep_packed(packed: np.ndarray, speed: float) -> float:
 def _max_substep(packed: tuple[float, ...], speed: float) -> float:
     J = np.empty((_ANGLES * 9, 4, 4))
     _jacobians_k(np.array(packed), speed, J)
+    # portable: it only bounds the substep a user may ask for
     rho = np.abs(np.linalg.eigvals(J)).max()
     return RK4_HALF_DISC / (SUBSTEP_MARGIN * rho)
 

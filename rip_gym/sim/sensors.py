@@ -22,10 +22,10 @@ Before the first step an estimator holds 0 (``"exact"``: the true velocity).
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
+
+from rip_gym.model.elementary import exp
 
 __all__ = ["ESTIMATORS", "DEFAULT_WASHOUT_CUTOFF", "washout_pole", "encoder_k", "estimate_k"]
 
@@ -43,7 +43,7 @@ DEFAULT_WASHOUT_CUTOFF = 200.0
 
 def washout_pole(cutoff: float, dt: float) -> float:
     """Pole a = exp(−ω_c dt) of the discretized washout filter."""
-    return math.exp(-cutoff * dt)
+    return float(exp(-cutoff * dt))
 
 
 @numba.njit(cache=True, inline="always")

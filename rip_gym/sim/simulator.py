@@ -31,6 +31,7 @@ from gymnasium import spaces
 from rip_gym.checks import REAL, is_real, real
 from rip_gym.model.angles import wrap_k
 from rip_gym.model.dynamics import mass_k
+from rip_gym.model.elementary import sin, sincos
 from rip_gym.model.params import PendulumParams, geometry_errors, get_params, min_inertia_determinant, pack
 from rip_gym.sim.plant import VELOCITY_BOUND, check_substep, max_substep_packed, plant_step_k
 from rip_gym.sim.sensors import (
@@ -129,7 +130,9 @@ def _sense(k, w, noise, cfg, icfg, obs, first):
     if icfg[4] == 0:
         obs[0], obs[1], obs[2], obs[3] = wrap_k(y1), wrap_k(y2), v1, v2
     else:
-        obs[0], obs[1], obs[2], obs[3] = np.cos(y1), np.sin(y1), np.cos(y2), np.sin(y2)
+        s1, c1 = sincos(y1)
+        s2, c2 = sincos(y2)
+        obs[0], obs[1], obs[2], obs[3] = c1, s1, c2, s2
         obs[4], obs[5] = v1, v2
 
 
@@ -165,7 +168,7 @@ def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     w1, w2 = w[W_DTHETA1], w[W_DTHETA2]
     w[W_TORQUE] = u
     w[W_REWARD] = (
-        cfg[3] * np.sin(w[W_THETA2])
+        cfg[3] * sin(w[W_THETA2])
         - cfg[4] * th1 * th1
         - cfg[5] * w1 * w1
         - cfg[6] * w2 * w2
