@@ -185,7 +185,6 @@ def test_state_to_observation_inverts_observation_to_state(mode):
     )
 
 
-@pytest.mark.skipif(not (trained.MODELS_DIR / "sac.zip").exists(), reason="no shipped models/sac.zip")
 def test_the_shipped_sac_model_swings_up():
     from rip_gym.evaluation.evaluate import evaluate
 

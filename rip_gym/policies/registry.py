@@ -37,8 +37,8 @@ rip-gym's own:
     Excitation for system identification: a multisine, chirp or PRBS torque with a
     weak arm-centring term (:class:`~rip_gym.policies.excite.ExcitationPolicy`).
 ``sac``, ``ppo``, ``td3``
-    A stable-baselines3 model, ``models/<algo>.zip`` of the repository or the
-    ``path=`` argument (:func:`rip_gym.policies.trained.shipped_model`).
+    A stable-baselines3 model: ``rip_gym/policies/models/<algo>.zip``, shipped in the
+    package, or the ``path=`` argument (:func:`rip_gym.policies.trained.shipped_model`).
 """
 
 from __future__ import annotations

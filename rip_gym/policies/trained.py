@@ -1,4 +1,4 @@
-"""Layer 4: trained stable-baselines3 models as policies, and the models shipped in ``models/``.
+"""Layer 4: trained stable-baselines3 models as policies, and the models shipped beside this module.
 
 A model is used through the same ``predict`` as every controller; :func:`shipped_model`
 makes the registry's ``sac``, ``ppo`` and ``td3`` factories. stable-baselines3 is
@@ -33,8 +33,9 @@ __all__ = [
 ]
 
 ALGORITHMS = ("ppo", "sac", "td3")
-#: Shipped models, ``models/<algo>.zip`` in the repository.
-MODELS_DIR = pathlib.Path(__file__).resolve().parents[2] / "models"
+#: Shipped models, ``rip_gym/policies/models/<algo>.zip``: package data, in every install
+#: (a wheel's too), so that nothing is fetched.
+MODELS_DIR = pathlib.Path(__file__).resolve().parent / "models"
 
 
 def check_algorithm(algo: str) -> str:
@@ -163,14 +164,14 @@ def load_sb3_policy(path: str | os.PathLike[str], env: gym.Env, algo: str | None
 
 
 def shipped_model(algo: str) -> Callable[..., SB3Policy]:
-    """A registry factory ``(env, path=None) -> SB3Policy`` of ``models/<algo>.zip``."""
+    """A registry factory ``(env, path=None) -> SB3Policy`` of ``MODELS_DIR/<algo>.zip``."""
     check_algorithm(algo)
 
     def factory(env: gym.Env, path: str | os.PathLike[str] | None = None) -> SB3Policy:
         return load_sb3_policy(MODELS_DIR / f"{algo}.zip" if path is None else path, env, algo)
 
     factory.__name__ = factory.__qualname__ = f"shipped_model({algo!r})"
-    factory.__doc__ = f"The {algo.upper()} model of models/{algo}.zip (or `path`) as a policy."
+    factory.__doc__ = f"The shipped {algo.upper()} model, {algo}.zip of MODELS_DIR (or `path`), as a policy."
     factory.data_files = (MODELS_DIR / f"{algo}.zip",)  # part of what decides its results (a cache key)
     return factory
 
