@@ -62,6 +62,7 @@ def test_a_missing_file_named_by_a_policy_argument_is_one_line(tmp_path):
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "missing.zip" in out.stderr
 
 
-def test_version():
-    out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "--version"], capture_output=True, text=True)
+@pytest.mark.parametrize("flag", ["--version", "-V"])
+def test_version(flag):
+    out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", flag], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.startswith("rip-gym 0.")

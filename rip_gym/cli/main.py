@@ -70,7 +70,7 @@ def _chosen(argv: Sequence[str], names: Sequence[str]) -> str | None:
 
 def _parser(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.ArgumentParser:
     parser = OneLineParser(prog="rip-gym", description=importlib.metadata.metadata("rip-gym")["Summary"])
-    parser.add_argument("--version", action="version", version=f"rip-gym {rip_gym.__version__}")
+    parser.add_argument("-V", "--version", action="version", version=f"rip-gym {rip_gym.__version__}")
     parser.add_argument(
         "--import", dest="imports", action="append", default=[], metavar="MODULE",
         help=f"import MODULE first, for the policies it registers (repeatable; also ${PLUGINS_VARIABLE})",
