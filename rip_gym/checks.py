@@ -27,9 +27,15 @@ def is_real(value: Any) -> bool:
 
 
 def real(
-    name: str, value: Any, low: float = -math.inf, strict: bool = False, integer: bool = False
+    name: str,
+    value: Any,
+    low: float = -math.inf,
+    strict: bool = False,
+    integer: bool = False,
+    high: float = math.inf,
 ) -> float | int:
-    """`value` as a finite float (an int if `integer`) that is ≥ `low` (> `low` if `strict`).
+    """`value` as a finite float (an int if `integer`) that is ≥ `low` (> `low` if `strict`)
+    and ≤ `high` (an int `high` is compared exactly with an int `value`).
 
     Raises
     ------
@@ -37,12 +43,18 @@ def real(
         Naming `name` and what it allows, for anything else.
     """
     kind = "an integer (int or NumPy integer; not bool)" if integer else REAL
-    bound = "" if low == -math.inf else f" {'>' if strict else '>='} {low:g}"
+    bounds = []
+    if low != -math.inf:
+        bounds.append(f"{'>' if strict else '>='} {low:g}")
+    if high != math.inf:
+        bounds.append(f"<= {high}" if isinstance(high, int) else f"<= {high:g}")
+    bound = " " + " and ".join(bounds) if bounds else ""
     ok = is_real(value) and (isinstance(value, (int, np.integer)) or not integer)
     try:
         number = float(value) if ok else math.nan
     except OverflowError:  # an int beyond float's range
         number = math.nan
-    if not (math.isfinite(number) and (number > low if strict else number >= low)):
+    exact = int(value) if integer and ok else number
+    if not (math.isfinite(number) and (number > low if strict else number >= low) and exact <= high):
         raise ValueError(f"{name} must be {kind}, finite{bound}; got {value!r}")
     return int(value) if integer else number

@@ -22,7 +22,15 @@ import numpy as np
 
 from rip_gym.checks import REAL, is_real
 
-__all__ = ["PendulumParams", "PRESETS", "get_params", "PACKED_FIELDS", "pack", "geometry_errors"]
+__all__ = [
+    "PendulumParams",
+    "PRESETS",
+    "get_params",
+    "PACKED_FIELDS",
+    "pack",
+    "geometry_errors",
+    "MAX_MAGNITUDE",
+]
 
 # Order of the packed coefficient vector read by the compiled kernels (dynamics.py):
 #   m11 = K0 + KC cos²θ2 + KS sin²θ2 + 2 KSC sinθ2 cosθ2
@@ -157,6 +165,10 @@ def min_inertia_determinant(packed: np.ndarray) -> np.ndarray:
     return out if packed.ndim == 2 else out[0]
 
 
+#: Largest magnitude of a parameter (SI units), twelve orders beyond the rig's: products
+#: of a few parameters (the inertia matrix, its determinant, the linearization) stay far
+#: inside float64's range, so no check and no step overflows.
+MAX_MAGNITUDE = 1e12
 _POSITIVE = ("m1", "l1", "lc1", "I33_1", "m2", "l2", "lc2", "I11_2", "I22_2", "I33_2", "g")
 _NON_NEGATIVE = ("Fv1", "Fc1", "Fv2", "Fc2")
 #: Per link: mass, length, centre of mass, moments of inertia about the centre of mass.
@@ -172,13 +184,16 @@ def _validation_errors(p: Mapping[str, Any]) -> list[str]:
     if errors:
         return errors
     errors += geometry_errors(p, p)
-    if min_inertia_determinant(pack(p)) <= 0:
+    if errors:  # out of range, the determinant could overflow
+        return errors
+    if not min_inertia_determinant(pack(p)) > 0:  # NaN is not
         errors.append("the inertia matrix M(theta2) must be positive definite for every theta2, and is not")
     return errors
 
 
 def geometry_errors(low: Mapping[str, float], high: Mapping[str, float]) -> list[str]:
-    """What makes a link impossible, for every parameter set between `low` and `high`.
+    """What makes a link impossible, or a parameter larger in magnitude than
+    :data:`MAX_MAGNITUDE`, for every parameter set between `low` and `high`.
 
     A link of length l reaches from its joint to its end, so its centre of mass lies
     on it: 0 < lc <= l; and no part of it is farther than l from its centre of mass,
@@ -189,7 +204,11 @@ def geometry_errors(low: Mapping[str, float], high: Mapping[str, float]) -> list
     monotone in every parameter, so checking the worst corner of the box [`low`,
     `high`] checks every set in it; pass the same set twice for one set.
     """
-    errors = []
+    worst = {n: max(low[n], high[n], key=abs) for n in low}
+    big = {n: v for n, v in worst.items() if abs(v) > MAX_MAGNITUDE}
+    errors = [f"{n}={v:g} must be within ±{MAX_MAGNITUDE:g}" for n, v in big.items()]
+    if errors:  # the products below could overflow
+        return errors
     for m, l, lc, moments in _LINKS:
         reach = low[m] * low[l] ** 2
         if high[lc] > low[l]:

@@ -74,6 +74,15 @@ WORKER_SHARE = 0.4
 PARALLEL_FROM = 256 if (os.cpu_count() or 1) > 1 else 1 << 62
 #: Half-width of the uniform noise of the default start, hanging at rest (rad, rad/s).
 START_NOISE = 0.05
+#: Control periods (s) allowed: from 1 ns to 1e6 s (11.6 days), beyond any controller's
+#: either way. Far shorter ones overflow 1/dt (the frame rate) and the Euler difference
+#: of two readings; far longer ones the substeps dt/h_max that a refusal names.
+MIN_DT, MAX_DT = 1e-9, 1e6
+#: Largest |reward weight|: with |wrap θ1| <= π, speeds within ±VELOCITY_BOUND (the guard)
+#: and |a| <= 1, every reward is then below 2.1e304 in magnitude, finite.
+MAX_REWARD_WEIGHT = 1e300
+#: Largest integer keyword (num_envs, substeps, encoder counts): the kernels hold them as int64.
+MAX_INT = int(np.iinfo(np.int64).max)
 
 # The work row's slots (see the module docstring).
 W_PLANT = 0
@@ -210,7 +219,7 @@ def reset_k(k, w, state, noise, cfg, icfg, obs):
 
 
 def _positive(name: str, value: Any, integer: bool = False) -> float | int:
-    return real(name, value, 0.0, strict=True, integer=integer)
+    return real(name, value, 0.0, strict=True, integer=integer, high=MAX_INT if integer else math.inf)
 
 
 def _choice(name: str, value: Any, allowed: Mapping[str, int]) -> int:
@@ -265,7 +274,8 @@ def _reward_weights(weights: Any) -> list[float]:
     if unknown:
         raise ValueError(f"unknown reward_weights name(s) {unknown}; allowed: {list(REWARD_WEIGHTS)}")
     merged = {**REWARD_WEIGHTS, **weights}
-    return [real(f"reward_weights[{n!r}]", merged[n]) for n in REWARD_WEIGHTS]
+    bound = MAX_REWARD_WEIGHT
+    return [real(f"reward_weights[{n!r}]", merged[n], -bound, high=bound) for n in REWARD_WEIGHTS]
 
 
 #: Corners of the randomization box at which the substep bound is checked too.
@@ -359,7 +369,7 @@ class Simulator:
     ) -> None:
         self.num = _positive("num_envs", num, integer=True)
         self.params = _params(params)
-        self.dt = _positive("dt", dt)
+        self.dt = real("dt", dt, MIN_DT, high=MAX_DT)
         self.substeps = _positive("substeps", substeps, integer=True)
         self.max_substep = check_substep(self.params, dt, self.substeps, VELOCITY_BOUND)
         self.torque_limit = _positive("torque_limit", torque_limit)
