@@ -480,3 +480,101 @@ def test_start_states_outside_the_guards_ranges_are_refused():
     for state in ((0.0, 0.0, 101.0, 0.0), (2e8, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, "1"), (np.nan, 0, 0, 0)):
         with pytest.raises(ValueError, match=r"options\['state'\].*within ±100 rad/s"):
             env.reset(seed=0, options={"state": state})
+
+
+# --------------------------------- what Gymnasium's and SB3's checks found (issue 16, item 6)
+
+
+def _spaces(env):
+    if hasattr(env, "single_action_space"):
+        single = [env.single_action_space, env.single_observation_space]
+        return [*single, env.action_space, env.observation_space]
+    return [env.action_space, env.observation_space]
+
+
+@pytest.mark.parametrize(
+    "make",
+    [lambda: gym.make(ID).unwrapped, lambda: RotaryInvertedPendulumVectorEnv(2)],
+    ids=["single", "vector"],
+)
+def test_every_env_has_spaces_of_its_own_so_seeding_one_seeds_no_other(make):
+    # Issue 16: every env shared one action space, so seeding one env's seeded all.
+    first, second = make(), make()
+    for a, b in zip(_spaces(first), _spaces(second)):
+        assert a is not b
+        b.seed(1)
+        before = b.sample()
+        b.seed(1)
+        a.seed(2)  # seeding and sampling one env's space ...
+        a.sample()
+        np.testing.assert_array_equal(b.sample(), before)  # ... leaves another's stream alone
+
+
+def test_a_refused_seeded_reset_leaves_the_generator_as_it_was():
+    # Issue 16: the options were checked after the generator had been reseeded.
+    env, twin = gym.make(ID, angle_noise=1e-3), gym.make(ID, angle_noise=1e-3)
+    env.reset(seed=3)
+    twin.reset(seed=3)
+    with pytest.raises(ValueError, match=r"options\['state'\]"):
+        env.reset(seed=5, options={"state": [np.nan, 0, 0, 0]})
+    with pytest.raises(ValueError, match="options must be None or a mapping"):
+        env.reset(seed=5, options=[0.0])
+    np.testing.assert_array_equal(env.reset()[0], twin.reset()[0])
+
+
+@pytest.mark.parametrize("seed", [0.5, -1, True, "1", np.float64(2.0), np.timedelta64(1, "s")], ids=repr)
+def test_a_seed_is_a_non_negative_integer_in_the_single_and_the_vector_env(seed):
+    # Issue 16: the single env raised Gymnasium's error.Error, the vector env a TypeError.
+    single, vector = gym.make(ID), RotaryInvertedPendulumVectorEnv(2)
+    for env, bad in ((single, seed), (vector, seed), (vector, [1, seed])):
+        env.reset(seed=1)
+        before = env.unwrapped.sim.W.copy()
+        with pytest.raises(ValueError, match=r"seed must be None or an integer >= 0"):
+            env.reset(seed=bad)
+        np.testing.assert_array_equal(env.unwrapped.sim.W, before)
+    np.testing.assert_array_equal(single.reset(seed=np.uint8(7))[0], gym.make(ID).reset(seed=7)[0])
+
+
+def test_the_vector_env_refuses_options_that_are_not_a_mapping():
+    envs = RotaryInvertedPendulumVectorEnv(2)
+    with pytest.raises(ValueError, match=r"options must be None or a mapping.*'state', 'reset_mask'"):
+        envs.reset(seed=0, options=[0.0])
+    with pytest.raises(ValueError, match=r"options\['state'\] must be one \(4,\) start or 2 of them"):
+        envs.reset(seed=0, options={"state": 0.5})
+
+
+def test_reward_weights_are_bounded_so_that_every_reward_is_finite():
+    # Issue 16: weights near 1e308 gave NaN and -inf rewards. At the bound, every term
+    # at its largest and all of one sign: a start at the speed limit, whose steps run away
+    # (and are not taken), gives the largest reward there is, finite.
+    from rip_gym.sim.simulator import MAX_REWARD_WEIGHT as W
+
+    weights = {"upright": -W, "arm_angle": W, "arm_velocity": W, "pendulum_velocity": W, "torque": W}
+    env = gym.make(ID, reward_weights=weights, arm_limit=10.0)
+    env.reset(seed=0, options={"state": (np.pi, np.pi / 2, 100.0, -100.0)})
+    with pytest.warns(UserWarning, match="ran away"):
+        reward = env.step(1.0)[1]
+    assert np.isfinite(reward) and reward < -2e304
+    for name in weights:
+        for bad in (1.0001 * W, -1.0001 * W, 1e308):
+            with pytest.raises(ValueError, match=rf"reward_weights\['{name}'\].*>= -1e\+300 and <= 1e\+300"):
+                gym.make(ID, reward_weights={name: bad})
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"params": {"l1": 1e200}}, r"params.*l1=1e\+200 must be within ±1e\+12"),
+        ({"params": {"m2": 1e300}}, r"params.*m2=1e\+300 must be within ±1e\+12"),
+        ({"params": {"I23_2": -1e13}}, r"params.*I23_2=-1e\+13 must be within ±1e\+12"),
+        ({"encoder_counts": 10**20}, r"encoder_counts must be an integer.*<= 9223372036854775807"),
+        ({"encoder_counts": (1024, 2**63)}, r"encoder_counts must be an integer.*<= 9223372036854775807"),
+        ({"substeps": 10**20}, r"substeps must be an integer.*<= 9223372036854775807"),
+        ({"dt": 5e-324}, r"dt must be a real number.*>= 1e-09 and <= 1e\+06"),
+        ({"randomize": {"m1": 0.5}, "params": {"m1": 1e12}}, r"randomize can draw.*m1=1.5e\+12 must be"),
+    ],
+)
+def test_huge_and_tiny_settings_are_value_errors_naming_what_is_allowed(kwargs, match):
+    # Issue 16: OverflowError, LinAlgError.
+    with pytest.raises(ValueError, match=match):
+        RotaryInvertedPendulumEnv(**kwargs)

@@ -8,6 +8,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import rip_gym
+from rip_gym.envs.env import RotaryInvertedPendulumEnv
 from rip_gym.envs.sb3 import SB3VecEnv
 from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 
@@ -71,6 +72,36 @@ def test_same_step_autoreset_reports_the_final_observation():
     assert not np.array_equal(info["final_info"]["state"], info["state"])  # info is the new start's
 
 
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_an_autoreset_starts_as_the_single_env_reset_after_its_episode_bit_for_bit(mode):
+    # Issue 16: the tests above checked info["state"] after an autoreset, not the observation.
+    kwargs = {"angle_noise": 1e-3, "velocity_noise": 0.05, "randomize": 0.05, "torque_noise": 0.01}
+    envs = RotaryInvertedPendulumVectorEnv(2, max_episode_steps=3, autoreset_mode=mode, **kwargs)
+    singles = [RotaryInvertedPendulumEnv(max_episode_steps=3, **kwargs) for _ in range(2)]
+    envs.reset(seed=10)
+    for i, env in enumerate(singles):
+        env.reset(seed=10 + i)
+    ended = [False, False]  # NextStep: the single env resets at the vector env's next step
+    resets = 0
+    for a in np.random.default_rng(0).uniform(-1, 1, (10, 2, 1)):
+        obs_v, reward_v, _, _, info_v = envs.step(a)
+        for i, env in enumerate(singles):
+            if ended[i]:
+                (obs, info), reward, ended[i] = env.reset(), 0.0, False
+                resets += 1
+            else:
+                obs, reward, terminated, truncated, info = env.step(a[i])
+                ended[i] = terminated or truncated
+            if ended[i] and mode == "SameStep":
+                np.testing.assert_array_equal(info_v["final_obs"][i], obs)
+                (obs, info), ended[i] = env.reset(), False
+                resets += 1
+            np.testing.assert_array_equal(obs_v[i], obs)
+            np.testing.assert_array_equal(info_v["state"][i], info["state"])
+            assert reward_v[i] == reward
+    assert resets >= 4
+
+
 def test_reset_mask_and_per_env_state_options():
     envs = RotaryInvertedPendulumVectorEnv(3, encoder_counts=None, velocity_estimator="exact", obs_mode="angles")
     envs.reset(seed=0)
@@ -94,7 +125,7 @@ def test_vector_bad_input_raises():
     with pytest.raises(ValueError, match="sub-environment 2"):
         envs.step(bad)
     np.testing.assert_array_equal(envs.sim.W, before)
-    with pytest.raises(ValueError, match="list of 4 seeds"):
+    with pytest.raises(ValueError, match="a list of 4 of them"):
         envs.reset(seed=[1, 2])
     for kwargs, match in [({"max_episode_steps": 0}, "max_episode_steps"), ({"autoreset_mode": "x"}, "allowed")]:
         with pytest.raises(ValueError, match=match):
@@ -130,6 +161,38 @@ def test_sb3_adapter_follows_the_vecenv_contract():
     first.seed(7)
     np.testing.assert_array_equal(again, first.reset())
     assert venv.get_attr("dt") == [0.005] * 3 and venv.env_is_wrapped(gym.Wrapper) == [False] * 3
+
+
+def test_sb3_adapter_is_dummy_vec_env_in_options_reset_infos_and_metadata():
+    # Issue 16: set_options was ignored, reset_infos never filled, metadata had no render_fps.
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    kwargs = {"max_episode_steps": 2, "dt": 0.004, "angle_noise": 1e-3}
+    ours = SB3VecEnv(3, **kwargs)
+    theirs = DummyVecEnv([lambda: gym.make(ID, **kwargs)] * 3)
+    assert ours.metadata["render_fps"] == theirs.metadata["render_fps"] == 250
+    actions = np.random.default_rng(0).uniform(-1, 1, (5, 3, 1)).astype(np.float32)
+    for venv in (ours, theirs):
+        venv.seed(4)
+        venv.set_options([{}, {"state": [0.1, 0.2, 0.3, 0.4]}, {}])
+    for resets in range(2):  # the second reset without options: they apply once
+        np.testing.assert_array_equal(ours.reset(), theirs.reset())
+        _assert_same_infos(ours.reset_infos, theirs.reset_infos)
+        for a in actions:
+            for x, y in zip(ours.step(a), theirs.step(a)):
+                if isinstance(x, list):  # DummyVecEnv adds TimeLimit.truncated to every step's
+                    _assert_same_infos(x, [{k: v for k, v in i.items() if k in j} for i, j in zip(y, x)])
+                else:
+                    np.testing.assert_array_equal(x, y)
+            _assert_same_infos(ours.reset_infos, theirs.reset_infos)  # filled at each episode's end
+    assert abs(ours.reset_infos[1]["state"][1] + np.pi / 2) <= 0.05  # a drawn start, not the option's
+
+
+def _assert_same_infos(ours, theirs):
+    for a, b in zip(ours, theirs, strict=True):
+        assert set(a) == set(b)
+        for key in a:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
 def test_sb3_trains_on_the_adapter():

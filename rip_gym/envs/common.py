@@ -1,11 +1,12 @@
-"""Layer 3: what the single and the vector env share: the action space and its check, and
-:class:`SimulatorBacked`, the simulator's settings as properties and the drawing of its rigs."""
+"""Layer 3: what the single and the vector env share: the action space and its check, the
+checks of ``reset``'s seed and options, and :class:`SimulatorBacked`, the simulator's
+settings as properties and the drawing of its rigs."""
 
 from __future__ import annotations
 
 import math
 import reprlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -25,16 +26,24 @@ from rip_gym.sim.simulator import (
 )
 
 __all__ = [
-    "ACTION_SPACE",
+    "action_space",
     "check_action",
+    "check_seed",
+    "check_options",
     "check_render_mode",
     "check_episode_steps",
     "warn_runaway",
     "SimulatorBacked",
 ]
 
-#: Normalized torque: 1 is the torque limit; beyond ±1 the amplifier saturates.
-ACTION_SPACE = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+def action_space() -> spaces.Box:
+    """A new action space, normalized torque: 1 is the torque limit; beyond ±1 the amplifier saturates.
+
+    New for every env, as Gymnasium's own envs make theirs: a space holds the generator
+    of its samples, so envs sharing one would share their samples' stream.
+    """
+    return spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -77,6 +86,31 @@ def _real_array(action: Any) -> np.ndarray | None:
     except (TypeError, ValueError, RuntimeError):  # ragged lists, GPU tensors, ...
         return None
     return a if a.dtype.kind in _REAL_KINDS else None
+
+
+#: How the messages name a seed.
+SEED = "None or an integer >= 0 (int or NumPy integer; not bool)"
+
+
+def check_seed(seed: Any) -> int | None:
+    """`seed` as an int (or None), or a ValueError unless it is :data:`SEED`."""
+    if seed is None:
+        return None
+    if is_real(seed) and isinstance(seed, (int, np.integer)) and seed >= 0:
+        return int(seed)
+    raise ValueError(f"seed must be {SEED}; got {reprlib.repr(seed)}")
+
+
+def check_options(options: Any, allowed: Sequence[str]) -> dict[str, Any]:
+    """`reset`'s `options` as a dict (None: empty), or a ValueError naming the `allowed` keys."""
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ValueError(
+            f"options must be None or a mapping (dict) with the keys {list(allowed)}; "
+            f"got {reprlib.repr(options)}"
+        )
+    return dict(options)
 
 
 def check_render_mode(render_mode: Any, allowed: Sequence[str]) -> None:

@@ -8,11 +8,13 @@ import gymnasium as gym
 import numpy as np
 
 from rip_gym.envs.common import (
-    ACTION_SPACE,
     SimulatorBacked,
+    action_space,
     check_action,
     check_episode_steps,
+    check_options,
     check_render_mode,
+    check_seed,
     warn_runaway,
 )
 from rip_gym.sim.simulator import (
@@ -23,9 +25,10 @@ from rip_gym.sim.simulator import (
     W_TORQUE,
     Simulator,
     check_settings,
+    initial_state,
 )
 
-__all__ = ["RotaryInvertedPendulumEnv", "ACTION_SPACE", "check_action"]
+__all__ = ["RotaryInvertedPendulumEnv", "action_space", "check_action"]
 
 
 class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]):
@@ -133,16 +136,20 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
         self.sim = Simulator(1, **settings)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.sim.dt)}
-        self.action_space = ACTION_SPACE
+        self.action_space = action_space()
         self.observation_space = self.sim.observation_space
         self._rngs: list[np.random.Generator] = []
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        # Everything is checked before the generator is seeded: a refused reset changes nothing.
+        seed = check_seed(seed)
+        start = check_options(options, ("state",)).get("state")
+        start = None if start is None else initial_state(start)
         super().reset(seed=seed)
         self._rngs = [self.np_random]
-        self.sim.reset_rig(0, self.np_random, (options or {}).get("state"))
+        self.sim.reset_rig(0, self.np_random, start)
         self._elapsed = 0
         if self.render_mode == "human":
             self.render()

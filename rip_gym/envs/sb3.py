@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 
+from rip_gym.envs.common import check_options
 from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 
 __all__ = ["SB3VecEnv"]
@@ -23,7 +24,11 @@ class SB3VecEnv(VecEnv):
     mode underneath. Keywords are those of :class:`RotaryInvertedPendulumVectorEnv`.
 
     ``infos[i]`` holds ``"state"`` and ``"torque"`` as the single env's info (at the
-    end of an episode: its last step's, beside the terminal observation).
+    end of an episode: its last step's, beside the terminal observation); ``reset_infos[i]``
+    the info of sub-env i's latest reset, by :meth:`reset` or at an episode's end, as
+    ``DummyVecEnv``'s. ``set_options`` takes the single env's options (``{"state": ...}``),
+    one dict for all sub-envs or a list of one per sub-env, used by the next :meth:`reset`
+    alone.
     ``env_method`` runs ``"reset"`` and ``"render"`` for the sub-envs in ``indices``
     alone; the sub-envs share one configuration, so other methods and ``set_attr``
     take ``indices`` only when they name every sub-env.
@@ -38,13 +43,18 @@ class SB3VecEnv(VecEnv):
         )
         self.render_mode = self.venv.render_mode
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
+        self.metadata = {**self.metadata, "render_fps": self.venv.metadata["render_fps"]}
         self._actions: np.ndarray | None = None
 
     def reset(self) -> np.ndarray:
         seeds = self._seeds
         seed = None if all(s is None for s in seeds) else seeds
-        obs, _ = self.venv.reset(seed=seed)
+        starts = [check_options(o, ("state",)).get("state") for o in self._options]
+        options = {"state": starts} if any(s is not None for s in starts) else None
+        obs, info = self.venv.reset(seed=seed, options=options)
+        self.reset_infos = _infos(info["state"], info["torque"])
         self._reset_seeds()
+        self._reset_options()
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -57,10 +67,12 @@ class SB3VecEnv(VecEnv):
         if dones.any():
             state = np.where(dones[:, None], info["final_info"]["state"], state)
             torque = np.where(dones, info["final_info"]["torque"], torque)
-        infos: list[dict[str, Any]] = [{"state": s, "torque": t} for s, t in zip(state, torque.tolist())]
+        infos = _infos(state, torque)
+        started = _infos(info["state"], info["torque"])  # the new episodes' starts
         for i in np.flatnonzero(dones):
             infos[i]["terminal_observation"] = info["final_obs"][i]
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+            self.reset_infos[i] = started[i]
         return obs, reward.astype(np.float32), dones, infos
 
     def close(self) -> None:
@@ -92,8 +104,10 @@ class SB3VecEnv(VecEnv):
         mask = np.zeros(self.num_envs, dtype=bool)
         mask[chosen] = True
         seeds = [seed if m else None for m in mask]
-        obs, info = self.venv.reset(seed=seeds, options={**(options or {}), "reset_mask": mask})
-        return [(obs[i], {"state": info["state"][i], "torque": float(info["torque"][i])}) for i in chosen]
+        options = {**check_options(options, ("state",)), "reset_mask": mask}
+        obs, info = self.venv.reset(seed=seeds, options=options)
+        infos = _infos(info["state"], info["torque"])
+        return [(obs[i], infos[i]) for i in chosen]
 
     def _all_of(self, chosen: Sequence[int], what: str) -> None:
         if sorted(chosen) != list(range(self.num_envs)):
@@ -109,3 +123,8 @@ class SB3VecEnv(VecEnv):
     def get_images(self) -> Sequence[np.ndarray | None]:
         frames = self.venv.render()
         return list(frames) if frames is not None else [None] * self.num_envs
+
+
+def _infos(state: np.ndarray, torque: np.ndarray) -> list[dict[str, Any]]:
+    """Per sub-env, the single env's info from the batched states (n, 4) and torques (n,)."""
+    return [{"state": s, "torque": t} for s, t in zip(state, torque.tolist())]

@@ -8,6 +8,7 @@ reset with seed s + i follows the single env reset with that seed, bit for bit.
 
 from __future__ import annotations
 
+import reprlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -18,11 +19,14 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rip_gym.envs.common import (
-    ACTION_SPACE,
+    SEED,
     SimulatorBacked,
+    action_space,
     check_action,
     check_episode_steps,
+    check_options,
     check_render_mode,
+    check_seed,
     warn_runaway,
 )
 from rip_gym.sim.simulator import W_REWARD, W_RUNAWAY, W_TERMINATED, Simulator, check_settings, initial_state
@@ -78,8 +82,8 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         self.num_envs = self.sim.num
         self.max_episode_steps = max_episode_steps
         self.render_mode = render_mode
-        self.single_action_space = ACTION_SPACE
-        self.action_space = batch_space(ACTION_SPACE, self.num_envs)
+        self.single_action_space = action_space()
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.single_observation_space = self.sim.observation_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.np_randoms: list[np.random.Generator] = []
@@ -92,13 +96,14 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         self, *, seed: int | Sequence[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every sub-env. ``options`` may hold ``"state"``: one (4,) start for all,
-        or a (num_envs, 4) array; and ``"reset_mask"`` (num_envs,) bool to reset only some.
+        or one per sub-env (a (num_envs, 4) array, or a list of num_envs starts, None for
+        the default, drawn); and ``"reset_mask"`` (num_envs,) bool to reset only some.
 
         As in Gymnasium's vector envs, a reset sub-env whose seed is None keeps its
-        generator (the first reset makes them all); the options are checked before
-        anything changes.
+        generator (the first reset makes them all); the seeds and options are checked
+        before anything changes.
         """
-        options = options or {}
+        options = check_options(options, ("state", "reset_mask"))
         mask = np.asarray(options.get("reset_mask", np.ones(self.num_envs, dtype=bool)), dtype=bool)
         if mask.shape != (self.num_envs,):
             raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}")
@@ -121,20 +126,27 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         """Checked start states per sub-env (None: the default, drawn)."""
         if states is None:
             return [None] * self.num_envs
-        if np.ndim(states) == 1:
+        per_env = isinstance(states, (list, tuple)) and any(s is None or np.ndim(s) for s in states)
+        if not per_env and np.ndim(states) == 1:
             return [initial_state(states)] * self.num_envs
-        if np.shape(states)[:1] != (self.num_envs,):
+        if not (per_env or np.ndim(states) == 2) or len(states) != self.num_envs:
             raise ValueError(
-                f"options['state'] must be one (4,) start or {self.num_envs} of them, got {np.shape(states)}"
+                f"options['state'] must be one (4,) start or {self.num_envs} of them (None for the default), "
+                f"got {reprlib.repr(states)}"
             )
-        return [initial_state(s) for s in states]
+        return [None if s is None else initial_state(s) for s in states]
 
-    def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
-        if seed is None or isinstance(seed, (int, np.integer)):
-            return [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+    def _seeds(self, seed: Any) -> list[int | None]:
+        """The seed of each sub-env, or a ValueError naming what is allowed."""
+        if seed is None or not isinstance(seed, (list, tuple, np.ndarray)):
+            first = check_seed(seed)
+            return [None if first is None else first + i for i in range(self.num_envs)]
         if len(seed) != self.num_envs:
-            raise ValueError(f"seed must be None, an int or a list of {self.num_envs} seeds, got {len(seed)}")
-        return list(seed)
+            raise ValueError(
+                f"seed must be {SEED}, or a list of {self.num_envs} of them (one per sub-env); "
+                f"got {len(seed)} seeds"
+            )
+        return [check_seed(s) for s in seed]
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self.np_randoms:
