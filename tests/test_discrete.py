@@ -19,16 +19,16 @@ DT = 0.005
 EPS = np.array([1e-4, 1e-4, 1e-7, 1e-7])
 
 
-def random_x(rng, n, arm=3.0):
+def random_x(rng, n, arm=3.0, speed=15.0, params=PARAMS):
     s = np.column_stack(
         [
             rng.uniform(-arm, arm, n),
             rng.uniform(-np.pi, np.pi, n),
-            rng.uniform(-10, 10, n),
-            rng.uniform(-15, 15, n),
+            rng.uniform(-speed * 2 / 3, speed * 2 / 3, n),
+            rng.uniform(-speed, speed, n),
         ]
     )
-    return momenta(s, PARAMS)
+    return momenta(s, params)
 
 
 def central(fun, x, eps):
@@ -77,16 +77,24 @@ def test_step_jacobians_match_finite_differences(method):
         assert x_next.shape == (4,) and A.shape == (4, 4) and B.shape == (4,)
 
 
-def test_continuous_jacobian_matches_finite_differences():
-    # The Jacobian of ẋ = f(x, u) that both step Jacobians are built from.
+@pytest.mark.parametrize("params", [PARAMS, PRESETS["jung_wen_2003_printed"]], ids=["all-terms", "printed"])
+@pytest.mark.parametrize("speed", [15.0, 100.0])  # 100 rad/s: the env's whole speed range
+def test_continuous_jacobian_matches_finite_differences(params, speed):
+    # The Jacobian of ẋ = f(x, u) that both step Jacobians and the RK4 bound are built
+    # from: rhs_jacobian_k writes f a second time, held here against rhs (rhs_k), and
+    # ∂f/∂x against rhs's central differences (each of 16 sign flips planted in
+    # rhs_jacobian_k and mass_k's second derivatives fails it, issue 16); ∂f/∂u is e3.
     rng = np.random.default_rng(17)
+    k = params.packed()
     f, J = np.empty(4), np.empty((4, 4))
     scaled = lambda M: M / SCALE[:, None] * SCALE[None, :]  # noqa: E731
-    for x, u in zip(random_x(rng, 40), rng.uniform(-0.45, 0.45, 40)):
-        rhs_jacobian_k(K, x[1], x[2], x[3], u, f, J)
-        J_fd = richardson(lambda y: rhs(y, u, PARAMS, coulomb=False), x, EPS)
-        np.testing.assert_allclose(f, rhs(x, u, PARAMS, coulomb=False), rtol=1e-12, atol=1e-15)
+    for x, u in zip(random_x(rng, 40, speed=speed, params=params), rng.uniform(-0.45, 0.45, 40)):
+        rhs_jacobian_k(k, x[1], x[2], x[3], u, f, J)
+        J_fd = richardson(lambda y: rhs(y, u, params, coulomb=False), x, EPS)
+        np.testing.assert_allclose(f, rhs(x, u, params, coulomb=False), rtol=1e-12, atol=1e-15)
         assert entrywise_err(scaled(J), scaled(J_fd)) < 1e-7
+        dfdu = richardson(lambda v: rhs(x, v[0], params, coulomb=False), np.array([u]), np.array([1e-3]))
+        np.testing.assert_allclose(dfdu[:, 0], [0.0, 0.0, 1.0, 0.0], atol=1e-9)
 
 
 @pytest.mark.parametrize("method", ["euler", "rk4"])
