@@ -4,11 +4,14 @@ nothing; the vector envs follow the single env and Gymnasium's conventions; ever
 copies and pickles; no setting lets a NaN or a runaway state reach an observation."""
 
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import rip_gym
+from rip_gym.envs.common import RunawayWarning
 from rip_gym.envs.env import RotaryInvertedPendulumEnv
 from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 from rip_gym.model.params import PRESETS, PendulumParams
@@ -451,28 +454,64 @@ def test_at_the_largest_substep_rk4_follows_a_fine_reference(params):
 def test_a_runaway_step_is_not_taken_and_ends_the_episode(kwargs):
     env = gym.make(ID, **kwargs)
     env.reset(seed=0)
-    with pytest.warns(UserWarning, match="ran away"):
+    with pytest.warns(RunawayWarning, match="ran away") as caught:
         for _ in range(3000):
             before = env.unwrapped.sim.W.copy()
             obs, reward, terminated, _, info = env.step(1.0)
             assert env.observation_space.contains(obs) and np.isfinite(reward)
             if terminated:
                 break
-    assert terminated
+            assert "runaway" not in info
+    assert terminated and info["runaway"] is True
+    assert "\x1b" not in str(caught[0].message)  # no terminal colours: stderr may be a log file
     np.testing.assert_array_equal(info["state"], before[0, 8:12])  # held where the step began
     assert np.abs(info["state"][2:]).max() <= 100.0
 
 
-def test_a_runaway_sub_env_ends_alone_in_the_vector_env():
-    envs = RotaryInvertedPendulumVectorEnv(2, params={"Fv1": 0.0}, torque_limit=2.0)
+def _run_away(envs):
+    """Step sub-env 0 at full torque, sub-env 1 at none, until one ends; the last step's info."""
     envs.reset(seed=0)
-    with pytest.warns(UserWarning, match=r"sub-environment\(s\) \[0\] ran away"):
-        for _ in range(200):
-            obs, _, terminated, _, _ = envs.step(np.array([[1.0], [0.0]]))
-            assert np.all(np.isfinite(obs)) and envs.single_observation_space.contains(obs[0])
-            if terminated.any():
-                break
-    assert terminated.tolist() == [True, False]
+    for _ in range(200):
+        obs, _, terminated, truncated, info = envs.step(np.array([[1.0], [0.0]]))
+        assert np.all(np.isfinite(obs)) and envs.single_observation_space.contains(obs[0])
+        if terminated.any():
+            assert terminated.tolist() == [True, False]
+            return info
+        assert "runaway" not in info
+    raise AssertionError("sub-env 0 did not run away")
+
+
+@pytest.mark.filterwarnings("error")  # the vector env marks runaways in info; it does not warn
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_a_runaway_sub_env_ends_alone_in_the_vector_env_as_in_gymnasiums(mode):
+    kwargs = {"params": {"Fv1": 0.0}, "torque_limit": 2.0}
+    envs = RotaryInvertedPendulumVectorEnv(2, autoreset_mode=mode, **kwargs)
+    info = _run_away(envs)
+    marked = info["final_info"] if mode == "SameStep" else info
+    assert marked["runaway"].tolist() == marked["_runaway"].tolist() == [True, False]
+    if mode == "NextStep":
+        assert "runaway" not in envs.step(np.zeros((2, 1)))[4]  # the reset step
+    singles = gym.vector.SyncVectorEnv(
+        [lambda: RotaryInvertedPendulumEnv(max_episode_steps=1000, **kwargs)] * 2, autoreset_mode=mode
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RunawayWarning)  # the single env's, for interactive users
+        theirs = _run_away(singles)
+    theirs = theirs["final_info"] if mode == "SameStep" else theirs
+    for key in ("runaway", "_runaway"):
+        np.testing.assert_array_equal(marked[key], theirs[key])
+
+
+@pytest.mark.filterwarnings("error")
+def test_sb3_vec_env_marks_the_runaway_sub_env_in_its_info():
+    sb3 = pytest.importorskip("rip_gym.envs.sb3")
+    envs = sb3.SB3VecEnv(2, params={"Fv1": 0.0}, torque_limit=2.0)
+    envs.reset()
+    for _ in range(200):
+        _, _, dones, infos = envs.step(np.array([[1.0], [0.0]]))
+        if dones.any():
+            break
+    assert dones.tolist() == [True, False] and infos[0]["runaway"] is True and "runaway" not in infos[1]
 
 
 def test_start_states_outside_the_guards_ranges_are_refused():

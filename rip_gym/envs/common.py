@@ -1,14 +1,15 @@
-"""Layer 3: what the single and the vector env share: the action space and its check, and
-:class:`SimulatorBacked`, the simulator's settings as properties and the drawing of its rigs."""
+"""Layer 3: what the single and the vector env share: the action space and its check, the
+runaway's warning, and :class:`SimulatorBacked`, the simulator's settings as properties and
+the drawing of its rigs."""
 
 from __future__ import annotations
 
 import math
 import reprlib
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
@@ -29,6 +30,8 @@ __all__ = [
     "check_action",
     "check_render_mode",
     "check_episode_steps",
+    "RUNAWAY_INFO",
+    "RunawayWarning",
     "warn_runaway",
     "SimulatorBacked",
 ]
@@ -90,12 +93,30 @@ def check_episode_steps(max_episode_steps: Any) -> int:
     return real("max_episode_steps", max_episode_steps, 0, strict=True, integer=True)
 
 
-def warn_runaway(which: str) -> None:
-    """Warn that a step of `which` ran away and was not taken (the episode ends)."""
-    gym.logger.warn(
-        f"{which} ran away (a speed beyond ±{VELOCITY_BOUND:g} rad/s, an angle beyond "
-        f"±{ANGLE_RANGE:g} rad, or "
-        "not finite): the step was not taken and the episode terminated; lower the torque or the substep"
+#: The info key that marks a step that ran away (True; absent on the other steps).
+RUNAWAY_INFO = "runaway"
+
+
+class RunawayWarning(UserWarning):
+    """A step of the single env ran away and was not taken; the episode terminated.
+
+    A category of its own, so that a caller who counts runaways from
+    ``info["runaway"]`` (as the evaluation layer does) can filter it out alone.
+    """
+
+
+def warn_runaway() -> None:
+    """Warn that a step of the pendulum ran away and was not taken (the episode ends).
+
+    A plain :class:`RunawayWarning`, not Gymnasium's logger, whose colour codes would go
+    into a log file too.
+    """
+    warnings.warn(
+        f"the pendulum ran away (a speed beyond ±{VELOCITY_BOUND:g} rad/s, an angle beyond "
+        f"±{ANGLE_RANGE:g} rad, or not finite): the step was not taken and the episode terminated "
+        '(info["runaway"]); lower the torque or the substep',
+        RunawayWarning,
+        stacklevel=3,  # the caller of env.step
     )
 
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from rip_gym.envs.common import (
     ACTION_SPACE,
+    RUNAWAY_INFO,
     SimulatorBacked,
     check_action,
     check_episode_steps,
@@ -95,7 +96,8 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     holds over; an angle beyond ±1e8 rad; or a non-finite state, say from a huge
     ``torque_limit`` or ``torque_bias``) is not taken: the rig stays where the step
     began, the observation and reward are those of that state (finite, in the space),
-    the episode terminates and a warning says so. ``reset(options={"state": ...})``
+    the episode terminates, ``info["runaway"]`` is True (the key is absent on other steps)
+    and a :class:`~rip_gym.envs.common.RunawayWarning` says so. ``reset(options={"state": ...})``
     refuses starts outside those ranges. No termination by default: the paper's arm travels
     −300°, so the arm is unlimited; ``arm_limit`` (rad) terminates an episode when
     |θ1| exceeds it.
@@ -153,15 +155,16 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
             raise RuntimeError("call reset() before step()")
         self.sim.step(check_action(action, (1,)), self._rngs)
         w = self.sim.W[0]
-        terminated, truncated = bool(w[W_TERMINATED]), False
+        terminated, truncated, info = bool(w[W_TERMINATED]), False, self._info()
         if terminated and w[W_RUNAWAY]:
-            warn_runaway("the pendulum")
+            info[RUNAWAY_INFO] = True
+            warn_runaway()
         if self.max_episode_steps is not None:
             self._elapsed += 1
             truncated = self._elapsed >= self.max_episode_steps
         if self.render_mode == "human":
             self.render()
-        return self.sim.obs[0].copy(), float(w[W_REWARD]), terminated, truncated, self._info()
+        return self.sim.obs[0].copy(), float(w[W_REWARD]), terminated, truncated, info
 
     def _info(self) -> dict[str, Any]:
         w = self.sim.W[0]

@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 
+from rip_gym.envs.common import RUNAWAY_INFO
 from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 
 __all__ = ["SB3VecEnv"]
@@ -23,7 +24,8 @@ class SB3VecEnv(VecEnv):
     mode underneath. Keywords are those of :class:`RotaryInvertedPendulumVectorEnv`.
 
     ``infos[i]`` holds ``"state"`` and ``"torque"`` as the single env's info (at the
-    end of an episode: its last step's, beside the terminal observation).
+    end of an episode: its last step's, beside the terminal observation, and
+    ``"runaway"`` if that step ran away).
     ``env_method`` runs ``"reset"`` and ``"render"`` for the sub-envs in ``indices``
     alone; the sub-envs share one configuration, so other methods and ``set_attr``
     take ``indices`` only when they name every sub-env.
@@ -61,6 +63,8 @@ class SB3VecEnv(VecEnv):
         for i in np.flatnonzero(dones):
             infos[i]["terminal_observation"] = info["final_obs"][i]
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+        for i in np.flatnonzero(info.get("final_info", {}).get(RUNAWAY_INFO, ())):
+            infos[i][RUNAWAY_INFO] = True
         return obs, reward.astype(np.float32), dones, infos
 
     def close(self) -> None:

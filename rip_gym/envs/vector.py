@@ -19,11 +19,11 @@ from gymnasium.vector.utils import batch_space
 
 from rip_gym.envs.common import (
     ACTION_SPACE,
+    RUNAWAY_INFO,
     SimulatorBacked,
     check_action,
     check_episode_steps,
     check_render_mode,
-    warn_runaway,
 )
 from rip_gym.sim.simulator import W_REWARD, W_RUNAWAY, W_TERMINATED, Simulator, check_settings, initial_state
 
@@ -42,7 +42,10 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
 
     ``info`` holds ``"state"`` (num_envs, 4) and ``"torque"`` (num_envs,), as the
     single env's, each with its mask (``"_state"``, ``"_torque"``) in Gymnasium's
-    vector convention. Sub-env i's random draws come from its own generator
+    vector convention. A step that runs away ends its sub-env's episode as in the
+    single env, without a warning: ``info["runaway"]`` (num_envs,) bool marks those
+    sub-envs, with its mask ``"_runaway"`` (in ``"final_info"`` with ``"SameStep"``);
+    the key is absent when none ran away. Sub-env i's random draws come from its own generator
     ``np_randoms[i]``, seeded with ``seed + i`` by ``reset(seed=seed)`` (or with
     ``seed[i]`` for a list).
     """
@@ -150,21 +153,21 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         reward = self.sim.W[:, W_REWARD].copy()
         terminated = self.sim.W[:, W_TERMINATED] > 0.5
         truncated = self._steps >= self.max_episode_steps
-        if terminated.any() and (ran := np.flatnonzero(self.sim.W[:, W_RUNAWAY] > 0.5)).size:
-            warn_runaway(f"sub-environment(s) {ran.tolist()}")
+        ran = self.sim.W[:, W_RUNAWAY] > 0.5
         if self.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP:
+            ran &= ~self._done  # a resetting sub-env's step is thrown away
             obs = self._reset_done(self._done)
             reward[self._done] = 0.0
             terminated[self._done] = truncated[self._done] = False
             self._done = terminated | truncated
-            return obs, reward, terminated, truncated, self._info()
+            return obs, reward, terminated, truncated, _with_runaways(self._info(), ran)
         done = terminated | truncated
         final = {}
         if done.any():
             final = {
                 "final_obs": self.sim.obs.copy(),
                 "_final_obs": done,
-                "final_info": self._info(done),
+                "final_info": _with_runaways(self._info(done), ran),
                 "_final_info": done,
             }
         obs = self._reset_done(done)
@@ -192,3 +195,11 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
         return tuple(self._frame(i) for i in range(self.num_envs))
+
+
+def _with_runaways(info: dict[str, Any], ran: np.ndarray) -> dict[str, Any]:
+    """`info` with ``"runaway"`` and its mask, both `ran`, if a sub-env ran away: what
+    Gymnasium's vector envs make of the single env's ``info["runaway"]``."""
+    if ran.any():
+        info[RUNAWAY_INFO], info[f"_{RUNAWAY_INFO}"] = ran, ran.copy()
+    return info
