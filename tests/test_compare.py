@@ -3,6 +3,8 @@
 import argparse
 import csv
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -125,6 +127,41 @@ def test_run_writes_outputs_reproducibly(tmp_path, tiny_scenarios, capsys):
         ("td3", "skipped"),
     ]
     assert float(rows[1]["success_rate"]) == by_key["energy", "nominal"]["aggregate"]["swung_up_rate"]
+
+
+RUNAWAY_SCENARIOS = "[nominal]\nmax_episode_steps = 50\n\n[spun]\nmax_episode_steps = 50\ntorque_bias = 1e6\n"
+
+
+def test_runaways_are_counted_in_the_table_and_a_line_not_warned(tmp_path):
+    # A bias of 1e6 N·m beside the amplifier spins the arm past the guard's 100 rad/s at once.
+    (tmp_path / "spin.toml").write_text(RUNAWAY_SCENARIOS)
+    argv = [sys.executable, "-m", "rip_gym.cli.main", "compare", "--policies", "zero", "--seeds", "3",
+            "--scenarios", "spin.toml", "--workers", "2", "--out", "out"]  # fmt: skip
+    done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=300, check=True)
+    assert done.stderr == ""  # no warning through the progress bar (which a terminal would show)
+    table = done.stdout
+    assert "| policy | scenario | success | t_up s | balanced | runaways |" in table
+    assert "| zero | nominal | 0% | - | 0% | 0 |" in table and "| zero | spun | 0% | - | 0% | 3 |" in table
+    assert "3 episodes ended by the env's runaway guard" in table and "zero / spun 3." in table
+    assert (tmp_path / "out" / "table.md").read_text() == table[: table.index("\n\n1 policies")] + "\n"
+    with open(tmp_path / "out" / "results.csv", newline="") as fh:
+        assert [r["runaways"] for r in csv.DictReader(fh)] == ["0", "3"]
+    spun = json.loads((tmp_path / "out" / "results.json").read_text())["results"][1]
+    assert spun["aggregate"]["runaways"] == 3 and all(e["runaway"] for e in spun["episodes"])
+
+
+@pytest.mark.filterwarnings("error")
+def test_one_at_a_time_runaways_are_counted_as_in_a_batch():
+    spun = {"max_episode_steps": 50, "torque_bias": 1e6}  # the single env would warn, but run_episode counts
+    runs = [cmp.compare(["zero"], {"spun": spun}, [0, 1], workers=1, out=None, progress=False, batch=b)[0]
+            for b in (1, None)]  # fmt: skip
+    assert [r["aggregate"]["runaways"] for r in runs] == [2, 2]
+
+
+def test_what_a_task_prints_is_kept_in_its_result_not_printed(capsys):
+    result = cmp.run_task(cmp.Task("ilc", "short", {"max_episode_steps": 400}, (0,)))
+    assert capsys.readouterr() == ("", "")  # not through the progress bar
+    assert result["status"] == "ok" and result["output"].startswith("ilc: learned in ")
 
 
 def test_cached_results_are_reused(tmp_path, monkeypatch):

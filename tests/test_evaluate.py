@@ -174,6 +174,17 @@ def test_cli_evaluate_zero_reports_no_swing_up(tmp_path, capsys):
     assert len(summary) == 1 and "0/2 (0%)" in summary[0]
 
 
+@pytest.mark.filterwarnings("error")  # counted, not warned
+def test_cli_evaluate_shows_runaways_in_a_column_when_there_are_some(tmp_path, capsys):
+    code, out, err = run_cli(tmp_path, capsys, "zero", "--episodes", "2", "--env", "max_episode_steps=50",
+                             "--env", "torque_bias=1e6", "--batch", "1")  # fmt: skip
+    header, *_, summary = out.splitlines()[1:]
+    assert code == 0 and err == "" and header.split()[-1] == "runaway"
+    assert summary.split()[0] == "all" and summary.split()[-1] == "2/2"
+    _, out, _ = run_cli(tmp_path, capsys, "zero", "--episodes", "2", "--env", "max_episode_steps=50")
+    assert "runaway" not in out
+
+
 def test_cli_evaluate_unknown_policy_exits_2_with_the_list(tmp_path, capsys):
     code, _, err = run_cli(tmp_path, capsys, "nope")
     assert code == 2 and "unknown policy 'nope'" in err and "'lqr'" in err and "'zero'" in err

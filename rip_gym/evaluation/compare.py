@@ -12,7 +12,9 @@ cannot be built here (a missing model file: ``PolicyUnavailable``; a missing pac
 ``ImportError``) is reported as skipped, any other error as failed, each with the
 reason, rather than stopping the comparison.
 
-Metrics are those of :mod:`rip_gym.evaluation.evaluate`, plus the fraction of time balanced,
+Metrics are those of :mod:`rip_gym.evaluation.evaluate` (the count of episodes the env's
+runaway guard ended among them, in a column and a line below the table, not as
+warnings), plus the fraction of time balanced,
 :func:`upright_fraction`, computed from the true states for every policy (hybrid
 policies also report their own ``"balance"``-mode fraction, which counts time in
 the balancer, not time upright), and the 99th-percentile compute time as a share of
@@ -27,6 +29,9 @@ rip-gym's version and source, the source of the policy's package, the model file
 loads), so that an interrupted or extended comparison reruns only what is missing
 and a changed policy or model is run again (``--fresh`` ignores the cache).
 
+What a task prints (ILC's learning line, a policy's warnings) is kept in its result's
+``output`` (in ``results.json``), not printed through the progress bar.
+
 Ctrl-C or SIGTERM stops the workers at once (they ignore Ctrl-C themselves and die
 with their parent, even one killed by SIGKILL) and keeps every finished task in the
 cache.
@@ -34,6 +39,7 @@ cache.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -67,6 +73,8 @@ from rip_gym.policies.registry import (
     registrations,
     restore,
 )
+from rip_gym.sim.plant import VELOCITY_BOUND
+from rip_gym.sim.simulator import ANGLE_RANGE
 
 __all__ = [
     "DEFAULT_OUT",
@@ -89,7 +97,7 @@ DEFAULT_OUT = "results/compare"
 #: The scenario whose first episode is plotted per policy.
 NOMINAL = "nominal"
 # Part of the cache key: bump it when a change alters the results of the same settings.
-_CACHE_VERSION = 2
+_CACHE_VERSION = 3
 
 OK, SKIPPED, FAILED = "ok", "skipped", "failed"
 
@@ -234,14 +242,23 @@ def run_task(task: Task, batch: int | None = None) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``{"policy", "scenario", "env", "seeds", "status", "reason"}`` and, when
+        ``{"policy", "scenario", "env", "seeds", "status", "reason", "output"}`` and, when
         ``status`` is ``"ok"``: ``"policy_info"`` (the policy's ``info``, if any),
         ``"dt"``, ``"episodes"`` (per-episode metrics), ``"aggregate"`` and
         ``"trajectory"`` (``{"seed", "t", "theta2"}`` of the first episode). ``"skipped"``:
         the policy cannot be built here (``PolicyUnavailable``, ``ImportError``);
         ``"failed"``: any other error. ``reason`` says why (None if ok), for a failure
-        with where it was raised.
+        with where it was raised. ``output`` is what the task printed to stdout and
+        stderr (ILC's learning line, a policy's warnings), kept here rather than printed
+        through the comparison's progress bar.
     """
+    output = io.StringIO()
+    with contextlib.redirect_stdout(output), contextlib.redirect_stderr(output):
+        result = _run_task(task, batch)
+    return {**result, "output": output.getvalue()}
+
+
+def _run_task(task: Task, batch: int | None) -> dict[str, Any]:
     head = {"policy": task.policy, "scenario": task.scenario, "env": task.env, "seeds": list(task.seeds)}
     env = make_env(**task.env)
     try:
@@ -444,6 +461,7 @@ _COLUMNS: tuple[tuple[str, str, Callable[[Mapping[str, Any]], Any], str], ...] =
     ("success", "success_rate", lambda r: r["aggregate"]["swung_up_rate"], "{:.0%}"),
     ("t_up s", "swing_up_time_mean", lambda r: r["aggregate"]["swing_up_time_mean"], "{:.2f}"),
     ("balanced", "upright_fraction_mean", lambda r: r["aggregate"]["upright_fraction_mean"], "{:.0%}"),
+    ("runaways", "runaways", lambda r: r["aggregate"]["runaways"], "{:d}"),
     ("max \\|u\\| N·m", "max_abs_torque", lambda r: r["aggregate"]["max_abs_torque"], "{:.3f}"),
     ("∫u²dt", "control_effort_mean", lambda r: r["aggregate"]["control_effort_mean"], "{:.4f}"),
     ("median µs", "compute_median_us", lambda r: r["aggregate"]["compute_median_us"], "{:.1f}"),
@@ -473,13 +491,28 @@ def format_table(results: Sequence[Mapping[str, Any]]) -> str:
             (
                 f"{len(seeds)} episodes per row (seeds {seeds[0]}…{seeds[-1]}); success: swung up and held "
                 f"(|wrap(θ2 − π/2)| < {ev.TOLERANCE:g} rad to the end, >= {ev.MIN_HOLD:g} s); t_up: mean "
-                "over the successes; balanced: fraction of time within that tolerance; max |u|: over all "
-                "episodes; ∫u²dt: mean; compute: per step, pooled over the episodes; p99 / dt: of the "
-                "control period."
+                "over the successes; balanced: fraction of time within that tolerance; runaways: episodes "
+                "the env's runaway guard ended; max |u|: over all episodes; ∫u²dt: mean; compute: per "
+                "step, pooled over the episodes; p99 / dt: of the control period."
             ),
         ]
+        lines += _runaway_lines(done)
     lines += _problem_lines(results)
     return "\n".join(lines)
+
+
+def _runaway_lines(done: Sequence[Mapping[str, Any]]) -> list[str]:
+    """One line counting the episodes that ran away, and where; none if none did."""
+    counts = [(r, r["aggregate"]["runaways"]) for r in done if r["aggregate"]["runaways"]]
+    if not counts:
+        return []
+    where = ", ".join(f"{r['policy']} / {r['scenario']} {n}" for r, n in counts)
+    total = sum(n for _, n in counts)
+    return [
+        "",
+        f"{total} episode{'s' if total != 1 else ''} ended by the env's runaway guard (a true speed beyond "
+        f"±{VELOCITY_BOUND:g} rad/s, an angle beyond ±{ANGLE_RANGE:g} rad, or a state not finite): {where}.",
+    ]
 
 
 def _problem_lines(results: Sequence[Mapping[str, Any]]) -> list[str]:

@@ -9,18 +9,23 @@ policy is the same computation for each of its envs, so :func:`run_batch` return
 :class:`EpisodeResult` of :func:`run_episode`, bit for bit, but for the compute times:
 each step's time is that of the batch's call divided by n (a share per episode).
 :func:`record` picks the one or the other for a list of seeds.
+
+An episode that the env's runaway guard ended is marked ``runaway`` (from
+``info["runaway"]``) instead of warning: the evaluation counts them.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
+from rip_gym.envs.common import RUNAWAY_INFO, RunawayWarning
 from rip_gym.envs.make import make_vector_env
 
 __all__ = ["AUTO_BATCH", "EpisodeResult", "batch_size", "record", "run_batch", "run_episode"]
@@ -49,6 +54,8 @@ class EpisodeResult:
         The policy's ``mode`` after each ``predict``, if it has one.
     terminated : bool
         Whether the episode ended by termination rather than truncation.
+    runaway : bool
+        Whether its last step ran away (``info["runaway"]``): the env's guard ended it.
     """
 
     seed: int | None
@@ -60,6 +67,7 @@ class EpisodeResult:
     compute_times: np.ndarray
     modes: tuple[str, ...] | None
     terminated: bool
+    runaway: bool = False
 
 
 def run_episode(
@@ -79,7 +87,18 @@ def run_episode(
         Seed of ``env.reset``.
     options : mapping or None
         Options of ``env.reset`` (e.g. ``{"state": (θ1, θ2, θ̇1, θ̇2)}``).
+
+    A step that runs away does not warn (:class:`~rip_gym.envs.common.RunawayWarning`):
+    the result's ``runaway`` says so.
     """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RunawayWarning)
+        return _run_episode(env, policy, seed, options)
+
+
+def _run_episode(
+    env: gym.Env, policy: Any, seed: int | None, options: Mapping[str, Any] | None
+) -> EpisodeResult:
     obs, info = env.reset(seed=seed, options=None if options is None else dict(options))
     states, torques, rewards, compute, modes = [info["state"]], [], [], [], []
     has_mode = hasattr(policy, "mode")
@@ -108,6 +127,7 @@ def run_episode(
         compute_times=np.array(compute),
         modes=tuple(modes) if has_mode else None,
         terminated=bool(terminated),
+        runaway=bool(info.get(RUNAWAY_INFO, False)),
     )
 
 
@@ -166,7 +186,7 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
     obs, info = env.reset(seed=seeds)
     states, torques, rewards, compute, modes = [info["state"].copy()], [], [], [], []
     has_modes = hasattr(policy, "modes")
-    ended, length, terminated = np.zeros(n, bool), np.zeros(n, int), np.zeros(n, bool)
+    ended, length, terminated, ran = np.zeros(n, bool), np.zeros(n, int), np.zeros(n, bool), np.zeros(n, bool)
     start = np.ones(n, bool)
     while not ended.all():
         t0 = time.perf_counter()
@@ -180,6 +200,8 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
         rewards.append(np.asarray(reward, dtype=float))
         newly = (term | trunc) & ~ended
         length[newly], terminated[newly] = len(torques), term[newly]
+        if RUNAWAY_INFO in info:  # only when a sub-env ran away
+            ran |= info[RUNAWAY_INFO] & newly
         ended |= newly
         start = np.zeros(n, bool)  # the ended ones' next episodes are not recorded
     return [
@@ -188,6 +210,7 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
             seeds[i],
             length[i],
             terminated[i],
+            ran[i],
             i,
             states,
             torques,
@@ -199,8 +222,8 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
     ]
 
 
-def _episode(dt: float, seed: int, steps: int, terminated: bool, i: int, states: list, torques: list,
-             rewards: list, compute: list, modes: list | None) -> EpisodeResult:  # fmt: skip
+def _episode(dt: float, seed: int, steps: int, terminated: bool, runaway: bool, i: int, states: list,
+             torques: list, rewards: list, compute: list, modes: list | None) -> EpisodeResult:  # fmt: skip
     return EpisodeResult(
         seed=seed,
         dt=dt,
@@ -211,6 +234,7 @@ def _episode(dt: float, seed: int, steps: int, terminated: bool, i: int, states:
         compute_times=np.array(compute[:steps]),
         modes=None if modes is None else tuple(str(m[i]) for m in modes[:steps]),
         terminated=bool(terminated),
+        runaway=bool(runaway),
     )
 
 

@@ -24,6 +24,10 @@ return
 balance fraction, handovers
     For policies with a ``mode`` (:class:`~rip_gym.policies.hybrid.HybridPolicy`):
     the fraction of samples in ``"balance"`` and the number of mode changes.
+runaway
+    Whether the env's runaway guard ended the episode (a true speed beyond ±100 rad/s,
+    an angle beyond ±1e8 rad, or a state not finite); the aggregate counts them
+    (``runaways``).
 """
 
 from __future__ import annotations
@@ -153,6 +157,7 @@ def episode_metrics(
         "compute_median_us": median,
         "compute_p99_us": p99,
         "terminated": result.terminated,
+        "runaway": result.runaway,
     }
     if result.modes is not None:
         metrics["balance_fraction"], metrics["handovers"] = mode_stats(result.modes)
@@ -172,6 +177,7 @@ def aggregate_metrics(episodes: Sequence[Mapping[str, Any]], compute_times: np.n
         "episodes": n,
         "swung_up": len(times),
         "swung_up_rate": len(times) / n if n else math.nan,
+        "runaways": sum(bool(e["runaway"]) for e in episodes),
         "swing_up_time_mean": float(np.mean(times)) if times else None,
         "swing_up_time_max": float(np.max(times)) if times else None,
         "max_abs_torque": max((e["max_abs_torque"] for e in episodes), default=math.nan),
@@ -280,6 +286,7 @@ _COLUMNS = (  # (header, key, format)
     ("median µs", "compute_median_us", "{:.1f}"),
     ("p99 µs", "compute_p99_us", "{:.1f}"),
     ("balance", "balance_fraction", "{:.0%}"),
+    ("runaway", "runaway", "{}"),
 )
 
 
@@ -297,8 +304,11 @@ def format_report(report: Mapping[str, Any]) -> str:
         "compute_median_us": agg["compute_median_us"],
         "compute_p99_us": agg["compute_p99_us"],
         "balance_fraction": agg.get("balance_fraction_mean"),
+        "runaway": f"{agg['runaways']}/{agg['episodes']}",
     }
-    columns = [c for c in _COLUMNS if c[1] != "balance_fraction" or "balance_fraction_mean" in agg]
+    # The hybrids' balance mode, and runaways if there were any.
+    shown = {"balance_fraction": "balance_fraction_mean" in agg, "runaway": agg["runaways"] > 0}
+    columns = [c for c in _COLUMNS if shown.get(c[1], True)]
     table = [[header for header, _, _ in columns]]
     for row in [*report["episodes"], summary]:
         table.append([_cell(row.get(key), fmt) for _, key, fmt in columns])
