@@ -47,11 +47,6 @@ _NUMBER = r"[−-]?\d+(?:\.\d+)?%?|-"
 #: A placeholder of a sentence template: ``{name}`` a number, ``{*}`` any text between.
 _PLACEHOLDER = re.compile(r"\{(\w+|\*)\}")
 
-# NMPC alone, and NMPC + balancer at T = 0.30 s, spin the pendulum through the top until
-# the env's runaway guard ends some episodes, with a warning each time: the published
-# behaviour, not a problem of the test.
-runaways_expected = pytest.mark.filterwarnings("ignore:.*ran away:UserWarning")
-
 
 # --- reading the README ----------------------------------------------------------------
 
@@ -218,7 +213,6 @@ def test_figures_9_and_10_nmpc_with_the_balancer_on_the_experiment_plant():
     )
 
 
-@runaways_expected
 @pytest.mark.parametrize("T", HORIZONS)
 def test_robustness_table_row_of_nmpc_with_the_balancer(T):
     cells = robustness("nmpc")
@@ -262,10 +256,12 @@ def test_comparison_nominal_row(policy):
     agg = result["aggregate"]
     assert_published(
         "The nominal scenario in full {*} "
-        f"| {policy} | nominal | {{success}} | {{t_up}} | {{balanced}} | {{max_u}} | {{effort}} |",
+        f"| {policy} | nominal | {{success}} | {{t_up}} | {{balanced}} | {{runaways}} | {{max_u}} | "
+        "{effort} |",
         success=agg["swung_up_rate"],
         t_up=agg["swing_up_time_mean"],
         balanced=agg["upright_fraction_mean"],
+        runaways=agg["runaways"],
         max_u=agg["max_abs_torque"],
         effort=agg["control_effort_mean"],
     )
@@ -410,7 +406,6 @@ def test_nmpc_alone_figure_2_on_the_analytical_model():
     )
 
 
-@runaways_expected
 def test_nmpc_alone_figures_3_to_6_on_the_experiment_plant():
     s = [figure_run(f"fig{k:02d}")[0] for k in (3, 4, 5, 6)]
     assert not any(x["held"] for x in s), "an NMPC-alone run of Figures 3–6 is held at the end"
@@ -428,7 +423,6 @@ def test_nmpc_alone_figures_3_to_6_on_the_experiment_plant():
     )
 
 
-@runaways_expected
 def test_nmpc_alone_robustness_swung_up_but_rarely_held():
     cells = {name: robustness(name) for name in ("nmpc-alone", "nmpc-alone-washout")}
     ups = [round(c["swung_up_rate"] * c["n"]) for cell in cells.values() for c in cell.values()]
@@ -447,7 +441,6 @@ def test_nmpc_alone_robustness_swung_up_but_rarely_held():
     )
 
 
-@runaways_expected
 @pytest.mark.parametrize("policy", ["nmpc-alone", "nmpc-alone-washout"])
 def test_nmpc_alone_comparison_nominal(policy):
     agg = nominal(policy)["aggregate"]
@@ -457,16 +450,16 @@ def test_nmpc_alone_comparison_nominal(policy):
     )
     assert_published(
         "The nominal scenario in full {*} | " + policy + " | nominal | {success} | {t_up} | {balanced} | "
-        "{max_u} | {effort} |",
+        "{runaways} | {max_u} | {effort} |",
         success=agg["swung_up_rate"],
         t_up=agg["swing_up_time_mean"],
         balanced=agg["upright_fraction_mean"],
+        runaways=agg["runaways"],
         max_u=agg["max_abs_torque"],
         effort=agg["control_effort_mean"],
     )
 
 
-@runaways_expected
 def test_nmpc_alone_nominal_falls_and_runaways():
     runs = {name: run_policy(name, {"dt": 0.005}, range(20)) for name in ("nmpc-alone", "nmpc-alone-washout")}
     stats = [calibrate.alone_stats(r) for r in runs.values()]
@@ -476,13 +469,12 @@ def test_nmpc_alone_nominal_falls_and_runaways():
         "fall), over and over; one of nmpc-alone's 20 nominal episodes spins",
         balanced=same(round(x["balanced"], 2) for x in stats),
     )
-    assert [sum(r.terminated for r in episodes) for episodes in runs.values()] == [1, 0]
+    assert [sum(r.runaway for r in episodes) for episodes in runs.values()] == [1, 0]
 
 
 # --- the calibration study's chosen row
 
 
-@runaways_expected
 def test_the_calibration_studys_chosen_row():
     chosen = dataclasses.replace(calibrate.TODAY, washout_cutoff=200.0)
     r = calibrate.score(chosen, range(1000, 1050))
@@ -499,7 +491,6 @@ def test_the_calibration_studys_chosen_row():
 # --- NMPC's step-size merit
 
 
-@runaways_expected
 def test_the_weighted_merit_captures_no_more():
     def held(merit, T, ts):
         nmpc = {"horizon": T, "merit": merit}
