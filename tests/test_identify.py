@@ -25,6 +25,7 @@ import rip_gym
 from experiments import identify as experiment
 from experiments.identify import INERTIAL, hidden_rig, independent_run, simulated_runs
 from rip_gym.cli.identify import configure_identify, configure_record
+from rip_gym.cli.main import main
 from rip_gym.identification import (
     BASE,
     ConventionWarning,
@@ -52,8 +53,10 @@ def _run(n: int = 50, rates: bool = True) -> Run:
     rng = np.random.default_rng(0)
     t = 0.005 * np.arange(n)
     extra = {"theta1_dot": rng.normal(size=n), "theta2_dot": rng.normal(size=n)} if rates else {}
-    return Run(t=t, u=rng.uniform(-0.4, 0.4, n), theta1=np.cumsum(rng.normal(size=n)),
-               theta2=-np.pi / 2 + rng.normal(size=n), settings={"dt": "0.005", "policy": "excite"}, **extra)  # fmt: skip
+    # Random angles, but within the model's speeds (a random walk of 0.01 rad steps).
+    return Run(t=t, u=rng.uniform(-0.4, 0.4, n), theta1=np.cumsum(rng.normal(scale=0.01, size=n)),
+               theta2=-np.pi / 2 + 0.01 * rng.normal(size=n), settings={"dt": "0.005", "policy": "excite"},
+               **extra)  # fmt: skip
 
 
 # --- runs and CSV -----------------------------------------------------------------------
@@ -283,6 +286,69 @@ def test_identify_rejects_bad_arguments():
     ):
         with pytest.raises(ValueError, match=message):
             identify([_run(2000)], **kwargs)
+
+
+# --- hardware users' logging mistakes ---------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def good_run():
+    """A good recorded run (20 s of excitation on a hidden rig), the log the mistakes are made from."""
+    return simulated_runs(hidden_rig(np.random.default_rng(2024)), seed=3)[0]
+
+
+@pytest.mark.parametrize(
+    "mistake, message",
+    [
+        (lambda r: {"theta1": -r.theta1}, r"θ1 seems to count the other way round.*Negate theta1"),
+        (lambda r: {"theta2": -r.theta2}, r"θ2 seems to count the other way round.*Negate theta2"),
+        (lambda r: {"theta1": -r.theta1, "theta2": r.theta2 + np.pi / 2},  # and zeroed hanging
+         r"θ1 seems to count the other way round.*Negate theta1"),
+        (lambda r: {"u": -r.u}, r"torque u seems to have the opposite sign.*Negate u"),
+        (lambda r: {"theta1": np.degrees(r.theta1), "theta2": np.degrees(r.theta2)},
+         r"in degrees\? They must be in radians: multiply theta1 and theta2 by π/180"),
+        (lambda r: {"theta2": np.mod(r.theta2 + np.pi / 2, 2 * np.pi)},  # zeroed hanging, in [0, 2π)
+         r"theta2 .* wrapped: they must be unwrapped"),
+        (lambda r: {"t": 1000 * r.t}, r"is t in milliseconds\? It must be in seconds: divide it by 1000"),
+    ],
+    ids=["arm reversed", "pendulum reversed", "arm reversed, zeroed hanging", "torque reversed", "degrees",
+         "wrapped", "milliseconds"],
+)  # fmt: skip
+def test_a_logging_mistake_is_named_with_its_fix_before_the_fit(good_run, mistake, message):
+    bad = dataclasses.replace(good_run, **mistake(good_run))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no ConventionWarning for a θ2 zero either
+        with pytest.raises(ValueError, match=message) as refused:
+            identify([bad])
+    if "Negate" in message:  # and says which way the angles count
+        assert "θ1 grows the way a positive torque u turns the arm" in str(refused.value)
+
+
+@pytest.mark.parametrize(
+    "header, hint",
+    [
+        ("t u theta1 theta2 theta1_dot theta2_dot", "separated by commas, not spaces: t,u,theta1,theta2,"),
+        ("t;u;theta1;theta2;theta1_dot;theta2_dot", "separated by commas, not semicolons"),
+        ("t (s),u [N·m],theta 1,theta2,theta1_dot,theta2_dot",
+         "bare names, without quotes, spaces or units, which are s, N·m, rad and rad/s: 't (s)' → 't', "
+         "'u [N·m]' → 'u', 'theta 1' → 'theta1'"),
+    ],
+)  # fmt: skip
+def test_a_header_with_spaces_or_units_says_how_to_write_it(tmp_path, good_run, header, hint):
+    path = write_csv(good_run, tmp_path / "run.csv")
+    lines = path.read_text().splitlines()
+    lines[[line.startswith("t,") for line in lines].index(True)] = header
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(ValueError, match="header") as refused:
+        read_csv(path)
+    assert hint in str(refused.value)
+
+
+def test_identify_on_the_command_line_names_a_reversed_arm_in_one_line(tmp_path, good_run, capsys):
+    write_csv(dataclasses.replace(good_run, theta1=-good_run.theta1), tmp_path / "run.csv")
+    assert main(["identify", str(tmp_path / "run.csv")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("rip-gym identify: error: θ1 seems to count the other way round") and err.count("\n") == 1
 
 
 # --- params files -----------------------------------------------------------------------

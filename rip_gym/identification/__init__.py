@@ -2,7 +2,8 @@
 
 ``runs`` records and reads runs (CSV, Minari); ``base`` names the base parameters and
 maps them to a full parameter set; ``regressor`` writes the model linear in them;
-``fit`` estimates them (:func:`identify`).
+``mistakes`` finds a log's wrong units and directions; ``fit`` estimates them
+(:func:`identify`).
 """
 
 from rip_gym.identification.base import BASE, base_of, params_from_base

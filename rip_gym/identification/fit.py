@@ -9,6 +9,8 @@ stamp the torque one sample off (u[k] the torque applied up to t[k]). Before the
 fit, :func:`identify` tries the θ2 offsets and torque shifts of
 :data:`THETA2_OFFSETS` and :data:`TORQUE_SHIFTS`, keeps the Run convention unless
 another fits far better, and warns (:class:`ConventionWarning`) when it adapts the runs.
+Runs in other units or directions (an encoder counting the other way, degrees,
+milliseconds) it refuses, saying what to fix (:mod:`rip_gym.identification.mistakes`).
 
 Stage 1, linear. The equations of motion are linear in the base parameters
 (``rip_gym.identification.regressor``): weighted least squares on the filtered
@@ -65,6 +67,15 @@ from threadpoolctl import ThreadpoolController
 
 from rip_gym.files import atomic_open
 from rip_gym.identification.base import BASE, base_of, packed_of, params_from_base, scales
+from rip_gym.identification.mistakes import (
+    REVERSIBLE,
+    check_angles,
+    check_sampling,
+    explains,
+    negated,
+    physical,
+    reversed_message,
+)
 from rip_gym.identification.regressor import filtered_derivatives, lowpass, regressor
 from rip_gym.identification.runs import Run
 from rip_gym.model.dynamics import mass_k
@@ -266,6 +277,9 @@ def identify(
     if not window > 0:
         raise ValueError(f"window must be a positive number of seconds, got {window!r}")
     runs, holdout = _checked(runs, holdout)
+    logs = runs if _is_share(holdout) else runs + holdout
+    check_sampling(logs, cutoff)
+    check_angles(logs)
     ref = get_params(reference)
     prior, size = base_of(ref), scales(ref)
     offset, shift = _conventions(runs, holdout, cutoff, prior, size, window, substeps)
@@ -378,9 +392,9 @@ def _conventions(
         return _split([_aligned(r, shift, offset) for r in runs], share, cutoff)[0]
 
     def linear_error(offset: float) -> float:
-        # θ2 + π fits as well with the signs of mgl and the coupling flipped: gravity decides.
+        # θ2 + π fits as well with the signs of mgl and the coupling flipped: the signs decide.
         beta, _, sigma = _linear_stage(prepared(0, offset), cutoff, prior, size)
-        return float(np.prod(sigma)) if beta[BASE.index("mgl")] > 0 else np.inf
+        return float(np.prod(sigma)) if physical(beta) else np.inf
 
     def timing_cost(shift: int, offset: float) -> float:
         fitted = prepared(shift, offset)
@@ -388,7 +402,10 @@ def _conventions(
         problem = SimulationError(fitted, beta, prior, size, window, substeps, TIMING_WINDOWS)
         return _solve(problem, TIMING_EVALUATIONS).cost
 
-    offset = _other_if_far_better(THETA2_OFFSETS, linear_error)
+    errors = {offset: linear_error(offset) for offset in THETA2_OFFSETS}
+    if not any(np.isfinite(list(errors.values()))):
+        _refuse_if_reversed(runs, share, cutoff, prior, size)
+    offset = _other_if_far_better(THETA2_OFFSETS, errors.__getitem__)
     shift = _other_if_far_better(TORQUE_SHIFTS, lambda shift: timing_cost(shift, offset))
     if offset:
         warnings.warn(
@@ -405,6 +422,20 @@ def _conventions(
             stacklevel=_CALLER + 1,
         )
     return offset, shift
+
+
+def _refuse_if_reversed(
+    runs: list[Run], share: float, cutoff: float, prior: np.ndarray, size: np.ndarray
+) -> None:
+    """Raise ValueError naming the column (:data:`REVERSIBLE`) whose negation makes the
+    runs fit a physical rig under some θ2 zero, and explain the torque, if one does."""
+    for column in REVERSIBLE:
+        for offset in THETA2_OFFSETS:
+            flipped = [_aligned(negated(r, column), 0, offset) for r in runs]
+            beta, _, sigma = _linear_stage(_split(flipped, share, cutoff)[0], cutoff, prior, size)
+            if physical(beta) and explains(sigma, runs, cutoff):
+                as_logged = _linear_stage(_split(runs, share, cutoff)[0], cutoff, prior, size)[0]
+                raise ValueError(reversed_message(column, as_logged))
 
 
 def _other_if_far_better(candidates: Sequence[Any], cost: Any) -> Any:

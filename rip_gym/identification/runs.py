@@ -29,6 +29,7 @@ import dataclasses
 import io
 import math
 import pathlib
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -208,8 +209,33 @@ def _header(path: pathlib.Path, number: int, text: str) -> list[str]:
                 if cols
             )
             + f"; columns are {', '.join(COLUMNS)} and optionally {', '.join(RATE_COLUMNS)}"
+            + _header_hint(text, unknown)
         )
     return names
+
+
+#: What a header's columns may be separated by instead of commas (None: any white space).
+_SEPARATORS = {"tabs": "\t", "semicolons": ";", "spaces": None}
+
+
+def _header_hint(text: str, unknown: Sequence[str]) -> str:
+    """How to fix a header written with other separators, or with quotes, spaces or units in its names."""
+    allowed = COLUMNS + RATE_COLUMNS
+    if "," not in text:
+        for name, separator in _SEPARATORS.items():
+            names = [n.strip() for n in text.split(separator)]
+            if len(names) > 1 and all(n in allowed for n in names):
+                return f" (separated by commas, not {name}: {','.join(names)})"
+    fixes = [f"{n!r} → {_bare(n)!r}" for n in unknown if _bare(n) in allowed]
+    if fixes:
+        units = "s, N·m, rad and rad/s"
+        return f" (bare names, without quotes, spaces or units, which are {units}: {', '.join(fixes)})"
+    return ""
+
+
+def _bare(name: str) -> str:
+    """`name` without quotes, spaces and a bracketed unit: 'theta 1' → 'theta1', 'u (N·m)' → 'u'."""
+    return re.split(r"[(\[]", name)[0].replace(" ", "").strip("\"'")
 
 
 def _row(path: pathlib.Path, number: int, text: str, header: Sequence[str]) -> list[float]:
