@@ -288,13 +288,31 @@ def test_identify_rejects_bad_arguments():
             identify([_run(2000)], **kwargs)
 
 
+@pytest.fixture(scope="module")
+def recorded():
+    """A hidden rig and a good run recorded on it: 20 s of excitation."""
+    truth = hidden_rig(np.random.default_rng(2024))
+    return truth, simulated_runs(truth, seed=3)[0]
+
+
+def test_the_linear_stage_alone_estimates_the_arms_friction(recorded):
+    """Stage 2 repairs a wrong start, so the linear stage is checked by itself: the arm's
+    Coulomb column with its sign dropped (|θ̇1| for sgn θ̇1) gave Fv1 +34 % and Fc1 −100 %
+    here, and passed every other test."""
+    truth, run = recorded
+    true = dict(zip(BASE, base_of(truth)))
+    linear = identify([run], refine=False).linear
+    assert linear["Fv1"] == pytest.approx(true["Fv1"], rel=0.15)  # the stage's bias here: −7 %
+    assert linear["Fc1"] == pytest.approx(true["Fc1"], rel=0.25)  # −14 %
+
+
 # --- hardware users' logging mistakes ---------------------------------------------------
 
 
 @pytest.fixture(scope="module")
-def good_run():
-    """A good recorded run (20 s of excitation on a hidden rig), the log the mistakes are made from."""
-    return simulated_runs(hidden_rig(np.random.default_rng(2024)), seed=3)[0]
+def good_run(recorded):
+    """The good recorded run that the logging mistakes are made from."""
+    return recorded[1]
 
 
 @pytest.mark.parametrize(
