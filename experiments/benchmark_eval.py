@@ -26,7 +26,7 @@ from typing import Any
 
 from experiments.machine import machine_summary
 from rip_gym.envs.make import make_env
-from rip_gym.evaluation.compare import compare, load_scenarios
+from rip_gym.evaluation.compare import OK, compare, load_scenarios
 from rip_gym.evaluation.evaluate import evaluate
 from rip_gym.jobs import run_jobs
 from rip_gym.policies.registry import make_policy, policy_names
@@ -64,11 +64,13 @@ def per_policy(scale: float) -> list[tuple[str, float, float | None]]:
     return rows
 
 
-def timed_compare(backend: str, seeds: int) -> float:
+def timed_compare(backend: str, seeds: int) -> tuple[float, int]:
+    """Wall time (s) of a full comparison, and how many policies it ran (those not skipped)."""
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
-        compare(policy_names(controllers=True), load_scenarios(), range(seeds), workers=2, out=out, progress=False, backend=backend)
-        return time.perf_counter() - start
+        results = compare(policy_names(controllers=True), load_scenarios(), range(seeds), workers=2, out=out,
+                          progress=False, backend=backend)  # fmt: skip
+        return time.perf_counter() - start, len({r["policy"] for r in results if r["status"] == OK})
 
 
 def _on_running_ray(seeds: int) -> tuple[float, float]:
@@ -78,7 +80,7 @@ def _on_running_ray(seeds: int) -> tuple[float, float]:
 
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        return timed_compare("ray", seeds), timed_compare("ray", seeds)
+        return timed_compare("ray", seeds)[0], timed_compare("ray", seeds)[0]
     finally:
         ray.shutdown()
 
@@ -112,9 +114,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     evaluate("nmpc", {}, episodes=n, seed=0, progress=False)
     print(f"\n{n} NMPC + balancer episodes of 5 s: {time.perf_counter() - start:.1f} s (batch automatic)")
     seeds = max(2, round(20 * scale))
-    local, cold = timed_compare("local", seeds), timed_compare("ray", seeds)
+    (local, ran), (cold, _) = timed_compare("local", seeds), timed_compare("ray", seeds)
     warm = _on_running_ray(seeds)
-    print(f"full comparison ({len(policy_names(controllers=True))} policies x 5 scenarios x {seeds} seeds): "
+    registered = len(policy_names(controllers=True))
+    print(f"full comparison ({ran} policies run of {registered} registered x 5 scenarios x {seeds} seeds): "
           f"local pool {local:.1f} s; Ray starting its own instance {cold:.1f} s ({100 * (cold / local - 1):+.0f} %); "
           f"Ray on a running instance {warm[0]:.1f} s ({100 * (warm[0] / local - 1):+.0f} %), "
           f"again with its workers warm {warm[1]:.1f} s")  # fmt: skip

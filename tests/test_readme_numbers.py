@@ -34,10 +34,11 @@ from experiments.nmpc_robustness import HORIZONS, SAMPLING_TIMES, make_cells
 from experiments.plants import experiment_env, simulation_env
 from ilc import ILCSettings, LearningOptions, learn
 from rip_gym.cli.main import main
-from rip_gym.envs.make import make_env
-from rip_gym.evaluation.compare import Task, load_scenarios, run_task
+from rip_gym.envs.make import make_env, make_vector_env
+from rip_gym.evaluation.compare import OK, Task, compare, load_scenarios, run_task
 from rip_gym.evaluation.evaluate import evaluate
 from rip_gym.policies.balancer import LQRBalancer, quantization_std
+from rip_gym.policies.registry import policy_names
 
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
@@ -265,6 +266,38 @@ def test_comparison_nominal_row(policy):
         max_u=agg["max_abs_torque"],
         effort=agg["control_effort_mean"],
     )
+
+
+def test_the_comparisons_policy_count_is_what_compare_runs():
+    registered = policy_names(controllers=True)
+    short = {"short": {"max_episode_steps": 400}}  # long enough for ILC to learn
+    results = compare(registered, short, [0], workers=1, out=None, progress=False)
+    ran = sorted({r["policy"] for r in results if r["status"] == OK})  # as rip-gym compare counts them
+    assert sorted(set(registered) - set(ran)) == ["td3"]
+    counts = {"ran": len(ran), "registered": len(registered)}
+    assert_published(
+        "Last full run: {ran} policies (the {registered} registered controllers but td3: no model shipped) ×",
+        **counts,
+    )
+    assert_published(
+        "| the full comparison ({ran} policies: the {registered} registered controllers but td3, which has no "
+        "model;",
+        **counts,
+    )
+
+
+def test_every_sub_env_seed_the_readme_states_is_s_plus_i_as_the_vector_env_draws():
+    text = _flat(README.read_text(encoding="utf-8"))
+    ends = [m.end() for m in re.finditer("single env reset with seed s", text)]
+    assert ends and all(text.startswith(" + i", end) for end in ends)
+    noisy = {"angle_noise": 0.01, "torque_noise": 0.01}  # every step draws from the generators
+    vector = make_vector_env(3, **noisy)
+    first = vector.reset(seed=7)[0]
+    steps = [vector.step(np.full((3, 1), 0.5))[0] for _ in range(5)]
+    for i in range(3):
+        single = make_env(**noisy)
+        assert np.array_equal(single.reset(seed=7 + i)[0], first[i])
+        assert all(np.array_equal(single.step(np.array([0.5]))[0], obs[i]) for obs in steps)
 
 
 # --- energy swing-up and the balancer ----------------------------------------------------

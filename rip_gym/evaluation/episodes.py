@@ -3,9 +3,9 @@
 :func:`run_episode` records one episode of any policy with SB3's ``predict``. A policy
 whose ``batched`` attribute is true takes ``(n, obs_dim)`` observations with
 ``episode_start`` of shape ``(n,)``; :func:`run_batch` then runs n seeded episodes with
-one call per step, the vector env stepping their rigs in one compiled pass. Sub-env i
-reset with seed s runs the episode of the single env reset with seed s, and a batched
-policy is the same computation for each of its envs, so :func:`run_batch` returns the
+one call per step, the vector env stepping their rigs in one compiled pass. Sub-env i,
+reset with the i-th seed, runs the episode of the single env reset with that seed, and a
+batched policy is the same computation for each of its envs, so :func:`run_batch` returns the
 :class:`EpisodeResult` of :func:`run_episode`, bit for bit, but for the compute times:
 each step's time is that of the batch's call divided by n (a share per episode).
 :func:`record` picks the one or the other for a list of seeds.
