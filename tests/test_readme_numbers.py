@@ -34,10 +34,11 @@ from experiments.nmpc_robustness import HORIZONS, SAMPLING_TIMES, make_cells
 from experiments.plants import experiment_env, simulation_env
 from ilc import ILCSettings, LearningOptions, learn
 from rip_gym.cli.main import main
-from rip_gym.envs.make import make_env
-from rip_gym.evaluation.compare import Task, load_scenarios, run_task
+from rip_gym.envs.make import make_env, make_vector_env
+from rip_gym.evaluation.compare import OK, Task, compare, load_scenarios, run_task
 from rip_gym.evaluation.evaluate import evaluate
 from rip_gym.policies.balancer import LQRBalancer, quantization_std
+from rip_gym.policies.registry import policy_names
 
 pytestmark = pytest.mark.pins
 
@@ -48,11 +49,6 @@ README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 _NUMBER = r"[−-]?\d+(?:\.\d+)?%?|-"
 #: A placeholder of a sentence template: ``{name}`` a number, ``{*}`` any text between.
 _PLACEHOLDER = re.compile(r"\{(\w+|\*)\}")
-
-# NMPC alone, and NMPC + balancer at T = 0.30 s, spin the pendulum through the top until
-# the env's runaway guard ends some episodes, with a warning each time: the published
-# behaviour, not a problem of the test.
-runaways_expected = pytest.mark.filterwarnings("ignore:.*ran away:UserWarning")
 
 
 # --- reading the README ----------------------------------------------------------------
@@ -220,7 +216,6 @@ def test_figures_9_and_10_nmpc_with_the_balancer_on_the_experiment_plant():
     )
 
 
-@runaways_expected
 @pytest.mark.parametrize("T", HORIZONS)
 def test_robustness_table_row_of_nmpc_with_the_balancer(T):
     cells = robustness("nmpc")
@@ -264,13 +259,47 @@ def test_comparison_nominal_row(policy):
     agg = result["aggregate"]
     assert_published(
         "The nominal scenario in full {*} "
-        f"| {policy} | nominal | {{success}} | {{t_up}} | {{balanced}} | {{max_u}} | {{effort}} |",
+        f"| {policy} | nominal | {{success}} | {{t_up}} | {{balanced}} | {{runaways}} | {{max_u}} | "
+        "{effort} |",
         success=agg["swung_up_rate"],
         t_up=agg["swing_up_time_mean"],
         balanced=agg["upright_fraction_mean"],
+        runaways=agg["runaways"],
         max_u=agg["max_abs_torque"],
         effort=agg["control_effort_mean"],
     )
+
+
+def test_the_comparisons_policy_count_is_what_compare_runs():
+    registered = policy_names(controllers=True)
+    short = {"short": {"max_episode_steps": 400}}  # long enough for ILC to learn
+    results = compare(registered, short, [0], workers=1, out=None, progress=False)
+    ran = sorted({r["policy"] for r in results if r["status"] == OK})  # as rip-gym compare counts them
+    assert sorted(set(registered) - set(ran)) == ["td3"]
+    counts = {"ran": len(ran), "registered": len(registered)}
+    assert_published(
+        "Last full run: {ran} policies (the {registered} registered controllers but td3: no model shipped) ×",
+        **counts,
+    )
+    assert_published(
+        "| the full comparison ({ran} policies: the {registered} registered controllers but td3, which has no "
+        "model;",
+        **counts,
+    )
+
+
+def test_every_sub_env_seed_the_readme_states_is_s_plus_i_as_the_vector_env_draws():
+    text = _flat(README.read_text(encoding="utf-8"))
+    ends = [m.end() for m in re.finditer("single env reset with seed s", text)]
+    assert ends and all(text.startswith(" + i", end) for end in ends)
+    noisy = {"angle_noise": 0.01, "torque_noise": 0.01}  # every step draws from the generators
+    vector = make_vector_env(3, **noisy)
+    first = vector.reset(seed=7)[0]
+    steps = [vector.step(np.full((3, 1), 0.5))[0] for _ in range(5)]
+    for i in range(3):
+        single = make_env(**noisy)
+        assert np.array_equal(single.reset(seed=7 + i)[0], first[i])
+        assert all(np.array_equal(single.step(np.array([0.5]))[0], obs[i]) for obs in steps)
 
 
 # --- energy swing-up and the balancer ----------------------------------------------------
@@ -412,7 +441,6 @@ def test_nmpc_alone_figure_2_on_the_analytical_model():
     )
 
 
-@runaways_expected
 def test_nmpc_alone_figures_3_to_6_on_the_experiment_plant():
     s = [figure_run(f"fig{k:02d}")[0] for k in (3, 4, 5, 6)]
     assert not any(x["held"] for x in s), "an NMPC-alone run of Figures 3–6 is held at the end"
@@ -430,7 +458,6 @@ def test_nmpc_alone_figures_3_to_6_on_the_experiment_plant():
     )
 
 
-@runaways_expected
 def test_nmpc_alone_robustness_swung_up_but_rarely_held():
     cells = {name: robustness(name) for name in ("nmpc-alone", "nmpc-alone-washout")}
     ups = [round(c["swung_up_rate"] * c["n"]) for cell in cells.values() for c in cell.values()]
@@ -449,7 +476,6 @@ def test_nmpc_alone_robustness_swung_up_but_rarely_held():
     )
 
 
-@runaways_expected
 @pytest.mark.parametrize("policy", ["nmpc-alone", "nmpc-alone-washout"])
 def test_nmpc_alone_comparison_nominal(policy):
     agg = nominal(policy)["aggregate"]
@@ -459,16 +485,16 @@ def test_nmpc_alone_comparison_nominal(policy):
     )
     assert_published(
         "The nominal scenario in full {*} | " + policy + " | nominal | {success} | {t_up} | {balanced} | "
-        "{max_u} | {effort} |",
+        "{runaways} | {max_u} | {effort} |",
         success=agg["swung_up_rate"],
         t_up=agg["swing_up_time_mean"],
         balanced=agg["upright_fraction_mean"],
+        runaways=agg["runaways"],
         max_u=agg["max_abs_torque"],
         effort=agg["control_effort_mean"],
     )
 
 
-@runaways_expected
 def test_nmpc_alone_nominal_falls_and_runaways():
     runs = {name: run_policy(name, {"dt": 0.005}, range(20)) for name in ("nmpc-alone", "nmpc-alone-washout")}
     stats = [calibrate.alone_stats(r) for r in runs.values()]
@@ -478,13 +504,12 @@ def test_nmpc_alone_nominal_falls_and_runaways():
         "fall), over and over; one of nmpc-alone's 20 nominal episodes spins",
         balanced=same(round(x["balanced"], 2) for x in stats),
     )
-    assert [sum(r.terminated for r in episodes) for episodes in runs.values()] == [1, 0]
+    assert [sum(r.runaway for r in episodes) for episodes in runs.values()] == [1, 0]
 
 
 # --- the calibration study's chosen row
 
 
-@runaways_expected
 def test_the_calibration_studys_chosen_row():
     chosen = dataclasses.replace(calibrate.TODAY, washout_cutoff=200.0)
     r = calibrate.score(chosen, range(1000, 1050))
@@ -501,7 +526,6 @@ def test_the_calibration_studys_chosen_row():
 # --- NMPC's step-size merit
 
 
-@runaways_expected
 def test_the_weighted_merit_captures_no_more():
     def held(merit, T, ts):
         nmpc = {"horizon": T, "merit": merit}

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 
-from rip_gym.envs.common import check_options
+from rip_gym.envs.common import RUNAWAY_INFO, check_options
 from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 
 __all__ = ["SB3VecEnv"]
@@ -24,11 +24,11 @@ class SB3VecEnv(VecEnv):
     mode underneath. Keywords are those of :class:`RotaryInvertedPendulumVectorEnv`.
 
     ``infos[i]`` holds ``"state"`` and ``"torque"`` as the single env's info (at the
-    end of an episode: its last step's, beside the terminal observation); ``reset_infos[i]``
-    the info of sub-env i's latest reset, by :meth:`reset` or at an episode's end, as
-    ``DummyVecEnv``'s. ``set_options`` takes the single env's options (``{"state": ...}``),
-    one dict for all sub-envs or a list of one per sub-env, used by the next :meth:`reset`
-    alone.
+    end of an episode: its last step's, beside the terminal observation, and
+    ``"runaway"`` if that step ran away); ``reset_infos[i]`` the info of sub-env i's
+    latest reset, by :meth:`reset` or at an episode's end, as ``DummyVecEnv``'s.
+    ``set_options`` takes the single env's options (``{"state": ...}``), one dict for all
+    sub-envs or a list of one per sub-env, used by the next :meth:`reset` alone.
     ``env_method`` runs ``"reset"`` and ``"render"`` for the sub-envs in ``indices``
     alone; the sub-envs share one configuration, so other methods and ``set_attr``
     take ``indices`` only when they name every sub-env.
@@ -73,6 +73,8 @@ class SB3VecEnv(VecEnv):
             infos[i]["terminal_observation"] = info["final_obs"][i]
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             self.reset_infos[i] = started[i]
+        for i in np.flatnonzero(info.get("final_info", {}).get(RUNAWAY_INFO, ())):
+            infos[i][RUNAWAY_INFO] = True
         return obs, reward.astype(np.float32), dones, infos
 
     def close(self) -> None:
