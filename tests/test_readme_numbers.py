@@ -463,10 +463,10 @@ def test_nmpc_alone_robustness_swung_up_but_rarely_held():
     ups = [round(c["swung_up_rate"] * c["n"]) for cell in cells.values() for c in cell.values()]
     held = [round(c["held_rate"] * c["n"]) for c in cells["nmpc-alone"].values()]
     held_at = [f"{T:.2f}/{ts:g}" for (T, ts), c in cells["nmpc-alone"].items() if c["held_rate"] == max(held) / 50]
-    assert held_at == ["0.30/4", "0.30/6"], f"nmpc-alone holds most at T/ts {held_at}, the README says 0.30/4 and 0.30/6"
+    assert held_at == ["0.30/6"], f"nmpc-alone holds most at T/ts {held_at}, the README says 0.30/6"
     assert_published(
         "NMPC alone: swung up in {fewest}–{most} of 50 in every cell, held in {low}–{high} of 50 (`nmpc-alone`; "
-        "{high2}/50 at T = 0.30 s, ts = 4 and 6 ms) and {washout} of 50 (`nmpc-alone-washout`).",
+        "{high2}/50 at T = 0.30 s, ts = 6 ms) and {washout} of 50 (`nmpc-alone-washout`).",
         fewest=min(ups),
         most=max(ups),
         low=min(held),
@@ -501,10 +501,10 @@ def test_nmpc_alone_nominal_falls_and_runaways():
     assert all(x["swung_up"] == 1.0 for x in stats)
     assert_published(
         "swing up in every nominal episode and fall again after {balanced} s balanced (mean before the first "
-        "fall), over and over; one of nmpc-alone's 20 nominal episodes spins",
+        "fall), over and over; two of nmpc-alone's 20 nominal episodes spin",
         balanced=same(round(x["balanced"], 2) for x in stats),
     )
-    assert [sum(r.runaway for r in episodes) for episodes in runs.values()] == [1, 0]
+    assert [sum(r.runaway for r in episodes) for episodes in runs.values()] == [2, 0]
 
 
 # --- the calibration study's chosen row

@@ -32,9 +32,9 @@ __all__ = ["ESTIMATORS", "DEFAULT_WASHOUT_CUTOFF", "washout_pole", "encoder_k", 
 ESTIMATORS = {"washout": 0, "euler": 1, "exact": 2}
 
 #: Washout cutoff ω_c (rad/s); the paper gives none. 200 rad/s, chosen by the calibration
-#: study (``experiments.calibrate``): NMPC + balancer on the experiment plant captured at
-#: least 48/50 in every T × ts cell of the paper's ranges (seeds 0-49 and 2000-2049),
-#: against 46/50 at 100 rad/s (``RotaryInvertedPendulum-v0``'s value) and fewer below.
+#: study (``experiments.calibrate``): NMPC + balancer on the experiment plant captures at
+#: least 45/50 in every T × ts cell of the paper's ranges (seeds 0-49; 47/50 on seeds
+#: 2000-2049), against 43/50 at 100 rad/s (``RotaryInvertedPendulum-v0``'s value).
 #: It is 15 times the pendulum's 12.9 rad/s, so it lags the swing by 4°, and turns the
 #: 1.2 rad/s step that one count of a 1024-count encoder makes in an Euler difference
 #: at 5 ms into 0.8 rad/s decaying with 5 ms.
