@@ -412,7 +412,7 @@ def test_identification_walk_through(walk_through):
     report, identified, default = walk_through
     assert_published(
         "here θ1 {theta1} %, θ2 {theta2} %. With `rig.json` the third command swings up and holds "
-        '{held}/10 (mean time to swing up {*} s, against {t_default} s with the `"default"` model)',
+        '{held}/10 (mean time to swing up {*} over CPUs, against {t_default} s with the `"default"` model)',
         theta1=report["fit"]["theta1"],
         theta2=report["fit"]["theta2"],
         held=identified["swung_up"],
@@ -421,11 +421,13 @@ def test_identification_walk_through(walk_through):
 
 
 def test_identification_mean_swing_up_time_with_the_identified_model(walk_through):
+    # Not CPU-independent (the fit's LAPACK kernels, then a chaotic swing-up): the README
+    # gives the range measured over kernels, and the mean must lie in it, widened by 0.1 s.
     _, identified, _ = walk_through
-    assert_published(
-        "With `rig.json` the third command swings up and holds {*} (mean time to swing up {t_up} s,",
-        t_up=identified["swing_up_time_mean"],
-    )
+    text = _flat(README.read_text(encoding="utf-8"))
+    found = re.search(r"mean time to swing up (\d\.\d\d)–(\d\.\d\d) s over CPUs", text)
+    assert found, "README.md: no range of the identified model's mean time to swing up"
+    assert float(found[1]) - 0.1 <= identified["swing_up_time_mean"] <= float(found[2]) + 0.1
 
 
 # --- NMPC alone: as the paper ran it (``nmpc-alone``) and fed washout only (``nmpc-alone-washout``)
