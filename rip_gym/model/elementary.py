@@ -123,14 +123,8 @@ def _cos_kernel(x, y):
 
 
 @numba.njit(cache=True)
-def sin(x):
-    """sin x (x in rad, float), within one unit in the last place."""
-    if abs(x) <= 0.7853981633974483:
-        return _sin_kernel(x, 0.0)
-    if not abs(x) <= _REDUCIBLE:
-        return math.sin(x)
-    n, y0, y1 = _reduce(x)
-    q = n & 3
+def _quadrant(q, y0, y1):
+    """sin(q π/2 + y) for y = y0 + y1 reduced to |y| ≤ π/4."""
     if q == 0:
         return _sin_kernel(y0, y1)
     if q == 1:
@@ -141,6 +135,28 @@ def sin(x):
 
 
 @numba.njit(cache=True)
+def sin(x):
+    """sin x (x in rad, float), within one unit in the last place."""
+    if abs(x) <= 0.7853981633974483:
+        return _sin_kernel(x, 0.0)
+    if not abs(x) <= _REDUCIBLE:
+        return math.sin(x)
+    n, y0, y1 = _reduce(x)
+    return _quadrant(n & 3, y0, y1)
+
+
+@numba.njit(cache=True)
+def cos(x):
+    """cos x (x in rad, float), within one unit in the last place: sin(x + π/2)."""
+    if abs(x) <= 0.7853981633974483:
+        return _cos_kernel(x, 0.0)
+    if not abs(x) <= _REDUCIBLE:
+        return math.cos(x)
+    n, y0, y1 = _reduce(x)
+    return _quadrant((n + 1) & 3, y0, y1)
+
+
+@numba.njit(cache=True)
 def sincos(x):
     """(sin x, cos x) with one argument reduction: the bits of :func:`sin` and :func:`cos`."""
     if abs(x) <= 0.7853981633974483:
@@ -148,33 +164,7 @@ def sincos(x):
     if not abs(x) <= _REDUCIBLE:
         return math.sin(x), math.cos(x)
     n, y0, y1 = _reduce(x)
-    s, c = _sin_kernel(y0, y1), _cos_kernel(y0, y1)
-    q = n & 3
-    if q == 0:
-        return s, c
-    if q == 1:
-        return c, -s
-    if q == 2:
-        return -s, -c
-    return -c, s
-
-
-@numba.njit(cache=True)
-def cos(x):
-    """cos x (x in rad, float), within one unit in the last place."""
-    if abs(x) <= 0.7853981633974483:
-        return _cos_kernel(x, 0.0)
-    if not abs(x) <= _REDUCIBLE:
-        return math.cos(x)
-    n, y0, y1 = _reduce(x)
-    q = n & 3
-    if q == 0:
-        return _cos_kernel(y0, y1)
-    if q == 1:
-        return -_sin_kernel(y0, y1)
-    if q == 2:
-        return -_cos_kernel(y0, y1)
-    return _sin_kernel(y0, y1)
+    return _quadrant(n & 3, y0, y1), _quadrant((n + 1) & 3, y0, y1)
 
 
 @numba.njit(cache=True)
