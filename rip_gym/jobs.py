@@ -23,11 +23,14 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
-from rip_gym.signals import sigterm_as_interrupt, worker_process
+from tqdm import tqdm
+
+from rip_gym.signals import interrupts_held, sigterm_as_interrupt, worker_process
 
 __all__ = ["BACKENDS", "run_jobs"]
 
@@ -94,7 +97,8 @@ def _on_pool(job: Callable[..., Any], arguments: Sequence[tuple[Any, ...]], work
         mp_context=multiprocessing.get_context("spawn"),
     )
     try:
-        futures = {pool.submit(job, *args): i for i, args in enumerate(arguments)}
+        with interrupts_held():  # submit starts the workers
+            futures = {pool.submit(job, *args): i for i, args in enumerate(arguments)}
         for future in as_completed(futures):
             yield futures[future], future.result()
     except BaseException:  # Ctrl-C, SIGTERM, a consumer that stops: no job is worth waiting for
@@ -109,6 +113,10 @@ def _start_worker(setup: Callable[..., None] | None, setup_args: tuple[Any, ...]
     # cores and inflate the compute times measured.
     for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(var, "1")
+    # tqdm's own lock would be a named semaphore (a spawned worker's multiprocessing
+    # makes them so), which a killed worker leaks and the resource tracker reports on
+    # Ctrl-C; it serves only forked children, so the bars of a job (ILC's) need no more.
+    tqdm.set_lock(threading.RLock())
     if setup is not None:
         setup(*setup_args)
 

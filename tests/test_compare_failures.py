@@ -155,17 +155,36 @@ def _default_sigint():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def start_compare(tmp_path):
+# A policy that makes a progress bar, as ILC's learning does in compare's workers: tqdm's
+# lock is then a named semaphore of the worker, which a worker killed outright leaks.
+WITH_A_BAR = """
+from tqdm import tqdm
+from rip_gym.policies.base import ZeroPolicy
+from rip_gym.policies.registry import register_policy
+
+
+def with_a_bar(env):
+    with tqdm(total=1, disable=True):
+        return ZeroPolicy(env)
+
+
+register_policy("bar", with_a_bar)
+"""
+
+
+def start_compare(tmp_path, wait_for_a_task=True):
     (tmp_path / "long.toml").write_text("[a]\nmax_episode_steps = 1000\n\n[b]\n\n[c]\n\n[d]\n\n[e]\n\n[f]\n")
-    argv = [sys.executable, "-m", "rip_gym.cli.main", "compare", "--policies", "energy,lqr,zero", "--seeds", "6",
-            "--scenarios", "long.toml", "--workers", "2", "--out", "out", "--no-progress"]  # fmt: skip
+    (tmp_path / "with_a_bar.py").write_text(WITH_A_BAR)
+    argv = [sys.executable, "-m", "rip_gym.cli.main", "--import", "with_a_bar", "compare", "--policies",
+            "bar,energy,lqr", "--seeds", "6", "--scenarios", "long.toml", "--workers", "2", "--out", "out",
+            "--no-progress"]  # fmt: skip
     # A shell that starts the tests in the background (`pytest &`) makes them ignore
     # SIGINT, and the child would inherit that: start it as from a terminal.
     proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, preexec_fn=_default_sigint)  # fmt: skip
     deadline = time.monotonic() + 120
     cache = tmp_path / "out" / "cache"
-    while not list(cache.glob("*.json")):  # a task finished (not only being written): the workers are busy
+    while wait_for_a_task and not list(cache.glob("*.json")):  # a task finished (not only being written): the workers are busy
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.05)
     return proc
@@ -180,8 +199,34 @@ def test_ctrl_c_stops_within_2_s_keeping_the_finished_tasks(tmp_path):
     _, err = proc.communicate(timeout=30)
     assert time.monotonic() - start < 2.0
     assert proc.returncode == 130 and "Traceback" not in err and "interrupted" in err
+    assert "leaked" not in err  # the resource tracker's "leaked semaphore objects" of killed workers
     assert list((tmp_path / "out" / "cache").glob("*.json"))
     assert gone(workers, within=2.0)
+
+
+def test_a_worker_ignores_ctrl_c_while_it_starts(tmp_path):
+    proc = start_compare(tmp_path, wait_for_a_task=False)
+    deadline = time.monotonic() + 60
+    while len(workers := [pid for pid in children(proc.pid) if "spawn_main" in cmdline(pid)]) < 2:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    time.sleep(0.3)  # their Python is up, importing what the jobs need
+    for pid in workers:
+        os.kill(pid, signal.SIGINT)  # a Ctrl-C that reached them before they could ignore it
+    cache = tmp_path / "out" / "cache"
+    while not list(cache.glob("*.json")):  # they work on
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "Traceback" not in err and "KeyboardInterrupt" not in err, err
+
+
+def cmdline(pid):
+    try:
+        return pathlib.Path(f"/proc/{pid}/cmdline").read_text()
+    except OSError:
+        return ""
 
 
 def test_no_worker_outlives_a_killed_parent(tmp_path):
