@@ -10,11 +10,13 @@ from __future__ import annotations
 import os
 import pathlib
 import secrets
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import IO
+from typing import IO, Any, TypeVar
 
 __all__ = ["atomic_open", "stale_temporaries"]
+
+T = TypeVar("T")
 
 
 def _alive(pid: int) -> bool:
@@ -53,13 +55,21 @@ def atomic_open(path: str | os.PathLike[str]) -> Iterator[IO[bytes]]:
     for stale in stale_temporaries(path):
         stale.unlink(missing_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    fd = _naming(path, os.open, tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "wb") as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        _naming(path, os.replace, tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _naming(path: pathlib.Path, call: Callable[..., T], *args: Any) -> T:
+    """``call(*args)``, whose OSError names `path`, the file asked for, not the temporary one."""
+    try:
+        return call(*args)
+    except OSError as err:
+        raise type(err)(err.errno, err.strerror, str(path)) from None

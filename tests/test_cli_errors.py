@@ -35,6 +35,17 @@ CASES = [
     (["evaluate", "zero", "--batch", "0"], "--batch: 0 is below 1"),
     (["compare", "--batch", "x"], "--batch: 'x' is not an integer"),
     (["bogus"], "invalid choice: 'bogus'"),
+    (["record", "zero", "--seed", "-1"], "--seed: -1 is below 0"),
+    (["record", "zero", "--episodes", "0"], "--episodes: 0 is below 1"),
+    (["record", "zero", "--out", A_FILE], f"--out: {A_FILE} is a file, not a folder"),
+    (["identify", "runs", "--plot", f"{A_FILE}/fit.png"], f"--plot: {A_FILE}/fit.png: {A_FILE} is a file, not a folder"),
+    (["identify", "runs", "--plot", "fit.pdf"], "--plot: 'fit.pdf' must end in .png"),
+    (["identify", "runs", "--json", "."], "--json: '.' must end in .json"),
+    (["identify", "runs", "--json", f"{A_FILE}/id.json"], f"--json: {A_FILE}/id.json: {A_FILE} is a file"),
+    (["identify", "runs", "--params-out", "rig.txt"], "--params-out: 'rig.txt' must end in .json"),
+    (["identify", "runs", "--json", "rig.json", "--params-out", "./rig.json"], "name the same file, rig.json"),
+    (["identify", "runs", "--plot", "fit.png", "--holdout", "0"], "--plot shows the held-out data, and there is none"),
+    (["identify", "runs", "--cutoff", "0"], "--cutoff: 0 is not allowed; allowed: finite numbers > 0"),
 ]
 
 
@@ -65,3 +76,13 @@ def test_a_missing_file_named_by_a_policy_argument_is_one_line(tmp_path):
 def test_version():
     out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "--version"], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.startswith("rip-gym 0.")
+
+
+def test_identify_checks_every_output_before_it_fits(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["record", "excite", "--env", "max_episode_steps=2000", "--out", "runs"]) == 0
+    (tmp_path / A_FILE).write_text("not a folder\n")
+    assert main(["identify", "runs", "--params-out", "rig.json", "--plot", f"{A_FILE}/fit.png"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--plot: {A_FILE}/fit.png: {A_FILE} is a file, not a folder" in err
+    assert not (tmp_path / "rig.json").exists()

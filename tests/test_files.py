@@ -4,6 +4,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from rip_gym.files import atomic_open, stale_temporaries
 
 
@@ -33,3 +35,13 @@ def test_a_live_writers_temporary_is_left_alone(tmp_path):
     with atomic_open(target) as f:
         f.write(b"x")
     assert mine.exists() and stale_temporaries(target) == []
+
+
+def test_a_failed_write_names_the_file_asked_for_not_the_temporary_one(tmp_path):
+    target = tmp_path / "report.json"
+    (target / "inside").mkdir(parents=True)  # a folder where the file should go
+    with pytest.raises(IsADirectoryError) as caught:
+        with atomic_open(target) as f:
+            f.write(b"{}\n")
+    assert str(caught.value) == f"[Errno 21] Is a directory: '{target}'"
+    assert list(tmp_path.glob(".*.tmp")) == []

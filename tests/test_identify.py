@@ -353,9 +353,6 @@ def test_record_identify_control_in_three_commands(tmp_path, capsys):
 def test_cli_bad_input_raises_value_error(tmp_path):
     with pytest.raises(ValueError, match="no run file"):
         _cli(configure_identify, [str(tmp_path / "none.csv")])
-    write_csv(_run(2000), tmp_path / "run.csv")
-    with pytest.raises(ValueError, match="must end in .json"):
-        _cli(configure_identify, [str(tmp_path / "run.csv"), "--params-out", str(tmp_path / "p.txt")])
     with pytest.raises(ValueError, match="unknown policy"):
         _cli(configure_record, ["bogus", "--out", str(tmp_path)])
 

@@ -7,21 +7,27 @@
 from __future__ import annotations
 
 import argparse
-import pathlib
 import sys
 import warnings
 
+from rip_gym.cli.options import (
+    add_examples,
+    add_key_values,
+    add_policy,
+    chosen_policy,
+    integer,
+    output_file_ending,
+    output_folder,
+    policies_help,
+    real,
+)
 from rip_gym.envs.make import make_env, parse_overrides
 from rip_gym.identification import BASE, Identification, identify, load_runs, record, record_minari, write_csv
 from rip_gym.identification.base import CONVENTION_FIELDS, base_of
 from rip_gym.identification.fit import DEFAULT_CUTOFF, DEFAULT_HOLDOUT, DEFAULT_WINDOW
-from rip_gym.policies.registry import make_policy, policy_names
+from rip_gym.policies.registry import make_policy
 
 __all__ = ["configure_identify", "configure_record", "format_identification"]
-
-
-def _key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:
-    parser.add_argument(option, action="append", default=[], metavar="KEY=VALUE", help=text)
 
 
 def configure_record(parser: argparse.ArgumentParser) -> None:
@@ -32,26 +38,33 @@ def configure_record(parser: argparse.ArgumentParser) -> None:
         "episode, for rip-gym identify; optionally also as a Minari dataset. For identification use the "
         "excitation policy 'excite' with 20 s episodes: --env max_episode_steps=4000."
     )
-    parser.add_argument("policy", help=f"registered policy: {', '.join(policy_names())}")
-    parser.add_argument("--episodes", type=int, default=1, help="number of episodes (default 1)")
+    add_policy(parser, f"registered policy: {policies_help()}")
+    parser.add_argument("--episodes", type=integer(1), default=1, help="number of episodes (default 1)")
     parser.add_argument(
-        "--seed", type=int, default=0, help="seed of the first episode; episode j uses seed + j"
+        "--seed", type=integer(0), default=0, help="seed of the first episode; episode j uses seed + j"
     )
-    _key_values(parser, "--env", "env keyword, repeatable (max_episode_steps=4000, params=FILE, ...)")
-    _key_values(parser, "--policy-arg", "policy keyword, repeatable (signal='chirp', amplitude=0.15, ...)")
+    add_key_values(parser, "--env", "env keyword, repeatable (max_episode_steps=4000, params=FILE, ...)")
+    add_key_values(parser, "--policy-arg", "policy keyword, repeatable (signal='chirp', amplitude=0.15, ...)")
     parser.add_argument(
-        "--out", default="results/record", help="folder of the CSV runs (default results/record)"
-    )
+        "--out", type=output_folder, default="results/record",
+        help="folder of the CSV runs (default results/record)",
+    )  # fmt: skip
     parser.add_argument(
         "--minari", metavar="DATASET_ID",
         help="also save a Minari dataset (needs the minari extra), e.g. rip-gym/excite-v0; it goes to "
         "MINARI_DATASETS_PATH or ~/.minari/datasets, where minari.load_dataset finds it",
     )  # fmt: skip
+    add_examples(
+        parser,
+        "rip-gym record excite --episodes 2 --env max_episode_steps=4000 --out runs/",
+        "rip-gym record nmpc --seed 3 --env params.m2=0.052 --out runs/nmpc",
+    )
     parser.set_defaults(run=run_record)
 
 
 def run_record(args: argparse.Namespace) -> int:
     """Record the episodes and write them."""
+    args.policy = chosen_policy(args)
     env = make_env(args.env)
     policy = make_policy(args.policy, env, **parse_overrides(args.policy_arg, "--policy-arg"))
     settings = {"policy": args.policy, "policy_args": " ".join(args.policy_arg), "env": " ".join(args.env)}
@@ -64,9 +77,8 @@ def run_record(args: argparse.Namespace) -> int:
         )  # fmt: skip
     else:
         runs = record(policy, env, args.episodes, args.seed, settings)
-    out = pathlib.Path(args.out)
     for j, run in enumerate(runs):
-        path = write_csv(run, out / f"run_{j:03d}.csv")
+        path = write_csv(run, args.out / f"run_{j:03d}.csv")
         print(
             f"{path}: {len(run)} samples of {run.dt * 1e3:g} ms, max |u| {abs(run.u).max():.3f} N·m, "
             f"θ1 in [{run.theta1.min():.2f}, {run.theta1.max():.2f}] rad, "
@@ -88,33 +100,40 @@ def configure_identify(parser: argparse.ArgumentParser) -> None:
         "standard errors, and a full parameter set for params=FILE; print the fit on held-out data."
     )
     parser.add_argument("runs", nargs="+", metavar="RUN_OR_DIR", help="CSV run files, or folders of them")
-    parser.add_argument("--holdout", type=float, default=DEFAULT_HOLDOUT,
+    parser.add_argument("--holdout", type=real(0.0, strict=False), default=DEFAULT_HOLDOUT,
                         help=f"share of each run, at its end, held out to measure the fit (default {DEFAULT_HOLDOUT})")  # fmt: skip
     parser.add_argument("--validate", action="append", default=[], metavar="RUN_OR_DIR",
                         help="runs held out whole to measure the fit on (then all of RUN_OR_DIR are fitted)")  # fmt: skip
     parser.add_argument(
         "--reference", default="default", help="parameter preset or file: prior and convention"
     )
-    parser.add_argument("--cutoff", type=float, default=DEFAULT_CUTOFF,
+    parser.add_argument("--cutoff", type=real(0.0), default=DEFAULT_CUTOFF,
                         help=f"derivative filter cutoff of the linear stage, Hz (default {DEFAULT_CUTOFF:g})")  # fmt: skip
-    parser.add_argument("--window", type=float, default=DEFAULT_WINDOW,
+    parser.add_argument("--window", type=real(0.0), default=DEFAULT_WINDOW,
                         help=f"simulation windows of the fit, s (default {DEFAULT_WINDOW:g})")  # fmt: skip
     parser.add_argument("--linear", action="store_true", help="stage 1 (linear least squares) only")
-    parser.add_argument("--json", metavar="OUT", help="write params, std, base, base_std and fit as JSON")
-    parser.add_argument("--params-out", metavar="FILE", help="write a params file (.json) for params=FILE")
+    json_file = output_file_ending(".json", "params=FILE recognizes a params file by it")
     parser.add_argument(
-        "--plot", metavar="OUT.png", help="plot measured against re-simulated held-out angles"
+        "--json", type=json_file, metavar="OUT.json", help="write params, std, base, base_std and fit as JSON"
+    )
+    parser.add_argument(
+        "--params-out", type=json_file, metavar="FILE.json", help="write a params file for params=FILE"
+    )
+    parser.add_argument(
+        "--plot", type=output_file_ending(".png", "the plot is a PNG"), metavar="OUT.png",
+        help="plot measured against re-simulated held-out angles",
+    )  # fmt: skip
+    add_examples(
+        parser,
+        "rip-gym identify runs/ --params-out rig.json --json identify.json --plot identify.png",
+        "rip-gym identify runs/run_000.csv --validate runs/run_001.csv --linear",
     )
     parser.set_defaults(run=run_identify)
 
 
 def run_identify(args: argparse.Namespace) -> int:
     """Identify, print the estimates and the fit, write the requested files."""
-    for option, path in (("--json", args.json), ("--params-out", args.params_out)):
-        if path and not path.endswith(".json"):
-            raise ValueError(
-                f"{option} {path!r} must end in .json (params=FILE recognizes a params file by it)"
-            )
+    _check_outputs(args)
     runs = load_runs(args.runs)
     holdout = load_runs(args.validate) if args.validate else args.holdout
     with warnings.catch_warnings(record=True) as caught:
@@ -135,6 +154,18 @@ def run_identify(args: argparse.Namespace) -> int:
 
         print(f"plot: {plot_fit(ident, args.plot, title='rip-gym identify: held-out data')}")
     return 0
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Raise ValueError, before the fit, for outputs that could not all be written."""
+    given = [(option, path) for option, path in (("--json", args.json), ("--params-out", args.params_out),
+                                                  ("--plot", args.plot)) if path is not None]  # fmt: skip
+    for k, (option, path) in enumerate(given):
+        for other, same in given[k + 1 :]:
+            if path.resolve() == same.resolve():
+                raise ValueError(f"{option} and {other} name the same file, {path}: give each its own")
+    if args.plot is not None and args.holdout == 0 and not args.validate:
+        raise ValueError("--plot shows the held-out data, and there is none: --holdout 0 without --validate")
 
 
 def format_identification(ident: Identification, runs: int) -> str:

@@ -3,6 +3,11 @@
 Every bad value is refused while the arguments are parsed, before any work starts or any
 file is written: one line on stderr naming the option, what was given and what is
 allowed, and exit status 2.
+
+The conventions every subcommand keeps: the policy is the first word (``rip-gym
+evaluate nmpc``) or ``--policy NAME`` (:func:`add_policy`); ``--seeds`` is a count N
+from ``--seed`` on, or the seeds themselves, ``A-B`` or ``A,B,...`` (:func:`seeds`);
+``--help`` ends with two examples (:func:`add_examples`).
 """
 
 from __future__ import annotations
@@ -12,23 +17,32 @@ import math
 import os
 import pathlib
 import sys
+import textwrap
 from collections.abc import Callable
 from typing import NoReturn
 
 from rip_gym.jobs import BACKENDS
 from rip_gym.policies.registry import policy_names
+from rip_gym.training.sweep import parse_seeds
 
 __all__ = [
+    "HelpFormatter",
     "OneLineParser",
     "add_batch",
+    "add_examples",
     "add_jobs",
     "add_key_values",
+    "add_policy",
+    "chosen_policy",
     "existing_file",
     "integer",
-    "output_folder",
     "output_file",
+    "output_file_ending",
+    "output_folder",
     "policies_help",
     "real",
+    "seed_list",
+    "seeds",
 ]
 
 
@@ -38,6 +52,77 @@ class OneLineParser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
         print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
         sys.exit(2)
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """Help whose paragraphs of one line are wrapped, and those of several (lists, examples) kept as written."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        return "\n\n".join(
+            textwrap.indent(part, indent) if "\n" in part else super()._fill_text(part, width, indent)
+            for part in text.split("\n\n")
+        )
+
+
+def add_examples(parser: argparse.ArgumentParser, *examples: str) -> None:
+    """End the ``--help`` of `parser` with `examples`, command lines, after the epilog it has."""
+    block = "examples:\n" + "\n".join(f"  {line}" for line in examples)
+    parser.epilog = f"{parser.epilog}\n\n{block}" if parser.epilog else block
+    parser.formatter_class = HelpFormatter
+
+
+def add_policy(parser: argparse.ArgumentParser, text: str, default: str | None = None) -> None:
+    """The policy of a command: its first word (``rip-gym evaluate nmpc``) or ``--policy NAME``.
+
+    :func:`chosen_policy` reads it; `default` is the policy when neither is given (None:
+    one must be).
+    """
+    parser.add_argument("policy", nargs="?", metavar="POLICY", help=f"{text} (or --policy POLICY)")
+    parser.add_argument("--policy", dest="policy_option", metavar="POLICY", help="the same as POLICY")
+    parser.set_defaults(policy_default=default)
+
+
+def chosen_policy(args: argparse.Namespace) -> str:
+    """The policy named as the first word or by ``--policy`` (:func:`add_policy`), or its default.
+
+    Raises
+    ------
+    ValueError
+        If two different policies are named, or none where there is no default.
+    """
+    given = dict.fromkeys(name for name in (args.policy, args.policy_option) if name is not None)
+    if len(given) > 1:
+        raise ValueError(f"two policies given, {args.policy!r} and --policy {args.policy_option!r}: give one")
+    if not given and args.policy_default is None:
+        raise ValueError(f"no policy given; name one (POLICY or --policy POLICY): {policies_help()}")
+    return next(iter(given), args.policy_default)
+
+
+def seeds(text: str) -> int | list[int]:
+    """An argparse type for ``--seeds``: N, a count of seeds from ``--seed`` on (an int), or
+    the seeds themselves, ``A-B``, ``A,B,...`` or a mix such as ``0-2,7`` (a list)."""
+    if text.strip().isdigit():
+        return integer(1)(text)
+    try:
+        return parse_seeds(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"{err}; or N, a count of seeds from --seed on") from None
+
+
+def seed_list(given: int | list[int], seed: int | None) -> list[int]:
+    """The seeds of ``--seeds`` (`given`, from :func:`seeds`) and ``--seed`` (`seed`, None if not given).
+
+    Raises
+    ------
+    ValueError
+        If both name the seeds: ``--seed`` is where a count starts, and a list names its own.
+    """
+    if isinstance(given, int):
+        first = 0 if seed is None else seed
+        return list(range(first, first + given))
+    if seed is not None:
+        raise ValueError(f"--seed {seed} with --seeds naming the seeds: --seed is the first of a count N of --seeds")
+    return given
 
 
 def add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:
@@ -93,16 +178,16 @@ def existing_file(text: str) -> pathlib.Path:
     return path
 
 
-def _writable_place(path: pathlib.Path) -> None:
-    """Raise ArgumentTypeError unless `path` could be made: its nearest existing ancestor
-    is a writable folder (nothing is created here)."""
+def _writable_place(path: pathlib.Path, given: str) -> None:
+    """Raise ArgumentTypeError (naming `given`, the option's value) unless the folder `path`
+    could be made: its nearest existing ancestor is a writable folder (nothing is created here)."""
     parent = path
     while not parent.exists():
         parent = parent.parent
     if not parent.is_dir():
-        raise argparse.ArgumentTypeError(f"{path}: {parent} is a file, not a folder")
+        raise argparse.ArgumentTypeError(f"{given}: {parent} is a file, not a folder")
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise argparse.ArgumentTypeError(f"{path}: no permission to write in {parent}")
+        raise argparse.ArgumentTypeError(f"{given}: no permission to write in {parent}")
 
 
 def output_folder(text: str) -> pathlib.Path:
@@ -110,7 +195,7 @@ def output_folder(text: str) -> pathlib.Path:
     path = pathlib.Path(text)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a file, not a folder")
-    _writable_place(path)
+    _writable_place(path, text)
     return path
 
 
@@ -119,10 +204,22 @@ def output_file(text: str) -> pathlib.Path:
     path = pathlib.Path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text} is a folder, not a file")
-    _writable_place(path.parent)
+    _writable_place(path.parent, text)
     if path.exists() and not os.access(path, os.W_OK):
         raise argparse.ArgumentTypeError(f"{text}: no permission to overwrite it")
     return path
+
+
+def output_file_ending(suffix: str, why: str) -> Callable[[str], pathlib.Path]:
+    """An argparse type: an :func:`output_file` whose name ends in `suffix` (`why` says what needs it)."""
+
+    def parse(text: str) -> pathlib.Path:
+        if not text.endswith(suffix):
+            raise argparse.ArgumentTypeError(f"{text!r} must end in {suffix} ({why})")
+        return output_file(text)
+
+    parse.__name__ = f"file ending in {suffix}"
+    return parse
 
 
 def add_batch(parser: argparse.ArgumentParser) -> None:
