@@ -17,6 +17,7 @@ from ilc.learning import learn_on, options_for, settings_for
 from ilc.playback import ILCHybridPolicy
 from ilc.runfile import LearningRun, load_run, summary
 from ilc.trials import trial_env
+from rip_gym.model.params import PendulumParams
 from rip_gym.policies.hybrid import DEFAULT_CAPTURE, DEFAULT_RELEASE, CaptureRegion
 
 __all__ = ["check_plant", "make_ilc_policy"]
@@ -31,6 +32,7 @@ def make_ilc_policy(
     release: float = DEFAULT_RELEASE,
     verbose: bool = True,
     preset: str = "default",
+    params: str | PendulumParams | Mapping[str, float] | None = None,
 ) -> ILCHybridPolicy:
     """:class:`ILCHybridPolicy` for `env`: learned on it now, or read from a run file.
 
@@ -65,6 +67,11 @@ def make_ilc_policy(
         ``"default"`` (N = 30 Laguerre functions, the capped update) or ``"paper"``
         (Section 5.1's N = 10, a = 0.9 per 5 ms sample, the paper's update; see
         :mod:`ilc.learning`); unused with `path`.
+    params : str, PendulumParams, mapping or None
+        The model of the learning's update and of the balancer
+        (:func:`rip_gym.model.params.get_params`: a preset name, a params file such as
+        ``rip-gym identify --params-out`` writes, or field overrides); None: the
+        preset's, ``"default"``. A run file has its own: not with `path`.
 
     Returns
     -------
@@ -75,13 +82,15 @@ def make_ilc_policy(
     Raises
     ------
     ValueError
-        If the run file's plant (dt, torque limit, parameters) is not `env`'s, or
-        (when learning) the preset is unknown.
+        If the run file's plant (dt, torque limit, parameters) is not `env`'s, `params`
+        is given with `path`, or (when learning) the preset or `params` is unknown.
     """
     if path is None:
-        settings = settings_for(env, preset)
+        settings = settings_for(env, preset, **({} if params is None else {"params": params}))
         options = options_for(preset, **({} if max_trials is None else {"max_trials": max_trials}))
         run = learn_on(env, seed, options, settings, progress=None if verbose else False)
+    elif params is not None:
+        raise ValueError(f"params is the model a learning uses; the run file {path} has its own")
     else:
         run = load_run(path)
         check_plant(run, env, path)

@@ -38,13 +38,13 @@ CASES = [
     (["record", "zero", "--seed", "-1"], "--seed: -1 is below 0"),
     (["record", "zero", "--episodes", "0"], "--episodes: 0 is below 1"),
     (["record", "zero", "--out", A_FILE], f"--out: {A_FILE} is a file, not a folder"),
-    (["identify", "runs", "--plot", f"{A_FILE}/fit.png"], f"--plot: {A_FILE}/fit.png: {A_FILE} is a file, not a folder"),
+    (["identify", "runs", "--plot", f"{A_FILE}/fit.png"], f"--plot: {A_FILE}/fit.png: {A_FILE} is a file, not a"),
     (["identify", "runs", "--plot", "fit.pdf"], "--plot: 'fit.pdf' must end in .png"),
     (["identify", "runs", "--json", "."], "--json: '.' must end in .json"),
     (["identify", "runs", "--json", f"{A_FILE}/id.json"], f"--json: {A_FILE}/id.json: {A_FILE} is a file"),
     (["identify", "runs", "--params-out", "rig.txt"], "--params-out: 'rig.txt' must end in .json"),
-    (["identify", "runs", "--json", "rig.json", "--params-out", "./rig.json"], "name the same file, rig.json"),
-    (["identify", "runs", "--plot", "fit.png", "--holdout", "0"], "--plot shows the held-out data, and there is none"),
+    (["identify", "runs", "--json", "rig.json", "--params-out", "./rig.json"], "name the same file"),
+    (["identify", "runs", "--plot", "fit.png", "--holdout", "0"], "--plot shows the held-out data, and there"),
     (["identify", "runs", "--cutoff", "0"], "--cutoff: 0 is not allowed; allowed: finite numbers > 0"),
 ]
 

@@ -184,7 +184,8 @@ def start_compare(tmp_path, wait_for_a_task=True):
                             start_new_session=True, preexec_fn=_default_sigint)  # fmt: skip
     deadline = time.monotonic() + 120
     cache = tmp_path / "out" / "cache"
-    while wait_for_a_task and not list(cache.glob("*.json")):  # a task finished (not only being written): the workers are busy
+    # a task finished (not only being written): the workers are busy
+    while wait_for_a_task and not list(cache.glob("*.json")):
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.05)
     return proc

@@ -11,9 +11,11 @@ import pytest
 import rip_gym
 from ilc import load_run
 from ilc.cli import DEFAULT_OUT, configure_parser, run
+from rip_gym.cli.main import main
 from rip_gym.cli.options import OneLineParser
 from rip_gym.evaluation.episodes import run_episode
 from rip_gym.evaluation.evaluate import evaluate, swing_up_time
+from rip_gym.model.params import get_params
 from rip_gym.policies.registry import make_policy
 
 M2_PLUS_10 = "params.m2=0.049214"
@@ -156,3 +158,27 @@ def test_evaluate_ilc_reports_the_learning_trials(capsys):
     )
     assert report["policy_info"]["learning_trials"] >= 1 and report["aggregate"]["swung_up_rate"] == 1.0
     assert capsys.readouterr().out.startswith("ilc: learned in ")
+
+
+def test_a_params_file_is_the_model_of_the_learning_and_of_the_balancer(tmp_path):
+    rig = tmp_path / "rig.json"
+    rig.write_text(json.dumps({"params": {"m2": 0.049214}}))  # as rip-gym identify --params-out writes it
+    env = gym.make(rip_gym.ENV_ID)
+    try:
+        policy = make_policy("ilc", env, params=str(rig), max_trials=1, verbose=False)
+        assert policy.balancer.params == get_params(str(rig)) and policy.balancer.params.m2 == 0.049214
+        with pytest.raises(ValueError, match="the run file .* has its own"):
+            make_policy("ilc", env, params=str(rig), path=tmp_path / "learned.json")
+    finally:
+        env.close()
+
+
+def test_evaluate_ilc_takes_params_file_and_a_refusal_lists_what_it_takes(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    # read as the model before any learning (it was refused: ilc took no params)
+    assert main(["evaluate", "ilc", "--policy-arg", "params=missing.json"]) == 2
+    assert "cannot read the params file 'missing.json'" in capsys.readouterr().err
+    assert main(["evaluate", "ilc", "--policy-arg", "bogus=1"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "allowed: path, seed, max_trials, capture, release, verbose, preset, params" in err

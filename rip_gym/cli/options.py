@@ -55,13 +55,12 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 class HelpFormatter(argparse.HelpFormatter):
-    """Help whose paragraphs of one line are wrapped, and those of several (lists, examples) kept as written."""
+    """Help whose one-line paragraphs are wrapped, and those of several lines (lists, examples) kept."""
 
     def _fill_text(self, text: str, width: int, indent: str) -> str:
-        return "\n\n".join(
-            textwrap.indent(part, indent) if "\n" in part else super()._fill_text(part, width, indent)
-            for part in text.split("\n\n")
-        )
+        fill = super()._fill_text
+        parts = text.split("\n\n")
+        return "\n\n".join(textwrap.indent(p, indent) if "\n" in p else fill(p, width, indent) for p in parts)
 
 
 def add_examples(parser: argparse.ArgumentParser, *examples: str) -> None:
@@ -121,7 +120,7 @@ def seed_list(given: int | list[int], seed: int | None) -> list[int]:
         first = 0 if seed is None else seed
         return list(range(first, first + given))
     if seed is not None:
-        raise ValueError(f"--seed {seed} with --seeds naming the seeds: --seed is the first of a count N of --seeds")
+        raise ValueError(f"--seed {seed} with --seeds naming the seeds: --seed is where a count N of --seeds starts")
     return given
 
 

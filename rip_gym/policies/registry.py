@@ -241,19 +241,33 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
     ------
     ValueError
         For an unknown name (the message lists the registered ones), or keyword
-        arguments the entry point does not take.
+        arguments the entry point does not take (the message lists those it takes).
     ImportError
         If the entry point's module cannot be imported (e.g. ``nmpc`` not installed).
     """
     entry = entry_point(name)
     factory = load_entry_point(entry) if isinstance(entry, str) else entry
     try:
-        inspect.signature(factory).bind(env, **kwargs)
-    except TypeError as err:  # checked before the call, so a TypeError inside still surfaces as such
-        raise ValueError(f"policy {name!r} ({entry}) does not take these arguments: {err}") from None
+        signature = inspect.signature(factory)
     except ValueError:  # no signature to inspect (some builtins): let the call decide
-        pass
+        return factory(env, **kwargs)
+    try:
+        signature.bind(env, **kwargs)
+    except TypeError as err:  # checked before the call, so a TypeError inside still surfaces as such
+        raise ValueError(
+            f"policy {name!r} ({entry}) does not take these arguments: {err}; allowed: {_keywords(signature)}"
+        ) from None
     return factory(env, **kwargs)
+
+
+def _keywords(signature: inspect.Signature) -> str:
+    """The arguments a factory of `signature` takes after the env, for a refusal's message."""
+    names = [
+        f"**{p.name}" if p.kind is p.VAR_KEYWORD else p.name
+        for p in list(signature.parameters.values())[1:]
+        if p.kind is not p.VAR_POSITIONAL
+    ]
+    return ", ".join(names) or "none (the env only)"
 
 
 _register("zero", "rip_gym.policies.base:ZeroPolicy")
