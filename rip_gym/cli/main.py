@@ -10,13 +10,16 @@ a plugin declares its own in its package metadata, as ``ilc`` declares ``learn``
 
 Only the chosen subcommand is imported and configured, so ``rip-gym --help`` (and any
 subcommand but a plugin's own) imports no plugin. ``--import MODULE`` (repeatable) and
-``$RIP_GYM_PLUGINS`` import modules first, for the policies they register.
+``$RIP_GYM_PLUGINS`` import modules first, for the policies they register; they are
+found in the current folder too, as ``python -c 'import MODULE'`` finds them (after the
+installed packages, which a file of the folder does not shadow).
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.metadata
+import os
 import sys
 from collections.abc import Sequence
 
@@ -84,6 +87,14 @@ def _parser(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.A
     return parser
 
 
+def _import_plugins(modules: Sequence[str]) -> None:
+    """:func:`import_plugins`, with the current folder searched last: the ``rip-gym``
+    script, unlike ``python -c``, does not search it (compare's workers get the path too)."""
+    if (modules or os.environ.get(PLUGINS_VARIABLE)) and os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())
+    import_plugins(modules)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``rip-gym``; returns the exit code (2 for bad arguments, 1 for a
     policy or command whose package is not installed)."""
@@ -92,7 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         early = argparse.ArgumentParser(add_help=False)
         early.add_argument("--import", dest="imports", action="append", default=[])
-        import_plugins(early.parse_known_args(argv)[0].imports)
+        _import_plugins(early.parse_known_args(argv)[0].imports)
         found = commands()
         chosen = _chosen(argv, list(found))
         prog = f"rip-gym {chosen}" if chosen else prog

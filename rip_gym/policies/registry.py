@@ -99,8 +99,10 @@ def register_policy(name: str, entry_point: str | Callable[..., Policy], overwri
     Raises
     ------
     ValueError
-        If `name` is taken (and not `overwrite`), empty, or `entry_point` is neither
-        callable nor a ``"module:attr"`` string.
+        If `name` is taken by another entry point (and not `overwrite`), empty, or
+        `entry_point` is neither callable nor a ``"module:attr"`` string. Registering
+        the same again does nothing: a worker that imports the registering module
+        after receiving its registrations registers them once more.
     """
     _discover()
     _register(name, entry_point, overwrite)
@@ -110,7 +112,7 @@ def register_policy(name: str, entry_point: str | Callable[..., Policy], overwri
 def _register(name: str, entry_point: str | Callable[..., Policy], overwrite: bool = False) -> None:
     if not isinstance(name, str) or not name:
         raise ValueError(f"policy name must be a non-empty string, got {name!r}")
-    if name in _REGISTRY and not overwrite:
+    if name in _REGISTRY and not overwrite and _REGISTRY[name] != entry_point:  # the same again: a re-import
         raise ValueError(
             f"policy {name!r} is already registered (to {_REGISTRY[name]!r}); pass overwrite=True"
         )
