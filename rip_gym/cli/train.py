@@ -13,7 +13,7 @@ import sys
 from rip_gym.cli.options import add_jobs, add_key_values, integer, output_folder
 from rip_gym.envs.make import parse_env_overrides
 from rip_gym.policies.trained import ALGORITHMS
-from rip_gym.training.hyperparameters import hyperparameters_help, parse_hyperparameters
+from rip_gym.training.hyperparameters import hyperparameters, hyperparameters_help, parse_hyperparameters
 from rip_gym.training.sweep import parse_seeds, train_seeds
 from rip_gym.training.train import TrainConfig
 from rip_gym.training.train import train as run_training
@@ -92,6 +92,8 @@ def train(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         **{name: getattr(args, name) for name, _, _ in _TRAIN_WATCH},
     )
+    if not args.resume:  # a resumed run keeps its saved hyperparameters
+        _check_budget(config)
     out = args.out or f"results/train/{args.algo}"
     if args.seeds is not None:
         return _sweep(config, args, out)
@@ -109,6 +111,18 @@ def train(args: argparse.Namespace) -> int:
     )
     print(f"model: {summary['model']}\nlearning curve: {summary['curve']}")
     return 0
+
+
+def _check_budget(config: TrainConfig) -> None:
+    """Raise ValueError if the budget ends before the first update of an off-policy algorithm."""
+    starts = hyperparameters(config.algo, config.hp).get("learning_starts")
+    if starts is not None and config.total_steps <= starts:
+        raise ValueError(
+            f"--steps {config.total_steps} trains nothing: {config.algo} updates only after "
+            f"learning_starts={starts} env steps of random actions, which seed its replay buffer "
+            f"(rip_gym/training/hyperparameters.py); allowed: --steps above {starts}, or a smaller "
+            "--hp learning_starts=N"
+        )
 
 
 def _sweep(config: TrainConfig, args: argparse.Namespace, out: str) -> int:
