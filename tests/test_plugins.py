@@ -168,19 +168,12 @@ def test_compare_takes_every_controller_by_default_but_not_the_excitation():
 
 
 PUSH = '''
-from rip_gym.policies.base import Policy
+from rip_gym.policies.base import ZeroPolicy
 from rip_gym.policies.registry import register_policy
 
 
-class Push(Policy):
-    """A constant torque on the arm (N·m)."""
-
-    def __init__(self, env, torque=0.05):
-        super().__init__(env)
-        self.torque = torque
-
-    def act(self, state):
-        return self.torque
+def push(env):
+    return ZeroPolicy(env)
 
 
 register_policy("push", {entry})
@@ -188,19 +181,19 @@ register_policy("push", {entry})
 
 
 def test_the_script_imports_a_module_of_the_current_folder_for_every_worker(tmp_path):
-    (tmp_path / "my_module.py").write_text(PUSH.format(entry="Push"))
+    (tmp_path / "my_module.py").write_text(PUSH.format(entry="push"))
     (tmp_path / "scenarios.toml").write_text(SCENARIOS)
-    script = os.path.join(os.path.dirname(sys.executable), "rip-gym")  # not python -c, which searches "" itself
+    script = os.path.join(os.path.dirname(sys.executable), "rip-gym")  # python -c would search "" itself
     environ = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    out = subprocess.run([script, "--import", "my_module", "compare", "--policies", "push,zero", "--seeds", "1",
-                          "--workers", "2", "--scenarios", "scenarios.toml", "--out", "out", "--no-progress"],
-                         capture_output=True, text=True, cwd=tmp_path, env=environ)  # fmt: skip
+    argv = ["--import", "my_module", "compare", "--policies", "push,zero", "--seeds", "1", "--workers", "2",
+            "--scenarios", "scenarios.toml", "--out", "out", "--no-progress"]  # fmt: skip
+    out = subprocess.run([script, *argv], capture_output=True, text=True, cwd=tmp_path, env=environ)
     assert out.returncode == 0, out.stderr
     assert "| push | nominal |" in out.stdout and "| push | coarse |" in out.stdout
 
 
 def test_a_module_that_registers_by_name_runs_in_the_workers_that_import_it_again(tmp_path):
-    (tmp_path / "by_name.py").write_text(PUSH.format(entry='"by_name:Push"'))  # the README's other form
+    (tmp_path / "by_name.py").write_text(PUSH.format(entry='"by_name:push"'))  # the README's other form
     (tmp_path / "scenarios.toml").write_text(SCENARIOS)
     out = rip_gym(["--import", "by_name", "compare", "--policies", "push", "--seeds", "1", "--workers", "2",
                    "--scenarios", "scenarios.toml", "--out", "out", "--no-progress"], tmp_path)  # fmt: skip
