@@ -26,7 +26,7 @@ from tqdm import tqdm
 from ilc.learning import PRESETS, learn_on, options_for, settings_for
 from ilc.runfile import LearningOptions, LearningRun, summary
 from ilc.trials import DEFAULT_ENV, TrialRecord
-from rip_gym.cli.options import integer, output_file, real
+from rip_gym.cli.options import add_examples, integer, output_file, real
 from rip_gym.envs.make import make_env
 
 __all__ = ["DEFAULT_OUT", "DESCRIPTION", "configure_parser", "format_trial", "run"]
@@ -79,6 +79,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
         help="Laguerre pole a (default the preset's, 0.9; ignored for fourier)",
     )  # fmt: skip
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (the trial lines stay)")
+    add_examples(
+        parser,
+        "rip-gym learn --max-trials 10 --out results/ilc/learned.json",
+        "rip-gym learn --preset paper --env params.m2=0.05 --out paper.json",
+    )
     parser.set_defaults(run=run)
 
 

@@ -1,12 +1,14 @@
 """The command line, and the compiled-code cache."""
 
+import json
+import shlex
 import subprocess
 import sys
 
 import pytest
 from PIL import Image
 
-from rip_gym.cli.main import main
+from rip_gym.cli.main import COMMANDS, commands, main
 from rip_gym.envs.make import parse_env_overrides
 
 
@@ -87,3 +89,38 @@ def test_dotted_keys_set_entries_of_a_mapping_and_a_clash_is_an_error():
         parse_overrides(["params=default", "params.m2=0.05"], "--env")
     with pytest.raises(ValueError, match=r"--hp takes KEY=VALUE \(e.g. gamma"):
         parse_overrides(["gamma"], "--hp", "gamma=0.995")
+
+
+@pytest.mark.parametrize("command", sorted(commands()))
+def test_every_help_ends_with_two_examples_that_parse(command, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # where a user would run them: nothing needs to exist
+    assert main([command, "--help"]) == 0
+    lines = capsys.readouterr().out.rstrip("\n").splitlines()
+    assert lines[-3] == "examples:" and all(line.startswith(f"  rip-gym {command} ") for line in lines[-2:])
+    for line in lines[-2:]:
+        # --help at the end: every value before it is parsed and checked, nothing runs
+        assert main([*shlex.split(line)[1:], "--help"]) == 0, (line, capsys.readouterr().err)
+
+
+def test_the_plugin_command_learn_is_among_the_commands_whose_help_is_checked():
+    assert "learn" in commands() and set(COMMANDS) < set(commands())
+
+
+def test_the_policy_is_the_first_word_or_the_policy_option(tmp_path, capsys):
+    assert main(["evaluate", "--policy", "zero", "--episodes", "1", "--env", "max_episode_steps=20"]) == 0
+    assert main(["simulate", "constant", "--torque", "0.3", "--no-gif", "--out", str(tmp_path),
+                 "--env", "max_episode_steps=20"]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert "policy zero, 1 episode(s)" in out and "policy constant" in out and "max |u| 0.300" in out
+
+
+@pytest.mark.parametrize(
+    "given, seed, seeds", [("3", None, [0, 1, 2]), ("3", 5, [5, 6, 7]), ("0-2,7", None, [0, 1, 2, 7])]
+)
+def test_seeds_are_a_count_from_seed_or_the_seeds_themselves(given, seed, seeds, tmp_path, capsys):
+    (tmp_path / "tiny.toml").write_text("[nominal]\nmax_episode_steps = 20\n")
+    argv = ["compare", "--policies", "zero", "--scenarios", str(tmp_path / "tiny.toml"), "--seeds", given,
+            "--workers", "1", "--out", str(tmp_path / "out"), "--no-progress"]  # fmt: skip
+    assert main([*argv, *([] if seed is None else ["--seed", str(seed)])]) == 0
+    assert json.loads((tmp_path / "out" / "results.json").read_text())["results"][0]["seeds"] == seeds
+    assert f"{len(seeds)} episodes per row" in capsys.readouterr().out

@@ -6,7 +6,17 @@ import argparse
 import sys
 import time
 
-from rip_gym.cli.options import add_batch, add_jobs, existing_file, integer, output_folder
+from rip_gym.cli.options import (
+    SEEDS_HELP,
+    add_batch,
+    add_examples,
+    add_jobs,
+    existing_file,
+    integer,
+    output_folder,
+    seed_list,
+    seeds,
+)
 from rip_gym.evaluation.compare import (
     DEFAULT_OUT,
     FAILED,
@@ -38,10 +48,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenarios", type=existing_file, metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
     )
-    parser.add_argument("--seeds", type=integer(1), default=20, help="episodes per policy and scenario (default 20)")
     parser.add_argument(
-        "--seed", type=integer(0), default=0, help="seed of the first episode; episode j uses seed + j"
-    )
+        "--seeds", type=seeds, default=20, metavar="N|A-B|A,B,...",
+        help=f"the episodes of every policy and scenario, by their seeds: {SEEDS_HELP} (default 20)",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=integer(0), help="seed of the first of --seeds N (default 0)")
     add_jobs(parser, "tasks")
     parser.add_argument(
         "--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
@@ -49,6 +60,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_batch(parser)
+    add_examples(
+        parser,
+        "rip-gym compare --policies nmpc,energy,sac --seeds 5",
+        "rip-gym compare --seeds 0-9 --workers 4 --out results/compare-10",
+    )
     parser.set_defaults(run=run)
 
 
@@ -68,12 +84,13 @@ def run(args: argparse.Namespace) -> int:
     ValueError
         For a bad scenario file or an unknown policy.
     """
+    episodes = seed_list(args.seeds, args.seed)
     scenarios = load_scenarios(args.scenarios)
     policies = args.policies or policy_names(controllers=True)
     start = time.perf_counter()
     try:
         results = compare(
-            policies, scenarios, range(args.seed, args.seed + args.seeds), workers=args.workers, out=args.out,
+            policies, scenarios, episodes, workers=args.workers, out=args.out,
             progress=False if args.no_progress else None, fresh=args.fresh, batch=args.batch,
             backend=args.backend, address=args.address,
         )  # fmt: skip
@@ -87,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     if not ran:
         print(f"\nno task ran; nothing written to {args.out}", file=sys.stderr)
         return 1
-    print(f"\n{len(ran)} policies × {len(scenarios)} scenarios × {args.seeds} seeds in {wall:.1f} s")
+    print(f"\n{len(ran)} policies × {len(scenarios)} scenarios × {len(episodes)} seeds in {wall:.1f} s")
     for name, path in write_outputs(results, args.out, scenarios).items():
         print(f"{name}: {path}")
     failed = any(r["status"] == FAILED for r in results)

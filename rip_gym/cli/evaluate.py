@@ -4,7 +4,17 @@ from __future__ import annotations
 
 import argparse
 
-from rip_gym.cli.options import add_batch, add_key_values, integer, output_file, policies_help, real
+from rip_gym.cli.options import (
+    add_batch,
+    add_examples,
+    add_key_values,
+    add_policy,
+    chosen_policy,
+    integer,
+    output_file,
+    policies_help,
+    real,
+)
 from rip_gym.envs.make import parse_env_overrides, parse_overrides
 from rip_gym.evaluation import evaluate as evaluation
 
@@ -13,7 +23,7 @@ __all__ = ["configure", "evaluate"]
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym evaluate`` to `parser` and set :func:`evaluate` as its ``run``."""
-    parser.add_argument("policy", help=f"registered policy: {policies_help()}")
+    add_policy(parser, f"registered policy: {policies_help()}")
     parser.add_argument("--episodes", type=integer(1), default=10, help="number of episodes (default 10)")
     parser.add_argument(
         "--seed", type=integer(0), default=0, help="seed of the first episode; episode j uses seed + j"
@@ -33,13 +43,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--json", type=output_file, metavar="FILE", help="also write the metrics as JSON (atomically)"
     )
     add_batch(parser)
+    add_examples(
+        parser,
+        "rip-gym evaluate nmpc --episodes 50 --env params.m2=0.05 --env encoder_counts=512",
+        "rip-gym evaluate --policy ilc --policy-arg params=rig.json --json ilc.json",
+    )
     parser.set_defaults(run=evaluate)
 
 
 def evaluate(args: argparse.Namespace) -> int:
     """Seeded episodes of a registered policy; prints the metrics, optionally saves JSON; returns 0."""
     report = evaluation.evaluate(
-        args.policy,
+        chosen_policy(args),
         parse_env_overrides(args.env),
         episodes=args.episodes,
         seed=args.seed,

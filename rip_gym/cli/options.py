@@ -26,6 +26,7 @@ from rip_gym.policies.registry import policy_names
 from rip_gym.training.sweep import parse_seeds
 
 __all__ = [
+    "SEEDS_HELP",
     "HelpFormatter",
     "OneLineParser",
     "add_batch",
@@ -76,7 +77,8 @@ def add_policy(parser: argparse.ArgumentParser, text: str, default: str | None =
     :func:`chosen_policy` reads it; `default` is the policy when neither is given (None:
     one must be).
     """
-    parser.add_argument("policy", nargs="?", metavar="POLICY", help=f"{text} (or --policy POLICY)")
+    also = f"or --policy POLICY; default {default}" if default else "or --policy POLICY"
+    parser.add_argument("policy", nargs="?", metavar="POLICY", help=f"{text} ({also})")
     parser.add_argument("--policy", dest="policy_option", metavar="POLICY", help="the same as POLICY")
     parser.set_defaults(policy_default=default)
 
@@ -95,6 +97,10 @@ def chosen_policy(args: argparse.Namespace) -> str:
     if not given and args.policy_default is None:
         raise ValueError(f"no policy given; name one (POLICY or --policy POLICY): {policies_help()}")
     return next(iter(given), args.policy_default)
+
+
+#: What ``--seeds`` takes, for its help.
+SEEDS_HELP = "N, seeds --seed to --seed + N - 1; or the seeds themselves, A-B, A,B,... or a mix (0-2,7)"
 
 
 def seeds(text: str) -> int | list[int]:
@@ -120,7 +126,7 @@ def seed_list(given: int | list[int], seed: int | None) -> list[int]:
         first = 0 if seed is None else seed
         return list(range(first, first + given))
     if seed is not None:
-        raise ValueError(f"--seed {seed} with --seeds naming the seeds: --seed is where a count N of --seeds starts")
+        raise ValueError(f"--seed {seed} with --seeds naming the seeds: --seed is where --seeds N starts")
     return given
 
 

@@ -11,7 +11,16 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rip_gym.cli.options import add_key_values, integer, output_folder, policies_help, real
+from rip_gym.cli.options import (
+    add_examples,
+    add_key_values,
+    add_policy,
+    chosen_policy,
+    integer,
+    output_folder,
+    policies_help,
+    real,
+)
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation import evaluate as evaluation
 from rip_gym.evaluation.episodes import EpisodeResult, run_episode
@@ -25,12 +34,10 @@ SIMPLE_POLICIES = ("constant", "random")
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym simulate`` to `parser` and set :func:`simulate` as its ``run``."""
+    simple = ", ".join(SIMPLE_POLICIES)
+    add_policy(parser, f"{simple} torque, or a registered policy: {policies_help()}", default="nmpc")
     parser.add_argument(
-        "--policy", default="nmpc", metavar="POLICY",
-        help=f"{', '.join(SIMPLE_POLICIES)} torque, or a registered policy: {policies_help()} (default nmpc)",
-    )  # fmt: skip
-    parser.add_argument(
-        "--torque", type=real(-math.inf), default=0.2, help="N·m for --policy constant (default 0.2)"
+        "--torque", type=real(-math.inf), default=0.2, help="N·m for the policy constant (default 0.2)"
     )
     parser.add_argument("--seed", type=integer(0), default=0, help="seed of the episode (default 0)")
     add_key_values(parser, "--env", "env keyword, repeatable")
@@ -42,6 +49,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--gif-fps", type=real(0.0), default=25.0, help="animation frame rate (default 25)")
     parser.add_argument("--no-gif", action="store_true", help="skip the animation")
+    add_examples(
+        parser,
+        "rip-gym simulate energy --seed 3",
+        "rip-gym simulate constant --torque 0.45 --env encoder_counts=None --no-gif",
+    )
     parser.set_defaults(run=simulate)
 
 
@@ -49,6 +61,7 @@ def simulate(args: argparse.Namespace) -> int:
     """One episode of a policy; prints a summary, saves a plot and a GIF; returns the exit code."""
     from rip_gym.plotting import plot_trajectory
 
+    args.policy = chosen_policy(args)
     env = make_env(args.env)
     try:
         result = run_episode(env, _simulation_policy(args, env), seed=args.seed)

@@ -10,11 +10,21 @@ import argparse
 import dataclasses
 import sys
 
-from rip_gym.cli.options import add_jobs, add_key_values, integer, output_folder
+from rip_gym.cli.options import (
+    SEEDS_HELP,
+    HelpFormatter,
+    add_examples,
+    add_jobs,
+    add_key_values,
+    integer,
+    output_folder,
+    seed_list,
+    seeds,
+)
 from rip_gym.envs.make import parse_env_overrides
 from rip_gym.policies.trained import ALGORITHMS
 from rip_gym.training.hyperparameters import hyperparameters, hyperparameters_help, parse_hyperparameters
-from rip_gym.training.sweep import parse_seeds, train_seeds
+from rip_gym.training.sweep import train_seeds
 from rip_gym.training.train import TrainConfig
 from rip_gym.training.train import train as run_training
 
@@ -32,16 +42,9 @@ _TRAIN_WATCH = (
 )
 
 
-def _seeds(text: str) -> list[int]:
-    try:
-        return parse_seeds(text)
-    except ValueError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-
-
 def configure(tr: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym train`` to `tr` and set :func:`train` as its ``run``."""
-    tr.formatter_class = argparse.RawDescriptionHelpFormatter
+    tr.formatter_class = HelpFormatter
     tr.epilog = (
         "default hyperparameters (override with --hp KEY=VALUE; see rip_gym/training/hyperparameters.py for why):\n"
         + hyperparameters_help()
@@ -57,16 +60,16 @@ def configure(tr: argparse.ArgumentParser) -> None:
         "--num-envs", type=integer(1), help="envs of the vector env (default: per algorithm, below)"
     )
     tr.add_argument(
-        "--seed", type=integer(0), default=0, help="seed of the model and the training envs (default 0)"
+        "--seed", type=integer(0), help="seed of the model and the training envs (default 0; of --seeds N: the first)"
     )
     add_key_values(tr, "--hp", "hyperparameter, repeatable (gamma=0.995, policy_kwargs.net_arch=[64,64])")
     add_key_values(tr, "--env", "env keyword, repeatable, for training and evaluation")
     tr.add_argument("--out", type=output_folder, help="output folder (default results/train/ALGO)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     tr.add_argument(
-        "--seeds", type=_seeds, metavar="A-B|A,B,...",
-        help="one run per seed into OUT/seed_S (finished seeds are kept, interrupted ones resume) "
-        "and their aggregate learning curve; replaces --seed",
+        "--seeds", type=seeds, metavar="N|A-B|A,B,...",
+        help=f"one run per seed into OUT/seed_S (finished seeds are kept, interrupted ones resume) and their "
+        f"aggregate learning curve; the seeds: {SEEDS_HELP}",
     )  # fmt: skip
     add_jobs(tr, "seeds of --seeds")
     defaults = {f.name: f.default for f in dataclasses.fields(TrainConfig)}
@@ -76,6 +79,11 @@ def configure(tr: argparse.ArgumentParser) -> None:
             option, type=integer(minimum), default=defaults[name], help=f"{text} (default {defaults[name]})"
         )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_examples(
+        tr,
+        "rip-gym train sac --steps 50000 --hp gamma=0.995 --out results/train/sac-50k",
+        "rip-gym train ppo --seeds 0-4 --workers 2",
+    )
     tr.set_defaults(run=train)
 
 
@@ -86,7 +94,7 @@ def train(args: argparse.Namespace) -> int:
         algo=args.algo,
         total_steps=args.steps,
         num_envs=args.num_envs,
-        seed=args.seed,
+        seed=0 if args.seed is None else args.seed,
         hp=parse_hyperparameters(args.hp),
         env=parse_env_overrides(args.env),
         progress=not args.no_progress,
@@ -127,8 +135,8 @@ def _check_budget(config: TrainConfig) -> None:
 
 def _sweep(config: TrainConfig, args: argparse.Namespace, out: str) -> int:
     try:
-        runs = train_seeds(config, args.seeds, out, args.workers, args.backend, args.address,
-                           progress=not args.no_progress)  # fmt: skip
+        runs = train_seeds(config, seed_list(args.seeds, args.seed), out, args.workers, args.backend,
+                           args.address, progress=not args.no_progress)  # fmt: skip
     except KeyboardInterrupt:
         print(f"rip-gym train: interrupted; each seed's checkpoint is in {out}/seed_S: run again to resume",
               file=sys.stderr)  # fmt: skip

@@ -471,7 +471,7 @@ def format_table(results: Sequence[Mapping[str, Any]]) -> str:
         lines += [
             "",
             (
-                f"{len(seeds)} episodes per row (seeds {seeds[0]}…{seeds[-1]}); success: swung up and held "
+                f"{len(seeds)} episodes per row (seeds {_span(seeds)}); success: swung up and held "
                 f"(|wrap(θ2 − π/2)| < {ev.TOLERANCE:g} rad to the end, >= {ev.MIN_HOLD:g} s); t_up: mean "
                 "over the successes; balanced: fraction of time within that tolerance; max |u|: over all "
                 "episodes; ∫u²dt: mean; compute: per step, pooled over the episodes; p99 / dt: of the "
@@ -480,6 +480,12 @@ def format_table(results: Sequence[Mapping[str, Any]]) -> str:
         ]
     lines += _problem_lines(results)
     return "\n".join(lines)
+
+
+def _span(seeds: Sequence[int]) -> str:
+    """``0…9`` for consecutive seeds, else the list (``rip-gym compare --seeds 0,3,5``)."""
+    consecutive = list(seeds) == list(range(seeds[0], seeds[0] + len(seeds)))
+    return f"{seeds[0]}…{seeds[-1]}" if consecutive else ", ".join(map(str, seeds))
 
 
 def _problem_lines(results: Sequence[Mapping[str, Any]]) -> list[str]:
