@@ -72,4 +72,6 @@ def _naming(path: pathlib.Path, call: Callable[..., T], *args: Any) -> T:
     try:
         return call(*args)
     except OSError as err:
+        if err.filename is None:  # it names no file to correct
+            raise
         raise type(err)(err.errno, err.strerror, str(path)) from None

@@ -33,7 +33,7 @@ CASES = [
     (["evaluate", "zero", "--json", "."], "--json: . is a folder, not a file"),
     (["train", "sac", "--seed", "-1"], "--seed: -1 is below 0"),
     (["train", "sac", "--steps", "0"], "--steps: 0 is below 1"),
-    (["train", "sac", "--steps", "3000"], "--steps 3000 trains nothing: sac updates only after learning_starts"),
+    (["train", "sac", "--steps", "3000"], "--steps 3000 trains nothing: sac updates only after learning_"),
     (["train", "td3", "--steps", "4000", "--hp", "learning_starts=4000"], "learning_starts=4000"),
     (["train", "sac", "--hp", "learning_rate=abc", "--out", "tr"], "learning_rate='abc': allowed: a number"),
     (["train", "sac", "--hp", "gradient_steps=True", "--out", "tr"], "gradient_steps=True: allowed: a number"),

@@ -60,8 +60,9 @@ def configure(tr: argparse.ArgumentParser) -> None:
         "--num-envs", type=integer(1), help="envs of the vector env (default: per algorithm, below)"
     )
     tr.add_argument(
-        "--seed", type=integer(0), help="seed of the model and the training envs (default 0; of --seeds N: the first)"
-    )
+        "--seed", type=integer(0),
+        help="seed of the model and the training envs (default 0; of --seeds N: the first)",
+    )  # fmt: skip
     add_key_values(tr, "--hp", "hyperparameter, repeatable (gamma=0.995, policy_kwargs.net_arch=[64,64])")
     add_key_values(tr, "--env", "env keyword, repeatable, for training and evaluation")
     tr.add_argument("--out", type=output_folder, help="output folder (default results/train/ALGO)")
