@@ -17,7 +17,14 @@ CASES = [
     (["evaluate", "zero", "--min-hold", "-1"], "--min-hold: -1 is not allowed; allowed: finite numbers >= 0"),
     (["evaluate", "zero", "--tolerance", "nan"], "--tolerance: nan is not allowed"),
     (["compare", "--seed", "-1"], "--seed: -1 is below 0"),
-    (["compare", "--seeds", "abc"], "--seeds: 'abc' is not an integer"),
+    (["compare", "--seeds", "abc"], "--seeds: seeds 'abc': allowed: A-B, A,B,C or a mix of them"),
+    (["compare", "--seeds", "0"], "--seeds: 0 is below 1"),
+    (["compare", "--seed", "1", "--seeds", "0-2"], "--seed 1 with --seeds naming the seeds"),
+    (["train", "sac", "--seeds", "0-2,1"], "--seeds: seeds '0-2,1': give at least one seed, each once"),
+    (["train", "sac", "--seed", "1", "--seeds", "3,5"], "--seed 1 with --seeds naming the seeds"),
+    (["evaluate", "--episodes", "1"], "no policy given; name one (POLICY or --policy POLICY)"),
+    (["evaluate", "zero", "--policy", "lqr"], "two policies given, 'zero' and --policy 'lqr'"),
+    (["record", "--policy", "nope"], "unknown policy 'nope'"),
     (["compare", "--scenarios", "missing.toml"], "--scenarios: no such file: missing.toml"),
     (["compare", "--scenarios", "."], "--scenarios: . is not a file"),
     (["compare", "--policies", ","], "no policy names"),
@@ -26,6 +33,8 @@ CASES = [
     (["evaluate", "zero", "--json", "."], "--json: . is a folder, not a file"),
     (["train", "sac", "--seed", "-1"], "--seed: -1 is below 0"),
     (["train", "sac", "--steps", "0"], "--steps: 0 is below 1"),
+    (["train", "sac", "--steps", "3000"], "--steps 3000 trains nothing: sac updates only after learning_"),
+    (["train", "td3", "--steps", "4000", "--hp", "learning_starts=4000"], "learning_starts=4000"),
     (["train", "sac", "--hp", "learning_rate=abc", "--out", "tr"], "learning_rate='abc': allowed: a number"),
     (["train", "sac", "--hp", "gradient_steps=True", "--out", "tr"], "gradient_steps=True: allowed: a number"),
     (["evaluate", "zero", "--env", "dt=oops"], "dt"),
@@ -35,6 +44,17 @@ CASES = [
     (["evaluate", "zero", "--batch", "0"], "--batch: 0 is below 1"),
     (["compare", "--batch", "x"], "--batch: 'x' is not an integer"),
     (["bogus"], "invalid choice: 'bogus'"),
+    (["record", "zero", "--seed", "-1"], "--seed: -1 is below 0"),
+    (["record", "zero", "--episodes", "0"], "--episodes: 0 is below 1"),
+    (["record", "zero", "--out", A_FILE], f"--out: {A_FILE} is a file, not a folder"),
+    (["identify", "runs", "--plot", f"{A_FILE}/fit.png"], f"--plot: {A_FILE}/fit.png: {A_FILE} is a file"),
+    (["identify", "runs", "--plot", "fit.pdf"], "--plot: 'fit.pdf' must end in .png"),
+    (["identify", "runs", "--json", "."], "--json: '.' must end in .json"),
+    (["identify", "runs", "--json", f"{A_FILE}/id.json"], f"--json: {A_FILE}/id.json: {A_FILE} is a file"),
+    (["identify", "runs", "--params-out", "rig.txt"], "--params-out: 'rig.txt' must end in .json"),
+    (["identify", "runs", "--json", "rig.json", "--params-out", "./rig.json"], "name the same file"),
+    (["identify", "runs", "--plot", "fit.png", "--holdout", "0"], "--plot shows the held-out data, and"),
+    (["identify", "runs", "--cutoff", "0"], "--cutoff: 0 is not allowed; allowed: finite numbers > 0"),
 ]
 
 
@@ -66,3 +86,13 @@ def test_a_missing_file_named_by_a_policy_argument_is_one_line(tmp_path):
 def test_version(flag):
     out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", flag], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.startswith("rip-gym 0.")
+
+
+def test_identify_checks_every_output_before_it_fits(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["record", "excite", "--env", "max_episode_steps=2000", "--out", "runs"]) == 0
+    (tmp_path / A_FILE).write_text("not a folder\n")
+    assert main(["identify", "runs", "--params-out", "rig.json", "--plot", f"{A_FILE}/fit.png"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--plot: {A_FILE}/fit.png: {A_FILE} is a file, not a folder" in err
+    assert not (tmp_path / "rig.json").exists()
