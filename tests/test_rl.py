@@ -97,7 +97,7 @@ def test_an_interrupted_run_resumes_from_its_checkpoint(tmp_path, monkeypatch, c
 
 def test_a_run_is_not_overwritten_and_resume_needs_the_same_settings(sac_run, capsys):
     out, _ = sac_run
-    assert main(["train", "sac", "--steps", "500", "--out", str(out), "--no-progress"]) == 2
+    assert main(["train", "sac", "--steps", "500", *TINY_HP, "--out", str(out), "--no-progress"]) == 2
     assert "--resume" in capsys.readouterr().err
     assert main(["train", "sac", "--out", str(out), "--resume", "--hp", "gamma=0.9"]) == 2
     assert "hp" in capsys.readouterr().err
