@@ -6,8 +6,9 @@ Run: ``python -m experiments.benchmark_identify``. On one hidden rig
 time and the worst relative error of the inertial and gravity base parameters of
 
 * ``identify`` as shipped (the convention check, both stages, the held-out fit), the
-  median of 5 calls, and its first call in a fresh process with an empty numba cache
-  (compiling);
+  median of 5 calls, the same without its limit of one BLAS thread (``identify.__wrapped__``:
+  OpenBLAS's own thread count), and its first call in a fresh process with an empty
+  numba cache (compiling);
 * its linear stage alone (filtered derivatives and weighted least squares);
 * a plain ``scipy.optimize.least_squares`` on the same simulation error from the same
   start: its default 2-point Jacobian, one simulation per unknown (75 here), and the
@@ -28,6 +29,7 @@ import warnings
 
 import numpy as np
 import scipy.optimize
+import threadpoolctl
 
 from experiments.identify import INERTIAL, hidden_rig, relative_errors, simulated_runs
 from experiments.machine import machine_summary
@@ -48,6 +50,21 @@ t0 = time.perf_counter()
 identify([run], holdout=[validation])
 print(time.perf_counter() - t0)
 """
+
+
+def timed(fit, run, validation) -> tuple[list[float], object]:
+    """Wall times (s) of REPEATS calls of `fit` on the run, and the last result."""
+    times = []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        result = fit([run], holdout=[validation])
+        times.append(time.perf_counter() - t0)
+    return times, result
+
+
+def _blas_threads() -> str:
+    blas = [lib for lib in threadpoolctl.threadpool_info() if lib["user_api"] == "blas"]
+    return ", ".join(str(lib["num_threads"]) for lib in blas)
 
 
 def worst(beta: np.ndarray, truth: np.ndarray) -> float:
@@ -89,18 +106,16 @@ def main() -> int:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         identify([run], holdout=[validation])  # load the compiled code
-        times, idents = [], []
-        for _ in range(REPEATS):
-            t0 = time.perf_counter()
-            idents.append(identify([run], holdout=[validation]))
-            times.append(time.perf_counter() - t0)
-        ident = idents[-1]
+        times, ident = timed(identify, run, validation)
         beta = np.array([ident.base[n] for n in BASE])
         print(
             f"identify (convention check, both stages, held-out fit): median {np.median(times):.2f} s, max {max(times):.2f} s "
             f"of {REPEATS}; worst inertial error {worst(beta, true):.2%}, "
             f"fit θ1 {ident.fit['theta1']:.1f} % θ2 {ident.fit['theta2']:.1f} %"
         )
+        unlimited = timed(identify.__wrapped__, run, validation)[0]
+        print(f"  without the one-BLAS-thread limit ({_blas_threads()} BLAS threads): "
+              f"median {np.median(unlimited):.2f} s, max {max(unlimited):.2f} s of {REPEATS}")  # fmt: skip
         t0 = time.perf_counter()
         lin = linear_stage(run)[1]
         print(
