@@ -16,7 +16,9 @@ from rip_gym.model import elementary as E
 
 mpmath.mp.prec = 120
 RNG = np.random.default_rng(20261217)
-ANGLES = np.concatenate([RNG.uniform(-7.0, 7.0, 1500), RNG.uniform(-8e5, 8e5, 300), RNG.uniform(-1e-4, 1e-4, 200)])
+ANGLES = np.concatenate(
+    [RNG.uniform(-7.0, 7.0, 1500), RNG.uniform(-8e5, 8e5, 300), RNG.uniform(-1e-4, 1e-4, 200)]
+)
 
 
 def ulps(value: float, exact: mpmath.mpf) -> float:
@@ -60,7 +62,8 @@ def test_atan2_gives_c_s_quadrants_and_signed_zeros(y, x):
 def test_special_values():
     assert E.sin(0.0) == 0.0 and math.copysign(1.0, E.sin(-0.0)) == -1.0 and E.cos(0.0) == 1.0
     assert E.exp(0.0) == 1.0 and E.exp(710.0) == math.inf and E.exp(-746.0) == 0.0
-    assert E.log(1.0) == 0.0 and E.log(0.0) == -math.inf and math.isnan(E.log(-1.0)) and E.log(math.inf) == math.inf
+    assert E.log(1.0) == 0.0 and E.log(0.0) == -math.inf and E.log(math.inf) == math.inf
+    assert math.isnan(E.log(-1.0))
     # beyond the reduction's range the C library answers
     assert E.sin(1e7) == math.sin(1e7) and E.cos(-1e7) == math.cos(-1e7)
 
@@ -69,7 +72,8 @@ def test_sincos_and_the_array_forms_give_the_scalar_bits():
     pairs = [E.sincos(float(x)) for x in ANGLES]
     assert all(s == E.sin(float(x)) and c == E.cos(float(x)) for (s, c), x in zip(pairs, ANGLES))
     grid = ANGLES.reshape(50, 40)
-    assert np.array_equal(E.sin_array(grid), np.vectorize(E.sin)(grid)) and E.sin_array(grid).shape == (50, 40)
+    assert E.sin_array(grid).shape == (50, 40)
+    assert np.array_equal(E.sin_array(grid), np.vectorize(E.sin)(grid))
     assert np.array_equal(E.cos_array(grid), np.vectorize(E.cos)(grid))
     assert np.array_equal(E.exp_array(-np.abs(grid)), np.vectorize(E.exp)(-np.abs(grid)))
     assert np.array_equal(E.atan2_array(grid, grid[::-1]), np.vectorize(E.atan2)(grid, grid[::-1]))

@@ -13,7 +13,10 @@ from rip_gym.policies.balancer import bryson_weights, kalman_gain, lqr_gain, vel
 RNG = np.random.default_rng(7)
 
 
-@pytest.mark.parametrize("shapes", [((3, 4), (4, 2)), ((4,), (4, 3)), ((3, 4), (4,)), ((5,), (5,)), ((300, 30), (30,))])
+SHAPES = [((3, 4), (4, 2)), ((4,), (4, 3)), ((3, 4), (4,)), ((5,), (5,)), ((300, 30), (30,))]
+
+
+@pytest.mark.parametrize("shapes", SHAPES)
 def test_matmul_is_numpys_product_up_to_rounding(shapes):
     a, b = RNG.normal(size=shapes[0]), RNG.normal(size=shapes[1])
     ours = linalg.matmul(a, b)
@@ -40,7 +43,8 @@ def test_solve_pivots_and_matches_lapack():
 @pytest.mark.parametrize("scale", [1e-3, 0.3, 1.0, 20.0])
 def test_expm_matches_scipy(scale):
     a = scale * RNG.normal(size=(5, 5))
-    np.testing.assert_allclose(linalg.expm(a), scipy.linalg.expm(a), rtol=1e-12, atol=1e-14 * np.exp(scale * 5))
+    atol = 1e-14 * np.exp(scale * 5)
+    np.testing.assert_allclose(linalg.expm(a), scipy.linalg.expm(a), rtol=1e-12, atol=atol)
 
 
 def test_discretize_is_the_zero_order_hold_of_scipy():

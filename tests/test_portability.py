@@ -35,11 +35,12 @@ MACHINE_ROUNDED = {
     "hypot", "dot", "vdot", "inner", "matmul", "einsum", "tensordot", "linalg", "special",
 }  # fmt: skip
 LIBRARIES = {"np", "numpy", "math", "scipy"}
+MODULES = ("math", "numpy", "scipy.linalg", "scipy.special")
 pytestmark = pytest.mark.pins  # cheap, and it says why a pin moved
 
 
 def path_modules() -> list[str]:
-    files = sorted(p.relative_to(ROOT).as_posix() for folder in ON_THE_PATH for p in (ROOT / folder).rglob("*.py"))
+    files = sorted(p.relative_to(ROOT).as_posix() for f in ON_THE_PATH for p in (ROOT / f).rglob("*.py"))
     return [f for f in files if f not in LEFT_OUT | ROUNDED and not f.startswith(LEFT_OUT_FOLDERS)]
 
 
@@ -73,9 +74,11 @@ def machine_rounded_calls(source: str) -> list[tuple[int, str]]:
             # numba compiles x ** 2 into x * x; CPython calls pow
             if not _exact_power(node):
                 found.append((node.lineno, ast.unparse(node)))
-        elif isinstance(node, ast.ImportFrom) and node.module in ("math", "numpy", "scipy.linalg", "scipy.special"):
-            found += [(node.lineno, f"from {node.module} import {a.name}") for a in node.names if a.name in MACHINE_ROUNDED]
-    return [(n, code) for n, code in found if "# portable:" not in lines[n - 1] + (lines[n - 2] if n > 1 else "")]
+        elif isinstance(node, ast.ImportFrom) and node.module in MODULES:
+            names = [a.name for a in node.names if a.name in MACHINE_ROUNDED]
+            found += [(node.lineno, f"from {node.module} import {name}") for name in names]
+    marked = {n for n, line in enumerate(lines, 1) if "# portable:" in line + (lines[n - 2] if n > 1 else "")}
+    return [(n, code) for n, code in found if n not in marked]
 
 
 def test_the_scan_finds_what_it_forbids():

@@ -30,7 +30,9 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["atan2", "atan2_array", "cos", "cos_array", "exp", "exp_array", "log", "sin", "sin_array", "sincos"]
+__all__ = [
+    "atan2", "atan2_array", "cos", "cos_array", "exp", "exp_array", "log", "sin", "sin_array", "sincos",
+]  # fmt: skip
 
 # e_rem_pio2.c: π/2 in three pieces of 33 bits, each with its tail
 _INVPIO2 = 6.36619772367581382433e-01

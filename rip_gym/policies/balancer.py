@@ -353,7 +353,8 @@ class LQRBalancer(BatchPolicy):
         self.K, self.S, self.closed_loop_poles = lqr_gain(
             self.Ad, self.Bd, *bryson_weights(state_max, torque_max)
         )
-        accel, angle = _positive_pair("acceleration_noise", acceleration_noise), _positive_pair("angle_noise", angle_noise)
+        accel = _positive_pair("acceleration_noise", acceleration_noise)
+        angle = _positive_pair("angle_noise", angle_noise)
         QN, RN = np.diag(accel * accel), np.diag(angle * angle)
         M, self.P, self.observer_poles = kalman_gain(self.Ad, velocity_noise_input(self.dt), MEASURED, QN, RN)
         self.M = np.ascontiguousarray(M)
