@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from rip_gym.model import linalg
-from rip_gym.model.elementary import cos, sin, sincos
+from rip_gym.model.elementary import sincos
 from rip_gym.model.params import PendulumParams
 
 __all__ = [
@@ -44,6 +44,12 @@ jit = numba.njit(cache=True, inline="always")
 def mass_k(k, th2):
     """(m11, m12, m22, ∂m11/∂θ2, ∂m12/∂θ2, ∂²m11/∂θ2², ∂²m12/∂θ2²) at θ2."""
     s, c = sincos(th2)
+    return mass_sc_k(k, s, c)
+
+
+@jit
+def mass_sc_k(k, s, c):
+    """:func:`mass_k` from s = sin θ2 and c = cos θ2, for callers that need them too."""
     s2, c2 = 2.0 * s * c, c * c - s * s
     m11 = k[0] + k[1] * c * c + k[2] * s * s + k[3] * s2
     m12 = k[4] * s + k[5] * c
@@ -72,19 +78,21 @@ def momentum_k(k, th2, w1, w2):
 @jit
 def rhs_k(k, th2, p1, p2, u):
     """Time derivative of (θ1, θ2, p1, p2) with viscous friction, no Coulomb friction."""
-    m11, m12, m22, dm11, dm12, _, _ = mass_k(k, th2)
+    s, c = sincos(th2)
+    m11, m12, m22, dm11, dm12, _, _ = mass_sc_k(k, s, c)
     det = m11 * m22 - m12 * m12
     w1 = (m22 * p1 - m12 * p2) / det
     w2 = (m11 * p2 - m12 * p1) / det
     dp1 = u - k[8] * w1
-    dp2 = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * cos(th2) - k[10] * w2
+    dp2 = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * c - k[10] * w2
     return w1, w2, dp1, dp2
 
 
 @jit
 def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
     """Write f = ẋ into f (4,) and ∂f/∂x into J (4, 4); ∂f/∂u is the constant e3."""
-    m11, m12, m22, dm11, dm12, ddm11, ddm12 = mass_k(k, th2)
+    s, c = sincos(th2)
+    m11, m12, m22, dm11, dm12, ddm11, ddm12 = mass_sc_k(k, s, c)
     det = m11 * m22 - m12 * m12
     i11, i12, i22 = m22 / det, -m12 / det, m11 / det
     w1 = i11 * p1 + i12 * p2
@@ -99,13 +107,13 @@ def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
     f[0] = w1
     f[1] = w2
     f[2] = u - k[8] * w1
-    f[3] = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * cos(th2) - k[10] * w2
+    f[3] = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * c - k[10] * w2
     for r in range(4):
         J[r, 0] = 0.0
     J[0, 1], J[0, 2], J[0, 3] = dw1, i11, i12
     J[1, 1], J[1, 2], J[1, 3] = dw2, i12, i22
     J[2, 1], J[2, 2], J[2, 3] = -k[8] * dw1, -k[8] * i11, -k[8] * i12
-    explicit = 0.5 * ddm11 * w1 * w1 + ddm12 * w1 * w2 + k[7] * sin(th2)
+    explicit = 0.5 * ddm11 * w1 * w1 + ddm12 * w1 * w2 + k[7] * s
     J[3, 1] = explicit + g1 * dw1 + g2 * dw2
     J[3, 2] = g1 * i11 + g2 * i12
     J[3, 3] = g1 * i12 + g2 * i22
@@ -179,8 +187,9 @@ def energy(state: np.ndarray, params: PendulumParams) -> np.ndarray:
     k = _k(params)
     e = np.empty(len(s))
     for i, (_, th2, w1, w2) in enumerate(s):
-        m11, m12, m22, *_ = mass_k(k, th2)
-        e[i] = 0.5 * (m11 * w1 * w1 + 2 * m12 * w1 * w2 + m22 * w2 * w2) + k[7] * sin(th2)
+        sin2, cos2 = sincos(th2)
+        m11, m12, m22, *_ = mass_sc_k(k, sin2, cos2)
+        e[i] = 0.5 * (m11 * w1 * w1 + 2 * m12 * w1 * w2 + m22 * w2 * w2) + k[7] * sin2
     return e if np.ndim(state) == 2 else e[0]
 
 

@@ -283,33 +283,29 @@ def _atan2_flat(y, x, out):
         out[i] = atan2(y[i], x[i])
 
 
+def _elementwise(kernel, *arrays: npt.ArrayLike) -> np.ndarray:
+    """`kernel` of each element of the arrays (broadcast to one shape), as a float64 array."""
+    args = np.broadcast_arrays(*(np.asarray(x, dtype=np.float64) for x in arrays))
+    out = np.empty(args[0].shape)
+    kernel(*(np.ascontiguousarray(x).ravel() for x in args), out.reshape(-1))
+    return out
+
+
 def sin_array(x: npt.ArrayLike) -> np.ndarray:
     """:func:`sin` of each element (a float64 array of x's shape)."""
-    a = np.asarray(x, dtype=np.float64)
-    out = np.empty(a.shape)
-    _sin_flat(a.ravel(), out.reshape(-1))
-    return out
+    return _elementwise(_sin_flat, x)
 
 
 def cos_array(x: npt.ArrayLike) -> np.ndarray:
     """:func:`cos` of each element (a float64 array of x's shape)."""
-    a = np.asarray(x, dtype=np.float64)
-    out = np.empty(a.shape)
-    _cos_flat(a.ravel(), out.reshape(-1))
-    return out
+    return _elementwise(_cos_flat, x)
 
 
 def exp_array(x: npt.ArrayLike) -> np.ndarray:
     """:func:`exp` of each element (a float64 array of x's shape)."""
-    a = np.asarray(x, dtype=np.float64)
-    out = np.empty(a.shape)
-    _exp_flat(a.ravel(), out.reshape(-1))
-    return out
+    return _elementwise(_exp_flat, x)
 
 
 def atan2_array(y: npt.ArrayLike, x: npt.ArrayLike) -> np.ndarray:
     """:func:`atan2` of each pair of elements (arrays of one shape; float64)."""
-    b, a = np.broadcast_arrays(np.asarray(y, dtype=np.float64), np.asarray(x, dtype=np.float64))
-    out = np.empty(a.shape)
-    _atan2_flat(b.ravel(), a.ravel(), out.reshape(-1))
-    return out
+    return _elementwise(_atan2_flat, y, x)
