@@ -12,10 +12,11 @@ observer, no balancer; T = 0.4 s, ts = 5 ms, the paper's settings otherwise) on 
 experiment plant of :mod:`experiments.plants`, with ``horizon_near`` ∈ {None
 (the paper's fixed horizon), 0.2, 0.1, 0.05} s used while |wrap(θ2 − π/2)| < 0.3 rad
 (``NMPCPolicy``'s ``near_threshold``), over seeded 5 s episodes (seeds 0 … N−1,
-default 50). Three sensing variants of the same (mismatched) plant, to tell the
+default 50). Four sensing variants of the same (mismatched) plant, to tell the
 horizon's effect from the sensing's: ``washout`` (the default and the paper's:
 1024-count encoders, washout velocities), ``exact`` (the same encoders, exact
-velocities) and ``ideal`` (exact angles and velocities).
+velocities), ``ideal`` (exact angles and velocities) and ``euler`` (exact angles,
+velocities by their Euler difference).
 
 Per configuration: the rate of episodes swung up and held (to the end, ≥ 0.5 s), the
 mean number of falls (below horizontal after a swing-up), the mean time of the first
@@ -42,6 +43,7 @@ SENSING = {
     "washout": {},
     "exact": {"velocity_estimator": "exact"},
     "ideal": {"encoder_counts": None, "velocity_estimator": "exact"},
+    "euler": {"encoder_counts": None, "velocity_estimator": "euler"},
 }
 HORIZON = 0.4  # s, the paper's T
 META = ("sensing", "horizon_near")

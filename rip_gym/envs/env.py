@@ -115,6 +115,21 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     torque drawn each step from ``np_random``) act on the arm beside the amplifier: they
     are not saturated and not in ``info["torque"]``.
 
+    ## Latency, actuator lag and pushes
+    ``action_delay`` (s, fractional allowed): the torque applied in [t, t + dt) is the
+    command of t − d; where d is not a multiple of dt the torque switches inside the
+    period at the right time, and before the first command arrives it is 0.
+    ``sensor_delay`` (s, a whole number of periods): the observation is that many periods
+    old (the first reading until then). ``torque_lag`` (s): a first-order actuator,
+    τ u̇ = u_cmd − u, from 0 N·m. ``pushes``: Gaussian pulses of disturbance torque on a
+    joint, ``{"rate": 1/s, "peak": N·m, "width": s (σ), "joint": "arm" | "pendulum" |
+    "either", "after": s}`` with rate, peak and width each a number or a [low, high] range,
+    drawn from ``np_random``; the push applied over the step (N·m, arm and pendulum) goes in
+    ``info["push"]``. ``info["torque"]`` is then the actuator's mean torque over the step.
+    Each delay must be shorter than the episode (checked where the episode's length is known:
+    ``max_episode_steps`` given to the class, the vector env, ``rip_gym.envs.make.make_env``).
+    Semantics in ``rip_gym.sim.actuator``.
+
     ## Model mismatch and randomization
     ``params`` are the plant's (a preset name, a ``PendulumParams``, or a mapping of
     overrides of ``"default"``); controllers keep their own model. ``randomize`` (a
@@ -136,6 +151,8 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
         self.max_episode_steps = None if max_episode_steps is None else check_episode_steps(max_episode_steps)
         self._elapsed = 0
         self.sim = Simulator(1, **settings)
+        if self.max_episode_steps is not None:
+            self.sim.check_episode(self.max_episode_steps)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.sim.dt)}
         self.action_space = action_space()
@@ -175,7 +192,10 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
 
     def _info(self) -> dict[str, Any]:
         w = self.sim.W[0]
-        return {"state": w[STATE_SLOTS].copy(), "torque": float(w[W_TORQUE])}
+        info = {"state": w[STATE_SLOTS].copy(), "torque": float(w[W_TORQUE])}
+        if self.sim.pushes is not None:
+            info["push"] = self.sim.push_torques()[0]
+        return info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:

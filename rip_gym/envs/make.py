@@ -59,9 +59,19 @@ def parse_overrides(items: Sequence[str], option: str, example: str = "dt=0.004 
 
 
 def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:
-    """``gym.make`` the rip-gym env with ``KEY=VALUE`` overrides on top of `kwargs`."""
+    """``gym.make`` the rip-gym env with ``KEY=VALUE`` overrides on top of `kwargs`.
+
+    Raises
+    ------
+    ValueError
+        For a bad keyword or value (the env's refusal), or a delay not shorter than the
+        episode (``gym.make``'s ``max_episode_steps``, which the env itself does not see).
+    """
     kwargs.update(parse_env_overrides(overrides))
-    return gym.make(rip_gym.ENV_ID, **kwargs)
+    env = gym.make(rip_gym.ENV_ID, **kwargs)
+    if env.spec is not None and env.spec.max_episode_steps is not None:
+        env.unwrapped.sim.check_episode(env.spec.max_episode_steps)
+    return env
 
 
 def make_vector_env(num_envs: int, **kwargs: Any) -> gym.vector.VectorEnv:

@@ -44,8 +44,8 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
     or ``"SameStep"`` (the ending step resets at once, returning the final observation
     in ``info["final_obs"]`` masked by ``info["_final_obs"]``).
 
-    ``info`` holds ``"state"`` (num_envs, 4) and ``"torque"`` (num_envs,), as the
-    single env's, each with its mask (``"_state"``, ``"_torque"``) in Gymnasium's
+    ``info`` holds ``"state"`` (num_envs, 4) and ``"torque"`` (num_envs,) (and with
+    ``pushes``, ``"push"`` (num_envs, 2)), as the single env's, each with its mask (``"_state"``, ``"_torque"``) in Gymnasium's
     vector convention. A step that runs away ends its sub-env's episode as in the
     single env, without a warning: ``info["runaway"]`` (num_envs,) bool marks those
     sub-envs, with its mask ``"_runaway"`` (in ``"final_info"`` with ``"SameStep"``);
@@ -67,6 +67,7 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         check_settings(settings, also=("num_envs", "max_episode_steps", "autoreset_mode", "render_mode"))
         self.sim = Simulator(num_envs, **settings)
         max_episode_steps = check_episode_steps(max_episode_steps)
+        self.sim.check_episode(max_episode_steps)
         modes = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
         mode = next(
             (
@@ -199,7 +200,12 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
             mask = self._everyone
         else:
             state[~mask], torque[~mask] = 0.0, 0.0
-        return {"state": state, "_state": mask, "torque": torque, "_torque": mask}
+        info = {"state": state, "_state": mask, "torque": torque, "_torque": mask}
+        if self.sim.pushes is not None:
+            push = self.sim.push_torques()
+            push[~mask] = 0.0
+            info["push"], info["_push"] = push, mask
+        return info
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One frame per sub-env (``render_mode="rgb_array"``)."""

@@ -13,6 +13,14 @@ packed plant parameters ``K[i]`` and a work row ``W[i]``, whose slots have names
     W_REWARD                 reward of the last step
     W_TERMINATED             1.0 if the last step terminated the episode
     W_RUNAWAY                1.0 if the last step ran away (and was not taken)
+    W_COUNT                  steps since the reset (with a delay, a lag or pushes on)
+    W_ACT ..                 with a delay, lag or pushes on: the actuator's row
+                             (``rip_gym.sim.actuator``: its lag, push and the ring of
+                             delayed commands)
+    then                     with ``sensor_delay``, the ring of the last observations
+
+The actuator's effects (``action_delay``, ``torque_lag``, ``pushes``) and ``sensor_delay`` run
+only when one is on: with all four off a step is the plain zero-order hold it was before.
 """
 
 from __future__ import annotations
@@ -33,6 +41,17 @@ from rip_gym.model.angles import wrap_k
 from rip_gym.model.dynamics import mass_k
 from rip_gym.model.elementary import sin, sincos
 from rip_gym.model.params import PendulumParams, geometry_errors, get_params, min_inertia_determinant, pack
+from rip_gym.sim.actuator import (
+    A_FIXED,
+    A_PUSH1,
+    A_PUSH_P,
+    PUSH_DRAWS,
+    actuate_k,
+    actuator_config,
+    check_pushes,
+    push_chance,
+    reset_actuator_k,
+)
 from rip_gym.sim.plant import VELOCITY_BOUND, check_substep, max_substep_packed, plant_step_k
 from rip_gym.sim.sensors import (
     DEFAULT_WASHOUT_CUTOFF,
@@ -82,6 +101,8 @@ MIN_DT, MAX_DT = 1e-9, 1e6
 #: Largest |reward weight|: with |wrap θ1| <= π, speeds within ±VELOCITY_BOUND (the guard)
 #: and |a| <= 1, every reward is then below 2.1e304 in magnitude, finite.
 MAX_REWARD_WEIGHT = 1e300
+#: Largest sensor_delay in periods: the ring keeps an observation per period.
+MAX_SENSOR_PERIODS = 100_000
 #: Largest integer keyword (num_envs, substeps, encoder counts): the kernels hold them as int64.
 MAX_INT = int(np.iinfo(np.int64).max)
 
@@ -94,15 +115,23 @@ W_TORQUE = 12
 W_REWARD = 13
 W_TERMINATED = 14
 W_RUNAWAY = 15
-W_SIZE = 16
+W_COUNT = 16
+W_ACT = 17
+#: The work row's fixed part; the rings of delayed commands and observations follow.
+W_FIXED = W_ACT + A_FIXED
 #: The true state (θ1, θ2, θ̇1, θ̇2) in a work row, for Python code.
 STATE_SLOTS = slice(W_THETA1, W_DTHETA2 + 1)
 
 # The kernels take the configuration as two arrays, since numba unboxes each argument
 # on every call and the single env's step has a budget of a few microseconds:
 #   cfg  = dt, torque_limit, washout pole, the REWARD_WEIGHTS in order, arm_limit,
-#          torque_bias
-#   icfg = substeps, counts (arm), counts (pendulum), estimator, obs_mode
+#          torque_bias, then from C_ACT the actuator's floats (rip_gym.sim.actuator.F_*)
+#   icfg = substeps, counts (arm), counts (pendulum), estimator, obs_mode, then
+#          I_EFFECTS (1: a delay, lag or pushes on), I_SENSOR (sensor_delay in periods),
+#          I_OBS_RING (where that ring starts in the work row), and from I_ACT the actuator's
+#          ints (rip_gym.sim.actuator.I_*)
+C_ACT = 10
+I_EFFECTS, I_SENSOR, I_OBS_RING, I_ACT = 5, 6, 7, 8
 
 
 @numba.njit(cache=True, inline="always")
@@ -167,15 +196,25 @@ def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     x = w[W_PLANT : W_PLANT + 4]
     x0, x1, x2, x3 = x[0], x[1], x[2], x[3]  # put back if the step runs away
     # The disturbance acts on the arm beside the amplifier, so it is not saturated.
-    plant_step_k(k, x, u + cfg[9] + noise[4], cfg[0], icfg[0], tmp)
+    if icfg[I_EFFECTS]:
+        count = int(w[W_COUNT])
+        act, fa, ia = w[W_ACT:], cfg[C_ACT:], icfg[I_ACT:]
+        applied = actuate_k(k, x, u, cfg[9], noise[4], act, fa, ia, noise[5:], cfg[0], icfg[0], count, tmp)
+    else:
+        plant_step_k(k, x, u + cfg[9] + noise[4], cfg[0], icfg[0], tmp)
+        applied = u
+    if icfg[I_EFFECTS] or icfg[I_SENSOR]:
+        w[W_COUNT] += 1.0
     _true_state(k, w)
     runaway = not _in_range(w)
     if runaway:
         _put_back(k, w, x0, x1, x2, x3)
     _sense(k, w, noise, cfg, icfg, obs, False)
+    if icfg[I_SENSOR] > 0:
+        _delay_observation_k(w, obs, icfg)
     th1 = wrap_k(w[W_THETA1]) if cfg[4] != 0.0 else 0.0
     w1, w2 = w[W_DTHETA1], w[W_DTHETA2]
-    w[W_TORQUE] = u
+    w[W_TORQUE] = applied
     w[W_REWARD] = (
         cfg[3] * sin(w[W_THETA2])
         - cfg[4] * th1 * th1
@@ -185,6 +224,23 @@ def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     )
     w[W_TERMINATED] = 1.0 if runaway or abs(w[W_THETA1]) > cfg[8] else 0.0
     w[W_RUNAWAY] = 1.0 if runaway else 0.0
+
+
+@numba.njit(cache=True, inline="always")
+def _delay_observation_k(w, obs, icfg):
+    """Keep this step's observation in the ring and put the one of I_SENSOR steps ago in `obs`.
+
+    The ring holds I_SENSOR + 1 observations; the reset fills it with the first one, so that
+    for the first steps the rig reports the reading it had at the reset.
+    """
+    m, start, size = icfg[I_SENSOR], icfg[I_OBS_RING], obs.shape[0]
+    count = int(w[W_COUNT])
+    now = start + (count % (m + 1)) * size
+    then = start + ((count - m) % (m + 1)) * size
+    for j in range(size):
+        w[now + j] = obs[j]
+    for j in range(size):
+        obs[j] = w[then + j]
 
 
 @numba.njit(cache=True)
@@ -216,9 +272,15 @@ def reset_k(k, w, state, noise, cfg, icfg, obs):
     w[W_PLANT], w[W_PLANT + 1] = state[0], state[1]
     w[W_PLANT + 2] = m11 * state[2] + m12 * state[3]
     w[W_PLANT + 3] = m12 * state[2] + m22 * state[3]
-    w[W_TORQUE] = w[W_REWARD] = w[W_TERMINATED] = w[W_RUNAWAY] = 0.0
+    w[W_TORQUE] = w[W_REWARD] = w[W_TERMINATED] = w[W_RUNAWAY] = w[W_COUNT] = 0.0
+    if icfg[I_EFFECTS]:
+        reset_actuator_k(w[W_ACT : icfg[I_OBS_RING]])
     _true_state(k, w)
     _sense(k, w, noise, cfg, icfg, obs, True)
+    start, size = icfg[I_OBS_RING], obs.shape[0]
+    for r in range(icfg[I_SENSOR] + 1 if icfg[I_SENSOR] > 0 else 0):
+        for j in range(size):
+            w[start + r * size + j] = obs[j]
 
 
 def _positive(name: str, value: Any, integer: bool = False) -> float | int:
@@ -369,6 +431,10 @@ class Simulator:
         arm_limit: float | None = None,
         torque_bias: float = 0.0,
         torque_noise: float = 0.0,
+        action_delay: float = 0.0,
+        sensor_delay: float = 0.0,
+        torque_lag: float = 0.0,
+        pushes: Mapping[str, Any] | None = None,
     ) -> None:
         self.num = _positive("num_envs", num, integer=True)
         self.params = _params(params)
@@ -394,22 +460,37 @@ class Simulator:
         self.arm_limit = None if arm_limit is None else _positive("arm_limit", arm_limit)
         self.torque_bias = real("torque_bias", torque_bias)
         self.torque_noise = real("torque_noise", torque_noise, 0.0)
+        self.pushes = check_pushes(pushes)
+        act_floats, act_ints = actuator_config(self.dt, action_delay, torque_lag, self.pushes)
+        self.action_delay, self.torque_lag = float(action_delay), float(torque_lag)
+        self.sensor_delay, sensor_periods = _sensor_delay(sensor_delay, self.dt)
+        self.observation_space = _observation_space(obs_mode)
+        size = self.observation_space.shape[0]
+        effects = int(self.action_delay > 0 or self.torque_lag > 0 or self.pushes is not None)
+        # Without them the row holds no actuator: a narrower row is faster to step.
+        obs_ring = W_FIXED + act_ints[1] if effects else W_ACT  # after the ring of commands
         self.cfg = np.array(
             [self.dt, self.torque_limit, washout_pole(self.washout_cutoff, self.dt)]
             + _reward_weights(reward_weights)
             + [math.inf if self.arm_limit is None else self.arm_limit, self.torque_bias]
+            + act_floats
         )
-        self.icfg = np.array([self.substeps, *self.encoder_counts, estimator, mode], dtype=np.int64)
-        self.observation_space = _observation_space(obs_mode)
+        self.icfg = np.array(
+            [self.substeps, *self.encoder_counts, estimator, mode, effects, sensor_periods, obs_ring, *act_ints],
+            dtype=np.int64,
+        )
         self.K = np.tile(self.params.packed(), (self.num, 1))
-        self.W = np.zeros((self.num, W_SIZE))
-        self.obs = np.zeros((self.num, self.observation_space.shape[0]), dtype=np.float32)
-        # Per rig: angle noise (2, rad), velocity noise (2, rad/s), disturbance torque (N·m).
-        self.noise = np.zeros((self.num, 5))
+        ring = (sensor_periods + 1) * size if sensor_periods else 0
+        self.W = np.zeros((self.num, obs_ring + ring))
+        self.obs = np.zeros((self.num, size), dtype=np.float32)
+        # Per rig: angle noise (2, rad), velocity noise (2, rad/s), disturbance torque (N·m),
+        # then the pushes' uniform draws.
+        self.noise = np.zeros((self.num, 5 + PUSH_DRAWS))
         self._noise_std = np.array([self.angle_noise] * 2 + [self.velocity_noise] * 2 + [self.torque_noise])
         self._noisy = bool(self._noise_std.any())
+        self._draws = self._noisy or self.pushes is not None
         self._parallel = self.num >= PARALLEL_FROM
-        self._check_first = self._noisy or self._parallel  # see step()
+        self._check_first = self._draws or self._parallel  # see step()
         split = int(self.num * WORKER_SHARE)
         self._halves = (slice(split, self.num), slice(0, split))  # (this thread's, the worker's)
         self._pool: ThreadPoolExecutor | None = None
@@ -429,8 +510,25 @@ class Simulator:
         if start is None:
             start = rng.uniform(-START_NOISE, START_NOISE, 4)
             start[1] -= np.pi / 2
-        self._draw_noise(i, rng)
+        self._draw_noise(i, rng, pushes=False)
         reset_k(self.K[i], self.W[i], start, self.noise[i], self.cfg, self.icfg, self.obs[i])
+        if self.pushes is not None:
+            low, high = self.pushes["rate"]
+            self.W[i, W_ACT + A_PUSH_P] = push_chance(low + rng.uniform() * (high - low), self.dt)
+
+    def check_episode(self, steps: int) -> None:
+        """Raise ValueError if a delay is not shorter than an episode of `steps` periods."""
+        length = steps * self.dt
+        for name, delay in (("action_delay", self.action_delay), ("sensor_delay", self.sensor_delay)):
+            if delay >= length:
+                raise ValueError(
+                    f"{name} = {delay:g} s is not shorter than the episode ({steps} steps of {self.dt:g} s "
+                    f"= {length:g} s); allowed: delays below the episode's length"
+                )
+
+    def push_torques(self) -> np.ndarray:
+        """The mean push torques (n, 2) of the last period on the arm and the pendulum (N·m)."""
+        return self.W[:, W_ACT + A_PUSH1 : W_ACT + A_PUSH1 + 2].copy()
 
     def step(
         self, actions: np.ndarray, rngs: Sequence[np.random.Generator], skip: np.ndarray | None = None
@@ -446,7 +544,7 @@ class Simulator:
         # before the kernel runs, so with noise the actions are checked here first.
         if self._check_first:
             self._refuse_non_finite(actions, _first_bad(actions))
-        if self._noisy:
+        if self._draws:
             for i, rng in enumerate(rngs):
                 if skip is None or not skip[i]:
                     self._draw_noise(i, rng)
@@ -478,9 +576,11 @@ class Simulator:
         step_serial_k(*first)
         other.result()
 
-    def _draw_noise(self, i: int, rng: np.random.Generator) -> None:
+    def _draw_noise(self, i: int, rng: np.random.Generator, pushes: bool = True) -> None:
         if self._noisy:
-            self.noise[i] = rng.standard_normal(5) * self._noise_std
+            self.noise[i, :5] = rng.standard_normal(5) * self._noise_std
+        if pushes and self.pushes is not None:
+            self.noise[i, 5:] = rng.random(PUSH_DRAWS)
 
     def _draw_params(self, rng: np.random.Generator) -> np.ndarray:
         values = self.params.as_dict()
@@ -492,6 +592,18 @@ class Simulator:
             raise ValueError(
                 f"randomize drew a non-physical parameter set ({err}); allowed: smaller spreads"
             ) from None
+
+
+def _sensor_delay(delay: Any, dt: float) -> tuple[float, int]:
+    """(delay in s, whole periods) of the ``sensor_delay`` keyword, or a ValueError."""
+    seconds = real("sensor_delay (s)", delay, 0.0)
+    periods = round(seconds / dt)
+    if abs(seconds / dt - periods) > 1e-9 or periods > MAX_SENSOR_PERIODS:
+        raise ValueError(
+            f"sensor_delay must be a whole number of periods of dt = {dt:g} s (0, {dt:g}, {2 * dt:g}, ...), "
+            f"at most {MAX_SENSOR_PERIODS}; got {delay!r}"
+        )
+    return seconds, int(periods)
 
 
 def initial_state(state: Any) -> np.ndarray:
