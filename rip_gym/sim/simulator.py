@@ -13,7 +13,8 @@ packed plant parameters ``K[i]`` and a work row ``W[i]``, whose slots have names
     W_REWARD                 reward of the last step
     W_TERMINATED             1.0 if the last step terminated the episode
     W_RUNAWAY                1.0 if the last step ran away (and was not taken)
-    W_COUNT                  steps since the reset (with a delay, a lag or pushes on)
+    W_COUNT                  steps since the reset (with a delay, a lag or pushes on; the
+                             row ends before it otherwise)
     W_ACT ..                 with a delay, lag or pushes on: the actuator's row
                              (``rip_gym.sim.actuator``: its lag, push and the ring of
                              delayed commands)
@@ -190,27 +191,29 @@ def _put_back(k, w, x0, x1, x2, x3):
 
 
 @numba.njit(cache=True, inline="always")
-def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
+def _step_one(k, w, a, noise, cfg, icfg, obs, tmp, timed):
+    """Step one rig; `timed` (a constant of the caller's loop, so that the plain loop compiles
+    without the branches) says whether a delay, lag or pushes are on."""
     a = min(max(a, -1.0), 1.0)
     u = a * cfg[1]
     x = w[W_PLANT : W_PLANT + 4]
     x0, x1, x2, x3 = x[0], x[1], x[2], x[3]  # put back if the step runs away
     # The disturbance acts on the arm beside the amplifier, so it is not saturated.
-    if icfg[I_EFFECTS]:
+    if timed and icfg[I_EFFECTS]:
         count = int(w[W_COUNT])
         act, fa, ia = w[W_ACT:], cfg[C_ACT:], icfg[I_ACT:]
         applied = actuate_k(k, x, u, cfg[9], noise[4], act, fa, ia, noise[5:], cfg[0], icfg[0], count, tmp)
     else:
         plant_step_k(k, x, u + cfg[9] + noise[4], cfg[0], icfg[0], tmp)
         applied = u
-    if icfg[I_EFFECTS] or icfg[I_SENSOR]:
+    if timed:
         w[W_COUNT] += 1.0
     _true_state(k, w)
     runaway = not _in_range(w)
     if runaway:
         _put_back(k, w, x0, x1, x2, x3)
     _sense(k, w, noise, cfg, icfg, obs, False)
-    if icfg[I_SENSOR] > 0:
+    if timed and icfg[I_SENSOR] > 0:
         _delay_observation_k(w, obs, icfg)
     th1 = wrap_k(w[W_THETA1]) if cfg[4] != 0.0 else 0.0
     w1, w2 = w[W_DTHETA1], w[W_DTHETA2]
@@ -260,8 +263,12 @@ def step_serial_k(K, W, act, noise, cfg, icfg, obs):
     if bad >= 0:
         return bad
     tmp = np.empty(4)
-    for i in range(W.shape[0]):
-        _step_one(K[i], W[i], act[i], noise[i], cfg, icfg, obs[i], tmp)
+    if icfg[I_EFFECTS] or icfg[I_SENSOR]:
+        for i in range(W.shape[0]):
+            _step_one(K[i], W[i], act[i], noise[i], cfg, icfg, obs[i], tmp, True)
+    else:
+        for i in range(W.shape[0]):
+            _step_one(K[i], W[i], act[i], noise[i], cfg, icfg, obs[i], tmp, False)
     return -1
 
 
@@ -272,7 +279,9 @@ def reset_k(k, w, state, noise, cfg, icfg, obs):
     w[W_PLANT], w[W_PLANT + 1] = state[0], state[1]
     w[W_PLANT + 2] = m11 * state[2] + m12 * state[3]
     w[W_PLANT + 3] = m12 * state[2] + m22 * state[3]
-    w[W_TORQUE] = w[W_REWARD] = w[W_TERMINATED] = w[W_RUNAWAY] = w[W_COUNT] = 0.0
+    w[W_TORQUE] = w[W_REWARD] = w[W_TERMINATED] = w[W_RUNAWAY] = 0.0
+    if icfg[I_EFFECTS] or icfg[I_SENSOR]:
+        w[W_COUNT] = 0.0
     if icfg[I_EFFECTS]:
         reset_actuator_k(w[W_ACT : icfg[I_OBS_RING]])
     _true_state(k, w)
@@ -481,7 +490,8 @@ class Simulator:
         )
         self.K = np.tile(self.params.packed(), (self.num, 1))
         ring = (sensor_periods + 1) * size if sensor_periods else 0
-        self.W = np.zeros((self.num, obs_ring + ring))
+        # With no effect on, the row ends before W_COUNT: as narrow as it was before them.
+        self.W = np.zeros((self.num, obs_ring + ring if effects or sensor_periods else W_COUNT))
         self.obs = np.zeros((self.num, size), dtype=np.float32)
         # Per rig: angle noise (2, rad), velocity noise (2, rad/s), disturbance torque (N·m),
         # then the pushes' uniform draws.
