@@ -148,6 +148,24 @@ def test_every_effect_composes_and_the_native_vector_env_is_sync_vector_env_acro
     assert pushes > 20
 
 
+def test_the_sb3_adapter_reports_the_pushes_of_the_single_env():
+    from rip_gym.envs.sb3 import SB3VecEnv
+
+    kwargs = {"max_episode_steps": 40, **_push_env(rate=20.0)}
+    venv = SB3VecEnv(2, **kwargs)
+    venv.seed(3)
+    venv.reset()
+    singles = [RotaryInvertedPendulumEnv(**kwargs) for _ in range(2)]
+    for i, env in enumerate(singles):
+        env.reset(seed=3 + i)
+    for _ in range(40):  # to the end of the episode, whose last info SB3 keeps
+        venv.step_async(np.zeros((2, 1)))
+        _, _, dones, infos = venv.step_wait()
+        for env, info in zip(singles, infos):
+            np.testing.assert_array_equal(info["push"], env.step(np.zeros(1))[4]["push"])
+    assert dones.all()
+
+
 def test_the_new_keywords_pass_gymnasiums_check_env():
     from gymnasium.utils.env_checker import check_env
 

@@ -23,7 +23,8 @@ class SB3VecEnv(VecEnv):
     ``infos[i]["TimeLimit.truncated"]``), so the vector env runs in ``"SameStep"``
     mode underneath. Keywords are those of :class:`RotaryInvertedPendulumVectorEnv`.
 
-    ``infos[i]`` holds ``"state"`` and ``"torque"`` as the single env's info (at the
+    ``infos[i]`` holds ``"state"`` and ``"torque"`` (and with ``pushes``, ``"push"``) as the
+    single env's info (at the
     end of an episode: its last step's, beside the terminal observation, and
     ``"runaway"`` if that step ran away); ``reset_infos[i]`` the info of sub-env i's
     latest reset, by :meth:`reset` or at an episode's end, as ``DummyVecEnv``'s.
@@ -52,7 +53,7 @@ class SB3VecEnv(VecEnv):
         starts = [check_options(o, ("state",)).get("state") for o in self._options]
         options = {"state": starts} if any(s is not None for s in starts) else None
         obs, info = self.venv.reset(seed=seed, options=options)
-        self.reset_infos = _infos(info["state"], info["torque"])
+        self.reset_infos = _infos(info)
         self._reset_seeds()
         self._reset_options()
         return obs
@@ -63,12 +64,8 @@ class SB3VecEnv(VecEnv):
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         obs, reward, terminated, truncated, info = self.venv.step(self._actions)
         dones = terminated | truncated
-        state, torque = info["state"], info["torque"]
-        if dones.any():
-            state = np.where(dones[:, None], info["final_info"]["state"], state)
-            torque = np.where(dones, info["final_info"]["torque"], torque)
-        infos = _infos(state, torque)
-        started = _infos(info["state"], info["torque"])  # the new episodes' starts
+        infos = _infos(info, info.get("final_info"), dones)
+        started = _infos(info)  # the new episodes' starts
         for i in np.flatnonzero(dones):
             infos[i]["terminal_observation"] = info["final_obs"][i]
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
@@ -108,7 +105,7 @@ class SB3VecEnv(VecEnv):
         seeds = [seed if m else None for m in mask]
         options = {**check_options(options, ("state",)), "reset_mask": mask}
         obs, info = self.venv.reset(seed=seeds, options=options)
-        infos = _infos(info["state"], info["torque"])
+        infos = _infos(info)
         return [(obs[i], infos[i]) for i in chosen]
 
     def _all_of(self, chosen: Sequence[int], what: str) -> None:
@@ -127,6 +124,19 @@ class SB3VecEnv(VecEnv):
         return list(frames) if frames is not None else [None] * self.num_envs
 
 
-def _infos(state: np.ndarray, torque: np.ndarray) -> list[dict[str, Any]]:
-    """Per sub-env, the single env's info from the batched states (n, 4) and torques (n,)."""
-    return [{"state": s, "torque": t} for s, t in zip(state, torque.tolist())]
+#: The keys of the vector env's info that are the single env's, batched.
+_KEYS = ("state", "torque", "push")
+
+
+def _infos(
+    info: dict[str, Any], final: dict[str, Any] | None = None, dones: np.ndarray | None = None
+) -> list[dict[str, Any]]:
+    """Per sub-env, the single env's info from the vector env's batched `info`; for the
+    sub-envs in `dones`, from `final` (their ended episodes' last step)."""
+    columns = {}
+    for key in (k for k in _KEYS if k in info):
+        values = info[key]
+        if dones is not None and dones.any():
+            values = np.where(dones.reshape(-1, *[1] * (values.ndim - 1)), final[key], values)
+        columns[key] = values.tolist() if values.ndim == 1 else list(values)
+    return [dict(zip(columns, row)) for row in zip(*columns.values())]
