@@ -7,6 +7,7 @@ import sys
 import time
 
 from rip_gym.cli.options import (
+    POLICY_SPECS_HELP,
     SEEDS_HELP,
     add_batch,
     add_examples,
@@ -14,6 +15,7 @@ from rip_gym.cli.options import (
     existing_file,
     integer,
     output_folder,
+    policy_specs,
     seed_list,
     seeds,
 )
@@ -32,18 +34,11 @@ from rip_gym.policies.registry import policy_names
 __all__ = ["configure", "run"]
 
 
-def _names(text: str) -> list[str]:
-    names = [name.strip() for name in text.split(",") if name.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError(f"no policy names in {text!r}; give A,B,... (see rip-gym evaluate --help)")
-    return names
-
-
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym compare`` to `parser` and set :func:`run` as its ``run``."""
     parser.add_argument(
-        "--policies", type=_names, metavar="A,B,...",
-        help="comma-separated policy names (default: every registered controller; those that cannot be built here are skipped)",
+        "--policies", type=policy_specs, metavar="A,B,...",
+        help=f"{POLICY_SPECS_HELP} (default: every registered controller; those that cannot be built here are skipped)",
     )  # fmt: skip
     parser.add_argument(
         "--scenarios", type=existing_file, metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
@@ -62,7 +57,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_batch(parser)
     add_examples(
         parser,
-        "rip-gym compare --policies nmpc,energy,sac --seeds 5",
+        "rip-gym compare --policies nmpc,nmpc:release=0.4,energy,sac --seeds 5",
         "rip-gym compare --seeds 0-9 --workers 4 --out results/compare-10",
     )
     parser.set_defaults(run=run)
@@ -82,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     Raises
     ------
     ValueError
-        For a bad scenario file or an unknown policy.
+        For a bad scenario file, an unknown policy or a policy argument its entry point does not take.
     """
     episodes = seed_list(args.seeds, args.seed)
     scenarios = load_scenarios(args.scenarios)

@@ -22,10 +22,11 @@ from collections.abc import Callable
 from typing import NoReturn
 
 from rip_gym.jobs import BACKENDS
-from rip_gym.policies.registry import policy_names
+from rip_gym.policies.registry import parse_policy_spec, policy_names, split_policy_specs
 from rip_gym.training.sweep import parse_seeds
 
 __all__ = [
+    "POLICY_SPECS_HELP",
     "SEEDS_HELP",
     "HelpFormatter",
     "OneLineParser",
@@ -41,6 +42,7 @@ __all__ = [
     "output_file_ending",
     "output_folder",
     "policies_help",
+    "policy_specs",
     "real",
     "seed_list",
     "seeds",
@@ -128,6 +130,27 @@ def seed_list(given: int | list[int], seed: int | None) -> list[int]:
     if seed is not None:
         raise ValueError(f"--seed {seed} with --seeds naming the seeds: --seed is where --seeds N starts")
     return given
+
+
+#: What ``--policies`` takes, for its help.
+POLICY_SPECS_HELP = (
+    "comma-separated policy specs, NAME or NAME:KEY=VALUE[:KEY=VALUE...] with the policy's arguments "
+    "as Python literals (nmpc:swing_up.horizon=0.3,lqr), so that variants of one policy stand side by side"
+)
+
+
+def policy_specs(text: str) -> list[str]:
+    """An argparse type for ``--policies``: a comma list of policy specs (``nmpc:release=0.5,lqr``),
+    each well formed; their names and arguments are checked against the registry later."""
+    specs = split_policy_specs(text)
+    if not specs:
+        raise argparse.ArgumentTypeError(f"no policy names in {text!r}; give A,B,... (see rip-gym evaluate --help)")
+    for spec in specs:
+        try:
+            parse_policy_spec(spec)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+    return specs
 
 
 def add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:

@@ -6,7 +6,10 @@ same seeded episodes in every scenario (episode j of a scenario resets with
 ``seed + j``, as in :func:`rip_gym.evaluation.evaluate.evaluate`), so the same seeds give the
 same table, compute times excepted.
 
-Each (policy, scenario) pair is one task, run in a worker process with all its
+A policy is named by a spec, its name with the arguments of its entry point
+(``nmpc:release=0.5``; :func:`rip_gym.policies.registry.parse_policy_spec`), so that
+variants of one controller stand side by side; every spec is checked before anything
+runs. Each (policy, scenario) pair is one task, run in a worker process with all its
 seeds, so that a policy's model or gains are built once per task. A policy that
 cannot be built here (a missing model file: ``PolicyUnavailable``; a missing package:
 ``ImportError``) is reported as skipped, any other error as failed, each with the
@@ -24,7 +27,7 @@ Output, in ``--out``: ``table.md`` (also printed), ``results.csv``,
 ``results.json``, ``success.png`` (success rate per scenario) and
 ``trajectories.png`` (θ2 of the first seed in the nominal scenario, per policy);
 ``cache/`` keeps each task's result, keyed on everything that decides it (the env
-keywords, the seeds, the metrics' settings, and the policy's :func:`policy_fingerprint`:
+keywords, the seeds, the metrics' settings, the policy's arguments and its :func:`policy_fingerprint`:
 rip-gym's version and source, the source of the policy's package, the model files it
 loads), so that an interrupted or extended comparison reruns only what is missing
 and a changed policy or model is run again (``--fresh`` ignores the cache).
@@ -69,7 +72,8 @@ from rip_gym.policies.registry import (
     entry_point,
     load_entry_point,
     make_policy,
-    policy_names,
+    parse_policy_spec,
+    parse_policy_specs,
     registrations,
     restore,
 )
@@ -85,6 +89,7 @@ __all__ = [
     "format_table",
     "load_scenarios",
     "policy_fingerprint",
+    "problem_lines",
     "run_task",
     "success_figure",
     "upright_fraction",
@@ -97,7 +102,7 @@ DEFAULT_OUT = "results/compare"
 #: The scenario whose first episode is plotted per policy.
 NOMINAL = "nominal"
 # Part of the cache key: bump it when a change alters the results of the same settings.
-_CACHE_VERSION = 3
+_CACHE_VERSION = 4
 
 OK, SKIPPED, FAILED = "ok", "skipped", "failed"
 
@@ -197,7 +202,8 @@ class Task:
     Attributes
     ----------
     policy : str
-        A registered policy name.
+        A policy spec: a registered name, with the arguments of its entry point if any
+        (``nmpc:release=0.5``).
     scenario : str
         The scenario's name.
     env : dict
@@ -219,6 +225,7 @@ class Task:
         return {
             "version": _CACHE_VERSION,
             "policy": self.policy,
+            "policy_kwargs": parse_policy_spec(self.policy).kwargs,
             "fingerprint": self.fingerprint,
             "env": self.env,
             "seeds": list(self.seeds),
@@ -263,7 +270,8 @@ def _run_task(task: Task, batch: int | None) -> dict[str, Any]:
     env = make_env(**task.env)
     try:
         try:
-            agent = make_policy(task.policy, env)
+            spec = parse_policy_spec(task.policy)
+            agent = make_policy(spec.name, env, **spec.kwargs)
             body = _run_episodes(env, task, agent, batch)
         except (PolicyUnavailable, ImportError) as err:  # not here: a missing model file or package
             return {**head, "status": SKIPPED, "reason": f"{type(err).__name__}: {err}"}
@@ -330,7 +338,11 @@ def _run_episodes(env: Any, task: Task, agent: Any, batch: int | None) -> dict[s
     rows, compute, trajectory = [], [], None
     for group in record(env, task.env, agent, task.seeds, batch):
         for result in group:
-            rows.append({**ev.episode_metrics(result), "upright_fraction": upright_fraction(result.states)})
+            rows.append({
+                **ev.episode_metrics(result),
+                "upright_fraction": upright_fraction(result.states),
+                "final_state": result.states[-1].tolist(),  # for a rule on the end alone (rip-gym robustness)
+            })  # fmt: skip
             compute.append(result.compute_times)
             if trajectory is None:
                 trajectory = {
@@ -366,7 +378,8 @@ def compare(
     Parameters
     ----------
     policies : sequence of str
-        Registered policy names.
+        Policy specs: registered names, each with the arguments of its entry point if
+        any (``nmpc:release=0.5``; :func:`rip_gym.policies.registry.parse_policy_spec`).
     scenarios : mapping
         ``{name: env keyword arguments}`` (:func:`load_scenarios`).
     seeds : sequence of int
@@ -398,19 +411,22 @@ def compare(
     Raises
     ------
     ValueError
-        For an unknown policy name, no seeds, or ``workers < 1``.
+        For a malformed policy spec, an unknown policy name or argument, a policy given
+        twice, no seeds, or ``workers < 1``; all before anything runs.
     """
-    unknown = sorted(set(policies) - set(policy_names()))
-    if unknown:
-        raise ValueError(f"unknown policies {unknown}; allowed: {policy_names()}")
+    specs = parse_policy_specs(policies)
     if not seeds:
         raise ValueError("give at least one seed")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if workers > 1 and backend == "local":  # Ray sends callables by value (cloudpickle)
         _check_sendable(registrations())
-    prints = {p: policy_fingerprint(p) for p in policies}
-    tasks = [Task(p, s, dict(kw), tuple(seeds), prints[p]) for s, kw in scenarios.items() for p in policies]
+    prints = {s.name: policy_fingerprint(s.name) for s in specs}
+    tasks = [
+        Task(spec.text, name, dict(kw), tuple(seeds), prints[spec.name])
+        for name, kw in scenarios.items()
+        for spec in specs
+    ]
     cache = None if out is None else pathlib.Path(out) / "cache"
     results: list[dict[str, Any] | None] = [None if fresh else _cached(cache, t) for t in tasks]
     todo = [i for i, r in enumerate(results) if r is None]
@@ -497,7 +513,7 @@ def format_table(results: Sequence[Mapping[str, Any]]) -> str:
             ),
         ]
         lines += _runaway_lines(done)
-    lines += _problem_lines(results)
+    lines += problem_lines(results)
     return "\n".join(lines)
 
 
@@ -521,8 +537,10 @@ def _span(seeds: Sequence[int]) -> str:
     return f"{seeds[0]}…{seeds[-1]}" if consecutive else ", ".join(map(str, seeds))
 
 
-def _problem_lines(results: Sequence[Mapping[str, Any]]) -> list[str]:
-    # One line per (status, policy, reason): a missing model is the same in every scenario.
+def problem_lines(results: Sequence[Mapping[str, Any]]) -> list[str]:
+    """A "Not run:" block listing the skipped and failed tasks, one line per (status,
+    policy, reason) with the scenarios it holds for (a missing model is the same in
+    every scenario); no lines if every task ran."""
     groups: dict[tuple[str, str, str], list[str]] = {}
     for r in results:
         if r["status"] != OK:

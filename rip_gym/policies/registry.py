@@ -20,6 +20,12 @@ is imported only by :func:`make_policy`. Names come from three places:
       register_policy("mine", "my_package.control:MyPolicy")
       policy = make_policy("mine", env, gain=2.0)
 
+A policy *spec* names a policy with the arguments of its entry point, so that variants
+of one controller stand side by side in a comparison: ``NAME[:KEY=VALUE[:KEY=VALUE...]]``,
+e.g. ``nmpc:release=0.5`` or ``energy:params.m2=0.05`` (values are Python literals, a
+dotted key sets one entry of a mapping, as ``--policy-arg`` does); several are a comma
+list, ``nmpc:release=0.5,lqr`` (:func:`split_policy_specs`, :func:`parse_policy_spec`).
+
 :func:`registrations` and :func:`restore` carry the run-time registrations into the
 worker processes of ``rip-gym compare``.
 
@@ -43,6 +49,7 @@ rip-gym's own:
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import importlib.metadata
 import inspect
@@ -54,19 +61,25 @@ from typing import Any
 
 import gymnasium as gym
 
+from rip_gym.envs.make import parse_overrides
 from rip_gym.policies.base import Policy
 
 __all__ = [
     "ENTRY_POINT_GROUP",
     "PLUGINS_VARIABLE",
+    "PolicySpec",
+    "check_policy_arguments",
     "import_plugins",
     "entry_point",
     "load_entry_point",
     "make_policy",
+    "parse_policy_spec",
+    "parse_policy_specs",
     "policy_names",
     "register_policy",
     "registrations",
     "restore",
+    "split_policy_specs",
 ]
 
 #: The entry-point group in which installed packages declare their policies.
@@ -247,19 +260,33 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
     ImportError
         If the entry point's module cannot be imported (e.g. ``nmpc`` not installed).
     """
+    return check_policy_arguments(name, kwargs)(env, **kwargs)
+
+
+def check_policy_arguments(name: str, kwargs: Mapping[str, Any]) -> Callable[..., Policy]:
+    """The factory of `name`, once it is checked to take `kwargs` (nothing is built).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, or keyword arguments the entry point does not take (the
+        message lists those it takes).
+    ImportError
+        If the entry point's module cannot be imported.
+    """
     entry = entry_point(name)
     factory = load_entry_point(entry) if isinstance(entry, str) else entry
     try:
         signature = inspect.signature(factory)
     except ValueError:  # no signature to inspect (some builtins): let the call decide
-        return factory(env, **kwargs)
+        return factory
     try:
-        signature.bind(env, **kwargs)
+        signature.bind(None, **kwargs)  # None stands for the env
     except TypeError as err:  # checked before the call, so a TypeError inside still surfaces as such
         raise ValueError(
             f"policy {name!r} ({entry}) does not take these arguments: {err}; allowed: {_keywords(signature)}"
         ) from None
-    return factory(env, **kwargs)
+    return factory
 
 
 def _keywords(signature: inspect.Signature) -> str:
@@ -270,6 +297,98 @@ def _keywords(signature: inspect.Signature) -> str:
         if p.kind is not p.VAR_POSITIONAL
     ]
     return ", ".join(names) or "none (the env only)"
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicySpec:
+    """A policy name and the keyword arguments of its entry point (:func:`parse_policy_spec`).
+
+    Attributes
+    ----------
+    text : str
+        The spec as given, ``nmpc:release=0.5``: a comparison's row label.
+    name : str
+        The registered name, ``nmpc``.
+    kwargs : dict
+        The arguments, ``{"release": 0.5}``.
+    """
+
+    text: str
+    name: str
+    kwargs: dict[str, Any]
+
+
+def _split_outside_brackets(text: str, separator: str) -> list[str]:
+    """`text` split at each `separator` that is outside brackets and quotes (of a literal)."""
+    parts, depth, quote, start = [], 0, "", 0
+    for i, char in enumerate(text):
+        if quote:
+            quote = "" if char == quote else quote
+        elif char in "'\"":
+            quote = char
+        elif char in "([{":
+            depth += 1
+        elif char in ")]}":
+            depth -= 1
+        elif char == separator and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    return [*parts, text[start:]]
+
+
+def split_policy_specs(text: str) -> list[str]:
+    """The specs of a comma list, ``nmpc:release=0.5,lqr``; a comma inside a literal's
+    brackets or quotes (``energy:capture={'angle': 0.3, 'rate': 20.0}``) does not split."""
+    return [part.strip() for part in _split_outside_brackets(text, ",") if part.strip()]
+
+
+def parse_policy_spec(text: str) -> PolicySpec:
+    """``NAME[:KEY=VALUE[:KEY=VALUE...]]`` as a :class:`PolicySpec`; the name is not looked up.
+
+    Values are Python literals (or else strings); ``KEY.SUB=VALUE`` sets one entry of a
+    mapping (:func:`rip_gym.envs.make.parse_overrides`); a colon inside a literal's
+    brackets or quotes does not split.
+
+    Raises
+    ------
+    ValueError
+        For an empty name, an argument without ``=``, or a key given twice.
+    """
+    name, *items = (part.strip() for part in _split_outside_brackets(text.strip(), ":"))
+    if not name:
+        raise ValueError(f"policy spec {text!r} has no name; allowed: NAME or NAME:KEY=VALUE[:KEY=VALUE...]")
+    keys = [item.partition("=")[0] for item in items]
+    twice = sorted({key for key in keys if keys.count(key) > 1})
+    if twice:
+        raise ValueError(f"policy spec {text!r} gives {', '.join(twice)} twice: give each argument once")
+    example = "nmpc:release=0.5 or energy:params.m2=0.05"
+    return PolicySpec(text.strip(), name, parse_overrides(items, f"policy spec {text!r}", example))
+
+
+def parse_policy_specs(texts: Sequence[str]) -> list[PolicySpec]:
+    """The specs of `texts`, each checked: a registered name, arguments its entry point takes.
+
+    A policy whose module cannot be imported here passes (its runs report it skipped).
+
+    Raises
+    ------
+    ValueError
+        For a malformed spec (:func:`parse_policy_spec`), an unknown name (listing the
+        registered ones), an argument the entry point does not take (listing those it
+        takes), or the same policy and arguments given twice.
+    """
+    specs = [parse_policy_spec(text) for text in texts]
+    unknown = sorted({s.name for s in specs} - set(policy_names()))
+    if unknown:
+        raise ValueError(f"unknown policies {unknown}; allowed: {policy_names()}")
+    for k, spec in enumerate(specs):
+        if any((spec.name, spec.kwargs) == (other.name, other.kwargs) for other in specs[:k]):
+            raise ValueError(f"policy {spec.text!r} is given twice: give each policy and arguments once")
+        try:
+            check_policy_arguments(spec.name, spec.kwargs)
+        except ImportError:  # not installed here: its runs are reported skipped, with the reason
+            pass
+    return specs
 
 
 _register("zero", "rip_gym.policies.base:ZeroPolicy")
