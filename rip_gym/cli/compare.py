@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from rip_gym.cli.options import (
     POLICY_SPECS_HELP,
@@ -31,7 +33,7 @@ from rip_gym.evaluation.compare import (
 )
 from rip_gym.policies.registry import policy_names
 
-__all__ = ["configure", "run"]
+__all__ = ["configure", "exit_status", "run"]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -102,6 +104,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"\n{len(ran)} policies × {len(scenarios)} scenarios × {len(episodes)} seeds in {wall:.1f} s")
     for name, path in write_outputs(results, args.out, scenarios).items():
         print(f"{name}: {path}")
+    return exit_status(results, args.policies is not None)
+
+
+def exit_status(results: Sequence[Mapping[str, Any]], requested: bool) -> int:
+    """1 if a task failed, or was skipped when its policy was asked for (`requested`:
+    ``--policies`` given); else 0."""
     failed = any(r["status"] == FAILED for r in results)
-    requested = args.policies is not None and any(r["status"] == SKIPPED for r in results)
-    return 1 if failed or requested else 0
+    return 1 if failed or (requested and any(r["status"] == SKIPPED for r in results)) else 0

@@ -36,6 +36,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("run one episode of a policy; save a plot and a GIF", "rip_gym.cli.simulate:configure"),
     "evaluate": ("run seeded episodes of a policy; print and save metrics", "rip_gym.cli.evaluate:configure"),
     "compare": ("run policies × scenarios × seeds; table, CSV, JSON, plots", "rip_gym.cli.compare:configure"),
+    "robustness": (
+        "score policies on sweeps of model, noise, delay, lag, pushes, sensing, dt and compute; a leaderboard",
+        "rip_gym.cli.robustness:configure",
+    ),
     "train": (
         "train a stable-baselines3 baseline (sac, ppo, td3) on the native vector env",
         "rip_gym.cli.train:configure",

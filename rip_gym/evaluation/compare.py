@@ -82,18 +82,22 @@ from rip_gym.sim.simulator import ANGLE_RANGE
 
 __all__ = [
     "DEFAULT_OUT",
+    "bar_figure",
     "NOMINAL",
     "SCENARIOS_FILE",
     "Task",
     "compare",
     "format_table",
     "load_scenarios",
+    "new_figure",
     "policy_fingerprint",
     "problem_lines",
     "run_task",
+    "save_figure",
     "success_figure",
     "upright_fraction",
     "write_outputs",
+    "write_text",
 ]
 
 #: The scenarios shipped with the package.
@@ -572,7 +576,8 @@ def _csv_text(results: Sequence[Mapping[str, Any]]) -> str:
     return buffer.getvalue()
 
 
-def _write_text(text: str, path: pathlib.Path) -> pathlib.Path:
+def write_text(text: str, path: pathlib.Path) -> pathlib.Path:
+    """Write `text` (UTF-8) to `path`, atomically."""
     with atomic_open(path) as fh:
         fh.write(text.encode("utf-8"))
     return path
@@ -597,8 +602,8 @@ def write_outputs(
         "results": [{k: v for k, v in r.items() if k != "trajectory"} for r in results],
     }
     paths = {
-        "table": _write_text(format_table(results) + "\n", out / "table.md"),
-        "csv": _write_text(_csv_text(results), out / "results.csv"),
+        "table": write_text(format_table(results) + "\n", out / "table.md"),
+        "csv": write_text(_csv_text(results), out / "results.csv"),
         "json": ev.save_json(summary, out / "results.json"),
         "success": plot_success(results, out / "success.png"),
     }
@@ -611,17 +616,19 @@ def write_outputs(
 # --- plots -------------------------------------------------------------------------------
 
 
-def _figure(size: tuple[float, float]) -> tuple[Any, Any]:
+def new_figure(size: tuple[float, float], rows: int = 1, columns: int = 1) -> tuple[Any, Any]:
+    """A figure of `size` (inches) and its axes, one or a (`rows`, `columns`) array."""
     # An own Agg canvas, not pyplot: no backend or global state (see rip_gym.plotting).
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=size, dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
-    return fig, fig.subplots()
+    return fig, fig.subplots(rows, columns, squeeze=rows * columns == 1)
 
 
-def _save_figure(fig: Any, path: pathlib.Path) -> pathlib.Path:
+def save_figure(fig: Any, path: pathlib.Path) -> pathlib.Path:
+    """Write `fig` to `path` as PNG, atomically."""
     with atomic_open(path) as fh:
         fig.savefig(fh, format="png")
     return path
@@ -630,28 +637,39 @@ def _save_figure(fig: Any, path: pathlib.Path) -> pathlib.Path:
 def plot_success(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> pathlib.Path:
     """Grouped bars of the success rate (%): one group per scenario, one bar per policy,
     each labelled with its value (so that a 0 % bar is seen too)."""
-    return _save_figure(success_figure(results), pathlib.Path(path))
+    return save_figure(success_figure(results), pathlib.Path(path))
 
 
 def success_figure(results: Sequence[Mapping[str, Any]]) -> Any:
     """The matplotlib figure of :func:`plot_success`."""
     done = [r for r in results if r["status"] == OK]
-    scenarios = list(dict.fromkeys(r["scenario"] for r in results))
-    policies = list(dict.fromkeys(r["policy"] for r in done))
     rate = {(r["policy"], r["scenario"]): r["aggregate"]["swung_up_rate"] for r in done}
-    fig, ax = _figure((max(6.0, 1.2 * len(scenarios) * math.sqrt(max(len(policies), 1))), 4.0))
-    width = 0.8 / max(len(policies), 1)
-    x = np.arange(len(scenarios))
-    for k, policy in enumerate(policies):
-        heights = [100 * rate.get((policy, s), math.nan) for s in scenarios]
-        bars = ax.bar(x + (k - (len(policies) - 1) / 2) * width, heights, width, label=policy)
+    return bar_figure(
+        list(dict.fromkeys(r["scenario"] for r in results)),
+        list(dict.fromkeys(r["policy"] for r in done)),
+        lambda policy, scenario: 100 * rate.get((policy, scenario), math.nan),
+        "success rate (%)",
+        "swung up and held, per scenario",
+    )
+
+
+def bar_figure(groups: Sequence[str], series: Sequence[str], value: Callable[[str, str], float],
+               ylabel: str, title: str) -> Any:  # fmt: skip
+    """Grouped bars of percentages: a group per `groups` entry, a bar per `series` entry
+    of height ``value(series, group)`` (NaN: none), each labelled with its value."""
+    fig, ax = new_figure((max(6.0, 1.2 * len(groups) * math.sqrt(max(len(series), 1))), 4.0))
+    width = 0.8 / max(len(series), 1)
+    x = np.arange(len(groups))
+    for k, name in enumerate(series):
+        heights = [value(name, group) for group in groups]
+        bars = ax.bar(x + (k - (len(series) - 1) / 2) * width, heights, width, label=name)
         ax.bar_label(bars, fmt="%.0f", fontsize="x-small", padding=1)
-    ax.set_xticks(x, scenarios)
+    ax.set_xticks(x, groups)
     ax.set_ylim(0, 112)  # room for the labels of 100 % bars
-    ax.set_ylabel("success rate (%)")
-    ax.set_title("swung up and held, per scenario")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(True, axis="y", linewidth=0.4, alpha=0.5)
-    if policies:
+    if series:
         ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))  # clear of the bars
     return fig
 
@@ -670,7 +688,7 @@ def wrapped_degrees(t: Sequence[float], angles: Sequence[float]) -> tuple[np.nda
 
 def plot_trajectories(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> pathlib.Path:
     """θ2 (degrees, wrapped) of each result's first episode over time, one line per policy."""
-    fig, ax = _figure((8.0, 4.0))
+    fig, ax = new_figure((8.0, 4.0))
     for r in results:
         trajectory = r["trajectory"]
         ax.plot(*wrapped_degrees(trajectory["t"], trajectory["theta2"]), linewidth=1.0, label=r["policy"])
@@ -683,4 +701,4 @@ def plot_trajectories(results: Sequence[Mapping[str, Any]], path: str | os.PathL
     ax.set_ylim(-180, 180)
     ax.grid(True, linewidth=0.4, alpha=0.5)
     ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return _save_figure(fig, pathlib.Path(path))
+    return save_figure(fig, pathlib.Path(path))

@@ -1,0 +1,129 @@
+"""Layer 7: ``rip-gym robustness``, every controller scored on sweeps of one factor each (:mod:`rip_gym.evaluation.robustness`)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from rip_gym.cli.options import (
+    POLICY_SPECS_HELP,
+    add_examples,
+    add_jobs,
+    integer,
+    output_folder,
+    policy_specs,
+    seed_list,
+    seeds,
+)
+from rip_gym.cli.compare import exit_status
+from rip_gym.evaluation.compare import OK
+from rip_gym.evaluation.robustness import (
+    CRITERIA,
+    DEFAULT_OUT,
+    DEFAULT_POLICIES,
+    LEVELS,
+    QUICK_LEVELS,
+    REPETITIONS,
+    SUCCESS_RULES,
+    chosen_criteria,
+    describe,
+    format_leaderboard,
+    robustness,
+    write_leaderboard,
+)
+
+__all__ = ["configure", "run"]
+
+
+def _criteria(text: str) -> list[str]:
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    try:
+        chosen_criteria(names)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return names
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    """Add the options of ``rip-gym robustness`` to `parser` and set :func:`run` as its ``run``."""
+    parser.description = (
+        f"{parser.description}\n\nThe criteria (each {LEVELS} levels by default):\n"
+        + "\n".join(f"  {describe(c)}" for c in CRITERIA)
+    )
+    parser.add_argument(
+        "--policies", type=policy_specs, metavar="A,B,...",
+        help=f"{POLICY_SPECS_HELP} (default: {','.join(DEFAULT_POLICIES)})",
+    )  # fmt: skip
+    parser.add_argument(
+        "--criteria", type=_criteria, metavar="A,B,...", help="comma-separated criteria, as listed above (default: all)"
+    )
+    parser.add_argument(
+        "--quick", action="store_true",
+        help=f"{QUICK_LEVELS} levels a sweep and 1 repetition, unless --levels or --seeds say otherwise",
+    )  # fmt: skip
+    parser.add_argument("--levels", type=integer(2), metavar="N", help=f"levels of each sweep (default {LEVELS})")
+    parser.add_argument(
+        "--seeds", type=seeds, metavar="N|A-B|A,B,...",
+        help=f"the repetitions of every level, by their reset seeds: N, seeds 0 to N - 1; or the seeds "
+        f"themselves, A-B, A,B,... or a mix (0-2,7) (default {REPETITIONS}; --quick: 1)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--success", choices=SUCCESS_RULES, default="held",
+        help="held: swung up and held to the end (rip-gym's, default); final: the final state within "
+        "DFKI's tolerance (0.35 rad of upright, both joints below 1 rad/s)",
+    )  # fmt: skip
+    add_jobs(parser, "tasks")
+    parser.add_argument(
+        "--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
+    )
+    parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_examples(
+        parser,
+        "rip-gym robustness --quick",
+        "rip-gym robustness --policies nmpc,nmpc:release=0.4,energy --criteria time-delay,perturbations",
+    )
+    parser.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``rip-gym robustness``: run the suite, print the leaderboard, write the outputs.
+
+    Returns
+    -------
+    int
+        0 if every task ran, or was skipped (a model or package missing here) without
+        having been asked for by ``--policies``; 1 if a task failed, a requested policy
+        was skipped, or nothing ran (then no output is written); 130 if interrupted
+        (finished tasks stay in ``OUT/cache``).
+
+    Raises
+    ------
+    ValueError
+        For an unknown policy or a policy argument its entry point does not take.
+    """
+    repetitions = seed_list(args.seeds if args.seeds is not None else 1 if args.quick else REPETITIONS, None)
+    levels = args.levels or (QUICK_LEVELS if args.quick else LEVELS)
+    start = time.perf_counter()
+    try:
+        board = robustness(
+            args.policies or DEFAULT_POLICIES, args.criteria, levels, repetitions, args.success,
+            workers=args.workers, out=args.out, progress=False if args.no_progress else None,
+            fresh=args.fresh, backend=args.backend, address=args.address,
+        )  # fmt: skip
+    except KeyboardInterrupt:
+        print(f"rip-gym robustness: interrupted; finished tasks are in {args.out}/cache: run again to resume",
+              file=sys.stderr)  # fmt: skip
+        return 130
+    wall = time.perf_counter() - start
+    print(format_leaderboard(board))
+    results = board["results"]
+    if not any(r["status"] == OK for r in results):
+        print(f"\nno task ran; nothing written to {args.out}", file=sys.stderr)
+        return 1
+    episodes = sum(len(r.get("episodes", ())) for r in results)
+    print(f"\n{len(board['rows'])} policies, {len(results)} tasks, {episodes} episodes in {wall:.1f} s")
+    for name, path in write_leaderboard(board, args.out).items():
+        print(f"{name}: {path}")
+    return exit_status(results, args.policies is not None)

@@ -1,0 +1,584 @@
+"""Layer 5: the robustness suite, ``rip-gym robustness``: every controller scored on sweeps of one factor each.
+
+A criterion sweeps one factor of the env over levels (the model criterion sweeps each of
+ten parameters over its own levels) while every controller keeps its nominal model: a
+policy builds its model from its own parameters, never from the env's. Each (criterion,
+level) is a scenario of :func:`rip_gym.evaluation.compare.compare`, run over the seeds
+(the repetitions: the episodes' reset seeds, so each starts from its own small offset
+from hanging at rest), so the suite has compare's cache (it resumes), progress bar,
+worker pool or Ray, and batched episodes; levels that are the nominal env run once.
+
+Scores follow DFKI's robustness leaderboard (double_pendulum,
+``src/python/double_pendulum/analysis/benchmark_scores.py``): a level counts when more
+than half of its repetitions succeed; a criterion's score is the fraction of its levels
+that count, the model criterion's the fraction of all its (parameter, level) cells; the
+overall score is the mean of the criteria's scores (:func:`scores`). Success is
+``"held"``, rip-gym's swung up and held to the end (:mod:`rip_gym.evaluation.evaluate`),
+or ``"final"``, DFKI's rule on the final state alone (:func:`final_success`).
+
+The compute budget is measured, not simulated: its levels are budgets, fractions of
+dt, and a level counts when the policy's 99th-percentile step time, measured on the
+nominal env one episode at a time (as a real-time controller runs), fits in it. It
+depends on the machine and its load, so it stands beside the overall score, not in it,
+and the rest of the table is the same bit for bit for the same seeds.
+
+The criteria, their factors and ranges are :data:`CRITERIA`; ``describe(criterion)``
+says them in a line.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import functools
+import io
+import json
+import math
+import os
+import pathlib
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from rip_gym.evaluation import evaluate as ev
+from rip_gym.evaluation.compare import (
+    NOMINAL,
+    OK,
+    bar_figure,
+    check_scenario,
+    compare,
+    new_figure,
+    problem_lines,
+    save_figure,
+    write_text,
+)
+from rip_gym.model.angles import wrap
+from rip_gym.model.params import get_params
+from rip_gym.policies.registry import parse_policy_specs
+from rip_gym.sim.sensors import DEFAULT_WASHOUT_CUTOFF
+
+__all__ = [
+    "COMPUTE_SCENARIO",
+    "CRITERIA",
+    "DEFAULT_OUT",
+    "DEFAULT_POLICIES",
+    "FINAL_ANGLE",
+    "FINAL_RATE",
+    "LEVELS",
+    "QUICK_LEVELS",
+    "REPETITIONS",
+    "SUCCESS_RULES",
+    "Cell",
+    "Criterion",
+    "Sweep",
+    "criterion_score",
+    "describe",
+    "final_success",
+    "format_leaderboard",
+    "level_counts",
+    "plan",
+    "robustness",
+    "scores",
+    "write_leaderboard",
+]
+
+DEFAULT_OUT = "results/robustness"
+#: The shipped controllers (``excite``, ``zero``, ``td3`` without a shipped model and the
+#: older ``nmpc-alone-washout`` are left out; name them in ``policies`` to add them).
+DEFAULT_POLICIES = ("energy", "lqr", "nmpc", "nmpc-alone", "ilc", "sac", "ppo")
+#: Levels of each sweep, as DFKI's N_var; ``--quick`` takes 5 (a subset of the 21).
+LEVELS, QUICK_LEVELS = 21, 5
+#: Repetitions (reset seeds 0 … 2) of every level; ``--quick`` takes 1.
+REPETITIONS = 3
+SUCCESS_RULES = ("held", "final")
+#: DFKI's final-state rule (their leaderboard's eps = [0.35, 0.35, 1.0, 1.0] on the final
+#: (θ1, θ2, θ̇1, θ̇2), check_only_final_state=True): pendulum within 0.35 rad of upright,
+#: both joints slower than 1 rad/s. The arm's angle is not checked: a Furuta arm has no
+#: goal angle, every one is an equilibrium.
+FINAL_ANGLE, FINAL_RATE = 0.35, 1.0
+#: The episode (s) every scenario keeps: the registered 1000 steps of 5 ms.
+EPISODE = 5.0
+#: The scenario of the measured compute times: the nominal env, one episode at a time.
+COMPUTE_SCENARIO = "compute-budget"
+
+_NOMINAL = get_params("default").as_dict()
+_NOMINAL_DT = 0.005
+# The pendulum joint's Coulomb friction is 0 in the model: where a criterion scales it,
+# this stands in as its unit, an eighth of the arm's Fc1 (0.008 N·m).
+_FC2_UNIT = 0.001
+# Pushes: Gaussian pulses of σ = 50 ms (DFKI's 0.05-0.1 s), one a second on average on
+# either joint, from 2 s on, after every shipped controller's swing-up; the peak is swept.
+_PUSHES = {"rate": 1.0, "width": 0.05, "joint": "either", "after": 2.0}
+
+
+# --- criteria ----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """One factor over levels from `low` to `high`.
+
+    Attributes
+    ----------
+    name : str
+        The factor (``"m1"``, ``"velocity_noise"``).
+    unit : str
+        What a level is (``"× nominal"``, ``"rad/s std"``), for the curves' axes.
+    low, high : float
+        The first and last levels.
+    env : callable or None
+        ``env(level)``: the env keywords of a level (``{}`` for the nominal env); None
+        for a measured criterion.
+    geometric : bool
+        Levels equally spaced in ratio rather than in difference.
+    integer : bool
+        Levels rounded to integers (encoder counts).
+    """
+
+    name: str
+    unit: str
+    low: float
+    high: float
+    env: Callable[[float], dict[str, Any]] | None
+    geometric: bool = False
+    integer: bool = False
+
+    def levels(self, count: int) -> list[float]:
+        """`count` levels from `low` to `high`; those of a smaller count that divides
+        ``LEVELS - 1`` are among them, bit for bit (each level is the same fraction)."""
+        fractions = [k / (count - 1) for k in range(count)]
+        if self.geometric:
+            values = [self.low * (self.high / self.low) ** f for f in fractions]
+        else:
+            values = [self.low + (self.high - self.low) * f for f in fractions]
+        return [int(round(v)) if self.integer else v for v in values]
+
+
+@dataclasses.dataclass(frozen=True)
+class Criterion:
+    """A criterion of the suite: one sweep, or several whose cells are pooled (the model).
+
+    Attributes
+    ----------
+    name : str
+        Its name on the command line and in the table.
+    source : str
+        ``"DFKI"`` (their leaderboard's six) or ``"rip-gym"`` (where a Furuta rig differs).
+    sweeps : tuple of Sweep
+    measured : bool
+        Scored from measured compute times (machine dependent), not from simulated successes.
+    """
+
+    name: str
+    source: str
+    sweeps: tuple[Sweep, ...]
+    measured: bool = False
+
+
+def _params_env(scales: Mapping[str, float], level: float) -> dict[str, Any]:
+    """The plant with each parameter of `scales` set to ``scale * level``; {} if that is the nominal."""
+    values = {name: scale * level for name, scale in scales.items()}
+    return {} if all(values[n] == _NOMINAL[n] for n in values) else {"params": values}
+
+
+def _keyword_env(name: str, off: float, level: float) -> dict[str, Any]:
+    """The env keyword `name` at `level`; {} where `level` is the env's default `off`."""
+    return {} if level == off else {name: level}
+
+
+def _dt_env(level: float) -> dict[str, Any]:
+    """A control period of `level` s over the same 5 s episode."""
+    return {} if level == _NOMINAL_DT else {"dt": level, "max_episode_steps": round(EPISODE / level)}
+
+
+def _pushes_env(level: float) -> dict[str, Any]:
+    return {"pushes": {**_PUSHES, "peak": level}} if level else {}
+
+
+def _relative(name: str, *fields: str) -> Sweep:
+    """Parameters `fields` (default: `name`) scaled together over ±25 % of nominal."""
+    scales = {f: _NOMINAL[f] for f in fields or (name,)}
+    return Sweep(name, "× nominal", 0.75, 1.25, functools.partial(_params_env, scales))
+
+
+def _absolute(name: str, unit: str, high: float) -> Sweep:
+    """Parameter `name` set to 0 … `high` (friction: 0 nominal for Fc2, so not a ratio)."""
+    return Sweep(name, unit, 0.0, high, functools.partial(_params_env, {name: 1.0}))
+
+
+def _keyword(name: str, unit: str, low: float, high: float, off: float = 0.0, **spacing: bool) -> Sweep:
+    return Sweep(name, unit, low, high, functools.partial(_keyword_env, name, off), **spacing)
+
+
+#: The criteria in the table's order: DFKI's six, then rip-gym's own. Ranges were chosen
+#: by trying a few levels with the shipped controllers, so that a sweep goes from every
+#: controller succeeding to most failing (see the README's "Robustness").
+CRITERIA: tuple[Criterion, ...] = (
+    Criterion("model", "DFKI", (
+        _relative("m1"), _relative("lc1"), _relative("I33_1"),
+        _absolute("Fv1", "N·m·s/rad", 3 * _NOMINAL["Fv1"]), _absolute("Fc1", "N·m", 3 * _NOMINAL["Fc1"]),
+        _relative("m2"), _relative("lc2"), _relative("I2", "I11_2", "I22_2", "I33_2", "I23_2"),
+        _absolute("Fv2", "N·m·s/rad", 3 * _NOMINAL["Fv2"]), _absolute("Fc2", "N·m", 3 * _FC2_UNIT),
+    )),
+    Criterion("velocity-noise", "DFKI", (_keyword("velocity_noise", "rad/s std", 0.0, 10.0),)),
+    Criterion("torque-noise", "DFKI", (_keyword("torque_noise", "N·m std", 0.0, 0.5),)),
+    Criterion("torque-response", "DFKI", (_keyword("torque_lag", "s", 0.0, 0.05),)),
+    Criterion("time-delay", "DFKI", (_keyword("action_delay", "s", 0.0, 0.04),)),
+    Criterion("perturbations", "DFKI", (Sweep("push_peak", "N·m", 0.0, 0.05, _pushes_env),)),
+    Criterion("encoder-counts", "rip-gym", (
+        _keyword("encoder_counts", "counts/turn", 256, 4096, off=1024, geometric=True, integer=True),
+    )),
+    Criterion("washout-cutoff", "rip-gym", (
+        _keyword("washout_cutoff", "rad/s", 2.0, 2000.0, off=DEFAULT_WASHOUT_CUTOFF, geometric=True),
+    )),
+    Criterion("control-period", "rip-gym", (Sweep("dt", "s", 0.003, 0.008, _dt_env),)),
+    Criterion("coulomb-friction", "rip-gym", (
+        Sweep("Fc_scale", f"× (Fc1 {_NOMINAL['Fc1']:g}, Fc2 {_FC2_UNIT:g} N·m)", 0.0, 10.0,
+              functools.partial(_params_env, {"Fc1": _NOMINAL["Fc1"], "Fc2": _FC2_UNIT})),
+    )),
+    Criterion("compute-budget", "rip-gym", (Sweep("budget", "× dt", 0.01, 1.0, None, geometric=True),),
+              measured=True),
+)  # fmt: skip
+_BY_NAME = {c.name: c for c in CRITERIA}
+
+
+def describe(criterion: Criterion) -> str:
+    """What `criterion` sweeps, in a line: ``velocity-noise: velocity_noise 0–10 rad/s std``."""
+    ranges = ", ".join(f"{s.name} {s.low:g}–{s.high:g} {s.unit}" for s in criterion.sweeps)
+    return f"{criterion.name} ({criterion.source}): {ranges}"
+
+
+def chosen_criteria(names: Sequence[str] | None) -> list[Criterion]:
+    """The criteria named (all for None), in the table's order.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name or none, listing the allowed ones.
+    """
+    if names is None:
+        return list(CRITERIA)
+    unknown = [n for n in names if n not in _BY_NAME]
+    if unknown:
+        raise ValueError(f"unknown criteria {unknown}; allowed: {', '.join(_BY_NAME)}")
+    if not names:
+        raise ValueError(f"no criteria given; allowed: {', '.join(_BY_NAME)}")
+    return [c for c in CRITERIA if c.name in names]
+
+
+# --- cells and their scenarios -----------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One level of one sweep of a criterion, run as `scenario` (None: a measured criterion)."""
+
+    criterion: str
+    sweep: str
+    level: float
+    scenario: str | None
+
+
+def plan(criteria: Sequence[Criterion], levels: int) -> tuple[list[Cell], dict[str, dict[str, Any]]]:
+    """The cells of `criteria` at `levels` levels each, and the scenarios that run them.
+
+    Cells whose env keywords are the same share one scenario (``"nominal"`` for the
+    nominal env: the zero level of every noise, the ×1 of a mass), so it runs once.
+    """
+    cells, scenarios, names = [], {}, {}
+    for criterion in criteria:
+        for sweep in criterion.sweeps:
+            for level in sweep.levels(levels):
+                if sweep.env is None:
+                    cells.append(Cell(criterion.name, sweep.name, level, None))
+                    continue
+                env = sweep.env(level)
+                key = json.dumps(env, sort_keys=True)
+                name = names.setdefault(key, NOMINAL if not env else f"{sweep.name}={level:.6g}")
+                scenarios[name] = env
+                cells.append(Cell(criterion.name, sweep.name, level, name))
+    return cells, scenarios
+
+
+# --- scores ------------------------------------------------------------------------------
+
+
+def final_success(state: Sequence[float]) -> bool:
+    """DFKI's rule on a final state (θ1, θ2, θ̇1, θ̇2): |wrap(θ2 − π/2)| < :data:`FINAL_ANGLE`
+    and |θ̇1|, |θ̇2| < :data:`FINAL_RATE`."""
+    _, th2, dth1, dth2 = (float(v) for v in state)
+    return abs(wrap(th2 - math.pi / 2)) < FINAL_ANGLE and abs(dth1) < FINAL_RATE and abs(dth2) < FINAL_RATE
+
+
+def level_counts(successes: Sequence[bool]) -> bool:
+    """Whether a level counts: more than half of its repetitions succeed (DFKI: mean > 0.5)."""
+    return 2 * sum(map(bool, successes)) > len(successes)
+
+
+def criterion_score(cells: Sequence[Sequence[bool] | None]) -> float | None:
+    """The fraction of `cells` (each its repetitions' successes) that count; None if one is
+    missing (its task did not run). For the model criterion these are all its (parameter,
+    level) cells, as DFKI's model score pools them."""
+    if not cells or any(c is None for c in cells):
+        return None
+    return sum(level_counts(c) for c in cells) / len(cells)  # type: ignore[arg-type]
+
+
+def scores(cells: Mapping[str, Sequence[Sequence[bool] | None]], overall: Sequence[str]) -> dict[str, float | None]:
+    """Each criterion's score (:func:`criterion_score` of its cells) and ``"overall"``, the
+    mean of the scores of the criteria `overall` names (None if one is None)."""
+    out = {name: criterion_score(c) for name, c in cells.items()}
+    counted = [out[name] for name in overall]
+    out["overall"] = None if not counted or None in counted else float(np.mean(counted))
+    return out
+
+
+def _successes(result: Mapping[str, Any] | None, rule: str) -> list[bool] | None:
+    """The episodes' successes of a task under `rule`; None if it did not run."""
+    if result is None or result["status"] != OK:
+        return None
+    if rule == "held":
+        return [bool(e["swung_up"]) for e in result["episodes"]]
+    return [final_success(e["final_state"]) for e in result["episodes"]]
+
+
+def _fits(timing: Mapping[str, Any] | None, budget: float) -> list[bool] | None:
+    """Whether the measured p99 step time of `timing` fits in `budget` × dt; None if it did not run."""
+    if timing is None or timing["status"] != OK:
+        return None
+    return [timing["aggregate"]["compute_p99_over_dt"] <= budget]
+
+
+# --- the suite ---------------------------------------------------------------------------
+
+
+def robustness(
+    policies: Sequence[str] = DEFAULT_POLICIES,
+    criteria: Sequence[str] | None = None,
+    levels: int = LEVELS,
+    seeds: Sequence[int] = tuple(range(REPETITIONS)),
+    success: str = "held",
+    workers: int = 2,
+    out: str | os.PathLike[str] | None = DEFAULT_OUT,
+    progress: bool | None = None,
+    fresh: bool = False,
+    backend: str = "local",
+    address: str | None = None,
+) -> dict[str, Any]:
+    """Run the suite: every policy at every level of every criterion, over the same seeds.
+
+    Parameters
+    ----------
+    policies : sequence of str
+        Policy specs (``nmpc``, ``nmpc:release=0.5``; see :func:`compare`).
+    criteria : sequence of str or None
+        Names of :data:`CRITERIA` (None: all).
+    levels : int
+        Levels of each sweep (>= 2).
+    seeds : sequence of int
+        The repetitions of every level: the episodes' reset seeds.
+    success : {"held", "final"}
+        rip-gym's rule (swung up and held to the end) or DFKI's (:func:`final_success`).
+    workers, out, progress, fresh, backend, address
+        As for :func:`compare` (``out``'s ``cache/`` keeps every task; None: no cache).
+
+    Returns
+    -------
+    dict
+        The leaderboard (:func:`write_leaderboard` writes it): ``"settings"``,
+        ``"criteria"`` (each with its sweeps and levels), ``"rows"`` (per policy, each
+        criterion's score, ``"overall"`` and the measured ``"compute_p99_over_dt"``),
+        ``"curves"`` (per policy, criterion and sweep: the success rate at each level,
+        None where it did not run) and ``"results"`` (compare's, of every task).
+
+    Raises
+    ------
+    ValueError
+        For an unknown criterion, success rule or policy (or argument), ``levels < 2``,
+        a level the env refuses, or what :func:`compare` refuses; all before anything runs.
+    """
+    chosen = chosen_criteria(criteria)
+    if success not in SUCCESS_RULES:
+        raise ValueError(f"unknown success rule {success!r}; allowed: {', '.join(SUCCESS_RULES)}")
+    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 2:
+        raise ValueError(f"levels must be an integer >= 2 (a sweep's two ends), got {levels!r}")
+    parse_policy_specs(policies)
+    cells, scenarios = plan(chosen, levels)
+    for name, env in scenarios.items():  # an env keyword this rip-gym lacks fails here, not in a worker
+        check_scenario(name, env)
+    run = functools.partial(compare, policies, seeds=seeds, workers=workers, out=out, progress=progress,
+                            fresh=fresh, backend=backend, address=address)  # fmt: skip
+    results = run(scenarios) if scenarios else []
+    # The compute budget of a real-time controller: one rig, one episode at a time.
+    timings = run({COMPUTE_SCENARIO: {}}, batch=1) if any(c.measured for c in chosen) else []
+    board = _board(chosen, levels, cells, results, timings, success)
+    board["settings"].update(seeds=list(seeds), policies=list(policies))
+    return board
+
+
+def _board(chosen: Sequence[Criterion], levels: int, cells: Sequence[Cell], results: Sequence[Mapping[str, Any]],
+           timings: Sequence[Mapping[str, Any]], success: str) -> dict[str, Any]:  # fmt: skip
+    """The leaderboard of :func:`robustness` from the tasks' results."""
+    by_task = {(r["policy"], r["scenario"]): r for r in results}
+    timing = {r["policy"]: r for r in timings}
+    labels = list(dict.fromkeys(r["policy"] for r in [*results, *timings]))
+    counted = [c.name for c in chosen if not c.measured]
+    rows, curves = [], {}
+    for label in labels:
+        outcome = {
+            cell: _fits(timing.get(label), cell.level) if cell.scenario is None
+            else _successes(by_task.get((label, cell.scenario)), success)
+            for cell in cells
+        }  # fmt: skip
+        pooled = {c.name: [outcome[cell] for cell in cells if cell.criterion == c.name] for c in chosen}
+        measured = timing.get(label)
+        p99 = measured["aggregate"]["compute_p99_over_dt"] if measured and measured["status"] == OK else None
+        rows.append({"policy": label, **scores(pooled, counted), "compute_p99_over_dt": p99})
+        curves[label] = _curves(chosen, cells, outcome)
+    return {
+        "settings": {"success": success, "levels": levels, "tolerance": ev.TOLERANCE, "min_hold": ev.MIN_HOLD,
+                     "final_angle": FINAL_ANGLE, "final_rate": FINAL_RATE},
+        "criteria": [_criterion_json(c, levels) for c in chosen],
+        "rows": rows,
+        "curves": curves,
+        "results": [*results, *timings],
+    }  # fmt: skip
+
+
+def _curves(chosen: Sequence[Criterion], cells: Sequence[Cell],
+            outcome: Mapping[Cell, list[bool] | None]) -> dict[str, dict[str, list[float | None]]]:  # fmt: skip
+    """Per criterion and sweep, the success rate at each level (None where it did not run)."""
+    return {
+        c.name: {
+            s.name: [None if outcome[cell] is None else float(np.mean(outcome[cell]))
+                     for cell in cells if (cell.criterion, cell.sweep) == (c.name, s.name)]
+            for s in c.sweeps
+        }
+        for c in chosen
+    }  # fmt: skip
+
+
+def _criterion_json(criterion: Criterion, levels: int) -> dict[str, Any]:
+    sweeps = [{"name": s.name, "unit": s.unit, "geometric": s.geometric, "levels": s.levels(levels)}
+              for s in criterion.sweeps]  # fmt: skip
+    return {"name": criterion.name, "source": criterion.source, "measured": criterion.measured,
+            "description": describe(criterion), "sweeps": sweeps}  # fmt: skip
+
+
+# --- output ------------------------------------------------------------------------------
+
+
+def _columns(board: Mapping[str, Any]) -> list[str]:
+    """The score columns: the simulated criteria, overall, then the measured ones."""
+    criteria = board["criteria"]
+    return [c["name"] for c in criteria if not c["measured"]] + ["overall"] + [
+        c["name"] for c in criteria if c["measured"]
+    ]
+
+
+def _score_cell(value: float | None) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+def format_leaderboard(board: Mapping[str, Any]) -> str:
+    """The leaderboard as a Markdown table (a row per policy, a column per criterion and
+    the overall score), what it means below it, and the tasks that did not run."""
+    columns = _columns(board)
+    measured = {c["name"] for c in board["criteria"] if c["measured"]}
+    header = [f"{name} †" if name in measured else name for name in columns]
+    lines = ["| policy | " + " | ".join(header) + " |", "|---|" + "---:|" * len(columns)]
+    lines += [f"| {r['policy']} | " + " | ".join(_score_cell(r[c]) for c in columns) + " |" for r in board["rows"]]
+    return "\n".join([*lines, "", *_notes(board, measured), *problem_lines(board["results"])])
+
+
+def _notes(board: Mapping[str, Any], measured: set[str]) -> list[str]:
+    settings = board["settings"]
+    seeds = settings["seeds"]
+    rule = (
+        f"swung up and held to the end (|wrap(θ2 − π/2)| < {settings['tolerance']:g} rad, >= {settings['min_hold']:g} s)"
+        if settings["success"] == "held"
+        else f"DFKI's final-state rule (|wrap(θ2 − π/2)| < {settings['final_angle']:g} rad, "
+        f"|θ̇1|, |θ̇2| < {settings['final_rate']:g} rad/s at the end)"
+    )  # fmt: skip
+    episodes = sum(len(r.get("episodes", ())) for r in board["results"])
+    notes = [
+        f"Score: the fraction of a criterion's {settings['levels']} levels (model: of all its (parameter, level) "
+        f"cells) at which more than half of {len(seeds)} repetitions (reset seeds {', '.join(map(str, seeds))}) "
+        f"succeed; overall: the mean of the simulated criteria. Success: {rule}. {episodes} episodes.",
+        "",
+        *[f"- {c['description']}" for c in board["criteria"]],
+    ]
+    if measured:
+        notes += ["", "† measured, machine dependent, not in overall: a level (a budget, a fraction of dt) counts "
+                  "when the policy's p99 step time, one episode at a time on the nominal env, fits in it."]  # fmt: skip
+    return notes
+
+
+def _csv_text(board: Mapping[str, Any]) -> str:
+    columns = [*_columns(board), "compute_p99_over_dt"]
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["policy", *columns])
+    for r in board["rows"]:
+        writer.writerow([r["policy"], *("" if r[c] is None else r[c] for c in columns)])
+    return buffer.getvalue()
+
+
+def write_leaderboard(board: Mapping[str, Any], out: str | os.PathLike[str]) -> dict[str, pathlib.Path]:
+    """Write ``leaderboard.md``, ``.csv``, ``.json``, ``curves.png`` and ``scores.png`` into
+    `out`, each atomically; the tasks' results stay in ``out/cache``.
+
+    Returns
+    -------
+    dict
+        ``{"table", "csv", "json", "curves", "scores"}`` → path.
+    """
+    out = pathlib.Path(out)
+    summary = {k: v for k, v in board.items() if k != "results"}
+    return {
+        "table": write_text(format_leaderboard(board) + "\n", out / "leaderboard.md"),
+        "csv": write_text(_csv_text(board), out / "leaderboard.csv"),
+        "json": ev.save_json(summary, out / "leaderboard.json"),
+        "curves": save_figure(_curves_figure(board), out / "curves.png"),
+        "scores": save_figure(_scores_figure(board), out / "scores.png"),
+    }
+
+
+def _curves_figure(board: Mapping[str, Any]) -> Any:
+    """A subplot per sweep: success rate (%) against the level, a line per policy."""
+    panels = [(c, s) for c in board["criteria"] for s in c["sweeps"]]
+    columns = min(4, len(panels))
+    rows = math.ceil(len(panels) / columns)
+    fig, axes = new_figure((3.2 * columns + 1.6, 2.4 * rows), rows, columns)
+    for ax, (criterion, sweep) in zip(axes.flat, panels):
+        for label, curves in board["curves"].items():
+            rates = [math.nan if v is None else 100 * v for v in curves[criterion["name"]][sweep["name"]]]
+            ax.plot(sweep["levels"], rates, marker=".", linewidth=1.0, label=label)
+        if sweep["geometric"]:
+            ax.set_xscale("log")
+        title = criterion["name"] if len(criterion["sweeps"]) == 1 else f"{criterion['name']}: {sweep['name']}"
+        ax.set_title(title, fontsize="small")
+        ax.set_xlabel(f"{sweep['name']} ({sweep['unit']})", fontsize="x-small")
+        ax.set_ylim(-5, 105)
+        ax.tick_params(labelsize="x-small")
+        ax.grid(True, linewidth=0.4, alpha=0.5)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
+    axes.flat[0].set_ylabel("success (%)", fontsize="x-small")
+    handles, names = axes.flat[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, names, fontsize="small", loc="outside right upper")
+    return fig
+
+
+def _scores_figure(board: Mapping[str, Any]) -> Any:
+    """Grouped bars of the scores (%): a group per criterion and overall, a bar per policy."""
+    rows = {r["policy"]: r for r in board["rows"]}
+    return bar_figure(
+        _columns(board),
+        list(rows),
+        lambda policy, column: math.nan if rows[policy][column] is None else 100 * rows[policy][column],
+        "score (%)",
+        f"robustness scores (success: {board['settings']['success']})",
+    )

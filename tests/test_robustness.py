@@ -1,0 +1,181 @@
+"""``rip-gym robustness``: the scores' rules, the sweeps' levels, and a small grid run end to end."""
+
+import csv
+import inspect
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from rip_gym.evaluation import robustness as rb
+from rip_gym.evaluation.compare import check_scenario
+from rip_gym.sim.simulator import Simulator
+
+UP = math.pi / 2
+# The env keywords of issue 17's item 1, which the delay, lag and push criteria sweep.
+ACTUATOR_KEYWORDS = {"action_delay", "torque_lag", "pushes"}
+HAS_ACTUATOR = ACTUATOR_KEYWORDS <= set(inspect.signature(Simulator).parameters)
+needs_actuator = pytest.mark.skipif(not HAS_ACTUATOR, reason="needs the env's action_delay, torque_lag and pushes")
+# Two criteria over keywords of every rip-gym, two levels each, one repetition.
+GRID = {"policies": ["energy", "nmpc"], "criteria": ["torque-noise", "washout-cutoff"], "levels": 2, "seeds": [0]}
+
+
+# --- scores ------------------------------------------------------------------------------
+
+
+def test_a_level_counts_when_more_than_half_of_its_repetitions_succeed():
+    assert rb.level_counts([True, True, False]) and rb.level_counts([True])
+    assert not rb.level_counts([True, False]) and not rb.level_counts([True, False, False])  # half is not more
+
+
+def test_scores_of_a_synthetic_table():
+    cells = {
+        # 3 levels of 3 repetitions: 2/3 counts, 1/3 and 0/3 do not
+        "noise": [[True, True, False], [True, False, False], [False, False, False]],
+        # DFKI's model score pools the cells: a parameter of 2 levels that count and one of
+        # 4 that do not score 2/6, not the mean of 1 and 0
+        "model": [[True], [True], [False], [False], [False], [False]],
+        "budget": [[True], [False]],
+    }
+    got = rb.scores(cells, overall=["noise", "model"])
+    assert got == {"noise": 1 / 3, "model": 2 / 6, "budget": 0.5, "overall": (1 / 3 + 2 / 6) / 2}
+    missing = rb.scores({"noise": [[True], None], "model": [[True]]}, overall=["noise", "model"])
+    assert missing == {"noise": None, "model": 1.0, "overall": None}  # a task that did not run scores none
+
+
+def test_the_final_state_rule_is_dfkis_tolerance():
+    assert rb.final_success([12.0, UP + 0.34, 0.9, -0.9])  # any arm angle
+    assert rb.final_success([0.0, UP - 2 * math.pi, 0.0, 0.0])  # upright a turn over
+    for state in ([0.0, UP + 0.36, 0.0, 0.0], [0.0, UP, 1.1, 0.0], [0.0, UP, 0.0, -1.1], [0.0, -UP, 0.0, 0.0]):
+        assert not rb.final_success(state), state
+
+
+# --- criteria, levels, scenarios ---------------------------------------------------------
+
+
+def test_the_quick_levels_are_among_the_default_ones_bit_for_bit():
+    for criterion in rb.CRITERIA:
+        for sweep in criterion.sweeps:
+            full, quick = sweep.levels(rb.LEVELS), sweep.levels(rb.QUICK_LEVELS)
+            assert len(full) == rb.LEVELS and quick == full[:: (rb.LEVELS - 1) // (rb.QUICK_LEVELS - 1)]
+            assert (full[0], full[-1]) == (sweep.low, sweep.high)
+
+
+def test_the_plan_shares_the_nominal_scenario_and_keeps_the_episode():
+    cells, scenarios = rb.plan(rb.chosen_criteria(["torque-noise", "control-period", "encoder-counts"]), 21)
+    assert len(cells) == 3 * 21 and scenarios["nominal"] == {}
+    nominal = [c for c in cells if c.scenario == "nominal"]
+    # torque noise 0, encoder counts 1024 = 256·16^(10/20), dt 5 ms = 3 + 5·8/20 ms
+    assert [(c.criterion, c.level) for c in nominal] == [
+        ("torque-noise", 0.0), ("encoder-counts", 1024), ("control-period", 0.005)
+    ]  # fmt: skip
+    assert scenarios["encoder_counts=256"] == {"encoder_counts": 256} and "encoder_counts=4096" in scenarios
+    for name, env in scenarios.items():
+        if "dt" in env:
+            assert env["max_episode_steps"] * env["dt"] == pytest.approx(rb.EPISODE, abs=env["dt"] / 2), name
+    assert len(scenarios) == len({json.dumps(env, sort_keys=True) for env in scenarios.values()})
+
+
+def test_the_model_criterion_keeps_the_plant_physical_and_the_controllers_nominal():
+    (model,) = rb.chosen_criteria(["model"])
+    assert [s.name for s in model.sweeps] == ["m1", "lc1", "I33_1", "Fv1", "Fc1", "m2", "lc2", "I2", "Fv2", "Fc2"]
+    inertias = model.sweeps[7].env(1.25)["params"]
+    assert set(inertias) == {"I11_2", "I22_2", "I33_2", "I23_2"}  # link 2's tensor scaled as one
+    cells, scenarios = rb.plan([model], rb.LEVELS)
+    assert len(cells) == 10 * rb.LEVELS
+    for name, env in scenarios.items():
+        check_scenario(name, env)  # every level a valid plant
+        assert set(env) <= {"params"}  # the plant only: the policies build their model from their own params
+
+
+@pytest.mark.parametrize("names, message", [(["nope"], "unknown criteria ['nope']; allowed: model, "), ([], "no criteria")])
+def test_unknown_criteria_are_refused(names, message):
+    with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        rb.robustness(["energy"], names, out=None)
+
+
+def test_bad_settings_are_refused_before_anything_runs(tmp_path):
+    with pytest.raises(ValueError, match="unknown success rule 'all'; allowed: held, final"):
+        rb.robustness(["energy"], ["torque-noise"], success="all", out=tmp_path)
+    with pytest.raises(ValueError, match="levels must be an integer >= 2"):
+        rb.robustness(["energy"], ["torque-noise"], levels=1, out=tmp_path)
+    with pytest.raises(ValueError, match="does not take these arguments"):
+        rb.robustness(["energy:gain=1"], ["torque-noise"], out=tmp_path)
+    assert not any(tmp_path.iterdir())
+
+
+# --- a small grid end to end -------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def grid(tmp_path_factory):
+    out = tmp_path_factory.mktemp("robustness")
+    board = rb.robustness(**GRID, workers=1, out=out, progress=False)
+    return board, rb.write_leaderboard(board, out)
+
+
+def test_a_small_grid_scores_every_policy_on_every_criterion(grid):
+    board, paths = grid
+    assert [r["policy"] for r in board["rows"]] == ["energy", "nmpc"]
+    for row in board["rows"]:
+        # the nominal level (no torque noise) counts; 0.5 N·m std, beyond the torque limit, does not
+        assert row["torque-noise"] == 0.5 and row["overall"] == (row["torque-noise"] + row["washout-cutoff"]) / 2
+    assert board["curves"]["nmpc"]["torque-noise"]["torque_noise"] == [1.0, 0.0]
+    assert len(board["results"]) == 2 * 4 and all(r["status"] == "ok" for r in board["results"])
+    for path in paths.values():
+        assert path.stat().st_size > 0
+    assert paths["curves"].read_bytes()[:8] == paths["scores"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with open(paths["csv"], newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["policy"] for r in rows] == ["energy", "nmpc"] and float(rows[1]["torque-noise"]) == 0.5
+    saved = json.loads(paths["json"].read_text())
+    assert saved["rows"] == board["rows"] and [c["name"] for c in saved["criteria"]] == GRID["criteria"]
+
+
+def test_the_command_writes_the_same_table_bit_for_bit(grid, tmp_path):
+    board, paths = grid
+    argv = [sys.executable, "-m", "rip_gym.cli.main", "robustness", "--policies", "energy,nmpc", "--criteria",
+            "torque-noise,washout-cutoff", "--levels", "2", "--seeds", "1", "--out", "out", "--no-progress"]  # fmt: skip
+    done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "| policy | torque-noise | washout-cutoff | overall |" in done.stdout
+    assert "| energy | 0.500 |" in done.stdout and "| nmpc | 0.500 |" in done.stdout
+    assert "2 policies, 8 tasks, 8 episodes in " in done.stdout
+    assert (tmp_path / "out" / "leaderboard.md").read_text() == paths["table"].read_text()  # 2 workers, no cache
+    for name in ("leaderboard.csv", "leaderboard.json", "curves.png", "scores.png"):
+        assert (tmp_path / "out" / name).stat().st_size > 0
+
+
+def test_the_compute_budget_is_measured_and_not_in_the_overall_score():
+    board = rb.robustness(["energy"], ["torque-noise", "compute-budget"], levels=2, seeds=[0], workers=1, out=None,
+                          progress=False)  # fmt: skip
+    (row,) = board["rows"]
+    p99 = row["compute_p99_over_dt"]
+    assert p99 > 0 and row["compute-budget"] == ((p99 <= 0.01) + (p99 <= 1.0)) / 2  # budgets of 1 % and 100 % of dt
+    assert row["overall"] == row["torque-noise"]
+    table = rb.format_leaderboard(board)
+    assert "| policy | torque-noise | overall | compute-budget † |" in table and "† measured, machine dependent" in table
+    timing = [r for r in board["results"] if r["scenario"] == rb.COMPUTE_SCENARIO]
+    assert len(timing) == 1 and timing[0]["episodes"][0]["steps"] == 1000
+
+
+# --- with the env's delay, lag and pushes (issue 17, item 1) -----------------------------
+
+
+@needs_actuator
+def test_every_scenario_of_the_full_suite_builds_an_env():
+    _, scenarios = rb.plan(rb.CRITERIA, rb.LEVELS)
+    for name, env in scenarios.items():
+        check_scenario(name, env)
+
+
+@needs_actuator
+def test_the_delay_lag_and_push_criteria_run_and_their_zero_level_counts():
+    board = rb.robustness(["energy"], ["torque-response", "time-delay", "perturbations"], levels=2, seeds=[0],
+                          workers=1, out=None, progress=False)  # fmt: skip
+    (row,) = board["rows"]
+    assert all(row[name] >= 0.5 for name in ("torque-response", "time-delay", "perturbations")), row
+    curves = board["curves"]["energy"]
+    assert curves["time-delay"]["action_delay"][0] == curves["perturbations"]["push_peak"][0] == 1.0
