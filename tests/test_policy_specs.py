@@ -6,19 +6,20 @@ from rip_gym.cli.main import main
 from rip_gym.evaluation import compare as cmp
 from rip_gym.policies.registry import PolicySpec, parse_policy_spec, parse_policy_specs, split_policy_specs
 
+NESTED = "energy:params.m2=0.05:release=0.4"
+CAPTURE = "energy:capture={'angle': 0.3, 'rate': 20.0}"
+
 
 @pytest.mark.parametrize(
     "text, spec",
     [
         ("lqr", PolicySpec("lqr", "lqr", {})),
         (" nmpc:release=0.5 ", PolicySpec("nmpc:release=0.5", "nmpc", {"release": 0.5})),
-        ("energy:params.m2=0.05:release=0.4", PolicySpec("energy:params.m2=0.05:release=0.4", "energy",
-                                                         {"params": {"m2": 0.05}, "release": 0.4})),
-        ("energy:capture={'angle': 0.3, 'rate': 20.0}", PolicySpec("energy:capture={'angle': 0.3, 'rate': 20.0}",
-                                                                   "energy", {"capture": {"angle": 0.3, "rate": 20.0}})),
+        (NESTED, PolicySpec(NESTED, "energy", {"params": {"m2": 0.05}, "release": 0.4})),
+        (CAPTURE, PolicySpec(CAPTURE, "energy", {"capture": {"angle": 0.3, "rate": 20.0}})),
         ("sac:path=models/sac.zip", PolicySpec("sac:path=models/sac.zip", "sac", {"path": "models/sac.zip"})),
     ],
-)  # fmt: skip
+)
 def test_a_spec_is_a_name_and_literal_arguments(text, spec):
     assert parse_policy_spec(text) == spec
 
@@ -38,7 +39,10 @@ def test_commas_and_colons_inside_a_literal_do_not_split():
         (["nmpc:release"], "takes KEY=VALUE (e.g. nmpc:release=0.5"),
         (["nmpc:release=1:release=2"], "gives release twice"),
         (["nope"], "unknown policies ['nope']; allowed: ["),
-        (["nmpc:horizon=0.3"], "unexpected keyword argument 'horizon'; allowed: params, swing_up, balancer, capture"),
+        (
+            ["nmpc:horizon=0.3"],
+            "unexpected keyword argument 'horizon'; allowed: params, swing_up, balancer, capture",
+        ),
         (["lqr:saturation=0.2", "lqr:saturation=0.20"], "policy 'lqr:saturation=0.20' is given twice"),
     ],
 )

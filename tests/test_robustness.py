@@ -17,9 +17,16 @@ UP = math.pi / 2
 # The env keywords of issue 17's item 1, which the delay, lag and push criteria sweep.
 ACTUATOR_KEYWORDS = {"action_delay", "torque_lag", "pushes"}
 HAS_ACTUATOR = ACTUATOR_KEYWORDS <= set(inspect.signature(Simulator).parameters)
-needs_actuator = pytest.mark.skipif(not HAS_ACTUATOR, reason="needs the env's action_delay, torque_lag and pushes")
+needs_actuator = pytest.mark.skipif(
+    not HAS_ACTUATOR, reason="needs the env's action_delay, torque_lag and pushes"
+)
 # Two criteria over keywords of every rip-gym, two levels each, one repetition.
-GRID = {"policies": ["energy", "nmpc"], "criteria": ["torque-noise", "washout-cutoff"], "levels": 2, "seeds": [0]}
+GRID = {
+    "policies": ["energy", "nmpc"],
+    "criteria": ["torque-noise", "washout-cutoff"],
+    "levels": 2,
+    "seeds": [0],
+}
 
 
 # --- scores ------------------------------------------------------------------------------
@@ -27,7 +34,8 @@ GRID = {"policies": ["energy", "nmpc"], "criteria": ["torque-noise", "washout-cu
 
 def test_a_level_counts_when_more_than_half_of_its_repetitions_succeed():
     assert rb.level_counts([True, True, False]) and rb.level_counts([True])
-    assert not rb.level_counts([True, False]) and not rb.level_counts([True, False, False])  # half is not more
+    assert not rb.level_counts([True, False])  # half is not more
+    assert not rb.level_counts([True, False, False])
 
 
 def test_scores_of_a_synthetic_table():
@@ -48,7 +56,12 @@ def test_scores_of_a_synthetic_table():
 def test_the_final_state_rule_is_dfkis_tolerance():
     assert rb.final_success([12.0, UP + 0.34, 0.9, -0.9])  # any arm angle
     assert rb.final_success([0.0, UP - 2 * math.pi, 0.0, 0.0])  # upright a turn over
-    for state in ([0.0, UP + 0.36, 0.0, 0.0], [0.0, UP, 1.1, 0.0], [0.0, UP, 0.0, -1.1], [0.0, -UP, 0.0, 0.0]):
+    for state in (
+        [0.0, UP + 0.36, 0.0, 0.0],
+        [0.0, UP, 1.1, 0.0],
+        [0.0, UP, 0.0, -1.1],
+        [0.0, -UP, 0.0, 0.0],
+    ):
         assert not rb.final_success(state), state
 
 
@@ -80,7 +93,18 @@ def test_the_plan_shares_the_nominal_scenario_and_keeps_the_episode():
 
 def test_the_model_criterion_keeps_the_plant_physical_and_the_controllers_nominal():
     (model,) = rb.chosen_criteria(["model"])
-    assert [s.name for s in model.sweeps] == ["m1", "lc1", "I33_1", "Fv1", "Fc1", "m2", "lc2", "I2", "Fv2", "Fc2"]
+    assert [s.name for s in model.sweeps] == [
+        "m1",
+        "lc1",
+        "I33_1",
+        "Fv1",
+        "Fc1",
+        "m2",
+        "lc2",
+        "I2",
+        "Fv2",
+        "Fc2",
+    ]
     inertias = model.sweeps[7].env(1.25)["params"]
     assert set(inertias) == {"I11_2", "I22_2", "I33_2", "I23_2"}  # link 2's tensor scaled as one
     cells, scenarios = rb.plan([model], rb.LEVELS)
@@ -90,7 +114,9 @@ def test_the_model_criterion_keeps_the_plant_physical_and_the_controllers_nomina
         assert set(env) <= {"params"}  # the plant only: the policies build their model from their own params
 
 
-@pytest.mark.parametrize("names, message", [(["nope"], "unknown criteria ['nope']; allowed: model, "), ([], "no criteria")])
+@pytest.mark.parametrize(
+    "names, message", [(["nope"], "unknown criteria ['nope']; allowed: model, "), ([], "no criteria")]
+)
 def test_unknown_criteria_are_refused(names, message):
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
         rb.robustness(["energy"], names, out=None)
@@ -121,7 +147,9 @@ def test_a_small_grid_scores_every_policy_on_every_criterion(grid):
     assert [r["policy"] for r in board["rows"]] == ["energy", "nmpc"]
     for row in board["rows"]:
         # the nominal level (no torque noise) counts; 0.5 N·m std, beyond the torque limit, does not
-        assert row["torque-noise"] == 0.5 and row["overall"] == (row["torque-noise"] + row["washout-cutoff"]) / 2
+        assert (
+            row["torque-noise"] == 0.5 and row["overall"] == (row["torque-noise"] + row["washout-cutoff"]) / 2
+        )
     assert board["curves"]["nmpc"]["torque-noise"]["torque_noise"] == [1.0, 0.0]
     assert len(board["results"]) == 2 * 4 and all(r["status"] == "ok" for r in board["results"])
     for path in paths.values():
@@ -135,28 +163,43 @@ def test_a_small_grid_scores_every_policy_on_every_criterion(grid):
 
 
 def test_the_command_writes_the_same_table_bit_for_bit(grid, tmp_path):
-    board, paths = grid
-    argv = [sys.executable, "-m", "rip_gym.cli.main", "robustness", "--policies", "energy,nmpc", "--criteria",
-            "torque-noise,washout-cutoff", "--levels", "2", "--seeds", "1", "--out", "out", "--no-progress"]  # fmt: skip
-    done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    _, paths = grid
+    grid = [
+        "--policies",
+        "energy,nmpc",
+        "--criteria",
+        "torque-noise,washout-cutoff",
+        "--levels",
+        "2",
+        "--seeds",
+        "1",
+    ]
+    argv = [sys.executable, "-m", "rip_gym.cli.main", "robustness", *grid, "--out", "out", "--no-progress"]
+    done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr
     assert "| policy | torque-noise | washout-cutoff | overall |" in done.stdout
     assert "| energy | 0.500 |" in done.stdout and "| nmpc | 0.500 |" in done.stdout
     assert "2 policies, 8 tasks, 8 episodes in " in done.stdout
-    assert (tmp_path / "out" / "leaderboard.md").read_text() == paths["table"].read_text()  # 2 workers, no cache
+    # 2 workers, no cache: the same table
+    assert (tmp_path / "out" / "leaderboard.md").read_text() == paths["table"].read_text()
     for name in ("leaderboard.csv", "leaderboard.json", "curves.png", "scores.png"):
         assert (tmp_path / "out" / name).stat().st_size > 0
 
 
 def test_the_compute_budget_is_measured_and_not_in_the_overall_score():
-    board = rb.robustness(["energy"], ["torque-noise", "compute-budget"], levels=2, seeds=[0], workers=1, out=None,
-                          progress=False)  # fmt: skip
+    criteria = ["torque-noise", "compute-budget"]
+    board = rb.robustness(["energy"], criteria, levels=2, seeds=[0], workers=1, out=None, progress=False)
     (row,) = board["rows"]
     p99 = row["compute_p99_over_dt"]
-    assert p99 > 0 and row["compute-budget"] == ((p99 <= 0.01) + (p99 <= 1.0)) / 2  # budgets of 1 % and 100 % of dt
+    assert (
+        p99 > 0 and row["compute-budget"] == ((p99 <= 0.01) + (p99 <= 1.0)) / 2
+    )  # budgets of 1 %, 100 % of dt
     assert row["overall"] == row["torque-noise"]
     table = rb.format_leaderboard(board)
-    assert "| policy | torque-noise | overall | compute-budget † |" in table and "† measured, machine dependent" in table
+    assert (
+        "| policy | torque-noise | overall | compute-budget † |" in table
+        and "† measured, machine dependent" in table
+    )
     timing = [r for r in board["results"] if r["scenario"] == rb.COMPUTE_SCENARIO]
     assert len(timing) == 1 and timing[0]["episodes"][0]["steps"] == 1000
 

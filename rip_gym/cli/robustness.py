@@ -1,4 +1,7 @@
-"""Layer 7: ``rip-gym robustness``, every controller scored on sweeps of one factor each (:mod:`rip_gym.evaluation.robustness`)."""
+"""Layer 7: ``rip-gym robustness``, controllers scored on sweeps of one factor each.
+
+The suite and its scores are :mod:`rip_gym.evaluation.robustness`'s.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +9,7 @@ import argparse
 import sys
 import time
 
+from rip_gym.cli.compare import exit_status
 from rip_gym.cli.options import (
     POLICY_SPECS_HELP,
     add_examples,
@@ -16,7 +20,6 @@ from rip_gym.cli.options import (
     seed_list,
     seeds,
 )
-from rip_gym.cli.compare import exit_status
 from rip_gym.evaluation.compare import OK
 from rip_gym.evaluation.robustness import (
     CRITERIA,
@@ -56,13 +59,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help=f"{POLICY_SPECS_HELP} (default: {','.join(DEFAULT_POLICIES)})",
     )  # fmt: skip
     parser.add_argument(
-        "--criteria", type=_criteria, metavar="A,B,...", help="comma-separated criteria, as listed above (default: all)"
+        "--criteria",
+        type=_criteria,
+        metavar="A,B,...",
+        help="comma-separated criteria, as listed above (default: all)",
     )
     parser.add_argument(
         "--quick", action="store_true",
         help=f"{QUICK_LEVELS} levels a sweep and 1 repetition, unless --levels or --seeds say otherwise",
     )  # fmt: skip
-    parser.add_argument("--levels", type=integer(2), metavar="N", help=f"levels of each sweep (default {LEVELS})")
+    parser.add_argument(
+        "--levels", type=integer(2), metavar="N", help=f"levels of each sweep (default {LEVELS})"
+    )
     parser.add_argument(
         "--seeds", type=seeds, metavar="N|A-B|A,B,...",
         help=f"the repetitions of every level, by their reset seeds: N, seeds 0 to N - 1; or the seeds "

@@ -82,10 +82,10 @@ from rip_gym.sim.simulator import ANGLE_RANGE
 
 __all__ = [
     "DEFAULT_OUT",
-    "bar_figure",
     "NOMINAL",
     "SCENARIOS_FILE",
     "Task",
+    "bar_figure",
     "compare",
     "format_table",
     "load_scenarios",

@@ -1,4 +1,4 @@
-"""Layer 5: the robustness suite, ``rip-gym robustness``: every controller scored on sweeps of one factor each.
+"""Layer 5: the robustness suite, ``rip-gym robustness``: controllers scored on sweeps of one factor each.
 
 A criterion sweeps one factor of the env over levels (the model criterion sweeps each of
 ten parameters over its own levels) while every controller keeps its nominal model: a
@@ -18,9 +18,10 @@ or ``"final"``, DFKI's rule on the final state alone (:func:`final_success`).
 
 The compute budget is measured, not simulated: its levels are budgets, fractions of
 dt, and a level counts when the policy's 99th-percentile step time, measured on the
-nominal env one episode at a time (as a real-time controller runs), fits in it. It
-depends on the machine and its load, so it stands beside the overall score, not in it,
-and the rest of the table is the same bit for bit for the same seeds.
+nominal env one episode at a time (as a real-time controller runs) in this process after
+the sweeps, fits in it. It depends on the machine and its load, so it is measured on every
+run (not cached) and stands beside the overall score, not in it; the rest of the table is
+the same bit for bit for the same seeds.
 
 The criteria, their factors and ranges are :data:`CRITERIA`; ``describe(criterion)``
 says them in a line.
@@ -108,7 +109,10 @@ _NOMINAL_DT = 0.005
 # this stands in as its unit, an eighth of the arm's Fc1 (0.008 N·m).
 _FC2_UNIT = 0.001
 # Pushes: Gaussian pulses of σ = 50 ms (DFKI's 0.05-0.1 s), one a second on average on
-# either joint, from 2 s on, after every shipped controller's swing-up; the peak is swept.
+# either joint (DFKI push both), from 2 s on, after every shipped controller's swing-up; the
+# peak is swept. A push on the arm, against the motor's 0.45 N·m, is harmless up to 0.3 N·m;
+# on the pendulum (its largest gravity torque is 0.022 N·m) one of 0.03 N·m already fells
+# some, so the episodes that fail are those with a pendulum push.
 _PUSHES = {"rate": 1.0, "width": 0.05, "joint": "either", "after": 2.0}
 
 
@@ -152,7 +156,7 @@ class Sweep:
             values = [self.low * (self.high / self.low) ** f for f in fractions]
         else:
             values = [self.low + (self.high - self.low) * f for f in fractions]
-        return [int(round(v)) if self.integer else v for v in values]
+        return [round(v) if self.integer else v for v in values]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -225,7 +229,7 @@ CRITERIA: tuple[Criterion, ...] = (
     Criterion("torque-noise", "DFKI", (_keyword("torque_noise", "N·m std", 0.0, 0.5),)),
     Criterion("torque-response", "DFKI", (_keyword("torque_lag", "s", 0.0, 0.05),)),
     Criterion("time-delay", "DFKI", (_keyword("action_delay", "s", 0.0, 0.04),)),
-    Criterion("perturbations", "DFKI", (Sweep("push_peak", "N·m", 0.0, 0.05, _pushes_env),)),
+    Criterion("perturbations", "DFKI", (Sweep("push_peak", "N·m", 0.0, 0.2, _pushes_env),)),
     Criterion("encoder-counts", "rip-gym", (
         _keyword("encoder_counts", "counts/turn", 256, 4096, off=1024, geometric=True, integer=True),
     )),
@@ -325,7 +329,9 @@ def criterion_score(cells: Sequence[Sequence[bool] | None]) -> float | None:
     return sum(level_counts(c) for c in cells) / len(cells)  # type: ignore[arg-type]
 
 
-def scores(cells: Mapping[str, Sequence[Sequence[bool] | None]], overall: Sequence[str]) -> dict[str, float | None]:
+def scores(
+    cells: Mapping[str, Sequence[Sequence[bool] | None]], overall: Sequence[str]
+) -> dict[str, float | None]:
     """Each criterion's score (:func:`criterion_score` of its cells) and ``"overall"``, the
     mean of the scores of the criteria `overall` names (None if one is None)."""
     out = {name: criterion_score(c) for name, c in cells.items()}
@@ -407,18 +413,29 @@ def robustness(
     cells, scenarios = plan(chosen, levels)
     for name, env in scenarios.items():  # an env keyword this rip-gym lacks fails here, not in a worker
         check_scenario(name, env)
-    run = functools.partial(compare, policies, seeds=seeds, workers=workers, out=out, progress=progress,
-                            fresh=fresh, backend=backend, address=address)  # fmt: skip
-    results = run(scenarios) if scenarios else []
-    # The compute budget of a real-time controller: one rig, one episode at a time.
-    timings = run({COMPUTE_SCENARIO: {}}, batch=1) if any(c.measured for c in chosen) else []
+    results = compare(policies, scenarios, seeds, workers, out, progress, fresh, backend=backend,
+                      address=address) if scenarios else []  # fmt: skip
+    timings = _timings(policies, seeds, progress) if any(c.measured for c in chosen) else []
     board = _board(chosen, levels, cells, results, timings, success)
     board["settings"].update(seeds=list(seeds), policies=list(policies))
     return board
 
 
-def _board(chosen: Sequence[Criterion], levels: int, cells: Sequence[Cell], results: Sequence[Mapping[str, Any]],
-           timings: Sequence[Mapping[str, Any]], success: str) -> dict[str, Any]:  # fmt: skip
+def _timings(policies: Sequence[str], seeds: Sequence[int], progress: bool | None) -> list[dict[str, Any]]:
+    """The compute times of a real-time controller: one rig, one episode at a time, the
+    policies one after another in this process, so that no task of ours competes for a
+    core; measured afresh every run (not cached), as they are the machine's now."""
+    return compare(policies, {COMPUTE_SCENARIO: {}}, seeds, workers=1, out=None, progress=progress, batch=1)
+
+
+def _board(
+    chosen: Sequence[Criterion],
+    levels: int,
+    cells: Sequence[Cell],
+    results: Sequence[Mapping[str, Any]],
+    timings: Sequence[Mapping[str, Any]],
+    success: str,
+) -> dict[str, Any]:
     """The leaderboard of :func:`robustness` from the tasks' results."""
     by_task = {(r["policy"], r["scenario"]): r for r in results}
     timing = {r["policy"]: r for r in timings}
@@ -446,8 +463,9 @@ def _board(chosen: Sequence[Criterion], levels: int, cells: Sequence[Cell], resu
     }  # fmt: skip
 
 
-def _curves(chosen: Sequence[Criterion], cells: Sequence[Cell],
-            outcome: Mapping[Cell, list[bool] | None]) -> dict[str, dict[str, list[float | None]]]:  # fmt: skip
+def _curves(
+    chosen: Sequence[Criterion], cells: Sequence[Cell], outcome: Mapping[Cell, list[bool] | None]
+) -> dict[str, dict[str, list[float | None]]]:
     """Per criterion and sweep, the success rate at each level (None where it did not run)."""
     return {
         c.name: {
@@ -472,9 +490,11 @@ def _criterion_json(criterion: Criterion, levels: int) -> dict[str, Any]:
 def _columns(board: Mapping[str, Any]) -> list[str]:
     """The score columns: the simulated criteria, overall, then the measured ones."""
     criteria = board["criteria"]
-    return [c["name"] for c in criteria if not c["measured"]] + ["overall"] + [
-        c["name"] for c in criteria if c["measured"]
-    ]
+    return (
+        [c["name"] for c in criteria if not c["measured"]]
+        + ["overall"]
+        + [c["name"] for c in criteria if c["measured"]]
+    )
 
 
 def _score_cell(value: float | None) -> str:
@@ -488,7 +508,9 @@ def format_leaderboard(board: Mapping[str, Any]) -> str:
     measured = {c["name"] for c in board["criteria"] if c["measured"]}
     header = [f"{name} †" if name in measured else name for name in columns]
     lines = ["| policy | " + " | ".join(header) + " |", "|---|" + "---:|" * len(columns)]
-    lines += [f"| {r['policy']} | " + " | ".join(_score_cell(r[c]) for c in columns) + " |" for r in board["rows"]]
+    lines += [
+        f"| {r['policy']} | " + " | ".join(_score_cell(r[c]) for c in columns) + " |" for r in board["rows"]
+    ]
     return "\n".join([*lines, "", *_notes(board, measured), *problem_lines(board["results"])])
 
 
@@ -496,22 +518,31 @@ def _notes(board: Mapping[str, Any], measured: set[str]) -> list[str]:
     settings = board["settings"]
     seeds = settings["seeds"]
     rule = (
-        f"swung up and held to the end (|wrap(θ2 − π/2)| < {settings['tolerance']:g} rad, >= {settings['min_hold']:g} s)"
+        f"swung up and held to the end (|wrap(θ2 − π/2)| < {settings['tolerance']:g} rad, "
+        f">= {settings['min_hold']:g} s)"
         if settings["success"] == "held"
         else f"DFKI's final-state rule (|wrap(θ2 − π/2)| < {settings['final_angle']:g} rad, "
         f"|θ̇1|, |θ̇2| < {settings['final_rate']:g} rad/s at the end)"
     )  # fmt: skip
     episodes = sum(len(r.get("episodes", ())) for r in board["results"])
     notes = [
-        f"Score: the fraction of a criterion's {settings['levels']} levels (model: of all its (parameter, level) "
-        f"cells) at which more than half of {len(seeds)} repetitions (reset seeds {', '.join(map(str, seeds))}) "
-        f"succeed; overall: the mean of the simulated criteria. Success: {rule}. {episodes} episodes.",
+        (
+            f"Score: the fraction of a criterion's {settings['levels']} levels (model: of all its "
+            f"(parameter, level) cells) at which more than half of {len(seeds)} repetitions (reset seeds "
+            f"{', '.join(map(str, seeds))}) succeed; overall: the mean of the simulated criteria. "
+            f"Success: {rule}. {episodes} episodes."
+        ),
         "",
         *[f"- {c['description']}" for c in board["criteria"]],
     ]
     if measured:
-        notes += ["", "† measured, machine dependent, not in overall: a level (a budget, a fraction of dt) counts "
-                  "when the policy's p99 step time, one episode at a time on the nominal env, fits in it."]  # fmt: skip
+        notes += [
+            "",
+            (
+                "† measured, machine dependent, not in overall: a level (a budget, a fraction of dt) counts "
+                "when the policy's p99 step time, one episode at a time on the nominal env, fits in it."
+            ),
+        ]
     return notes
 
 
@@ -557,13 +588,15 @@ def _curves_figure(board: Mapping[str, Any]) -> Any:
             ax.plot(sweep["levels"], rates, marker=".", linewidth=1.0, label=label)
         if sweep["geometric"]:
             ax.set_xscale("log")
-        title = criterion["name"] if len(criterion["sweeps"]) == 1 else f"{criterion['name']}: {sweep['name']}"
+        title = (
+            criterion["name"] if len(criterion["sweeps"]) == 1 else f"{criterion['name']}: {sweep['name']}"
+        )
         ax.set_title(title, fontsize="small")
         ax.set_xlabel(f"{sweep['name']} ({sweep['unit']})", fontsize="x-small")
         ax.set_ylim(-5, 105)
         ax.tick_params(labelsize="x-small")
         ax.grid(True, linewidth=0.4, alpha=0.5)
-    for ax in list(axes.flat)[len(panels):]:
+    for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     axes.flat[0].set_ylabel("success (%)", fontsize="x-small")
     handles, names = axes.flat[0].get_legend_handles_labels()
