@@ -12,11 +12,11 @@ from rip_gym.cli.options import (
     POLICY_SPECS_HELP,
     SEEDS_HELP,
     add_batch,
+    add_cached_output,
     add_examples,
     add_jobs,
     existing_file,
     integer,
-    output_folder,
     policy_specs,
     seed_list,
     seeds,
@@ -33,7 +33,7 @@ from rip_gym.evaluation.compare import (
 )
 from rip_gym.policies.registry import policy_names
 
-__all__ = ["configure", "exit_status", "run"]
+__all__ = ["configure", "exit_status", "interrupted", "run"]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -51,11 +51,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--seed", type=integer(0), help="seed of the first of --seeds N (default 0)")
     add_jobs(parser, "tasks")
-    parser.add_argument(
-        "--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
-    )
-    parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_cached_output(parser, DEFAULT_OUT)
     add_batch(parser)
     add_examples(
         parser,
@@ -92,9 +88,7 @@ def run(args: argparse.Namespace) -> int:
             backend=args.backend, address=args.address,
         )  # fmt: skip
     except KeyboardInterrupt:
-        print(f"rip-gym compare: interrupted; finished tasks are in {args.out}/cache: run again to resume",
-              file=sys.stderr)  # fmt: skip
-        return 130
+        return interrupted("compare", args.out)
     wall = time.perf_counter() - start
     print(format_table(results))
     ran = sorted({r["policy"] for r in results if r["status"] == OK})
@@ -105,6 +99,12 @@ def run(args: argparse.Namespace) -> int:
     for name, path in write_outputs(results, args.out, scenarios).items():
         print(f"{name}: {path}")
     return exit_status(results, args.policies is not None)
+
+
+def interrupted(command: str, out: object) -> int:
+    """Say that `command` was interrupted and where its finished tasks are; 130, the exit status."""
+    print(f"rip-gym {command}: interrupted; finished tasks are in {out}/cache: run again to resume", file=sys.stderr)
+    return 130
 
 
 def exit_status(results: Sequence[Mapping[str, Any]], requested: bool) -> int:

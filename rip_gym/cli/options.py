@@ -31,6 +31,7 @@ __all__ = [
     "HelpFormatter",
     "OneLineParser",
     "add_batch",
+    "add_cached_output",
     "add_examples",
     "add_jobs",
     "add_key_values",
@@ -262,6 +263,13 @@ def add_batch(parser: argparse.ArgumentParser) -> None:
         help="episodes run at once on the native vector env, for a policy that takes a batch: "
         "auto (default: all, up to 1000), or N; 1 runs them one at a time (same results but for compute times)",
     )  # fmt: skip
+
+
+def add_cached_output(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--out``, ``--fresh`` and ``--no-progress``: where a run of cached tasks writes (`default`)."""
+    parser.add_argument("--out", type=output_folder, default=default, help=f"output folder (default {default})")
+    parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def add_jobs(parser: argparse.ArgumentParser, what: str) -> None:

@@ -9,13 +9,13 @@ import argparse
 import sys
 import time
 
-from rip_gym.cli.compare import exit_status
+from rip_gym.cli.compare import exit_status, interrupted
 from rip_gym.cli.options import (
     POLICY_SPECS_HELP,
+    add_cached_output,
     add_examples,
     add_jobs,
     integer,
-    output_folder,
     policy_specs,
     seed_list,
     seeds,
@@ -82,11 +82,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "DFKI's tolerance (0.35 rad of upright, both joints below 1 rad/s)",
     )  # fmt: skip
     add_jobs(parser, "tasks")
-    parser.add_argument(
-        "--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
-    )
-    parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_cached_output(parser, DEFAULT_OUT)
     add_examples(
         parser,
         "rip-gym robustness --quick",
@@ -98,18 +94,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """``rip-gym robustness``: run the suite, print the leaderboard, write the outputs.
 
-    Returns
-    -------
-    int
-        0 if every task ran, or was skipped (a model or package missing here) without
-        having been asked for by ``--policies``; 1 if a task failed, a requested policy
-        was skipped, or nothing ran (then no output is written); 130 if interrupted
-        (finished tasks stay in ``OUT/cache``).
-
-    Raises
-    ------
-    ValueError
-        For an unknown policy or a policy argument its entry point does not take.
+    Returns the exit status of :func:`rip_gym.cli.compare.run`, for the same reasons;
+    raises ValueError for an unknown policy or a policy argument its entry point does
+    not take, before anything runs.
     """
     repetitions = seed_list(args.seeds if args.seeds is not None else 1 if args.quick else REPETITIONS, None)
     levels = args.levels or (QUICK_LEVELS if args.quick else LEVELS)
@@ -121,9 +108,7 @@ def run(args: argparse.Namespace) -> int:
             fresh=args.fresh, backend=args.backend, address=args.address,
         )  # fmt: skip
     except KeyboardInterrupt:
-        print(f"rip-gym robustness: interrupted; finished tasks are in {args.out}/cache: run again to resume",
-              file=sys.stderr)  # fmt: skip
-        return 130
+        return interrupted("robustness", args.out)
     wall = time.perf_counter() - start
     print(format_leaderboard(board))
     results = board["results"]
