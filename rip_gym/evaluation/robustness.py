@@ -64,6 +64,7 @@ __all__ = [
     "CRITERIA",
     "DEFAULT_OUT",
     "DEFAULT_POLICIES",
+    "EPISODE",
     "FINAL_ANGLE",
     "FINAL_RATE",
     "LEVELS",
@@ -73,6 +74,7 @@ __all__ = [
     "Cell",
     "Criterion",
     "Sweep",
+    "chosen_criteria",
     "criterion_score",
     "describe",
     "final_success",
@@ -197,6 +199,7 @@ def _dt_env(level: float) -> dict[str, Any]:
 
 
 def _pushes_env(level: float) -> dict[str, Any]:
+    """Pushes of peak `level` N·m (:data:`_PUSHES` otherwise); {} for none."""
     return {"pushes": {**_PUSHES, "peak": level}} if level else {}
 
 
