@@ -581,6 +581,8 @@ def write_leaderboard(board: Mapping[str, Any], out: str | os.PathLike[str]) -> 
 
 def _curves_figure(board: Mapping[str, Any]) -> Any:
     """A subplot per sweep: success rate (%) against the level, a line per policy."""
+    from matplotlib.ticker import NullFormatter
+
     panels = [(c, s) for c in board["criteria"] for s in c["sweeps"]]
     columns = min(4, len(panels))
     rows = math.ceil(len(panels) / columns)
@@ -591,6 +593,8 @@ def _curves_figure(board: Mapping[str, Any]) -> Any:
             ax.plot(sweep["levels"], rates, marker=".", linewidth=1.0, label=label)
         if sweep["geometric"]:
             ax.set_xscale("log")
+            # labels at the decades only: within one decade, the minor ones overlap
+            ax.xaxis.set_minor_formatter(NullFormatter())
         title = (
             criterion["name"] if len(criterion["sweeps"]) == 1 else f"{criterion['name']}: {sweep['name']}"
         )
