@@ -5,15 +5,19 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 from rip_gym.cli.options import (
+    POLICY_SPECS_HELP,
     SEEDS_HELP,
     add_batch,
+    add_cached_output,
     add_examples,
     add_jobs,
     existing_file,
     integer,
-    output_folder,
+    policy_specs,
     seed_list,
     seeds,
 )
@@ -29,21 +33,14 @@ from rip_gym.evaluation.compare import (
 )
 from rip_gym.policies.registry import policy_names
 
-__all__ = ["configure", "run"]
-
-
-def _names(text: str) -> list[str]:
-    names = [name.strip() for name in text.split(",") if name.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError(f"no policy names in {text!r}; give A,B,... (see rip-gym evaluate --help)")
-    return names
+__all__ = ["configure", "exit_status", "interrupted", "run"]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym compare`` to `parser` and set :func:`run` as its ``run``."""
     parser.add_argument(
-        "--policies", type=_names, metavar="A,B,...",
-        help="comma-separated policy names (default: every registered controller; those that cannot be built here are skipped)",
+        "--policies", type=policy_specs, metavar="A,B,...",
+        help=f"{POLICY_SPECS_HELP} (default: every registered controller; those that cannot be built here are skipped)",
     )  # fmt: skip
     parser.add_argument(
         "--scenarios", type=existing_file, metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
@@ -54,15 +51,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     parser.add_argument("--seed", type=integer(0), help="seed of the first of --seeds N (default 0)")
     add_jobs(parser, "tasks")
-    parser.add_argument(
-        "--out", type=output_folder, default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})"
-    )
-    parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_cached_output(parser, DEFAULT_OUT)
     add_batch(parser)
     add_examples(
         parser,
-        "rip-gym compare --policies nmpc,energy,sac --seeds 5",
+        "rip-gym compare --policies nmpc,nmpc:release=0.4,energy,sac --seeds 5",
         "rip-gym compare --seeds 0-9 --workers 4 --out results/compare-10",
     )
     parser.set_defaults(run=run)
@@ -82,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     Raises
     ------
     ValueError
-        For a bad scenario file or an unknown policy.
+        For a bad scenario file, an unknown policy or a policy argument its entry point does not take.
     """
     episodes = seed_list(args.seeds, args.seed)
     scenarios = load_scenarios(args.scenarios)
@@ -95,9 +88,7 @@ def run(args: argparse.Namespace) -> int:
             backend=args.backend, address=args.address,
         )  # fmt: skip
     except KeyboardInterrupt:
-        print(f"rip-gym compare: interrupted; finished tasks are in {args.out}/cache: run again to resume",
-              file=sys.stderr)  # fmt: skip
-        return 130
+        return interrupted("compare", args.out)
     wall = time.perf_counter() - start
     print(format_table(results))
     ran = sorted({r["policy"] for r in results if r["status"] == OK})
@@ -107,6 +98,17 @@ def run(args: argparse.Namespace) -> int:
     print(f"\n{len(ran)} policies × {len(scenarios)} scenarios × {len(episodes)} seeds in {wall:.1f} s")
     for name, path in write_outputs(results, args.out, scenarios).items():
         print(f"{name}: {path}")
+    return exit_status(results, args.policies is not None)
+
+
+def interrupted(command: str, out: object) -> int:
+    """Say that `command` was interrupted and where its finished tasks are; 130, the exit status."""
+    print(f"rip-gym {command}: interrupted; finished tasks are in {out}/cache: run again to resume", file=sys.stderr)
+    return 130
+
+
+def exit_status(results: Sequence[Mapping[str, Any]], requested: bool) -> int:
+    """1 if a task failed, or was skipped when its policy was asked for (`requested`:
+    ``--policies`` given); else 0."""
     failed = any(r["status"] == FAILED for r in results)
-    requested = args.policies is not None and any(r["status"] == SKIPPED for r in results)
-    return 1 if failed or requested else 0
+    return 1 if failed or (requested and any(r["status"] == SKIPPED for r in results)) else 0

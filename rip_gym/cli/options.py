@@ -22,14 +22,16 @@ from collections.abc import Callable
 from typing import NoReturn
 
 from rip_gym.jobs import BACKENDS
-from rip_gym.policies.registry import policy_names
+from rip_gym.policies.registry import parse_policy_spec, policy_names, split_policy_specs
 from rip_gym.training.sweep import parse_seeds
 
 __all__ = [
+    "POLICY_SPECS_HELP",
     "SEEDS_HELP",
     "HelpFormatter",
     "OneLineParser",
     "add_batch",
+    "add_cached_output",
     "add_examples",
     "add_jobs",
     "add_key_values",
@@ -41,6 +43,7 @@ __all__ = [
     "output_file_ending",
     "output_folder",
     "policies_help",
+    "policy_specs",
     "real",
     "seed_list",
     "seeds",
@@ -128,6 +131,27 @@ def seed_list(given: int | list[int], seed: int | None) -> list[int]:
     if seed is not None:
         raise ValueError(f"--seed {seed} with --seeds naming the seeds: --seed is where --seeds N starts")
     return given
+
+
+#: What ``--policies`` takes, for its help.
+POLICY_SPECS_HELP = (
+    "comma-separated policy specs, NAME or NAME:KEY=VALUE[:KEY=VALUE...] with the policy's arguments "
+    "as Python literals (nmpc:swing_up.horizon=0.3,lqr), so that variants of one policy stand side by side"
+)
+
+
+def policy_specs(text: str) -> list[str]:
+    """An argparse type for ``--policies``: a comma list of policy specs (``nmpc:release=0.5,lqr``),
+    each well formed; their names and arguments are checked against the registry later."""
+    specs = split_policy_specs(text)
+    if not specs:
+        raise argparse.ArgumentTypeError(f"no policy names in {text!r}; give A,B,... (see rip-gym evaluate --help)")
+    for spec in specs:
+        try:
+            parse_policy_spec(spec)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+    return specs
 
 
 def add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:
@@ -239,6 +263,13 @@ def add_batch(parser: argparse.ArgumentParser) -> None:
         help="episodes run at once on the native vector env, for a policy that takes a batch: "
         "auto (default: all, up to 1000), or N; 1 runs them one at a time (same results but for compute times)",
     )  # fmt: skip
+
+
+def add_cached_output(parser: argparse.ArgumentParser, default: str) -> None:
+    """``--out``, ``--fresh`` and ``--no-progress``: where a run of cached tasks writes (`default`)."""
+    parser.add_argument("--out", type=output_folder, default=default, help=f"output folder (default {default})")
+    parser.add_argument("--fresh", action="store_true", help="ignore the cached results in OUT/cache")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def add_jobs(parser: argparse.ArgumentParser, what: str) -> None:

@@ -6,7 +6,10 @@ same seeded episodes in every scenario (episode j of a scenario resets with
 ``seed + j``, as in :func:`rip_gym.evaluation.evaluate.evaluate`), so the same seeds give the
 same table, compute times excepted.
 
-Each (policy, scenario) pair is one task, run in a worker process with all its
+A policy is named by a spec, its name with the arguments of its entry point
+(``nmpc:release=0.5``; :func:`rip_gym.policies.registry.parse_policy_spec`), so that
+variants of one controller stand side by side; every spec is checked before anything
+runs. Each (policy, scenario) pair is one task, run in a worker process with all its
 seeds, so that a policy's model or gains are built once per task. A policy that
 cannot be built here (a missing model file: ``PolicyUnavailable``; a missing package:
 ``ImportError``) is reported as skipped, any other error as failed, each with the
@@ -24,7 +27,7 @@ Output, in ``--out``: ``table.md`` (also printed), ``results.csv``,
 ``results.json``, ``success.png`` (success rate per scenario) and
 ``trajectories.png`` (θ2 of the first seed in the nominal scenario, per policy);
 ``cache/`` keeps each task's result, keyed on everything that decides it (the env
-keywords, the seeds, the metrics' settings, and the policy's :func:`policy_fingerprint`:
+keywords, the seeds, the metrics' settings, the policy's arguments and its :func:`policy_fingerprint`:
 rip-gym's version and source, the source of the policy's package, the model files it
 loads), so that an interrupted or extended comparison reruns only what is missing
 and a changed policy or model is run again (``--fresh`` ignores the cache).
@@ -69,7 +72,8 @@ from rip_gym.policies.registry import (
     entry_point,
     load_entry_point,
     make_policy,
-    policy_names,
+    parse_policy_spec,
+    parse_policy_specs,
     registrations,
     restore,
 )
@@ -81,14 +85,19 @@ __all__ = [
     "NOMINAL",
     "SCENARIOS_FILE",
     "Task",
+    "bar_figure",
     "compare",
     "format_table",
     "load_scenarios",
+    "new_figure",
     "policy_fingerprint",
+    "problem_lines",
     "run_task",
+    "save_figure",
     "success_figure",
     "upright_fraction",
     "write_outputs",
+    "write_text",
 ]
 
 #: The scenarios shipped with the package.
@@ -97,7 +106,7 @@ DEFAULT_OUT = "results/compare"
 #: The scenario whose first episode is plotted per policy.
 NOMINAL = "nominal"
 # Part of the cache key: bump it when a change alters the results of the same settings.
-_CACHE_VERSION = 3
+_CACHE_VERSION = 4
 
 OK, SKIPPED, FAILED = "ok", "skipped", "failed"
 
@@ -197,7 +206,8 @@ class Task:
     Attributes
     ----------
     policy : str
-        A registered policy name.
+        A policy spec: a registered name, with the arguments of its entry point if any
+        (``nmpc:release=0.5``).
     scenario : str
         The scenario's name.
     env : dict
@@ -219,6 +229,7 @@ class Task:
         return {
             "version": _CACHE_VERSION,
             "policy": self.policy,
+            "policy_kwargs": parse_policy_spec(self.policy).kwargs,
             "fingerprint": self.fingerprint,
             "env": self.env,
             "seeds": list(self.seeds),
@@ -263,7 +274,8 @@ def _run_task(task: Task, batch: int | None) -> dict[str, Any]:
     env = make_env(**task.env)
     try:
         try:
-            agent = make_policy(task.policy, env)
+            spec = parse_policy_spec(task.policy)
+            agent = make_policy(spec.name, env, **spec.kwargs)
             body = _run_episodes(env, task, agent, batch)
         except (PolicyUnavailable, ImportError) as err:  # not here: a missing model file or package
             return {**head, "status": SKIPPED, "reason": f"{type(err).__name__}: {err}"}
@@ -330,7 +342,11 @@ def _run_episodes(env: Any, task: Task, agent: Any, batch: int | None) -> dict[s
     rows, compute, trajectory = [], [], None
     for group in record(env, task.env, agent, task.seeds, batch):
         for result in group:
-            rows.append({**ev.episode_metrics(result), "upright_fraction": upright_fraction(result.states)})
+            rows.append({
+                **ev.episode_metrics(result),
+                "upright_fraction": upright_fraction(result.states),
+                "final_state": result.states[-1].tolist(),  # for a rule on the end alone (rip-gym robustness)
+            })  # fmt: skip
             compute.append(result.compute_times)
             if trajectory is None:
                 trajectory = {
@@ -366,7 +382,8 @@ def compare(
     Parameters
     ----------
     policies : sequence of str
-        Registered policy names.
+        Policy specs: registered names, each with the arguments of its entry point if
+        any (``nmpc:release=0.5``; :func:`rip_gym.policies.registry.parse_policy_spec`).
     scenarios : mapping
         ``{name: env keyword arguments}`` (:func:`load_scenarios`).
     seeds : sequence of int
@@ -398,19 +415,22 @@ def compare(
     Raises
     ------
     ValueError
-        For an unknown policy name, no seeds, or ``workers < 1``.
+        For a malformed policy spec, an unknown policy name or argument, a policy given
+        twice, no seeds, or ``workers < 1``; all before anything runs.
     """
-    unknown = sorted(set(policies) - set(policy_names()))
-    if unknown:
-        raise ValueError(f"unknown policies {unknown}; allowed: {policy_names()}")
+    specs = parse_policy_specs(policies)
     if not seeds:
         raise ValueError("give at least one seed")
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if workers > 1 and backend == "local":  # Ray sends callables by value (cloudpickle)
         _check_sendable(registrations())
-    prints = {p: policy_fingerprint(p) for p in policies}
-    tasks = [Task(p, s, dict(kw), tuple(seeds), prints[p]) for s, kw in scenarios.items() for p in policies]
+    prints = {s.name: policy_fingerprint(s.name) for s in specs}
+    tasks = [
+        Task(spec.text, name, dict(kw), tuple(seeds), prints[spec.name])
+        for name, kw in scenarios.items()
+        for spec in specs
+    ]
     cache = None if out is None else pathlib.Path(out) / "cache"
     results: list[dict[str, Any] | None] = [None if fresh else _cached(cache, t) for t in tasks]
     todo = [i for i, r in enumerate(results) if r is None]
@@ -497,7 +517,7 @@ def format_table(results: Sequence[Mapping[str, Any]]) -> str:
             ),
         ]
         lines += _runaway_lines(done)
-    lines += _problem_lines(results)
+    lines += problem_lines(results)
     return "\n".join(lines)
 
 
@@ -521,8 +541,10 @@ def _span(seeds: Sequence[int]) -> str:
     return f"{seeds[0]}…{seeds[-1]}" if consecutive else ", ".join(map(str, seeds))
 
 
-def _problem_lines(results: Sequence[Mapping[str, Any]]) -> list[str]:
-    # One line per (status, policy, reason): a missing model is the same in every scenario.
+def problem_lines(results: Sequence[Mapping[str, Any]]) -> list[str]:
+    """A "Not run:" block listing the skipped and failed tasks, one line per (status,
+    policy, reason) with the scenarios it holds for (a missing model is the same in
+    every scenario); no lines if every task ran."""
     groups: dict[tuple[str, str, str], list[str]] = {}
     for r in results:
         if r["status"] != OK:
@@ -554,7 +576,8 @@ def _csv_text(results: Sequence[Mapping[str, Any]]) -> str:
     return buffer.getvalue()
 
 
-def _write_text(text: str, path: pathlib.Path) -> pathlib.Path:
+def write_text(text: str, path: pathlib.Path) -> pathlib.Path:
+    """Write `text` (UTF-8) to `path`, atomically."""
     with atomic_open(path) as fh:
         fh.write(text.encode("utf-8"))
     return path
@@ -579,8 +602,8 @@ def write_outputs(
         "results": [{k: v for k, v in r.items() if k != "trajectory"} for r in results],
     }
     paths = {
-        "table": _write_text(format_table(results) + "\n", out / "table.md"),
-        "csv": _write_text(_csv_text(results), out / "results.csv"),
+        "table": write_text(format_table(results) + "\n", out / "table.md"),
+        "csv": write_text(_csv_text(results), out / "results.csv"),
         "json": ev.save_json(summary, out / "results.json"),
         "success": plot_success(results, out / "success.png"),
     }
@@ -593,17 +616,19 @@ def write_outputs(
 # --- plots -------------------------------------------------------------------------------
 
 
-def _figure(size: tuple[float, float]) -> tuple[Any, Any]:
+def new_figure(size: tuple[float, float], rows: int = 1, columns: int = 1) -> tuple[Any, Any]:
+    """A figure of `size` (inches) and its axes, one or a (`rows`, `columns`) array."""
     # An own Agg canvas, not pyplot: no backend or global state (see rip_gym.plotting).
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=size, dpi=100, layout="constrained")
     FigureCanvasAgg(fig)
-    return fig, fig.subplots()
+    return fig, fig.subplots(rows, columns, squeeze=rows * columns == 1)
 
 
-def _save_figure(fig: Any, path: pathlib.Path) -> pathlib.Path:
+def save_figure(fig: Any, path: pathlib.Path) -> pathlib.Path:
+    """Write `fig` to `path` as PNG, atomically."""
     with atomic_open(path) as fh:
         fig.savefig(fh, format="png")
     return path
@@ -612,28 +637,39 @@ def _save_figure(fig: Any, path: pathlib.Path) -> pathlib.Path:
 def plot_success(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> pathlib.Path:
     """Grouped bars of the success rate (%): one group per scenario, one bar per policy,
     each labelled with its value (so that a 0 % bar is seen too)."""
-    return _save_figure(success_figure(results), pathlib.Path(path))
+    return save_figure(success_figure(results), pathlib.Path(path))
 
 
 def success_figure(results: Sequence[Mapping[str, Any]]) -> Any:
     """The matplotlib figure of :func:`plot_success`."""
     done = [r for r in results if r["status"] == OK]
-    scenarios = list(dict.fromkeys(r["scenario"] for r in results))
-    policies = list(dict.fromkeys(r["policy"] for r in done))
     rate = {(r["policy"], r["scenario"]): r["aggregate"]["swung_up_rate"] for r in done}
-    fig, ax = _figure((max(6.0, 1.2 * len(scenarios) * math.sqrt(max(len(policies), 1))), 4.0))
-    width = 0.8 / max(len(policies), 1)
-    x = np.arange(len(scenarios))
-    for k, policy in enumerate(policies):
-        heights = [100 * rate.get((policy, s), math.nan) for s in scenarios]
-        bars = ax.bar(x + (k - (len(policies) - 1) / 2) * width, heights, width, label=policy)
+    return bar_figure(
+        list(dict.fromkeys(r["scenario"] for r in results)),
+        list(dict.fromkeys(r["policy"] for r in done)),
+        lambda policy, scenario: 100 * rate.get((policy, scenario), math.nan),
+        "success rate (%)",
+        "swung up and held, per scenario",
+    )
+
+
+def bar_figure(groups: Sequence[str], series: Sequence[str], value: Callable[[str, str], float],
+               ylabel: str, title: str) -> Any:  # fmt: skip
+    """Grouped bars of percentages: a group per `groups` entry, a bar per `series` entry
+    of height ``value(series, group)`` (NaN: none), each labelled with its value."""
+    fig, ax = new_figure((max(6.0, 1.2 * len(groups) * math.sqrt(max(len(series), 1))), 4.0))
+    width = 0.8 / max(len(series), 1)
+    x = np.arange(len(groups))
+    for k, name in enumerate(series):
+        heights = [value(name, group) for group in groups]
+        bars = ax.bar(x + (k - (len(series) - 1) / 2) * width, heights, width, label=name)
         ax.bar_label(bars, fmt="%.0f", fontsize="x-small", padding=1)
-    ax.set_xticks(x, scenarios)
+    ax.set_xticks(x, groups)
     ax.set_ylim(0, 112)  # room for the labels of 100 % bars
-    ax.set_ylabel("success rate (%)")
-    ax.set_title("swung up and held, per scenario")
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
     ax.grid(True, axis="y", linewidth=0.4, alpha=0.5)
-    if policies:
+    if series:
         ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))  # clear of the bars
     return fig
 
@@ -652,7 +688,7 @@ def wrapped_degrees(t: Sequence[float], angles: Sequence[float]) -> tuple[np.nda
 
 def plot_trajectories(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> pathlib.Path:
     """θ2 (degrees, wrapped) of each result's first episode over time, one line per policy."""
-    fig, ax = _figure((8.0, 4.0))
+    fig, ax = new_figure((8.0, 4.0))
     for r in results:
         trajectory = r["trajectory"]
         ax.plot(*wrapped_degrees(trajectory["t"], trajectory["theta2"]), linewidth=1.0, label=r["policy"])
@@ -665,4 +701,4 @@ def plot_trajectories(results: Sequence[Mapping[str, Any]], path: str | os.PathL
     ax.set_ylim(-180, 180)
     ax.grid(True, linewidth=0.4, alpha=0.5)
     ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return _save_figure(fig, pathlib.Path(path))
+    return save_figure(fig, pathlib.Path(path))
