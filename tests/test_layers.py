@@ -23,6 +23,7 @@ FOLDERS = {
     "rip_gym.model": 1,
     "rip_gym.sim": 2,
     "rip_gym.envs": 3,
+    "rip_gym.rig": 3,  # real rigs, beside the env: the protocol, the emulator, the devices
     "rip_gym.policies": 4,
     "rip_gym.evaluation": 5,
     "rip_gym.identification": 5,
