@@ -13,3 +13,23 @@ def clean_registry():
     yield registry
     registry._REGISTRY.clear()
     registry._REGISTRY.update(saved)
+
+
+@pytest.fixture()
+def start_rig(tmp_path):
+    """Start emulated rigs in subprocesses (``start_rig(**settings)``, a log in tmp_path unless
+    given); every one is stopped when the test ends, however it ends."""
+    from rip_gym.rig.emulator import start_emulator
+
+    running = []
+
+    def start(**settings):
+        settings.setdefault("log", str(tmp_path / f"emulator{len(running)}.csv"))
+        running.append(start_emulator(**settings))
+        return running[-1]
+
+    try:
+        yield start
+    finally:
+        for rig in running:
+            rig.stop()

@@ -9,7 +9,10 @@ from hypothesis import strategies as st
 
 from rip_gym.rig import protocol as p
 
-STATE = p.State(echo=7, device_us=123_456, counts=(-1024, 513), torque=0.25, flags=p.Flag.WATCHDOG | p.Flag.CRC)
+STATE = p.State(7, 123_456, (-1024, 513), 0.25, p.Flag.WATCHDOG | p.Flag.CRC)
+
+
+FRAME = p.encode_state(2, STATE)
 
 
 def crc16_bitwise(data):
@@ -38,7 +41,7 @@ def test_a_frame_is_laid_out_as_the_table_says():
 
 def test_round_trips():
     parser = p.Parser()
-    config = p.Config(period_us=5000, watchdog_us=50_000, torque_limit=0.375, counts_per_rev=(1024, 4096))  # float32-exact
+    config = p.Config(period_us=5000, watchdog_us=50_000, torque_limit=0.375, counts_per_rev=(1024, 4096))
     stream = p.encode_state(3, STATE) + p.encode_config(4, config) + p.encode_command(5, -0.125)
     stream += p.encode(p.Message.ZERO, 6) + p.encode(p.Message.PING, 65536 + 7)
     frames = parser.feed(stream)
@@ -63,7 +66,8 @@ def test_garbage_is_skipped_and_a_bad_crc_is_counted_and_dropped():
     good = p.encode_state(1, STATE)
     bad = bytearray(good)
     bad[10] ^= 0x40  # one bit flipped inside the payload
-    stream = b"\x00\xa5junk\xa5" + bytes(bad) + b"\xa5\x5a\x01\x81\x00\x00\xff" + good  # a length of 255: no frame
+    long = b"\xa5\x5a\x01\x81\x00\x00\xff"  # a length of 255: no frame
+    stream = b"\x00\xa5junk\xa5" + bytes(bad) + long + good
     frames = parser.feed(stream)
     assert [p.decode_state(f) for f in frames] == [STATE]
     assert parser.bad_crc == 1 and parser.skipped > 0 and parser.run == 0
@@ -85,15 +89,17 @@ def test_another_version_is_refused_naming_both():
 
 def test_a_wrong_type_or_length_is_a_protocol_error():
     ping = p.Parser().feed(p.encode(p.Message.PING, 1))[0]
-    with pytest.raises(p.ProtocolError, match="expected a STATE frame of 19 payload bytes, got type 0x04 with 0"):
+    with pytest.raises(p.ProtocolError, match="a STATE frame of 19 payload bytes, got type 0x04 with 0"):
         p.decode_state(ping)
     with pytest.raises(ValueError, match="at most 32 bytes"):
         p.encode(p.Message.STATE, 1, bytes(33))
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(st.one_of(st.binary(max_size=40), st.sampled_from([p.START, p.encode_state(2, STATE)])), max_size=30),
-       st.integers(1, 17))  # fmt: skip
+@given(
+    st.lists(st.one_of(st.binary(max_size=40), st.sampled_from([p.START, FRAME])), max_size=30),
+    st.integers(1, 17),
+)
 def test_fuzz_the_parser_never_raises_and_never_returns_a_bad_crc(pieces, chunk):
     """Random bytes, start bytes and good frames mixed, fed in chunks: the parser does not raise,
     every frame it returns has a right CRC, and reading one raises nothing but ProtocolError;
@@ -109,4 +115,4 @@ def test_fuzz_the_parser_never_raises_and_never_returns_a_bad_crc(pieces, chunk)
             p.decode_state(f)
         except p.ProtocolError:
             pass
-    assert sum(piece == p.encode_state(2, STATE) for piece in pieces) <= len(frames) + parser.bad_crc
+    assert sum(piece == FRAME for piece in pieces) <= len(frames) + parser.bad_crc

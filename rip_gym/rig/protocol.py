@@ -187,7 +187,8 @@ def encode_config(seq: int, config: Config) -> bytes:
 def encode_state(seq: int, state: State, version: int = VERSION) -> bytes:
     """A STATE frame (what a device sends); `version` other than :data:`VERSION` is for tests."""
     s = state
-    payload = _PAYLOADS[Message.STATE].pack(s.echo, s.device_us & 0xFFFFFFFF, *s.counts, s.torque, int(s.flags))
+    fields = (s.echo, s.device_us & 0xFFFFFFFF, *s.counts, s.torque, int(s.flags))
+    payload = _PAYLOADS[Message.STATE].pack(*fields)
     return encode(Message.STATE, seq, payload, version)
 
 
@@ -226,7 +227,7 @@ def decode_config(frame: Frame) -> Config:
 
 
 def decode_command(frame: Frame) -> float:
-    """The torque (N·m) a COMMAND frame holds (raises :class:`ProtocolError` as :func:`decode_state` does)."""
+    """The torque (N·m) of a COMMAND frame (raises :class:`ProtocolError` as :func:`decode_state` does)."""
     return _unpack(frame, Message.COMMAND)[0]
 
 

@@ -27,7 +27,16 @@ import numpy as np
 
 from rip_gym.model.elementary import exp
 
-__all__ = ["ESTIMATORS", "DEFAULT_WASHOUT_CUTOFF", "washout_pole", "encoder_k", "estimate_k"]
+__all__ = [
+    "ESTIMATORS",
+    "DEFAULT_WASHOUT_CUTOFF",
+    "washout_pole",
+    "count_angle_k",
+    "count_size_k",
+    "encoder_count",
+    "encoder_k",
+    "estimate_k",
+]
 
 ESTIMATORS = {"washout": 0, "euler": 1, "exact": 2}
 
@@ -47,12 +56,29 @@ def washout_pole(cutoff: float, dt: float) -> float:
 
 
 @numba.njit(cache=True, inline="always")
+def count_size_k(counts):
+    """The angle (rad) of one count of an encoder of `counts` per revolution."""
+    return 2.0 * np.pi / counts
+
+
+@numba.njit(cache=True, inline="always")
+def count_angle_k(count, counts):
+    """The angle (rad) of encoder count `count` (an integer, a real rig's reading)."""
+    return count_size_k(counts) * count
+
+
+@numba.njit(cache=True, inline="always")
 def encoder_k(theta, counts):
     """Encoder reading of the angle theta (rad) with `counts` per revolution (0: ideal)."""
     if counts <= 0:
         return theta
-    q = 2.0 * np.pi / counts
-    return q * np.round(theta / q)
+    return count_angle_k(np.round(theta / count_size_k(counts)), counts)
+
+
+def encoder_count(reading: float, counts: int) -> int:
+    """The count (an integer) of an encoder's reading (rad, a multiple of a count plus any
+    noise), as a board reports it: the inverse of :func:`count_angle_k`."""
+    return int(np.round(reading / count_size_k(counts)))
 
 
 @numba.njit(cache=True, inline="always")

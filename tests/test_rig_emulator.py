@@ -1,0 +1,179 @@
+"""The emulated rig (issue 18, item 2), driven byte for byte over real sockets: saturation, the
+watchdog, the arm limit, one host at a time, garbage dropped, CRC errors flagged, latency,
+seeded losses and corruption, and its log, checked from the outside."""
+
+import csv
+import re
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from rip_gym.rig import protocol as p
+from rip_gym.rig.emulator import EmulatorSettings, start_emulator
+
+CONFIG = p.Config(period_us=5000, watchdog_us=50_000, torque_limit=0.4, counts_per_rev=(1024, 1024))
+
+
+class Host:
+    """A host over a raw socket: frames out, STATEs in."""
+
+    def __init__(self, url):
+        host, _, port = url.removeprefix("socket://").rpartition(":")
+        self.sock = socket.create_connection((host, int(port)), timeout=2.0)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.parser, self.seq = p.Parser(), 0
+
+    def send(self, kind, payload=b""):
+        self.seq += 1
+        self.sock.sendall(p.encode(kind, self.seq, payload))
+        return self.seq
+
+    def frames(self, wait=0.05, until=None):
+        """The frames that arrive within `wait` s, or up to the STATE that echoes `until`."""
+        self.sock.settimeout(wait)
+        got = []
+        try:
+            while data := self.sock.recv(4096):
+                got += self.parser.feed(data)
+                if until is not None and any(p.decode_state(f).echo == until for f in got):
+                    break
+        except TimeoutError:
+            pass
+        return got
+
+    def ask(self, kind, payload=b""):
+        """Send a frame and return the STATE that answers it."""
+        seq = self.send(kind, payload)
+        for frame in self.frames(until=seq):
+            if p.decode_state(frame).echo == seq:
+                return p.decode_state(frame)
+        raise AssertionError(f"no STATE answered frame {seq}")
+
+    def command(self, torque):
+        return self.ask(p.Message.COMMAND, p._PAYLOADS[p.Message.COMMAND].pack(torque))
+
+
+def config(counts):
+    return p.encode_config(0, p.Config(5000, 50_000, 0.4, (counts, 1024)))[p.HEADER.size : -2]  # the payload
+
+
+def read_log(rig):
+    rig.stop()
+    with open(rig.log) as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+@pytest.fixture()
+def rig(start_rig, tmp_path):
+    running = start_rig(env={"arm_limit": 0.3})
+    running.log = str(tmp_path / "emulator0.csv")
+    return running
+
+
+def test_it_answers_every_frame_and_saturates_the_torque(rig):
+    host = Host(rig.url)
+    first = host.ask(p.Message.PING)
+    assert first.counts == (0, 0) and first.torque == 0.0 and first.flags & p.Flag.WATCHDOG  # no command yet
+    assert host.command(2.0).flags == p.Flag(0)
+    time.sleep(0.005)
+    state = host.ask(p.Message.PING)
+    assert state.torque == pytest.approx(0.45) and state.device_us > first.device_us  # the device's own limit
+    assert host.ask(p.Message.CONFIG, config(1024)).flags == 0
+    host.command(-2.0)
+    time.sleep(0.005)  # applied from the next tick on
+    assert host.ask(p.Message.PING).torque == pytest.approx(-0.4, abs=1e-6)  # CONFIG's lower limit
+    refused = host.ask(p.Message.CONFIG, config(2048))
+    assert refused.flags & p.Flag.REFUSED
+
+
+def test_the_watchdog_stops_the_torque_and_says_so(rig):
+    host = Host(rig.url)
+    host.command(0.1)
+    time.sleep(0.2)
+    assert host.ask(p.Message.PING).flags & p.Flag.WATCHDOG
+    rows = read_log(rig)
+    on = [r for r in rows if r["torque"] == pytest.approx(0.1)]
+    after = [r for r in rows if r["t"] > on[-1]["t"]]
+    assert after[0]["torque"] == 0.0 and after[0]["flags"] == p.Flag.WATCHDOG
+    # 50 ms after the command arrived (up to a tick before the first tick that applied it), at the next tick
+    assert 0.049 <= after[0]["t"] - on[0]["t"] <= 0.05 + 0.001
+
+
+def test_beyond_the_arm_limit_only_a_torque_back_passes(rig):
+    host = Host(rig.url)
+    deadline = time.perf_counter() + 3.0
+    while not (state := host.command(0.45)).flags & p.Flag.LIMIT:
+        assert time.perf_counter() < deadline, "the arm never reached its limit"
+        time.sleep(0.005)
+    assert state.torque == 0.0 and abs(state.counts[0]) >= 0.3 / (2 * 3.14159265 / 1024) - 1
+    host.command(-0.45)
+    time.sleep(0.005)
+    assert host.ask(p.Message.PING).torque == pytest.approx(-0.45)
+    assert host.ask(p.Message.ZERO).counts == (0, 0)
+
+
+def test_one_host_at_a_time_and_garbage_is_dropped(rig):
+    first = Host(rig.url)
+    first.command(0.05)
+    second = Host(rig.url)
+    assert second.sock.recv(200) == b"rip-gym emulator: refused: another host controls this rig\n"
+    assert first.command(0.05).torque == pytest.approx(0.05)  # the first keeps control
+    first.sock.close()
+    time.sleep(0.05)
+    junk = Host(rig.url)
+    junk.sock.sendall(b"\x00" * 300)
+    assert re.fullmatch(rb"rip-gym emulator: dropped: \d+ bytes that make no frame\n", junk.sock.recv(200))
+    assert Host(rig.url).ask(p.Message.PING).echo == 1  # and the next one is served
+
+
+def test_a_bad_crc_is_flagged_in_the_next_state(rig):
+    host = Host(rig.url)
+    frame = bytearray(p.encode_command(5, 0.2))
+    frame[-1] ^= 0xFF
+    host.sock.sendall(bytes(frame))
+    state = host.ask(p.Message.PING)
+    assert state.flags & p.Flag.CRC and state.torque == 0.0  # dropped: not applied
+    assert not host.ask(p.Message.PING).flags & p.Flag.CRC  # an event: said once
+
+
+def test_latency_losses_and_corruption_are_seeded(start_rig):
+    rig = start_rig(latency=0.004, jitter=0.002, drop=0.2, corrupt=0.2, seed=3)
+    host = Host(rig.url)
+    sent = [host.send(p.Message.PING) for _ in range(50)]
+    start = time.perf_counter()
+    first = host.frames(wait=0.003)
+    assert not first and time.perf_counter() - start >= 0.003  # nothing before the latency
+    got = first + host.frames(wait=0.3)
+    echoes = [p.decode_state(f).echo for f in got]
+    assert 25 < len(got) + host.parser.bad_crc < 50 and host.parser.bad_crc > 0  # some lost, some corrupted
+    assert echoes == sorted(echoes) and set(echoes) <= set(sent)  # in order
+
+
+def test_another_protocol_version_is_what_the_host_sees(start_rig):
+    state_frame = Host(start_rig(version=2).url)
+    state_frame.send(p.Message.PING)
+    frame = state_frame.frames()[0]
+    with pytest.raises(p.ProtocolError, match="device speaks protocol version 2, this host version 1"):
+        p.decode_state(frame)
+
+
+def test_bad_settings_are_refused_before_it_starts():
+    with pytest.raises(ValueError, match="drop is a rate of frames and must be in"):
+        EmulatorSettings(drop=1.0)
+    with pytest.raises(ValueError, match=r"socket://HOST:PORT"):
+        EmulatorSettings(listen="serial:///dev/ttyACM0")
+    with pytest.raises(ValueError, match="unknown env keyword"):
+        start_emulator(env={"nope": 1})
+
+
+def test_the_command_line_serves_and_a_taken_port_is_one_line(start_rig):
+    rig = start_rig()
+    port = rig.url.rpartition(":")[2]
+    listen = f"socket://127.0.0.1:{port}"
+    out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "rig", "emulate", "--listen", listen],
+                         capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert out.returncode == 2 and out.stderr.count("\n") == 1
+    assert f"cannot listen on socket://127.0.0.1:{port}: the port is taken" in out.stderr
