@@ -53,11 +53,11 @@ class Host:
         raise AssertionError(f"no STATE answered frame {seq}")
 
     def command(self, torque):
-        return self.ask(p.Message.COMMAND, p._PAYLOADS[p.Message.COMMAND].pack(torque))
+        return self.ask(p.Message.COMMAND, p.command_payload(torque))
 
 
 def config(counts):
-    return p.encode_config(0, p.Config(5000, 50_000, 0.4, (counts, 1024)))[p.HEADER.size : -2]  # the payload
+    return p.config_payload(p.Config(5000, 50_000, 0.4, (counts, 1024)))
 
 
 def read_log(rig):
@@ -119,8 +119,10 @@ def test_one_host_at_a_time_and_garbage_is_dropped(rig):
     first = Host(rig.url)
     first.command(0.05)
     second = Host(rig.url)
+    second.send(p.Message.PING)  # told why when it first sends: opening a serial port drops what came before
     assert second.sock.recv(200) == b"rip-gym emulator: refused: another host controls this rig\n"
-    assert first.command(0.05).torque == pytest.approx(0.05)  # the first keeps control
+    time.sleep(0.005)
+    assert first.ask(p.Message.PING).torque == pytest.approx(0.05)  # the first keeps control
     first.sock.close()
     time.sleep(0.05)
     junk = Host(rig.url)
@@ -142,10 +144,11 @@ def test_a_bad_crc_is_flagged_in_the_next_state(rig):
 def test_latency_losses_and_corruption_are_seeded(start_rig):
     rig = start_rig(latency=0.004, jitter=0.002, drop=0.2, corrupt=0.2, seed=3)
     host = Host(rig.url)
-    sent = [host.send(p.Message.PING) for _ in range(50)]
     start = time.perf_counter()
-    first = host.frames(wait=0.003)
-    assert not first and time.perf_counter() - start >= 0.003  # nothing before the latency
+    sent = [host.send(p.Message.PING) for _ in range(50)]
+    host.sock.settimeout(1.0)
+    first = host.parser.feed(host.sock.recv(4096))
+    assert time.perf_counter() - start >= 0.004  # nothing before the latency
     got = first + host.frames(wait=0.3)
     echoes = [p.decode_state(f).echo for f in got]
     assert 25 < len(got) + host.parser.bad_crc < 50 and host.parser.bad_crc > 0  # some lost, some corrupted

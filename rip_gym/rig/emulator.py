@@ -66,6 +66,8 @@ GARBAGE_LIMIT = 256
 LOG_COLUMNS = ("t", "torque", "command", "counts1", "counts2", "theta1", "theta2", "flags", "lateness")
 #: The plant's settings the emulator changes from the env's: a board samples faster than the host.
 PLANT_DEFAULTS = {"dt": 0.001, "substeps": 1}
+#: Seconds a refused connection is kept for its peer to read why.
+LINGER = 1.0
 #: A COMMAND this many periods after the one before is late.
 LATE_PERIODS = 1.5
 REFUSED_BUSY = b"rip-gym emulator: refused: another host controls this rig\n"
@@ -255,14 +257,17 @@ class _Link:
         self.conn: socket.socket | None = None
         self.parser = p.Parser()
         self.pending: deque[tuple[float, p.Frame]] = deque()  # (when due, frame), in order
+        # refused connections: when they are closed, and why (sent once they send: a host that
+        # opens a serial port throws away what came before)
+        self.closing: dict[socket.socket, tuple[float, bytes]] = {}
 
     def sockets(self) -> list[socket.socket]:
-        return [self.listener] + ([self.conn] if self.conn is not None else [])
+        return [self.listener, *self.closing] + ([self.conn] if self.conn is not None else [])
 
-    def accept(self) -> None:
+    def accept(self, t: float) -> None:
         conn, _ = self.listener.accept()
         if self.conn is not None:
-            _refuse(conn, REFUSED_BUSY)
+            self.refuse(conn, REFUSED_BUSY, t)
             return
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # a frame goes out at once
         self.conn, self.parser = conn, p.Parser()
@@ -284,14 +289,50 @@ class _Link:
             self.emulator.events |= p.Flag.CRC
         if self.parser.run > GARBAGE_LIMIT:
             why = f"rip-gym emulator: dropped: {self.parser.run} bytes that make no frame\n"
-            _refuse(self.conn, why.encode())
-            self.drop_connection(closed=True)
+            self.refuse(self.conn, why.encode(), t, at_once=True)
+            self.conn = None
+            self.pending.clear()
 
-    def drop_connection(self, closed: bool = False) -> None:
-        if self.conn is not None and not closed:
+    def refuse(self, conn: socket.socket, message: bytes, t: float, at_once: bool = False) -> None:
+        """Serve a connection no more: it is told why at once or when it next sends, and closed
+        when its peer hangs up or after LINGER s (closed with unread bytes in it, it would be
+        reset, and the peer's system would throw the message away)."""
+        self.closing[conn] = (t + LINGER, message)
+        if at_once:
+            self._tell(conn)
+
+    def _tell(self, conn: socket.socket) -> None:
+        until, message = self.closing[conn]
+        if message:
+            conn.sendall(message)
+            conn.shutdown(socket.SHUT_WR)
+            self.closing[conn] = (until, b"")
+
+    def linger(self, readable: list[socket.socket], t: float) -> None:
+        """Answer what refused connections send with why; close those done or out of time."""
+        for conn, (until, _) in list(self.closing.items()):
+            try:
+                data = conn.recv(4096) if conn in readable else b"-"
+                if data:
+                    self._tell(conn)
+                done = t >= until or not data
+            except OSError:
+                done = True
+            if done:
+                conn.close()
+                del self.closing[conn]
+
+    def drop_connection(self) -> None:
+        if self.conn is not None:
             self.conn.close()
         self.conn = None
         self.pending.clear()
+
+    def close(self) -> None:
+        """Close every connection (the emulator stops)."""
+        self.drop_connection()
+        for conn in self.closing:
+            conn.close()
 
     def next_due(self) -> float:
         return self.pending[0][0] if self.pending else math.inf
@@ -309,15 +350,6 @@ class _Link:
                 self.conn.sendall(reply)
             except OSError:
                 self.drop_connection()
-
-
-def _refuse(conn: socket.socket, message: bytes) -> None:
-    """Tell a connection why it is not served, and close it."""
-    try:
-        conn.sendall(message)
-    except OSError:
-        pass
-    conn.close()
 
 
 #: How far behind its clock the loop may fall before it gives up catching up (s).
@@ -353,8 +385,9 @@ def serve(settings: EmulatorSettings, ready: Any = None) -> int:
             timeout = max(0.0, min(next_tick, link.next_due()) - emulator.now())
             readable, _, _ = select.select(link.sockets(), [], [], timeout)
             t = emulator.now()
+            link.linger(readable, t)  # first: receive() may refuse a connection whose bytes it took
             if listener in readable:
-                link.accept()
+                link.accept(t)
             if link.conn is not None and link.conn in readable:
                 link.receive(t)
             link.serve_due(t)
@@ -364,7 +397,7 @@ def serve(settings: EmulatorSettings, ready: Any = None) -> int:
                 emulator.tick(next_tick, t - next_tick)
                 next_tick += tick
     finally:
-        link.drop_connection()
+        link.close()
         listener.close()
         emulator.write_log()
     return 0

@@ -53,6 +53,8 @@ __all__ = [
     "ProtocolError",
     "RigError",
     "State",
+    "command_payload",
+    "config_payload",
     "crc16",
     "decode_command",
     "decode_config",
@@ -172,16 +174,25 @@ def encode(kind: int, seq: int, payload: bytes = b"", version: int = VERSION) ->
     return START + body + CRC.pack(crc16(body))
 
 
+def command_payload(torque: float) -> bytes:
+    """The payload of a COMMAND of `torque` (N·m)."""
+    return _PAYLOADS[Message.COMMAND].pack(torque)
+
+
+def config_payload(config: Config) -> bytes:
+    """The payload of a CONFIG."""
+    c = config
+    return _PAYLOADS[Message.CONFIG].pack(c.period_us, c.watchdog_us, c.torque_limit, *c.counts_per_rev)
+
+
 def encode_command(seq: int, torque: float) -> bytes:
     """A COMMAND frame of `torque` (N·m)."""
-    return encode(Message.COMMAND, seq, _PAYLOADS[Message.COMMAND].pack(torque))
+    return encode(Message.COMMAND, seq, command_payload(torque))
 
 
 def encode_config(seq: int, config: Config) -> bytes:
     """A CONFIG frame."""
-    c = config
-    payload = _PAYLOADS[Message.CONFIG].pack(c.period_us, c.watchdog_us, c.torque_limit, *c.counts_per_rev)
-    return encode(Message.CONFIG, seq, payload)
+    return encode(Message.CONFIG, seq, config_payload(config))
 
 
 def encode_state(seq: int, state: State, version: int = VERSION) -> bytes:

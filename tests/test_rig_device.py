@@ -1,0 +1,182 @@
+"""The host's side of a rig (issue 18, item 1), against the emulated rig over real sockets: torque 0
+on close, on an exception and on SIGINT/SIGTERM (seen in the emulator's log), a silent device
+raises within its timeout, a refusing one says why, URLs by scheme, and a plugin device found
+through a real entry point."""
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from rip_gym.rig.device import DeviceConfig, ProtocolDevice, make_device
+from rip_gym.rig.protocol import Flag, RigError
+
+HOST = """
+import sys, time
+from rip_gym.rig.device import make_device
+
+with make_device(sys.argv[1]) as device:
+    device.write(0.2)
+    device.read()
+    print("ready", flush=True)
+    for _ in range(2000):
+        device.write(0.2)
+        device.read()
+        time.sleep(0.005)
+    raise RuntimeError("a bug in the loop")
+"""
+
+
+def log_rows(rig, path):
+    rig.stop()
+    with open(path) as fh:
+        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
+
+
+def assert_the_host_stopped_it(rows, torque):
+    """The tick after the last one at `torque` applies the host's command 0, not the watchdog's."""
+    last_on = max(i for i, r in enumerate(rows) if r["torque"] == pytest.approx(torque))
+    stop = rows[last_on + 1]
+    assert stop["torque"] == 0.0 and stop["command"] == 0.0 and not int(stop["flags"]) & Flag.WATCHDOG
+
+
+def test_open_read_write_zero_close(start_rig, tmp_path):
+    rig = start_rig()
+    with make_device(rig.url) as device:
+        assert isinstance(device, ProtocolDevice)
+        first = device.read()
+        assert first.counts == (0, 0) and 0 < first.round_trip < 0.1
+        device.write(0.3)
+        time.sleep(0.03)  # within the watchdog's 50 ms
+        moved = device.read()
+        assert moved.torque == pytest.approx(0.3) and moved.counts[0] > 0
+        assert moved.device_us > first.device_us
+        assert device.zero_encoders().counts == (0, 0)
+    assert_the_host_stopped_it(log_rows(rig, tmp_path / "emulator0.csv"), 0.3)  # close sent torque 0
+
+
+@pytest.mark.parametrize("how", ["exception", "SIGINT", "SIGTERM"])
+def test_torque_0_on_an_exception_and_on_signals(start_rig, tmp_path, how):
+    rig = start_rig()
+    script = tmp_path / "host.py"
+    script.write_text(HOST.replace("range(2000)", "range(20)" if how == "exception" else "range(2000)"))
+    host = subprocess.Popen([sys.executable, str(script), rig.url], stdout=subprocess.PIPE)
+    try:
+        assert host.stdout.readline() == b"ready\n"
+        if how != "exception":
+            time.sleep(0.05)
+            host.send_signal(getattr(signal, how))
+        code = host.wait(10)
+    finally:
+        host.kill()
+        host.wait()
+    assert code == {"exception": 1, "SIGINT": 1, "SIGTERM": 143}[how] or (how == "SIGINT" and code == -2)
+    assert_the_host_stopped_it(log_rows(rig, tmp_path / "emulator0.csv"), 0.2)
+
+
+def test_a_silent_device_gets_torque_0_and_raises_within_its_timeout(start_rig):
+    rig = start_rig()
+    with make_device(rig.url, DeviceConfig(period=0.005, timeout_periods=4)) as device:
+        device.read()
+        os.kill(rig.process.pid, signal.SIGSTOP)
+        try:
+            start = time.perf_counter()
+            with pytest.raises(RigError, match=r"did not answer for 20 ms: torque 0 sent"):
+                device.read()
+            assert time.perf_counter() - start < 0.2  # a few periods, never a hang
+        finally:
+            os.kill(rig.process.pid, signal.SIGCONT)
+
+
+def test_a_refusing_device_says_why(start_rig):
+    rig = start_rig()
+    with make_device(rig.url):
+        with pytest.raises(RigError, match="another host controls this rig"):
+            make_device(rig.url).open()
+    with pytest.raises(RigError, match="refused the configuration"):
+        make_device(start_rig().url, DeviceConfig(counts_per_rev=(2048, 1024))).open()
+
+
+def test_another_protocol_version_is_refused_at_open(start_rig):
+    with pytest.raises(RigError, match="device speaks protocol version 2, this host version 1"):
+        make_device(start_rig(version=2).url).open()
+
+
+def test_crc_errors_are_counted_and_a_lost_answer_asked_again(start_rig):
+    rig = start_rig(corrupt=0.1, drop=0.05, seed=1)
+    with make_device(rig.url, DeviceConfig(timeout_periods=10)) as device:
+        for _ in range(60):
+            device.read()
+        assert device.bad_crc > 0
+
+
+@pytest.mark.parametrize(
+    "url, message",
+    [
+        ("tcp://127.0.0.1:1", r"no device for 'tcp://127.0.0.1:1'; allowed: serial:///dev/ttyACM0\?baud="
+                              r"921600, socket://HOST:PORT or NAME://... of a device plugin \(installed: none"),
+        ("qube", "no device for 'qube'"),
+    ],
+)  # fmt: skip
+def test_an_unknown_scheme_or_plugin_names_those_allowed(url, message):
+    with pytest.raises(ValueError, match=message):
+        make_device(url)
+
+
+def test_transports_that_cannot_open_are_one_clear_error(tmp_path):
+    with pytest.raises(RigError, match="cannot open the device serial:///nonexistent/tty"):
+        make_device("serial:///nonexistent/tty?baud=115200").open()
+    with pytest.raises(ValueError, match=r"a serial device is serial://PATH\[\?baud=N\]"):
+        make_device("serial:///dev/ttyACM0?speed=9").open()
+    with pytest.raises(ValueError, match="counts_per_rev must be a pair"):
+        DeviceConfig(counts_per_rev=1024)
+
+
+PLUGIN = '''
+"""A vendor's board as a package of its own: it keeps what it was told, in memory."""
+from rip_gym.rig.device import Device, Reading
+from rip_gym.rig.protocol import Flag
+
+WRITES = []
+
+
+class MemoryBoard(Device):
+    def __init__(self, url, config):
+        super().__init__(config)
+        self.url = url
+
+    def _open(self):
+        WRITES.append("open")
+
+    def read(self):
+        return Reading(0, (0, 0), WRITES[-1] if isinstance(WRITES[-1], float) else 0.0, Flag(0), 0.0)
+
+    def write(self, torque):
+        WRITES.append(torque)
+
+    def zero_encoders(self):
+        return self.read()
+
+    def _close(self):
+        WRITES.append("closed")
+'''
+
+
+def test_a_plugin_device_through_its_entry_point(tmp_path, monkeypatch):
+    (tmp_path / "memory_board.py").write_text(textwrap.dedent(PLUGIN))
+    info = tmp_path / "memory_board-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: memory-board\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text("[rip_gym.devices]\nmemory = memory_board:MemoryBoard\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert "memory_board" not in sys.modules  # found by its metadata, imported only when named
+    with pytest.raises(RuntimeError), make_device("memory://board-1") as device:
+        device.write(0.25)
+        assert device.read().torque == 0.25 and device.url == "memory://board-1"
+        raise RuntimeError("a bug in the loop")
+    assert sys.modules["memory_board"].WRITES == ["open", 0.25, 0.0, "closed"]
