@@ -5,6 +5,10 @@ vector env, so ``gym.make("RotaryInvertedPendulum-v1")`` and
 ``gym.make_vec("RotaryInvertedPendulum-v1", num_envs=N)`` work; without the import,
 ``gym.make("rip_gym:RotaryInvertedPendulum-v1")`` imports it.
 
+``RotaryInvertedPendulumRig-v1`` is a real rig (or the emulated one) behind the same spaces:
+``gym.make("RotaryInvertedPendulumRig-v1", device="socket://127.0.0.1:5555")``
+(:class:`rip_gym.rig.env.RigEnv`).
+
 ``RotaryInvertedPendulum-v0`` is the same env with the settings before the calibration
 study (``experiments.calibrate``): a washout cutoff of 100 rad/s instead of 200, so that
 results measured on it stay reproducible.
@@ -14,12 +18,15 @@ from gymnasium.envs.registration import register, registry
 
 from rip_gym.model.params import PRESETS, PendulumParams, get_params
 
-__all__ = ["ENV_ID", "ENV_VERSIONS", "PRESETS", "PendulumParams", "get_params"]
+__all__ = ["ENV_ID", "ENV_VERSIONS", "RIG_ENV_ID", "PRESETS", "PendulumParams", "get_params"]
 __version__ = "0.1.0"
 
 ENV_ID = "RotaryInvertedPendulum-v1"
 #: Every registered version and its settings over the env's defaults.
 ENV_VERSIONS = {ENV_ID: {}, "RotaryInvertedPendulum-v0": {"washout_cutoff": 100.0}}
+
+#: A real rig (or the emulated one) behind the same spaces, sensing and reward: ``device=URL``.
+RIG_ENV_ID = "RotaryInvertedPendulumRig-v1"
 
 for _id, _kwargs in ENV_VERSIONS.items():
     if _id not in registry:
@@ -30,3 +37,8 @@ for _id, _kwargs in ENV_VERSIONS.items():
             max_episode_steps=1000,
             kwargs=_kwargs,
         )
+if RIG_ENV_ID not in registry:
+    # nondeterministic: a rig's step is not a function of the seed (check_env knows then)
+    register(
+        id=RIG_ENV_ID, entry_point="rip_gym.rig.env:RigEnv", max_episode_steps=1000, nondeterministic=True
+    )

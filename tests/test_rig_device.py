@@ -119,7 +119,7 @@ def test_crc_errors_are_counted_and_a_lost_answer_asked_again(start_rig):
     "url, message",
     [
         ("tcp://127.0.0.1:1", r"no device for 'tcp://127.0.0.1:1'; allowed: serial:///dev/ttyACM0\?baud="
-                              r"921600, socket://HOST:PORT or NAME://... of a device plugin \(installed: none"),
+                              r"921600, socket://HOST:PORT or NAME://... of a device plugin \(installed: "),
         ("qube", "no device for 'qube'"),
     ],
 )  # fmt: skip

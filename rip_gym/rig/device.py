@@ -144,15 +144,15 @@ class Device(abc.ABC):
                 self._previous[sig] = signal.signal(sig, self._on_signal)
 
     def _on_signal(self, signum: int, frame: Any) -> None:
-        self._zero_quietly()
+        self.stop()
         previous = self._previous.get(signum)
         if callable(previous):  # SIGINT's default raises KeyboardInterrupt
             previous(signum, frame)
         elif previous != signal.SIG_IGN:
             raise SystemExit(128 + signum)
 
-    def _zero_quietly(self) -> None:
-        """Send torque 0, whatever state the link is in (a broken one is what it is)."""
+    def stop(self) -> None:
+        """Send torque 0, whatever state the link is in (a broken one raises nothing here)."""
         try:
             self.write(0.0)
         except (OSError, ValueError):
@@ -161,7 +161,7 @@ class Device(abc.ABC):
     def close(self) -> None:
         """Send torque 0, give the signals back their handlers, disconnect."""
         try:
-            self._zero_quietly()
+            self.stop()
         finally:
             for sig, previous in self._previous.items():
                 signal.signal(sig, previous)
@@ -299,7 +299,7 @@ class ProtocolDevice(Device):
             if state is not None:
                 flags, self._flags = self._flags | state.flags, Flag(0)
                 return Reading(state.device_us, state.counts, state.torque, flags, time.perf_counter() - now)
-        self._zero_quietly()
+        self.stop()
         raise RigError(f"the device at {self.url} did not answer for {timeout * 1e3:.0f} ms: torque 0 sent; "
                        "check that it is on and connected")  # fmt: skip
 

@@ -364,7 +364,8 @@ def serve(settings: EmulatorSettings, ready: Any = None) -> int:
     settings : EmulatorSettings
         What it emulates and where it listens.
     ready : callable or None
-        Called with the address it listens on (``socket://HOST:PORT``) once it does.
+        Called with the address it listens on (``socket://HOST:PORT``) and its clock's origin
+        (``time.perf_counter()`` at its 0) once it listens; None prints them.
 
     Raises
     ------
@@ -377,7 +378,7 @@ def serve(settings: EmulatorSettings, ready: Any = None) -> int:
     listener = _listen(settings.listen)
     stop = _stop_on_signals()
     host, port = listener.getsockname()[:2]
-    (ready or (lambda url: print(f"listening on {url}", flush=True)))(f"socket://{host}:{port}")
+    (ready or _announce)(f"socket://{host}:{port}", emulator.t0)
     link, tick = _Link(emulator, listener), emulator.sim.dt
     next_tick = emulator.now()
     try:
@@ -401,6 +402,10 @@ def serve(settings: EmulatorSettings, ready: Any = None) -> int:
         listener.close()
         emulator.write_log()
     return 0
+
+
+def _announce(url: str, origin: float) -> None:
+    print(f"listening on {url} clock {origin!r}", flush=True)
 
 
 def _listen(url: str) -> socket.socket:
@@ -432,12 +437,15 @@ class RunningEmulator:
     ----------
     url : str
         ``socket://HOST:PORT``, for ``RigEnv(device=...)``.
+    origin : float
+        ``time.perf_counter()`` at 0 of its clock (its log's ``t``): the same clock in every
+        process of a machine whose perf_counter is the system's monotonic clock (Linux).
     process : subprocess.Popen
         The subprocess.
     """
 
-    def __init__(self, url: str, process: subprocess.Popen) -> None:
-        self.url, self.process = url, process
+    def __init__(self, url: str, origin: float, process: subprocess.Popen) -> None:
+        self.url, self.origin, self.process = url, origin, process
 
     def stop(self, timeout: float = 10.0) -> int:
         """Stop it (SIGTERM: it writes its log), killing it if it does not stop in `timeout` s."""
@@ -461,7 +469,7 @@ class RunningEmulator:
 
 
 def start_emulator(
-    settings: EmulatorSettings | None = None, timeout: float = 60.0, **kwargs: Any
+    settings: EmulatorSettings | None = None, timeout: float = 120.0, **kwargs: Any
 ) -> RunningEmulator:
     """Start an emulated rig in a subprocess; returns once it listens.
 
@@ -496,7 +504,8 @@ def start_emulator(
             process.kill()
         error = process.communicate()[1].strip().splitlines()
         raise p.RigError(f"the emulator did not start: {error[-1] if error else line.strip() or 'no answer'}")
-    return RunningEmulator(line.removeprefix("listening on ").strip(), process)
+    url, _, origin = line.removeprefix("listening on ").partition(" clock ")
+    return RunningEmulator(url, float(origin), process)
 
 
 def _main(argv: Sequence[str]) -> int:

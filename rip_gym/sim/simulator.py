@@ -66,6 +66,10 @@ __all__ = [
     "check_settings",
     "initial_state",
     "OBS_MODES",
+    "observation_space",
+    "observe_k",
+    "reward_k",
+    "reward_weight_values",
     "REWARD_WEIGHTS",
     "STATE_SLOTS",
     "W_TORQUE",
@@ -163,9 +167,16 @@ def _sense(k, w, noise, cfg, icfg, obs, first):
         w[W_ESTIMATE1] = estimate_k(y1, w[W_READING1], w[W_ESTIMATE1], w[W_DTHETA1], icfg[3], cfg[2], cfg[0])
         w[W_ESTIMATE2] = estimate_k(y2, w[W_READING2], w[W_ESTIMATE2], w[W_DTHETA2], icfg[3], cfg[2], cfg[0])
     w[W_READING1], w[W_READING2] = y1, y2
-    v1 = _clip(w[W_ESTIMATE1] + noise[2], VELOCITY_BOUND)
-    v2 = _clip(w[W_ESTIMATE2] + noise[3], VELOCITY_BOUND)
-    if icfg[4] == 0:
+    observe_k(y1, y2, w[W_ESTIMATE1] + noise[2], w[W_ESTIMATE2] + noise[3], icfg[4], obs)
+
+
+@numba.njit(cache=True, inline="always")
+def observe_k(y1, y2, v1, v2, mode, obs):
+    """The observation (layout `mode`, OBS_MODES' value) of the readings y (rad) and the
+    velocity estimates v (rad/s, clipped to the bound), a simulated rig's or a real one's."""
+    v1 = _clip(v1, VELOCITY_BOUND)
+    v2 = _clip(v2, VELOCITY_BOUND)
+    if mode == 0:
         obs[0], obs[1], obs[2], obs[3] = wrap_k(y1), wrap_k(y2), v1, v2
     else:
         s1, c1 = sincos(y1)
@@ -212,18 +223,24 @@ def _step_one(k, w, a, noise, cfg, icfg, obs, tmp):
     _sense(k, w, noise, cfg, icfg, obs, False)
     if icfg[I_SENSOR] > 0:
         _delay_observation_k(w, obs, icfg)
-    th1 = wrap_k(w[W_THETA1]) if cfg[4] != 0.0 else 0.0
-    w1, w2 = w[W_DTHETA1], w[W_DTHETA2]
     w[W_TORQUE] = applied
-    w[W_REWARD] = (
-        cfg[3] * sin(w[W_THETA2])
-        - cfg[4] * th1 * th1
-        - cfg[5] * w1 * w1
-        - cfg[6] * w2 * w2
-        - cfg[7] * a * a
-    )
+    w[W_REWARD] = reward_k(cfg[3:8], w[W_THETA1], w[W_THETA2], w[W_DTHETA1], w[W_DTHETA2], a)
     w[W_TERMINATED] = 1.0 if runaway or abs(w[W_THETA1]) > cfg[8] else 0.0
     w[W_RUNAWAY] = 1.0 if runaway else 0.0
+
+
+@numba.njit(cache=True, inline="always")
+def reward_k(weights, th1, th2, w1, w2, a):
+    """The reward of the state (θ1, θ2, θ̇1, θ̇2) and the saturated action a under the REWARD_WEIGHTS'
+    values in order, `weights` (see the environment's docstring)."""
+    th1 = wrap_k(th1) if weights[1] != 0.0 else 0.0
+    return (
+        weights[0] * sin(th2)
+        - weights[1] * th1 * th1
+        - weights[2] * w1 * w1
+        - weights[3] * w2 * w2
+        - weights[4] * a * a
+    )
 
 
 @numba.njit(cache=True, inline="always")
@@ -328,7 +345,14 @@ def _spreads(randomize: Any) -> dict[str, float]:
     return {n: float(s) for n, s in spreads.items() if s > 0}
 
 
-def _reward_weights(weights: Any) -> list[float]:
+def reward_weight_values(weights: Any) -> list[float]:
+    """The values of REWARD_WEIGHTS in order, overridden by the mapping `weights` (None: none).
+
+    Raises
+    ------
+    ValueError
+        For a name not in REWARD_WEIGHTS or a value that is not a number within ±MAX_REWARD_WEIGHT.
+    """
     if weights is not None and not isinstance(weights, Mapping):
         raise ValueError(
             f"reward_weights must be None or a mapping {{name: weight}}; "
@@ -464,14 +488,14 @@ class Simulator:
         act_floats, act_ints = actuator_config(self.dt, action_delay, torque_lag, self.pushes)
         self.action_delay, self.torque_lag = float(action_delay), float(torque_lag)
         self.sensor_delay, sensor_periods = _sensor_delay(sensor_delay, self.dt)
-        self.observation_space = _observation_space(obs_mode)
+        self.observation_space = observation_space(obs_mode)
         size = self.observation_space.shape[0]
         effects = int(self.action_delay > 0 or self.torque_lag > 0 or self.pushes is not None)
         # Without them the row holds no actuator: a narrower row is faster to step.
         obs_ring = W_FIXED + act_ints[1] if effects else W_ACT  # after the ring of commands
         self.cfg = np.array(
             [self.dt, self.torque_limit, washout_pole(self.washout_cutoff, self.dt)]
-            + _reward_weights(reward_weights)
+            + reward_weight_values(reward_weights)
             + [math.inf if self.arm_limit is None else self.arm_limit, self.torque_bias]
             + act_floats
         )
@@ -623,7 +647,8 @@ def initial_state(state: Any) -> np.ndarray:
     return s
 
 
-def _observation_space(obs_mode: str) -> spaces.Box:
+def observation_space(obs_mode: str) -> spaces.Box:
+    """The observation space of the layout `obs_mode` (``"angles"`` or ``"trig"``)."""
     v = VELOCITY_BOUND
     if obs_mode == "angles":
         high = np.array([np.pi, np.pi, v, v], dtype=np.float32)

@@ -1,0 +1,270 @@
+"""Layer 3: ``RotaryInvertedPendulumRig-v1``, a real rig (or the emulated one) behind the env's interface.
+
+The action and observation spaces, the sensing (counts to angles, the velocity estimators,
+the observation's layout) and the reward are the simulated env's, from the same code, so
+every registered policy and stable-baselines3 model runs on it unchanged.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from rip_gym.checks import real
+from rip_gym.envs.common import action_space, check_action, check_options, check_seed
+from rip_gym.rig.device import Device, DeviceConfig, Reading, make_device
+from rip_gym.rig.protocol import Flag, RigError
+from rip_gym.sim.plant import VELOCITY_BOUND
+from rip_gym.sim.sensors import DEFAULT_WASHOUT_CUTOFF, ESTIMATORS, count_angle_k, estimate_k, washout_pole
+from rip_gym.sim.simulator import OBS_MODES, observation_space, observe_k, reward_k
+from rip_gym.sim.simulator import reward_weight_values
+
+__all__ = ["RigEnv"]
+
+#: The pendulum's angle where the encoders are zeroed: hanging.
+HANGING = -math.pi / 2
+#: How long before a period's boundary the wait stops sleeping and spins (s): a sleep on a
+#: loaded machine overshoots by a fraction of a millisecond.
+SPIN = 0.001
+#: The device clock's wrap (µs).
+WRAP = 1 << 32
+
+
+class RigEnv(gym.Env[np.ndarray, np.ndarray]):
+    """Swing-up and balance on a rig: the simulated env's spaces, sensing and reward, in real time.
+
+    Parameters
+    ----------
+    device : str or Device
+        A URL (``socket://HOST:PORT``, ``serial:///dev/ttyACM0?baud=921600``, a plugin's
+        ``NAME://...``; :func:`rip_gym.rig.device.make_device`) or a device. It is opened at
+        the first ``reset`` and closed by ``close``.
+    dt : float
+        The control period (s) that ``step`` holds.
+    torque_limit : float
+        Torque (N·m) of action 1; the device is configured to saturate there.
+    encoder_counts : int or (int, int)
+        Counts per revolution of the arm's and the pendulum's encoders (the device refuses
+        others than its own).
+    velocity_estimator : {"washout", "euler"}
+        As in the simulated env (``"exact"`` needs the true state, which a rig does not have),
+        over the device's clock between readings.
+    washout_cutoff : float
+        rad/s, as in the simulated env.
+    obs_mode : {"trig", "angles"}
+        As in the simulated env.
+    reward_weights : mapping or None
+        As in the simulated env; the reward is that of the measured state.
+    arm_limit : float or None
+        |θ1| (rad) beyond which the episode ends (torque 0, ``info["stop"]``).
+    speed_limit : float or None
+        |velocity estimate| (rad/s) of either joint beyond which the episode ends.
+    watchdog : float
+        The device's watchdog (s).
+    timeout_periods : int
+        Periods without an answer after which the device is silent: torque 0, RigError.
+    still_counts, still_time, still_timeout : int, float, float
+        ``reset`` waits until neither joint moves by more than `still_counts` counts over
+        `still_time` s, or raises RigError after `still_timeout` s.
+    max_episode_steps : int or None
+        Truncation when given to the class itself (``gym.make`` has its own).
+
+    Notes
+    -----
+    ``step(action)`` sends the torque at once, waits for the period's boundary (a sleep to
+    :data:`SPIN` before it, then a spin on ``perf_counter``), and reads the device there; a
+    step that comes after its boundary reads at once, counts a missed deadline and starts
+    the periods anew from there. ``info``: ``period`` (s between the last two readings),
+    ``round_trip`` (s, request to answer), ``missed`` (deadlines missed this episode),
+    ``flags`` (the device's :class:`~rip_gym.rig.protocol.Flag` since the last step),
+    ``torque`` (N·m, what the device applied), ``bad_crc`` (frames from it dropped so far),
+    and ``stop``, the reason, on a step that ends the episode at a limit (the arm's, a speed,
+    or the device's own). Torque 0 is sent on such a step, on any exception in a step or a
+    reset, and on ``close``.
+
+    ``reset`` sends torque 0, waits until the pendulum hangs still, and zeroes the encoders
+    there (hanging is θ2 = −π/2); ``reset(options={"zero": False})`` keeps the zero it had.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        device: str | Device,
+        dt: float = 0.005,
+        torque_limit: float = 0.45,
+        encoder_counts: int | tuple[int, int] = 1024,
+        velocity_estimator: str = "washout",
+        washout_cutoff: float = DEFAULT_WASHOUT_CUTOFF,
+        obs_mode: str = "trig",
+        reward_weights: dict[str, float] | None = None,
+        arm_limit: float | None = 2 * math.pi,
+        speed_limit: float | None = VELOCITY_BOUND,
+        watchdog: float = 0.05,
+        timeout_periods: int = 4,
+        still_counts: int = 2,
+        still_time: float = 0.5,
+        still_timeout: float = 60.0,
+        max_episode_steps: int | None = None,
+    ) -> None:
+        counts = tuple(encoder_counts) if isinstance(encoder_counts, (tuple, list)) else (encoder_counts,) * 2
+        config = DeviceConfig(dt, watchdog, torque_limit, counts, timeout_periods)
+        self.device = device if isinstance(device, Device) else make_device(device, config)
+        self.dt, self.torque_limit, self.counts = config.period, config.torque_limit, counts
+        if velocity_estimator not in ("washout", "euler"):
+            raise ValueError(
+                f"unknown velocity_estimator {velocity_estimator!r} for a rig; allowed: washout, euler"
+            )
+        if obs_mode not in OBS_MODES:
+            raise ValueError(f"unknown obs_mode {obs_mode!r}; allowed: {list(OBS_MODES)}")
+        self.velocity_estimator, self.obs_mode = velocity_estimator, obs_mode
+        self.washout_cutoff = real("washout_cutoff", washout_cutoff, 0.0, strict=True)
+        self.weights = np.array(reward_weight_values(reward_weights))
+        self.arm_limit = None if arm_limit is None else real("arm_limit", arm_limit, 0.0, strict=True)
+        self.speed_limit = None if speed_limit is None else real("speed_limit", speed_limit, 0.0, strict=True)
+        self.still_counts = real("still_counts", still_counts, 0, integer=True)
+        self.still_time = real("still_time", still_time, 0.0, strict=True)
+        self.still_timeout = real("still_timeout", still_timeout, 0.0, strict=True)
+        self.max_episode_steps = max_episode_steps
+        self.action_space = action_space()
+        self.observation_space = observation_space(obs_mode)
+        self._open = False
+        self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        zero = check_options(options, ("zero",)).get("zero", True)
+        if not isinstance(zero, bool):
+            raise ValueError(f"options['zero'] must be True (zero the encoders) or False, got {zero!r}")
+        super().reset(seed=check_seed(seed))
+        with self._torque_0_on_error():
+            if not self._open:
+                self.device.open()
+                self._open = True
+            reading = self._wait_still()
+            if zero:
+                reading = self.device.zero_encoders()
+        self._elapsed, self._missed = 0, 0
+        self._y = self._angles(reading)
+        self._v = np.zeros(2)
+        self._last = reading
+        self._boundary = self._read_at = time.perf_counter()
+        self._boundary += self.dt
+        return self._observe(), self._info(reading, 0.0)
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._open:
+            raise RuntimeError("call reset() before step()")
+        a = min(max(float(check_action(action, (1,))[0]), -1.0), 1.0)
+        with self._torque_0_on_error():
+            self.device.write(a * self.torque_limit)
+            if time.perf_counter() > self._boundary:
+                self._missed += 1
+                self._boundary = time.perf_counter()
+            _wait_until(self._boundary)
+            read_at = time.perf_counter()
+            reading = self.device.read()
+        period, self._read_at = read_at - self._read_at, read_at
+        self._boundary += self.dt
+        self._sense(reading)
+        th1, th2 = self._y
+        reward = float(reward_k(self.weights, th1, th2, self._v[0], self._v[1], a))
+        info = self._info(reading, period)
+        stop = self._limit(reading)
+        if stop is not None:
+            self.device.write(0.0)
+            info["stop"] = stop
+        self._elapsed += 1
+        truncated = self.max_episode_steps is not None and self._elapsed >= self.max_episode_steps
+        return self._observe(), reward, stop is not None, truncated, info
+
+    def close(self) -> None:
+        if self._open:
+            self._open = False
+            self.device.close()
+
+    @contextlib.contextmanager
+    def _torque_0_on_error(self) -> Iterator[None]:
+        """Send torque 0 when an exception leaves the block (the exception goes on)."""
+        try:
+            yield
+        except BaseException:
+            self.device.stop()
+            raise
+
+    def _angles(self, reading: Reading) -> np.ndarray:
+        c1, c2 = reading.counts
+        return np.array([count_angle_k(c1, self.counts[0]), count_angle_k(c2, self.counts[1]) + HANGING])
+
+    def _sense(self, reading: Reading) -> None:
+        """The readings' angles and the velocity estimates over the device's clock since the last."""
+        y = self._angles(reading)
+        h = ((reading.device_us - self._last.device_us) % WRAP) * 1e-6
+        if h > 0.0:  # the same sample again (no tick of the device in between) says nothing new
+            estimator, pole = ESTIMATORS[self.velocity_estimator], washout_pole(self.washout_cutoff, h)
+            v = [estimate_k(y[j], self._y[j], self._v[j], 0.0, estimator, pole, h) for j in (0, 1)]
+            self._v = np.array(v)
+        self._y, self._last = y, reading
+
+    def _observe(self) -> np.ndarray:
+        obs = np.empty_like(self._obs)
+        observe_k(self._y[0], self._y[1], self._v[0], self._v[1], OBS_MODES[self.obs_mode], obs)
+        return obs
+
+    def _limit(self, reading: Reading) -> str | None:
+        """Why the episode ends here, or None."""
+        if reading.flags & Flag.LIMIT:
+            return "the device's arm limit"
+        if self.arm_limit is not None and abs(self._y[0]) > self.arm_limit:
+            return f"arm angle {self._y[0]:.3f} rad beyond arm_limit {self.arm_limit:g}"
+        fastest = int(np.argmax(np.abs(self._v)))
+        if self.speed_limit is not None and abs(self._v[fastest]) > self.speed_limit:
+            joint = ("arm", "pendulum")[fastest]
+            return f"{joint} speed {self._v[fastest]:.1f} rad/s beyond speed_limit {self.speed_limit:g}"
+        return None
+
+    def _info(self, reading: Reading, period: float) -> dict[str, Any]:
+        return {
+            "period": period,
+            "round_trip": reading.round_trip,
+            "missed": self._missed,
+            "flags": reading.flags,
+            "torque": reading.torque,
+            "device_us": reading.device_us,
+            "bad_crc": getattr(self.device, "bad_crc", 0),
+        }
+
+    def _wait_still(self) -> Reading:
+        """Torque 0 until neither joint moved by more than still_counts over still_time; the last reading."""
+        start = time.perf_counter()
+        window: list[tuple[float, tuple[int, int]]] = []
+        while True:
+            self.device.write(0.0)  # and keeps the watchdog fed
+            reading, now = self.device.read(), time.perf_counter()
+            window = [w for w in window if w[0] >= now - self.still_time] + [(now, reading.counts)]
+            spread = np.ptp([c for _, c in window], axis=0)
+            if now - window[0][0] >= self.still_time * 0.99 and spread.max() <= self.still_counts:
+                return reading
+            if now - start > self.still_timeout:
+                raise RigError(
+                    f"the pendulum did not come to rest within still_timeout = {self.still_timeout:g} s (it "
+                    f"moved {spread.max()} counts in the last {self.still_time:g} s, still_counts = "
+                    f"{self.still_counts}); allowed: a longer still_timeout, or more still_counts"
+                )
+            _wait_until(now + self.dt)
+
+
+def _wait_until(t: float) -> None:
+    """Return at perf_counter() >= t: sleep to SPIN before it, then spin."""
+    left = t - time.perf_counter() - SPIN
+    if left > 0:
+        time.sleep(left)
+    while time.perf_counter() < t:
+        pass
