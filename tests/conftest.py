@@ -33,3 +33,16 @@ def start_rig(tmp_path):
     finally:
         for rig in running:
             rig.stop()
+
+
+@pytest.fixture()
+def stopped_log():
+    """``stopped_log(rig)``: stop an emulator, and its log's rows, each a dict of floats by column."""
+    from rip_gym.rig.emulator import read_log
+
+    def rows(rig):
+        rig.stop()
+        columns = read_log(rig.log)
+        return [dict(zip(columns, values)) for values in zip(*columns.values())]
+
+    return rows

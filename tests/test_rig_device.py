@@ -3,7 +3,6 @@ on close, on an exception and on SIGINT/SIGTERM (seen in the emulator's log), a 
 raises within its timeout, a refusing one says why, URLs by scheme, and a plugin device found
 through a real entry point."""
 
-import csv
 import os
 import signal
 import subprocess
@@ -32,12 +31,6 @@ with make_device(sys.argv[1]) as device:
 """
 
 
-def log_rows(rig, path):
-    rig.stop()
-    with open(path) as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
-
-
 def assert_the_host_stopped_it(rows, torque):
     """The tick after the last one at `torque` applies the host's command 0, not the watchdog's."""
     last_on = max(i for i, r in enumerate(rows) if r["torque"] == pytest.approx(torque))
@@ -45,7 +38,7 @@ def assert_the_host_stopped_it(rows, torque):
     assert stop["torque"] == 0.0 and stop["command"] == 0.0 and not int(stop["flags"]) & Flag.WATCHDOG
 
 
-def test_open_read_write_zero_close(start_rig, tmp_path):
+def test_open_read_write_zero_close(start_rig, tmp_path, stopped_log):
     rig = start_rig()
     with make_device(rig.url) as device:
         assert isinstance(device, ProtocolDevice)
@@ -57,11 +50,11 @@ def test_open_read_write_zero_close(start_rig, tmp_path):
         assert moved.torque == pytest.approx(0.3) and moved.counts[0] > 0
         assert moved.device_us > first.device_us
         assert device.zero_encoders().counts == (0, 0)
-    assert_the_host_stopped_it(log_rows(rig, tmp_path / "emulator0.csv"), 0.3)  # close sent torque 0
+    assert_the_host_stopped_it(stopped_log(rig), 0.3)  # close sent torque 0
 
 
 @pytest.mark.parametrize("how", ["exception", "SIGINT", "SIGTERM"])
-def test_torque_0_on_an_exception_and_on_signals(start_rig, tmp_path, how):
+def test_torque_0_on_an_exception_and_on_signals(start_rig, tmp_path, how, stopped_log):
     rig = start_rig()
     script = tmp_path / "host.py"
     script.write_text(HOST.replace("range(2000)", "range(20)" if how == "exception" else "range(2000)"))
@@ -76,7 +69,7 @@ def test_torque_0_on_an_exception_and_on_signals(start_rig, tmp_path, how):
         host.kill()
         host.wait()
     assert code == {"exception": 1, "SIGINT": 1, "SIGTERM": 143}[how] or (how == "SIGINT" and code == -2)
-    assert_the_host_stopped_it(log_rows(rig, tmp_path / "emulator0.csv"), 0.2)
+    assert_the_host_stopped_it(stopped_log(rig), 0.2)
 
 
 def test_a_silent_device_gets_torque_0_and_raises_within_its_timeout(start_rig):

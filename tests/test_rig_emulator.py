@@ -2,7 +2,6 @@
 watchdog, the arm limit, one host at a time, garbage dropped, CRC errors flagged, latency,
 seeded losses and corruption, and its log, checked from the outside."""
 
-import csv
 import re
 import socket
 import subprocess
@@ -60,17 +59,9 @@ def config(counts):
     return p.config_payload(p.Config(5000, 50_000, 0.4, (counts, 1024)))
 
 
-def read_log(rig):
-    rig.stop()
-    with open(rig.log) as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
-
-
 @pytest.fixture()
-def rig(start_rig, tmp_path):
-    running = start_rig(env={"arm_limit": 0.3})
-    running.log = str(tmp_path / "emulator0.csv")
-    return running
+def rig(start_rig):
+    return start_rig(env={"arm_limit": 0.3})
 
 
 def test_it_answers_every_frame_and_saturates_the_torque(rig):
@@ -89,12 +80,12 @@ def test_it_answers_every_frame_and_saturates_the_torque(rig):
     assert refused.flags & p.Flag.REFUSED
 
 
-def test_the_watchdog_stops_the_torque_and_says_so(rig):
+def test_the_watchdog_stops_the_torque_and_says_so(rig, stopped_log):
     host = Host(rig.url)
     host.command(0.1)
     time.sleep(0.2)
     assert host.ask(p.Message.PING).flags & p.Flag.WATCHDOG
-    rows = read_log(rig)
+    rows = stopped_log(rig)
     on = [r for r in rows if r["torque"] == pytest.approx(0.1)]
     after = [r for r in rows if r["t"] > on[-1]["t"]]
     assert after[0]["torque"] == 0.0 and after[0]["flags"] == p.Flag.WATCHDOG

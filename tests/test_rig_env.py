@@ -4,7 +4,6 @@ after the host is SIGKILLed (from the emulator's log), the limits, CRC errors co
 silent device. Real time on a loaded machine: the checks have margins (held at the end, not
 zero missed deadlines)."""
 
-import csv
 import math
 import os
 import signal
@@ -38,17 +37,9 @@ for k in range(100_000):
 """
 
 
-def log_rows(rig):
-    rig.stop()
-    with open(rig.log) as fh:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(fh)]
-
-
 @pytest.fixture()
-def rig(start_rig, tmp_path):
-    running = start_rig()
-    running.log = str(tmp_path / "emulator0.csv")
-    return running
+def rig(start_rig):
+    return start_rig()
 
 
 def test_check_env_passes(rig):
@@ -73,7 +64,7 @@ def run(env, policy, steps):
     return np.array(observations), info
 
 
-def test_nmpc_swings_up_and_holds_on_the_emulated_rig(rig):
+def test_nmpc_swings_up_and_holds_on_the_emulated_rig(rig, stopped_log):
     env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, obs_mode="angles", **QUICK)
     policy = make_policy("nmpc", env)
     policy.predict(np.array([0.0, -math.pi / 2, 0.0, 0.0], dtype=np.float32))  # compiled before the clock
@@ -82,7 +73,7 @@ def test_nmpc_swings_up_and_holds_on_the_emulated_rig(rig):
     finally:
         env.close()
     assert np.all(np.abs(observations[-100:, 1] - math.pi / 2) < 0.2)  # held for the last 0.5 s
-    rows = log_rows(rig)  # the truth, from the emulator: held over the last 0.5 s before close's torque 0
+    rows = stopped_log(rig)  # the truth, from the emulator: held over the last 0.5 s before close's torque 0
     end = max(r["t"] for r in rows if r["command"] != 0.0)
     held = [r["theta2"] for r in rows if end - 0.5 < r["t"] <= end]
     off = (np.array(held) - math.pi / 2 + math.pi) % (2 * math.pi) - math.pi
@@ -101,7 +92,7 @@ def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig):
     assert 0.0 < info["round_trip"] < 0.1 and info["period"] > 0.0
 
 
-def test_the_watchdog_stops_the_torque_when_the_host_is_killed(rig, tmp_path):
+def test_the_watchdog_stops_the_torque_when_the_host_is_killed(rig, tmp_path, stopped_log):
     script = tmp_path / "host.py"
     script.write_text(HOST)
     host = subprocess.Popen([sys.executable, str(script), rig.url], stdout=subprocess.PIPE)
@@ -114,7 +105,7 @@ def test_the_watchdog_stops_the_torque_when_the_host_is_killed(rig, tmp_path):
         host.kill()
         host.wait()
     time.sleep(0.2)
-    rows = log_rows(rig)
+    rows = stopped_log(rig)
     first_zero = next(r for r in rows if r["t"] > killed and r["torque"] == 0.0)
     assert int(first_zero["flags"]) & 1  # the watchdog's
     assert first_zero["t"] - killed <= 0.05 + 0.005  # within watchdog_ms + one period

@@ -58,8 +58,16 @@ from rip_gym.rig import protocol as p
 from rip_gym.sim.sensors import encoder_count
 from rip_gym.sim.simulator import W_READING1, W_READING2, W_THETA1, W_THETA2, Simulator, check_settings
 
-__all__ = ["GARBAGE_LIMIT", "LOG_COLUMNS", "Emulator", "EmulatorSettings", "RunningEmulator", "serve",
-           "start_emulator"]  # fmt: skip
+__all__ = [
+    "GARBAGE_LIMIT",
+    "LOG_COLUMNS",
+    "Emulator",
+    "EmulatorSettings",
+    "RunningEmulator",
+    "read_log",
+    "serve",
+    "start_emulator",
+]
 
 #: Bytes in a row that make no frame after which a connection is dropped.
 GARBAGE_LIMIT = 256
@@ -442,10 +450,12 @@ class RunningEmulator:
         process of a machine whose perf_counter is the system's monotonic clock (Linux).
     process : subprocess.Popen
         The subprocess.
+    log : str or None
+        Its log's path (written when it stops; :func:`read_log`).
     """
 
-    def __init__(self, url: str, origin: float, process: subprocess.Popen) -> None:
-        self.url, self.origin, self.process = url, origin, process
+    def __init__(self, url: str, origin: float, process: subprocess.Popen, log: str | None) -> None:
+        self.url, self.origin, self.process, self.log = url, origin, process, log
 
     def stop(self, timeout: float = 10.0) -> int:
         """Stop it (SIGTERM: it writes its log), killing it if it does not stop in `timeout` s."""
@@ -505,7 +515,13 @@ def start_emulator(
         error = process.communicate()[1].strip().splitlines()
         raise p.RigError(f"the emulator did not start: {error[-1] if error else line.strip() or 'no answer'}")
     url, _, origin = line.removeprefix("listening on ").partition(" clock ")
-    return RunningEmulator(url, float(origin), process)
+    return RunningEmulator(url, float(origin), process, settings.log)
+
+
+def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """An emulator's log: its columns (:data:`LOG_COLUMNS`) by name, one entry a tick."""
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return {name: data[:, j] for j, name in enumerate(LOG_COLUMNS)}
 
 
 def _main(argv: Sequence[str]) -> int:
