@@ -55,6 +55,11 @@ CASES = [
     (["identify", "runs", "--json", "rig.json", "--params-out", "./rig.json"], "name the same file"),
     (["identify", "runs", "--plot", "fit.png", "--holdout", "0"], "--plot shows the held-out data, and"),
     (["identify", "runs", "--cutoff", "0"], "--cutoff: 0 is not allowed; allowed: finite numbers > 0"),
+    (["rig", "emulate", "--listen", "tcp://x:1"], "--listen: the emulator listens on socket://HOST:PORT"),
+    (["rig", "emulate", "--drop", "1"], "--drop: 1 is not allowed; allowed: a rate in [0, 1)"),
+    (["rig", "emulate", "--env", "encoder_counts=None"], "encoder_counts must be integers, not None"),
+    (["rig", "emulate", "--env", "nope=1"], "unknown env keyword(s) ['nope']"),
+    (["rig"], "the following arguments are required: RIG_COMMAND"),
 ]
 
 
