@@ -60,6 +60,9 @@ CASES = [
     (["rig", "emulate", "--env", "encoder_counts=None"], "encoder_counts must be integers, not None"),
     (["rig", "emulate", "--env", "nope=1"], "unknown env keyword(s) ['nope']"),
     (["rig"], "the following arguments are required: RIG_COMMAND"),
+    (["run", "zero", "--device", "tcp://x:1"], "no device for 'tcp://x:1'; allowed: serial://"),
+    (["run", "zero", "--device", "socket://127.0.0.1:9", "--seconds", "0"], "--seconds: 0 is not allowed"),
+    (["run", "zero"], "the following arguments are required: --device"),
 ]
 
 

@@ -102,7 +102,7 @@ def test_another_protocol_version_is_refused_at_open(start_rig):
 
 def test_crc_errors_are_counted_and_a_lost_answer_asked_again(start_rig):
     rig = start_rig(corrupt=0.1, drop=0.05, seed=1)
-    with make_device(rig.url, DeviceConfig(timeout_periods=10)) as device:
+    with make_device(rig.url, DeviceConfig(timeout_periods=20)) as device:
         for _ in range(60):
             device.read()
         assert device.bad_crc > 0

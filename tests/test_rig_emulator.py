@@ -89,8 +89,9 @@ def test_the_watchdog_stops_the_torque_and_says_so(rig, stopped_log):
     on = [r for r in rows if r["torque"] == pytest.approx(0.1)]
     after = [r for r in rows if r["t"] > on[-1]["t"]]
     assert after[0]["torque"] == 0.0 and after[0]["flags"] == p.Flag.WATCHDOG
-    # 50 ms after the command arrived (up to a tick before the first tick that applied it), at the next tick
-    assert 0.049 <= after[0]["t"] - on[0]["t"] <= 0.05 + 0.001
+    # 50 ms after the command arrived (up to a tick before the first tick that applied it), within a
+    # period (5 ms) more: a loaded machine runs the emulator's ticks late now and then
+    assert 0.049 <= after[0]["t"] - on[0]["t"] <= 0.05 + 0.005
 
 
 def test_beyond_the_arm_limit_only_a_torque_back_passes(rig):

@@ -130,7 +130,7 @@ def test_limits_end_the_episode_with_torque_0_and_the_reason(rig):
 
 def test_crc_errors_are_counted_and_a_silent_device_raises(start_rig):
     rig = start_rig(corrupt=0.05, seed=2)
-    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, timeout_periods=8, **QUICK)
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, **QUICK)
     try:
         env.reset()
         for _ in range(200):
@@ -138,7 +138,7 @@ def test_crc_errors_are_counted_and_a_silent_device_raises(start_rig):
         assert info["bad_crc"] > 0
         os.kill(rig.process.pid, signal.SIGSTOP)
         start = time.perf_counter()
-        with pytest.raises(RigError, match="did not answer for 40 ms: torque 0 sent"):
+        with pytest.raises(RigError, match="did not answer for 50 ms: torque 0 sent"):
             env.step(np.zeros(1))
         assert time.perf_counter() - start < 0.5
     finally:

@@ -39,10 +39,22 @@ import numpy as np
 from rip_gym.files import atomic_open
 from rip_gym.policies.base import env_settings, observation_to_state
 
-__all__ = ["COLUMNS", "RATE_COLUMNS", "Run", "load_runs", "read_csv", "record", "record_minari", "write_csv"]
+__all__ = [
+    "COLUMNS",
+    "RATE_COLUMNS",
+    "RIG_COLUMNS",
+    "Run",
+    "load_runs",
+    "read_csv",
+    "record",
+    "record_minari",
+    "write_csv",
+]
 
 COLUMNS = ("t", "u", "theta1", "theta2")
 RATE_COLUMNS = ("theta1_dot", "theta2_dot")
+#: What a rig's log (``rip-gym run``) has besides: the device's clock (µs) and flags; the fit ignores them.
+RIG_COLUMNS = ("device_us", "flags")
 #: Largest relative deviation of one sampling step from the median step.
 DT_TOLERANCE = 0.01
 
@@ -138,15 +150,30 @@ def _check_run(run: Run) -> None:
         )
 
 
-def write_csv(run: Run, path: str | pathlib.Path) -> pathlib.Path:
-    """Write `run` as a CSV file (atomically), its settings as ``# key: value`` comments."""
+def write_csv(
+    run: Run, path: str | pathlib.Path, extra: Mapping[str, np.ndarray] | None = None
+) -> pathlib.Path:
+    """Write `run` as a CSV file (atomically), its settings as ``# key: value`` comments, and the
+    `extra` columns (of :data:`RIG_COLUMNS`, one value a sample) after its own.
+
+    Raises
+    ------
+    ValueError
+        For an extra column not in :data:`RIG_COLUMNS`.
+    """
+    extra = dict(extra or {})
+    unknown = sorted(set(extra) - set(RIG_COLUMNS))
+    if unknown:
+        raise ValueError(f"extra columns {unknown} are not a rig's; allowed: {list(RIG_COLUMNS)}")
     columns = COLUMNS + (RATE_COLUMNS if run.has_rates else ())
+    values = [getattr(run, c) for c in columns] + list(extra.values())
+    columns += tuple(extra)
     text = io.StringIO()
     for key, value in run.settings.items():
         flat = value.replace("\n", " ")  # a setting is one comment line
         text.write(f"# {key}: {flat}\n")
     text.write(",".join(columns) + "\n")
-    np.savetxt(text, np.column_stack([getattr(run, c) for c in columns]), fmt="%.12g", delimiter=",")
+    np.savetxt(text, np.column_stack(values), fmt="%.12g", delimiter=",")
     path = pathlib.Path(path)
     with atomic_open(path) as fh:
         fh.write(text.getvalue().encode())
@@ -196,7 +223,7 @@ def read_csv(path: str | pathlib.Path) -> Run:
 
 def _header(path: pathlib.Path, number: int, text: str) -> list[str]:
     names = [n.strip() for n in text.split(",")]
-    allowed = COLUMNS + RATE_COLUMNS
+    allowed = COLUMNS + RATE_COLUMNS + RIG_COLUMNS
     unknown = [n for n in names if n not in allowed]
     missing = [n for n in COLUMNS if n not in names]
     repeated = sorted({n for n in names if names.count(n) > 1})
@@ -208,7 +235,7 @@ def _header(path: pathlib.Path, number: int, text: str) -> list[str]:
                 for what, cols in (("unknown", unknown), ("missing", missing), ("repeated", repeated))
                 if cols
             )
-            + f"; columns are {', '.join(COLUMNS)} and optionally {', '.join(RATE_COLUMNS)}"
+            + f"; columns are {', '.join(COLUMNS)} and optionally {', '.join(RATE_COLUMNS + RIG_COLUMNS)}"
             + _header_hint(text, unknown)
         )
     return names

@@ -76,14 +76,15 @@ class DeviceConfig:
         Encoder counts per revolution of the arm and the pendulum; a device whose
         encoders differ refuses the configuration.
     timeout_periods : int
-        Periods without an answer after which the device is silent.
+        Periods without an answer after which the device is silent: 10, the watchdog's 50 ms
+        at 5 ms (a loaded machine stalls a process for 20 ms now and then).
     """
 
     period: float = 0.005
     watchdog: float = 0.05
     torque_limit: float = 0.45
     counts_per_rev: tuple[int, int] = (1024, 1024)
-    timeout_periods: int = 4
+    timeout_periods: int = 10
 
     def __post_init__(self) -> None:
         for name in ("period", "watchdog", "torque_limit"):

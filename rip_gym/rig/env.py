@@ -62,7 +62,9 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
     reward_weights : mapping or None
         As in the simulated env; the reward is that of the measured state.
     arm_limit : float or None
-        |θ1| (rad) beyond which the episode ends (torque 0, ``info["stop"]``).
+        |θ1| (rad) beyond which the episode ends (torque 0, ``info["stop"]``); None (default)
+        for none, as in the simulated env, whose arm is unlimited: set the rig's cable's travel
+        (NMPC + balancer on the emulated rig has taken the arm to 6.3 rad).
     speed_limit : float or None
         |velocity estimate| (rad/s) of either joint beyond which the episode ends.
     watchdog : float
@@ -84,7 +86,8 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
     ``round_trip`` (s, request to answer), ``missed`` (deadlines missed this episode),
     ``flags`` (the device's :class:`~rip_gym.rig.protocol.Flag` since the last step),
     ``torque`` (N·m, what the device applied), ``bad_crc`` (frames from it dropped so far),
-    and ``stop``, the reason, on a step that ends the episode at a limit (the arm's, a speed,
+    ``measured`` (θ1, θ2, θ̇1, θ̇2: the angles unwrapped, the velocity estimates), and
+    ``stop``, the reason, on a step that ends the episode at a limit (the arm's, a speed,
     or the device's own). Torque 0 is sent on such a step, on any exception in a step or a
     reset, and on ``close``.
 
@@ -104,10 +107,10 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         washout_cutoff: float = DEFAULT_WASHOUT_CUTOFF,
         obs_mode: str = "trig",
         reward_weights: dict[str, float] | None = None,
-        arm_limit: float | None = 2 * math.pi,
+        arm_limit: float | None = None,
         speed_limit: float | None = VELOCITY_BOUND,
         watchdog: float = 0.05,
-        timeout_periods: int = 4,
+        timeout_periods: int = 10,
         still_counts: int = 2,
         still_time: float = 0.5,
         still_timeout: float = 60.0,
@@ -136,6 +139,15 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space = observation_space(obs_mode)
         self._open = False
         self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Call the compiled sensing and reward once: their first calls load them (tens of ms),
+        which a step's period has no room for."""
+        estimate_k(0.0, 0.0, 0.0, 0.0, ESTIMATORS[self.velocity_estimator], 0.5, self.dt)
+        observe_k(0.0, HANGING, 0.0, 0.0, OBS_MODES[self.obs_mode], np.empty_like(self._obs))
+        reward_k(self.weights, 0.0, HANGING, 0.0, 0.0, 0.0)
+        count_angle_k(0, self.counts[0])
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -177,6 +189,7 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         th1, th2 = self._y
         reward = float(reward_k(self.weights, th1, th2, self._v[0], self._v[1], a))
         info = self._info(reading, period)
+        info["measured"] = np.array([th1, th2, *self._v])
         stop = self._limit(reading)
         if stop is not None:
             self.device.write(0.0)

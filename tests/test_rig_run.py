@@ -1,0 +1,53 @@
+"""``rip-gym run`` (issue 18, item 4) on the emulated rig: the run logged as identify reads it,
+the timing report, and Ctrl-C: torque 0 at once, exit 130, the log kept."""
+
+import math
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from rip_gym.identification.runs import read_csv
+from rip_gym.rig.protocol import Flag
+
+
+def rip_gym(*args, **kwargs):
+    return subprocess.Popen([sys.executable, "-m", "rip_gym.cli.main", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, **kwargs)  # fmt: skip
+
+
+def test_a_run_is_logged_as_identify_reads_it(start_rig, tmp_path):
+    rig = start_rig()
+    process = rip_gym("run", "nmpc", "--device", rig.url, "--seconds", "1.5", "--out", str(tmp_path / "out"),
+                      "--rig-arg", "still_time=0.1")  # fmt: skip
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 0, err
+    run = read_csv(tmp_path / "out" / "run.csv")  # as identify reads it
+    assert len(run) == 300 and run.settings["policy"] == "nmpc"
+    assert (run.theta1[0], run.theta2[0]) == pytest.approx((0.0, -math.pi / 2), abs=0.02)  # from the zero
+    header, first = (tmp_path / "out" / "run.csv").read_text().splitlines()[2:4]
+    assert header == "t,u,theta1,theta2,device_us,flags" and float(first.split(",")[4]) > 0
+    for line in ("period (ms): p50", "round trip (ms): p50", "deadline misses:", "policy compute (ms): p50"):
+        assert line in out
+    assert (tmp_path / "out" / "run.png").is_file() and "θ2" in err  # the status line
+
+
+def test_ctrl_c_sends_torque_0_exits_130_and_keeps_the_log(start_rig, tmp_path, stopped_log):
+    rig = start_rig()
+    process = rip_gym("run", "excite", "--device", rig.url, "--seconds", "60", "--out", str(tmp_path / "out"),
+                      "--rig-arg", "still_time=0.1")  # fmt: skip
+    try:
+        while "t " not in process.stderr.read(8):  # the first status line: it runs
+            pass
+        process.send_signal(signal.SIGINT)
+        _, err = process.communicate(timeout=60)
+    finally:
+        process.kill()
+        process.wait()
+    assert process.returncode == 130 and "interrupted: torque 0 sent" in err, err
+    assert len(read_csv(tmp_path / "out" / "run.csv")) > 10
+    rows = stopped_log(rig)
+    moving = max(i for i, r in enumerate(rows) if r["command"] != 0.0)
+    stop = rows[moving + 1]
+    assert stop["torque"] == 0.0 and not int(stop["flags"]) & Flag.WATCHDOG  # the host's, not the watchdog's
