@@ -29,9 +29,10 @@ __all__ = ["RigEnv"]
 
 #: The pendulum's angle where the encoders are zeroed: hanging.
 HANGING = -math.pi / 2
-#: How long before a period's boundary the wait stops sleeping and spins (s): a sleep on a
-#: loaded machine overshoots by a fraction of a millisecond.
-SPIN = 0.001
+#: How long before a period's boundary the wait stops sleeping and spins (s): the spin takes
+#: up what a sleep overshoots by; a longer one burns a core that the device's process (the
+#: emulator on a small machine) may need. 1 ms and 0.3 ms missed as many deadlines here.
+SPIN = 0.0003
 #: The device clock's wrap (µs).
 WRAP = 1 << 32
 
