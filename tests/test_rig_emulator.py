@@ -3,6 +3,7 @@ watchdog, the arm limit, one host at a time, garbage dropped, CRC errors flagged
 seeded losses and corruption, and its log, checked from the outside."""
 
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -162,6 +163,22 @@ def test_bad_settings_are_refused_before_it_starts():
         EmulatorSettings(listen="serial:///dev/ttyACM0")
     with pytest.raises(ValueError, match="unknown env keyword"):
         start_emulator(env={"nope": 1})
+
+
+def test_the_command_line_serves_until_ctrl_c_and_writes_its_log(tmp_path):
+    log = tmp_path / "emulator.csv"
+    argv = [sys.executable, "-m", "rip_gym.cli.main", "rig", "emulate", "--log", str(log), "--env", "arm_limit=3.0"]
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
+    try:
+        url = process.stdout.readline().removeprefix("listening on ").partition(" clock ")[0]
+        assert url.startswith("socket://127.0.0.1:")  # loopback unless told otherwise
+        assert Host(url).ask(p.Message.PING).counts == (0, 0)
+        process.send_signal(signal.SIGINT)
+        assert process.wait(30) == 0
+    finally:
+        process.kill()
+        process.wait()
+    assert log.read_text().startswith("t,torque,command,") and not list(tmp_path.glob(".*.tmp"))
 
 
 def test_the_command_line_serves_and_a_taken_port_is_one_line(start_rig):
