@@ -167,7 +167,7 @@ def test_bad_settings_are_refused_before_it_starts():
 
 def test_the_command_line_serves_until_ctrl_c_and_writes_its_log(tmp_path):
     log = tmp_path / "emulator.csv"
-    argv = [sys.executable, "-m", "rip_gym.cli.main", "rig", "emulate", "--log", str(log), "--env", "arm_limit=3.0"]
+    argv = [sys.executable, "-m", "rip_gym.cli.main", "rig", "emulate", "--log", str(log), "--env", "arm_limit=3"]
     process = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     try:
         url = process.stdout.readline().removeprefix("listening on ").partition(" clock ")[0]

@@ -42,8 +42,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "record": ("record episodes of a policy as CSV runs (or a Minari dataset)", "rip_gym.cli.identify:configure_record"),
     "identify": ("fit the model's parameters to recorded runs", "rip_gym.cli.identify:configure_identify"),
-    "rig": ("real rigs: rig emulate serves an emulated rig over the rig protocol", "rip_gym.cli.rig:configure"),
-    "run": ("run a policy in real time on a rig; log, plot and timing report", "rip_gym.cli.run:configure"),
+    "rig": ("real rigs: rig emulate serves an emulated rig", "rip_gym.cli.rig:configure"),
+    "run": ("run a policy in real time on a rig; log, plot, timing", "rip_gym.cli.run:configure"),
 }
 
 
