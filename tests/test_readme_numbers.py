@@ -540,3 +540,36 @@ def test_the_weighted_merit_captures_no_more():
     assert_published(
         "seeds 0–19, captured {plain}/240 with the plain merit and {weighted}/240 weighted;", **captured
     )
+
+
+# --- the robustness leaderboard ---------------------------------------------------------
+
+#: Cells of the README's leaderboard run again here: the full suite takes minutes, one
+#: criterion of a controller seconds (21 levels × 3 seeds, as published).
+LEADERBOARD_CELLS = {"energy": ("time-delay",), "nmpc": ("torque-response",)}
+
+
+def _leaderboard():
+    """The README's leaderboard as {policy: {criterion: printed score}}."""
+    lines = README.read_text(encoding="utf-8").splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith("| policy | model |"))
+    header = [c.strip().rstrip(" †") for c in lines[start].strip("|").split("|")]
+    rows = {}
+    for line in lines[start + 2 :]:
+        if not line.startswith("|"):
+            break
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        rows[cells[0]] = dict(zip(header[1:], cells[1:]))
+    return rows
+
+
+@pytest.mark.parametrize("policy", sorted(LEADERBOARD_CELLS))
+def test_robustness_leaderboard_cells(policy):
+    from rip_gym.evaluation.robustness import robustness
+
+    published = _leaderboard()[policy]
+    criteria = LEADERBOARD_CELLS[policy]
+    board = robustness([policy], criteria, workers=1, out=None, progress=False)
+    (row,) = board["rows"]
+    measured = {c: f"{row[c]:.3f}" for c in criteria}
+    assert measured == {c: published[c] for c in criteria}

@@ -3,6 +3,7 @@ on close, on an exception and on SIGINT/SIGTERM (seen in the emulator's log), a 
 raises within its timeout, a refusing one says why, URLs by scheme, and a plugin device found
 through a real entry point."""
 
+import functools
 import os
 import signal
 import subprocess
@@ -58,7 +59,9 @@ def test_torque_0_on_an_exception_and_on_signals(start_rig, tmp_path, how, stopp
     rig = start_rig()
     script = tmp_path / "host.py"
     script.write_text(HOST.replace("range(2000)", "range(20)" if how == "exception" else "range(2000)"))
-    host = subprocess.Popen([sys.executable, str(script), rig.url], stdout=subprocess.PIPE)
+    # A shell's background job (CI's, maybe) ignores Ctrl-C, and a child inherits that.
+    default_sigint = functools.partial(signal.signal, signal.SIGINT, signal.SIG_DFL)
+    host = subprocess.Popen([sys.executable, str(script), rig.url], stdout=subprocess.PIPE, preexec_fn=default_sigint)
     try:
         assert host.stdout.readline() == b"ready\n"
         if how != "exception":

@@ -12,9 +12,15 @@ from rip_gym.identification.runs import read_csv
 from rip_gym.rig.protocol import Flag
 
 
+def _default_sigint():
+    # A shell's background job (`cmd &`, as CI may run the tests) ignores Ctrl-C, and a child
+    # inherits that; Python raises KeyboardInterrupt only if SIGINT starts at its default.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def rip_gym(*args, **kwargs):
     return subprocess.Popen([sys.executable, "-m", "rip_gym.cli.main", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kwargs)  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint, **kwargs)  # fmt: skip
 
 
 def test_a_run_is_logged_as_identify_reads_it(start_rig, tmp_path):

@@ -55,6 +55,7 @@ from rip_gym.evaluation.compare import (
     write_text,
 )
 from rip_gym.model.angles import wrap
+from rip_gym.model.elementary import exp, log
 from rip_gym.model.params import get_params
 from rip_gym.policies.registry import parse_policy_specs
 from rip_gym.sim.sensors import DEFAULT_WASHOUT_CUTOFF
@@ -155,7 +156,10 @@ class Sweep:
         ``LEVELS - 1`` are among them, bit for bit (each level is the same fraction)."""
         fractions = [k / (count - 1) for k in range(count)]
         if self.geometric:
-            values = [self.low * (self.high / self.low) ** f for f in fractions]
+            # exp and log of rip_gym.model.elementary, not pow: a level's last bit must not move with the CPU
+            ratio = log(self.high / self.low)
+            ends = {0.0: self.low, 1.0: self.high}  # exactly, where exp(log) would round
+            values = [ends.get(f, self.low * exp(f * ratio)) for f in fractions]
         else:
             values = [self.low + (self.high - self.low) * f for f in fractions]
         return [round(v) if self.integer else v for v in values]
