@@ -51,6 +51,7 @@ __all__ = [
     "PUSH_DRAWS",
     "PUSH_KEYS",
     "PUSH_SPAN",
+    "WHOLE",
     "actuate_k",
     "actuator_config",
     "check_pushes",

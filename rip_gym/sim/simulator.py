@@ -47,6 +47,7 @@ from rip_gym.sim.actuator import (
     A_PUSH1,
     A_PUSH_P,
     PUSH_DRAWS,
+    WHOLE,
     actuate_k,
     actuator_config,
     check_pushes,
@@ -632,7 +633,7 @@ def _sensor_delay(delay: Any, dt: float) -> tuple[float, int]:
     """(delay in s, whole periods) of the ``sensor_delay`` keyword, or a ValueError."""
     seconds = real("sensor_delay (s)", delay, 0.0)
     periods = round(seconds / dt)
-    if abs(seconds / dt - periods) > 1e-9 or periods > MAX_SENSOR_PERIODS:
+    if abs(seconds / dt - periods) > WHOLE or periods > MAX_SENSOR_PERIODS:
         raise ValueError(
             f"sensor_delay must be a whole number of periods of dt = {dt:g} s (0, {dt:g}, {2 * dt:g}, ...), "
             f"at most {MAX_SENSOR_PERIODS}; got {delay!r}"
