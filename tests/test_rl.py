@@ -166,6 +166,32 @@ def test_a_trained_model_is_a_policy(sac_run):
     )  # algorithm read from the file
 
 
+def _models(env):
+    from stable_baselines3 import PPO, TD3
+
+    yield trained.load_sac(env).model
+    yield trained.load_ppo(env).model
+    yield TD3("MlpPolicy", env, seed=0, device="cpu")
+    yield PPO("MlpPolicy", env, seed=0, device="cpu", use_sde=True)  # gSDE: SB3's own predict
+
+
+def test_predict_gives_the_bits_of_the_models_predict():
+    """The fast deterministic path against stable-baselines3's ``predict``, one observation
+    and batches, with the model left in training mode as ``learn`` leaves it."""
+    env = gym.make("RotaryInvertedPendulum-v1")
+    observations = np.random.default_rng(0).uniform(-1, 1, (257, 6)).astype(np.float32)
+    observations[:, 4:] *= 30.0
+    for model in _models(env.unwrapped):
+        model.policy.set_training_mode(True)
+        policy = trained.SB3Policy(model, env.unwrapped)
+        for batch in (observations[0], observations[:1], observations[:3], observations):
+            ours, state = policy.predict(batch)
+            theirs, _ = model.predict(batch, deterministic=True)
+            assert state is None and ours.shape == theirs.shape and ours.dtype == theirs.dtype
+            np.testing.assert_array_equal(ours, theirs, err_msg=type(model).__name__)
+        assert (policy._mean_action is None) == model.use_sde
+
+
 def test_a_model_needs_its_observation_layout(sac_run):
     out, _ = sac_run
     with pytest.raises(ValueError, match="observation_space"):

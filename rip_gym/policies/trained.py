@@ -105,6 +105,7 @@ class SB3Policy(Policy):
                     f"(obs_mode {self.obs_mode!r})"
                 )
         self.model = model
+        self._mean_action = _mean_action(model.policy)
 
     def predict(
         self,
@@ -113,10 +114,30 @@ class SB3Policy(Policy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        """The model's ``predict``: normalized actions (n, 1) for observations (n, obs_dim), (1,) for one."""
-        return self.model.predict(
-            observation, state=state, episode_start=episode_start, deterministic=deterministic
-        )
+        """The model's ``predict``: normalized actions (n, 1) for observations (n, obs_dim), (1,) for one.
+
+        A deterministic action of a policy whose mode is its mean (SAC's, TD3's, PPO's with a
+        Gaussian) skips the distribution objects and the switch to eval mode on every call
+        (together most of a step's time); its bits are those of ``model.predict``.
+        """
+        if not deterministic or self._mean_action is None or state is not None:
+            return self.model.predict(
+                observation, state=state, episode_start=episode_start, deterministic=deterministic
+            )
+        import torch
+
+        policy = self.model.policy
+        if policy.training:
+            policy.set_training_mode(False)
+        obs, vectorized = policy.obs_to_tensor(observation)
+        with torch.no_grad():
+            actions = self._mean_action(obs).cpu().numpy().reshape((-1, *policy.action_space.shape))
+        # as BasePolicy.predict finishes a Box action
+        if policy.squash_output:
+            actions = policy.unscale_action(actions)
+        else:
+            actions = np.clip(actions, policy.action_space.low, policy.action_space.high)
+        return (actions if vectorized else actions.squeeze(axis=0)), None
 
     def act(self, state: np.ndarray) -> float:
         """Torque (N·m) of the deterministic policy at the measured (θ1, θ2, θ̇1, θ̇2)."""
@@ -125,6 +146,33 @@ class SB3Policy(Policy):
 
     def __repr__(self) -> str:
         return f"SB3Policy({type(self.model).__name__})"
+
+
+def _mean_action(policy: Any) -> Callable[[Any], Any] | None:
+    """The forward pass of `policy`'s deterministic action, the mean of its distribution, or None.
+
+    The same modules in the same order as stable-baselines3's ``_predict`` with
+    ``deterministic=True`` (so the same bits), for the policies whose mode is that mean:
+    SAC's (squashed by tanh), TD3's, and an actor-critic's (PPO, A2C) with a diagonal
+    Gaussian; None for the others (gSDE, discrete or other distributions).
+    """
+    import torch
+    from stable_baselines3.common.distributions import DiagGaussianDistribution
+    from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
+    from stable_baselines3.sac.policies import SACPolicy
+    from stable_baselines3.td3.policies import TD3Policy
+
+    if isinstance(policy, SACPolicy) and not policy.actor.use_sde:
+        actor = policy.actor
+        return lambda obs: torch.tanh(actor.mu(actor.latent_pi(actor.extract_features(obs, actor.features_extractor))))
+    if isinstance(policy, TD3Policy):
+        return policy.actor
+    if isinstance(policy, ActorCriticPolicy) and type(policy.action_dist) is DiagGaussianDistribution:
+        def mean(obs: Any) -> Any:
+            features = BaseModel.extract_features(policy, obs, policy.pi_features_extractor)
+            return policy.action_net(policy.mlp_extractor.forward_actor(features))
+        return mean
+    return None
 
 
 def _algo_of_zip(path: pathlib.Path) -> str:
