@@ -106,6 +106,7 @@ class SB3Policy(Policy):
                 )
         self.model = model
         self._mean_action = _mean_action(model.policy)
+        self._device = model.policy.device
 
     def predict(
         self,
@@ -125,11 +126,15 @@ class SB3Policy(Policy):
                 observation, state=state, episode_start=episode_start, deterministic=deterministic
             )
         import torch
+        from stable_baselines3.common.utils import is_vectorized_observation
 
         policy = self.model.policy
         if policy.training:
             policy.set_training_mode(False)
-        obs, vectorized = policy.obs_to_tensor(observation)
+        # obs_to_tensor's steps for a flat Box, but with the device found once, not per call
+        observation = np.array(observation)
+        vectorized = is_vectorized_observation(observation, policy.observation_space)
+        obs = torch.as_tensor(observation.reshape((-1, *policy.observation_space.shape)), device=self._device)
         with torch.no_grad():
             actions = self._mean_action(obs).cpu().numpy().reshape((-1, *policy.action_space.shape))
         # as BasePolicy.predict finishes a Box action
@@ -154,14 +159,18 @@ def _mean_action(policy: Any) -> Callable[[Any], Any] | None:
     The same modules in the same order as stable-baselines3's ``_predict`` with
     ``deterministic=True`` (so the same bits), for the policies whose mode is that mean:
     SAC's (squashed by tanh), TD3's, and an actor-critic's (PPO, A2C) with a diagonal
-    Gaussian; None for the others (gSDE, discrete or other distributions).
+    Gaussian, observing a flat Box; None for the others (gSDE, other distributions or
+    observation spaces).
     """
     import torch
     from stable_baselines3.common.distributions import DiagGaussianDistribution
     from stable_baselines3.common.policies import ActorCriticPolicy, BaseModel
+    from stable_baselines3.common.preprocessing import is_image_space
     from stable_baselines3.sac.policies import SACPolicy
     from stable_baselines3.td3.policies import TD3Policy
 
+    if type(policy.observation_space) is not gym.spaces.Box or is_image_space(policy.observation_space):
+        return None
     if isinstance(policy, SACPolicy) and not policy.actor.use_sde:
         actor = policy.actor
         return lambda obs: torch.tanh(actor.mu(actor.latent_pi(actor.extract_features(obs, actor.features_extractor))))
