@@ -3,6 +3,7 @@
 import itertools
 import json
 import pickle
+import tempfile
 import zipfile
 
 import gymnasium as gym
@@ -117,13 +118,17 @@ def test_unknown_algorithm_lists_the_allowed(tmp_path, capsys):
         trained.algorithm_class("dqn")
 
 
-def test_ppo_trains_without_a_replay_buffer(tmp_path):
+def test_ppo_trains_without_a_replay_buffer_and_leaves_no_temp_folder(tmp_path, monkeypatch):
+    temp = tmp_path / "temp"
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))  # SB3's default logger makes SB3-<time> there
     out = tmp_path / "ppo"
     hp = ["--num-envs", "2", "--hp", "n_steps=64", "--hp", "batch_size=64", "--hp", "n_epochs=1"]
     watch = ["--eval-every", "128", "--eval-episodes", "1", "--final-episodes", "1", "--no-progress"]
     assert main(["train", "ppo", "--steps", "256", "--out", str(out), *hp, *SHORT_EPISODES, *watch]) == 0
     assert (out / "model.zip").exists() and not list((out / "checkpoint").glob("replay_buffer*"))
     assert _curve_steps(out) == [0, 128, 256]
+    assert not list(temp.iterdir())
 
 
 def test_parse_hyperparameters_nests_dotted_keys():

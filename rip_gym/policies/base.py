@@ -24,9 +24,10 @@ from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import gymnasium as gym
+import numba
 import numpy as np
 
-from rip_gym.model.elementary import atan2_array
+from rip_gym.model.elementary import atan2
 
 __all__ = [
     "BatchPolicy",
@@ -81,10 +82,17 @@ def observations_to_states(observations: np.ndarray, obs_mode: str) -> np.ndarra
     if obs_mode == "angles":
         return obs.copy()
     states = np.empty((len(obs), 4))
-    states[:, 0] = atan2_array(obs[:, 1], obs[:, 0])
-    states[:, 1] = atan2_array(obs[:, 3], obs[:, 2])
-    states[:, 2:] = obs[:, 4:]
+    _trig_to_states_k(obs, states)
     return states
+
+
+@numba.njit(cache=True)
+def _trig_to_states_k(obs, states):  # one compiled loop: a step's atan2s cost no NumPy calls
+    for i in range(obs.shape[0]):
+        states[i, 0] = atan2(obs[i, 1], obs[i, 0])
+        states[i, 1] = atan2(obs[i, 3], obs[i, 2])
+        states[i, 2] = obs[i, 4]
+        states[i, 3] = obs[i, 5]
 
 
 def observation_to_state(observation: np.ndarray, obs_mode: str) -> np.ndarray:

@@ -359,6 +359,11 @@ def train(config: TrainConfig, out: str | os.PathLike[str], resume: bool = False
         _write_json(paths.config, config.identity())
     torch.set_num_threads(config.threads)
     model, rows, wall_before = _build(config, paths, resume)
+    # SB3's default logger makes an empty folder in the temp dir on every learn(); the
+    # curve and the checkpoint are ours, in `out`
+    from stable_baselines3.common.logger import Logger
+
+    model.set_logger(Logger(folder=None, output_formats=[]))
     watch = _make_callback(config, paths, rows, wall_before)
     remaining = max(config.total_steps - model.num_timesteps, 0)
     try:
