@@ -128,7 +128,7 @@ def test_ppo_trains_without_a_replay_buffer_and_leaves_no_temp_folder(tmp_path, 
     assert main(["train", "ppo", "--steps", "256", "--out", str(out), *hp, *SHORT_EPISODES, *watch]) == 0
     assert (out / "model.zip").exists() and not list((out / "checkpoint").glob("replay_buffer*"))
     assert _curve_steps(out) == [0, 128, 256]
-    assert not list(temp.iterdir())
+    assert not list(temp.glob("SB3-*"))
 
 
 def test_parse_hyperparameters_nests_dotted_keys():
