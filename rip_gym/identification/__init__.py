@@ -6,22 +6,27 @@ maps them to a full parameter set; ``regressor`` writes the model linear in them
 (:func:`identify`).
 """
 
-from rip_gym.identification.base import BASE, base_of, params_from_base
-from rip_gym.identification.fit import ConventionWarning, Identification, NotExcitedWarning, identify
-from rip_gym.identification.runs import Run, load_runs, read_csv, record, record_minari, write_csv
+from __future__ import annotations
 
-__all__ = [
-    "BASE",
-    "ConventionWarning",
-    "Identification",
-    "NotExcitedWarning",
-    "Run",
-    "base_of",
-    "identify",
-    "load_runs",
-    "params_from_base",
-    "read_csv",
-    "record",
-    "record_minari",
-    "write_csv",
-]
+import importlib
+from typing import Any
+
+#: Each name the package exports, and its module: imported when first asked for, so that
+#: ``runs`` alone (``rip-gym run``'s log) does not import ``fit``'s SciPy (seconds).
+_EXPORTS = {
+    "BASE": "base", "base_of": "base", "params_from_base": "base",
+    "ConventionWarning": "fit", "Identification": "fit", "NotExcitedWarning": "fit", "identify": "fit",
+    "Run": "runs", "load_runs": "runs", "read_csv": "runs", "record": "runs", "record_minari": "runs",
+    "write_csv": "runs",
+}  # fmt: skip
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_EXPORTS])
