@@ -90,6 +90,13 @@ def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig):
         env.close()
     assert np.all(np.isfinite(observations)) and all(env.observation_space.contains(o) for o in observations)
     assert 0.0 < info["round_trip"] < 0.1 and info["period"] > 0.0
+    paced = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, hold="none", **QUICK)  # the caller paces the loop
+    try:
+        paced.reset()
+        periods = [paced.step(np.zeros(1))[-1]["period"] for _ in range(20)]
+    finally:
+        paced.close()
+    assert np.median(periods) < 0.005 / 2  # a round trip each, no wait for the period
 
 
 def test_the_watchdog_stops_the_torque_when_the_host_is_killed(rig, tmp_path, stopped_log):
@@ -149,5 +156,7 @@ def test_crc_errors_are_counted_and_a_silent_device_raises(start_rig):
 def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="velocity_estimator 'exact' for a rig; allowed: washout, euler"):
         gym.make(rip_gym.RIG_ENV_ID, device="socket://127.0.0.1:9", velocity_estimator="exact")
+    with pytest.raises(ValueError, match="unknown hold 'sleep'; allowed: spin, none"):
+        gym.make(rip_gym.RIG_ENV_ID, device="socket://127.0.0.1:9", hold="sleep")
     with pytest.raises(ValueError, match="no device for 'tcp://x:1'"):
         gym.make(rip_gym.RIG_ENV_ID, device="tcp://x:1")

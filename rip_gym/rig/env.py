@@ -33,6 +33,8 @@ HANGING = -math.pi / 2
 #: up what a sleep overshoots by; a longer one burns a core that the device's process (the
 #: emulator on a small machine) may need. 1 ms and 0.3 ms missed as many deadlines here.
 SPIN = 0.0003
+#: The ways ``step`` holds the period (the class's ``hold``).
+HOLDS = ("spin", "none")
 #: The device clock's wrap (µs).
 WRAP = 1 << 32
 
@@ -77,6 +79,10 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         `still_time` s, or raises RigError after `still_timeout` s.
     max_episode_steps : int or None
         Truncation when given to the class itself (``gym.make`` has its own).
+    hold : {"spin", "none"}
+        How ``step`` holds the period: ``"spin"`` (default) waits for the period's boundary,
+        see the notes; ``"none"`` reads at once after sending the command, for a caller that
+        paces the loop itself (a device that does, or a wrapper's own timing).
 
     Notes
     -----
@@ -116,6 +122,7 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         still_time: float = 0.5,
         still_timeout: float = 60.0,
         max_episode_steps: int | None = None,
+        hold: str = "spin",
     ) -> None:
         counts = tuple(encoder_counts) if isinstance(encoder_counts, (tuple, list)) else (encoder_counts,) * 2
         config = DeviceConfig(dt, watchdog, torque_limit, counts, timeout_periods)
@@ -127,7 +134,9 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         if obs_mode not in OBS_MODES:
             raise ValueError(f"unknown obs_mode {obs_mode!r}; allowed: {list(OBS_MODES)}")
-        self.velocity_estimator, self.obs_mode = velocity_estimator, obs_mode
+        if hold not in HOLDS:
+            raise ValueError(f"unknown hold {hold!r}; allowed: {', '.join(HOLDS)}")
+        self.velocity_estimator, self.obs_mode, self.hold = velocity_estimator, obs_mode, hold
         self.washout_cutoff = real("washout_cutoff", washout_cutoff, 0.0, strict=True)
         self.weights = np.array(reward_weight_values(reward_weights))
         self.arm_limit = None if arm_limit is None else real("arm_limit", arm_limit, 0.0, strict=True)
@@ -178,10 +187,11 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         a = min(max(float(check_action(action, (1,))[0]), -1.0), 1.0)
         with self._torque_0_on_error():
             self.device.write(a * self.torque_limit)
-            if time.perf_counter() > self._boundary:
-                self._missed += 1
-                self._boundary = time.perf_counter()
-            _wait_until(self._boundary)
+            if self.hold == "spin":
+                if time.perf_counter() > self._boundary:
+                    self._missed += 1
+                    self._boundary = time.perf_counter()
+                _wait_until(self._boundary)
             read_at = time.perf_counter()
             reading = self.device.read()
         period, self._read_at = read_at - self._read_at, read_at
