@@ -145,7 +145,8 @@ def stop_by(sig: int, folder: str) -> float:
     with start_emulator(log=f"{folder}/emulator-{sig}.csv") as rig:
         argv = [sys.executable, "-m", "rip_gym.cli.main", "run", "nmpc", "--device", rig.url, "--seconds", "30",
                 "--out", f"{folder}/run-{sig}", "--rig-arg", "still_time=0.1"]  # fmt: skip
-        host = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)
+        host = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                preexec_fn=_default_sigint)
         try:
             while "t " not in host.stderr.read(8):  # its first status line: it runs
                 pass
