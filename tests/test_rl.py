@@ -195,6 +195,11 @@ def test_predict_gives_the_bits_of_the_models_predict():
             assert state is None and ours.shape == theirs.shape and ours.dtype == theirs.dtype
             np.testing.assert_array_equal(ours, theirs, err_msg=type(model).__name__)
         assert (policy._mean_action is None) == model.use_sde
+    import torch
+
+    torch.set_num_threads(2)
+    policy.predict(observations)  # on one thread (see SB3Policy.predict), and torch's setting kept
+    assert torch.get_num_threads() == 2
 
 
 def test_a_model_needs_its_observation_layout(sac_run):

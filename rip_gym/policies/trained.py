@@ -120,12 +120,25 @@ class SB3Policy(Policy):
         A deterministic action of a policy whose mode is its mean (SAC's, TD3's, PPO's with a
         Gaussian) skips the distribution objects and the switch to eval mode on every call
         (together most of a step's time); its bits are those of ``model.predict``.
+
+        It runs on one thread: torch's second thread gains at most a fifth on these small
+        networks on an idle machine, and its OpenMP workers, spinning while another process
+        holds a core, made a batch of 1000 take 50 ms instead of 1 ms on 2 loaded cores.
         """
-        if not deterministic or self._mean_action is None or state is not None:
-            return self.model.predict(
-                observation, state=state, episode_start=episode_start, deterministic=deterministic
-            )
         import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            if not deterministic or self._mean_action is None or state is not None:
+                return self.model.predict(
+                    observation, state=state, episode_start=episode_start, deterministic=deterministic
+                )
+            return self._predict_mean(observation, torch), None
+        finally:
+            torch.set_num_threads(threads)
+
+    def _predict_mean(self, observation: np.ndarray, torch: Any) -> np.ndarray:
         from stable_baselines3.common.utils import is_vectorized_observation
 
         policy = self.model.policy
@@ -142,7 +155,7 @@ class SB3Policy(Policy):
             actions = policy.unscale_action(actions)
         else:
             actions = np.clip(actions, policy.action_space.low, policy.action_space.high)
-        return (actions if vectorized else actions.squeeze(axis=0)), None
+        return actions if vectorized else actions.squeeze(axis=0)
 
     def act(self, state: np.ndarray) -> float:
         """Torque (N·m) of the deterministic policy at the measured (θ1, θ2, θ̇1, θ̇2)."""
