@@ -5,11 +5,15 @@ through a real entry point."""
 
 import functools
 import os
+import select
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
+import threading
 import time
+import tty
 
 import pytest
 
@@ -131,6 +135,52 @@ def test_transports_that_cannot_open_are_one_clear_error(tmp_path):
         make_device("serial:///dev/ttyACM0?speed=9").open()
     with pytest.raises(ValueError, match="counts_per_rev must be a pair"):
         DeviceConfig(counts_per_rev=1024)
+
+
+class Wire(threading.Thread):
+    """A serial cable to the emulated rig: the master end of a pseudo-terminal joined to a
+    socket of the emulator, bytes passed as they come, both ways (socat's job)."""
+
+    def __init__(self, url):
+        super().__init__(daemon=True)
+        host, _, port = url.removeprefix("socket://").rpartition(":")
+        self.sock = socket.create_connection((host, int(port)))
+        self.master, slave = os.openpty()
+        tty.setraw(slave)  # bytes as they are: no echo, no line discipline
+        self.path, self.done = os.ttyname(slave), False
+        self.slave = slave
+
+    def run(self):
+        while not self.done:
+            ready, _, _ = select.select([self.master, self.sock], [], [], 0.05)
+            if self.master in ready:
+                self.sock.sendall(os.read(self.master, 4096))
+            if self.sock in ready:
+                os.write(self.master, self.sock.recv(4096))
+
+    def close(self):
+        self.done = True
+        self.join()
+        while select.select([self.master], [], [], 0)[0]:  # what the host wrote last (its torque 0)
+            self.sock.sendall(os.read(self.master, 4096))
+        for fd in (self.master, self.slave):
+            os.close(fd)
+        self.sock.close()
+
+
+def test_a_board_on_a_serial_port(start_rig, stopped_log):
+    rig = start_rig()
+    wire = Wire(rig.url)
+    wire.start()
+    try:
+        with make_device(f"serial://{wire.path}?baud=921600") as device:
+            assert device.read().counts == (0, 0)
+            device.write(0.3)
+            time.sleep(0.03)
+            assert device.read().torque == pytest.approx(0.3)
+    finally:
+        wire.close()
+    assert_the_host_stopped_it(stopped_log(rig), 0.3)  # close sent torque 0 down the line
 
 
 PLUGIN = '''
