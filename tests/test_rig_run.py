@@ -1,10 +1,11 @@
 """``rip-gym run`` (issue 18, item 4) on the emulated rig: the run logged as identify reads it,
-the timing report, and Ctrl-C: torque 0 at once, exit 130, the log kept."""
+the timing report, and Ctrl-C: torque 0 on the rig within a period, exit 130, the log kept."""
 
 import math
 import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -47,6 +48,7 @@ def test_ctrl_c_sends_torque_0_exits_130_and_keeps_the_log(start_rig, tmp_path, 
         while "t " not in process.stderr.read(8):  # the first status line: it runs
             pass
         process.send_signal(signal.SIGINT)
+        sent = time.perf_counter() - rig.origin  # on the emulator's clock
         _, err = process.communicate(timeout=60)
     finally:
         process.kill()
@@ -57,3 +59,4 @@ def test_ctrl_c_sends_torque_0_exits_130_and_keeps_the_log(start_rig, tmp_path, 
     moving = max(i for i, r in enumerate(rows) if r["command"] != 0.0)
     stop = rows[moving + 1]
     assert stop["torque"] == 0.0 and not int(stop["flags"]) & Flag.WATCHDOG  # the host's, not the watchdog's
+    assert stop["t"] - sent <= 0.005 + 0.001  # within a period (and the tick that applies it)
