@@ -75,6 +75,9 @@ def run_episode(
 ) -> EpisodeResult:
     """Run `policy` on `env` for one episode, until it terminates or is truncated.
 
+    A step that runs away does not warn (:class:`~rip_gym.envs.common.RunawayWarning`):
+    the result's ``runaway`` says so.
+
     Parameters
     ----------
     env : gym.Env
@@ -87,9 +90,6 @@ def run_episode(
         Seed of ``env.reset``.
     options : mapping or None
         Options of ``env.reset`` (e.g. ``{"state": (θ1, θ2, θ̇1, θ̇2)}``).
-
-    A step that runs away does not warn (:class:`~rip_gym.envs.common.RunawayWarning`):
-    the result's ``runaway`` says so.
     """
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RunawayWarning)

@@ -82,7 +82,14 @@ from rip_gym.model.dynamics import mass_k
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.sim.plant import plant_step_k
 
-__all__ = ["EXCITATION_TOLERANCE", "VALIDATION_WINDOW", "Identification", "NotExcitedWarning", "identify"]
+__all__ = [
+    "EXCITATION_TOLERANCE",
+    "VALIDATION_WINDOW",
+    "ConventionWarning",
+    "Identification",
+    "NotExcitedWarning",
+    "identify",
+]
 
 #: Defaults of :func:`identify`: the held-out share of each run, the derivative filter's
 #: cutoff (Hz; 10 Hz passes the pendulum's 2 Hz and its harmonics and stops most of a

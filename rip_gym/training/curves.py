@@ -44,6 +44,17 @@ def read_learning_curve(path: str | os.PathLike[str]) -> list[dict[str, float]]:
 
 
 def write_learning_curve(path: pathlib.Path, rows: Sequence[Mapping[str, float]]) -> None:
+    """Write the learning curve `rows` to `path` as CSV, atomically (a kill leaves the old file).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The CSV file, replaced whole.
+    rows : sequence of mapping
+        One row per evaluation, a value for each of :data:`CURVE_FIELDS`; NaN is written as
+        an empty cell (which :func:`read_learning_curve` reads back as NaN), whole numbers
+        without decimals, others to 6 significant digits.
+    """
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=CURVE_FIELDS, lineterminator="\n")
     writer.writeheader()
