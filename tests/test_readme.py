@@ -1,23 +1,24 @@
-"""Every Python block of the README runs as it is, each in a fresh interpreter."""
+"""Every Python block of the README and the site's pages runs as it is, each in a fresh
+interpreter; the env page's keyword table and the walk-through's outputs hold."""
 
-import pathlib
 import re
 import shutil
 import subprocess
 import sys
 
 import pytest
+from published import DOCS, ROOT, python_blocks, read
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-README = ROOT / "README.md"
-BLOCKS = re.findall(r"^```python\n(.*?)^```", README.read_text(encoding="utf-8"), flags=re.S | re.M)
-
-
-def test_the_readme_has_python_blocks():
-    assert len(BLOCKS) >= 3
+BLOCKS = python_blocks()
+ENVIRONMENT = DOCS / "environment.md"
 
 
-@pytest.mark.parametrize("code", BLOCKS, ids=[f"block{i}" for i in range(len(BLOCKS))])
+def test_the_readme_and_the_pages_have_python_blocks():
+    assert any(place.startswith("README.md:") for place in BLOCKS)
+    assert len(BLOCKS) >= 6
+
+
+@pytest.mark.parametrize("code", BLOCKS.values(), ids=BLOCKS.keys())
 def test_readme_block_runs(code, tmp_path):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert out.returncode == 0, out.stderr
@@ -25,9 +26,9 @@ def test_readme_block_runs(code, tmp_path):
 
 def walk_through_outputs() -> set[str]:
     """The paths that the identification walk-through writes: its commands' outputs, its code's files."""
-    section = README.read_text(encoding="utf-8").split("## System identification", 1)[1].split("\n## ", 1)[0]
-    written = set(re.findall(r"--(?:out|params-out|json|plot) (\S+)", section))
-    return written | set(re.findall(r'(?:write_csv\([^)"]*|\.save\()"([^"]+)"', section))
+    page = read(DOCS / "identification.md")
+    written = set(re.findall(r"--(?:out|params-out|json|plot) (\S+)", page))
+    return written | set(re.findall(r'(?:write_csv\([^)"]*|\.save\()"([^"]+)"', page))
 
 
 @pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(), reason="not a git clone")
@@ -40,8 +41,8 @@ def test_the_walk_throughs_outputs_are_ignored_by_git():
 
 
 def _keyword_table():
-    """{keyword: (default cell, row)} of the README's table of env keywords."""
-    text = README.read_text(encoding="utf-8")
+    """{keyword: (default cell, row)} of the env page's table of keywords."""
+    text = read(ENVIRONMENT)
     table = text[text.index("| keyword | default | meaning |") :].split("\n\n")[0]
     rows = {}
     for row in table.splitlines()[2:]:
@@ -73,7 +74,7 @@ def test_the_keyword_tables_defaults_are_those_of_gym_make():
     for name, (default, row) in rows.items():
         if name == "reward_weights":
             assert "see below" in default
-            listed = re.search(r"with defaults `([^`]*)`", README.read_text(encoding="utf-8")).group(1)
+            listed = re.search(r"with defaults `([^`]*)`", read(ENVIRONMENT)).group(1)
             pairs = (kv.split("=") for kv in listed.split(", "))
             assert {k: float(v) for k, v in pairs} == REWARD_WEIGHTS
         else:

@@ -1,14 +1,15 @@
-"""The numbers the README publishes, measured again with the configuration it states.
+"""The numbers the README and the site's pages publish, measured again as they say they were.
 
-Each test finds one of the README's sentences (or table rows) by its own words, reads
-the numbers in it, runs what the sentence says was run (same seeds, same env, same
-command, through the Python API) and requires the measured numbers to print as the
-README prints them. Everything is seeded, so the match is exact at the printed
-precision; compute times, which vary with the machine, are not pinned.
+Each test finds one of the published sentences (or table rows) by its own words on
+whichever page it stands (the README or ``docs/**/*.md``; a sentence the README repeats
+in short is pinned there too), reads the numbers in it, runs what the sentence says was
+run (same seeds, same env, same command, through the Python API) and requires the
+measured numbers to print as the page prints them. Everything is seeded, so the match is
+exact at the printed precision; compute times, which vary with the machine, are not pinned.
 
-A changed number fails its test with the sentence, the printed and the measured
-value; a sentence that is no longer there fails with its text and the measured
-values, so that either the README or the code is seen to have moved.
+A changed number fails its test with the page, the sentence, the printed and the
+measured value; a sentence that is no longer on any page fails with its text and the
+measured values, so that either the pages or the code are seen to have moved.
 
 The NMPC-alone tests (``test_nmpc_alone_*``) pin both variants: ``nmpc-alone``, as
 the paper ran it (the observer near the top), and ``nmpc-alone-washout``.
@@ -17,11 +18,11 @@ the paper ran it (the observer near the top), and ``nmpc-alone-washout``.
 import dataclasses
 import functools
 import json
-import pathlib
 import re
 
 import numpy as np
 import pytest
+from published import PAGES, page_name, read
 
 from experiments import calibrate
 from experiments.episodes import episode_summary, run_policy
@@ -42,16 +43,14 @@ from rip_gym.policies.registry import policy_names
 
 pytestmark = pytest.mark.pins
 
-README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
-
-#: A number as the README prints it: signed (ASCII or Unicode minus), decimals, an
+#: A number as the pages print it: signed (ASCII or Unicode minus), decimals, an
 #: optional per cent sign; or "-", a table's empty cell.
 _NUMBER = r"[−-]?\d+(?:\.\d+)?%?|-"
 #: A placeholder of a sentence template: ``{name}`` a number, ``{*}`` any text between.
 _PLACEHOLDER = re.compile(r"\{(\w+|\*)\}")
 
 
-# --- reading the README ----------------------------------------------------------------
+# --- reading the pages -----------------------------------------------------------------
 
 
 def _flat(text):
@@ -84,32 +83,40 @@ def _as_printed(value, printed):
     return f"{value:.{decimals}%}" if printed.endswith("%") else f"{value:.{decimals}f}"
 
 
+def _flat_pages():
+    """{page's name: its text, flat} of the README and every page of the site."""
+    return {page_name(page): _flat(read(page)) for page in PAGES}
+
+
 def assert_published(template, **measured):
-    """Assert that the README has the sentence `template` and prints each measured value in it.
+    """Assert that a page has the sentence `template` and prints each measured value in it,
+    on every page that has it.
 
     Parameters
     ----------
     template : str
-        The README's words, white space free to differ, with ``{name}`` where the
-        README prints the number `name` and ``{*}`` for text that is not pinned.
+        The page's words, white space free to differ, with ``{name}`` where the
+        page prints the number `name` and ``{*}`` for text that is not pinned.
     **measured
-        The measured value of each ``{name}``: a number (compared at the README's
+        The measured value of each ``{name}``: a number (compared at the page's
         printed precision), None (printed "-") or a string (compared as it is).
     """
-    text = _flat(README.read_text(encoding="utf-8"))
-    match = re.search(_regex(_flat(template)), text)
-    if match is None:
+    pattern = _regex(_flat(template))
+    found = {page: m for page, text in _flat_pages().items() if (m := re.search(pattern, text))}
+    if not found:
         pytest.fail(
-            f"README.md has no sentence like «{_flat(template)}»; measured: "
+            f"no page has a sentence like «{_flat(template)}»; measured: "
             + ", ".join(f"{k} = {v}" for k, v in measured.items())
         )
     wrong = []
-    for name, value in measured.items():
-        printed = match[name]
-        if printed.replace("−", "-") != _as_printed(value, printed):
-            wrong.append(f"{name}: README {printed}, measured {value} ({_as_printed(value, printed)})")
+    for page, match in found.items():
+        for key, value in measured.items():
+            printed = match[key]
+            if printed.replace("−", "-") != _as_printed(value, printed):
+                wrong.append(f"{page} «{match[0]}»: {key}: printed {printed}, measured {value} "
+                             f"({_as_printed(value, printed)})")  # fmt: skip
     if wrong:
-        pytest.fail(f"README.md «{match[0]}»:\n  " + "\n  ".join(wrong))
+        pytest.fail("\n".join(wrong))
 
 
 def same(values):
@@ -157,7 +164,7 @@ def robustness(policy):
 
 @pytest.fixture(scope="module")
 def walk_through(tmp_path_factory):
-    """The README's walk-through record → identify → evaluate, run in a folder of its own:
+    """The walk-through record → identify → evaluate of System identification, run in a folder of its own:
     (the identification report, the evaluation with the identified and with the default model)."""
     folder = tmp_path_factory.mktemp("identification")
     rig = ["--env", "params.m2=0.052", "--env", "params.Fv1=0.018"]
@@ -255,18 +262,30 @@ def test_comparison_nominal_success(policy):
 
 @pytest.mark.parametrize("policy", CONTROLLERS)
 def test_comparison_nominal_row(policy):
-    result = nominal(policy)
-    agg = result["aggregate"]
+    assert_nominal_row_published(policy)
+
+
+def assert_nominal_row_published(policy):
+    """`policy`'s row of the nominal scenario: in full on Comparison, in short in the README."""
+    agg = nominal(policy)["aggregate"]
+    measured = {
+        "success": agg["swung_up_rate"],
+        "t_up": agg["swing_up_time_mean"],
+        "balanced": agg["upright_fraction_mean"],
+        "max_u": agg["max_abs_torque"],
+        "effort": agg["control_effort_mean"],
+    }
     assert_published(
         "The nominal scenario in full {*} "
         f"| {policy} | nominal | {{success}} | {{t_up}} | {{balanced}} | {{runaways}} | {{max_u}} | "
         "{effort} |",
-        success=agg["swung_up_rate"],
-        t_up=agg["swing_up_time_mean"],
-        balanced=agg["upright_fraction_mean"],
         runaways=agg["runaways"],
-        max_u=agg["max_abs_torque"],
-        effort=agg["control_effort_mean"],
+        **measured,
+    )
+    assert_published(
+        "| policy | success | t_up s | balanced | max \\|u\\| N·m | ∫u²dt | {*} "
+        f"| {policy} | {{success}} | {{t_up}} | {{balanced}} | {{max_u}} | {{effort}} |",
+        **measured,
     )
 
 
@@ -288,10 +307,10 @@ def test_the_comparisons_policy_count_is_what_compare_runs():
     )
 
 
-def test_every_sub_env_seed_the_readme_states_is_s_plus_i_as_the_vector_env_draws():
-    text = _flat(README.read_text(encoding="utf-8"))
-    ends = [m.end() for m in re.finditer("single env reset with seed s", text)]
-    assert ends and all(text.startswith(" + i", end) for end in ends)
+def test_every_sub_env_seed_the_pages_state_is_s_plus_i_as_the_vector_env_draws():
+    pages = _flat_pages().values()
+    ends = [(text, m.end()) for text in pages for m in re.finditer("single env reset with seed s", text)]
+    assert ends and all(text.startswith(" + i", end) for text, end in ends)
     noisy = {"angle_noise": 0.01, "torque_noise": 0.01}  # every step draws from the generators
     vector = make_vector_env(3, **noisy)
     first = vector.reset(seed=7)[0]
@@ -321,7 +340,7 @@ def balancer():
 
 def test_balancer_gain_and_closed_loop_poles(balancer):
     k = balancer.K[0]
-    # One modulus per complex pair, smallest first, as the README lists them.
+    # One modulus per complex pair, smallest first, as the page lists them.
     moduli = sorted(abs(p) for p in balancer.closed_loop_poles if p.imag >= 0)
     assert_published(
         "K = [{k0}, {k1}, {k2}, {k3}], closed-loop poles |z| = {fast} and {slow} (the slow return of the arm)",
@@ -335,7 +354,7 @@ def test_balancer_gain_and_closed_loop_poles(balancer):
 
 
 def test_balancer_observer_noise_and_error_poles(balancer):
-    # One modulus per complex pair, largest first, as the README lists them.
+    # One modulus per complex pair, largest first, as the page lists them.
     moduli = sorted((abs(p) for p in balancer.observer_poles if p.imag >= 0), reverse=True)
     assert_published(
         "angle noise the 1024-count rounding, {rounding} mrad) gives the velocities; "
@@ -381,12 +400,18 @@ def test_ilc_figure_1_after_the_third_iteration():
     )
 
 
-def test_ilc_convergence_on_the_experiment_plant_20_seeds():
+@functools.cache
+def ilc_convergence():
+    """``experiments.ilc_convergence``'s row of the experiment plant, 20 seeds."""
     options = LearningOptions(max_trials=ITERATIONS, stop_on_capture=False)  # as experiments.ilc_convergence
     runs = [
         learn(ILCSettings(), options, plant_env("experiment"), seed, progress=False) for seed in range(20)
     ]
-    row = plant_summary("experiment", runs)
+    return plant_summary("experiment", runs)
+
+
+def test_ilc_convergence_on_the_experiment_plant_20_seeds():
+    row = ilc_convergence()
     captures = {f"c{k}": round(row[f"captured_within_{k}"] * 20) for k in range(4)}
     errors = {f"e{k}": row[f"error_median_{k}"] for k in range(ITERATIONS)}
     errors |= {f"p{k}": row[f"error_p90_{k}"] for k in range(ITERATIONS)}
@@ -421,13 +446,15 @@ def test_identification_walk_through(walk_through):
 
 
 def test_identification_mean_swing_up_time_with_the_identified_model(walk_through):
-    # Not CPU-independent (the fit's LAPACK kernels, then a chaotic swing-up): the README
+    # Not CPU-independent (the fit's LAPACK kernels, then a chaotic swing-up): the page
     # gives the range measured over kernels, and the mean must lie in it, widened by 0.1 s.
     _, identified, _ = walk_through
-    text = _flat(README.read_text(encoding="utf-8"))
-    found = re.search(r"mean time to swing up (\d\.\d\d)–(\d\.\d\d) s over CPUs", text)
-    assert found, "README.md: no range of the identified model's mean time to swing up"
-    assert float(found[1]) - 0.1 <= identified["swing_up_time_mean"] <= float(found[2]) + 0.1
+    sentence = r"mean time to swing up (\d\.\d\d)–(\d\.\d\d) s over CPUs"
+    found = [
+        (float(lo), float(hi)) for text in _flat_pages().values() for lo, hi in re.findall(sentence, text)
+    ]
+    assert found, "no page has the range of the identified model's mean time to swing up"
+    assert all(lo - 0.1 <= identified["swing_up_time_mean"] <= hi + 0.1 for lo, hi in found)
 
 
 # --- NMPC alone: as the paper ran it (``nmpc-alone``) and fed washout only (``nmpc-alone-washout``)
@@ -436,7 +463,7 @@ def test_identification_mean_swing_up_time_with_the_identified_model(walk_throug
 def test_nmpc_alone_figure_2_on_the_analytical_model():
     fig2 = figure_run("fig02")[0]
     assert fig2["held"], "Figure 2's NMPC alone on the model is not held"
-    assert fig2["swings"] == 1, f"Figure 2: {fig2['swings']} half-swings, the README says one swing"
+    assert fig2["swings"] == 1, f"Figure 2: {fig2['swings']} half-swings, the page says one swing"
     assert_published(
         "on the analytical model (no Coulomb friction, ideal sensing): up at {t_up} s after one swing, held.",
         t_up=fig2["first_swing_up_time"],
@@ -465,7 +492,7 @@ def test_nmpc_alone_robustness_swung_up_but_rarely_held():
     ups = [round(c["swung_up_rate"] * c["n"]) for cell in cells.values() for c in cell.values()]
     held = [round(c["held_rate"] * c["n"]) for c in cells["nmpc-alone"].values()]
     held_at = [f"{T:.2f}/{ts:g}" for (T, ts), c in cells["nmpc-alone"].items() if c["held_rate"] == max(held) / 50]
-    assert held_at == ["0.30/6"], f"nmpc-alone holds most at T/ts {held_at}, the README says 0.30/6"
+    assert held_at == ["0.30/6"], f"nmpc-alone holds most at T/ts {held_at}, the page says 0.30/6"
     assert_published(
         "NMPC alone: swung up in {fewest}–{most} of 50 in every cell, held in {low}–{high} of 50 (`nmpc-alone`; "
         "{high2}/50 at T = 0.30 s, ts = 6 ms) and {washout} of 50 (`nmpc-alone-washout`).",
@@ -485,16 +512,7 @@ def test_nmpc_alone_comparison_nominal(policy):
         "Success rate (swung up and held to the end): {*} | " + policy + " | {success} |",
         success=agg["swung_up_rate"],
     )
-    assert_published(
-        "The nominal scenario in full {*} | " + policy + " | nominal | {success} | {t_up} | {balanced} | "
-        "{runaways} | {max_u} | {effort} |",
-        success=agg["swung_up_rate"],
-        t_up=agg["swing_up_time_mean"],
-        balanced=agg["upright_fraction_mean"],
-        runaways=agg["runaways"],
-        max_u=agg["max_abs_torque"],
-        effort=agg["control_effort_mean"],
-    )
+    assert_nominal_row_published(policy)
 
 
 def test_nmpc_alone_nominal_falls_and_runaways():
@@ -512,9 +530,20 @@ def test_nmpc_alone_nominal_falls_and_runaways():
 # --- the calibration study's chosen row
 
 
-def test_the_calibration_studys_chosen_row():
+#: The calibration study's seeds (``experiments.calibrate``'s default): NMPC alone's 50, the
+#: first 20 for the others.
+CALIBRATION_SEEDS = range(1000, 1050)
+
+
+@functools.cache
+def chosen_row():
+    """The calibration study's chosen setting (the defaults: ω_c 200 rad/s) and its scores."""
     chosen = dataclasses.replace(calibrate.TODAY, washout_cutoff=200.0)
-    r = calibrate.score(chosen, range(1000, 1050))
+    return chosen, calibrate.score(chosen, CALIBRATION_SEEDS)
+
+
+def test_the_calibration_studys_chosen_row():
+    chosen, r = chosen_row()
     assert calibrate.claims_met(r) == "ad"
     assert_published(
         "| Fv1 | ω_c | {*} | (f) Laguerre vs Fourier | |---|{*}|---| | {fv} | {wc} | 1 | 0.008 | 1 | washout | ad | "
@@ -544,14 +573,15 @@ def test_the_weighted_merit_captures_no_more():
 
 # --- the robustness leaderboard ---------------------------------------------------------
 
-#: Cells of the README's leaderboard run again here: the full suite takes minutes, one
+#: Cells of the published leaderboard run again here: the full suite takes minutes, one
 #: criterion of a controller seconds (21 levels × 3 seeds, as published).
 LEADERBOARD_CELLS = {"energy": ("time-delay",), "nmpc": ("torque-response",)}
 
 
 def _leaderboard():
-    """The README's leaderboard as {policy: {criterion: printed score}}."""
-    lines = README.read_text(encoding="utf-8").splitlines()
+    """The published leaderboard as {policy: {criterion: printed score}}."""
+    pages = [read(page).splitlines() for page in PAGES]
+    (lines,) = [lines for lines in pages if any(line.startswith("| policy | model |") for line in lines)]
     start = next(i for i, line in enumerate(lines) if line.startswith("| policy | model |"))
     header = [c.strip().rstrip(" †") for c in lines[start].strip("|").split("|")]
     rows = {}
@@ -573,3 +603,41 @@ def test_robustness_leaderboard_cells(policy):
     (row,) = board["rows"]
     measured = {c: f"{row[c]:.3f}" for c in criteria}
     assert measured == {c: published[c] for c in criteria}
+
+
+# --- the README's table of the paper's claims: the measurements of their long forms --------
+
+
+def test_the_readmes_claims_table():
+    captured = [round(c["held_rate"] * c["n"]) for c in robustness("nmpc").values()]
+    _, r = chosen_row()
+    alone, others = len(CALIBRATION_SEEDS), len(CALIBRATION_SEEDS[:20])
+    assert_published(
+        "| (a) NMPC + balancer: consistent swing-up and capture for T 0.30–0.45 s, ts 4–6 ms | consistent | "
+        "{fewest}–{most} of 50 per cell |",
+        fewest=min(captured),
+        most=max(captured),
+    )
+    assert_published(
+        "| (b) NMPC alone on the rig: 2 of 4 runs held | held 2/4 | "
+        "`nmpc-alone` held {held}/{seeds}; falls after {balanced} s balanced |",
+        held=round(r["b_held"] * alone),
+        seeds=alone,
+        balanced=r["b_balanced"],
+    )
+    assert_published(
+        "| (c) arm speed 10–15 rad/s in the swing-up | 10–15 rad/s | median peak {peak} rad/s |",
+        peak=r["c_arm_peak"],
+    )
+    assert_published(
+        "| (d) Fig. 2, NMPC on the analytical model | swung up and balanced | "
+        "held {held}/{seeds}; seed 0 up at {t_up} s |",
+        held=round(r["d_held"] * others),
+        seeds=others,
+        t_up=figure_run("fig02")[0]["first_swing_up_time"],
+    )
+    assert_published(
+        "| (e) ILC, N = 10, a = 0.9: captured after 3 learning iterations | yes | "
+        "not with `preset=paper`; the default (N = 30) {captured}/20 |",
+        captured=round(ilc_convergence()["captured_within_3"] * 20),
+    )
