@@ -419,7 +419,7 @@ def test_the_paper_preset_is_section_5_1_read_per_sample():
 
 
 def test_the_paper_preset_fails_on_the_experiment_plant_as_documented():
-    # The documented failure (ilc.learning, README): at a = 0.9 per sample the ten
+    # The documented failure (ilc.learning, docs/controllers/ilc.md): at a = 0.9 per sample the ten
     # functions die out by 1.0 s of the 1.5 s horizon, the model solve stalls far from
     # upright, and learning on the experiment plant does not capture within 3 iterations.
     from experiments.ilc_paper import score_ilc

@@ -26,7 +26,7 @@ ON_THE_PATH = ["rip_gym/model", "rip_gym/sim", "rip_gym/envs", "rip_gym/policies
 LEFT_OUT = {"rip_gym/model/elementary.py"}
 LEFT_OUT_FOLDERS = ("rip_gym/envs/render/",)
 # Identification fits by least squares through LAPACK (SciPy's filters and least_squares):
-# its parameters agree across CPUs only to the fit's tolerance (README, "Guarantees").
+# its parameters agree across CPUs only to the fit's tolerance (docs/environment.md, "Guarantees").
 ROUNDED = {"rip_gym/identification/fit.py", "rip_gym/identification/regressor.py"}
 
 MACHINE_ROUNDED = {
