@@ -11,22 +11,35 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-#: Each name the package exports, and its module: imported when first asked for, so that
-#: ``runs`` alone (``rip-gym run``'s log) does not import ``fit``'s SciPy (seconds).
-_EXPORTS = {
-    "BASE": "base", "base_of": "base", "params_from_base": "base",
-    "ConventionWarning": "fit", "Identification": "fit", "NotExcitedWarning": "fit", "identify": "fit",
-    "Run": "runs", "load_runs": "runs", "read_csv": "runs", "record": "runs", "record_minari": "runs",
-    "write_csv": "runs",
-}  # fmt: skip
-__all__ = sorted(_EXPORTS)
+from rip_gym.identification.base import BASE, base_of, params_from_base
+from rip_gym.identification.runs import Run, load_runs, read_csv, record, record_minari, write_csv
+
+__all__ = [
+    "BASE",
+    "ConventionWarning",
+    "Identification",
+    "NotExcitedWarning",
+    "Run",
+    "base_of",
+    "identify",
+    "load_runs",
+    "params_from_base",
+    "read_csv",
+    "record",
+    "record_minari",
+    "write_csv",
+]
+
+#: ``fit``'s names, imported when first asked for: its SciPy takes seconds to import, which
+#: ``rip-gym run`` (which needs the runs' CSV writer alone) should not wait for.
+_FROM_FIT = ("ConventionWarning", "Identification", "NotExcitedWarning", "identify")
 
 
 def __getattr__(name: str) -> Any:
-    if name not in _EXPORTS:
+    if name not in _FROM_FIT:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f"{__name__}.{_EXPORTS[name]}"), name)
+    return getattr(importlib.import_module(f"{__name__}.fit"), name)
 
 
 def __dir__() -> list[str]:
-    return sorted([*globals(), *_EXPORTS])
+    return sorted({*globals(), *_FROM_FIT})
