@@ -178,6 +178,7 @@ def test_a_board_on_a_serial_port(start_rig, stopped_log):
             device.write(0.3)
             time.sleep(0.03)
             assert device.read().torque == pytest.approx(0.3)
+        time.sleep(0.02)  # close's torque 0 goes down the wire, and the rig applies it at a tick
     finally:
         wire.close()
     assert_the_host_stopped_it(stopped_log(rig), 0.3)  # close sent torque 0 down the line
