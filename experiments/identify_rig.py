@@ -11,8 +11,14 @@ commands a user runs, as subprocesses::
 and prints the largest relative error of the inertial and gravity base parameters (issue
 18's goal: within 3 %), of Fv1 and Fc1, and the fit on the held-out end of the run. What
 the rig's path adds to the simulated identification of ``experiments.identify``: the
-emulator's 1 ms ticks (a command takes effect at the tick after it arrives, the counts are
-those of the last tick), the host's real-time loop and its misses.
+emulator's ticks (a command takes effect at the tick after it arrives, the counts are those
+of the last tick), the host's real-time loop and its misses.
+
+The emulator ticks every ``--tick`` s: 0.2 ms here, where a board's encoder counters and PWM
+are read and set when a frame comes. At the emulator's default 1 ms a command takes effect
+0.5 ms late on average and the counts are 0.5 ms old, a delay the fit's model does not have:
+rig 0 then missed the goal (4.99 %), and met it at 0.2 ms (2.10 %), both on a loaded
+machine. The finer tick costs the emulator a third of a core instead of a tenth.
 """
 
 from __future__ import annotations
@@ -32,6 +38,9 @@ from rip_gym.identification.base import BASE, base_of, scales
 from rip_gym.model.params import PRESETS
 from rip_gym.rig.emulator import start_emulator
 
+#: The emulator's tick (s): see above.
+TICK = 0.0002
+
 
 def rip_gym(*args: str) -> str:
     """Run ``rip-gym ARGS``; its stdout, or a RuntimeError with its stderr."""
@@ -41,10 +50,10 @@ def rip_gym(*args: str) -> str:
     return done.stdout
 
 
-def identify_rig(seed: int, seconds: float, folder: str) -> dict[str, float]:
+def identify_rig(seed: int, seconds: float, folder: str, tick: float) -> dict[str, float]:
     """The relative errors of the base parameters of hidden rig `seed`, and the fit (%)."""
     truth = hidden_rig(np.random.default_rng(seed))
-    with start_emulator(env={"params": truth.as_dict()}, seed=seed) as rig:
+    with start_emulator(env={"params": truth.as_dict(), "dt": tick}, seed=seed) as rig:
         rip_gym("run", "excite", "--device", rig.url, "--seconds", str(seconds), "--out", folder,
                 "--rig-arg", "still_time=0.1")  # fmt: skip
     rip_gym("identify", f"{folder}/run.csv", "--json", f"{folder}/identify.json")
@@ -61,12 +70,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rigs", type=int, default=3, help="hidden rigs, seeds 0..N-1 (default 3)")
     parser.add_argument("--seconds", type=float, default=20.0, help="excitation per rig (default 20)")
+    parser.add_argument("--tick", type=float, default=TICK, help=f"the emulator's tick, s (default {TICK:g})")
     args = parser.parse_args(argv)
     print(machine_summary())
+    print(f"the emulator's tick: {args.tick * 1e3:g} ms")
     worst = 0.0
     for seed in range(args.rigs):
         with tempfile.TemporaryDirectory() as folder:
-            e = identify_rig(seed, args.seconds, folder)
+            e = identify_rig(seed, args.seconds, folder, args.tick)
         inertial = max(abs(e[n]) for n in INERTIAL)
         worst = max(worst, inertial)
         print(f"rig {seed}: inertial and gravity {100 * inertial:.2f} %, Fv1 {100 * e['Fv1']:+.2f} %, "
