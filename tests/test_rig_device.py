@@ -20,11 +20,13 @@ import pytest
 from rip_gym.rig.device import DeviceConfig, ProtocolDevice, make_device
 from rip_gym.rig.protocol import Flag, RigError
 
+# The host sets a long watchdog, so that a stall of a loaded machine (50 ms without a command)
+# cannot stop the torque before the host does: the stop the log shows is the host's.
 HOST = """
 import sys, time
-from rip_gym.rig.device import make_device
+from rip_gym.rig.device import DeviceConfig, make_device
 
-with make_device(sys.argv[1]) as device:
+with make_device(sys.argv[1], DeviceConfig(watchdog=1.0)) as device:
     device.write(0.2)
     device.read()
     print("ready", flush=True)
