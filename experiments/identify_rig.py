@@ -17,8 +17,9 @@ of the last tick), the host's real-time loop and its misses.
 The emulator ticks every ``--tick`` s: 0.2 ms here, where a board's encoder counters and PWM
 are read and set when a frame comes. At the emulator's default 1 ms a command takes effect
 0.5 ms late on average and the counts are 0.5 ms old, a delay the fit's model does not have:
-rig 0 then missed the goal (4.99 %), and met it at 0.2 ms (2.10 %), both on a loaded
-machine. The finer tick costs the emulator a third of a core instead of a tenth.
+rigs 0–2 then missed the goal (worst 5.55 %), and met it at 0.2 ms (worst 2.29 %; the
+2-core EPYC, load average 0.6, 2026-12-17). The finer tick costs the emulator a third of a
+core instead of a tenth.
 """
 
 from __future__ import annotations
