@@ -154,12 +154,15 @@ def stop_by(sig: int, folder: str) -> float:
             host.send_signal(sig)
             sent = time.perf_counter() - rig.origin
             host.wait(30)
+            time.sleep(0.2)  # the rig runs on past the watchdog's time before it stops
         finally:
             host.kill()
             host.wait()
     log = read_log(rig.log)
-    after = (log["t"] > sent) & (log["torque"] == 0.0)
-    first = int(np.argmax(after))
+    after = np.flatnonzero((log["t"] > sent) & (log["torque"] == 0.0))
+    if not len(after):
+        raise RuntimeError(f"the rig's torque never went to 0 after signal {sig}")
+    first = int(after[0])
     if sig == signal.SIGKILL:
         assert int(log["flags"][first]) & Flag.WATCHDOG, "torque 0 not from the watchdog"
     return float(log["t"][first] - sent)
