@@ -148,6 +148,17 @@ def test_latency_losses_and_corruption_are_seeded(start_rig):
     assert echoes == sorted(echoes) and set(echoes) <= set(sent)  # in order
 
 
+def test_what_a_host_sent_before_it_hung_up_still_takes_effect(start_rig, stopped_log):
+    rig = start_rig(latency=0.005)
+    host = Host(rig.url)
+    host.command(0.2)
+    host.send(p.Message.COMMAND, p.command_payload(0.0))  # a host's last word: torque 0, then gone
+    host.sock.close()
+    time.sleep(0.05)
+    rows = stopped_log(rig)
+    assert rows[-1]["command"] == 0.0 and rows[-1]["torque"] == 0.0 and not int(rows[-1]["flags"]) & p.Flag.WATCHDOG
+
+
 def test_another_protocol_version_is_what_the_host_sees(start_rig):
     state_frame = Host(start_rig(version=2).url)
     state_frame.send(p.Message.PING)

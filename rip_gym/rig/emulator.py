@@ -331,10 +331,11 @@ class _Link:
                 del self.closing[conn]
 
     def drop_connection(self) -> None:
+        """The host hung up: what it sent before still takes effect when due (a line's latency
+        delivers it all the same), unanswered."""
         if self.conn is not None:
             self.conn.close()
         self.conn = None
-        self.pending.clear()
 
     def close(self) -> None:
         """Close every connection (the emulator stops)."""
@@ -346,14 +347,17 @@ class _Link:
         return self.pending[0][0] if self.pending else math.inf
 
     def serve_due(self, t: float) -> None:
-        """Act on the frames due by `t` and send their STATEs (some lost, some corrupted)."""
-        while self.pending and self.pending[0][0] <= t and self.conn is not None:
+        """Act on the frames due by `t` and send their STATEs (some lost, some corrupted) to the
+        host, if it is still there."""
+        while self.pending and self.pending[0][0] <= t:
             _, frame = self.pending.popleft()
             if self.rng.uniform() < self.settings.drop:
                 continue
             reply = bytearray(self.emulator.answer(frame, t))
             if self.rng.uniform() < self.settings.corrupt:
                 reply[self.rng.integers(2, len(reply))] ^= 1 << int(self.rng.integers(8))
+            if self.conn is None:
+                continue
             try:
                 self.conn.sendall(reply)
             except OSError:
