@@ -34,7 +34,7 @@ import math
 import pathlib
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -60,6 +60,7 @@ __all__ = [
     "hidden_rig",
     "independent_run",
     "main",
+    "base_errors",
     "relative_errors",
     "simulated_runs",
 ]
@@ -178,8 +179,13 @@ def independent_run(params: PendulumParams, seconds: float, seed: int, torque_li
 def relative_errors(ident: Identification, truth: PendulumParams) -> dict[str, float]:
     """(estimate − true)/true per base parameter; for the :data:`INCIDENTAL` ones, the
     error over the parameter's size (``base.scales``)."""
-    true, size = base_of(truth), scales(ident.reference)
-    return {n: (ident.base[n] - t) / (s if n in INCIDENTAL else abs(t)) for n, t, s in zip(BASE, true, size)}
+    return base_errors(ident.base, ident.reference, truth)
+
+
+def base_errors(base: Mapping[str, float], reference: PendulumParams, truth: PendulumParams) -> dict[str, float]:
+    """:func:`relative_errors` of estimated base parameters `base` (by name), fitted with `reference`."""
+    true, size = base_of(truth), scales(reference)
+    return {n: (base[n] - t) / (s if n in INCIDENTAL else abs(t)) for n, t, s in zip(BASE, true, size)}
 
 
 def goals_met(errors: dict[str, float], ident: Identification, seconds: float) -> dict[str, bool]:

@@ -33,9 +33,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from experiments.identify import GOALS, INCIDENTAL, INERTIAL, hidden_rig
+from experiments.identify import GOALS, INERTIAL, base_errors, hidden_rig
 from experiments.machine import machine_summary
-from rip_gym.identification.base import BASE, base_of, scales
 from rip_gym.model.params import PRESETS
 from rip_gym.rig.emulator import start_emulator
 
@@ -59,11 +58,7 @@ def identify_rig(seed: int, seconds: float, folder: str, tick: float) -> dict[st
                 "--rig-arg", "still_time=0.1")  # fmt: skip
     rip_gym("identify", f"{folder}/run.csv", "--json", f"{folder}/identify.json")
     found = json.loads(open(f"{folder}/identify.json", encoding="utf-8").read())
-    size = scales(PRESETS["default"])
-    errors = {
-        name: (found["base"][name] - true) / (s if name in INCIDENTAL else abs(true))
-        for name, true, s in zip(BASE, base_of(truth), size)
-    }
+    errors = base_errors(found["base"], PRESETS["default"], truth)  # identify's reference: "default"
     return {**errors, "fit": min(found["fit"]["theta1"], found["fit"]["theta2"])}
 
 

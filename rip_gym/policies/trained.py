@@ -134,11 +134,12 @@ class SB3Policy(Policy):
                 return self.model.predict(
                     observation, state=state, episode_start=episode_start, deterministic=deterministic
                 )
-            return self._predict_mean(observation, torch), None
+            return self._predict_mean(observation), None
         finally:
             torch.set_num_threads(threads)
 
-    def _predict_mean(self, observation: np.ndarray, torch: Any) -> np.ndarray:
+    def _predict_mean(self, observation: np.ndarray) -> np.ndarray:
+        import torch
         from stable_baselines3.common.utils import is_vectorized_observation
 
         policy = self.model.policy
