@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import pathlib
 import sys
@@ -23,7 +24,7 @@ from rip_gym.cli.options import (
     real,
 )
 from rip_gym.envs.make import parse_overrides
-from rip_gym.identification.runs import Run, write_csv
+from rip_gym.identification.runs import Episode, Run, check_minari, write_csv, write_minari
 from rip_gym.policies.registry import make_policy
 from rip_gym.policies.trained import state_to_observation
 
@@ -31,14 +32,16 @@ __all__ = ["configure", "run_on_rig"]
 
 #: Status lines a second.
 STATUS_RATE = 4
+#: The keywords that the rig's env and the simulated env share, with the same meaning.
+SENSING = ("dt", "torque_limit", "encoder_counts", "velocity_estimator", "washout_cutoff", "obs_mode", "reward_weights")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym run`` to `parser` and set :func:`run_on_rig` as its ``run``."""
     parser.description = (
         "Run a registered policy in real time on a rig (RotaryInvertedPendulumRig-v1) with a live status "
-        "line; write the run as the CSV that rip-gym identify reads (t,u,theta1,theta2,device_us,flags) and "
-        "a plot, and print the loop's timing. Ctrl-C sends torque 0 and keeps the log up to the last sample."
+        "line; write the run as the CSV that rip-gym identify reads (t,u,theta1,theta2,device_us,flags), "
+        "a plot and, with --minari, a Minari dataset, and print the loop's timing. Ctrl-C sends torque 0 and keeps the log up to the last sample."
     )
     add_policy(parser, f"registered policy: {policies_help()}")
     parser.add_argument("--device", required=True, metavar="URL",
@@ -46,6 +49,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seconds", type=real(0.0), default=10.0, help="how long (default 10)")
     parser.add_argument("--out", type=output_folder, default="results/run",
                         help="folder of run.csv and run.png (default results/run)")
+    parser.add_argument(
+        "--minari", metavar="DATASET_ID",
+        help="also save the run as a Minari dataset (the minari extra), e.g. rip-gym/rig-nmpc-v0; its "
+        "eval env is the simulated env with the rig's sensing",
+    )  # fmt: skip
     add_key_values(parser, "--policy-arg", "policy keyword, repeatable (params='rig.json', ...)")
     add_key_values(parser, "--rig-arg", "RigEnv keyword, repeatable (arm_limit=3.0, obs_mode='angles', ...)")
     add_examples(
@@ -61,6 +69,8 @@ def run_on_rig(args: argparse.Namespace) -> int:
     from rip_gym.plotting import plot_trajectory
 
     name = chosen_policy(args)
+    if args.minari:
+        check_minari(args.minari)  # before the rig moves: a taken name or a missing extra loses no run
     rig_kwargs = parse_overrides(args.rig_arg, "--rig-arg", "arm_limit=3.0")
     dt = rig_kwargs.get("dt", 0.005)
     steps = max(1, math.ceil(args.seconds / dt))
@@ -72,6 +82,8 @@ def run_on_rig(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:  # torque 0 was sent by the device's handler; what was run is kept
         print("\ninterrupted: torque 0 sent", file=sys.stderr)
         code = 130
+        if log.episode.truncations:  # the episode ends at its last sample, cut short
+            log.episode.truncations[-1] = True
     finally:
         env.close()
     out = pathlib.Path(args.out)
@@ -81,7 +93,16 @@ def run_on_rig(args: argparse.Namespace) -> int:
         plot = plot_trajectory(run.t, log.states(), run.u, out / "run.png", title=f"rip-gym run: {name}")
         print(f"plot: {plot}")
         print(log.report())
+        if args.minari:
+            dataset = write_minari(args.minari, [log.episode], env, _simulated(env), algorithm_name=name)
+            print(f"Minari dataset {dataset.id}: {dataset.total_steps} steps")
     return code
+
+
+def _simulated(env: gym.Env) -> gym.envs.registration.EnvSpec:
+    """The simulated env with `env`'s sensing, period, reward and time limit: a rig's run's eval env."""
+    sensing = {key: value for key, value in env.spec.kwargs.items() if key in SENSING}
+    return dataclasses.replace(gym.spec(rip_gym.ENV_ID), kwargs=sensing, max_episode_steps=env.spec.max_episode_steps)
 
 
 def _loop(env: gym.Env, policy: Any, steps: int, log: _Log) -> None:
@@ -89,13 +110,15 @@ def _loop(env: gym.Env, policy: Any, steps: int, log: _Log) -> None:
     policy.predict(state_to_observation(np.array([0.0, -math.pi / 2, 0.0, 0.0]), env.unwrapped.obs_mode))
     policy.reset()
     obs, _ = env.reset()
+    log.episode = Episode(None, [obs])
     shown = time.perf_counter()
     for k in range(steps):
         start = time.perf_counter()
         action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
         log.compute.append(time.perf_counter() - start)
-        obs, _, terminated, truncated, info = env.step(action)
+        obs, reward, terminated, truncated, info = env.step(action)
         log.add(float(np.clip(action[0], -1, 1)) * env.unwrapped.torque_limit, info)
+        log.episode.add(obs, action, reward, terminated, truncated, info["torque"])
         if time.perf_counter() - shown > 1.0 / STATUS_RATE:
             shown = time.perf_counter()
             print(f"\r{log.status()}", end="", file=sys.stderr, flush=True)
@@ -114,6 +137,7 @@ class _Log:
         self.round_trips: list[float] = []
         self.compute: list[float] = []
         self.missed = 0
+        self.episode = Episode(None, [])
 
     def add(self, torque: float, info: dict) -> None:
         self.rows.append((torque, *info["measured"], info["device_us"], int(info["flags"])))

@@ -43,12 +43,15 @@ __all__ = [
     "COLUMNS",
     "RATE_COLUMNS",
     "RIG_COLUMNS",
+    "Episode",
     "Run",
+    "check_minari",
     "load_runs",
     "read_csv",
     "record",
     "record_minari",
     "write_csv",
+    "write_minari",
 ]
 
 COLUMNS = ("t", "u", "theta1", "theta2")
@@ -306,39 +309,49 @@ def load_runs(paths: Iterable[str | pathlib.Path]) -> list[Run]:
 
 
 @dataclasses.dataclass
-class _Episode:
-    """What one episode gave: the observations (n + 1), actions, rewards, ends and torques (n)."""
+class Episode:
+    """What one episode gave, as a Minari dataset holds it, and the torques a run's log holds.
 
-    seed: int
+    ``observations`` has one more entry than the others: the reset's, then each step's.
+    """
+
+    seed: int | None
     observations: list[np.ndarray]
-    actions: list[np.ndarray]
-    rewards: list[float]
-    terminations: list[bool]
-    truncations: list[bool]
-    torques: list[float]
+    actions: list[np.ndarray] = dataclasses.field(default_factory=list)
+    rewards: list[float] = dataclasses.field(default_factory=list)
+    terminations: list[bool] = dataclasses.field(default_factory=list)
+    truncations: list[bool] = dataclasses.field(default_factory=list)
+    torques: list[float] = dataclasses.field(default_factory=list)
+
+    def add(
+        self, obs: np.ndarray, action: Any, reward: float, terminated: bool, truncated: bool, torque: float
+    ) -> None:
+        """Append one step: what ``env.step(action)`` returned and the torque that was applied."""
+        self.observations.append(obs)
+        self.actions.append(np.asarray(action))
+        self.rewards.append(float(reward))
+        self.terminations.append(bool(terminated))
+        self.truncations.append(bool(truncated))
+        self.torques.append(float(torque))
 
 
-def _episodes(policy: Any, env: gym.Env, episodes: int, seed: int) -> list[_Episode]:
+def _episodes(policy: Any, env: gym.Env, episodes: int, seed: int) -> list[Episode]:
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
     out = []
     for j in range(episodes):
         obs, _ = env.reset(seed=seed + j)
-        ep, done = _Episode(seed + j, [obs], [], [], [], [], []), False
+        ep, done = Episode(seed + j, [obs]), False
         while not done:
             action, _ = policy.predict(obs, episode_start=np.array([not ep.actions]), deterministic=True)
             obs, reward, terminated, truncated, info = env.step(action)
-            for buffer, value in zip(
-                (ep.observations, ep.actions, ep.rewards, ep.terminations, ep.truncations, ep.torques),
-                (obs, np.asarray(action), float(reward), bool(terminated), bool(truncated), info["torque"]),
-            ):
-                buffer.append(value)
+            ep.add(obs, action, reward, terminated, truncated, info["torque"])
             done = terminated or truncated
         out.append(ep)
     return out
 
 
-def _run_of(ep: _Episode, env: gym.Env, settings: Mapping[str, Any] | None) -> Run:
+def _run_of(ep: Episode, env: gym.Env, settings: Mapping[str, Any] | None) -> Run:
     """The run a rig's log would hold: the measured angles before each step, unwrapped."""
     dt, torque_limit, obs_mode = env_settings(env)
     y = np.array([observation_to_state(obs, obs_mode) for obs in ep.observations[:-1]])
@@ -402,27 +415,83 @@ def record_minari(
     ImportError
         If Minari is not installed (``pip install 'rip-gym[minari]'``).
     """
+    check_minari(dataset_id)
+    recorded = _episodes(policy, env, episodes, seed)
+    dataset = write_minari(dataset_id, recorded, env, env.spec, **metadata)
+    return [_run_of(ep, env, settings) for ep in recorded], dataset
+
+
+def write_minari(
+    dataset_id: str, episodes: Sequence[Episode], env: gym.Env, eval_env: Any = None, **metadata: Any
+) -> Any:
+    """Save `episodes` of `env` as the Minari dataset `dataset_id`.
+
+    Parameters
+    ----------
+    dataset_id : str
+        ``(namespace/)name-v(version)``, written where ``minari.load_dataset`` finds it
+        (the folder of ``MINARI_DATASETS_PATH``, else ``~/.minari/datasets``).
+    episodes : sequence of Episode
+        Each with at least one step.
+    env : gym.Env
+        The env that ran them: its spaces and spec are the dataset's. It is not made anew,
+        so a rig's env (closed by then) is not connected to again.
+    eval_env : str, EnvSpec or gym.Env, optional
+        What ``dataset.recover_environment(eval_env=True)`` makes; default `env`'s spec.
+    **metadata
+        To ``minari.create_dataset_from_buffers`` (``algorithm_name``, ``description``, ...).
+
+    Returns
+    -------
+    minari.MinariDataset
+
+    Raises
+    ------
+    ImportError
+        If Minari is not installed (``pip install 'rip-gym[minari]'``).
+    ValueError
+        If an episode has no step.
+    """
+    minari = check_minari(dataset_id)
+    from minari.data_collector import EpisodeBuffer
+
+    if any(not ep.actions for ep in episodes):
+        raise ValueError("a Minari episode needs at least one step")
+    buffers = [
+        EpisodeBuffer(
+            id=j, seed=ep.seed, observations=ep.observations, actions=ep.actions, rewards=ep.rewards,
+            terminations=ep.terminations, truncations=ep.truncations,
+        )
+        for j, ep in enumerate(episodes)
+    ]  # fmt: skip
+    return minari.create_dataset_from_buffers(
+        dataset_id, buffers, env=env, eval_env=env.spec if eval_env is None else eval_env, **metadata
+    )
+
+
+def check_minari(dataset_id: str) -> Any:
+    """The ``minari`` module, once it is known that `dataset_id` can be written.
+
+    Called before a recording starts, so that neither a missing extra nor a taken name
+    loses what was recorded.
+
+    Raises
+    ------
+    ImportError
+        If Minari is not installed, naming the extra that installs it.
+    ValueError
+        If `dataset_id` is not ``(namespace/)name-v(version)`` or is taken.
+    """
     try:
         import minari
-        from minari.data_collector import EpisodeBuffer
+        from minari.storage.datasets_root_dir import get_dataset_path
+        from minari.utils import parse_dataset_id
     except ImportError as err:
         raise ImportError(
             f"Minari datasets need the minari extra: pip install 'rip-gym[minari]' ({err})"
         ) from None
-    recorded = _episodes(policy, env, episodes, seed)
-    buffers = [
-        EpisodeBuffer(
-            id=j,
-            seed=ep.seed,
-            observations=ep.observations,
-            actions=ep.actions,
-            rewards=ep.rewards,
-            terminations=ep.terminations,
-            truncations=ep.truncations,
-        )
-        for j, ep in enumerate(recorded)
-    ]
-    dataset = minari.create_dataset_from_buffers(
-        dataset_id, buffers, env=env.spec, eval_env=env.spec, **metadata
-    )
-    return [_run_of(ep, env, settings) for ep in recorded], dataset
+    parse_dataset_id(dataset_id)  # a ValueError that shows the form
+    path = get_dataset_path(dataset_id)
+    if pathlib.Path(path).exists():
+        raise ValueError(f"Minari dataset {dataset_id!r} exists ({path}); give another name or version")
+    return minari
