@@ -1,0 +1,27 @@
+"""``experiments.sim_to_real`` (issue 18, item 5): the rig's path has a delay of at least one
+emulator tick, and the env with the delay fitted to a run replays that run nearer the rig."""
+
+import math
+
+import pytest
+
+from experiments import sim_to_real
+
+
+def test_the_fitted_delay_replays_the_rig_nearer_than_no_delay(tmp_path, capsys):
+    errors = sim_to_real.main(["--seconds", "0.2", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    fitted = float(out.split("the delay fitted to the run ")[1].split(" ms")[0]) * 1e-3
+    assert fitted >= 0.001  # a command takes effect at the tick after it arrives, never sooner
+    replayed = [error for label, error in errors.items() if label.startswith("env, action_delay")]
+    no_delay, fit = replayed[0], replayed[-1]
+    assert fit < no_delay and math.degrees(fit) < 1.0, errors
+    assert (tmp_path / "sim_to_real.png").stat().st_size > 0
+    assert "its torque first differs from the rig's at step" in out
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.0025])
+def test_a_replay_on_the_env_is_the_run_it_replays(delay):
+    run = sim_to_real.in_simulation(sim_to_real.nmpc, 30, delay)
+    again = sim_to_real.in_simulation(sim_to_real.replay(run["actions"]), 30, delay)
+    assert sim_to_real.rms(again["theta2"], run["theta2"]) == 0.0
