@@ -88,6 +88,7 @@ nav:
       - rip_gym.envs: api/envs.md
       - rip_gym.envs.render: api/render.md
       - rip_gym.rig: api/rig.md
+      - rip_gym.estimation: api/estimation.md
       - rip_gym.policies: api/policies.md
       - rip_gym.evaluation: api/evaluation.md
       - rip_gym.identification: api/identification.md

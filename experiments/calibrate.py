@@ -13,7 +13,7 @@ What is swept (each a :class:`Setting` field; the paper does not give it, or mis
     ω_c (rad/s) of the env's washout velocity estimate; not in the paper.
 ``observer_noise``
     Factor on the balancer's (and NMPC alone's observer's) process-noise weights
-    ``rip_gym.policies.balancer.ACCELERATION_NOISE``; not in the paper.
+    ``rip_gym.estimation.kalman.ACCELERATION_NOISE``; not in the paper.
 ``Fc1``
     The arm's Coulomb friction (N·m), plant only (the controllers' model has none).
 ``mismatch``
@@ -84,7 +84,7 @@ from experiments.plants import EXPERIMENT_MISMATCH, experiment_env, simulation_e
 from rip_gym.evaluation.episodes import EpisodeResult
 from rip_gym.evaluation.evaluate import upright_error
 from rip_gym.model.params import PendulumParams
-from rip_gym.policies.balancer import ACCELERATION_NOISE
+from rip_gym.estimation.kalman import ACCELERATION_NOISE
 
 __all__ = [
     "CLAIMS",

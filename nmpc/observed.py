@@ -13,9 +13,9 @@ observer's estimate near the top. :class:`ObservedNMPCPolicy`, the registry's
   steady-state Kalman filter on the encoder angles of
   :class:`~rip_gym.policies.balancer.LQRBalancer` (its Ad, Bd, M; its LQR gain is
   not used). As at the balancer's hand-over the filter starts at the measured state on
-  entry, takes each sample's angles (:func:`~rip_gym.policies.balancer.filter_update_k`)
+  entry, takes each sample's angles (:func:`~rip_gym.estimation.kalman.filter_update_k`)
   and predicts with the torque the plant receives, the NMPC's saturated output
-  (:func:`~rip_gym.policies.balancer.filter_predict_k`).
+  (:func:`~rip_gym.estimation.kalman.filter_predict_k`).
 
 The region is the balancer hand-over's, with its hysteresis
 (:func:`~rip_gym.policies.hybrid.next_mode_k`): entered inside the capture region
@@ -39,15 +39,8 @@ import numpy as np
 from nmpc.policy import PARALLEL_FROM, NMPCPolicy
 from nmpc.receding import nmpc_reset_row_k, nmpc_row_k
 from rip_gym.model.params import PendulumParams
-from rip_gym.policies.balancer import (
-    ACCELERATION_NOISE,
-    LQRBalancer,
-    balancer_initialize_row_k,
-    balancer_reset_row_k,
-    filter_predict_k,
-    filter_update_k,
-    quantization_std,
-)
+from rip_gym.estimation.kalman import ACCELERATION_NOISE, filter_predict_k, filter_update_k, quantization_std
+from rip_gym.policies.balancer import LQRBalancer, balancer_initialize_row_k, balancer_reset_row_k
 from rip_gym.policies.base import BatchPolicy
 from rip_gym.policies.hybrid import DEFAULT_CAPTURE, DEFAULT_RELEASE, CaptureRegion, hysteresis, next_mode_k
 

@@ -32,7 +32,7 @@ from nmpc.receding import (
     nmpc_row_k,
 )
 from rip_gym.model.discrete import METHODS
-from rip_gym.model.dynamics import UPRIGHT, momenta
+from rip_gym.model.dynamics import UPRIGHT, momenta, with_coulomb
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.model.shooting import (
     DEFAULT_DAMPING,
@@ -81,8 +81,8 @@ class NMPCPolicy(BatchPolicy):
         Prediction horizon T (s); M = round(T / dt) steps (0.4 s: M = 80 at 5 ms).
     params : str, PendulumParams or mapping
         The internal model's parameters (``rip_gym.model.params.get_params``), independent of
-        the plant's, so the plant may differ (model mismatch). Coulomb friction is not
-        in the model.
+        the plant's, so the plant may differ (model mismatch). Their Coulomb friction is
+        in the model only with ``coulomb_width``.
     gamma, u_max : float
         Exterior penalty ``γ (|u| − u_max)²`` beyond ``u_max`` (N·m); paper: 0.45, 0.1.
     saturation : float
@@ -110,6 +110,10 @@ class NMPCPolicy(BatchPolicy):
     velocity_weight : float
         τ (s) of the weighted merit: a rate error counts as the angle it makes in τ
         (ILC's default, 0.1 s); unused with "plain".
+    coulomb_width : float or None
+        Beyond the paper: the model carries the Coulomb friction of `params` (Fc1, Fc2),
+        its sign smoothed over ± this many rad/s
+        (:func:`rip_gym.model.dynamics.with_coulomb`); None (default): viscous only.
 
     Attributes
     ----------
@@ -145,6 +149,7 @@ class NMPCPolicy(BatchPolicy):
         pendulum_branch: str = "endpoint",
         merit: str = "plain",
         velocity_weight: float = 0.1,
+        coulomb_width: float | None = None,
     ) -> None:
         super().__init__(env)
         self.steps = horizon_steps(horizon, self.dt)
@@ -170,7 +175,8 @@ class NMPCPolicy(BatchPolicy):
         self.velocity_weight = positive("velocity_weight", velocity_weight)
         self.method = method
         self.params = get_params(params)
-        self._k = self.params.packed()
+        self.coulomb_width = coulomb_width
+        self._k = self.params.packed() if coulomb_width is None else with_coulomb(self.params.packed(), coulomb_width)
         self.target = momenta(UPRIGHT, self._k)
         self.equilibrium_input, self.equilibrium_residual = equilibrium_input(
             self._k, self.target, self.dt, method
@@ -231,6 +237,8 @@ class NMPCPolicy(BatchPolicy):
             extra = {"steps_near": self.steps_near, "near_threshold": self.near_threshold}
         if self.merit != "plain":
             extra["merit"] = f"{self.merit!r}, velocity_weight={self.velocity_weight}"
+        if self.coulomb_width is not None:
+            extra["coulomb_width"] = self.coulomb_width
         return (
             f"NMPCPolicy(steps={self.steps}, dt={self.dt}, gamma={self.gamma}, u_max={self.u_max}, "
             f"saturation={self.saturation}, method={self.method!r}, params={self.params!r}"

@@ -22,17 +22,8 @@ from rip_gym.policies import (
     register_policy,
     registry,
 )
-from rip_gym.policies.balancer import (
-    MEASURED,
-    STATE_MAX,
-    TORQUE_MAX,
-    bryson_weights,
-    kalman_gain,
-    lqr_gain,
-    quantization_std,
-    upright_model,
-    velocity_noise_input,
-)
+from rip_gym.estimation.kalman import MEASURED, kalman_gain, quantization_std, upright_model, velocity_noise_input
+from rip_gym.policies.balancer import STATE_MAX, TORQUE_MAX, bryson_weights, lqr_gain
 from rip_gym.policies.hybrid import BALANCE, SWING_UP, in_capture_region, next_mode
 
 UP = np.pi / 2

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rip_gym.model.discrete import METHODS, rollout, step, terminal_sensitivity
-from rip_gym.model.dynamics import momenta, rhs, rhs_jacobian_k
+from rip_gym.model.dynamics import momenta, rhs, rhs_jacobian_k, with_coulomb
 from rip_gym.model.params import PRESETS
 
 # Nonzero I12_2, I13_2 so every term of the model is in the Jacobians.
@@ -199,3 +199,30 @@ def test_unknown_method_raises():
     with pytest.raises(ValueError):
         rollout(x, np.zeros(3), K, DT, "midpoint")
     assert set(METHODS) == {"euler", "rk4"}
+
+
+@pytest.mark.parametrize("method", ["euler", "rk4"])
+def test_the_smoothed_coulomb_frictions_jacobians_match_finite_differences(method):
+    k = with_coulomb(K, 0.5)
+    rng = np.random.default_rng(12)
+    # speeds within a few widths of 0, where the smoothed sign bends
+    for x, u in zip(random_x(rng, 40, arm=0.1, speed=1.5), rng.uniform(-0.45, 0.45, 40)):
+        _, A, B = step(x, u, k, DT, method)
+        A_fd = richardson(lambda y: step(y, u, k, DT, method)[0], x, EPS)
+        B_fd = richardson(lambda v: step(x, v[0], k, DT, method)[0], np.array([u]), np.array([1e-4]))[:, 0]
+        scaled = lambda M: M / SCALE[:, None] * SCALE[None, :]  # noqa: E731
+        assert entrywise_err(scaled(A - np.eye(4)), scaled(A_fd - np.eye(4))) < 1e-5
+        assert rel_err(B / SCALE, B_fd / SCALE) < 1e-6
+
+
+def test_the_smoothed_coulomb_friction_is_the_sign_far_from_rest_and_off_without_a_width():
+    k = with_coulomb(K, 0.01)
+    x = momenta(np.array([0.0, 0.3, 4.0, -6.0]), PARAMS)
+    f = np.empty(4)
+    J = np.empty((4, 4))
+    rhs_jacobian_k(k, x[1], x[2], x[3], 0.1, f, J)
+    np.testing.assert_allclose(f, rhs(x, 0.1, PARAMS, coulomb=True), rtol=1e-5)  # sgn θ̇, smoothed
+    rhs_jacobian_k(K, x[1], x[2], x[3], 0.1, f, J)
+    np.testing.assert_array_equal(f, rhs(x, 0.1, PARAMS, coulomb=False))
+    with pytest.raises(ValueError, match="width must be a finite number > 0"):
+        with_coulomb(K, 0.0)

@@ -23,6 +23,7 @@ FOLDERS = {
     "rip_gym.model": 1,
     "rip_gym.sim": 2,
     "rip_gym.envs": 3,
+    "rip_gym.estimation": 3,  # estimators from the angles and the torque, for any policy
     "rip_gym.rig": 3,  # real rigs, beside the env: the protocol, the emulator, the devices
     "rip_gym.policies": 4,
     "rip_gym.evaluation": 5,

@@ -95,6 +95,9 @@ CASES = {
     "nmpc captured and released": ("nmpc", {}, FLICKER, 6, 600),
     "nmpc weighted merit": ("nmpc", {}, {"swing_up": {"merit": "weighted"}}, 3, 400),
     "nmpc short horizon near the top": ("nmpc", {"obs_mode": "angles"}, {"swing_up": {"horizon_near": 0.1}}, 4, 400),
+    "nmpc + ekf on the experiment plant": ("nmpc", EXPERIMENT, {"estimator": "ekf"}, 4, 400),
+    "nmpc-alone-washout + ekf two threads": ("nmpc-alone-washout", {}, {"estimator": "ekf"}, 17, 200),
+    "energy + euler": ("energy", {}, {"estimator": "euler"}, 3, 300),
     "ilc hybrid": (ilc_hybrid, {}, {}, 4, 300),
     "ilc playback": (ilc_playback, {"obs_mode": "angles"}, {}, 3, 80),
 }

@@ -20,8 +20,8 @@ import pathlib
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
-ON_THE_PATH = ["rip_gym/model", "rip_gym/sim", "rip_gym/envs", "rip_gym/policies", "rip_gym/evaluation",
-               "rip_gym/identification", "nmpc", "ilc"]  # fmt: skip
+ON_THE_PATH = ["rip_gym/model", "rip_gym/sim", "rip_gym/envs", "rip_gym/estimation", "rip_gym/policies",
+               "rip_gym/evaluation", "rip_gym/identification", "nmpc", "ilc"]  # fmt: skip
 # Not on an episode's path: drawing, and the elementary functions' own fallback.
 LEFT_OUT = {"rip_gym/model/elementary.py"}
 LEFT_OUT_FOLDERS = ("rip_gym/envs/render/",)

@@ -38,7 +38,8 @@ from rip_gym.cli.main import main
 from rip_gym.envs.make import make_env, make_vector_env
 from rip_gym.evaluation.compare import OK, Task, compare, load_scenarios, run_task
 from rip_gym.evaluation.evaluate import evaluate
-from rip_gym.policies.balancer import LQRBalancer, quantization_std
+from rip_gym.estimation.kalman import quantization_std
+from rip_gym.policies.balancer import LQRBalancer
 from rip_gym.policies.registry import policy_names
 
 pytestmark = pytest.mark.pins

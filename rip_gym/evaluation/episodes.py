@@ -52,6 +52,10 @@ class EpisodeResult:
         Wall time (s) of each ``predict``.
     modes : tuple of str, or None
         The policy's ``mode`` after each ``predict``, if it has one.
+    estimates : (n, 4) ndarray or None
+        The state the policy acted on at each sample, for a policy fed an estimator
+        (:class:`~rip_gym.policies.estimated.EstimatedPolicy`, its ``estimates``);
+        ``estimates[k]`` estimates ``states[k]``.
     terminated : bool
         Whether the episode ended by termination rather than truncation.
     runaway : bool
@@ -68,6 +72,7 @@ class EpisodeResult:
     modes: tuple[str, ...] | None
     terminated: bool
     runaway: bool = False
+    estimates: np.ndarray | None = None
 
 
 def run_episode(
@@ -100,8 +105,8 @@ def _run_episode(
     env: gym.Env, policy: Any, seed: int | None, options: Mapping[str, Any] | None
 ) -> EpisodeResult:
     obs, info = env.reset(seed=seed, options=None if options is None else dict(options))
-    states, torques, rewards, compute, modes = [info["state"]], [], [], [], []
-    has_mode = hasattr(policy, "mode")
+    states, torques, rewards, compute, modes, estimates = [info["state"]], [], [], [], [], []
+    has_mode, has_estimates = hasattr(policy, "mode"), hasattr(policy, "estimates")
     memory, start, terminated, truncated = None, True, False, False
     while not (terminated or truncated):
         t0 = time.perf_counter()
@@ -111,6 +116,8 @@ def _run_episode(
         compute.append(time.perf_counter() - t0)
         if has_mode:
             modes.append(policy.mode)
+        if has_estimates:
+            estimates.append(policy.estimates[0].copy())
         obs, reward, terminated, truncated, info = env.step(action)
         states.append(info["state"])
         torques.append(info["torque"])
@@ -128,6 +135,7 @@ def _run_episode(
         modes=tuple(modes) if has_mode else None,
         terminated=bool(terminated),
         runaway=bool(info.get(RUNAWAY_INFO, False)),
+        estimates=np.array(estimates) if has_estimates else None,
     )
 
 
@@ -184,8 +192,8 @@ def run_batch(env_kwargs: Mapping[str, Any], policy: Any, seeds: Sequence[int]) 
 def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
     n = len(seeds)
     obs, info = env.reset(seed=seeds)
-    states, torques, rewards, compute, modes = [info["state"].copy()], [], [], [], []
-    has_modes = hasattr(policy, "modes")
+    states, torques, rewards, compute, modes, estimates = [info["state"].copy()], [], [], [], [], []
+    has_modes, has_estimates = hasattr(policy, "modes"), hasattr(policy, "estimates")
     ended, length, terminated, ran = np.zeros(n, bool), np.zeros(n, int), np.zeros(n, bool), np.zeros(n, bool)
     start = np.ones(n, bool)
     while not ended.all():
@@ -194,6 +202,8 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
         compute.append((time.perf_counter() - t0) / n)
         if has_modes:
             modes.append(np.asarray(policy.modes).copy())
+        if has_estimates:
+            estimates.append(policy.estimates.copy())
         obs, reward, term, trunc, info = env.step(action)
         states.append(info["state"].copy())
         torques.append(info["torque"].copy())
@@ -217,13 +227,15 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
             rewards,
             compute,
             modes if has_modes else None,
+            estimates if has_estimates else None,
         )
         for i in range(n)
     ]
 
 
 def _episode(dt: float, seed: int, steps: int, terminated: bool, runaway: bool, i: int, states: list,
-             torques: list, rewards: list, compute: list, modes: list | None) -> EpisodeResult:  # fmt: skip
+             torques: list, rewards: list, compute: list, modes: list | None,
+             estimates: list | None) -> EpisodeResult:  # fmt: skip
     return EpisodeResult(
         seed=seed,
         dt=dt,
@@ -235,6 +247,7 @@ def _episode(dt: float, seed: int, steps: int, terminated: bool, runaway: bool, 
         modes=None if modes is None else tuple(str(m[i]) for m in modes[:steps]),
         terminated=bool(terminated),
         runaway=bool(runaway),
+        estimates=None if estimates is None else np.array([e[i] for e in estimates[:steps]]),
     )
 
 

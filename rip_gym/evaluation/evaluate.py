@@ -24,6 +24,11 @@ return
 balance fraction, handovers
     For policies with a ``mode`` (:class:`~rip_gym.policies.hybrid.HybridPolicy`):
     the fraction of samples in ``"balance"`` and the number of mode changes.
+estimate's error
+    For a policy fed an estimator (``estimator=``): the RMS over the samples of
+    ‖(θ̇1, θ̇2) − their estimates‖ (rad/s), in the swing-up (|wrap(θ2 − π/2)| ≥
+    :data:`CAPTURE_ANGLE`) and within the capture region (< :data:`CAPTURE_ANGLE`);
+    None where the episode has no such sample.
 runaway
     Whether the env's runaway guard ended the episode (a true speed beyond ±100 rad/s,
     an angle beyond ±1e8 rad, or a state not finite); the aggregate counts them
@@ -47,9 +52,10 @@ from rip_gym.envs.make import make_env
 from rip_gym.evaluation.episodes import EpisodeResult, record
 from rip_gym.files import atomic_open
 from rip_gym.model.angles import wrap
-from rip_gym.policies.hybrid import BALANCE
+from rip_gym.policies.hybrid import BALANCE, DEFAULT_CAPTURE
 
 __all__ = [
+    "CAPTURE_ANGLE",
     "MIN_HOLD",
     "TOLERANCE",
     "aggregate_metrics",
@@ -64,12 +70,16 @@ __all__ = [
     "save_json",
     "swing_up_time",
     "upright_error",
+    "velocity_errors",
 ]
 
 #: Pendulum angle error (rad) within which it counts as upright.
 TOLERANCE = 0.2
 #: Shortest held interval (s) that counts as swung up.
 MIN_HOLD = 0.5
+#: Pendulum angle error (rad) within which an estimate's error counts as the capture region's:
+#: the balancer's hand-over angle.
+CAPTURE_ANGLE = DEFAULT_CAPTURE.angle
 
 
 def upright_error(states: np.ndarray) -> np.ndarray:
@@ -161,7 +171,30 @@ def episode_metrics(
     }
     if result.modes is not None:
         metrics["balance_fraction"], metrics["handovers"] = mode_stats(result.modes)
+    if result.estimates is not None:
+        metrics["velocity_error_swing"], metrics["velocity_error_capture"] = velocity_errors(result)
     return metrics
+
+
+def velocity_errors(result: EpisodeResult) -> tuple[float | None, float | None]:
+    """RMS of the rates' estimation error (rad/s) in the swing-up and within the capture region.
+
+    Raises
+    ------
+    ValueError
+        If the episode has no estimates.
+    """
+    if result.estimates is None:
+        raise ValueError("the episode has no estimates: its policy was not fed an estimator")
+    truth = result.states[: len(result.estimates)]
+    error = result.estimates[:, 2:] - truth[:, 2:]
+    squared = error[:, 0] * error[:, 0] + error[:, 1] * error[:, 1]
+    inside = np.abs(upright_error(truth)) < CAPTURE_ANGLE
+
+    def rms(mask: np.ndarray) -> float | None:
+        return float(np.sqrt(np.mean(squared[mask]))) if mask.any() else None
+
+    return rms(~inside), rms(inside)
 
 
 def aggregate_metrics(episodes: Sequence[Mapping[str, Any]], compute_times: np.ndarray) -> dict[str, Any]:
@@ -189,6 +222,10 @@ def aggregate_metrics(episodes: Sequence[Mapping[str, Any]], compute_times: np.n
     }
     if n and all("balance_fraction" in e for e in episodes):
         out["balance_fraction_mean"] = float(np.mean([e["balance_fraction"] for e in episodes]))
+    for key in ("velocity_error_swing", "velocity_error_capture"):
+        values = [e[key] for e in episodes if e.get(key) is not None]
+        if values:  # pooled as the RMS of the episodes' RMS
+            out[key] = float(np.sqrt(np.mean(np.square(values))))
     return out
 
 

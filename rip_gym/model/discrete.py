@@ -57,7 +57,7 @@ def _euler_jac_k(k, x, u, dt, out, A, B, f, J):
 
 
 @numba.njit(cache=True)
-def _rk4_jac_k(k, x, u, dt, out, A, B, f, J, stage, dxs, dus, xi):
+def rk4_jacobian_k(k, x, u, dt, out, A, B, f, J, stage, dxs, dus, xi):
     """RK4 step and its Jacobian: stage i has Dx_i = J_i (I + c_i dt Dx_{i-1}).
 
     Work arrays (allocated once per rollout, not per step): stage derivatives
@@ -110,7 +110,7 @@ def rollout_k(k, x0, u, dt, method, X, A, B):
         if jac and method == 0:
             _euler_jac_k(k, X[t], u[t], dt, X[t + 1], A[t], B[t], f, J)
         elif jac:
-            _rk4_jac_k(k, X[t], u[t], dt, X[t + 1], A[t], B[t], f, J, stage, dxs, dus, xi)
+            rk4_jacobian_k(k, X[t], u[t], dt, X[t + 1], A[t], B[t], f, J, stage, dxs, dus, xi)
         elif method == 0:
             euler_k(k, X[t], u[t], dt, X[t + 1])
         else:

@@ -24,6 +24,7 @@ from rip_gym.model.elementary import sincos
 from rip_gym.model.params import PendulumParams
 
 __all__ = [
+    "COULOMB_WIDTH",
     "UPRIGHT",
     "mass_matrix",
     "velocities",
@@ -32,8 +33,11 @@ __all__ = [
     "energy",
     "linearize",
     "discretize",
+    "with_coulomb",
 ]
 
+#: Index in packed parameters of the smoothed Coulomb friction's width (:func:`with_coulomb`).
+COULOMB_WIDTH = 12
 #: The upright equilibrium (θ1, θ2, θ̇1, θ̇2); θ1 is arbitrary, taken as 0.
 UPRIGHT = np.array([0.0, np.pi / 2, 0.0, 0.0])
 
@@ -76,8 +80,17 @@ def momentum_k(k, th2, w1, w2):
 
 
 @jit
+def smooth_sign_k(w, width):
+    """w / √(w² + width²): sgn w smoothed over ±width, and its derivative in w."""
+    r2 = w * w + width * width
+    r = np.sqrt(r2)
+    return w / r, width * width / (r2 * r)
+
+
+@jit
 def rhs_k(k, th2, p1, p2, u):
-    """Time derivative of (θ1, θ2, p1, p2) with viscous friction, no Coulomb friction."""
+    """Time derivative of (θ1, θ2, p1, p2) with viscous friction; with the Coulomb friction
+    smoothed over ±k[12] rad/s if k has that entry (:func:`with_coulomb`), else none."""
     s, c = sincos(th2)
     m11, m12, m22, dm11, dm12, _, _ = mass_sc_k(k, s, c)
     det = m11 * m22 - m12 * m12
@@ -85,12 +98,15 @@ def rhs_k(k, th2, p1, p2, u):
     w2 = (m11 * p2 - m12 * p1) / det
     dp1 = u - k[8] * w1
     dp2 = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * c - k[10] * w2
+    if k.shape[0] > COULOMB_WIDTH:
+        dp1 -= k[9] * smooth_sign_k(w1, k[COULOMB_WIDTH])[0]
+        dp2 -= k[11] * smooth_sign_k(w2, k[COULOMB_WIDTH])[0]
     return w1, w2, dp1, dp2
 
 
 @jit
 def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
-    """Write f = ẋ into f (4,) and ∂f/∂x into J (4, 4); ∂f/∂u is the constant e3."""
+    """Write f = ẋ into f (4,) and ∂f/∂x into J (4, 4) (:func:`rhs_k`'s); ∂f/∂u is the constant e3."""
     s, c = sincos(th2)
     m11, m12, m22, dm11, dm12, ddm11, ddm12 = mass_sc_k(k, s, c)
     det = m11 * m22 - m12 * m12
@@ -117,6 +133,39 @@ def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
     J[3, 1] = explicit + g1 * dw1 + g2 * dw2
     J[3, 2] = g1 * i11 + g2 * i12
     J[3, 3] = g1 * i12 + g2 * i22
+    if k.shape[0] > COULOMB_WIDTH:  # −Fc σ(θ̇) on each joint, σ' through θ̇'s derivatives
+        sg1, ds1 = smooth_sign_k(w1, k[COULOMB_WIDTH])
+        sg2, ds2 = smooth_sign_k(w2, k[COULOMB_WIDTH])
+        f[2] -= k[9] * sg1
+        f[3] -= k[11] * sg2
+        a1, a2 = k[9] * ds1, k[11] * ds2
+        J[2, 1] -= a1 * dw1
+        J[2, 2] -= a1 * i11
+        J[2, 3] -= a1 * i12
+        J[3, 1] -= a2 * dw2
+        J[3, 2] -= a2 * i12
+        J[3, 3] -= a2 * i22
+
+
+def with_coulomb(k: np.ndarray, width: float) -> np.ndarray:
+    """Packed parameters `k` (12,) whose model has the Coulomb friction Fc1, Fc2, smoothed.
+
+    A controller's model has viscous friction only; with the returned vector (13,) the
+    kernels of this module (and the discrete maps on them) add ``−Fc σ(θ̇)`` on each joint,
+    ``σ(w) = w / √(w² + width²)``, a sign smoothed over ±`width` rad/s, differentiable for
+    the Newton step's Jacobians.
+
+    Raises
+    ------
+    ValueError
+        If `width` is not a finite number > 0, or `k` is not a packed vector (12,).
+    """
+    k = np.asarray(k, dtype=float)
+    if k.shape != (COULOMB_WIDTH,):
+        raise ValueError(f"k must be packed parameters of shape ({COULOMB_WIDTH},), got {k.shape}")
+    if not (np.isfinite(width) and width > 0):
+        raise ValueError(f"the Coulomb friction's width must be a finite number > 0 (rad/s), got {width!r}")
+    return np.append(k, float(width))
 
 
 def _k(params: PendulumParams | np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Layer 4: the linear balancer: discrete LQR with a steady-state Kalman filter on the encoder angles.
+"""Layer 4: the linear balancer: discrete LQR with the steady-state Kalman filter of :mod:`rip_gym.estimation.kalman`.
 
 Near the upright the paper replaces NMPC by "a full-order linear observer-based
 balancer" (Jung & Wen, Sections 4-5). This is one: the model is the upright
@@ -30,15 +30,23 @@ import gymnasium as gym
 import numba
 import numpy as np
 
-from rip_gym.model.angles import wrap_k
+from rip_gym.estimation.kalman import (
+    ACCELERATION_NOISE,
+    MEASURED,
+    filter_initialize_k,
+    filter_predict_k,
+    filter_update_k,
+    kalman_gain,
+    positive_pair,
+    quantization_std,
+    upright_model,
+    velocity_noise_input,
+)
 from rip_gym.model import linalg
-from rip_gym.model.dynamics import discretize, linearize
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import BatchPolicy
 
 __all__ = [
-    "ACCELERATION_NOISE",
-    "MEASURED",
     "STATE_MAX",
     "TORQUE_MAX",
     "LQRBalancer",
@@ -47,18 +55,9 @@ __all__ = [
     "balancer_reset_row_k",
     "balancer_row_k",
     "bryson_weights",
-    "filter_predict_k",
     "filter_step_k",
-    "filter_update_k",
-    "kalman_gain",
     "lqr_gain",
-    "quantization_std",
-    "upright_model",
-    "velocity_noise_input",
 ]
-
-#: Output matrix: the encoders measure the two angles, nothing else.
-MEASURED = np.eye(2, 4)
 
 #: Bryson's-rule maxima of (θ1, θ2, θ̇1, θ̇2) (rad, rad/s) for the state weight Q.
 #: θ2: 0.05 rad, a sixth of the 0.3 rad capture region, so the pendulum is held near
@@ -72,35 +71,6 @@ STATE_MAX = (2.0, 0.05, 10.0, 5.0)
 #: Bryson's-rule maximum torque (N·m) for R: the amplifier's 0.45 N·m limit, so that
 #: the optimal feedback uses the authority there is and saturates only on a rough catch.
 TORQUE_MAX = 0.45
-#: Process noise of the filter: standard deviations (rad/s²) of white accelerations on
-#: (θ̈1, θ̈2). They stand for what the model leaves out: Coulomb friction (0.008 N·m
-#: is 5 rad/s² on the arm and 13 rad/s² on the pendulum through B) and parameter error
-#: (10 % of the pendulum's gravity term at 0.1 rad is 3 rad/s²). Larger values give a
-#: faster, noisier filter.
-ACCELERATION_NOISE = (10.0, 20.0)
-
-
-@numba.njit(cache=True)
-def filter_update_k(M, prior, e1, e2, post):
-    """The filter's measurement update: x̂[k|k] into ``post`` from the prediction ``prior`` (4,)
-    and the measured angle errors e1, e2 (rad)."""
-    # The innovation is wrapped, so wrapped readings and arm windings cancel out.
-    n1 = wrap_k(e1 - prior[0])
-    n2 = wrap_k(e2 - prior[1])
-    for i in range(4):
-        post[i] = prior[i] + M[i, 0] * n1 + M[i, 1] * n2
-    post[0] = wrap_k(post[0])
-    post[1] = wrap_k(post[1])
-
-
-@numba.njit(cache=True)
-def filter_predict_k(Ad, Bd, post, u, prior):
-    """The filter's time update: ``prior`` ← x̂[k+1|k] = Ad x̂[k|k] + Bd u for the applied torque u (N·m)."""
-    for i in range(4):
-        acc = Bd[i] * u
-        for j in range(4):
-            acc += Ad[i, j] * post[j]
-        prior[i] = acc
 
 
 @numba.njit(cache=True)
@@ -142,10 +112,7 @@ def balancer_initialize_row_k(rows, i, state):
     """Start env i's filter at the measured (θ1, θ2, θ̇1, θ̇2); its arm reference is θ1."""
     prior, _, reference, last, ready = rows
     reference[i] = state[0]
-    prior[i, 0] = 0.0
-    prior[i, 1] = wrap_k(state[1] - np.pi / 2)
-    prior[i, 2] = state[2]
-    prior[i, 3] = state[3]
+    filter_initialize_k(state, prior[i])
     last[i] = 0.0
     ready[i] = True
 
@@ -169,25 +136,6 @@ def balancer_batch_k(consts, rows, states, starts, torques, first, stride):
         if starts[i]:
             balancer_reset_row_k(rows, i)
         torques[i] = balancer_row_k(consts, rows, i, states[i])
-
-
-def upright_model(params: PendulumParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete upright linearization: ``Ad, Bd = upright_model(params, dt)``.
-
-    Parameters
-    ----------
-    params : PendulumParams
-        The model's parameters (Coulomb friction is not in the linear model).
-    dt : float
-        Sampling time (s); the torque is held over each sample (zero-order hold).
-
-    Returns
-    -------
-    Ad : (4, 4) ndarray
-    Bd : (4, 1) ndarray
-        ``δx[k+1] = Ad δx[k] + Bd u[k]`` in (θ1, θ2, θ̇1, θ̇2) about upright at rest.
-    """
-    return discretize(*linearize(params, np.pi / 2), dt)
 
 
 def bryson_weights(state_max: Sequence[float], torque_max: float) -> tuple[np.ndarray, np.ndarray]:
@@ -248,55 +196,6 @@ def lqr_gain(
     return K, S, np.linalg.eigvals(Ad - linalg.matmul(Bd, K))
 
 
-def velocity_noise_input(dt: float) -> np.ndarray:
-    """Process-noise input G (4, 2): white accelerations enter the speeds, ``dt`` per sample."""
-    G = np.zeros((4, 2))
-    G[2, 0] = G[3, 1] = dt
-    return G
-
-
-def quantization_std(counts: int) -> float:
-    """Standard deviation (rad) of an encoder's rounding error, uniform over one count."""
-    if counts < 1:
-        raise ValueError(f"counts must be a positive integer, got {counts!r}")
-    return 2.0 * np.pi / counts / math.sqrt(12.0)
-
-
-def kalman_gain(
-    Ad: np.ndarray, G: np.ndarray, C: np.ndarray, QN: np.ndarray, RN: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Steady-state Kalman filter in current form: ``M, P, E = kalman_gain(...)``.
-
-    For ``x[k+1] = Ad x[k] + Bd u[k] + G w[k]``, ``y[k] = C x[k] + v[k]`` with
-    covariances ``E[w wᵀ] = QN``, ``E[v vᵀ] = RN``, the filter is::
-
-        x̂[k|k]   = x̂[k|k−1] + M (y[k] − C x̂[k|k−1])
-        x̂[k+1|k] = Ad x̂[k|k] + Bd u[k]
-
-    Returns
-    -------
-    M : (4, 2) ndarray
-        Measurement-update gain ``P Cᵀ (C P Cᵀ + RN)⁻¹``; the predictor-form gain of
-        ``control.dlqe`` is ``L = Ad M``.
-    P : (4, 4) ndarray
-        Steady-state covariance of the prediction error x − x̂[k|k−1].
-    E : (4,) ndarray
-        Eigenvalues of the error dynamics, of ``Ad − Ad M C`` (those of
-        ``(I − M C) Ad``, the update error's, are the same; from LAPACK, for reading only).
-
-    Notes
-    -----
-    P is ``control.dlqe``'s, the dual Riccati equation's solution, computed in a fixed
-    order of operations (:mod:`rip_gym.model.linalg`) as :func:`lqr_gain`'s.
-    """
-    Ad, G, C, QN, RN = (np.asarray(m, dtype=float) for m in (Ad, G, C, QN, RN))
-    P = linalg.dare(Ad.T, C.T, linalg.matmul(G, linalg.matmul(QN, G.T)), RN)
-    CP = linalg.matmul(C, P)
-    M = linalg.solve(linalg.matmul(CP, C.T) + RN, CP).T  # P Cᵀ (C P Cᵀ + RN)⁻¹, P symmetric
-    # portable: the poles are for reading
-    return M, P, np.linalg.eigvals(Ad - linalg.matmul(Ad, linalg.matmul(M, C)))
-
-
 class LQRBalancer(BatchPolicy):
     """Discrete LQR with a current-form Kalman filter on the encoder angles.
 
@@ -353,8 +252,8 @@ class LQRBalancer(BatchPolicy):
         self.K, self.S, self.closed_loop_poles = lqr_gain(
             self.Ad, self.Bd, *bryson_weights(state_max, torque_max)
         )
-        accel = _positive_pair("acceleration_noise", acceleration_noise)
-        angle = _positive_pair("angle_noise", angle_noise)
+        accel = positive_pair("acceleration_noise", acceleration_noise)
+        angle = positive_pair("angle_noise", angle_noise)
         QN, RN = np.diag(accel * accel), np.diag(angle * angle)
         M, self.P, self.observer_poles = kalman_gain(self.Ad, velocity_noise_input(self.dt), MEASURED, QN, RN)
         self.M = np.ascontiguousarray(M)
@@ -410,13 +309,6 @@ class LQRBalancer(BatchPolicy):
 
     def __repr__(self) -> str:
         return f"LQRBalancer(dt={self.dt}, K={np.array2string(self.K[0], precision=4)}, params={self.params!r})"
-
-
-def _positive_pair(name: str, value: float | Sequence[float]) -> np.ndarray:
-    v = np.broadcast_to(np.asarray(value, dtype=float), (2,)).copy()
-    if not np.all(np.isfinite(v) & (v > 0)):
-        raise ValueError(f"{name} must be one or two finite numbers > 0, got {value!r}")
-    return v
 
 
 def _state(state: np.ndarray) -> np.ndarray:

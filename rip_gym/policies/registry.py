@@ -66,6 +66,7 @@ from rip_gym.policies.base import Policy
 
 __all__ = [
     "ENTRY_POINT_GROUP",
+    "ESTIMATOR",
     "PLUGINS_VARIABLE",
     "PolicySpec",
     "check_policy_arguments",
@@ -84,6 +85,8 @@ __all__ = [
 
 #: The entry-point group in which installed packages declare their policies.
 ENTRY_POINT_GROUP = "rip_gym.policies"
+#: The keyword of :func:`make_policy` that feeds a policy an estimator's state.
+ESTIMATOR = "estimator"
 #: Environment variable naming modules to import for their registrations (comma-separated).
 PLUGINS_VARIABLE = "RIP_GYM_PLUGINS"
 
@@ -250,17 +253,35 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
     env : gym.Env
         The env the policy will control.
     **kwargs
-        Passed to the entry point.
+        Passed to the entry point; ``estimator`` (a name of :mod:`rip_gym.estimation` or
+        ``{"name": NAME, **settings}``), unless the entry point takes one itself, feeds the
+        policy that estimator's state (:func:`rip_gym.policies.estimated.with_estimator`).
 
     Raises
     ------
     ValueError
-        For an unknown name (the message lists the registered ones), or keyword
-        arguments the entry point does not take (the message lists those it takes).
+        For an unknown name (the message lists the registered ones), keyword
+        arguments the entry point does not take (the message lists those it takes),
+        or an estimator that cannot be made or a policy that cannot take one.
     ImportError
         If the entry point's module cannot be imported (e.g. ``nmpc`` not installed).
     """
-    return check_policy_arguments(name, kwargs)(env, **kwargs)
+    factory = check_policy_arguments(name, kwargs)
+    if ESTIMATOR not in kwargs or _takes(factory, ESTIMATOR):
+        return factory(env, **kwargs)
+    from rip_gym.policies.estimated import estimator_of, with_estimator
+
+    policy_kwargs = {key: value for key, value in kwargs.items() if key != ESTIMATOR}
+    estimator, compensate = estimator_of(kwargs[ESTIMATOR], env)  # refused before the policy is built
+    return with_estimator(factory(env, **policy_kwargs), env, estimator, compensate)
+
+
+def _takes(factory: Callable[..., Any], keyword: str) -> bool:
+    """Whether `factory` takes `keyword` by name, not only through ``**kwargs``."""
+    try:
+        return keyword in inspect.signature(factory).parameters
+    except ValueError:
+        return False
 
 
 def check_policy_arguments(name: str, kwargs: Mapping[str, Any]) -> Callable[..., Policy]:
@@ -280,11 +301,14 @@ def check_policy_arguments(name: str, kwargs: Mapping[str, Any]) -> Callable[...
         signature = inspect.signature(factory)
     except ValueError:  # no signature to inspect (some builtins): let the call decide
         return factory
+    if ESTIMATOR in kwargs and ESTIMATOR not in signature.parameters:  # make_policy's, not the factory's
+        kwargs = {key: value for key, value in kwargs.items() if key != ESTIMATOR}
     try:
         signature.bind(None, **kwargs)  # None stands for the env
     except TypeError as err:  # checked before the call, so a TypeError inside still surfaces as such
         raise ValueError(
             f"policy {name!r} ({entry}) does not take these arguments: {err}; allowed: {_keywords(signature)}"
+            f"{'' if ESTIMATOR in signature.parameters else f', {ESTIMATOR}'}"
         ) from None
     return factory
 

@@ -1,0 +1,78 @@
+"""Layer 3: state estimators from the encoder angles and the applied torque, for any policy.
+
+``make_estimator(name, env, **settings)`` builds one by name; every one takes the measured
+state a policy reads and the torque it applied, and returns (θ1, θ2, θ̇1, θ̇2)
+(:class:`~rip_gym.estimation.base.Estimator`):
+
+``"euler"``, ``"washout"``
+    The env's velocity estimators on the angles (:mod:`rip_gym.estimation.difference`).
+``"kalman"``
+    The balancer's linear observer about the upright (:mod:`rip_gym.estimation.kalman`).
+``"ekf"``
+    The extended Kalman filter on the Appendix-B model, optionally with the arm's
+    disturbance torque as a state (:mod:`rip_gym.estimation.ekf`).
+
+A policy takes one with ``make_policy(name, env, estimator="ekf")`` or
+``--policy-arg estimator=ekf`` (:func:`rip_gym.policies.estimated.with_estimator`).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+
+from rip_gym.estimation.base import Estimator, env_sensing
+from rip_gym.estimation.difference import DifferenceEstimator
+from rip_gym.estimation.ekf import ExtendedKalman
+from rip_gym.estimation.kalman import KalmanEstimator
+
+__all__ = ["ESTIMATORS", "Estimator", "env_sensing", "estimator_names", "make_estimator"]
+
+
+def _euler(env: gym.Env) -> Estimator:
+    """The Euler difference (it has no settings)."""
+    return DifferenceEstimator(env, "euler")
+
+
+def _washout(env: gym.Env, washout_cutoff: float | None = None) -> Estimator:
+    """The washout filter; its cutoff the env's unless given."""
+    return DifferenceEstimator(env, "washout", washout_cutoff)
+
+
+#: The estimators by name, each a factory ``(env, **settings) -> Estimator``.
+ESTIMATORS: dict[str, Callable[..., Estimator]] = {
+    "euler": _euler,
+    "washout": _washout,
+    "kalman": KalmanEstimator,
+    "ekf": ExtendedKalman,
+}
+
+
+def estimator_names() -> list[str]:
+    """The estimators' names, in the order of :data:`ESTIMATORS`."""
+    return list(ESTIMATORS)
+
+
+def make_estimator(name: str, env: gym.Env, **settings: Any) -> Estimator:
+    """The estimator `name` for `env`, with `settings` (its keywords).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name (the message lists the estimators), a setting the estimator
+        does not take (the message lists those it takes), or a value it refuses.
+    """
+    if name not in ESTIMATORS:
+        raise ValueError(f"unknown estimator {name!r}; allowed: {', '.join(ESTIMATORS)}")
+    factory = ESTIMATORS[name]
+    try:
+        inspect.signature(factory).bind(None, **settings)
+    except TypeError:
+        allowed = [p for p in list(inspect.signature(factory).parameters)[1:]]
+        raise ValueError(
+            f"estimator {name!r} does not take {sorted(settings)}; allowed: {', '.join(allowed) or 'none'}"
+        ) from None
+    return factory(env, **settings)
