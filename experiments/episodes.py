@@ -32,7 +32,7 @@ import numpy as np
 
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation.episodes import EpisodeResult, record
-from rip_gym.evaluation.evaluate import TOLERANCE, max_abs_torque, swing_up_time, upright_error
+from rip_gym.evaluation.evaluate import TOLERANCE, max_abs_torque, swing_up_time, upright_error, velocity_errors
 from rip_gym.policies.registry import make_policy
 
 __all__ = [
@@ -72,6 +72,9 @@ EPISODE_COLUMNS = (
     "held",
     "capture_time",
     "max_abs_torque",
+    "top_speed",
+    "velocity_error_swing",
+    "velocity_error_capture",
 )
 
 
@@ -206,7 +209,9 @@ def episode_summary(result: EpisodeResult) -> dict[str, Any]:
     ``swings`` (before it; in the whole episode if never), ``swing_ups``, ``falls``, ``first_fall_time``,
     ``recovered``, ``recovery_time`` (first fall to the next swing-up),
     ``held`` and ``capture_time`` (:func:`rip_gym.evaluation.evaluate.swing_up_time`),
-    ``max_abs_torque``.
+    ``max_abs_torque``, ``top_speed`` (|θ̇2| at the first swing-up, rad/s), and for a policy
+    fed an estimator ``velocity_error_swing`` and ``velocity_error_capture``
+    (:func:`rip_gym.evaluation.evaluate.velocity_errors`).
     """
     p = phases(upright_error(result.states))
     first = p.swing_ups[0] if p.swing_ups else None
@@ -226,4 +231,7 @@ def episode_summary(result: EpisodeResult) -> dict[str, Any]:
         "held": capture is not None,
         "capture_time": capture,
         "max_abs_torque": max_abs_torque(result.torques),
+        "top_speed": None if first is None else float(abs(result.states[first, 3])),
+        **dict(zip(("velocity_error_swing", "velocity_error_capture"),
+                   (None, None) if result.estimates is None else velocity_errors(result))),  # fmt: skip
     }

@@ -7,12 +7,15 @@
 - :mod:`nmpc.observed`: :class:`ObservedNMPCPolicy`, the same NMPC fed the linear
   observer's estimate near the top, as the paper ran it, the registry's ``"nmpc-alone"``;
 - :mod:`nmpc.hybrid`: :data:`make_nmpc_hybrid`, the NMPC handing over to the linear
-  balancer near the top, the registry's ``"nmpc"``.
+  balancer near the top, the registry's ``"nmpc"``;
+- :mod:`nmpc.robust`: :func:`make_robust_nmpc`, NMPC alone with the extended Kalman filter
+  and the horizon shortened near the top, the registry's ``"nmpc-robust"``.
 """
 
 from nmpc.hybrid import make_nmpc_hybrid
 from nmpc.observed import ObservedNMPCPolicy
 from nmpc.policy import NMPCPolicy
 from nmpc.receding import equilibrium_input
+from nmpc.robust import make_robust_nmpc
 
-__all__ = ["NMPCPolicy", "ObservedNMPCPolicy", "equilibrium_input", "make_nmpc_hybrid"]
+__all__ = ["NMPCPolicy", "ObservedNMPCPolicy", "equilibrium_input", "make_nmpc_hybrid", "make_robust_nmpc"]

@@ -11,6 +11,7 @@ from experiments import (
     episodes,
     ilc_common,
     ilc_paper,
+    nmpc_alone,
     nmpc_common,
     nmpc_figures,
     nmpc_horizon,
@@ -178,3 +179,37 @@ def test_horizon(tmp_path):
     assert header(tmp_path / "horizon_episodes.csv") == [*nmpc_horizon.META, *episodes.EPISODE_COLUMNS]
     assert (tmp_path / "horizon.png").stat().st_size > 0
     assert "0.4 s (fixed)" in (tmp_path / "horizon.md").read_text()
+
+
+def test_nmpc_alone_study_runs_every_row_and_resumes(tmp_path, capsys):
+    argv = [*TINY, "--out", str(tmp_path), "--seeds", "1"]
+    assert nmpc_alone.main(argv) == 0
+    table = rows(tmp_path / "nmpc_alone.csv")
+    assert len(table) == len(nmpc_alone.ROWS) + 2 * len(nmpc_alone.INJECTED)
+    assert header(tmp_path / "nmpc_alone_episodes.csv") == [*nmpc_alone.META, *episodes.EPISODE_COLUMNS]
+    estimated = [r for r in rows(tmp_path / "nmpc_alone_episodes.csv") if r["velocity_error_swing"]]
+    assert len(estimated) == sum("estimator" in kw or p == "nmpc-robust" for *_, p, _, kw in nmpc_alone.ROWS) + 14
+    assert (tmp_path / "nmpc_alone.png").stat().st_size > 0
+    capsys.readouterr()
+    assert nmpc_alone.main(argv) == 0  # from the cache
+    assert "nmpc_alone: 100%" in capsys.readouterr().err
+
+
+def test_the_injected_bias_is_added_near_the_top_only():
+    import gymnasium as gym
+
+    import rip_gym
+
+    estimator = nmpc_alone.Injected(gym.make(rip_gym.ENV_ID), 0.3)
+    measured = np.array([[0.0, np.pi / 2 + 0.1, 1.0, 2.0], [0.0, -np.pi / 2, 1.0, 2.0]])
+    out = estimator.estimate(measured, np.ones(2, bool))
+    np.testing.assert_array_equal(out, measured + [[0, 0, 0, 0.3], [0, 0, 0, 0]])
+
+
+def test_nmpc_robust_holds_the_experiment_plant():
+    from rip_gym.evaluation.evaluate import evaluate
+
+    report = evaluate("nmpc-robust", {**plants.experiment_env(), "max_episode_steps": 1000}, episodes=10,
+                      progress=False)  # fmt: skip
+    assert report["aggregate"]["swung_up"] >= 9  # issue 19's goal: >= 90 %
+    assert report["aggregate"]["velocity_error_capture"] < 0.3
