@@ -11,7 +11,8 @@ NMPC alone (no hand-over to the balancer; T = 0.4 s, ts = 5 ms, the paper's sett
 otherwise) on the experiment plant of :mod:`experiments.plants` (m2 + 5 %, Fv1 and Fc1 ×
 1.5, 1024-count encoders), seeds 0 … N−1 (default 50), 5 s episodes, in :data:`ROWS`:
 
-- **sensing**: the env's washout (the paper's), exact velocities, exact angles and
+- **sensing**: the paper's (washout, the linear observer's estimate near the top:
+  ``nmpc-alone``), the env's washout everywhere, exact velocities, exact angles and
   velocities (ideal), and each estimator of :mod:`rip_gym.estimation` (``estimator=``);
 - **horizon**: the paper's fixed T, or shortened to ``nmpc.robust.HORIZON_NEAR`` within
   ``nmpc.robust.NEAR_THRESHOLD`` of upright (the paper's reference [20]);
@@ -63,7 +64,8 @@ TUNED = {"name": "ekf", "acceleration_noise": ESTIMATOR["acceleration_noise"]}
 WITH_D = {**TUNED, "disturbance_noise": ESTIMATOR["disturbance_noise"]}
 #: The rows: (label, suspect, policy, env overrides, policy keywords).
 ROWS: tuple[tuple[str, str, str, Mapping[str, Any], Mapping[str, Any]], ...] = (
-    ("washout, T fixed (the paper's)", "—", "nmpc-alone-washout", {}, {}),
+    ("washout, the observer near the top, T fixed (the paper's: nmpc-alone)", "—", "nmpc-alone", {}, {}),
+    ("washout everywhere, T fixed", "—", "nmpc-alone-washout", {}, {}),
     ("washout as an estimator (its error measured), T fixed", "—", "nmpc-alone-washout", {}, {"estimator": "washout"}),
     ("washout, T shortened near the top", "horizon", "nmpc-alone-washout", {}, NEAR),
     ("exact velocities, T fixed", "velocity", "nmpc-alone-washout", EXACT, {}),

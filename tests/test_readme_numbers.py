@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from published import PAGES, page_name, read
 
-from experiments import calibrate
+from experiments import calibrate, nmpc_alone
 from experiments.episodes import episode_summary, run_policy
 from experiments.ilc_common import plant_env
 from experiments.ilc_convergence import ITERATIONS, plant_summary
@@ -40,7 +40,7 @@ from rip_gym.evaluation.compare import OK, Task, compare, load_scenarios, run_ta
 from rip_gym.evaluation.evaluate import evaluate
 from rip_gym.estimation.kalman import quantization_std
 from rip_gym.policies.balancer import LQRBalancer
-from rip_gym.policies.registry import policy_names
+from rip_gym.policies.registry import policy_names, registrations
 
 pytestmark = pytest.mark.pins
 
@@ -247,7 +247,7 @@ def test_robustness_table_row_of_nmpc_with_the_balancer(T):
 
 # --- the comparison, nominal scenario ----------------------------------------------------
 
-CONTROLLERS = ["energy", "ilc", "lqr", "nmpc", "ppo", "sac", "zero"]  # nmpc-alone: below
+CONTROLLERS = ["energy", "ilc", "lqr", "nmpc", "nmpc-robust", "ppo", "sac", "zero"]  # nmpc-alone: below
 
 
 @pytest.mark.parametrize("policy", CONTROLLERS)
@@ -291,7 +291,8 @@ def assert_nominal_row_published(policy):
 
 
 def test_the_comparisons_policy_count_is_what_compare_runs():
-    registered = policy_names(controllers=True)
+    # the package's and its plugins', not those an experiment imported here registers (nmpc_alone's)
+    registered = [name for name in policy_names(controllers=True) if name not in registrations()]
     short = {"short": {"max_episode_steps": 400}}  # long enough for ILC to learn
     results = compare(registered, short, [0], workers=1, out=None, progress=False)
     ran = sorted({r["policy"] for r in results if r["status"] == OK})  # as rip-gym compare counts them
@@ -521,14 +522,60 @@ def test_nmpc_alone_nominal_falls_and_runaways():
     stats = [calibrate.alone_stats(r) for r in runs.values()]
     assert all(x["swung_up"] == 1.0 for x in stats)
     assert_published(
-        "swing up in every nominal episode and fall again after {balanced} s balanced (mean before the first "
-        "fall), over and over; two of nmpc-alone's 20 nominal episodes spin",
+        "swing up in every nominal episode, pass over the top and fall again {balanced} s after (mean before the "
+        "first fall), over and over; two of nmpc-alone's 20 nominal episodes spin",
         balanced=same(round(x["balanced"], 2) for x in stats),
     )
     assert [sum(r.runaway for r in episodes) for episodes in runs.values()] == [2, 0]
 
 
 # --- the calibration study's chosen row
+
+
+# --- NMPC alone that balances (issue 19): experiments.nmpc_alone's rows
+
+
+@functools.cache
+def nmpc_alone_row(start):
+    """The row of ``experiments.nmpc_alone`` (its defaults: 50 seeds of 5 s) whose label starts with `start`:
+    :func:`~experiments.nmpc_common.cell_stats` and :func:`~experiments.nmpc_alone.row_stats`."""
+    (cell,) = [c for c in nmpc_alone.make_cells() if c.meta["row"].startswith(start)]
+    episodes = [episode_summary(r) for r in run_policy(cell.policy, cell.env_kwargs, range(50), 5.0, cell.policy_kwargs)]
+    stats = {**cell.meta, **cell_stats(episodes), "episodes": episodes}
+    return {**stats, **nmpc_alone.row_stats(stats)}
+
+
+def test_nmpc_alone_that_balances_the_studys_rows():
+    def held(row):
+        return {"held": round(row["held_rate"] * row["n"]), "n": row["n"]}
+
+    paper = nmpc_alone_row("washout, the observer near the top")
+    assert_published(
+        "| the paper's (`nmpc-alone`: washout, the observer near the top) | {held}/{n} | {up} s | {speed} rad/s | — |",
+        **held(paper), up=paper["up_before_fall_mean"], speed=paper["top_speed_mean"],
+    )  # fmt: skip
+    washout = nmpc_alone_row("washout as an estimator")
+    assert_published(
+        "| washout as an estimator, its error measured | {held}/{n} | {up} s | {speed} rad/s | {swing} / {capture} rad/s |",
+        **held(washout), up=washout["up_before_fall_mean"], speed=washout["top_speed_mean"],
+        swing=washout["velocity_error_swing"], capture=washout["velocity_error_capture"],
+    )  # fmt: skip
+    robust = nmpc_alone_row("nmpc-robust: ekf + d compensated")
+    assert_published(
+        "| **`nmpc-robust`**: EKF + the disturbance compensated, T shortened | **{held}/{n}** | {up} s | {speed} rad/s | "
+        "{swing} / {capture} rad/s |",
+        **held(robust), up=robust["up_before_fall_mean"], speed=robust["top_speed_mean"],
+        swing=robust["velocity_error_swing"], capture=robust["velocity_error_capture"],
+    )  # fmt: skip
+    assert robust["velocity_error_capture"] <= washout["velocity_error_capture"] / 3  # issue 19's goal
+    fixed = {b: nmpc_alone_row(f"ideal sensing, model known, + {b:g} rad/s near the top, T fixed") for b in (0.3, 0.5)}
+    shortened = nmpc_alone_row("ideal sensing, model known, + 1 rad/s near the top, T shortened")
+    assert_published(
+        "a bias injected into θ̇2 near the top is held at up to {fixed} rad/s with T fixed, and at up to {short} rad/s "
+        "with T shortened. The washout errs by {washout} rad/s there, and the EKF by {ekf} rad/s",
+        fixed=0.3 if fixed[0.3]["held_rate"] == 1 and fixed[0.5]["held_rate"] == 0 else "no", washout=washout["velocity_error_capture"],
+        short=1 if shortened["held_rate"] == 1 else "no", ekf=robust["velocity_error_capture"],
+    )  # fmt: skip
 
 
 #: The calibration study's seeds (``experiments.calibrate``'s default): NMPC alone's 50, the
@@ -612,20 +659,22 @@ def test_robustness_leaderboard_cells(policy):
 def test_the_readmes_claims_table():
     captured = [round(c["held_rate"] * c["n"]) for c in robustness("nmpc").values()]
     _, r = chosen_row()
-    alone, others = len(CALIBRATION_SEEDS), len(CALIBRATION_SEEDS[:20])
+    others = len(CALIBRATION_SEEDS[:20])
     assert_published(
         "| (a) NMPC + balancer: consistent swing-up and capture for T 0.30–0.45 s, ts 4–6 ms | consistent | "
         "{fewest}–{most} of 50 per cell |",
         fewest=min(captured),
         most=max(captured),
     )
+    paper = nmpc_alone_row("washout, the observer near the top")
+    robust = nmpc_alone_row("nmpc-robust: ekf + d compensated")
     assert_published(
         "| (b) NMPC alone on the rig: 2 of 4 runs held | held 2/4 | "
-        "`nmpc-alone` held {held}/{seeds}; falls after {balanced} s balanced |",
-        held=round(r["b_held"] * alone),
-        seeds=alone,
-        balanced=r["b_balanced"],
-    )
+        "`nmpc-alone` held {held}/{seeds}: it passes over the top at {speed} rad/s and falls {up} s after; "
+        "`nmpc-robust` held {robust}/{robust_seeds} |",
+        held=round(paper["held_rate"] * paper["n"]), seeds=paper["n"], speed=paper["top_speed_mean"],
+        up=paper["up_before_fall_mean"], robust=round(robust["held_rate"] * robust["n"]), robust_seeds=robust["n"],
+    )  # fmt: skip
     assert_published(
         "| (c) arm speed 10–15 rad/s in the swing-up | 10–15 rad/s | median peak {peak} rad/s |",
         peak=r["c_arm_peak"],

@@ -323,6 +323,8 @@ _COLUMNS = (  # (header, key, format)
     ("median µs", "compute_median_us", "{:.1f}"),
     ("p99 µs", "compute_p99_us", "{:.1f}"),
     ("balance", "balance_fraction", "{:.0%}"),
+    ("v err swing", "velocity_error_swing", "{:.3f}"),
+    ("v err capture", "velocity_error_capture", "{:.3f}"),
     ("runaway", "runaway", "{}"),
 )
 
@@ -341,10 +343,14 @@ def format_report(report: Mapping[str, Any]) -> str:
         "compute_median_us": agg["compute_median_us"],
         "compute_p99_us": agg["compute_p99_us"],
         "balance_fraction": agg.get("balance_fraction_mean"),
+        "velocity_error_swing": agg.get("velocity_error_swing"),
+        "velocity_error_capture": agg.get("velocity_error_capture"),
         "runaway": f"{agg['runaways']}/{agg['episodes']}",
     }
-    # The hybrids' balance mode, and runaways if there were any.
-    shown = {"balance_fraction": "balance_fraction_mean" in agg, "runaway": agg["runaways"] > 0}
+    # The hybrids' balance mode, an estimator's errors (rad/s RMS), and runaways if there were any.
+    estimated = any("velocity_error_swing" in e for e in report["episodes"])
+    shown = {"balance_fraction": "balance_fraction_mean" in agg, "runaway": agg["runaways"] > 0,
+             "velocity_error_swing": estimated, "velocity_error_capture": estimated}  # fmt: skip
     columns = [c for c in _COLUMNS if shown.get(c[1], True)]
     table = [[header for header, _, _ in columns]]
     for row in [*report["episodes"], summary]:
