@@ -41,7 +41,7 @@ import rip_gym
 from experiments.machine import machine_summary
 from rip_gym.evaluation.evaluate import evaluate, swing_up_time
 from rip_gym.policies.registry import make_policy
-from rip_gym.policies.trained import state_to_observation
+from rip_gym.policies.base import warm_up
 from rip_gym.rig.device import make_device
 from rip_gym.rig.emulator import read_log, start_emulator
 from rip_gym.rig.protocol import Flag
@@ -77,8 +77,7 @@ def drive(url: str, seconds: float, peers: bool) -> dict[str, Any]:
     env = gym.make(rip_gym.RIG_ENV_ID, device=url, hold="none" if peers else "spin", **RIG)
     env = SleepToPeriod(env, DT) if peers else env
     policy = make_policy("nmpc", env)
-    policy.predict(state_to_observation(np.array([0.0, -math.pi / 2, 0.0, 0.0]), "trig"))  # loads its kernels
-    policy.reset()
+    warm_up(policy, "trig")
     periods, trips = [], []
     try:
         obs, _ = env.reset()

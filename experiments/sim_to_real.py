@@ -34,6 +34,7 @@ import rip_gym
 from experiments.machine import machine_summary
 from rip_gym.evaluation.compare import new_figure, save_figure
 from rip_gym.model.angles import wrap
+from rip_gym.policies.base import warm_up
 from rip_gym.policies.registry import make_policy
 from rip_gym.rig.emulator import PLANT_DEFAULTS, start_emulator
 
@@ -48,8 +49,7 @@ Drive = Callable[[gym.Env], Callable[[int, np.ndarray], np.ndarray]]
 def nmpc(env: gym.Env) -> Callable[[int, np.ndarray], np.ndarray]:
     """NMPC + balancer made for `env`, its kernels loaded before the clock runs."""
     policy = make_policy("nmpc", env)
-    policy.predict(HANGING.astype(np.float32))
-    policy.reset()
+    warm_up(policy, "angles")
     return lambda k, obs: policy.predict(obs, episode_start=np.array([k == 0]))[0]
 
 

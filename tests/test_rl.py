@@ -13,6 +13,7 @@ import pytest
 import rip_gym  # noqa: F401  (registers the env)
 from rip_gym.cli.main import main
 from rip_gym.policies import make_policy, observation_to_state, trained
+from rip_gym.policies.base import state_to_observation
 from rip_gym.training import curves, hyperparameters, train
 
 # Tiny nets, buffer and episodes: the plumbing is under test, not the learning.
@@ -217,7 +218,7 @@ def test_a_missing_model_says_how_to_get_one(tmp_path):
 def test_state_to_observation_inverts_observation_to_state(mode):
     state = np.array([2.0, -1.0, 3.5, -7.0])
     np.testing.assert_allclose(
-        observation_to_state(trained.state_to_observation(state, mode), mode), state, rtol=1e-6
+        observation_to_state(state_to_observation(state, mode), mode), state, rtol=1e-6
     )
 
 
@@ -251,3 +252,14 @@ def test_a_kill_during_a_checkpoint_leaves_a_model_and_buffer_of_one_step(tmp_pa
     monkeypatch.undo()
     assert main(["train", "sac", "--steps", "600", "--out", str(out), "--resume", *WATCH]) == 0
     assert json.loads((out / "checkpoint" / "state.json").read_text())["steps"] == 600
+
+
+def test_warm_up_predicts_once_and_forgets_it():
+    from rip_gym.policies.base import warm_up
+
+    env = gym.make(rip_gym.ENV_ID)
+    warmed, fresh = make_policy("nmpc-alone-washout", env), make_policy("nmpc-alone-washout", env)
+    warm_up(warmed, "trig")
+    assert not warmed.input_sequence.any()  # the zero initial guess again
+    obs, _ = env.reset(seed=2)
+    np.testing.assert_array_equal(warmed.predict(obs)[0], fresh.predict(obs)[0])

@@ -26,7 +26,7 @@ from rip_gym.cli.options import (
 from rip_gym.envs.make import parse_overrides
 from rip_gym.identification.runs import Episode, Run, check_minari, write_csv, write_minari
 from rip_gym.policies.registry import make_policy
-from rip_gym.policies.trained import state_to_observation
+from rip_gym.policies.base import warm_up
 
 __all__ = ["configure", "run_on_rig"]
 
@@ -106,9 +106,7 @@ def _simulated(env: gym.Env) -> gym.envs.registration.EnvSpec:
 
 
 def _loop(env: gym.Env, policy: Any, steps: int, log: _Log) -> None:
-    # The first prediction compiles (a policy's kernels, a model's graph): taken before the clock runs.
-    policy.predict(state_to_observation(np.array([0.0, -math.pi / 2, 0.0, 0.0]), env.unwrapped.obs_mode))
-    policy.reset()
+    warm_up(policy, env.unwrapped.obs_mode)
     obs, _ = env.reset()
     log.episode = Episode(None, [obs])
     shown = time.perf_counter()

@@ -27,7 +27,8 @@ import gymnasium as gym
 import numba
 import numpy as np
 
-from rip_gym.model.elementary import atan2
+from rip_gym.model.angles import wrap
+from rip_gym.model.elementary import atan2, sincos
 
 __all__ = [
     "BatchPolicy",
@@ -38,6 +39,8 @@ __all__ = [
     "episode_starts",
     "observation_to_state",
     "observations_to_states",
+    "state_to_observation",
+    "warm_up",
 ]
 
 _OBS_SIZES = {"angles": 4, "trig": 6}
@@ -109,6 +112,32 @@ def observation_to_state(observation: np.ndarray, obs_mode: str) -> np.ndarray:
             f"observation must have shape ({size},) for obs_mode={obs_mode!r}, got {np.shape(observation)}"
         )
     return observations_to_states(observation, obs_mode)[0]
+
+
+def state_to_observation(state: np.ndarray, obs_mode: str) -> np.ndarray:
+    """The observation (float32) that a measured (θ1, θ2, θ̇1, θ̇2) gives; the inverse of
+    :func:`observation_to_state` up to angle wrapping."""
+    th1, th2, w1, w2 = np.asarray(state, dtype=np.float64)
+    if obs_mode == "trig":
+        (s1, c1), (s2, c2) = sincos(th1), sincos(th2)
+        obs = [c1, s1, c2, s2, w1, w2]
+    elif obs_mode == "angles":
+        obs = [th1, th2, w1, w2]
+        obs[:2] = wrap(obs[:2])
+    else:
+        raise ValueError(f"unknown obs_mode {obs_mode!r}; allowed: ['angles', 'trig']")
+    return np.asarray(obs, dtype=np.float32)
+
+
+def warm_up(policy: Any, obs_mode: str) -> None:
+    """Take `policy`'s first prediction, then reset it: before a real-time loop's clock runs.
+
+    A first ``predict`` loads or compiles what the policy runs (its numba kernels, a
+    network's graph), tens of milliseconds that would otherwise miss a rig's first periods.
+    It predicts for the pendulum hanging at rest, then ``reset`` forgets that sample.
+    """
+    policy.predict(state_to_observation(np.array([0.0, -np.pi / 2, 0.0, 0.0]), obs_mode))
+    policy.reset()
 
 
 def episode_starts(episode_start: np.ndarray | bool | None, n: int) -> np.ndarray:

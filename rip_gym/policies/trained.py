@@ -17,9 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from rip_gym.model.angles import wrap
-from rip_gym.model.elementary import sincos
-from rip_gym.policies.base import Policy, PolicyUnavailable
+from rip_gym.policies.base import Policy, PolicyUnavailable, state_to_observation
 
 __all__ = [
     "ALGORITHMS",
@@ -29,7 +27,6 @@ __all__ = [
     "check_algorithm",
     "load_sb3_policy",
     "shipped_model",
-    "state_to_observation",
 ]
 
 ALGORITHMS = ("ppo", "sac", "td3")
@@ -56,21 +53,6 @@ def algorithm_class(algo: str) -> type:
     import stable_baselines3
 
     return getattr(stable_baselines3, check_algorithm(algo).upper())
-
-
-def state_to_observation(state: np.ndarray, obs_mode: str) -> np.ndarray:
-    """The observation (float32) that a measured (θ1, θ2, θ̇1, θ̇2) gives; the inverse of
-    :func:`rip_gym.policies.base.observation_to_state` up to angle wrapping."""
-    th1, th2, w1, w2 = np.asarray(state, dtype=np.float64)
-    if obs_mode == "trig":
-        (s1, c1), (s2, c2) = sincos(th1), sincos(th2)
-        obs = [c1, s1, c2, s2, w1, w2]
-    elif obs_mode == "angles":
-        obs = [th1, th2, w1, w2]
-        obs[:2] = wrap(obs[:2])
-    else:
-        raise ValueError(f"unknown obs_mode {obs_mode!r}; allowed: ['angles', 'trig']")
-    return np.asarray(obs, dtype=np.float32)
 
 
 class SB3Policy(Policy):
