@@ -4,7 +4,7 @@
 0.45 sec., and ts varying between 4 ms and 6 ms. The number of swings (and hence the
 time to reach the swing-up position) does vary with the choice of these parameters."
 
-Run: ``python -m experiments.nmpc_robustness [--out DIR] [--seeds N]``.
+Run: ``python -m experiments.nmpc_robustness [--out DIR] [--seeds N] [--estimator robust]``.
 
 Every cell (T, ts) runs the same seeded episodes (seeds 0 … N−1, default N = 50) of
 5 s on the experiment plant of :mod:`experiments.plants` with env ``dt = ts`` and
@@ -17,6 +17,11 @@ from some time to the end, for ≥ 0.5 s: ``rip_gym.evaluation.evaluate.swing_up
 time to capture, the number of swings before the first swing-up (half-swings:
 direction reversals of θ2 by more than 0.05 rad; see ``experiments.episodes``) and the mean
 number of falls.
+
+With ``--estimator robust`` every policy is fed the estimator of ``nmpc-robust``
+(:data:`nmpc.robust.ESTIMATOR`: the EKF, the arm's disturbance compensated) instead of the
+env's velocities, and the files' names end in ``_robust`` (issue 19's goal: NMPC + balancer
+with the EKF captures ≥ 49/50 in every cell).
 
 Resumable: each (policy, T, ts) cell's per-episode results go to
 ``<out>/cache/robustness/*.json`` as soon as the cell is done (atomically); a rerun
@@ -35,6 +40,7 @@ from experiments.common import count_text, figure, fmt, markdown_table, parser, 
 from experiments.episodes import DURATION
 from experiments.nmpc_common import DEFAULT_OUT, Cell, nmpc_policy_kwargs, run_cells, write_sweep
 from experiments.plants import experiment_env
+from nmpc.robust import ESTIMATOR as ROBUST_ESTIMATOR
 from rip_gym.model.shooting import horizon_steps
 
 HORIZONS = (0.30, 0.35, 0.40, 0.45)  # s
@@ -45,18 +51,23 @@ POLICIES = {
     "nmpc-alone-washout": "NMPC alone (washout only)",
 }
 META = ("policy", "T", "ts_ms", "M")
+#: ``--estimator``'s choices: the env's velocities, or nmpc-robust's estimator.
+ESTIMATORS = {"none": None, "robust": ROBUST_ESTIMATOR}
 
 
 def make_cells(
-    policies: Sequence[str], horizons: Sequence[float], sampling_times: Sequence[float]
+    policies: Sequence[str], horizons: Sequence[float], sampling_times: Sequence[float], estimator: str = "none"
 ) -> list[Cell]:
-    """One cell per policy, horizon T (s) and sampling time ts (s), on the experiment plant."""
+    """One cell per policy, horizon T (s) and sampling time ts (s), on the experiment plant; with
+    `estimator` (a key of :data:`ESTIMATORS`) each policy is fed that estimator's state."""
+    fed = {} if ESTIMATORS[estimator] is None else {"estimator": dict(ESTIMATORS[estimator])}
+    suffix = "" if estimator == "none" else f"_{estimator}"
     return [
         Cell(
-            name=f"{p}_T{T:.3f}_ts{ts * 1e3:.1f}ms",
+            name=f"{p}_T{T:.3f}_ts{ts * 1e3:.1f}ms{suffix}",
             policy=p,
             env_kwargs=experiment_env(dt=ts),
-            policy_kwargs=nmpc_policy_kwargs(p, horizon=T),
+            policy_kwargs={**nmpc_policy_kwargs(p, horizon=T), **fed},
             meta={"policy": p, "T": T, "ts_ms": round(ts * 1e3, 6), "M": horizon_steps(T, ts)},
         )
         for p in policies
@@ -165,13 +176,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--horizons", type=float, nargs="+", default=HORIZONS, help="horizons T (s)")
     p.add_argument("--sampling-times", type=float, nargs="+", default=SAMPLING_TIMES, help="ts (s)")
     p.add_argument("--policies", nargs="+", choices=list(POLICIES), default=list(POLICIES))
+    p.add_argument("--estimator", choices=list(ESTIMATORS), default="none",
+                   help="feed every policy nmpc-robust's estimator (robust) or the env's velocities (none)")
     args = p.parse_args(argv)
-    cells = make_cells(args.policies, args.horizons, args.sampling_times)
+    cells = make_cells(args.policies, args.horizons, args.sampling_times, args.estimator)
     results = run_cells(
         cells, range(args.seeds), args.duration, args.out / "cache" / "robustness", "robustness"
     )
-    figure_path = args.out / "robustness_capture.png"
-    write_sweep(results, META, tables(results), args.out / "robustness", plot_capture, figure_path)
+    stem = "robustness" + ("" if args.estimator == "none" else f"_{args.estimator}")
+    figure_path = args.out / f"{stem}_capture.png"
+    write_sweep(results, META, tables(results), args.out / stem, plot_capture, figure_path)
     return 0
 
 

@@ -160,6 +160,16 @@ def test_robustness_writes_tables_and_resumes(tmp_path, capsys):
     assert "NMPC alone" in capsys.readouterr().out
 
 
+def test_robustness_with_nmpc_robusts_estimator_writes_files_of_its_own(tmp_path):
+    argv = [*TINY, "--out", str(tmp_path), "--seeds", "1", "--horizons", "0.3", "--sampling-times", "0.005",
+            "--policies", "nmpc", "--estimator", "robust"]  # fmt: skip
+    assert nmpc_robustness.main(argv) == 0
+    assert [p.name for p in (tmp_path / "cache" / "robustness").glob("*.json")] == ["nmpc_T0.300_ts5.0ms_robust.json"]
+    episodes_csv = rows(tmp_path / "robustness_robust_episodes.csv")
+    assert len(episodes_csv) == 1 and float(episodes_csv[0]["velocity_error_swing"]) > 0  # fed the EKF
+    assert not (tmp_path / "robustness.md").exists() and (tmp_path / "robustness_robust_capture.png").exists()
+
+
 def test_horizon(tmp_path):
     argv = [
         *TINY,
