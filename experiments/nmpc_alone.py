@@ -51,7 +51,7 @@ from experiments.plants import experiment_env, experiment_params
 from nmpc.policy import NMPCPolicy
 from nmpc.robust import ESTIMATOR, HORIZON_NEAR, NEAR_THRESHOLD
 from rip_gym.estimation import Estimator
-from rip_gym.evaluation.evaluate import CAPTURE_ANGLE, upright_error
+from rip_gym.evaluation.evaluate import CAPTURE_ANGLE, pooled_rms, upright_error
 from rip_gym.policies.estimated import EstimatedPolicy, with_estimator
 from rip_gym.policies.registry import register_policy
 
@@ -134,10 +134,7 @@ def row_stats(result: Mapping[str, Any]) -> dict[str, Any]:
     """The study's columns of a row beyond :func:`experiments.nmpc_common.cell_stats`."""
     episodes = result["episodes"]
     up = [e["first_fall_time"] - e["first_swing_up_time"] for e in episodes if e["first_fall_time"] is not None]
-    rms = {}
-    for key in ("velocity_error_swing", "velocity_error_capture"):
-        values = [e[key] for e in episodes if e[key] is not None]
-        rms[key] = float(np.sqrt(np.mean(np.square(values)))) if values else None
+    rms = {key: pooled_rms(e[key] for e in episodes) for key in ("velocity_error_swing", "velocity_error_capture")}
     return {"up_before_fall_mean": mean_or_none(up), "top_speed_mean": mean_or_none(e["top_speed"] for e in episodes), **rms}
 
 

@@ -160,7 +160,8 @@ def test_the_ekf_with_a_disturbance_state_carries_the_arms_coulomb_friction():
         ("ekf", {"gain": 1}, "estimator 'ekf' does not take ['gain']; allowed: params, acceleration_noise"),
         ("euler", {"washout_cutoff": 100.0}, "allowed: none"),
         ("ekf", {"angle_noise": 0.0}, "angle_noise must be one or two finite numbers > 0"),
-        ("ekf", {"torque_noise": -1.0}, "torque_noise must be a finite number >= 0"),
+        ("ekf", {"torque_noise": -1.0}, "torque_noise must be a real number (int, float or NumPy real scalar; "
+                                        "not bool or str), finite >= 0"),
         ("ekf", {"acceleration_noise": [1.0, math.nan]}, "acceleration_noise must be"),
         ("washout", {"washout_cutoff": 0.0}, "washout_cutoff"),
     ],

@@ -32,6 +32,7 @@ import gymnasium as gym
 import numba
 import numpy as np
 
+from rip_gym.checks import real
 from rip_gym.estimation.base import Estimator, env_sensing
 from rip_gym.estimation.kalman import ACCELERATION_NOISE, angle_noise_of, positive_pair
 from rip_gym.model.angles import wrap_k
@@ -229,9 +230,9 @@ class ExtendedKalman(Estimator):
         self.k = self.params.packed() if coulomb_width is None else with_coulomb(self.params.packed(), coulomb_width)
         dt = env_sensing(env)[0]
         accel = positive_pair("acceleration_noise", acceleration_noise)
-        angle = angle_noise_of(env) if angle_noise is None else positive_pair("angle_noise", angle_noise)
+        angle = angle_noise_of(env, angle_noise)
         torque, disturbance, v0, d0 = (
-            _non_negative(name, value) for name, value in (
+            real(name, value, 0.0) for name, value in (
                 ("torque_noise", torque_noise), ("disturbance_noise", disturbance_noise),
                 ("initial_velocity_std", initial_velocity_std), ("initial_disturbance_std", initial_disturbance_std),
             )
@@ -259,10 +260,3 @@ class ExtendedKalman(Estimator):
     def covariance(self) -> np.ndarray:
         """Each env's covariance of (θ1, θ2, p1, p2, d) after the last update (n, 5, 5)."""
         return self._rows[1].copy()
-
-
-def _non_negative(name: str, value: float) -> float:
-    v = float(value)
-    if not (np.isfinite(v) and v >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-    return v

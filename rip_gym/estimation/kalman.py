@@ -40,6 +40,7 @@ __all__ = [
     "filter_update_k",
     "kalman_batch_k",
     "kalman_gain",
+    "observer_gain",
     "positive_pair",
     "quantization_std",
     "upright_model",
@@ -193,15 +194,37 @@ def positive_pair(name: str, value: float | Sequence[float]) -> np.ndarray:
     return v
 
 
-def angle_noise_of(env: gym.Env) -> np.ndarray:
-    """Measurement-noise std (rad) of each angle of `env`'s encoders: the rounding of a count
+def angle_noise_of(env: gym.Env, angle_noise: float | Sequence[float] | None = None) -> np.ndarray:
+    """Measurement-noise std (rad) of each angle: `angle_noise` if given (checked by
+    :func:`positive_pair`), else that of `env`'s encoders: the rounding of a count
     (:func:`quantization_std`) and the env's angle noise, added as variances; an ideal
     encoder without noise is given the rounding of a 1024-count one, so a filter still trusts
     its model a little."""
+    if angle_noise is not None:
+        return positive_pair("angle_noise", angle_noise)
     _, counts, noise = env_sensing(env)
     rounding = np.array([quantization_std(c) if c > 0 else 0.0 for c in counts])
     std = np.sqrt(rounding * rounding + noise * noise)
     return np.where(std > 0, std, quantization_std(1024))
+
+
+def observer_gain(
+    Ad: np.ndarray, dt: float, acceleration_noise: Sequence[float], angle_noise: float | Sequence[float]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The linear observer's gain from its noise: ``M, P, E = observer_gain(Ad, dt, acceleration_noise, angle_noise)``.
+
+    :func:`kalman_gain` of white accelerations (rad/s², :func:`velocity_noise_input`) and of
+    the encoders' angle noise (rad), each one number for both joints or two.
+
+    Raises
+    ------
+    ValueError
+        Unless every noise is finite and > 0.
+    """
+    accel = positive_pair("acceleration_noise", acceleration_noise)
+    angle = positive_pair("angle_noise", angle_noise)
+    QN, RN = np.diag(accel * accel), np.diag(angle * angle)
+    return kalman_gain(Ad, velocity_noise_input(dt), MEASURED, QN, RN)
 
 
 class KalmanEstimator(Estimator):
@@ -238,10 +261,9 @@ class KalmanEstimator(Estimator):
         dt = env_sensing(env)[0]
         self.Ad, Bd = (np.ascontiguousarray(m) for m in upright_model(self.params, dt))
         self.Bd = np.ascontiguousarray(Bd[:, 0])
-        accel = positive_pair("acceleration_noise", acceleration_noise)
-        angle = angle_noise_of(env) if angle_noise is None else positive_pair("angle_noise", angle_noise)
-        QN, RN = np.diag(accel * accel), np.diag(angle * angle)
-        M, self.P, self.observer_poles = kalman_gain(self.Ad, velocity_noise_input(dt), MEASURED, QN, RN)
+        M, self.P, self.observer_poles = observer_gain(
+            self.Ad, dt, acceleration_noise, angle_noise_of(env, angle_noise)
+        )
         self.M = np.ascontiguousarray(M)
         super().__init__(dt)
 

@@ -42,7 +42,7 @@ import json
 import math
 import os
 import pathlib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -67,6 +67,7 @@ __all__ = [
     "held_from",
     "max_abs_torque",
     "mode_stats",
+    "pooled_rms",
     "save_json",
     "swing_up_time",
     "upright_error",
@@ -223,10 +224,16 @@ def aggregate_metrics(episodes: Sequence[Mapping[str, Any]], compute_times: np.n
     if n and all("balance_fraction" in e for e in episodes):
         out["balance_fraction_mean"] = float(np.mean([e["balance_fraction"] for e in episodes]))
     for key in ("velocity_error_swing", "velocity_error_capture"):
-        values = [e[key] for e in episodes if e.get(key) is not None]
-        if values:  # pooled as the RMS of the episodes' RMS
-            out[key] = float(np.sqrt(np.mean(np.square(values))))
+        pooled = pooled_rms(e.get(key) for e in episodes)
+        if pooled is not None:
+            out[key] = pooled
     return out
+
+
+def pooled_rms(values: Iterable[float | None]) -> float | None:
+    """The RMS of the episodes' RMS `values` (those not None); None if there is none."""
+    present = [v for v in values if v is not None]
+    return float(np.sqrt(np.mean(np.square(present)))) if present else None
 
 
 def evaluate(

@@ -32,15 +32,12 @@ import numpy as np
 
 from rip_gym.estimation.kalman import (
     ACCELERATION_NOISE,
-    MEASURED,
     filter_initialize_k,
     filter_predict_k,
     filter_update_k,
-    kalman_gain,
-    positive_pair,
+    observer_gain,
     quantization_std,
     upright_model,
-    velocity_noise_input,
 )
 from rip_gym.model import linalg
 from rip_gym.model.params import PendulumParams, get_params
@@ -252,10 +249,7 @@ class LQRBalancer(BatchPolicy):
         self.K, self.S, self.closed_loop_poles = lqr_gain(
             self.Ad, self.Bd, *bryson_weights(state_max, torque_max)
         )
-        accel = positive_pair("acceleration_noise", acceleration_noise)
-        angle = positive_pair("angle_noise", angle_noise)
-        QN, RN = np.diag(accel * accel), np.diag(angle * angle)
-        M, self.P, self.observer_poles = kalman_gain(self.Ad, velocity_noise_input(self.dt), MEASURED, QN, RN)
+        M, self.P, self.observer_poles = observer_gain(self.Ad, self.dt, acceleration_noise, angle_noise)
         self.M = np.ascontiguousarray(M)
         self._consts = (self.Ad, self.Bd[:, 0].copy(), self.M, self.K[0].copy(), self.saturation)
         self.reset()

@@ -184,6 +184,10 @@ class Policy:
         """Torque (N·m) for the measured state (θ1, θ2, θ̇1, θ̇2)."""
         raise NotImplementedError
 
+    def actions(self, torques: np.ndarray) -> np.ndarray:
+        """The env's normalized actions (float32, clipped to [−1, 1]) of torques (N·m), same shape."""
+        return np.clip((np.asarray(torques, dtype=np.float64) / self.torque_limit).astype(np.float32), -1.0, 1.0)
+
     def predict(
         self,
         observation: np.ndarray,
@@ -195,7 +199,7 @@ class Policy:
         if episode_start is not None and np.any(episode_start):
             self.reset()
         torque = self.act(observation_to_state(observation, self.obs_mode))
-        action = np.clip(np.array([torque / self.torque_limit], dtype=np.float32), -1.0, 1.0)
+        action = self.actions(np.array([torque]))
         return action, state
 
 
@@ -298,7 +302,7 @@ class BatchPolicy(Policy):
         """Normalized actions (n, 1) for observations (n, obs_dim), or (1,) for one (obs_dim,)."""
         states = observations_to_states(observation, self.obs_mode)
         torques = self.act_batch(states, episode_starts(episode_start, len(states)))
-        actions = np.clip((torques / self.torque_limit).astype(np.float32), -1.0, 1.0)
+        actions = self.actions(torques)
         return (actions if np.ndim(observation) == 1 else actions.reshape(-1, 1)), state
 
     def _kernel_data(self, thread: int) -> tuple:

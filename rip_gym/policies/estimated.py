@@ -106,8 +106,7 @@ class EstimatedPolicy(BatchPolicy):
         torques[:] = self.policy.act_batch(self.estimates, starts)
         if self.compensate:
             torques -= self.estimator.disturbance
-        actions = np.clip((torques / self.torque_limit).astype(np.float32), -1.0, 1.0)
-        self.estimator.applied(actions.astype(np.float64) * self.torque_limit)
+        self.estimator.applied(self.actions(torques).astype(np.float64) * self.torque_limit)
 
     def __getattr__(self, name: str) -> Any:
         # the wrapped policy's diagnostics (last_solve_info, mode, ...) read through
