@@ -75,6 +75,7 @@ EPISODE_COLUMNS = (
     "top_speed",
     "velocity_error_swing",
     "velocity_error_capture",
+    "estimator_restarts",
 )
 
 
@@ -211,7 +212,8 @@ def episode_summary(result: EpisodeResult) -> dict[str, Any]:
     ``held`` and ``capture_time`` (:func:`rip_gym.evaluation.evaluate.swing_up_time`),
     ``max_abs_torque``, ``top_speed`` (|θ̇2| at the first swing-up, rad/s), and for a policy
     fed an estimator ``velocity_error_swing`` and ``velocity_error_capture``
-    (:func:`rip_gym.evaluation.evaluate.velocity_errors`).
+    (:func:`rip_gym.evaluation.evaluate.velocity_errors`) and ``estimator_restarts``
+    (:attr:`rip_gym.evaluation.episodes.EpisodeResult.restarts`).
     """
     p = phases(upright_error(result.states))
     first = p.swing_ups[0] if p.swing_ups else None
@@ -234,4 +236,5 @@ def episode_summary(result: EpisodeResult) -> dict[str, Any]:
         "top_speed": None if first is None else float(abs(result.states[first, 3])),
         **dict(zip(("velocity_error_swing", "velocity_error_capture"),
                    (None, None) if result.estimates is None else velocity_errors(result))),  # fmt: skip
+        "estimator_restarts": result.restarts,
     }

@@ -13,7 +13,8 @@ otherwise) on the experiment plant of :mod:`experiments.plants` (m2 + 5 %, Fv1 a
 
 - **sensing**: the paper's (washout, the linear observer's estimate near the top:
   ``nmpc-alone``), the env's washout everywhere, exact velocities, exact angles and
-  velocities (ideal), and each estimator of :mod:`rip_gym.estimation` (``estimator=``);
+  velocities (ideal), and each estimator of :mod:`rip_gym.estimation` (``estimator=``),
+  nmpc-robust's EKF among them and the UKF and the moving horizon in its place;
 - **horizon**: the paper's fixed T, or shortened to ``nmpc.robust.HORIZON_NEAR`` within
   ``nmpc.robust.NEAR_THRESHOLD`` of upright (the paper's reference [20]);
 - **the arm's friction**: the EKF's disturbance state, its torque taken off the NMPC's or
@@ -83,6 +84,8 @@ ROWS: tuple[tuple[str, str, str, Mapping[str, Any], Mapping[str, Any]], ...] = (
     ("nmpc-robust, Coulomb in the NMPC's model", "friction", "nmpc-robust", {}, {"coulomb_width": 0.5}),
     ("nmpc-robust, plant without Coulomb", "friction", "nmpc-robust", NO_COULOMB, {}),
     ("nmpc-robust, model known", "model", "nmpc-robust", {}, {**KNOWN, "estimator": {**ESTIMATOR, **KNOWN}}),
+    ("nmpc-robust with the ukf for the ekf", "velocity", "nmpc-robust", {}, {"estimator": {**ESTIMATOR, "name": "ukf"}}),
+    ("nmpc-robust with the mhe for the ekf", "velocity", "nmpc-robust", {}, {"estimator": {**ESTIMATOR, "name": "mhe"}}),
 )
 #: The biases (rad/s) injected into θ̇2 near the top.
 INJECTED = (0.0, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0)

@@ -45,8 +45,8 @@ DEFAULT_OUT = pathlib.Path("results/nmpc")
 #: cells are recomputed. The cache is keyed on the settings, not on the code: after
 #: changing a controller, delete ``<out>/cache`` (or bump this).
 #: 2: "nmpc-alone" is fed the observer's estimate near the top (issue 10); 3: the episodes'
-#: top speed and estimate's errors (issue 19).
-CACHE_VERSION = 3
+#: top speed and estimate's errors (issue 19); 4: the estimator's restarts (issue 19).
+CACHE_VERSION = 4
 #: The registry's NMPC-alone policies: as the paper ran it (the linear observer's estimate
 #: near the top), and fed the env's velocity estimates everywhere.
 ALONE = ("nmpc-alone", "nmpc-alone-washout")

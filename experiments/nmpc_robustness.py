@@ -21,7 +21,8 @@ number of falls.
 With ``--estimator robust`` every policy is fed the estimator of ``nmpc-robust``
 (:data:`nmpc.robust.ESTIMATOR`: the EKF, the arm's disturbance compensated) instead of the
 env's velocities, and the files' names end in ``_robust`` (issue 19's goal: NMPC + balancer
-with the EKF captures ≥ 49/50 in every cell).
+with the EKF captures ≥ 49/50 in every cell); ``robust-ukf`` and ``robust-mhe`` put the UKF
+or the moving-horizon estimator in the EKF's place, with its settings.
 
 Resumable: each (policy, T, ts) cell's per-episode results go to
 ``<out>/cache/robustness/*.json`` as soon as the cell is done (atomically); a rerun
@@ -51,8 +52,10 @@ POLICIES = {
     "nmpc-alone-washout": "NMPC alone (washout only)",
 }
 META = ("policy", "T", "ts_ms", "M")
-#: ``--estimator``'s choices: the env's velocities, or nmpc-robust's estimator.
-ESTIMATORS = {"none": None, "robust": ROBUST_ESTIMATOR}
+#: ``--estimator``'s choices: the env's velocities, nmpc-robust's estimator, or its settings
+#: in the UKF or the moving-horizon estimator.
+ESTIMATORS = {"none": None, "robust": ROBUST_ESTIMATOR, "robust-ukf": {**ROBUST_ESTIMATOR, "name": "ukf"},
+              "robust-mhe": {**ROBUST_ESTIMATOR, "name": "mhe"}}  # fmt: skip
 
 
 def make_cells(
@@ -177,7 +180,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--sampling-times", type=float, nargs="+", default=SAMPLING_TIMES, help="ts (s)")
     p.add_argument("--policies", nargs="+", choices=list(POLICIES), default=list(POLICIES))
     p.add_argument("--estimator", choices=list(ESTIMATORS), default="none",
-                   help="feed every policy nmpc-robust's estimator (robust) or the env's velocities (none)")
+                   help="feed every policy nmpc-robust's estimator (robust), its settings in the UKF or the "
+                        "moving-horizon estimator (robust-ukf, robust-mhe), or the env's velocities (none)")
     args = p.parse_args(argv)
     cells = make_cells(args.policies, args.horizons, args.sampling_times, args.estimator)
     results = run_cells(

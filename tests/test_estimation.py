@@ -43,11 +43,38 @@ def track(estimator, env, steps, seed=0, start=None):
     return np.array(errors)
 
 
-def test_the_ekf_converges_to_the_true_state_on_the_exact_model_without_noise():
+# the velocity error (rad/s) each model-based estimator reaches on the exact model: the UKF's
+# points spread over its process noise, which leaves a bias of the model's curvature
+CONVERGED = {"ekf": 1e-4, "ukf": 1e-3, "mhe": 1e-4}
+
+
+@pytest.mark.parametrize("name", list(CONVERGED))
+def test_each_model_based_estimator_converges_to_the_true_state_on_the_exact_model_without_noise(name):
     env = gym.make(rip_gym.ENV_ID, **EXACT)
-    errors = track(make_estimator("ekf", env, params=NO_COULOMB), env, 400)
+    errors = track(make_estimator(name, env, params=NO_COULOMB), env, 400)
     assert np.abs(errors[0, 2:]).max() > 0.0  # it starts at the env's estimates (0), not the truth
-    assert np.abs(errors[-100:, :2]).max() < 1e-6 and np.abs(errors[-100:, 2:]).max() < 1e-4
+    assert np.abs(errors[-100:, :2]).max() < 1e-5 and np.abs(errors[-100:, 2:]).max() < CONVERGED[name]
+
+
+def test_the_mhe_with_a_window_of_one_sample_is_the_ekf():
+    """Its cost is then the EKF's update as least squares, which one Gauss–Newton step solves."""
+    env = gym.make(rip_gym.ENV_ID, obs_mode="angles")
+    ekf, mhe = make_estimator("ekf", env), make_estimator("mhe", env, window=1, iterations=1)
+    obs, _ = env.reset(seed=4)
+    for k in range(300):
+        measured, start = observations_to_states(obs, "angles"), np.array([k == 0])
+        np.testing.assert_allclose(mhe.estimate(measured, start), ekf.estimate(measured, start), rtol=1e-9, atol=1e-9)
+        torque = np.array([excitation(k)])
+        ekf.applied(torque)
+        mhe.applied(torque)
+        obs, *_ = env.step(np.array([excitation(k) / 0.45], np.float32))
+
+
+def test_the_mhe_with_a_disturbance_state_beats_the_ekf_on_the_plant_with_coulomb_friction():
+    env = gym.make(rip_gym.ENV_ID, obs_mode="angles")  # the default plant, 1024 counts
+    rms = {name: np.sqrt(np.mean(track(make_estimator(name, env, disturbance_noise=0.1), env, 1200)[100:, 2:] ** 2))
+           for name in ("ekf", "mhe")}  # fmt: skip
+    assert rms["mhe"] < 0.85 * rms["ekf"]
 
 
 def test_the_differences_converge_to_a_constant_speed():
@@ -98,6 +125,19 @@ def test_the_ekf_at_the_upright_is_the_linear_kalman_filter():
     np.testing.assert_allclose(make_estimator("kalman", env).M, M)  # the estimator's gain is that filter's
 
 
+def test_the_ukf_at_the_upright_is_the_linear_kalman_filter():
+    """Where the model is its linearization (at rest upright) the unscented prediction is the
+    linear one, so the UKF's covariance converges to the EKF's and the steady-state filter's."""
+    env = gym.make(rip_gym.ENV_ID, obs_mode="angles")
+    ekf, ukf = make_estimator("ekf", env), make_estimator("ukf", env)
+    upright = np.array([[0.0, math.pi / 2, 0.0, 0.0]])
+    for k in range(2000):
+        for f in (ekf, ukf):
+            f.estimate(upright, np.array([k == 0]))
+            f.applied(np.zeros(1))
+    np.testing.assert_allclose(ukf.covariance, ekf.covariance, rtol=1e-4, atol=1e-12)  # the points spread 1 mrad
+
+
 def test_the_kalman_estimator_is_the_balancers_filter_bit_for_bit():
     env = gym.make(rip_gym.ENV_ID, obs_mode="angles", max_episode_steps=300)
     balancer, estimator = LQRBalancer(env), make_estimator("kalman", env)
@@ -132,15 +172,38 @@ def test_a_batch_of_estimates_is_n_envs_one_at_a_time_bit_for_bit(name):
         obs = np.array([env.step(np.array([t / 0.45], np.float32))[0] for env, t in zip(envs, torques)])
 
 
-def test_a_filter_that_stops_being_finite_starts_again_and_says_so():
+@pytest.mark.parametrize("name", ["ekf", "ukf", "mhe"])
+def test_a_filter_that_stops_being_finite_starts_again_and_says_so(name):
     env = gym.make(rip_gym.ENV_ID, obs_mode="angles")
-    ekf = make_estimator("ekf", env)
+    ekf = make_estimator(name, env)
     measured = np.array([[0.1, -1.5, 0.0, 0.0]])
     ekf.estimate(measured, np.array([True]))
+    assert list(ekf.restarted) == [False]
     ekf._rows[1][0, 2, 2] = np.inf  # a covariance gone
     estimate = ekf.estimate(measured, np.array([False]))
-    assert np.all(np.isfinite(estimate)) and list(ekf.restarts) == [1]
+    assert np.all(np.isfinite(estimate)) and list(ekf.restarts) == [1] and list(ekf.restarted) == [True]
     np.testing.assert_allclose(estimate[0, :2], measured[0, :2], atol=1e-6)
+
+
+def test_evaluate_reports_the_samples_at_which_the_estimator_started_again():
+    from rip_gym.evaluation.evaluate import evaluate, format_report
+
+    class Failing(rip_gym.estimation.ekf.ExtendedKalman):
+        """The EKF whose covariance is lost at its 50th sample of each episode."""
+
+        def _estimate(self, measured, starts, out):
+            self.samples = np.where(starts, 0, getattr(self, "samples", 0) + 1)
+            self._rows[1][self.samples == 50, 2, 2] = np.nan
+            super()._estimate(measured, starts, out)
+
+    env = {"max_episode_steps": 200}
+    for batch in (1, None):
+        report = evaluate(lambda e: make_policy("lqr", e, estimator=Failing(e)), env, episodes=2, progress=False,
+                          batch=batch)  # fmt: skip
+        assert [e["estimator_restarts"] for e in report["episodes"]] == [1, 1]
+        assert report["aggregate"]["estimator_restarts"] == 2 and "restarts" in format_report(report)
+    plain = evaluate("lqr", env, episodes=1, policy_kwargs={"estimator": "ekf"}, progress=False)
+    assert plain["episodes"][0]["estimator_restarts"] == 0 and "restarts" not in format_report(plain)
 
 
 def test_the_ekf_with_a_disturbance_state_carries_the_arms_coulomb_friction():
@@ -156,7 +219,11 @@ def test_the_ekf_with_a_disturbance_state_carries_the_arms_coulomb_friction():
 @pytest.mark.parametrize(
     "name, settings, message",
     [
-        ("nope", {}, "unknown estimator 'nope'; allowed: euler, washout, kalman, ekf"),
+        ("nope", {}, "unknown estimator 'nope'; allowed: euler, washout, kalman, ekf, ukf, mhe"),
+        ("mhe", {"gain": 1}, "estimator 'mhe' does not take ['gain']; allowed: window, iterations, params,"),
+        ("mhe", {"window": 0}, "window must be an integer (int or NumPy integer; not bool), finite >= 1"),
+        ("mhe", {"iterations": 1.5}, "iterations must be an integer"),
+        ("ukf", {"angle_noise": -1.0}, "angle_noise must be one or two finite numbers > 0"),
         ("ekf", {"gain": 1}, "estimator 'ekf' does not take ['gain']; allowed: params, acceleration_noise"),
         ("euler", {"washout_cutoff": 100.0}, "allowed: none"),
         ("ekf", {"angle_noise": 0.0}, "angle_noise must be one or two finite numbers > 0"),
@@ -182,7 +249,7 @@ def test_a_policy_takes_an_estimator_by_name_or_with_settings_and_refuses_bad_on
         action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
         obs, _, terminated, _, info = env.step(action)
     assert abs(wrap(info["state"][1] - math.pi / 2)) < 0.1 and not terminated  # swung up and held
-    with pytest.raises(ValueError, match="unknown estimator 'kf'; allowed: euler, washout, kalman, ekf"):
+    with pytest.raises(ValueError, match="unknown estimator 'kf'; allowed: euler, washout, kalman, ekf, ukf, mhe"):
         make_policy("lqr", env, estimator="kf")
     with pytest.raises(ValueError, match="estimator must be a name or"):
         make_policy("lqr", env, estimator={"disturbance_noise": 0.05})

@@ -41,6 +41,22 @@ def test_solve_pivots_and_matches_lapack():
     np.testing.assert_allclose(linalg.solve(a, b), np.linalg.solve(a, b), rtol=1e-12, atol=1e-14)
 
 
+@pytest.mark.parametrize("n", [1, 4, 6])
+def test_cholesky_factors_and_solves_as_lapack_and_refuses_what_is_not_positive_definite(n):
+    a = np.random.default_rng(n).normal(size=(n, n))
+    spd = a @ a.T + n * np.eye(n)
+    L = np.zeros((6, 6))
+    assert linalg.cholesky_k(spd, n, L)
+    np.testing.assert_allclose(L[:n, :n], np.linalg.cholesky(spd), rtol=1e-12)
+    y = np.empty(n)
+    linalg.cholesky_solve_k(L, n, np.arange(1.0, n + 1), y)
+    np.testing.assert_allclose(y, np.linalg.solve(spd, np.arange(1.0, n + 1)), rtol=1e-10)
+    spd[n - 1, n - 1] = -1.0  # indefinite
+    assert not linalg.cholesky_k(spd, n, np.zeros((6, 6)))
+    spd[0, 0] = np.nan
+    assert not linalg.cholesky_k(spd, n, np.zeros((6, 6)))
+
+
 @pytest.mark.parametrize("scale", [1e-3, 0.3, 1.0, 20.0])
 def test_expm_matches_scipy(scale):
     a = scale * RNG.normal(size=(5, 5))

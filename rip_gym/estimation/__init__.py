@@ -11,6 +11,11 @@ state a policy reads and the torque it applied, and returns (θ1, θ2, θ̇1, θ
 ``"ekf"``
     The extended Kalman filter on the Appendix-B model, optionally with the arm's
     disturbance torque as a state (:mod:`rip_gym.estimation.ekf`).
+``"ukf"``
+    The EKF with the prediction by sigma points (:mod:`rip_gym.estimation.ukf`).
+``"mhe"``
+    Moving horizon over the last samples, its arrival cost from the EKF
+    (:mod:`rip_gym.estimation.mhe`).
 
 A policy takes one with ``make_policy(name, env, estimator="ekf")`` or
 ``--policy-arg estimator=ekf`` (:func:`rip_gym.policies.estimated.with_estimator`).
@@ -28,8 +33,10 @@ from rip_gym.estimation.base import Estimator, env_sensing
 from rip_gym.estimation.difference import DifferenceEstimator
 from rip_gym.estimation.ekf import ExtendedKalman
 from rip_gym.estimation.kalman import KalmanEstimator
+from rip_gym.estimation.mhe import MovingHorizon
+from rip_gym.estimation.ukf import UnscentedKalman
 
-__all__ = ["ESTIMATORS", "Estimator", "env_sensing", "estimator_names", "make_estimator"]
+__all__ = ["ESTIMATORS", "Estimator", "env_sensing", "estimator_names", "make_estimator", "settings_of"]
 
 
 def _euler(env: gym.Env) -> Estimator:
@@ -48,6 +55,8 @@ ESTIMATORS: dict[str, Callable[..., Estimator]] = {
     "washout": _washout,
     "kalman": KalmanEstimator,
     "ekf": ExtendedKalman,
+    "ukf": UnscentedKalman,
+    "mhe": MovingHorizon,
 }
 
 
@@ -68,11 +77,25 @@ def make_estimator(name: str, env: gym.Env, **settings: Any) -> Estimator:
     if name not in ESTIMATORS:
         raise ValueError(f"unknown estimator {name!r}; allowed: {', '.join(ESTIMATORS)}")
     factory = ESTIMATORS[name]
-    try:
-        inspect.signature(factory).bind(None, **settings)
-    except TypeError:
-        allowed = [p for p in list(inspect.signature(factory).parameters)[1:]]
-        raise ValueError(
-            f"estimator {name!r} does not take {sorted(settings)}; allowed: {', '.join(allowed) or 'none'}"
-        ) from None
+    allowed = settings_of(factory)
+    unknown = sorted(set(settings) - set(allowed))
+    if unknown:
+        raise ValueError(f"estimator {name!r} does not take {unknown}; allowed: {', '.join(allowed) or 'none'}")
     return factory(env, **settings)
+
+
+def settings_of(factory: Callable[..., Estimator]) -> list[str]:
+    """The keywords an estimator's factory takes after the env, a subclass's that it passes on
+    to its base (``**settings``) included."""
+    names: list[str] = []
+    for owner in factory.__mro__ if isinstance(factory, type) else [factory]:
+        if isinstance(factory, type) and "__init__" not in vars(owner):
+            continue
+        parameters = inspect.signature(owner.__init__ if isinstance(factory, type) else owner).parameters
+        kinds = {p.kind for p in parameters.values()}
+        skip = 2 if isinstance(factory, type) else 1  # self and env, or env
+        named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+        names += [p.name for p in list(parameters.values())[skip:] if p.kind in named]
+        if inspect.Parameter.VAR_KEYWORD not in kinds:
+            break
+    return names

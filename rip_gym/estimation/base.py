@@ -55,6 +55,11 @@ class Estimator:
         Rows held: the batch of the last :meth:`estimate` (1 after :meth:`reset`).
     last : (n,) ndarray
         The torques (N·m) of :meth:`applied`, which the next prediction uses.
+    restarts : (n,) ndarray of int
+        How often each env's estimate started again from its reading because it was no longer
+        finite (only a filter does).
+    restarted : (n,) bool ndarray
+        Where the last :meth:`estimate` started again.
     """
 
     name = ""
@@ -70,6 +75,8 @@ class Estimator:
     def _allocate(self, n: int) -> None:
         self.num_envs = n
         self.last = np.zeros(n)
+        self.restarts = np.zeros(n, dtype=np.int64)
+        self.restarted = np.zeros(n, dtype=bool)
         self._fresh = True
 
     def _estimate(self, measured: np.ndarray, starts: np.ndarray, out: np.ndarray) -> None:
@@ -100,7 +107,9 @@ class Estimator:
             self._allocate(n)
         self._fresh = False
         out = np.empty((n, 4))
+        before = self.restarts.copy()
         self._estimate(np.ascontiguousarray(measured, dtype=np.float64), starts, out)
+        self.restarted = self.restarts != before
         return out
 
     def applied(self, torques: np.ndarray) -> None:

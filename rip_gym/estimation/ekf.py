@@ -40,7 +40,10 @@ from rip_gym.model.discrete import rk4_jacobian_k
 from rip_gym.model.dynamics import mass_k, momentum_k, velocity_k, with_coulomb
 from rip_gym.model.params import PendulumParams, get_params
 
-__all__ = ["TORQUE_NOISE", "ExtendedKalman", "ekf_batch_k", "ekf_predict_k", "ekf_start_k", "ekf_update_k"]
+__all__ = [
+    "TORQUE_NOISE", "ExtendedKalman", "add_process_noise_k", "ekf_batch_k", "ekf_correct_k", "ekf_predict_k",
+    "ekf_start_k", "ekf_update_k", "ekf_work_k",
+]  # fmt: skip
 
 #: Std (N·m) of the torque's noise a sample: the size of the arm's Coulomb friction, which
 #: the model leaves out, so the filter does not trust its torque more than that.
@@ -97,6 +100,14 @@ def ekf_predict_k(k, cfg, z, P, u, work):
             for m in range(N):
                 acc += T[i, m] * F[j, m]
             P[i, j] = acc + cfg[QU] * (B[i] if i < 4 else 0.0) * (B[j] if j < 4 else 0.0)
+    add_process_noise_k(k, cfg, z, P)
+
+
+@numba.njit(cache=True)
+def add_process_noise_k(k, cfg, z, P):
+    """P += the accelerations' noise a sample (through M(θ2) dt into the momenta) and the
+    disturbance's random walk."""
+    dt = cfg[DT]
     m11, m12, m22, _, _, _, _ = mass_k(k, z[1])
     dt2 = dt * dt
     P[2, 2] += dt2 * (m11 * m11 * cfg[QA1] + m12 * m12 * cfg[QA2])
@@ -149,28 +160,42 @@ def _finite_k(z, P):
     return True
 
 
+@numba.njit(cache=True)
+def ekf_work_k():
+    """The scratch arrays of :func:`ekf_predict_k` and :func:`ekf_update_k`."""
+    return (np.empty((4, 4)), np.empty((N, N)), np.empty((N, N)), np.empty(4), np.empty(4), np.empty(4),
+            np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4, 4)), np.empty((4, 4)), np.empty(4),
+            np.empty((N, 2)))  # fmt: skip
+
+
+@numba.njit(cache=True)
+def ekf_correct_k(k, cfg, state, z, P, work, out):
+    """z, P ← the update with the measured row `state`, started again from it if no longer
+    finite; `out` (4,) ← the estimate (θ1, θ2, θ̇1, θ̇2). Returns 1 for a restart, else 0."""
+    ekf_update_k(cfg, z, P, state[0], state[1], work)
+    restarted = 0
+    if not _finite_k(z, P):
+        ekf_start_k(k, cfg, state, z, P)
+        ekf_update_k(cfg, z, P, state[0], state[1], work)
+        restarted = 1
+    out[0], out[1] = z[0], z[1]
+    out[2], out[3] = velocity_k(k, z[1], z[2], z[3])
+    return restarted
+
+
 @numba.njit(cache=True, nogil=True)
 def ekf_batch_k(k, cfg, rows, last, measured, starts, out):
     """The estimates `out` (n, 4) of a batch: each env predicts with its last torque and takes its
     angles; one in `starts` (or not started, or no longer finite) starts at its measured row."""
     z, P, ready, restarts = rows
-    work = (np.empty((4, 4)), np.empty((N, N)), np.empty((N, N)), np.empty(4), np.empty(4), np.empty(4),
-            np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4, 4)), np.empty((4, 4)), np.empty(4),
-            np.empty((N, 2)))  # fmt: skip
+    work = ekf_work_k()
     for i in range(measured.shape[0]):
-        state = measured[i]
         if starts[i] or not ready[i]:
-            ekf_start_k(k, cfg, state, z[i], P[i])
+            ekf_start_k(k, cfg, measured[i], z[i], P[i])
             ready[i] = True
         else:
             ekf_predict_k(k, cfg, z[i], P[i], last[i], work)
-        ekf_update_k(cfg, z[i], P[i], state[0], state[1], work)
-        if not _finite_k(z[i], P[i]):
-            ekf_start_k(k, cfg, state, z[i], P[i])
-            ekf_update_k(cfg, z[i], P[i], state[0], state[1], work)
-            restarts[i] += 1
-        out[i, 0], out[i, 1] = z[i, 0], z[i, 1]
-        out[i, 2], out[i, 3] = velocity_k(k, z[i, 1], z[i, 2], z[i, 3])
+        restarts[i] += ekf_correct_k(k, cfg, measured[i], z[i], P[i], work, out[i])
 
 
 class ExtendedKalman(Estimator):
@@ -200,8 +225,6 @@ class ExtendedKalman(Estimator):
 
     Attributes
     ----------
-    restarts : (n,) ndarray of int
-        How often each env's filter started again because it was no longer finite.
     carries_disturbance : bool
         Whether d is estimated (``disturbance_noise`` > 0) or stays 0.
 

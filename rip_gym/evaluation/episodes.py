@@ -56,6 +56,9 @@ class EpisodeResult:
         The state the policy acted on at each sample, for a policy fed an estimator
         (:class:`~rip_gym.policies.estimated.EstimatedPolicy`, its ``estimates``);
         ``estimates[k]`` estimates ``states[k]``.
+    restarts : int or None
+        For a policy fed an estimator: the samples at which the estimator started again from
+        its reading, its estimate no longer finite (the policy's ``restarted``).
     terminated : bool
         Whether the episode ended by termination rather than truncation.
     runaway : bool
@@ -73,6 +76,7 @@ class EpisodeResult:
     terminated: bool
     runaway: bool = False
     estimates: np.ndarray | None = None
+    restarts: int | None = None
 
 
 def run_episode(
@@ -107,7 +111,7 @@ def _run_episode(
     obs, info = env.reset(seed=seed, options=None if options is None else dict(options))
     states, torques, rewards, compute, modes, estimates = [info["state"]], [], [], [], [], []
     has_mode, has_estimates = hasattr(policy, "mode"), hasattr(policy, "estimates")
-    memory, start, terminated, truncated = None, True, False, False
+    memory, start, terminated, truncated, restarts = None, True, False, False, 0
     while not (terminated or truncated):
         t0 = time.perf_counter()
         action, memory = policy.predict(
@@ -118,6 +122,7 @@ def _run_episode(
             modes.append(policy.mode)
         if has_estimates:
             estimates.append(policy.estimates[0].copy())
+            restarts += bool(policy.restarted[0])
         obs, reward, terminated, truncated, info = env.step(action)
         states.append(info["state"])
         torques.append(info["torque"])
@@ -136,6 +141,7 @@ def _run_episode(
         terminated=bool(terminated),
         runaway=bool(info.get(RUNAWAY_INFO, False)),
         estimates=np.array(estimates) if has_estimates else None,
+        restarts=restarts if has_estimates else None,
     )
 
 
@@ -203,7 +209,7 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
         if has_modes:
             modes.append(np.asarray(policy.modes).copy())
         if has_estimates:
-            estimates.append(policy.estimates.copy())
+            estimates.append(np.column_stack([policy.estimates, policy.restarted]))
         obs, reward, term, trunc, info = env.step(action)
         states.append(info["state"].copy())
         torques.append(info["torque"].copy())
@@ -247,7 +253,8 @@ def _episode(dt: float, seed: int, steps: int, terminated: bool, runaway: bool, 
         modes=None if modes is None else tuple(str(m[i]) for m in modes[:steps]),
         terminated=bool(terminated),
         runaway=bool(runaway),
-        estimates=None if estimates is None else np.array([e[i] for e in estimates[:steps]]),
+        estimates=None if estimates is None else np.array([e[i, :4] for e in estimates[:steps]]),
+        restarts=None if estimates is None else int(sum(e[i, 4] for e in estimates[:steps])),
     )
 
 

@@ -29,6 +29,9 @@ estimate's error
     ‖(θ̇1, θ̇2) − their estimates‖ (rad/s), in the swing-up (|wrap(θ2 − π/2)| ≥
     :data:`CAPTURE_ANGLE`) and within the capture region (< :data:`CAPTURE_ANGLE`);
     None where the episode has no such sample.
+estimator restarts
+    For a policy fed an estimator: the samples at which the estimator started again from
+    its reading because its estimate had stopped being finite (``restarts``, shown when > 0).
 runaway
     Whether the env's runaway guard ended the episode (a true speed beyond ±100 rad/s,
     an angle beyond ±1e8 rad, or a state not finite); the aggregate counts them
@@ -174,6 +177,7 @@ def episode_metrics(
         metrics["balance_fraction"], metrics["handovers"] = mode_stats(result.modes)
     if result.estimates is not None:
         metrics["velocity_error_swing"], metrics["velocity_error_capture"] = velocity_errors(result)
+        metrics["estimator_restarts"] = result.restarts
     return metrics
 
 
@@ -223,6 +227,8 @@ def aggregate_metrics(episodes: Sequence[Mapping[str, Any]], compute_times: np.n
     }
     if n and all("balance_fraction" in e for e in episodes):
         out["balance_fraction_mean"] = float(np.mean([e["balance_fraction"] for e in episodes]))
+    if n and all("estimator_restarts" in e for e in episodes):
+        out["estimator_restarts"] = sum(e["estimator_restarts"] for e in episodes)
     for key in ("velocity_error_swing", "velocity_error_capture"):
         pooled = pooled_rms(e.get(key) for e in episodes)
         if pooled is not None:
@@ -332,6 +338,7 @@ _COLUMNS = (  # (header, key, format)
     ("balance", "balance_fraction", "{:.0%}"),
     ("v err swing", "velocity_error_swing", "{:.3f}"),
     ("v err capture", "velocity_error_capture", "{:.3f}"),
+    ("restarts", "estimator_restarts", "{}"),
     ("runaway", "runaway", "{}"),
 )
 
@@ -352,12 +359,14 @@ def format_report(report: Mapping[str, Any]) -> str:
         "balance_fraction": agg.get("balance_fraction_mean"),
         "velocity_error_swing": agg.get("velocity_error_swing"),
         "velocity_error_capture": agg.get("velocity_error_capture"),
+        "estimator_restarts": agg.get("estimator_restarts"),
         "runaway": f"{agg['runaways']}/{agg['episodes']}",
     }
-    # The hybrids' balance mode, an estimator's errors (rad/s RMS), and runaways if there were any.
+    # The hybrids' balance mode, an estimator's errors (rad/s RMS), its restarts and runaways if there were any.
     estimated = any("velocity_error_swing" in e for e in report["episodes"])
     shown = {"balance_fraction": "balance_fraction_mean" in agg, "runaway": agg["runaways"] > 0,
-             "velocity_error_swing": estimated, "velocity_error_capture": estimated}  # fmt: skip
+             "velocity_error_swing": estimated, "velocity_error_capture": estimated,
+             "estimator_restarts": agg.get("estimator_restarts", 0) > 0}  # fmt: skip
     columns = [c for c in _COLUMNS if shown.get(c[1], True)]
     table = [[header for header, _, _ in columns]]
     for row in [*report["episodes"], summary]:

@@ -17,7 +17,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["dare", "expm", "matmul", "matmul_k", "norm", "power_series", "solve"]
+__all__ = ["cholesky_k", "cholesky_solve_k", "dare", "expm", "matmul", "matmul_k", "norm", "power_series", "solve"]
 
 _EXPM_TERMS = 18  # Taylor terms after scaling to ‖A‖₁ ≤ ½: a remainder below 2⁻⁷⁰
 _DARE_ITERATIONS = 64  # doubling steps at most (each squares the convergence factor)
@@ -35,6 +35,40 @@ def matmul_k(a, b):
                 acc += a[i, k] * b[k, j]
             out[i, j] = acc
     return out
+
+
+@numba.njit(cache=True)
+def cholesky_k(a, n, L):
+    """L[:n, :n] ← the lower Cholesky factor of the symmetric ``a[:n, :n]``; False if it is not
+    positive definite (or not finite), L then unfinished."""
+    for j in range(n):
+        acc = a[j, j]
+        for m in range(j):
+            acc -= L[j, m] * L[j, m]
+        if not acc > 0.0:  # also catches NaN
+            return False
+        L[j, j] = math.sqrt(acc)
+        for i in range(j + 1, n):
+            acc = a[i, j]
+            for m in range(j):
+                acc -= L[i, m] * L[j, m]
+            L[i, j] = acc / L[j, j]
+    return True
+
+
+@numba.njit(cache=True)
+def cholesky_solve_k(L, n, r, y):
+    """y[:n] ← the solution of L Lᵀ y = r[:n], L from :func:`cholesky_k` (y may be r)."""
+    for i in range(n):  # L w = r
+        acc = r[i]
+        for m in range(i):
+            acc -= L[i, m] * y[m]
+        y[i] = acc / L[i, i]
+    for i in range(n - 1, -1, -1):  # Lᵀ y = w
+        acc = y[i]
+        for m in range(i + 1, n):
+            acc -= L[m, i] * y[m]
+        y[i] = acc / L[i, i]
 
 
 @numba.njit(cache=True)

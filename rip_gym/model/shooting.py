@@ -77,6 +77,7 @@ import numpy as np
 from rip_gym.model.angles import wrap_k
 from rip_gym.model.discrete import METHODS, euler_k, rk4_k, rollout_k, terminal_sensitivity_k
 from rip_gym.model.dynamics import velocity_k
+from rip_gym.model.linalg import cholesky_k, cholesky_solve_k
 
 __all__ = [
     "DEFAULT_DAMPING",
@@ -198,28 +199,9 @@ def _cholesky_solve_k(N, r, y):
     """Solve N y = r for a symmetric positive definite N (n ≤ 5) in place; False if not SPD."""
     n = N.shape[0]
     L = np.zeros((5, 5))
-    for j in range(n):
-        acc = N[j, j]
-        for m in range(j):
-            acc -= L[j, m] * L[j, m]
-        if not acc > 0.0:  # also catches NaN
-            return False
-        L[j, j] = math.sqrt(acc)
-        for i in range(j + 1, n):
-            acc = N[i, j]
-            for m in range(j):
-                acc -= L[i, m] * L[j, m]
-            L[i, j] = acc / L[j, j]
-    for i in range(n):  # L w = r
-        acc = r[i]
-        for m in range(i):
-            acc -= L[i, m] * y[m]
-        y[i] = acc / L[i, i]
-    for i in range(n - 1, -1, -1):  # Lᵀ y = w
-        acc = y[i]
-        for m in range(i + 1, n):
-            acc -= L[m, i] * y[m]
-        y[i] = acc / L[i, i]
+    if not cholesky_k(N, n, L):
+        return False
+    cholesky_solve_k(L, n, r, y)
     return True
 
 

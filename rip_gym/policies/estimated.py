@@ -77,6 +77,12 @@ class EstimatedPolicy(BatchPolicy):
         Whether the estimator's disturbance torque is taken off the policy's.
     """
 
+    @property
+    def restarted(self) -> np.ndarray:
+        """Where the estimator started again from its reading in the last sample (n,) bool: its
+        estimate had stopped being finite (:attr:`Estimator.restarted`)."""
+        return self.estimator.restarted
+
     def __init__(self, env: gym.Env, policy: BatchPolicy, estimator: Estimator, compensate: bool = False) -> None:
         super().__init__(env)
         if not isinstance(policy, BatchPolicy):
@@ -85,7 +91,7 @@ class EstimatedPolicy(BatchPolicy):
             raise ValueError(f"the estimator's dt {estimator.dt:g} s is not the env's {self.dt:g} s")
         if compensate and not getattr(estimator, "carries_disturbance", False):
             raise ValueError(
-                f"compensate needs an estimator that carries the arm's disturbance (ekf with disturbance_noise > 0); "
+                f"compensate needs an estimator that carries the arm's disturbance (ekf, ukf or mhe with disturbance_noise > 0); "
                 f"{estimator!r} does not"
             )
         self.policy, self.estimator, self.compensate = policy, estimator, bool(compensate)
