@@ -4,7 +4,7 @@
 0.45 sec., and ts varying between 4 ms and 6 ms. The number of swings (and hence the
 time to reach the swing-up position) does vary with the choice of these parameters."
 
-Run: ``python -m experiments.nmpc_robustness [--out DIR] [--seeds N] [--estimator robust]``.
+Run: ``python -m experiments.nmpc_robustness [--out DIR] [--seeds N] [--estimator robust] [--model known]``.
 
 Every cell (T, ts) runs the same seeded episodes (seeds 0 … N−1, default N = 50) of
 5 s on the experiment plant of :mod:`experiments.plants` with env ``dt = ts`` and
@@ -22,7 +22,9 @@ With ``--estimator robust`` every policy is fed the estimator of ``nmpc-robust``
 (:data:`nmpc.robust.ESTIMATOR`: the EKF, the arm's disturbance compensated) instead of the
 env's velocities, and the files' names end in ``_robust`` (issue 19's goal: NMPC + balancer
 with the EKF captures ≥ 49/50 in every cell); ``robust-ukf`` and ``robust-mhe`` put the UKF
-or the moving-horizon estimator in the EKF's place, with its settings.
+or the moving-horizon estimator in the EKF's place, with its settings. ``--model known`` gives
+the controllers (and the estimator) the plant's parameters instead of the paper's, to see
+what the model's error costs; the files' names then end in ``_known``.
 
 Resumable: each (policy, T, ts) cell's per-episode results go to
 ``<out>/cache/robustness/*.json`` as soon as the cell is done (atomically); a rerun
@@ -40,7 +42,7 @@ from typing import Any
 from experiments.common import count_text, figure, fmt, markdown_table, parser, save_figure
 from experiments.episodes import DURATION
 from experiments.nmpc_common import DEFAULT_OUT, Cell, nmpc_policy_kwargs, run_cells, write_sweep
-from experiments.plants import experiment_env
+from experiments.plants import experiment_env, experiment_params
 from nmpc.robust import ESTIMATOR as ROBUST_ESTIMATOR
 from rip_gym.model.shooting import horizon_steps
 
@@ -59,18 +61,21 @@ ESTIMATORS = {"none": None, "robust": ROBUST_ESTIMATOR, "robust-ukf": {**ROBUST_
 
 
 def make_cells(
-    policies: Sequence[str], horizons: Sequence[float], sampling_times: Sequence[float], estimator: str = "none"
+    policies: Sequence[str], horizons: Sequence[float], sampling_times: Sequence[float], estimator: str = "none",
+    model: str = "nominal",
 ) -> list[Cell]:
     """One cell per policy, horizon T (s) and sampling time ts (s), on the experiment plant; with
-    `estimator` (a key of :data:`ESTIMATORS`) each policy is fed that estimator's state."""
-    fed = {} if ESTIMATORS[estimator] is None else {"estimator": dict(ESTIMATORS[estimator])}
-    suffix = "" if estimator == "none" else f"_{estimator}"
+    `estimator` (a key of :data:`ESTIMATORS`) each policy is fed that estimator's state, and with
+    `model` ``"known"`` the policy and its estimator are given the plant's parameters."""
+    known = {"params": experiment_params()} if model == "known" else {}
+    fed = {} if ESTIMATORS[estimator] is None else {"estimator": {**ESTIMATORS[estimator], **known}}
+    suffix = ("" if estimator == "none" else f"_{estimator}") + ("" if model == "nominal" else f"_{model}")
     return [
         Cell(
             name=f"{p}_T{T:.3f}_ts{ts * 1e3:.1f}ms{suffix}",
             policy=p,
             env_kwargs=experiment_env(dt=ts),
-            policy_kwargs={**nmpc_policy_kwargs(p, horizon=T), **fed},
+            policy_kwargs={**nmpc_policy_kwargs(p, horizon=T), **fed, **known},
             meta={"policy": p, "T": T, "ts_ms": round(ts * 1e3, 6), "M": horizon_steps(T, ts)},
         )
         for p in policies
@@ -182,12 +187,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--estimator", choices=list(ESTIMATORS), default="none",
                    help="feed every policy nmpc-robust's estimator (robust), its settings in the UKF or the "
                         "moving-horizon estimator (robust-ukf, robust-mhe), or the env's velocities (none)")
+    p.add_argument("--model", choices=["nominal", "known"], default="nominal",
+                   help="the controllers' model: the paper's parameters (nominal) or the plant's (known)")
     args = p.parse_args(argv)
-    cells = make_cells(args.policies, args.horizons, args.sampling_times, args.estimator)
+    cells = make_cells(args.policies, args.horizons, args.sampling_times, args.estimator, args.model)
     results = run_cells(
         cells, range(args.seeds), args.duration, args.out / "cache" / "robustness", "robustness"
     )
-    stem = "robustness" + ("" if args.estimator == "none" else f"_{args.estimator}")
+    stem = "robustness" + ("" if args.estimator == "none" else f"_{args.estimator}") + (
+        "" if args.model == "nominal" else f"_{args.model}"
+    )
     figure_path = args.out / f"{stem}_capture.png"
     write_sweep(results, META, tables(results), args.out / stem, plot_capture, figure_path)
     return 0

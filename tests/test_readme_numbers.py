@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from published import PAGES, page_name, read
 
-from experiments import calibrate, nmpc_alone
+from experiments import benchmark_estimation, calibrate, nmpc_alone
 from experiments.episodes import episode_summary, run_policy
 from experiments.ilc_common import plant_env
 from experiments.ilc_convergence import ITERATIONS, plant_summary
@@ -150,13 +150,14 @@ def figure_run(figure):
 
 
 @functools.cache
-def robustness(policy):
-    """``experiments.nmpc_robustness`` for `policy`: its cells by (T, ts), 50 seeds of 5 s each.
+def robustness(policy, estimator="none", model="nominal"):
+    """``experiments.nmpc_robustness`` for `policy` (with `estimator` and `model`, its options):
+    its cells by (T, ts), 50 seeds of 5 s each.
 
     The episodes of a cell run as one batch (:func:`~experiments.episodes.run_policy`).
     """
     stats = {}
-    for cell in make_cells([policy], HORIZONS, SAMPLING_TIMES):
+    for cell in make_cells([policy], HORIZONS, SAMPLING_TIMES, estimator, model):
         runs = run_policy(cell.policy, cell.env_kwargs, range(50), 5.0, cell.policy_kwargs)
         episodes = [episode_summary(r) for r in runs]
         stats[cell.meta["T"], cell.meta["ts_ms"]] = {**cell_stats(episodes), "episodes": episodes}
@@ -575,6 +576,68 @@ def test_nmpc_alone_that_balances_the_studys_rows():
         "with T shortened. The washout errs by {washout} rad/s there, and the EKF by {ekf} rad/s",
         fixed=0.3 if fixed[0.3]["held_rate"] == 1 and fixed[0.5]["held_rate"] == 0 else "no", washout=washout["velocity_error_capture"],
         short=1 if shortened["held_rate"] == 1 else "no", ekf=robust["velocity_error_capture"],
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "start, label",
+    [
+        ("nmpc-robust, Coulomb in the NMPC's model", "`nmpc-robust` with the Coulomb friction in the NMPC's model"),
+        ("nmpc-robust with the ukf", "`nmpc-robust` with the UKF for the EKF"),
+        ("nmpc-robust with the mhe", "`nmpc-robust` with the moving horizon for the EKF"),
+    ],
+)
+def test_nmpc_alone_that_balances_nmpc_robusts_variants(start, label):
+    row = nmpc_alone_row(start)
+    assert_published(
+        "| " + label + " | {held}/{n} | {up} s | {speed} rad/s | {swing} / {capture} rad/s |",
+        held=round(row["held_rate"] * row["n"]), n=row["n"], up=row["up_before_fall_mean"],
+        speed=row["top_speed_mean"], swing=row["velocity_error_swing"], capture=row["velocity_error_capture"],
+    )  # fmt: skip
+
+
+def test_nmpc_and_balancer_with_the_ekf_over_the_grid_and_with_the_model_known():
+    def captured(cells):
+        return [round(c["held_rate"] * c["n"]) for c in cells.values()]
+
+    nominal, known = captured(robustness("nmpc", "robust")), captured(robustness("nmpc", "robust", "known"))
+    short = {f"{T:.2f}/{ts:g}": n for ((T, ts), n) in zip(robustness("nmpc", "robust"), nominal) if n < 49}
+    assert list(short) == ["0.40/6", "0.45/4", "0.45/6"], f"the cells below 49/50 are {short}"
+    assert_published(
+        "short of the goal of 49 in three cells: T = 0.40 s at ts = 6 ms ({a}), 0.45 s at 4 ms ({b}) and "
+        "0.45 s at 6 ms ({c}).",
+        a=short["0.40/6"], b=short["0.45/4"], c=short["0.45/6"],
+    )  # fmt: skip
+    assert_published(
+        "(`python -m experiments.nmpc_robustness --policies nmpc --estimator robust`) captures {low}–{high} of 50 per cell",
+        low=min(nominal), high=max(nominal),
+    )  # fmt: skip
+    assert_published(
+        "plant's parameters (`--model known`), the EKF's grid captures {low}–{high} in every cell.",
+        low=min(known), high=max(known),
+    )  # fmt: skip
+
+
+def test_the_estimators_errors_on_recorded_runs_of_nmpc_and_balancer():
+    run = benchmark_estimation.record(20, 1000)  # the benchmark's recording: 20 episodes of 5 s
+    rows = {"washout": "washout", "EKF + d (nmpc-robust's)": "ekf + d (nmpc-robust's)", "UKF + d": "ukf + d",
+            "moving horizon + d": "mhe + d"}  # fmt: skip
+    errors = {}
+    for label, key in [*rows.items(), ("moving horizon", "mhe")]:
+        errors[label] = benchmark_estimation.estimator_errors(*benchmark_estimation.ESTIMATORS[key], run)
+    for label in rows:
+        swing, capture = errors[label]
+        assert_published("| " + label + " | {swing} / {capture} rad/s | {*} | {*} |", swing=swing, capture=capture)
+    assert_published(
+        "Without the disturbance state it errs by {swing} / {capture} rad/s, twice the EKF's",
+        swing=errors["moving horizon"][0], capture=errors["moving horizon"][1],
+    )  # fmt: skip
+    (ekf_swing, ekf_capture), (mhe_swing, mhe_capture) = errors["EKF + d (nmpc-robust's)"], errors["moving horizon + d"]
+    assert_published(
+        "The moving horizon cuts the capture region's error by {cut} % ({ekf} to {mhe} rad/s), and raises the "
+        "swing-up's by {raise_} %",
+        cut=100 * (1 - mhe_capture / ekf_capture), ekf=ekf_capture, mhe=mhe_capture,
+        raise_=100 * (mhe_swing / ekf_swing - 1),
     )  # fmt: skip
 
 

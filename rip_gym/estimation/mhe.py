@@ -165,19 +165,21 @@ def mhe_batch_k(k, cfg, nx, iterations, rows, last, measured, starts, out):
 class MovingHorizon(ExtendedKalman):
     """The moving-horizon estimator on the controllers' model (``"mhe"``).
 
+    A window whose problem is not positive definite or whose estimate is not finite starts
+    again at its reading, and :attr:`restarts` counts it.
+
     Parameters
     ----------
-    env, params, acceleration_noise, torque_noise, disturbance_noise, angle_noise,
-    initial_velocity_std, initial_disturbance_std, coulomb_width
-        Those of :class:`~rip_gym.estimation.ekf.ExtendedKalman`: its arrival cost's filter,
-        and the model and measurement noise of the window.
+    env : gym.Env
+        A rip-gym env or rig: its ``dt`` and its encoders' counts and noise.
     window : int
         Samples K in the window (:data:`WINDOW`); 1 makes it the EKF.
     iterations : int
         Gauss–Newton steps a sample (:data:`ITERATIONS`).
-
-    A window whose problem is not positive definite or whose estimate is not finite starts
-    again at its reading, and :attr:`restarts` counts it.
+    **settings
+        The keywords of :class:`~rip_gym.estimation.ekf.ExtendedKalman` (``params``,
+        ``acceleration_noise``, ``disturbance_noise``, ...): its arrival cost's filter, and
+        the model and the measurement noise of the window.
 
     Raises
     ------
