@@ -1,4 +1,5 @@
-"""Layer 0: one rule for the numbers users give, in every layer: a number is a real number.
+"""Layer 0: the rules for what users give, in every layer: a number is a real number, and a
+batch changes its size only where every env starts (:func:`batch_resized`).
 
 A real number is an ``int``, a ``float`` or a NumPy integer or floating scalar; not a
 bool (``True`` is not a length or a torque), not a string (``"0.1"`` is not
@@ -13,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["REAL", "is_real", "real"]
+__all__ = ["REAL", "batch_resized", "is_real", "real"]
 
 #: How the messages name a real number.
 REAL = "a real number (int, float or NumPy real scalar; not bool or str)"
@@ -58,3 +59,25 @@ def real(
     if not (math.isfinite(number) and (number > low if strict else number >= low) and exact <= high):
         raise ValueError(f"{name} must be {kind}, finite{bound}; got {value!r}")
     return int(value) if integer else number
+
+
+def batch_resized(holder: str, held: int, n: int, starts: np.ndarray, fresh: bool) -> bool:
+    """Whether `holder`'s rows, `held` of them, must be made again for a batch of `n` envs.
+
+    A batch holds each env's filter, mode or warm start in its row, so its size may change
+    only where every env starts an episode (`starts` all True) or while `fresh` (nothing
+    computed since a reset).
+
+    Raises
+    ------
+    ValueError
+        If `n` differs from `held` while some env does not start.
+    """
+    if n == held:
+        return False
+    if not (fresh or np.all(starts)):
+        raise ValueError(
+            f"{holder} holds {held} envs; its batch may change to {n} only where every env starts an episode "
+            "(episode_start all True) or after reset()"
+        )
+    return True

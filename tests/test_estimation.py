@@ -172,6 +172,16 @@ def test_a_batch_of_estimates_is_n_envs_one_at_a_time_bit_for_bit(name):
         obs = np.array([env.step(np.array([t / 0.45], np.float32))[0] for env, t in zip(envs, torques)])
 
 
+def test_an_estimators_batch_changes_its_size_only_where_every_env_starts():
+    estimator = make_estimator("ekf", gym.make(rip_gym.ENV_ID))
+    measured = np.tile([0.1, -1.5, 0.0, 0.0], (3, 1))
+    estimator.estimate(measured, np.zeros(3, bool))  # a fresh estimator takes any size
+    estimator.estimate(measured[:2], np.ones(2, bool))
+    assert estimator.num_envs == 2
+    with pytest.raises(ValueError, match="the estimator holds 2 envs; its batch may change to 3 only where every env"):
+        estimator.estimate(measured, np.array([True, False, True]))
+
+
 @pytest.mark.parametrize("name", ["ekf", "ukf", "mhe"])
 def test_a_filter_that_stops_being_finite_starts_again_and_says_so(name):
     env = gym.make(rip_gym.ENV_ID, obs_mode="angles")

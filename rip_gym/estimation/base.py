@@ -18,6 +18,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from rip_gym.checks import batch_resized
+
 __all__ = ["Estimator", "env_sensing"]
 
 
@@ -98,12 +100,7 @@ class Estimator:
             If n differs from :attr:`num_envs` while some env does not start.
         """
         n = len(measured)
-        if n != self.num_envs:
-            if not (self._fresh or starts.all()):
-                raise ValueError(
-                    f"the estimator holds {self.num_envs} envs; the batch may change to {n} only where "
-                    "every env starts an episode"
-                )
+        if batch_resized("the estimator", self.num_envs, n, starts, self._fresh):
             self._allocate(n)
         self._fresh = False
         out = np.empty((n, 4))

@@ -27,6 +27,7 @@ import gymnasium as gym
 import numba
 import numpy as np
 
+from rip_gym.checks import batch_resized
 from rip_gym.model.angles import wrap
 from rip_gym.model.elementary import atan2, sincos
 
@@ -266,12 +267,7 @@ class BatchPolicy(Policy):
             If n differs from :attr:`num_envs` while some env does not start an episode.
         """
         n = len(states)
-        if n != self.num_envs:
-            if not (self._fresh or starts.all()):
-                raise ValueError(
-                    f"the batch holds {self.num_envs} envs; its size may change to {n} only where every "
-                    "env starts an episode (episode_start all True) or after reset()"
-                )
+        if batch_resized("the policy", self.num_envs, n, starts, self._fresh):
             self._allocate(n)
         self._fresh = False
         torques = np.empty(n)
