@@ -639,6 +639,12 @@ def test_the_estimators_errors_on_recorded_runs_of_nmpc_and_balancer():
         cut=100 * (1 - mhe_capture / ekf_capture), ekf=ekf_capture, mhe=mhe_capture,
         raise_=100 * (mhe_swing / ekf_swing - 1),
     )  # fmt: skip
+    washout = errors["washout"][1]
+    assert_published(
+        "there the EKF's capture-region error is {ekf} of the washout's (in NMPC alone's loop above, {*}) and the "
+        "moving horizon's {mhe}.",
+        ekf=ekf_capture / washout, mhe=mhe_capture / washout,
+    )  # fmt: skip
 
 
 #: The calibration study's seeds (``experiments.calibrate``'s default): NMPC alone's 50, the
