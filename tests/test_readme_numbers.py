@@ -692,7 +692,7 @@ def test_the_weighted_merit_captures_no_more():
 
 #: Cells of the published leaderboard run again here: the full suite takes minutes, one
 #: criterion of a controller seconds (21 levels × 3 seeds, as published).
-LEADERBOARD_CELLS = {"energy": ("time-delay",), "nmpc": ("torque-response",)}
+LEADERBOARD_CELLS = {"energy": ("time-delay",), "nmpc": ("torque-response",), "nmpc-robust": ("time-delay",)}
 
 
 def _leaderboard():

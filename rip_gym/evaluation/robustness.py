@@ -90,7 +90,7 @@ __all__ = [
 DEFAULT_OUT = "results/robustness"
 #: The shipped controllers (``excite``, ``zero``, ``td3`` without a shipped model and the
 #: older ``nmpc-alone-washout`` are left out; name them in ``policies`` to add them).
-DEFAULT_POLICIES = ("energy", "lqr", "nmpc", "nmpc-alone", "ilc", "sac", "ppo")
+DEFAULT_POLICIES = ("energy", "lqr", "nmpc", "nmpc-alone", "nmpc-robust", "ilc", "sac", "ppo")
 #: Levels of each sweep, as DFKI's N_var; ``--quick`` takes 5 (a subset of the 21).
 LEVELS, QUICK_LEVELS = 21, 5
 #: Repetitions (reset seeds 0 … 2) of every level; ``--quick`` takes 1.
