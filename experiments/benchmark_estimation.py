@@ -4,8 +4,8 @@ Run: ``python -m experiments.benchmark_estimation [--rounds N]``.
 
 1. Each estimator of :mod:`rip_gym.estimation` (``euler``, ``washout``, ``kalman``, and
    ``ekf``, ``ukf`` and ``mhe``, each alone and with the disturbance state at nmpc-robust's
-   settings): µs per env-step of ``estimate`` plus ``applied`` on a batch of 1000 envs and
-   on one env, from recorded measured states and torques of the experiment plant (issue 19's
+   settings, and the moving horizon with the EKF's noise in its window): µs per env-step of
+   ``estimate`` plus ``applied`` on a batch of 1000 envs and on one env, from recorded measured states and torques of the experiment plant (issue 19's
    goals: the EKF ≤ 2 µs batched at n = 1000, ≤ 10 µs alone). Best of ``--rounds`` rounds,
    each the median of 2000 calls (the machine's other jobs only slow a call down). Beside the
    cost, what it buys: the RMS velocity error (rad/s) against the true state in the swing-up
@@ -45,8 +45,11 @@ ESTIMATORS = {
     "ukf + d": ("ukf", ROBUST),
     "mhe": ("mhe", {}),
     "mhe + d": ("mhe", ROBUST),
+    "mhe + d, the EKF's noise in the window": ("mhe", {**ROBUST, "window_noise": True}),
 }
 CALLS = 2000
+#: Fewer calls a round for an estimator of over 100 µs an env-step.
+CALLS_OF = {"mhe + d, the EKF's noise in the window": 200}
 
 
 class Recording(NamedTuple):
@@ -72,16 +75,16 @@ def record(n: int, steps: int) -> Recording:
     return Recording(np.array(measured), np.array(truth), np.array(torques))
 
 
-def estimator_us(name: str, settings: dict, run: Recording, rounds: int) -> float:
-    """µs per env-step of `name` over the recorded run, best of `rounds` medians."""
+def estimator_us(name: str, settings: dict, run: Recording, rounds: int, calls: int = CALLS) -> float:
+    """µs per env-step of `name` over the recorded run, best of `rounds` medians of `calls` calls."""
     estimator = make_estimator(name, gym.make(rip_gym.ENV_ID, **experiment_env()), **settings)
     steps, n, _ = run.measured.shape
     starts = np.ones(n, bool)
     estimator.estimate(run.measured[0], starts)  # compiles
     best = np.inf
     for _ in range(rounds):
-        times = np.empty(CALLS)
-        for k in range(CALLS):
+        times = np.empty(calls)
+        for k in range(calls):
             t0 = time.perf_counter()
             estimator.estimate(run.measured[k % steps], starts if k % steps == 0 else np.zeros(n, bool))
             estimator.applied(run.torques[k % steps])
@@ -126,12 +129,14 @@ def main() -> None:
     print(machine_summary())
     batch, single, errors = record(1000, 200), record(1, 1000), record(20, 1000)
     print(f"\nestimator | µs per env-step, n = 1000 | µs, one env | velocity error swing-up / capture (rad/s)"
-          f"  (best of {args.rounds} medians of {CALLS} calls; errors over 20 episodes of 5 s)")  # fmt: skip
+          f"  (best of {args.rounds} medians of {CALLS} calls, of {min(CALLS_OF.values())} for the slowest;"
+          " errors over 20 episodes of 5 s)")  # fmt: skip
     print("|---|---:|---:|---:|")
     for label, (name, settings) in ESTIMATORS.items():
         swing, capture = estimator_errors(name, settings, errors)
-        print(f"| {label} | {estimator_us(name, settings, batch, args.rounds):.3f} | "
-              f"{estimator_us(name, settings, single, args.rounds):.2f} | {swing:.3f} / {capture:.3f} |")  # fmt: skip
+        calls = CALLS_OF.get(label, CALLS)
+        print(f"| {label} | {estimator_us(name, settings, batch, args.rounds, calls):.3f} | "
+              f"{estimator_us(name, settings, single, args.rounds, calls):.2f} | {swing:.3f} / {capture:.3f} |")  # fmt: skip
     print(f"\npolicy, one env | predict p50 µs | p99 µs | p99 of the 5 ms period  ({args.rounds} episodes of 5 s)")
     print("|---|---:|---:|---:|")
     for name in ("nmpc-alone-washout", "nmpc-robust"):

@@ -70,6 +70,17 @@ def test_the_mhe_with_a_window_of_one_sample_is_the_ekf():
         obs, *_ = env.step(np.array([excitation(k) / 0.45], np.float32))
 
 
+def test_the_mhe_with_the_ekfs_noise_in_its_window_estimates_what_the_ekf_does():
+    """The full-information problem over the window, whose last state the EKF approximates:
+    on a model this close to linear over 50 ms the two agree."""
+    env = gym.make(rip_gym.ENV_ID, obs_mode="angles")
+    errors = {name: track(make_estimator(name, env, disturbance_noise=0.1, **kw), env, 600)[100:]
+              for name, kw in (("ekf", {}), ("mhe", {"window_noise": True}))}  # fmt: skip
+    np.testing.assert_allclose(errors["mhe"][:, 2:], errors["ekf"][:, 2:], atol=0.02)
+    np.testing.assert_allclose(np.sqrt(np.mean(errors["mhe"] ** 2, axis=0)),
+                               np.sqrt(np.mean(errors["ekf"] ** 2, axis=0)), rtol=0.02)  # fmt: skip
+
+
 def test_the_mhe_with_a_disturbance_state_beats_the_ekf_on_the_plant_with_coulomb_friction():
     env = gym.make(rip_gym.ENV_ID, obs_mode="angles")  # the default plant, 1024 counts
     rms = {name: np.sqrt(np.mean(track(make_estimator(name, env, disturbance_noise=0.1), env, 1200)[100:, 2:] ** 2))
@@ -230,9 +241,10 @@ def test_the_ekf_with_a_disturbance_state_carries_the_arms_coulomb_friction():
     "name, settings, message",
     [
         ("nope", {}, "unknown estimator 'nope'; allowed: euler, washout, kalman, ekf, ukf, mhe"),
-        ("mhe", {"gain": 1}, "estimator 'mhe' does not take ['gain']; allowed: window, iterations, params,"),
+        ("mhe", {"gain": 1}, "estimator 'mhe' does not take ['gain']; allowed: window, iterations, window_noise, params,"),
         ("mhe", {"window": 0}, "window must be an integer (int or NumPy integer; not bool), finite >= 1"),
         ("mhe", {"iterations": 1.5}, "iterations must be an integer"),
+        ("mhe", {"window_noise": "yes"}, "window_noise must be True or False, got 'yes'"),
         ("ukf", {"angle_noise": -1.0}, "angle_noise must be one or two finite numbers > 0"),
         ("ekf", {"gain": 1}, "estimator 'ekf' does not take ['gain']; allowed: params, acceleration_noise"),
         ("euler", {"washout_cutoff": 100.0}, "allowed: none"),

@@ -621,7 +621,8 @@ def test_nmpc_and_balancer_with_the_ekf_over_the_grid_and_with_the_model_known()
 def test_the_estimators_errors_on_recorded_runs_of_nmpc_and_balancer():
     run = benchmark_estimation.record(20, 1000)  # the benchmark's recording: 20 episodes of 5 s
     rows = {"washout": "washout", "EKF + d (nmpc-robust's)": "ekf + d (nmpc-robust's)", "UKF + d": "ukf + d",
-            "moving horizon + d": "mhe + d"}  # fmt: skip
+            "moving horizon + d": "mhe + d",
+            "moving horizon + d, the EKF's noise in the window": "mhe + d, the EKF's noise in the window"}  # fmt: skip
     errors = {}
     for label, key in [*rows.items(), ("moving horizon", "mhe")]:
         errors[label] = benchmark_estimation.estimator_errors(*benchmark_estimation.ESTIMATORS[key], run)
