@@ -49,6 +49,7 @@ def _washout(env: gym.Env, washout_cutoff: float | None = None) -> Estimator:
     return DifferenceEstimator(env, "washout", washout_cutoff)
 
 
+_NAMED = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
 #: The estimators by name, each a factory ``(env, **settings) -> Estimator``.
 ESTIMATORS: dict[str, Callable[..., Estimator]] = {
     "euler": _euler,
@@ -87,15 +88,14 @@ def make_estimator(name: str, env: gym.Env, **settings: Any) -> Estimator:
 def settings_of(factory: Callable[..., Estimator]) -> list[str]:
     """The keywords an estimator's factory takes after the env, a subclass's that it passes on
     to its base (``**settings``) included."""
+    if not isinstance(factory, type):
+        return [p.name for p in inspect.signature(factory).parameters.values() if p.kind in _NAMED][1:]
     names: list[str] = []
-    for owner in factory.__mro__ if isinstance(factory, type) else [factory]:
-        if isinstance(factory, type) and "__init__" not in vars(owner):
+    for owner in factory.__mro__:
+        if "__init__" not in vars(owner):
             continue
-        parameters = inspect.signature(owner.__init__ if isinstance(factory, type) else owner).parameters
-        kinds = {p.kind for p in parameters.values()}
-        skip = 2 if isinstance(factory, type) else 1  # self and env, or env
-        named = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
-        names += [p.name for p in list(parameters.values())[skip:] if p.kind in named]
-        if inspect.Parameter.VAR_KEYWORD not in kinds:
+        parameters = inspect.signature(owner.__init__).parameters.values()
+        names += [p.name for p in parameters if p.kind in _NAMED][2:]  # after self and env
+        if all(p.kind != p.VAR_KEYWORD for p in parameters):
             break
     return names

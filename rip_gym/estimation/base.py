@@ -59,9 +59,9 @@ class Estimator:
         The torques (N·m) of :meth:`applied`, which the next prediction uses.
     restarts : (n,) ndarray of int
         How often each env's estimate started again from its reading because it was no longer
-        finite (only a filter does).
+        finite (only a filter does; its kernel counts them).
     restarted : (n,) bool ndarray
-        Where the last :meth:`estimate` started again.
+        Where the last :meth:`estimate` started again (its kernel sets it).
     """
 
     name = ""
@@ -104,9 +104,7 @@ class Estimator:
             self._allocate(n)
         self._fresh = False
         out = np.empty((n, 4))
-        before = self.restarts.copy()
         self._estimate(np.ascontiguousarray(measured, dtype=np.float64), starts, out)
-        self.restarted = self.restarts != before
         return out
 
     def applied(self, torques: np.ndarray) -> None:

@@ -187,7 +187,7 @@ def ekf_correct_k(k, cfg, state, z, P, work, out):
 def ekf_batch_k(k, cfg, rows, last, measured, starts, out):
     """The estimates `out` (n, 4) of a batch: each env predicts with its last torque and takes its
     angles; one in `starts` (or not started, or no longer finite) starts at its measured row."""
-    z, P, ready, restarts = rows
+    z, P, ready, restarts, restarted = rows
     work = ekf_work_k()
     for i in range(measured.shape[0]):
         if starts[i] or not ready[i]:
@@ -195,7 +195,8 @@ def ekf_batch_k(k, cfg, rows, last, measured, starts, out):
             ready[i] = True
         else:
             ekf_predict_k(k, cfg, z[i], P[i], last[i], work)
-        restarts[i] += ekf_correct_k(k, cfg, measured[i], z[i], P[i], work, out[i])
+        restarted[i] = ekf_correct_k(k, cfg, measured[i], z[i], P[i], work, out[i]) == 1
+        restarts[i] += restarted[i]
 
 
 class ExtendedKalman(Estimator):
@@ -268,8 +269,8 @@ class ExtendedKalman(Estimator):
 
     def _allocate(self, n: int) -> None:
         super()._allocate(n)
-        self._rows = (np.zeros((n, N)), np.zeros((n, N, N)), np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64))
-        self.restarts = self._rows[3]
+        self._rows = (np.zeros((n, N)), np.zeros((n, N, N)), np.zeros(n, dtype=bool), self.restarts,
+                      self.restarted)  # fmt: skip
 
     def _estimate(self, measured: np.ndarray, starts: np.ndarray, out: np.ndarray) -> None:
         ekf_batch_k(self.k, self.cfg, self._rows, self.last, measured, starts, out)

@@ -195,13 +195,13 @@ def mhe_batch_k(k, cfg, nx, noisy, iterations, rows, last, measured, starts, out
     """The estimates `out` (n, 4) of a batch: each env's window takes its last torque and its
     angles and is solved again; one in `starts` (or not started, or no longer finite) starts at
     its measured row, its window that one sample."""
-    prior, Pp, za, ys, us, ws, count, ready, restarts = rows
+    prior, Pp, za, ys, us, ws, count, ready, restarts, restarted = rows
     window = ys.shape[1]
     work, scratch = ekf_work_k(), _scratch_k(window)
     I5, L5 = np.empty((N, N)), np.zeros((N, N))
     x = np.empty(4)
     for i in range(measured.shape[0]):
-        state = measured[i]
+        state, restarted[i] = measured[i], False
         for attempt in range(2):
             if attempt or starts[i] or not ready[i]:
                 ekf_start_k(k, cfg, state, prior[i], Pp[i])
@@ -221,6 +221,7 @@ def mhe_batch_k(k, cfg, nx, noisy, iterations, rows, last, measured, starts, out
             if solved and np.all(np.isfinite(za[i])) and np.all(np.isfinite(Pp[i])):
                 break
             restarts[i] += 1
+            restarted[i] = True
         z = za[i].copy()
         for s in range(count[i] - 1):
             _advance_k(k, cfg, z, us[i, s], ws[i, s], x)
@@ -273,9 +274,8 @@ class MovingHorizon(ExtendedKalman):
         Estimator._allocate(self, n)  # not the EKF's rows: the window's
         K = self.window
         self._rows = (np.zeros((n, N)), np.zeros((n, N, N)), np.zeros((n, N)), np.zeros((n, K, 2)),
-                      np.zeros((n, K)), np.zeros((n, K, W)), np.zeros(n, dtype=np.int64), np.zeros(n, dtype=bool),
-                      np.zeros(n, dtype=np.int64))  # fmt: skip
-        self.restarts = self._rows[8]
+                      np.zeros((n, K)), np.zeros((n, K, W)), np.zeros(n, dtype=np.int64),
+                      np.zeros(n, dtype=bool), self.restarts, self.restarted)  # fmt: skip
 
     def _estimate(self, measured: np.ndarray, starts: np.ndarray, out: np.ndarray) -> None:
         nx = N if self.carries_disturbance else 4

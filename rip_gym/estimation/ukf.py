@@ -89,7 +89,7 @@ def ukf_predict_k(k, cfg, z, P, u, nz, work):
 def ukf_batch_k(k, cfg, nz, rows, last, measured, starts, out):
     """The estimates `out` (n, 4) of a batch, as :func:`rip_gym.estimation.ekf.ekf_batch_k` with
     the unscented prediction; a covariance that is no longer positive definite starts again."""
-    z, P, ready, restarts = rows
+    z, P, ready, restarts, restarted = rows
     work = ekf_work_k()
     sigma = (np.empty((NA, NA)), np.zeros((NA, NA)), np.empty((2 * NA, N)), np.empty(N))
     for i in range(measured.shape[0]):
@@ -98,7 +98,8 @@ def ukf_batch_k(k, cfg, nz, rows, last, measured, starts, out):
             ready[i] = True
         elif not ukf_predict_k(k, cfg, z[i], P[i], last[i], nz, sigma):
             P[i, 0, 0] = np.nan  # the correction below starts it again and counts it
-        restarts[i] += ekf_correct_k(k, cfg, measured[i], z[i], P[i], work, out[i])
+        restarted[i] = ekf_correct_k(k, cfg, measured[i], z[i], P[i], work, out[i]) == 1
+        restarts[i] += restarted[i]
 
 
 class UnscentedKalman(ExtendedKalman):

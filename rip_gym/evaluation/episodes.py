@@ -198,7 +198,8 @@ def run_batch(env_kwargs: Mapping[str, Any], policy: Any, seeds: Sequence[int]) 
 def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
     n = len(seeds)
     obs, info = env.reset(seed=seeds)
-    states, torques, rewards, compute, modes, estimates = [info["state"].copy()], [], [], [], [], []
+    states, torques, rewards, compute, modes = [info["state"].copy()], [], [], [], []
+    estimates, restarted = [], []
     has_modes, has_estimates = hasattr(policy, "modes"), hasattr(policy, "estimates")
     ended, length, terminated, ran = np.zeros(n, bool), np.zeros(n, int), np.zeros(n, bool), np.zeros(n, bool)
     start = np.ones(n, bool)
@@ -209,7 +210,8 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
         if has_modes:
             modes.append(np.asarray(policy.modes).copy())
         if has_estimates:
-            estimates.append(np.column_stack([policy.estimates, policy.restarted]))
+            estimates.append(policy.estimates.copy())
+            restarted.append(policy.restarted.copy())
         obs, reward, term, trunc, info = env.step(action)
         states.append(info["state"].copy())
         torques.append(info["torque"].copy())
@@ -233,7 +235,7 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
             rewards,
             compute,
             modes if has_modes else None,
-            estimates if has_estimates else None,
+            (estimates, restarted) if has_estimates else None,
         )
         for i in range(n)
     ]
@@ -241,7 +243,8 @@ def _record(env: Any, policy: Any, seeds: list[int]) -> list[EpisodeResult]:
 
 def _episode(dt: float, seed: int, steps: int, terminated: bool, runaway: bool, i: int, states: list,
              torques: list, rewards: list, compute: list, modes: list | None,
-             estimates: list | None) -> EpisodeResult:  # fmt: skip
+             estimated: tuple[list, list] | None) -> EpisodeResult:  # fmt: skip
+    estimates, restarted = estimated or (None, None)
     return EpisodeResult(
         seed=seed,
         dt=dt,
@@ -253,8 +256,8 @@ def _episode(dt: float, seed: int, steps: int, terminated: bool, runaway: bool, 
         modes=None if modes is None else tuple(str(m[i]) for m in modes[:steps]),
         terminated=bool(terminated),
         runaway=bool(runaway),
-        estimates=None if estimates is None else np.array([e[i, :4] for e in estimates[:steps]]),
-        restarts=None if estimates is None else int(sum(e[i, 4] for e in estimates[:steps])),
+        estimates=None if estimates is None else np.array([e[i] for e in estimates[:steps]]),
+        restarts=None if restarted is None else int(sum(r[i] for r in restarted[:steps])),
     )
 
 
