@@ -16,7 +16,7 @@ w_j a sample: the accelerations' (into the momenta as M(θ2) dt w, G's dependenc
 out of the Jacobian), the torque's, and the disturbance's random walk, each weighted by the
 EKF's variance (``‖w_j‖²_(Q⁻¹)`` added to the cost). That is the full-information problem
 whose last state the EKF approximates, and on a model this close to linear over a window
-the two agree: it costs some 110 times the EKF for the EKF's estimates
+the two agree: it costs some 120 times the EKF for the EKF's estimates
 (``experiments/benchmark_estimation.py``).
 
 Each sample takes ``iterations`` Gauss–Newton steps, warm-started from the last window's
