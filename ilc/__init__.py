@@ -1,17 +1,17 @@
 """Plugin ilc, layer 5: iterative learning control of the swing-up (Jung & Wen 2003, Section 2).
 
-- :mod:`ilc.basis`: the input's basis functions (Laguerre, Fourier), ``u = Ψ λ``;
-- :mod:`ilc.openloop`: the open-loop swing-up on the model, Newton-Raphson on λ;
-- :mod:`ilc.trials`: trials on the plant and what they measure;
-- :mod:`ilc.update`: the update from a trial, the model linearized along it;
-- :mod:`ilc.runfile`: the record of a learning run and its JSON file;
-- :mod:`ilc.learning`: the learning loop, saved after every trial and resumable;
-- :mod:`ilc.playback`: playback of the learned input, with the hand-over to the balancer;
-- :mod:`ilc.policy`: the registry's ``"ilc"`` (``make_policy("ilc", env)``), which
+- [`ilc.basis`][]: the input's basis functions (Laguerre, Fourier), ``u = Ψ λ``;
+- [`ilc.openloop`][]: the open-loop swing-up on the model, Newton-Raphson on λ;
+- [`ilc.trials`][]: trials on the plant and what they measure;
+- [`ilc.update`][]: the update from a trial, the model linearized along it;
+- [`ilc.runfile`][]: the record of a learning run and its JSON file;
+- [`ilc.learning`][]: the learning loop, saved after every trial and resumable;
+- [`ilc.playback`][]: playback of the learned input, with the hand-over to the balancer;
+- [`ilc.policy`][]: the registry's ``"ilc"`` (``make_policy("ilc", env)``), which
   learns on the env first;
-- :mod:`ilc.cli`: the options and action of ``rip-gym learn``.
+- [`ilc.cli`][]: the options and action of ``rip-gym learn``.
 
-Quick start::
+Quick start:
 
     from ilc import learn
     run = learn(path="results/ilc/learned.json")      # solve, then trials until capture

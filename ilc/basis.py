@@ -1,10 +1,10 @@
 """Plugin ilc, layer 1: basis functions of the open-loop input, ``u = Ψ λ`` (eq. 2-3, Appendix A).
 
-A :class:`Basis` turns a horizon of M samples into the matrix ``Ψ`` (M, N) whose
+A [`Basis`][ilc.basis.Basis] turns a horizon of M samples into the matrix ``Ψ`` (M, N) whose
 column n is the n-th basis function sampled at k = 0 … M−1, so that the input is
 ``u_k = Ψ_k λ`` with N coefficients λ.
 
-:class:`LaguerreBasis`
+[`LaguerreBasis`][ilc.basis.LaguerreBasis]
     The discrete Laguerre functions of Appendix A, by the recursion
     ``L_{k+1} = Ω L_k``, ``L_0 = √(1−a²) (1, a, …, a^{N−1})``, Ω lower triangular with
     a on the diagonal and ``Ω_ij = a^{i−j−1} (a² − 1)`` below it. The set is
@@ -19,12 +19,12 @@ column n is the n-th basis function sampled at k = 0 … M−1, so that the inpu
     not change the span. The functions decay like ``a^k``, so the input fades out
     towards the end of the horizon: function n has 99 % of its energy within about
     20 (n + 1) samples at a = 0.9, 43 (n + 1) at a = 0.95.
-:class:`FourierBasis`
+[`FourierBasis`][ilc.basis.FourierBasis]
     ``1, cos(2πk/M), sin(2πk/M), cos(4πk/M), …`` (the first N of them), scaled to be
     orthonormal over the horizon. It does not decay: the paper's alternative, which it
     found worse ("Laguerre functions decay exponentially toward the end of the horizon
     ... avoiding control peaking at the end of the horizon").
-:class:`ContinuousLaguerreBasis`
+[`ContinuousLaguerreBasis`][ilc.basis.ContinuousLaguerreBasis]
     The continuous-time Laguerre functions of Appendix A (eq. 17-18),
     ``f_i(t) = √(2p) e^{−pt} L_{i−1}(2pt)`` with the Laguerre polynomial L_{i−1} and pole
     p (1/s), sampled at t_k = k ts and scaled by √ts so that the sampled set is
@@ -50,7 +50,7 @@ __all__ = ["BASES", "Basis", "ContinuousLaguerreBasis", "FourierBasis", "Laguerr
 
 
 class Basis(abc.ABC):
-    """N basis functions, sampled over a horizon by :meth:`matrix`."""
+    """N basis functions, sampled over a horizon by [`matrix`][ilc.basis.Basis.matrix]."""
 
     kind: str = ""
 
@@ -64,7 +64,7 @@ class Basis(abc.ABC):
         """Ψ (M, N): column n is function n at k = 0 … M−1 (read-only)."""
 
     def settings(self) -> dict[str, Any]:
-        """JSON-able description; :func:`make_basis` rebuilds the basis from it."""
+        """JSON-able description; [`make_basis`][ilc.basis.make_basis] rebuilds the basis from it."""
         return {"kind": self.kind, **dataclasses.asdict(self)}  # type: ignore[call-overload]
 
 
@@ -239,7 +239,7 @@ BASES: dict[str, type[Basis]] = {
 
 
 def make_basis(spec: Basis | Mapping[str, Any]) -> Basis:
-    """A basis from itself or from :meth:`Basis.settings` (``{"kind": ..., **fields}``).
+    """A basis from itself or from [`Basis.settings`][ilc.basis.Basis.settings] (``{"kind": ..., **fields}``).
 
     Raises
     ------

@@ -1,17 +1,17 @@
 """Plugin ilc, layer 7: ``rip-gym learn``, the ILC learning alone, one line per trial.
 
 The run is saved after every trial. The command's options and its action, for
-``rip_gym.cli.main`` to mount as a subcommand::
+``rip_gym.cli.main`` to mount as a subcommand:
 
     from ilc.cli import configure_parser
     configure_parser(subparsers.add_parser("learn"))   # sets ``run`` as the action
 
-The trials run on :data:`ilc.trials.DEFAULT_ENV` (the paper's Euler velocity
+The trials run on `ilc.trials.DEFAULT_ENV` (the paper's Euler velocity
 estimates, angle observations) with the ``--env`` overrides on top; the ILC settings
-take the env's dt and torque limit (:func:`ilc.learning.settings_for`) under the
-``--preset`` (:data:`ilc.learning.PRESETS`: ``default`` or ``paper``), whose basis
+take the env's dt and torque limit ([`ilc.learning.settings_for`][]) under the
+``--preset`` (`ilc.learning.PRESETS`: ``default`` or ``paper``), whose basis
 ``--basis``, ``--basis-size`` and ``--pole`` change when given. The run file
-(:func:`ilc.runfile.save_run`, written atomically after every trial) holds the
+([`ilc.runfile.save_run`][], written atomically after every trial) holds the
 settings and the learned feedforward; ``rip-gym evaluate ilc --policy-arg path=FILE``
 plays it.
 """
@@ -43,7 +43,7 @@ DEFAULT_OUT = "results/ilc/learned.json"
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``rip-gym learn`` to `parser` and set :func:`run` as its ``run``."""
+    """Add the options of ``rip-gym learn`` to `parser` and set [`run`][ilc.cli.run] as its ``run``."""
     parser.description = parser.description or DESCRIPTION
     parser.add_argument(
         "--env", action="append", default=[], metavar="KEY=VALUE",
@@ -98,7 +98,7 @@ def format_trial(record: TrialRecord) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Learn with the options of :func:`configure_parser`; print a line per trial and the file.
+    """Learn with the options of [`configure_parser`][ilc.cli.configure_parser]; print a line per trial and the file.
 
     Returns
     -------

@@ -1,18 +1,18 @@
 """Plugin ilc, layer 5: iterative refinement on the plant (Jung & Wen, Section 2.2), saved and resumable.
 
-The learning loop (:func:`learn`):
+The learning loop ([`learn`][ilc.learning.learn]):
 
-1. Solve the open-loop swing-up on the model (:func:`ilc.openloop.solve_open_loop`).
+1. Solve the open-loop swing-up on the model ([`ilc.openloop.solve_open_loop`][]).
 2. **Trial**: play the input on the plant and record the measured trajectory
-   (:func:`ilc.trials.run_trial`).
-3. **Capture** ends the learning (see :mod:`ilc.trials`).
+   ([`ilc.trials.run_trial`][]).
+3. **Capture** ends the learning (see [`ilc.trials`][]).
 4. **Update**: the Newton step of Section 2.1 with the measured end-point error and
    the model linearized along the measured trajectory
-   (:func:`ilc.update.learning_direction`). Back to 2.
+   ([`ilc.update.learning_direction`][]). Back to 2.
 
 The step on the plant is ``λ ← λ + η d`` with η = ``LearningOptions.step``, capped so
 that the input changes by at most ``LearningOptions.max_input_step`` (0.075 N·m) in one
-update (:func:`rip_gym.model.shooting.first_step`). The cap is beyond the paper: near
+update ([`rip_gym.model.shooting.first_step`][]). The cap is beyond the paper: near
 the unstable upright the end state responds to the input linearly only over a small
 range. On a plant with 10 % more m2, started exactly at rest, the error falls steadily
 along the default basis's first update direction up to an input change of 0.04 N·m (to
@@ -26,13 +26,13 @@ best trial's coefficients with half the smallest step tried from it.
 rates each contribute.)
 
 After every completed trial the run is written, atomically, to its JSON file
-(:mod:`ilc.runfile`). :func:`learn` with ``resume=True`` continues such a file from its
-last completed trial. :func:`learn_on` learns with trials on the configuration of a
-given env (:func:`env_config`, :func:`settings_for`).
+([`ilc.runfile`][]). [`learn`][ilc.learning.learn] with ``resume=True`` continues such a file from its
+last completed trial. [`learn_on`][ilc.learning.learn_on] learns with trials on the configuration of a
+given env ([`env_config`][ilc.learning.env_config], [`settings_for`][ilc.learning.settings_for]).
 
-**Presets** (:data:`PRESETS`, :func:`settings_for` and :func:`options_for` take a
-name): ``"default"`` is the defaults of :class:`~ilc.openloop.ILCSettings` and
-:class:`~ilc.runfile.LearningOptions` (N = 30 Laguerre functions, the capped update).
+**Presets** (`PRESETS`, [`settings_for`][ilc.learning.settings_for] and [`options_for`][ilc.learning.options_for] take a
+name): ``"default"`` is the defaults of [`ILCSettings`][ilc.openloop.ILCSettings] and
+[`LearningOptions`][ilc.runfile.LearningOptions] (N = 30 Laguerre functions, the capped update).
 ``"paper"`` is Section 5.1 as printed: T = 1.5 s, Laguerre N = 10, a = 0.9, γ = 0.45,
 u_max = 0.45 N·m, and the paper's update (the full Newton step η = 1 with Armijo's rule
 across trials, no cap on the input change). Its basis is the reading of a = 0.9 that the
@@ -72,7 +72,7 @@ from rip_gym.policies.balancer import LQRBalancer
 __all__ = ["PRESETS", "env_config", "learn", "learn_on", "options_for", "preset", "settings_for"]
 
 #: Named learning configurations (see the module docstring): for each, the fields of
-#: :class:`ILCSettings` and of :class:`LearningOptions` it sets over their defaults.
+#: [`ILCSettings`][ilc.openloop.ILCSettings] and of [`LearningOptions`][ilc.runfile.LearningOptions] it sets over their defaults.
 PRESETS: Mapping[str, tuple[Mapping[str, Any], Mapping[str, Any]]] = {
     "default": ({}, {}),
     "paper": (
@@ -83,7 +83,7 @@ PRESETS: Mapping[str, tuple[Mapping[str, Any], Mapping[str, Any]]] = {
 
 
 def preset(name: str) -> tuple[Mapping[str, Any], Mapping[str, Any]]:
-    """The (settings fields, options fields) of the preset `name` of :data:`PRESETS`.
+    """The (settings fields, options fields) of the preset `name` of `PRESETS`.
 
     Raises
     ------
@@ -96,7 +96,7 @@ def preset(name: str) -> tuple[Mapping[str, Any], Mapping[str, Any]]:
 
 
 def options_for(name: str = "default", **changes: Any) -> LearningOptions:
-    """:class:`LearningOptions` of the preset `name`, with `changes` (e.g. ``max_trials``) over it."""
+    """[`LearningOptions`][ilc.runfile.LearningOptions] of the preset `name`, with `changes` (e.g. ``max_trials``) over it."""
     return LearningOptions(**{**preset(name)[1], **changes})
 
 
@@ -150,7 +150,7 @@ def learn(
         The model problem; its ``params`` are also the balancer's model.
     options : LearningOptions or None
     env_kwargs : mapping or None
-        Keywords of the plant's ``gym.make`` over :data:`DEFAULT_ENV` (e.g. ``params``
+        Keywords of the plant's ``gym.make`` over `DEFAULT_ENV` (e.g. ``params``
         for a mismatched plant); JSON-able, since they are saved.
     seed : int
         Seed of the run: trial i resets the env with ``trial_seed(seed, i)``.
@@ -163,7 +163,7 @@ def learn(
     progress : bool or None
         A progress bar over trials; None shows it only on a terminal.
     on_trial : callable or None
-        Called with the :class:`TrialRecord` of every trial run by this call, after
+        Called with the [`TrialRecord`][ilc.trials.TrialRecord] of every trial run by this call, after
         the run file is written (e.g. to keep the recordings, or to advance a
         progress bar of a sweep).
 
@@ -238,8 +238,8 @@ def env_config(env: gym.Env) -> dict[str, Any]:
 
     The keywords given to ``gym.make`` (``env.spec.kwargs``) are kept; the plant's
     parameters, dt, torque limit, velocity estimator and observation layout are set
-    to the env's resolved values, so that :func:`learn` runs its trials on exactly
-    this configuration (its :data:`DEFAULT_ENV` does not replace them) and the run
+    to the env's resolved values, so that [`learn`][ilc.learning.learn] runs its trials on exactly
+    this configuration (its `DEFAULT_ENV` does not replace them) and the run
     file stores them as plain JSON.
     """
     base = env.unwrapped
@@ -256,14 +256,14 @@ def env_config(env: gym.Env) -> dict[str, Any]:
 
 
 def settings_for(env: gym.Env, name: str = "default", **changes: Any) -> ILCSettings:
-    """:class:`ILCSettings` for `env`: its dt, its torque limit as the penalty's u_max, the preset `name`.
+    """[`ILCSettings`][ilc.openloop.ILCSettings] for `env`: its dt, its torque limit as the penalty's u_max, the preset `name`.
 
     Parameters
     ----------
     env : gym.Env
         A rip-gym env.
     name : str
-        A preset of :data:`PRESETS`; its fields override the env's (``"paper"`` sets
+        A preset of `PRESETS`; its fields override the env's (``"paper"`` sets
         u_max = 0.45 N·m, the paper's).
     **changes
         Other fields of the settings (e.g. ``basis``), applied last.
@@ -285,7 +285,7 @@ def learn_on(
     settings: ILCSettings | None = None,
     **learn_kwargs: Any,
 ) -> LearningRun:
-    """:func:`learn` with trials on the configuration of `env` (:func:`env_config`).
+    """[`learn`][ilc.learning.learn] with trials on the configuration of `env` ([`env_config`][ilc.learning.env_config]).
 
     Parameters
     ----------
@@ -295,9 +295,9 @@ def learn_on(
         The run's seed; the same seed gives the same trials and learned input.
     options : LearningOptions or None
     settings : ILCSettings or None
-        None: :func:`settings_for` `env`.
+        None: [`settings_for`][ilc.learning.settings_for] `env`.
     **learn_kwargs
-        ``path``, ``resume``, ``progress``, ``on_trial`` of :func:`learn`.
+        ``path``, ``resume``, ``progress``, ``on_trial`` of [`learn`][ilc.learning.learn].
     """
     settings = settings or settings_for(env)
     return learn(settings, options, env_config(env), seed, **learn_kwargs)

@@ -1,13 +1,13 @@
 """Plugin ilc, layer 1: the open-loop swing-up on the model, Newton-Raphson on the basis coefficients.
 
-Section 2.1, from the parts of :mod:`rip_gym.model.shooting`. The discrete model
-``x_{k+1} = F(x_k, u_k)`` (:mod:`rip_gym.model.discrete`, Hamiltonian state
+Section 2.1, from the parts of [`rip_gym.model.shooting`][]. The discrete model
+``x_{k+1} = F(x_k, u_k)`` ([`rip_gym.model.discrete`][], Hamiltonian state
 x = (θ1, θ2, p1, p2), viscous friction only) runs M = T/dt steps from x0 under
-``u = Ψ λ`` (:mod:`ilc.basis`). With ``φ_M(x0, u)`` its end state:
+``u = Ψ λ`` ([`ilc.basis`][]). With ``φ_M(x0, u)`` its end state:
 
 End-point error
     ``e = (e_arm, θ2 − π/2, θ̇1, θ̇2)`` at step M, in velocity coordinates (those of
-    the plant's measurements, which the learning of :mod:`ilc.learning` feeds in; at
+    the plant's measurements, which the learning of [`ilc.learning`][] feeds in; at
     the target, upright at rest, zero velocity and zero momentum coincide, so the
     solutions are the same as for the Hamiltonian state). **The arm angle is free by
     default** (``arm_target=None``, e_arm = 0): the balancer holds the arm wherever it
@@ -17,24 +17,24 @@ End-point error
     turn of the arm will do. The pendulum's error is not wrapped by default
     (``wrap_pendulum=False``): the target is θ2 = +π/2 on the branch of the start
     (−π/2), so the solver does not drift to inputs that spin the pendulum over the
-    top before stopping it (:func:`rip_gym.model.shooting.endpoint_error_k`).
+    top before stopping it ([`rip_gym.model.shooting.endpoint_error_k`][]).
 Gradient
     ``L(λ) = C (∂φ_M/∂u) Ψ`` (4, N) from the step Jacobians along the trajectory
-    (:func:`rip_gym.model.discrete.rollout`, :func:`rip_gym.model.discrete.terminal_sensitivity`);
+    ([`rip_gym.model.discrete.rollout`][], [`rip_gym.model.discrete.terminal_sensitivity`][]);
     ``C = ∂(θ, θ̇)/∂(θ, p)`` at x_M turns it into the error's coordinates. Its arm
     row is zero when the arm is free.
 Penalty
     ``h(u) = γ (|u| − u_max)²`` beyond u_max, ``z = Σ_k h(u_k)``,
-    ``G = ∂z/∂λ = Ψᵀ ∂z/∂u`` (:func:`rip_gym.model.shooting.penalty`, whose gradient is with
+    ``G = ∂z/∂λ = Ψᵀ ∂z/∂u`` ([`rip_gym.model.shooting.penalty`][], whose gradient is with
     respect to the pulse inputs u).
 Newton direction
     ``d``, the minimum-norm solution of ``[L; G] d = −[e; z]``
-    (:func:`rip_gym.model.shooting.newton_direction`: row-equilibrated, zero rows such as the
+    ([`rip_gym.model.shooting.newton_direction`][]: row-equilibrated, zero rows such as the
     free arm's or G inside the bound dropped); the update is ``λ ← λ + η d``, the
     paper's ``λ − η v`` with ``v = −d``.
 Armijo rule
     η halves from 1 until the merit ``‖D e‖² + z`` decreases, down to ``min_step``
-    (:func:`rip_gym.model.shooting.armijo_rule`);
+    ([`rip_gym.model.shooting.armijo_rule`][]);
     ``D = diag(1, 1, τ, τ)`` with τ = ``velocity_weight`` (s) weighs a velocity error
     like the angle it makes in τ. For a full-rank ``[L; G]`` the direction is one of
     descent for any such D (the derivative along d is ``−2‖D e‖² − z``). If no step
@@ -91,7 +91,7 @@ __all__ = [
 
 #: Hanging at rest, (θ1, θ2, θ̇1, θ̇2): the start of the swing-up.
 HANGING = np.array([0.0, -np.pi / 2, 0.0, 0.0])
-#: The default basis (see :class:`ILCSettings`) and model.
+#: The default basis (see [`ILCSettings`][ilc.openloop.ILCSettings]) and model.
 DEFAULT_BASIS = LaguerreBasis(30, 0.9)
 DEFAULT_PARAMS = get_params("default")
 _UPRIGHT_ANGLE = np.pi / 2
@@ -124,7 +124,7 @@ class ILCSettings:
         means better approximation of u but it also increases the computation load")
         allows it: the solve takes milliseconds. (The Fourier basis with the paper's
         N = 10 does as well here: capture after one iteration in 50 of 50 runs.)
-        The paper's N = 10 is the preset ``"paper"`` of :data:`ilc.learning.PRESETS`;
+        The paper's N = 10 is the preset ``"paper"`` of `ilc.learning.PRESETS`;
         ``experiments/ilc_paper.py`` measures the readings of its time scale.
     gamma, u_max : float
         Penalty weight and threshold (N·m). Paper: 0.45, 0.45.
@@ -220,7 +220,7 @@ class ILCSettings:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able form; :meth:`from_dict` inverts it."""
+        """JSON-able form; [`from_dict`][ilc.openloop.ILCSettings.from_dict] inverts it."""
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         out["basis"] = self.basis.settings()
         out["params"] = self.params.as_dict()
@@ -228,7 +228,7 @@ class ILCSettings:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ILCSettings:
-        """Settings from :meth:`to_dict` (unknown keys raise ``ValueError``)."""
+        """Settings from [`to_dict`][ilc.openloop.ILCSettings.to_dict] (unknown keys raise ``ValueError``)."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
@@ -299,7 +299,7 @@ def model_trajectory(coefficients: np.ndarray, settings: ILCSettings, x0: np.nda
 
 @dataclasses.dataclass
 class OpenLoopResult:
-    """Outcome of :func:`solve_open_loop`.
+    """Outcome of [`solve_open_loop`][ilc.openloop.solve_open_loop].
 
     Attributes
     ----------

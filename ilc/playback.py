@@ -1,23 +1,23 @@
 """Plugin ilc, layer 4: playback of a learned feedforward as rip-gym policies.
 
-:class:`ILCPolicy`
+[`ILCPolicy`][ilc.playback.ILCPolicy]
     Plays the input u_0 … u_{M−1} (N·m) by step count, one per ``act``, then holds 0.
-    Alone, or as the swing-up of :class:`rip_gym.policies.hybrid.HybridPolicy`, which
+    Alone, or as the swing-up of [`rip_gym.policies.hybrid.HybridPolicy`][], which
     hands over to the balancer as soon as the pendulum enters the capture region.
     (HybridPolicy resets its swing-up when the balancer lets go, which restarts the
-    playback; :class:`ILCHybridPolicy` does not.)
-:class:`ILCHybridPolicy`
+    playback; [`ILCHybridPolicy`][ilc.playback.ILCHybridPolicy] does not.)
+[`ILCHybridPolicy`][ilc.playback.ILCHybridPolicy]
     The learning's trial policy: the playback, open loop, for all of its M samples;
     from then on the hand-over of HybridPolicy between holding 0 and the
-    :class:`~rip_gym.policies.balancer.LQRBalancer`. The learning measures the
+    [`LQRBalancer`][rip_gym.policies.balancer.LQRBalancer]. The learning measures the
     open-loop end state at sample M, so the balancer must not act before it; playing
     a learned input the same way reproduces the conditions it was learned under.
 
-:func:`ilc.policy.make_ilc_policy` builds the latter for an env, learning it there
+[`ilc.policy.make_ilc_policy`][] builds the latter for an env, learning it there
 first or from a run file; it is the registry's ``"ilc"``.
 
 Both take a batch of envs, each with its own playback clock; the hybrid's playback and
-hand-over are one compiled call per sample (:func:`ilc_hybrid_k`).
+hand-over are one compiled call per sample ([`ilc_hybrid_k`][ilc.playback.ilc_hybrid_k]).
 """
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ __all__ = ["ILCHybridPolicy", "ILCPolicy", "ilc_hybrid_k"]
 
 @numba.njit(cache=True, nogil=True)
 def ilc_hybrid_k(hconsts, hrows, bconsts, brows, inputs, clock, states, starts, torques, first, stride):
-    """:class:`ILCHybridPolicy` for the envs first, first + stride, …: each env's playback
+    """[`ILCHybridPolicy`][ilc.playback.ILCHybridPolicy] for the envs first, first + stride, …: each env's playback
     (clock (n,), samples played) to its end, then the hand-over between zero input and the balancer."""
     for i in range(first, states.shape[0], stride):
         if starts[i]:
@@ -61,7 +61,7 @@ def ilc_hybrid_k(hconsts, hrows, bconsts, brows, inputs, clock, states, starts, 
 
 
 class ILCPolicy(BatchPolicy):
-    """Open-loop playback: u[k] at the k-th ``act`` since :meth:`reset`, then 0.
+    """Open-loop playback: u[k] at the k-th ``act`` since `reset`, then 0.
 
     Parameters
     ----------
@@ -128,15 +128,15 @@ class ILCHybridPolicy(HybridPolicy):
     params : str, PendulumParams or mapping
         The balancer's model, if it is built here.
     capture, release :
-        As for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
+        As for [`HybridPolicy`][rip_gym.policies.hybrid.HybridPolicy].
 
     Attributes
     ----------
     playback : ILCPolicy
         The open-loop part; ``mode`` is ``"swing-up"`` while it plays.
     info : dict
-        How the input was learned (filled by :func:`ilc.policy.make_ilc_policy`; reported by
-        :func:`rip_gym.evaluation.evaluate.evaluate`).
+        How the input was learned (filled by [`ilc.policy.make_ilc_policy`][]; reported by
+        [`rip_gym.evaluation.evaluate.evaluate`][]).
     """
 
     def __init__(

@@ -1,8 +1,8 @@
 """Plugin ilc, layer 5: the registry's ``"ilc"``, a playback policy learned on the env first.
 
-:func:`make_ilc_policy` learns the swing-up with trials on the env's own configuration
-(:func:`ilc.learning.learn_on`), or reads a run file learned on the same plant, and
-plays it with the hand-over to the balancer (:class:`ilc.playback.ILCHybridPolicy`).
+[`make_ilc_policy`][ilc.policy.make_ilc_policy] learns the swing-up with trials on the env's own configuration
+([`ilc.learning.learn_on`][]), or reads a run file learned on the same plant, and
+plays it with the hand-over to the balancer ([`ilc.playback.ILCHybridPolicy`][]).
 """
 
 from __future__ import annotations
@@ -34,15 +34,15 @@ def make_ilc_policy(
     preset: str = "default",
     params: str | PendulumParams | Mapping[str, float] | None = None,
 ) -> ILCHybridPolicy:
-    """:class:`ILCHybridPolicy` for `env`: learned on it now, or read from a run file.
+    """[`ILCHybridPolicy`][ilc.playback.ILCHybridPolicy] for `env`: learned on it now, or read from a run file.
 
-    With no `path` the swing-up is first learned (:func:`ilc.learning.learn_on`) with
+    With no `path` the swing-up is first learned ([`ilc.learning.learn_on`][]) with
     trials on `env`'s own configuration: its plant, dt, torque limit (the penalty's
     u_max), sensors and velocity estimator. The learning's default Euler estimates
     (``ilc.trials.DEFAULT_ENV``) are not imposed: its update uses central
     differences of the encoder angles (``rates="centered"``), not the env's rates, so
     the estimator only matters to the balancer, which should be the one evaluated.
-    With `path`, the run file of :mod:`ilc.runfile` (e.g. of ``rip-gym learn``) is
+    With `path`, the run file of [`ilc.runfile`][] (e.g. of ``rip-gym learn``) is
     used as it is, if it was learned on the same plant.
 
     The learned input is that of the first captured trial, else of the trial with
@@ -59,17 +59,17 @@ def make_ilc_policy(
     max_trials : int or None
         Trials at most (None: ``LearningOptions``' default); unused with `path`.
     capture, release :
-        As for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
+        As for [`HybridPolicy`][rip_gym.policies.hybrid.HybridPolicy].
     verbose : bool
-        Print :func:`ilc.runfile.summary`, the number of trials and the capture.
+        Print [`ilc.runfile.summary`][], the number of trials and the capture.
     preset : str
-        The learning's configuration, a name of :data:`ilc.learning.PRESETS`:
+        The learning's configuration, a name of `ilc.learning.PRESETS`:
         ``"default"`` (N = 30 Laguerre functions, the capped update) or ``"paper"``
         (Section 5.1's N = 10, a = 0.9 per 5 ms sample, the paper's update; see
-        :mod:`ilc.learning`); unused with `path`.
+        [`ilc.learning`][]); unused with `path`.
     params : str, PendulumParams, mapping or None
         The model of the learning's update and of the balancer
-        (:func:`rip_gym.model.params.get_params`: a preset name, a params file such as
+        ([`rip_gym.model.params.get_params`][]: a preset name, a params file such as
         ``rip-gym identify --params-out`` writes, or field overrides); None: the
         preset's, ``"default"``. A run file has its own: not with `path`.
 

@@ -1,11 +1,11 @@
 """Plugin ilc, layer 1: the record of a learning run on the plant, and its run file.
 
-:class:`LearningOptions` (how the learning runs), :class:`Trial` (one trial's
-results), :class:`LearningRun` (the settings, the options, the env, the seed, the
-open-loop solution and every trial, as :func:`ilc.learning.learn` keeps them).
-:func:`save_run` writes a run atomically as JSON, after every trial; :func:`load_run`
-reads it back (a resumed run goes on from there), and :meth:`LearningRun.feedforward`
-gives the learned input for :class:`ilc.playback.ILCPolicy`.
+[`LearningOptions`][ilc.runfile.LearningOptions] (how the learning runs), [`Trial`][ilc.runfile.Trial] (one trial's
+results), [`LearningRun`][ilc.runfile.LearningRun] (the settings, the options, the env, the seed, the
+open-loop solution and every trial, as [`ilc.learning.learn`][] keeps them).
+[`save_run`][ilc.runfile.save_run] writes a run atomically as JSON, after every trial; [`load_run`][ilc.runfile.load_run]
+reads it back (a resumed run goes on from there), and [`LearningRun.feedforward`][ilc.runfile.LearningRun.feedforward]
+gives the learned input for [`ilc.playback.ILCPolicy`][].
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ RATES = ("centered", "measured")
 
 
 def check_rates(rates: str) -> str:
-    """`rates` if it is one of :data:`RATES`, else ``ValueError``."""
+    """`rates` if it is one of `RATES`, else ``ValueError``."""
     if rates not in RATES:
         raise ValueError(f"rates must be 'centered' or 'measured', got {rates!r}")
     return rates
@@ -53,7 +53,7 @@ def check_rates(rates: str) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class LearningOptions:
-    """How the learning runs on the plant (beyond the model's :class:`ILCSettings`).
+    """How the learning runs on the plant (beyond the model's [`ILCSettings`][ilc.openloop.ILCSettings]).
 
     Attributes
     ----------
@@ -64,14 +64,14 @@ class LearningOptions:
     max_input_step : float or None
         Cap (N·m) on the largest input change of one update; None: no cap.
     backtrack : bool
-        Armijo's rule across trials (see :mod:`ilc.learning`).
+        Armijo's rule across trials (see [`ilc.learning`][]).
     duration : float
         Length (s) of a trial episode.
     stop_on_capture : bool
         Stop at the first capture; otherwise run all ``max_trials``.
     rates : {"centered", "measured"}
         Rates of the measured trajectory for the error and the linearization (see
-        :func:`ilc.trials.centered_velocities`); "measured" takes the env's estimates as they are.
+        [`ilc.trials.centered_velocities`][]); "measured" takes the env's estimates as they are.
     """
 
     max_trials: int = 6
@@ -116,7 +116,7 @@ class Trial:
     penalty : float
         z of the commanded input.
     captured : bool
-        See :mod:`ilc.learning`.
+        See [`ilc.learning`][].
     capture_time : float or None
         Time (s) of the balancer's final take-over, if captured.
     max_abs_torque : float
@@ -126,7 +126,7 @@ class Trial:
     base : int or None
         The trial whose direction that update followed (None for trial 0).
     direction : (N,) ndarray or None
-        This trial's update direction d (:func:`ilc.update.learning_direction`); None if none
+        This trial's update direction d ([`ilc.update.learning_direction`][]); None if none
         was computed (captured, or the last trial).
     """
 
@@ -158,7 +158,7 @@ class Trial:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Trial:
-        """Inverse of :meth:`to_dict`."""
+        """Inverse of [`to_dict`][ilc.runfile.Trial.to_dict]."""
         out = dict(data)
         for name in _ARRAYS:
             if out.get(name) is not None:
@@ -178,10 +178,10 @@ class LearningRun:
     settings : ILCSettings
     options : LearningOptions
     env_kwargs : dict
-        Keywords of the plant (with :data:`ilc.trials.DEFAULT_ENV`).
+        Keywords of the plant (with `ilc.trials.DEFAULT_ENV`).
     seed : int
     open_loop : dict
-        :meth:`ilc.openloop.OpenLoopResult.summary` of step 1.
+        [`ilc.openloop.OpenLoopResult.summary`][] of step 1.
     trials : list of Trial
     next_coefficients : (N,) ndarray or None
         λ of the next trial (None after a capture that stopped the run).
@@ -226,7 +226,7 @@ class LearningRun:
         return self.trials[at] if at is not None else min(self.trials, key=Trial.merit)
 
     def feedforward(self) -> np.ndarray:
-        """The learned input u = Ψ λ (M,) in N·m (:meth:`learned_trial`)."""
+        """The learned input u = Ψ λ (M,) in N·m ([`learned_trial`][ilc.runfile.LearningRun.learned_trial])."""
         return linalg.matmul(self.settings.psi(), self.learned_trial().coefficients)
 
     def config(self) -> dict[str, Any]:
@@ -274,7 +274,7 @@ class LearningRun:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> LearningRun:
-        """Inverse of :meth:`to_dict`.
+        """Inverse of [`to_dict`][ilc.runfile.LearningRun.to_dict].
 
         Raises
         ------
@@ -321,7 +321,7 @@ def save_run(run: LearningRun, path: str | os.PathLike[str]) -> pathlib.Path:
 
 
 def load_run(path: str | os.PathLike[str]) -> LearningRun:
-    """Read a run file written by :func:`save_run`.
+    """Read a run file written by [`save_run`][ilc.runfile.save_run].
 
     Raises
     ------

@@ -2,18 +2,18 @@
 
 A trial plays the input ``u = Ψ λ`` on the plant, open loop for the M samples of the
 horizon, and records the measured trajectory: the encoder angles, unwrapped
-(:func:`measured_states`), and as rates by default central differences of them
-(:func:`centered_velocities`; ``rates="measured"`` takes the env's estimates as they
+([`measured_states`][ilc.trials.measured_states]), and as rates by default central differences of them
+([`centered_velocities`][ilc.trials.centered_velocities]; ``rates="measured"`` takes the env's estimates as they
 are). From sample M on the linear balancer may take over
-(:class:`ilc.playback.ILCHybridPolicy`); the trial lasts the episode (5 s by default).
+([`ilc.playback.ILCHybridPolicy`][]); the trial lasts the episode (5 s by default).
 
 **Capture**: the balancer took over, held the pendulum to the episode's end, and the
 true pendulum stayed within 0.2 rad of upright for at least the last 0.5 s
-(:func:`rip_gym.evaluation.evaluate.swing_up_time`).
+([`rip_gym.evaluation.evaluate.swing_up_time`][]).
 
 Trials start as the env resets, hanging at rest up to uniform noise of ±0.05 (rad,
 rad/s) on each state variable, drawn from the reset's seed: trial i of a run with seed
-s resets with :func:`trial_seed` (s, i), so the trials of an interrupted run and of
+s resets with [`trial_seed`][ilc.trials.trial_seed] (s, i), so the trials of an interrupted run and of
 its resumption are the same.
 """
 
@@ -80,7 +80,7 @@ class _ObservationRecorder(gym.Wrapper):
 def trial_env(
     settings: ILCSettings, options: LearningOptions, env_kwargs: Mapping[str, Any] | None = None
 ) -> gym.Env:
-    """The learning plant: the env of :data:`DEFAULT_ENV` and `env_kwargs`, a trial long.
+    """The learning plant: the env of `DEFAULT_ENV` and `env_kwargs`, a trial long.
 
     Raises
     ------
@@ -151,7 +151,7 @@ def run_trial(
     Parameters
     ----------
     env : gym.Env
-        The plant (e.g. :func:`trial_env`); its time limit sets the trial's length.
+        The plant (e.g. [`trial_env`][ilc.trials.trial_env]); its time limit sets the trial's length.
     coefficients : (N,) array
         λ.
     settings : ILCSettings
@@ -160,10 +160,10 @@ def run_trial(
     balancer : LQRBalancer
         Built for `env` (and reused across trials).
     index, step, base : int, float, int or None
-        Recorded in the :class:`~ilc.runfile.Trial`.
+        Recorded in the [`Trial`][ilc.runfile.Trial].
     rates : {"centered", "measured"}
         The rates of the measured trajectory: central differences of the angles
-        (:func:`centered_velocities`) or the env's own estimates.
+        ([`centered_velocities`][ilc.trials.centered_velocities]) or the env's own estimates.
     start : (4,) array or None
         Start exactly at this (θ1, θ2, θ̇1, θ̇2) instead of the reset's noisy hanging state.
     """

@@ -1,10 +1,10 @@
 """Plugin ilc, layer 1: the learning's update from a trial on the plant (Section 2.2, step 3).
 
-The Newton step of Section 2.1 (:mod:`ilc.openloop`) with the *measured* end-point
+The Newton step of Section 2.1 ([`ilc.openloop`][]) with the *measured* end-point
 error and the gradient of the model linearized along the *measured* trajectory and
 the *applied* (saturated) input: the measured (θ, θ̇) are turned into the model's
 Hamiltonian state with the model's M(θ2), and the step Jacobians A_k, B_k are
-evaluated there (:func:`jacobians_along`), not along the model's own rollout. The
+evaluated there ([`jacobians_along`][ilc.update.jacobians_along]), not along the model's own rollout. The
 penalty row is that of the commanded input Ψλ.
 """
 

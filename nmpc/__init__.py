@@ -1,14 +1,14 @@
 """Plugin nmpc, layer 4: the gradient-based NMPC of Jung & Wen (2003), Section 3, for rip-gym.
 
-- :mod:`nmpc.receding`: one receding-horizon sample, compiled (the Newton step of
-  :mod:`rip_gym.model.shooting`, the saturated first input, the shift);
-- :mod:`nmpc.policy`: :class:`NMPCPolicy` (``env``) around it, fed the measured state (the
+- [`nmpc.receding`][]: one receding-horizon sample, compiled (the Newton step of
+  [`rip_gym.model.shooting`][], the saturated first input, the shift);
+- [`nmpc.policy`][]: [`NMPCPolicy`][nmpc.policy.NMPCPolicy] (``env``) around it, fed the measured state (the
   env's velocity estimates), the registry's ``"nmpc-alone-washout"``;
-- :mod:`nmpc.observed`: :class:`ObservedNMPCPolicy`, the same NMPC fed the linear
+- [`nmpc.observed`][]: [`ObservedNMPCPolicy`][nmpc.observed.ObservedNMPCPolicy], the same NMPC fed the linear
   observer's estimate near the top, as the paper ran it, the registry's ``"nmpc-alone"``;
-- :mod:`nmpc.hybrid`: :data:`make_nmpc_hybrid`, the NMPC handing over to the linear
+- [`nmpc.hybrid`][]: `make_nmpc_hybrid`, the NMPC handing over to the linear
   balancer near the top, the registry's ``"nmpc"``;
-- :mod:`nmpc.robust`: :func:`make_robust_nmpc`, NMPC alone with the extended Kalman filter
+- [`nmpc.robust`][]: [`make_robust_nmpc`][nmpc.robust.make_robust_nmpc], NMPC alone with the extended Kalman filter
   and the horizon shortened near the top, the registry's ``"nmpc-robust"``.
 """
 

@@ -3,28 +3,28 @@
 Section 4.2.3: "For the NMPC control system, the washout filter is used. When the
 pendulum is near the vertical equilibrium, a full order linear observer is used." So in
 Figures 3-6 the NMPC alone saw washout velocities during the swing-up and an
-observer's estimate near the top. :class:`ObservedNMPCPolicy`, the registry's
-``"nmpc-alone"``, is that: the same NMPC (:func:`nmpc.receding.nmpc_row_k`, the one of
-:class:`~nmpc.policy.NMPCPolicy`) fed
+observer's estimate near the top. [`ObservedNMPCPolicy`][nmpc.observed.ObservedNMPCPolicy], the registry's
+``"nmpc-alone"``, is that: the same NMPC ([`nmpc.receding.nmpc_row_k`][], the one of
+[`NMPCPolicy`][nmpc.policy.NMPCPolicy]) fed
 
 - outside the region, the measured state: encoder angles and the env's velocity
   estimates (washout by default);
 - inside it, x̂[k|k] of the balancer's full-order observer, the current-form
   steady-state Kalman filter on the encoder angles of
-  :class:`~rip_gym.policies.balancer.LQRBalancer` (its Ad, Bd, M; its LQR gain is
+  [`LQRBalancer`][rip_gym.policies.balancer.LQRBalancer] (its Ad, Bd, M; its LQR gain is
   not used). As at the balancer's hand-over the filter starts at the measured state on
-  entry, takes each sample's angles (:func:`~rip_gym.estimation.kalman.filter_update_k`)
+  entry, takes each sample's angles ([`filter_update_k`][rip_gym.estimation.kalman.filter_update_k])
   and predicts with the torque the plant receives, the NMPC's saturated output
-  (:func:`~rip_gym.estimation.kalman.filter_predict_k`).
+  ([`filter_predict_k`][rip_gym.estimation.kalman.filter_predict_k]).
 
 The region is the balancer hand-over's, with its hysteresis
-(:func:`~rip_gym.policies.hybrid.next_mode_k`): entered inside the capture region
+([`next_mode_k`][rip_gym.policies.hybrid.next_mode_k]): entered inside the capture region
 (|wrap(θ2 − π/2)| < 0.3 rad and |θ̇2| < 30 rad/s by default), left when
 |wrap(θ2 − π/2)| > release (0.6 rad), both on the measured state. Only the estimate
 changes at the border: the NMPC keeps its input sequence.
 
 The washout-only NMPC stays registered as ``"nmpc-alone-washout"``
-(:class:`~nmpc.policy.NMPCPolicy`).
+([`NMPCPolicy`][nmpc.policy.NMPCPolicy]).
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def observed_nmpc_batch_k(oconsts, modes, bconsts, brows, consts, rows, work, st
     the region, the observer's estimate; those in `starts` start afresh first.
 
     ``oconsts`` is ``(capture angle, rate, arm rate, release)``, ``modes`` (n,) int8 the
-    codes of :data:`ESTIMATES`; ``bconsts, brows`` are the balancer's, ``consts, rows,
+    codes of `ESTIMATES`; ``bconsts, brows`` are the balancer's, ``consts, rows,
     work`` the NMPC's.
     """
     angle, rate, arm_rate, release = oconsts
@@ -101,18 +101,18 @@ class ObservedNMPCPolicy(BatchPolicy):
         The model of the NMPC and of the observer (``rip_gym.model.params.get_params``).
     capture : CaptureRegion or mapping
         Where the observer's estimate takes over, on the measured state (default
-        :data:`~rip_gym.policies.hybrid.DEFAULT_CAPTURE`, the balancer hand-over's).
+        `DEFAULT_CAPTURE`, the balancer hand-over's).
     release : float
         Pendulum angle error (rad) beyond which the measured state is fed again; it
         must exceed the capture angle (the hysteresis).
     acceleration_noise : pair of floats
         The observer's process-noise standard deviations (rad/s²) on (θ̈1, θ̈2)
-        (:class:`~rip_gym.policies.balancer.LQRBalancer`'s).
+        ([`LQRBalancer`][rip_gym.policies.balancer.LQRBalancer]'s).
     angle_noise : float or pair of floats
         The observer's measurement-noise standard deviation (rad) of each angle; default
         a 1024-count encoder's rounding error.
     **nmpc
-        Keywords of :class:`~nmpc.policy.NMPCPolicy` (horizon, gamma, u_max, saturation, …).
+        Keywords of [`NMPCPolicy`][nmpc.policy.NMPCPolicy] (horizon, gamma, u_max, saturation, …).
 
     Attributes
     ----------
@@ -172,12 +172,12 @@ class ObservedNMPCPolicy(BatchPolicy):
 
     @property
     def modes(self) -> np.ndarray:
-        """Each env's :attr:`mode` (n,)."""
+        """Each env's [`mode`][nmpc.observed.ObservedNMPCPolicy.mode] (n,)."""
         return np.array(ESTIMATES)[self._modes]
 
     @property
     def last_solve_info(self) -> dict[str, float]:
-        """Diagnostics of env 0's last NMPC sample (:attr:`nmpc.policy.NMPCPolicy.last_solve_info`)."""
+        """Diagnostics of env 0's last NMPC sample ([`nmpc.policy.NMPCPolicy.last_solve_info`][])."""
         return self.nmpc.last_solve_info
 
     def __repr__(self) -> str:

@@ -1,8 +1,8 @@
 """Plugin nmpc, layer 4: the paper's NMPC (Jung & Wen, Section 3) as a rip-gym policy.
 
-Each call of :meth:`NMPCPolicy.act` turns the measured state (encoder angles, washout
+Each call of `NMPCPolicy.act` turns the measured state (encoder angles, washout
 velocities in the default env) into the Hamiltonian state through the model's M(θ2),
-takes one Newton step on the horizon's input sequence (:mod:`nmpc.receding`), applies
+takes one Newton step on the horizon's input sequence ([`nmpc.receding`][]), applies
 the first input saturated to ±0.45 N·m, and shifts the sequence by one sample,
 appending the equilibrium input u_d.
 
@@ -54,13 +54,13 @@ PARALLEL_FROM = 16
 #: paper's, which adds rad² to (kg·m²/s)², so the momentum errors barely count; "weighted"
 #: ``e_θ1² + e_θ2² + τ² ‖M(θ_d)⁻¹ e_p‖² + z``, the momentum errors as rate errors at the
 #: target weighed by τ = ``velocity_weight``, as ILC's merit weighs its rate errors
-#: (:func:`rip_gym.model.shooting.momentum_weight`). Only the Armijo test changes.
+#: ([`rip_gym.model.shooting.momentum_weight`][]). Only the Armijo test changes.
 MERITS = ("plain", "weighted")
 
 
 @numba.njit(cache=True, nogil=True)
 def nmpc_hybrid_k(hconsts, hrows, bconsts, brows, consts, rows, work, states, starts, torques, first, stride):
-    """The hand-over to the balancer (:func:`~rip_gym.policies.hybrid.hybrid_turn_k`) with the NMPC
+    """The hand-over to the balancer ([`hybrid_turn_k`][rip_gym.policies.hybrid.hybrid_turn_k]) with the NMPC
     outside its reign, for the envs first, first + stride, …: the paper's NMPC + balancer."""
     for i in range(first, states.shape[0], stride):
         turn = hybrid_turn_k(hconsts, hrows, bconsts, brows, i, states[i], starts[i], torques)
@@ -106,14 +106,14 @@ class NMPCPolicy(BatchPolicy):
         ``"current"`` (beyond the paper): the upright nearest to the measured angle,
         unwrapped, so a plan that turns over once more has an error of 2π.
     merit : {"plain", "weighted"}
-        The step size's merit (:data:`MERITS`); "plain" is the paper's.
+        The step size's merit (`MERITS`); "plain" is the paper's.
     velocity_weight : float
         τ (s) of the weighted merit: a rate error counts as the angle it makes in τ
         (ILC's default, 0.1 s); unused with "plain".
     coulomb_width : float or None
         Beyond the paper: the model carries the Coulomb friction of `params` (Fc1, Fc2),
         its sign smoothed over ± this many rad/s
-        (:func:`rip_gym.model.dynamics.with_coulomb`); None (default): viscous only.
+        ([`rip_gym.model.dynamics.with_coulomb`][]); None (default): viscous only.
 
     Attributes
     ----------
@@ -130,7 +130,7 @@ class NMPCPolicy(BatchPolicy):
     """
 
     parallel_from = PARALLEL_FROM
-    #: Its compiled hand-over to the balancer, for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
+    #: Its compiled hand-over to the balancer, for [`HybridPolicy`][rip_gym.policies.hybrid.HybridPolicy].
     hybrid_kernel = staticmethod(nmpc_hybrid_k)
 
     def __init__(

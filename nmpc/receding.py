@@ -1,26 +1,26 @@
 """Plugin nmpc, layer 1: one receding-horizon sample of the paper's NMPC (Section 3), compiled.
 
-Everything here is a function of arrays; :mod:`nmpc.policy` wraps it for the env. The
-internal model is the discrete map ``x⁺ = F(x, u)`` of :mod:`rip_gym.model.discrete`
+Everything here is a function of arrays; [`nmpc.policy`][] wraps it for the env. The
+internal model is the discrete map ``x⁺ = F(x, u)`` of [`rip_gym.model.discrete`][]
 (Euler, the paper's finite difference, by default) on the Hamiltonian state
 x = (θ1, θ2, p1, p2), with viscous friction only. With the pulse basis the M inputs of
-the horizon are the unknowns, and each sample (:func:`nmpc_step_k`)
+the horizon are the unknowns, and each sample ([`nmpc_step_k`][nmpc.receding.nmpc_step_k])
 
 1. turns the measured (θ1, θ2, θ̇1, θ̇2) into x_k with the model's M(θ2);
 2. takes one Newton step with Armijo halving on the input sequence toward the
    predicted end-point error ``e = φ_M(x_k, u) − x_d`` = 0 with the exterior penalty
-   ``γ (|u| − u_max)²`` (:func:`rip_gym.model.shooting.newton_step_k`; its module
+   ``γ (|u| − u_max)²`` ([`rip_gym.model.shooting.newton_step_k`][]; its module
    docstring has the safeguards). Section 3 asks the predicted error to decrease
    strictly at every step, so if no step down to ``min_step`` decreases the merit the
    sequence is kept (η = 0); Section 2's "until the minimum step size is reached" is the
    ILC rule. Beyond the paper, the pendulum may aim at the upright nearest to its
-   measured angle, unwrapped, instead of any upright (:data:`BRANCHES`);
+   measured angle, unwrapped, instead of any upright (`BRANCHES`);
 3. applies the first input, saturated, and shifts: the sequence drops its first element
-   and appends the equilibrium input u_d (:func:`shift_k`, :func:`equilibrium_input`).
+   and appends the equilibrium input u_d ([`shift_k`][nmpc.receding.shift_k], [`equilibrium_input`][nmpc.receding.equilibrium_input]).
 
-:func:`nmpc_row_k` takes that sample for one env of a batch, each env with its own
+[`nmpc_row_k`][nmpc.receding.nmpc_row_k] takes that sample for one env of a batch, each env with its own
 input sequence and diagnostics and each thread with its own work arrays;
-:func:`nmpc_batch_k` for every env of a batch in one call.
+[`nmpc_batch_k`][nmpc.receding.nmpc_batch_k] for every env of a batch in one call.
 """
 
 from __future__ import annotations
@@ -49,11 +49,11 @@ __all__ = [
     "shift_k",
 ]
 
-#: Entries of the diagnostics vector of :func:`nmpc_step_k`: those of the Newton step,
+#: Entries of the diagnostics vector of [`nmpc_step_k`][nmpc.receding.nmpc_step_k]: those of the Newton step,
 #: then the applied (saturated) first input (N·m).
 INFO_FIELDS = (*STEP_FIELDS, "torque")
 _TORQUE = len(STEP_FIELDS)
-#: Layout of the float configuration vector of :func:`nmpc_step_k`.
+#: Layout of the float configuration vector of [`nmpc_step_k`][nmpc.receding.nmpc_step_k].
 CFG_FIELDS = ("dt", "gamma", "u_max", "saturation", "damping", "min_step", "u_d")
 #: Layout of its integer configuration vector.
 ICFG_FIELDS = ("method", "steps", "branch")
@@ -76,12 +76,12 @@ def shift_k(u, ud):
 def nmpc_step_k(k, cfg, icfg, xd, weight, state, u, X, A, B, S, W, info):
     """One NMPC sample: measured (θ1, θ2, θ̇1, θ̇2) → applied torque; u updated and shifted.
 
-    ``cfg`` and ``icfg`` hold :data:`CFG_FIELDS` and :data:`ICFG_FIELDS` (two arrays,
+    ``cfg`` and ``icfg`` hold `CFG_FIELDS` and `ICFG_FIELDS` (two arrays,
     since numba unboxes every argument on every call). The Newton step works on the
     first m = icfg[1] entries of u (the active horizon, with work arrays sized for m);
     then the whole of u is shifted, so entries beyond m pass through unchanged.
-    ``weight`` is the merit's (:func:`rip_gym.model.shooting.newton_step_k`: empty for
-    the plain ``‖e‖² + z``, W (2, 2) for the weighted one). ``info`` gets :data:`INFO_FIELDS`. Returns NaN, with u untouched, if the state is
+    ``weight`` is the merit's ([`rip_gym.model.shooting.newton_step_k`][]: empty for
+    the plain ``‖e‖² + z``, W (2, 2) for the weighted one). ``info`` gets `INFO_FIELDS`. Returns NaN, with u untouched, if the state is
     not finite.
     """
     for i in range(4):
@@ -111,7 +111,7 @@ def nmpc_step_k(k, cfg, icfg, xd, weight, state, u, X, A, B, S, W, info):
 # sequences (n, M) and the diagnostics (n, len(INFO_FIELDS)); its constants: ``(k, cfg,
 # icfg, icfg_near, xd, near_threshold, weight)``, with the integer configurations of the
 # full horizon and of the short one near the top and the merit's weight; a thread's work arrays: ``(full, near)``,
-# the arrays of :func:`nmpc_step_k` for each of the two horizons.
+# the arrays of [`nmpc_step_k`][nmpc.receding.nmpc_step_k] for each of the two horizons.
 
 
 @numba.njit(cache=True)
@@ -124,7 +124,7 @@ def nmpc_reset_row_k(rows, i):
 
 @numba.njit(cache=True)
 def nmpc_row_k(consts, rows, work, i, state):
-    """One NMPC sample of env i (:func:`nmpc_step_k`): the short horizon within near_threshold of the target."""
+    """One NMPC sample of env i ([`nmpc_step_k`][nmpc.receding.nmpc_step_k]): the short horizon within near_threshold of the target."""
     k, cfg, icfg, icfg_near, xd, near, weight = consts
     U, info = rows
     short = icfg_near[1] != icfg[1] and abs(wrap_k(state[1] - xd[1])) < near

@@ -6,13 +6,13 @@ hold the experiment plant with 1024-count encoders, NMPC alone (no hand-over to 
 balancer), each part one of its suspects answered:
 
 - **the velocity estimate**: the extended Kalman filter on the model
-  (:class:`~rip_gym.estimation.ekf.ExtendedKalman`), trusting the model more than its
-  defaults (:data:`ESTIMATOR`'s acceleration noise 1 and 2 rad/s²);
+  ([`ExtendedKalman`][rip_gym.estimation.ekf.ExtendedKalman]), trusting the model more than its
+  defaults (`ESTIMATOR`'s acceleration noise 1 and 2 rad/s²);
 - **the arm's friction**: the filter carries the arm's disturbance torque (the Coulomb
   friction and the viscous friction's error), and the NMPC's torque has it taken off, so
   that the plant's arm is the model's (``compensate``);
 - **the horizon near the top** (the paper's reference [20]): T = 0.4 s while the pendulum
-  is more than :data:`NEAR_THRESHOLD` from upright, :data:`HORIZON_NEAR` within it, so a
+  is more than `NEAR_THRESHOLD` from upright, `HORIZON_NEAR` within it, so a
   velocity error grows by sinh(λT)/λ ≈ 0.67 s instead of 13 s before the horizon's end.
 """
 
@@ -28,13 +28,13 @@ from rip_gym.policies.estimated import EstimatedPolicy, with_estimator
 
 __all__ = ["ESTIMATOR", "HORIZON_NEAR", "NEAR_THRESHOLD", "make_robust_nmpc"]
 
-#: The estimator's spec (:func:`rip_gym.policies.estimated.estimator_of`).
+#: The estimator's spec ([`rip_gym.policies.estimated.estimator_of`][]).
 ESTIMATOR: Mapping[str, Any] = {
     "name": "ekf", "acceleration_noise": (1.0, 2.0), "disturbance_noise": 0.1, "compensate": True,
 }  # fmt: skip
 #: The horizon (s) near the top.
 HORIZON_NEAR = 0.2
-#: Pendulum angle error (rad) within which the horizon is :data:`HORIZON_NEAR`: wide, so the
+#: Pendulum angle error (rad) within which the horizon is `HORIZON_NEAR`: wide, so the
 #: pendulum is braked before it reaches the top rather than as it passes it.
 NEAR_THRESHOLD = 1.2
 
@@ -53,11 +53,11 @@ def make_robust_nmpc(
     env : gym.Env
         A rip-gym env or rig.
     estimator : str or mapping
-        The estimator's spec (default :data:`ESTIMATOR`).
+        The estimator's spec (default `ESTIMATOR`).
     horizon_near, near_threshold : float
-        :class:`~nmpc.policy.NMPCPolicy`'s (defaults :data:`HORIZON_NEAR`, :data:`NEAR_THRESHOLD`).
+        [`NMPCPolicy`][nmpc.policy.NMPCPolicy]'s (defaults `HORIZON_NEAR`, `NEAR_THRESHOLD`).
     **nmpc
-        Further keywords of :class:`~nmpc.policy.NMPCPolicy` (``horizon``, ``params``, ...).
+        Further keywords of [`NMPCPolicy`][nmpc.policy.NMPCPolicy] (``horizon``, ``params``, ...).
     """
     policy = NMPCPolicy(env, horizon_near=horizon_near, near_threshold=near_threshold, **nmpc)
     return with_estimator(policy, env, estimator)

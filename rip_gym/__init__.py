@@ -7,7 +7,7 @@ vector env, so ``gym.make("RotaryInvertedPendulum-v1")`` and
 
 ``RotaryInvertedPendulumRig-v1`` is a real rig (or the emulated one) behind the same spaces:
 ``gym.make("RotaryInvertedPendulumRig-v1", device="socket://127.0.0.1:5555")``
-(:class:`rip_gym.rig.env.RigEnv`).
+([`rip_gym.rig.env.RigEnv`][]).
 
 ``RotaryInvertedPendulum-v0`` is the same env with the settings before the calibration
 study (``experiments.calibrate``): a washout cutoff of 100 rad/s instead of 200, so that

@@ -1,5 +1,5 @@
 """Layer 0: the rules for what users give, in every layer: a number is a real number, and a
-batch changes its size only where every env starts (:func:`batch_resized`).
+batch changes its size only where every env starts ([`batch_resized`][rip_gym.checks.batch_resized]).
 
 A real number is an ``int``, a ``float`` or a NumPy integer or floating scalar; not a
 bool (``True`` is not a length or a torque), not a string (``"0.1"`` is not

@@ -48,7 +48,7 @@ def atomic_open(path: str | os.PathLike[str]) -> Iterator[IO[bytes]]:
     in place. The temporary file is opened with mode 0o666 (less the umask), so the
     result gets the permissions an ordinary ``open`` would give it.
     Missing parent folders are made; temporary files that killed writers left
-    (:func:`stale_temporaries`) are removed.
+    ([`stale_temporaries`][rip_gym.files.stale_temporaries]) are removed.
     """
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

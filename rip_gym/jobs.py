@@ -1,7 +1,7 @@
 """Layer 0: independent jobs run in this process, in a local pool of worker processes, or on Ray.
 
 Comparisons (one job a policy and scenario) and training sweeps (one job a seed) hand
-their jobs to :func:`run_jobs` and get each result as it is finished, whatever the
+their jobs to [`run_jobs`][rip_gym.jobs.run_jobs] and get each result as it is finished, whatever the
 backend, so that they can cache it at once. The backends:
 
 ``"local"`` (default)

@@ -1,9 +1,9 @@
 """Layer 0: trajectory plots in the layout of Jung & Wen's figures.
 
-:func:`plot_trajectory` stacks the four states and the torque over a shared time
+[`plot_trajectory`][rip_gym.plotting.plot_trajectory] stacks the four states and the torque over a shared time
 axis, optionally with further runs (e.g. experiments over a simulation) overlaid.
 
-The figure is drawn on a :class:`matplotlib.figure.Figure` with its own Agg canvas,
+The figure is drawn on a `matplotlib.figure.Figure` with its own Agg canvas,
 not through ``pyplot``: no backend is selected and no global matplotlib state is
 touched, so importing or calling this module never disturbs an interactive session
 or a notebook, and it works without a display.

@@ -2,7 +2,7 @@
 
 Training, learning and comparisons stop the same way on Ctrl-C and on ``kill``: their
 handlers of ``KeyboardInterrupt`` write what is finished and exit; a worker process
-never sees Ctrl-C (it is held while the worker starts, :func:`interrupts_held`, and
+never sees Ctrl-C (it is held while the worker starts, [`interrupts_held`][rip_gym.signals.interrupts_held], and
 ignored from then on: its parent stops it) and is killed by the kernel if its parent
 dies, even by SIGKILL, so that none outlives the job.
 """
@@ -44,7 +44,7 @@ def interrupts_held() -> Iterator[None]:
     """Ctrl-C held back (blocked) in this thread, and in the processes it starts meanwhile.
 
     A worker started within inherits the block, so that a Ctrl-C while it is still
-    importing prints no traceback of its own (:func:`worker_process` then drops it);
+    importing prints no traceback of its own ([`worker_process`][rip_gym.signals.worker_process] then drops it);
     this process receives a Ctrl-C that came meanwhile when the block ends.
     """
     if not hasattr(signal, "pthread_sigmask"):  # Windows: nothing to hold

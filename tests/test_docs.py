@@ -9,6 +9,11 @@ sources: a module's ``__all__`` where it has one (a name it imports stands for t
 definition it imports), else its names without a leading underscore, as the handler's
 ``public`` filter shows them. Each must have a docstring and its own anchor in the built
 reference.
+
+The docstrings are Markdown, as the handler renders them: a cross-reference is
+``[`name`][module.name]`` (or ``[`module.name`][]``), code is in backticks, a code
+block is indented after a line ending in one colon. A Sphinx role (``:func:`name```)
+or literal-block marker (``::``) would show on the site as text.
 """
 
 import ast
@@ -102,6 +107,25 @@ def test_every_public_module_function_and_class_is_in_the_api_reference(site):
         anchors |= set(re.findall(r'id="([\w.]+)"', page.read_text(encoding="utf-8")))
     missing = sorted((set(MODULES) | set(PUBLIC)) - anchors)
     assert not missing, "not in the API reference (docs/api/*.md):\n" + "\n".join(missing)
+
+
+# a role as the Markdown renders it (its target in <code>), or a line's closing "::"
+SPHINX_MARKUP = re.compile(r":(?:py:)?(?:class|func|meth|mod|attr|data|obj|exc|const|ref):(?:<code>|`)|::</p>")
+
+
+def test_the_site_shows_no_sphinx_markup(site):
+    found = [
+        f"{page.relative_to(site).as_posix()}: {m.group(0)!r}"
+        for page in sorted(site.rglob("*.html"))
+        for m in SPHINX_MARKUP.finditer(page.read_text(encoding="utf-8"))
+    ]
+    assert not found, f"{len(found)} Sphinx roles or markers shown as text:\n" + "\n".join(found[:20])
+
+
+def test_the_markup_pattern_finds_a_role_and_a_marker_as_the_site_would_show_them():
+    assert SPHINX_MARKUP.search("as in :func:<code>rip_gym.evaluation.evaluate.evaluate</code>")
+    assert SPHINX_MARKUP.search("with generalized momentum <code>p</code>::</p>")
+    assert not SPHINX_MARKUP.search('<a class="autorefs autorefs-internal" href="#x"><code>evaluate</code></a>: ok</p>')
 
 
 def test_the_readmes_links_reach_their_files():

@@ -1,4 +1,4 @@
-"""Layer 7: ``rip-gym compare``, every policy in every scenario over the same seeds (:mod:`rip_gym.evaluation.compare`)."""
+"""Layer 7: ``rip-gym compare``, every policy in every scenario over the same seeds ([`rip_gym.evaluation.compare`][])."""
 
 from __future__ import annotations
 
@@ -37,7 +37,7 @@ __all__ = ["configure", "exit_status", "interrupted", "run"]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``rip-gym compare`` to `parser` and set :func:`run` as its ``run``."""
+    """Add the options of ``rip-gym compare`` to `parser` and set [`run`][rip_gym.cli.compare.run] as its ``run``."""
     parser.add_argument(
         "--policies", type=policy_specs, metavar="A,B,...",
         help=f"{POLICY_SPECS_HELP} (default: every registered controller; those that cannot be built here are skipped)",

@@ -22,7 +22,7 @@ __all__ = ["configure", "evaluate"]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``rip-gym evaluate`` to `parser` and set :func:`evaluate` as its ``run``."""
+    """Add the options of ``rip-gym evaluate`` to `parser` and set [`evaluate`][rip_gym.cli.evaluate.evaluate] as its ``run``."""
     add_policy(parser, f"registered policy: {policies_help()}")
     parser.add_argument("--episodes", type=integer(1), default=10, help="number of episodes (default 10)")
     parser.add_argument(

@@ -2,8 +2,8 @@
 
 A subcommand is a function ``configure(parser)`` that adds its options to an
 ``argparse`` parser, sets its ``description`` and ``parser.set_defaults(run=fn)``, where
-``fn(args) -> int`` is the exit code. rip-gym's own are listed in :data:`COMMANDS`;
-a plugin declares its own in its package metadata, as ``ilc`` declares ``learn``::
+``fn(args) -> int`` is the exit code. rip-gym's own are listed in `COMMANDS`;
+a plugin declares its own in its package metadata, as ``ilc`` declares ``learn``:
 
     [project.entry-points."rip_gym.commands"]
     learn = "ilc.cli:configure_parser"
@@ -94,7 +94,7 @@ def _parser(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.A
 
 
 def _import_plugins(modules: Sequence[str]) -> None:
-    """:func:`import_plugins`, with the current folder searched last: the ``rip-gym``
+    """[`import_plugins`][rip_gym.policies.registry.import_plugins], with the current folder searched last: the ``rip-gym``
     script, unlike ``python -c``, does not search it (compare's workers get the path too)."""
     if (modules or os.environ.get(PLUGINS_VARIABLE)) and os.getcwd() not in sys.path:
         sys.path.append(os.getcwd())

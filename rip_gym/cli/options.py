@@ -5,9 +5,9 @@ file is written: one line on stderr naming the option, what was given and what i
 allowed, and exit status 2.
 
 The conventions every subcommand keeps: the policy is the first word (``rip-gym
-evaluate nmpc``) or ``--policy NAME`` (:func:`add_policy`); ``--seeds`` is a count N
-from ``--seed`` on, or the seeds themselves, ``A-B`` or ``A,B,...`` (:func:`seeds`);
-``--help`` ends with two examples (:func:`add_examples`).
+evaluate nmpc``) or ``--policy NAME`` ([`add_policy`][rip_gym.cli.options.add_policy]); ``--seeds`` is a count N
+from ``--seed`` on, or the seeds themselves, ``A-B`` or ``A,B,...`` ([`seeds`][rip_gym.cli.options.seeds]);
+``--help`` ends with two examples ([`add_examples`][rip_gym.cli.options.add_examples]).
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ def add_examples(parser: argparse.ArgumentParser, *examples: str) -> None:
 def add_policy(parser: argparse.ArgumentParser, text: str, default: str | None = None) -> None:
     """The policy of a command: its first word (``rip-gym evaluate nmpc``) or ``--policy NAME``.
 
-    :func:`chosen_policy` reads it; `default` is the policy when neither is given (None:
+    [`chosen_policy`][rip_gym.cli.options.chosen_policy] reads it; `default` is the policy when neither is given (None:
     one must be).
     """
     also = f"or --policy POLICY; default {default}" if default else "or --policy POLICY"
@@ -87,7 +87,7 @@ def add_policy(parser: argparse.ArgumentParser, text: str, default: str | None =
 
 
 def chosen_policy(args: argparse.Namespace) -> str:
-    """The policy named as the first word or by ``--policy`` (:func:`add_policy`), or its default.
+    """The policy named as the first word or by ``--policy`` ([`add_policy`][rip_gym.cli.options.add_policy]), or its default.
 
     Raises
     ------
@@ -118,7 +118,7 @@ def seeds(text: str) -> int | list[int]:
 
 
 def seed_list(given: int | list[int], seed: int | None) -> list[int]:
-    """The seeds of ``--seeds`` (`given`, from :func:`seeds`) and ``--seed`` (`seed`, None if not given).
+    """The seeds of ``--seeds`` (`given`, from [`seeds`][rip_gym.cli.options.seeds]) and ``--seed`` (`seed`, None if not given).
 
     Raises
     ------
@@ -155,7 +155,7 @@ def policy_specs(text: str) -> list[str]:
 
 
 def add_key_values(parser: argparse.ArgumentParser, option: str, text: str) -> None:
-    """A repeatable ``option KEY=VALUE`` (parsed later by :mod:`rip_gym.envs.make`)."""
+    """A repeatable ``option KEY=VALUE`` (parsed later by [`rip_gym.envs.make`][])."""
     parser.add_argument(option, action="append", default=[], metavar="KEY=VALUE", help=text)
 
 
@@ -240,7 +240,7 @@ def output_file(text: str) -> pathlib.Path:
 
 
 def output_file_ending(suffix: str, why: str) -> Callable[[str], pathlib.Path]:
-    """An argparse type: an :func:`output_file` whose name ends in `suffix` (`why` says what needs it)."""
+    """An argparse type: an [`output_file`][rip_gym.cli.options.output_file] whose name ends in `suffix` (`why` says what needs it)."""
 
     def parse(text: str) -> pathlib.Path:
         if not text.endswith(suffix):
@@ -273,7 +273,7 @@ def add_cached_output(parser: argparse.ArgumentParser, default: str) -> None:
 
 
 def add_jobs(parser: argparse.ArgumentParser, what: str) -> None:
-    """``--workers``, ``--backend`` and ``--address``: where the `what` run (:func:`rip_gym.jobs.run_jobs`)."""
+    """``--workers``, ``--backend`` and ``--address``: where the `what` run ([`rip_gym.jobs.run_jobs`][])."""
     parser.add_argument(
         "--workers", type=integer(1), default=2,
         help=f"{what} run at once: worker processes, or CPUs of a local Ray instance (default 2)",

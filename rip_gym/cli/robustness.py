@@ -1,6 +1,6 @@
 """Layer 7: ``rip-gym robustness``, controllers scored on sweeps of one factor each.
 
-The suite and its scores are :mod:`rip_gym.evaluation.robustness`'s.
+The suite and its scores are [`rip_gym.evaluation.robustness`][]'s.
 """
 
 from __future__ import annotations
@@ -49,7 +49,7 @@ def _criteria(text: str) -> list[str]:
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``rip-gym robustness`` to `parser` and set :func:`run` as its ``run``."""
+    """Add the options of ``rip-gym robustness`` to `parser` and set [`run`][rip_gym.cli.robustness.run] as its ``run``."""
     parser.description = (
         f"{parser.description}\n\nThe criteria (each {LEVELS} levels by default):\n"
         + "\n".join(f"  {describe(c)}" for c in CRITERIA)
@@ -94,7 +94,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """``rip-gym robustness``: run the suite, print the leaderboard, write the outputs.
 
-    Returns the exit status of :func:`rip_gym.cli.compare.run`, for the same reasons;
+    Returns the exit status of [`rip_gym.cli.compare.run`][], for the same reasons;
     raises ValueError for an unknown policy or a policy argument its entry point does
     not take, before anything runs.
     """

@@ -37,7 +37,7 @@ SENSING = ("dt", "torque_limit", "encoder_counts", "velocity_estimator", "washou
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``rip-gym run`` to `parser` and set :func:`run_on_rig` as its ``run``."""
+    """Add the options of ``rip-gym run`` to `parser` and set [`run_on_rig`][rip_gym.cli.run.run_on_rig] as its ``run``."""
     parser.description = (
         "Run a registered policy in real time on a rig (RotaryInvertedPendulumRig-v1) with a live status "
         "line; write the run as the CSV that rip-gym identify reads (t,u,theta1,theta2,device_us,flags), "

@@ -33,7 +33,7 @@ SIMPLE_POLICIES = ("constant", "random")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the options of ``rip-gym simulate`` to `parser` and set :func:`simulate` as its ``run``."""
+    """Add the options of ``rip-gym simulate`` to `parser` and set [`simulate`][rip_gym.cli.simulate.simulate] as its ``run``."""
     simple = ", ".join(SIMPLE_POLICIES)
     add_policy(parser, f"{simple} torque, or a registered policy: {policies_help()}", default="nmpc")
     parser.add_argument(

@@ -43,7 +43,7 @@ _TRAIN_WATCH = (
 
 
 def configure(tr: argparse.ArgumentParser) -> None:
-    """Add the options of ``rip-gym train`` to `tr` and set :func:`train` as its ``run``."""
+    """Add the options of ``rip-gym train`` to `tr` and set [`train`][rip_gym.cli.train.train] as its ``run``."""
     tr.formatter_class = HelpFormatter
     tr.epilog = (
         "default hyperparameters (override with --hp KEY=VALUE; see rip_gym/training/hyperparameters.py for why):\n"
@@ -89,8 +89,8 @@ def configure(tr: argparse.ArgumentParser) -> None:
 
 
 def train(args: argparse.Namespace) -> int:
-    """Train a stable-baselines3 baseline on the native vector env (:mod:`rip_gym.training.train`),
-    or one run per seed of ``--seeds`` (:mod:`rip_gym.training.sweep`); returns the exit code."""
+    """Train a stable-baselines3 baseline on the native vector env ([`rip_gym.training.train`][]),
+    or one run per seed of ``--seeds`` ([`rip_gym.training.sweep`][]); returns the exit code."""
     config = TrainConfig(
         algo=args.algo,
         total_steps=args.steps,

@@ -1,5 +1,5 @@
 """Layer 3: what the single and the vector env share: the action space and its check, the
-checks of ``reset``'s seed and options, the runaway's warning, and :class:`SimulatorBacked`, the
+checks of ``reset``'s seed and options, the runaway's warning, and [`SimulatorBacked`][rip_gym.envs.common.SimulatorBacked], the
 simulator's settings as properties and the drawing of its rigs."""
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ SEED = "None or an integer >= 0 (int or NumPy integer; not bool)"
 
 
 def check_seed(seed: Any) -> int | None:
-    """`seed` as an int (or None), or a ValueError unless it is :data:`SEED`."""
+    """`seed` as an int (or None), or a ValueError unless it is `SEED`."""
     if seed is None:
         return None
     if is_real(seed) and isinstance(seed, (int, np.integer)) and seed >= 0:
@@ -141,7 +141,7 @@ class RunawayWarning(UserWarning):
 def warn_runaway() -> None:
     """Warn that a step of the pendulum ran away and was not taken (the episode ends).
 
-    A plain :class:`RunawayWarning`, not Gymnasium's logger, whose colour codes would go
+    A plain [`RunawayWarning`][rip_gym.envs.common.RunawayWarning], not Gymnasium's logger, whose colour codes would go
     into a log file too.
     """
     warnings.warn(
@@ -155,7 +155,7 @@ def warn_runaway() -> None:
 
 class SimulatorBacked:
     """What the single and the vector env share: the settings of their
-    :class:`Simulator` in ``self.sim``, and the drawing of its rigs."""
+    [`Simulator`][rip_gym.sim.simulator.Simulator] in ``self.sim``, and the drawing of its rigs."""
 
     sim: Simulator
     _renderer: Any = None

@@ -35,7 +35,7 @@ __all__ = ["RotaryInvertedPendulumEnv", "action_space", "check_action"]
 class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]):
     """Swing-up and balance of the rotary inverted pendulum of Jung & Wen (2003).
 
-    Keywords (``settings``) are those of :class:`rip_gym.sim.simulator.Simulator`, described
+    Keywords (``settings``) are those of [`rip_gym.sim.simulator.Simulator`][], described
     below and in the README's table; an unknown one raises ``ValueError`` naming them.
 
     ## Description
@@ -71,11 +71,11 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     ``"exact"``; see ``rip_gym.sim.sensors``), plus optional ``velocity_noise`` (rad/s),
     clipped to ±100 rad/s.
 
-    ``obs_mode="trig"`` (default, for RL), ``Box(6,)``::
+    ``obs_mode="trig"`` (default, for RL), ``Box(6,)``:
 
         [cos θ1, sin θ1, cos θ2, sin θ2, θ̇1, θ̇2]
 
-    ``obs_mode="angles"`` (for classical controllers), ``Box(4,)``::
+    ``obs_mode="angles"`` (for classical controllers), ``Box(4,)``:
 
         [θ1, θ2, θ̇1, θ̇2],  angles wrapped to [−π, π)
 
@@ -84,7 +84,7 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
 
     ## Reward
     From the true state and the saturated action a ∈ [−1, 1], with ``reward_weights``
-    (defaults in ``rip_gym.sim.simulator.REWARD_WEIGHTS``)::
+    (defaults in ``rip_gym.sim.simulator.REWARD_WEIGHTS``):
 
         r = upright·sin θ2 − arm_angle·wrap(θ1)² − arm_velocity·θ̇1²
             − pendulum_velocity·θ̇2² − torque·a²
@@ -100,7 +100,7 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     ``torque_limit`` or ``torque_bias``) is not taken: the rig stays where the step
     began, the observation and reward are those of that state (finite, in the space),
     the episode terminates, ``info["runaway"]`` is True (the key is absent on other steps)
-    and a :class:`~rip_gym.envs.common.RunawayWarning` says so. ``reset(options={"state": ...})``
+    and a [`RunawayWarning`][rip_gym.envs.common.RunawayWarning] says so. ``reset(options={"state": ...})``
     refuses starts outside those ranges. No termination by default: the paper's arm travels
     −300°, so the arm is unlimited; ``arm_limit`` (rad) terminates an episode when
     |θ1| exceeds it.

@@ -26,14 +26,14 @@ def literal(text: str) -> Any:
 
 
 def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """Env keyword arguments from ``KEY=VALUE`` strings (``--env``); see :func:`parse_overrides`."""
+    """Env keyword arguments from ``KEY=VALUE`` strings (``--env``); see [`parse_overrides`][rip_gym.envs.make.parse_overrides]."""
     return parse_overrides(items, "--env")
 
 
 def parse_overrides(items: Sequence[str], option: str, example: str = "dt=0.004 or params.m2=0.05") -> dict[str, Any]:
     """Keyword arguments from the ``KEY=VALUE`` strings of a command-line `option`.
 
-    Values are Python literals (:func:`literal`) or else strings; a dotted key sets one
+    Values are Python literals ([`literal`][rip_gym.envs.make.literal]) or else strings; a dotted key sets one
     entry of a mapping: ``params.m2=0.05`` overrides one model parameter,
     ``policy_kwargs.net_arch=[64, 64]`` one entry of a hyperparameter's mapping.
 
@@ -75,7 +75,7 @@ def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:
 
 
 def make_vector_env(num_envs: int, **kwargs: Any) -> gym.vector.VectorEnv:
-    """The native vector env of `num_envs` rigs from the keywords of :func:`make_env`.
+    """The native vector env of `num_envs` rigs from the keywords of [`make_env`][rip_gym.envs.make.make_env].
 
     ``max_episode_steps`` defaults to the registered env's, so that sub-env i reset
     with seed s runs the episode that ``make_env(**kwargs)`` reset with seed s runs.

@@ -21,15 +21,15 @@ class SB3VecEnv(VecEnv):
     SB3 resets a finished sub-env in the same step and reports the last observation
     in ``infos[i]["terminal_observation"]`` (and a time-out in
     ``infos[i]["TimeLimit.truncated"]``), so the vector env runs in ``"SameStep"``
-    mode underneath. Keywords are those of :class:`RotaryInvertedPendulumVectorEnv`.
+    mode underneath. Keywords are those of [`RotaryInvertedPendulumVectorEnv`][rip_gym.envs.vector.RotaryInvertedPendulumVectorEnv].
 
     ``infos[i]`` holds ``"state"`` and ``"torque"`` (and with ``pushes``, ``"push"``) as the
     single env's info (at the
     end of an episode: its last step's, beside the terminal observation, and
     ``"runaway"`` if that step ran away); ``reset_infos[i]`` the info of sub-env i's
-    latest reset, by :meth:`reset` or at an episode's end, as ``DummyVecEnv``'s.
+    latest reset, by `reset` or at an episode's end, as ``DummyVecEnv``'s.
     ``set_options`` takes the single env's options (``{"state": ...}``), one dict for all
-    sub-envs or a list of one per sub-env, used by the next :meth:`reset` alone.
+    sub-envs or a list of one per sub-env, used by the next `reset` alone.
     ``env_method`` runs ``"reset"`` and ``"render"`` for the sub-envs in ``indices``
     alone; the sub-envs share one configuration, so other methods and ``set_attr``
     take ``indices`` only when they name every sub-env.

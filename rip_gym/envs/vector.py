@@ -1,6 +1,6 @@
 """Layer 3: the native vector environment.
 
-:class:`RotaryInvertedPendulumVectorEnv` steps ``num_envs`` rigs in one compiled pass
+[`RotaryInvertedPendulumVectorEnv`][rip_gym.envs.vector.RotaryInvertedPendulumVectorEnv] steps ``num_envs`` rigs in one compiled pass
 (in two halves on two threads from 256 rigs on) with the physics and sensors of the single env; it is
 what ``gym.make_vec("RotaryInvertedPendulum-v1", num_envs=N)`` returns. Sub-env i
 reset with seed s + i follows the single env reset with that seed, bit for bit.
@@ -37,7 +37,7 @@ __all__ = ["RotaryInvertedPendulumVectorEnv"]
 class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
     """``num_envs`` rotary inverted pendulums, batched.
 
-    Keywords as :class:`rip_gym.envs.env.RotaryInvertedPendulumEnv`, plus
+    Keywords as [`rip_gym.envs.env.RotaryInvertedPendulumEnv`][], plus
     ``max_episode_steps`` (default 1000: truncation, counted per sub-env) and
     ``autoreset_mode``: ``"NextStep"`` (default, Gymnasium 1.x's: the step after an
     episode's end resets that sub-env and returns its first observation with reward 0)

@@ -2,23 +2,23 @@
 
 ``make_estimator(name, env, **settings)`` builds one by name; every one takes the measured
 state a policy reads and the torque it applied, and returns (θ1, θ2, θ̇1, θ̇2)
-(:class:`~rip_gym.estimation.base.Estimator`):
+([`Estimator`][rip_gym.estimation.base.Estimator]):
 
 ``"euler"``, ``"washout"``
-    The env's velocity estimators on the angles (:mod:`rip_gym.estimation.difference`).
+    The env's velocity estimators on the angles ([`rip_gym.estimation.difference`][]).
 ``"kalman"``
-    The balancer's linear observer about the upright (:mod:`rip_gym.estimation.kalman`).
+    The balancer's linear observer about the upright ([`rip_gym.estimation.kalman`][]).
 ``"ekf"``
     The extended Kalman filter on the Appendix-B model, optionally with the arm's
-    disturbance torque as a state (:mod:`rip_gym.estimation.ekf`).
+    disturbance torque as a state ([`rip_gym.estimation.ekf`][]).
 ``"ukf"``
-    The EKF with the prediction by sigma points (:mod:`rip_gym.estimation.ukf`).
+    The EKF with the prediction by sigma points ([`rip_gym.estimation.ukf`][]).
 ``"mhe"``
     Moving horizon over the last samples, its arrival cost from the EKF
-    (:mod:`rip_gym.estimation.mhe`).
+    ([`rip_gym.estimation.mhe`][]).
 
 A policy takes one with ``make_policy(name, env, estimator="ekf")`` or
-``--policy-arg estimator=ekf`` (:func:`rip_gym.policies.estimated.with_estimator`).
+``--policy-arg estimator=ekf`` ([`rip_gym.policies.estimated.with_estimator`][]).
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ ESTIMATORS: dict[str, Callable[..., Estimator]] = {
 
 
 def estimator_names() -> list[str]:
-    """The estimators' names, in the order of :data:`ESTIMATORS`."""
+    """The estimators' names, in the order of [`ESTIMATORS`][rip_gym.estimation.ESTIMATORS]."""
     return list(ESTIMATORS)
 
 

@@ -1,7 +1,7 @@
 """Layer 3: the estimator interface: encoder angles and the applied torque in, (θ1, θ2, θ̇1, θ̇2) out.
 
 An estimator runs once a sample, for a batch of n envs as the policies do (the single env
-is the batch of one)::
+is the batch of one):
 
     estimates = estimator.estimate(measured, starts)   # (n, 4) from the measured (n, 4)
     estimator.applied(torques)                          # the torques (n,) held until the next sample
@@ -9,7 +9,7 @@ is the batch of one)::
 ``measured`` is what a policy reads from the observation: the encoder angles and the env's
 own velocity estimates. An estimator uses the angles every sample and the velocities only
 where an env starts (its first estimate), and its prediction over a sample uses the torque
-that :meth:`Estimator.applied` was told. Angles come out wrapped to [−π, π), as the
+that [`Estimator.applied`][rip_gym.estimation.base.Estimator.applied] was told. Angles come out wrapped to [−π, π), as the
 observation's are.
 """
 
@@ -46,22 +46,22 @@ def env_sensing(env: gym.Env) -> tuple[float, tuple[int, int], float]:
 class Estimator:
     """Base class of the estimators: per-env rows, one compiled kernel for the batch.
 
-    Subclasses set :attr:`name`, implement :meth:`_allocate` (their rows) and
-    :meth:`_estimate` (one kernel call over the batch).
+    Subclasses set `name`, implement `_allocate` (their rows) and
+    `_estimate` (one kernel call over the batch).
 
     Attributes
     ----------
     name : str
         The registry's name (``"ekf"``, ...).
     num_envs : int
-        Rows held: the batch of the last :meth:`estimate` (1 after :meth:`reset`).
+        Rows held: the batch of the last [`estimate`][rip_gym.estimation.base.Estimator.estimate] (1 after [`reset`][rip_gym.estimation.base.Estimator.reset]).
     last : (n,) ndarray
-        The torques (N·m) of :meth:`applied`, which the next prediction uses.
+        The torques (N·m) of [`applied`][rip_gym.estimation.base.Estimator.applied], which the next prediction uses.
     restarts : (n,) ndarray of int
         How often each env's estimate started again from its reading because it was no longer
         finite (only a filter does; its kernel counts them).
     restarted : (n,) bool ndarray
-        Where the last :meth:`estimate` started again (its kernel sets it).
+        Where the last [`estimate`][rip_gym.estimation.base.Estimator.estimate] started again (its kernel sets it).
     """
 
     name = ""
@@ -97,7 +97,7 @@ class Estimator:
         Raises
         ------
         ValueError
-            If n differs from :attr:`num_envs` while some env does not start.
+            If n differs from `num_envs` while some env does not start.
         """
         n = len(measured)
         if batch_resized("the estimator", self.num_envs, n, starts, self._fresh):

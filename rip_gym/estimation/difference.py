@@ -1,6 +1,6 @@
 """Layer 3: the velocity estimators of the encoders' differences, ``"euler"`` and ``"washout"``.
 
-The env's own (:mod:`rip_gym.sim.sensors`), as estimators for any policy, on the angles a
+The env's own ([`rip_gym.sim.sensors`][]), as estimators for any policy, on the angles a
 policy reads: ``v_k = (y_k − y_{k−1}) / dt`` and the washout filter
 ``v_k = a v_{k−1} + (1 − a)(y_k − y_{k−1}) / dt``, ``a = exp(−ω_c dt)``, the difference of
 wrapped readings wrapped, so that a reading's jump by 2π is none. An env starts at its
@@ -54,7 +54,7 @@ class DifferenceEstimator(Estimator):
     method : {"washout", "euler"}
     washout_cutoff : float or None
         ω_c (rad/s) of the washout filter; None: the env's (``washout_cutoff``), else
-        :data:`~rip_gym.sim.sensors.DEFAULT_WASHOUT_CUTOFF`.
+        `DEFAULT_WASHOUT_CUTOFF`.
 
     Raises
     ------

@@ -1,10 +1,10 @@
 """Layer 3: the extended Kalman filter on the Appendix-B model, with the arm's disturbance torque as a state.
 
-The state is the model's Hamiltonian one and a torque on the arm::
+The state is the model's Hamiltonian one and a torque on the arm:
 
     z = (θ1, θ2, p1, p2, d),   p = M(θ2) θ̇,   ṗ1 = u + d − Fv1 θ̇1,   ḋ = white noise
 
-predicted over a sample by the controllers' RK4 map (:func:`rip_gym.model.discrete.rk4_jacobian_k`,
+predicted over a sample by the controllers' RK4 map (`rip_gym.model.discrete.rk4_jacobian_k`,
 viscous friction only) with its analytic Jacobian, the torque ``u`` that the plant held and
 ``d`` added to it. ``d`` stands for what the model leaves out on the arm, mostly the Coulomb
 friction (about ±0.008 N·m): with ``disturbance_noise`` 0 (the default) it stays 0 and the
@@ -16,12 +16,12 @@ Noise, per sample of ``dt``: the torque's (``torque_noise`` N·m, through ∂z�
 accelerations' (``acceleration_noise`` rad/s² on θ̈1, θ̈2, entering the momenta as
 ``M(θ2) dt a``, as the linear filter's enter the speeds) and the disturbance's random walk
 (``disturbance_noise`` N·m/√s); the angles' (rad) of the encoders' rounding and the env's
-noise (:func:`~rip_gym.estimation.kalman.angle_noise_of`).
+noise ([`angle_noise_of`][rip_gym.estimation.kalman.angle_noise_of]).
 
 An env starts at its measured row: the angles, the momenta of the env's velocity estimates,
 ``d = 0``, with standard deviations of the angles' noise, ``initial_velocity_std`` and
 ``initial_disturbance_std``. A filter whose estimate or covariance stops being finite starts
-again at its next reading, and :attr:`ExtendedKalman.restarts` counts it.
+again at its next reading, and `ExtendedKalman.restarts` counts it.
 """
 
 from __future__ import annotations
@@ -162,7 +162,7 @@ def _finite_k(z, P):
 
 @numba.njit(cache=True)
 def ekf_work_k():
-    """The scratch arrays of :func:`ekf_predict_k` and :func:`ekf_update_k`."""
+    """The scratch arrays of [`ekf_predict_k`][rip_gym.estimation.ekf.ekf_predict_k] and [`ekf_update_k`][rip_gym.estimation.ekf.ekf_update_k]."""
     return (np.empty((4, 4)), np.empty((N, N)), np.empty((N, N)), np.empty(4), np.empty(4), np.empty(4),
             np.empty((4, 4)), np.empty((4, 4)), np.empty((4, 4, 4)), np.empty((4, 4)), np.empty(4),
             np.empty((N, 2)))  # fmt: skip
@@ -210,19 +210,19 @@ class ExtendedKalman(Estimator):
         The model's parameters (``rip_gym.model.params.get_params``).
     acceleration_noise : pair of floats
         Process noise (rad/s²) on (θ̈1, θ̈2), as the linear filter's
-        (:data:`~rip_gym.estimation.kalman.ACCELERATION_NOISE`).
+        (`ACCELERATION_NOISE`).
     torque_noise : float
-        Std (N·m) of the torque's noise a sample (:data:`TORQUE_NOISE`).
+        Std (N·m) of the torque's noise a sample (`TORQUE_NOISE`).
     disturbance_noise : float
         Random walk (N·m/√s) of the arm's disturbance torque; 0 (default): no disturbance state.
     angle_noise : float, pair of floats or None
         Measurement-noise std (rad) of each angle; None: the env's encoders'
-        (:func:`~rip_gym.estimation.kalman.angle_noise_of`).
+        ([`angle_noise_of`][rip_gym.estimation.kalman.angle_noise_of]).
     initial_velocity_std, initial_disturbance_std : float
         Std (rad/s, N·m) of the start's velocities and disturbance.
     coulomb_width : float or None
         The model carries the Coulomb friction of `params`, its sign smoothed over ± this
-        many rad/s (:func:`rip_gym.model.dynamics.with_coulomb`); None (default): viscous only.
+        many rad/s ([`rip_gym.model.dynamics.with_coulomb`][]); None (default): viscous only.
 
     Attributes
     ----------

@@ -1,9 +1,9 @@
 """Layer 3: the linear observer: a steady-state Kalman filter on the encoder angles about the upright.
 
-The balancer's filter (:class:`~rip_gym.policies.balancer.LQRBalancer`, the paper's
+The balancer's filter ([`LQRBalancer`][rip_gym.policies.balancer.LQRBalancer], the paper's
 "full-order linear observer"), and the estimator ``"kalman"`` for any policy. Its model
 is the upright linearization of its parameter set, discretized with a zero-order hold at
-the env's ``dt`` (exact for the env's held torque), in error coordinates::
+the env's ``dt`` (exact for the env's held torque), in error coordinates:
 
     x = (wrap(θ1 − θ1_ref), wrap(θ2 − π/2), θ̇1, θ̇2)
     x̂[k|k]   = x̂[k|k−1] + M (y[k] − C x̂[k|k−1])      y: the two angles
@@ -12,7 +12,7 @@ the env's ``dt`` (exact for the env's held torque), in error coordinates::
 The arm reference θ1_ref is the arm angle where the filter starts, and the innovation is
 wrapped, so wrapped readings and arm windings change nothing. Far from the upright the
 linear model is wrong, and so is the estimate: the filter is a balancer's, used elsewhere
-to show what the nonlinear ones (:mod:`rip_gym.estimation.ekf`) gain.
+to show what the nonlinear ones ([`rip_gym.estimation.ekf`][]) gain.
 """
 
 from __future__ import annotations
@@ -151,7 +151,7 @@ def kalman_gain(
     """Steady-state Kalman filter in current form: ``M, P, E = kalman_gain(...)``.
 
     For ``x[k+1] = Ad x[k] + Bd u[k] + G w[k]``, ``y[k] = C x[k] + v[k]`` with
-    covariances ``E[w wᵀ] = QN``, ``E[v vᵀ] = RN``, the filter is::
+    covariances ``E[w wᵀ] = QN``, ``E[v vᵀ] = RN``, the filter is:
 
         x̂[k|k]   = x̂[k|k−1] + M (y[k] − C x̂[k|k−1])
         x̂[k+1|k] = Ad x̂[k|k] + Bd u[k]
@@ -170,7 +170,7 @@ def kalman_gain(
     Notes
     -----
     P is ``control.dlqe``'s, the dual Riccati equation's solution, computed in a fixed
-    order of operations (:mod:`rip_gym.model.linalg`) as :func:`~rip_gym.policies.balancer.lqr_gain`'s.
+    order of operations ([`rip_gym.model.linalg`][]) as [`lqr_gain`][rip_gym.policies.balancer.lqr_gain]'s.
     """
     Ad, G, C, QN, RN = (np.asarray(m, dtype=float) for m in (Ad, G, C, QN, RN))
     P = linalg.dare(Ad.T, C.T, linalg.matmul(G, linalg.matmul(QN, G.T)), RN)
@@ -196,8 +196,8 @@ def positive_pair(name: str, value: float | Sequence[float]) -> np.ndarray:
 
 def angle_noise_of(env: gym.Env, angle_noise: float | Sequence[float] | None = None) -> np.ndarray:
     """Measurement-noise std (rad) of each angle: `angle_noise` if given (checked by
-    :func:`positive_pair`), else that of `env`'s encoders: the rounding of a count
-    (:func:`quantization_std`) and the env's angle noise, added as variances; an ideal
+    [`positive_pair`][rip_gym.estimation.kalman.positive_pair]), else that of `env`'s encoders: the rounding of a count
+    ([`quantization_std`][rip_gym.estimation.kalman.quantization_std]) and the env's angle noise, added as variances; an ideal
     encoder without noise is given the rounding of a 1024-count one, so a filter still trusts
     its model a little."""
     if angle_noise is not None:
@@ -213,7 +213,7 @@ def observer_gain(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The linear observer's gain from its noise: ``M, P, E = observer_gain(Ad, dt, acceleration_noise, angle_noise)``.
 
-    :func:`kalman_gain` of white accelerations (rad/s², :func:`velocity_noise_input`) and of
+    [`kalman_gain`][rip_gym.estimation.kalman.kalman_gain] of white accelerations (rad/s², [`velocity_noise_input`][rip_gym.estimation.kalman.velocity_noise_input]) and of
     the encoders' angle noise (rad), each one number for both joints or two.
 
     Raises
@@ -237,15 +237,15 @@ class KalmanEstimator(Estimator):
     params : str, PendulumParams or mapping
         The model's parameters (``rip_gym.model.params.get_params``).
     acceleration_noise : pair of floats
-        Process noise (rad/s²) on (θ̈1, θ̈2); see :data:`ACCELERATION_NOISE`.
+        Process noise (rad/s²) on (θ̈1, θ̈2); see `ACCELERATION_NOISE`.
     angle_noise : float, pair of floats or None
-        Measurement-noise std (rad) of each angle; None: :func:`angle_noise_of` the env.
+        Measurement-noise std (rad) of each angle; None: [`angle_noise_of`][rip_gym.estimation.kalman.angle_noise_of] the env.
 
     Attributes
     ----------
     Ad, Bd, M, P, observer_poles : ndarray
         The model, the gain, the prediction-error covariance and the error dynamics'
-        eigenvalues (:func:`kalman_gain`).
+        eigenvalues ([`kalman_gain`][rip_gym.estimation.kalman.kalman_gain]).
     """
 
     name = "kalman"

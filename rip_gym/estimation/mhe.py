@@ -1,8 +1,8 @@
 """Layer 3: the moving-horizon estimator on the Appendix-B model, its arrival cost from the EKF.
 
 Over the last K samples (``window``), the state z_a at the window's first sample a, in the
-EKF's coordinates (:mod:`rip_gym.estimation.ekf`: angles, momenta and the arm's disturbance
-d), minimizes::
+EKF's coordinates ([`rip_gym.estimation.ekf`][]: angles, momenta and the arm's disturbance
+d), minimizes:
 
     ‖z_a − z̄_a‖²_(P̄_a⁻¹) + Σ_j ‖y_j − C z_j‖²_(R⁻¹),   z_(j+1) = F(z_j, u_j + d),   j = a … t
 
@@ -21,7 +21,7 @@ the two agree: it costs some 120 times the EKF for the EKF's estimates
 
 Each sample takes ``iterations`` Gauss–Newton steps, warm-started from the last window's
 solution carried one sample on, the sensitivities ∂z_j/∂(z_a, w) chained from the map's
-analytic Jacobian (:func:`rip_gym.model.discrete.rk4_jacobian_k`), the normal equations
+analytic Jacobian (`rip_gym.model.discrete.rk4_jacobian_k`), the normal equations
 solved by Cholesky. The estimate is z_t. When the window is full the EKF that gives the
 arrival cost takes its oldest sample, so the filter runs K samples behind.
 
@@ -183,7 +183,7 @@ def _slide_k(k, cfg, prior, Pp, za, ys, us, ws, count, work, x):
 
 @numba.njit(cache=True)
 def _scratch_k(window):
-    """The scratch arrays of :func:`mhe_solve_k` for a window of `window` samples."""
+    """The scratch arrays of [`mhe_solve_k`][rip_gym.estimation.mhe.mhe_solve_k] for a window of `window` samples."""
     nv = N + W * (window - 1)
     return (np.empty((nv, nv)), np.empty(nv), np.zeros((nv, nv)), np.empty((N, nv)), np.empty(N),
             np.empty((4, nv)), np.empty(4), np.empty((4, 4)), np.empty(4), np.empty(4), np.empty((4, 4)),
@@ -233,22 +233,22 @@ class MovingHorizon(ExtendedKalman):
     """The moving-horizon estimator on the controllers' model (``"mhe"``).
 
     A window whose problem is not positive definite or whose estimate is not finite starts
-    again at its reading, and :attr:`restarts` counts it.
+    again at its reading, and `restarts` counts it.
 
     Parameters
     ----------
     env : gym.Env
         A rip-gym env or rig: its ``dt`` and its encoders' counts and noise.
     window : int
-        Samples K in the window (:data:`WINDOW`); 1 makes it the EKF.
+        Samples K in the window (`WINDOW`); 1 makes it the EKF.
     iterations : int
-        Gauss–Newton steps a sample (:data:`ITERATIONS`).
+        Gauss–Newton steps a sample (`ITERATIONS`).
     window_noise : bool
         Whether the window carries the EKF's process noise, four unknowns a sample (module
         docstring); False (the default) trusts the model within the window (single
         shooting: z_a alone is solved for).
     **settings
-        The keywords of :class:`~rip_gym.estimation.ekf.ExtendedKalman` (``params``,
+        The keywords of [`ExtendedKalman`][rip_gym.estimation.ekf.ExtendedKalman] (``params``,
         ``acceleration_noise``, ``disturbance_noise``, ...): its arrival cost's filter, and
         the model and the measurement noise of the window.
 

@@ -1,9 +1,9 @@
 """Layer 3: the unscented Kalman filter on the Appendix-B model: the EKF's state, noise and update,
 its prediction by sigma points instead of the Jacobian.
 
-The state, the noise and the measurement are the EKF's (:mod:`rip_gym.estimation.ekf`). The
+The state, the noise and the measurement are the EKF's ([`rip_gym.estimation.ekf`][]). The
 prediction carries the sigma points of (z, w), the state and the torque's noise w, through
-the controllers' RK4 map (:func:`rip_gym.model.discrete.rk4_k`) with the torque ``u + d + w``,
+the controllers' RK4 map (`rip_gym.model.discrete.rk4_k`) with the torque ``u + d + w``,
 and takes their mean and covariance; the accelerations' noise and the disturbance's random
 walk are then added as the EKF adds them. The points are the symmetric set ``x̄ ± √n Lᵢ``
 (n the size of (z, w), L the Cholesky factor of its covariance), each of weight 1/(2n): the
@@ -87,7 +87,7 @@ def ukf_predict_k(k, cfg, z, P, u, nz, work):
 
 @numba.njit(cache=True, nogil=True)
 def ukf_batch_k(k, cfg, nz, rows, last, measured, starts, out):
-    """The estimates `out` (n, 4) of a batch, as :func:`rip_gym.estimation.ekf.ekf_batch_k` with
+    """The estimates `out` (n, 4) of a batch, as [`rip_gym.estimation.ekf.ekf_batch_k`][] with
     the unscented prediction; a covariance that is no longer positive definite starts again."""
     z, P, ready, restarts, restarted = rows
     work = ekf_work_k()
@@ -105,7 +105,7 @@ def ukf_batch_k(k, cfg, nz, rows, last, measured, starts, out):
 class UnscentedKalman(ExtendedKalman):
     """The unscented Kalman filter on the controllers' model (``"ukf"``).
 
-    It takes the settings of :class:`~rip_gym.estimation.ekf.ExtendedKalman`, which it is but
+    It takes the settings of [`ExtendedKalman`][rip_gym.estimation.ekf.ExtendedKalman], which it is but
     for the prediction (module docstring), and has its attributes.
     """
 

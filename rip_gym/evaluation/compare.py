@@ -3,11 +3,11 @@
 A scenario is a named set of env keyword arguments (``rip_gym/evaluation/scenarios.toml``, or a
 user's TOML file of the same form: one table per scenario). Every policy runs the
 same seeded episodes in every scenario (episode j of a scenario resets with
-``seed + j``, as in :func:`rip_gym.evaluation.evaluate.evaluate`), so the same seeds give the
+``seed + j``, as in [`rip_gym.evaluation.evaluate.evaluate`][]), so the same seeds give the
 same table, compute times excepted.
 
 A policy is named by a spec, its name with the arguments of its entry point
-(``nmpc:release=0.5``; :func:`rip_gym.policies.registry.parse_policy_spec`), so that
+(``nmpc:release=0.5``; [`rip_gym.policies.registry.parse_policy_spec`][]), so that
 variants of one controller stand side by side; every spec is checked before anything
 runs. Each (policy, scenario) pair is one task, run in a worker process with all its
 seeds, so that a policy's model or gains are built once per task. A policy that
@@ -15,10 +15,10 @@ cannot be built here (a missing model file: ``PolicyUnavailable``; a missing pac
 ``ImportError``) is reported as skipped, any other error as failed, each with the
 reason, rather than stopping the comparison.
 
-Metrics are those of :mod:`rip_gym.evaluation.evaluate` (the count of episodes the env's
+Metrics are those of [`rip_gym.evaluation.evaluate`][] (the count of episodes the env's
 runaway guard ended among them, in a column and a line below the table, not as
 warnings), plus the fraction of time balanced,
-:func:`upright_fraction`, computed from the true states for every policy (hybrid
+[`upright_fraction`][rip_gym.evaluation.compare.upright_fraction], computed from the true states for every policy (hybrid
 policies also report their own ``"balance"``-mode fraction, which counts time in
 the balancer, not time upright), and the 99th-percentile compute time as a share of
 the control period ``dt``, the budget of a real-time controller.
@@ -27,7 +27,7 @@ Output, in ``--out``: ``table.md`` (also printed), ``results.csv``,
 ``results.json``, ``success.png`` (success rate per scenario) and
 ``trajectories.png`` (θ2 of the first seed in the nominal scenario, per policy);
 ``cache/`` keeps each task's result, keyed on everything that decides it (the env
-keywords, the seeds, the metrics' settings, the policy's arguments and its :func:`policy_fingerprint`:
+keywords, the seeds, the metrics' settings, the policy's arguments and its [`policy_fingerprint`][rip_gym.evaluation.compare.policy_fingerprint]:
 rip-gym's version and source, the source of the policy's package, the model files it
 loads), so that an interrupted or extended comparison reruns only what is missing
 and a changed policy or model is run again (``--fresh`` ignores the cache).
@@ -187,7 +187,7 @@ def upright_fraction(states: np.ndarray, tolerance: float = ev.TOLERANCE) -> flo
     states : (n, 4) ndarray
         (θ1, θ2, θ̇1, θ̇2) sampled every dt; θ2 may be unwrapped.
     tolerance : float
-        Upright means |wrap(θ2 − π/2)| < tolerance, as in :mod:`rip_gym.evaluation.evaluate`.
+        Upright means |wrap(θ2 − π/2)| < tolerance, as in [`rip_gym.evaluation.evaluate`][].
 
     Returns
     -------
@@ -215,7 +215,7 @@ class Task:
     seeds : tuple of int
         The episodes' reset seeds.
     fingerprint : str
-        :func:`policy_fingerprint` of the policy, so a changed policy misses the cache.
+        [`policy_fingerprint`][rip_gym.evaluation.compare.policy_fingerprint] of the policy, so a changed policy misses the cache.
     """
 
     policy: str
@@ -247,7 +247,7 @@ class Task:
 
 
 def run_task(task: Task, batch: int | None = None) -> dict[str, Any]:
-    """Run all episodes of a task (`batch` of them at once: :func:`rip_gym.evaluation.episodes.record`);
+    """Run all episodes of a task (`batch` of them at once: [`rip_gym.evaluation.episodes.record`][]);
     the result is JSON-able.
 
     Returns
@@ -383,9 +383,9 @@ def compare(
     ----------
     policies : sequence of str
         Policy specs: registered names, each with the arguments of its entry point if
-        any (``nmpc:release=0.5``; :func:`rip_gym.policies.registry.parse_policy_spec`).
+        any (``nmpc:release=0.5``; [`rip_gym.policies.registry.parse_policy_spec`][]).
     scenarios : mapping
-        ``{name: env keyword arguments}`` (:func:`load_scenarios`).
+        ``{name: env keyword arguments}`` ([`load_scenarios`][rip_gym.evaluation.compare.load_scenarios]).
     seeds : sequence of int
         The reset seed of each episode, the same in every task.
     workers : int
@@ -402,7 +402,7 @@ def compare(
         (None: automatic, 1: one at a time); the results are the same but for the
         compute times, so the cache serves either.
     backend : {"local", "ray"}
-        Where the tasks run (:func:`rip_gym.jobs.run_jobs`): a local process pool, or
+        Where the tasks run ([`rip_gym.jobs.run_jobs`][]): a local process pool, or
         Ray; the results and the cache are the same.
     address : str or None
         The Ray cluster (``backend="ray"``); None starts a local Ray instance.
@@ -410,7 +410,7 @@ def compare(
     Returns
     -------
     list of dict
-        :func:`run_task`'s results, scenario by scenario, policy by policy.
+        [`run_task`][rip_gym.evaluation.compare.run_task]'s results, scenario by scenario, policy by policy.
 
     Raises
     ------
@@ -641,7 +641,7 @@ def plot_success(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[s
 
 
 def success_figure(results: Sequence[Mapping[str, Any]]) -> Any:
-    """The matplotlib figure of :func:`plot_success`."""
+    """The matplotlib figure of `plot_success`."""
     done = [r for r in results if r["status"] == OK]
     rate = {(r["policy"], r["scenario"]): r["aggregate"]["swung_up_rate"] for r in done}
     return bar_figure(

@@ -1,14 +1,14 @@
 """Layer 5: recorded episodes: one at a time on an env, or n at once on the native vector env.
 
-:func:`run_episode` records one episode of any policy with SB3's ``predict``. A policy
+[`run_episode`][rip_gym.evaluation.episodes.run_episode] records one episode of any policy with SB3's ``predict``. A policy
 whose ``batched`` attribute is true takes ``(n, obs_dim)`` observations with
-``episode_start`` of shape ``(n,)``; :func:`run_batch` then runs n seeded episodes with
+``episode_start`` of shape ``(n,)``; [`run_batch`][rip_gym.evaluation.episodes.run_batch] then runs n seeded episodes with
 one call per step, the vector env stepping their rigs in one compiled pass. Sub-env i,
 reset with the i-th seed, runs the episode of the single env reset with that seed, and a
-batched policy is the same computation for each of its envs, so :func:`run_batch` returns the
-:class:`EpisodeResult` of :func:`run_episode`, bit for bit, but for the compute times:
+batched policy is the same computation for each of its envs, so [`run_batch`][rip_gym.evaluation.episodes.run_batch] returns the
+[`EpisodeResult`][rip_gym.evaluation.episodes.EpisodeResult] of [`run_episode`][rip_gym.evaluation.episodes.run_episode], bit for bit, but for the compute times:
 each step's time is that of the batch's call divided by n (a share per episode).
-:func:`record` picks the one or the other for a list of seeds.
+[`record`][rip_gym.evaluation.episodes.record] picks the one or the other for a list of seeds.
 
 An episode that the env's runaway guard ended is marked ``runaway`` (from
 ``info["runaway"]``) instead of warning: the evaluation counts them.
@@ -54,7 +54,7 @@ class EpisodeResult:
         The policy's ``mode`` after each ``predict``, if it has one.
     estimates : (n, 4) ndarray or None
         The state the policy acted on at each sample, for a policy fed an estimator
-        (:class:`~rip_gym.policies.estimated.EstimatedPolicy`, its ``estimates``);
+        ([`EstimatedPolicy`][rip_gym.policies.estimated.EstimatedPolicy], its ``estimates``);
         ``estimates[k]`` estimates ``states[k]``.
     restarts : int or None
         For a policy fed an estimator: the samples at which the estimator started again from
@@ -84,7 +84,7 @@ def run_episode(
 ) -> EpisodeResult:
     """Run `policy` on `env` for one episode, until it terminates or is truncated.
 
-    A step that runs away does not warn (:class:`~rip_gym.envs.common.RunawayWarning`):
+    A step that runs away does not warn ([`RunawayWarning`][rip_gym.envs.common.RunawayWarning]):
     the result's ``runaway`` says so.
 
     Parameters
@@ -94,7 +94,7 @@ def run_episode(
     policy : object
         Anything with stable-baselines3's ``predict(observation, state,
         episode_start, deterministic)``; ``episode_start`` is true on the first step,
-        which resets a :class:`~rip_gym.policies.base.Policy`.
+        which resets a [`Policy`][rip_gym.policies.base.Policy].
     seed : int or None
         Seed of ``env.reset``.
     options : mapping or None
@@ -145,14 +145,14 @@ def _run_episode(
     )
 
 
-#: Envs of a batch when the size is left to :func:`batch_size`: past a few hundred the
+#: Envs of a batch when the size is left to [`batch_size`][rip_gym.evaluation.episodes.batch_size]: past a few hundred the
 #: vector env's step is as cheap per env as it gets, and memory stays small.
 AUTO_BATCH = 1000
 
 
 def batch_size(policy: Any, episodes: int, batch: int | None) -> int:
     """The episodes per batch: `batch` (1: one at a time), or automatic (None): all the
-    episodes, up to :data:`AUTO_BATCH`, for a batched policy; 1 for another.
+    episodes, up to `AUTO_BATCH`, for a batched policy; 1 for another.
 
     Raises
     ------
@@ -175,7 +175,7 @@ def run_batch(env_kwargs: Mapping[str, Any], policy: Any, seeds: Sequence[int]) 
     Parameters
     ----------
     env_kwargs : mapping
-        Keywords of :func:`rip_gym.envs.make.make_env` (``max_episode_steps`` included).
+        Keywords of [`rip_gym.envs.make.make_env`][] (``max_episode_steps`` included).
     policy : object
         A batched policy (``policy.batched``), built for an env of these keywords.
     seeds : sequence of int
@@ -184,7 +184,7 @@ def run_batch(env_kwargs: Mapping[str, Any], policy: Any, seeds: Sequence[int]) 
     Returns
     -------
     list of EpisodeResult
-        One per seed, in order, as :func:`run_episode`
+        One per seed, in order, as [`run_episode`][rip_gym.evaluation.episodes.run_episode]
         records them.
     """
     n = len(seeds)
@@ -277,7 +277,7 @@ def record(
     seeds : sequence of int
         Reset seeds, one episode each.
     batch : int or None
-        Episodes per batch (:func:`batch_size`; 1: one at a time, None: automatic).
+        Episodes per batch ([`batch_size`][rip_gym.evaluation.episodes.batch_size]; 1: one at a time, None: automatic).
 
     Yields
     ------

@@ -1,6 +1,6 @@
 """Layer 5: metrics of episodes, the same for every policy (controllers and stable-baselines3 models).
 
-:func:`evaluate` runs seeded episodes (:mod:`rip_gym.evaluation.episodes`: episode j
+[`evaluate`][rip_gym.evaluation.evaluate.evaluate] runs seeded episodes ([`rip_gym.evaluation.episodes`][]: episode j
 resets the env with ``seed + j``, one at a time or in batches) and reports
 per-episode and aggregate metrics. The same seeds give the same numbers, except the
 compute times.
@@ -22,12 +22,12 @@ compute time
 return
     The sum of the env's rewards.
 balance fraction, handovers
-    For policies with a ``mode`` (:class:`~rip_gym.policies.hybrid.HybridPolicy`):
+    For policies with a ``mode`` ([`HybridPolicy`][rip_gym.policies.hybrid.HybridPolicy]):
     the fraction of samples in ``"balance"`` and the number of mode changes.
 estimate's error
     For a policy fed an estimator (``estimator=``): the RMS over the samples of
     ‖(θ̇1, θ̇2) − their estimates‖ (rad/s), in the swing-up (|wrap(θ2 − π/2)| ≥
-    :data:`CAPTURE_ANGLE`) and within the capture region (< :data:`CAPTURE_ANGLE`);
+    `CAPTURE_ANGLE`) and within the capture region (< `CAPTURE_ANGLE`);
     None where the episode has no such sample.
 estimator restarts
     For a policy fed an estimator: the samples at which the estimator started again from
@@ -275,7 +275,7 @@ def evaluate(
         Progress bar over episodes; None shows it only on a terminal.
     batch : int or None
         Episodes run at once on the native vector env, for a batched policy
-        (:func:`rip_gym.evaluation.episodes.batch_size`): None picks it, 1 runs them one
+        ([`rip_gym.evaluation.episodes.batch_size`][]): None picks it, 1 runs them one
         at a time; the metrics are the same but for the compute times.
 
     Returns
@@ -344,7 +344,7 @@ _COLUMNS = (  # (header, key, format)
 
 
 def format_report(report: Mapping[str, Any]) -> str:
-    """The per-episode and aggregate metrics of :func:`evaluate` as a text table."""
+    """The per-episode and aggregate metrics of [`evaluate`][rip_gym.evaluation.evaluate.evaluate] as a text table."""
     agg = report["aggregate"]
     summary = {
         "episode": "all",

@@ -3,7 +3,7 @@
 A criterion sweeps one factor of the env over levels (the model criterion sweeps each of
 ten parameters over its own levels) while every controller keeps its nominal model: a
 policy builds its model from its own parameters, never from the env's. Each (criterion,
-level) is a scenario of :func:`rip_gym.evaluation.compare.compare`, run over the seeds
+level) is a scenario of [`rip_gym.evaluation.compare.compare`][], run over the seeds
 (the repetitions: the episodes' reset seeds, so each starts from its own small offset
 from hanging at rest), so the suite has compare's cache (it resumes), progress bar,
 worker pool or Ray, and batched episodes; levels that are the nominal env run once.
@@ -12,9 +12,9 @@ Scores follow DFKI's robustness leaderboard (double_pendulum,
 ``src/python/double_pendulum/analysis/benchmark_scores.py``): a level counts when more
 than half of its repetitions succeed; a criterion's score is the fraction of its levels
 that count, the model criterion's the fraction of all its (parameter, level) cells; the
-overall score is the mean of the criteria's scores (:func:`scores`). Success is
-``"held"``, rip-gym's swung up and held to the end (:mod:`rip_gym.evaluation.evaluate`),
-or ``"final"``, DFKI's rule on the final state alone (:func:`final_success`).
+overall score is the mean of the criteria's scores ([`scores`][rip_gym.evaluation.robustness.scores]). Success is
+``"held"``, rip-gym's swung up and held to the end ([`rip_gym.evaluation.evaluate`][]),
+or ``"final"``, DFKI's rule on the final state alone ([`final_success`][rip_gym.evaluation.robustness.final_success]).
 
 The compute budget is measured, not simulated: its levels are budgets, fractions of
 dt, and a level counts when the policy's 99th-percentile step time, measured on the
@@ -23,7 +23,7 @@ the sweeps, fits in it. It depends on the machine and its load, so it is measure
 run (not cached) and stands beside the overall score, not in it; the rest of the table is
 the same bit for bit for the same seeds.
 
-The criteria, their factors and ranges are :data:`CRITERIA`; ``describe(criterion)``
+The criteria, their factors and ranges are `CRITERIA`; ``describe(criterion)``
 says them in a line.
 """
 
@@ -203,7 +203,7 @@ def _dt_env(level: float) -> dict[str, Any]:
 
 
 def _pushes_env(level: float) -> dict[str, Any]:
-    """Pushes of peak `level` N·m (:data:`_PUSHES` otherwise); {} for none."""
+    """Pushes of peak `level` N·m (`_PUSHES` otherwise); {} for none."""
     return {"pushes": {**_PUSHES, "peak": level}} if level else {}
 
 
@@ -316,8 +316,8 @@ def plan(criteria: Sequence[Criterion], levels: int) -> tuple[list[Cell], dict[s
 
 
 def final_success(state: Sequence[float]) -> bool:
-    """DFKI's rule on a final state (θ1, θ2, θ̇1, θ̇2): |wrap(θ2 − π/2)| < :data:`FINAL_ANGLE`
-    and |θ̇1|, |θ̇2| < :data:`FINAL_RATE`."""
+    """DFKI's rule on a final state (θ1, θ2, θ̇1, θ̇2): |wrap(θ2 − π/2)| < `FINAL_ANGLE`
+    and |θ̇1|, |θ̇2| < `FINAL_RATE`."""
     _, th2, dth1, dth2 = (float(v) for v in state)
     return abs(wrap(th2 - math.pi / 2)) < FINAL_ANGLE and abs(dth1) < FINAL_RATE and abs(dth2) < FINAL_RATE
 
@@ -339,7 +339,7 @@ def criterion_score(cells: Sequence[Sequence[bool] | None]) -> float | None:
 def scores(
     cells: Mapping[str, Sequence[Sequence[bool] | None]], overall: Sequence[str]
 ) -> dict[str, float | None]:
-    """Each criterion's score (:func:`criterion_score` of its cells) and ``"overall"``, the
+    """Each criterion's score ([`criterion_score`][rip_gym.evaluation.robustness.criterion_score] of its cells) and ``"overall"``, the
     mean of the scores of the criteria `overall` names (None if one is None)."""
     out = {name: criterion_score(c) for name, c in cells.items()}
     counted = [out[name] for name in overall]
@@ -384,22 +384,22 @@ def robustness(
     Parameters
     ----------
     policies : sequence of str
-        Policy specs (``nmpc``, ``nmpc:release=0.5``; see :func:`compare`).
+        Policy specs (``nmpc``, ``nmpc:release=0.5``; see [`compare`][rip_gym.evaluation.compare.compare]).
     criteria : sequence of str or None
-        Names of :data:`CRITERIA` (None: all).
+        Names of `CRITERIA` (None: all).
     levels : int
         Levels of each sweep (>= 2).
     seeds : sequence of int
         The repetitions of every level: the episodes' reset seeds.
     success : {"held", "final"}
-        rip-gym's rule (swung up and held to the end) or DFKI's (:func:`final_success`).
+        rip-gym's rule (swung up and held to the end) or DFKI's ([`final_success`][rip_gym.evaluation.robustness.final_success]).
     workers, out, progress, fresh, backend, address
-        As for :func:`compare` (``out``'s ``cache/`` keeps every task; None: no cache).
+        As for [`compare`][rip_gym.evaluation.compare.compare] (``out``'s ``cache/`` keeps every task; None: no cache).
 
     Returns
     -------
     dict
-        The leaderboard (:func:`write_leaderboard` writes it): ``"settings"``,
+        The leaderboard ([`write_leaderboard`][rip_gym.evaluation.robustness.write_leaderboard] writes it): ``"settings"``,
         ``"criteria"`` (each with its sweeps and levels), ``"rows"`` (per policy, each
         criterion's score, ``"overall"`` and the measured ``"compute_p99_over_dt"``),
         ``"curves"`` (per policy, criterion and sweep: the success rate at each level,
@@ -409,7 +409,7 @@ def robustness(
     ------
     ValueError
         For an unknown criterion, success rule or policy (or argument), ``levels < 2``,
-        a level the env refuses, or what :func:`compare` refuses; all before anything runs.
+        a level the env refuses, or what [`compare`][rip_gym.evaluation.compare.compare] refuses; all before anything runs.
     """
     chosen = chosen_criteria(criteria)
     if success not in SUCCESS_RULES:
@@ -443,7 +443,7 @@ def _board(
     timings: Sequence[Mapping[str, Any]],
     success: str,
 ) -> dict[str, Any]:
-    """The leaderboard of :func:`robustness` from the tasks' results."""
+    """The leaderboard of [`robustness`][rip_gym.evaluation.robustness.robustness] from the tasks' results."""
     by_task = {(r["policy"], r["scenario"]): r for r in results}
     timing = {r["policy"]: r for r in timings}
     labels = list(dict.fromkeys(r["policy"] for r in [*results, *timings]))

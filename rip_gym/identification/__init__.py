@@ -3,7 +3,7 @@
 ``runs`` records and reads runs (CSV, Minari); ``base`` names the base parameters and
 maps them to a full parameter set; ``regressor`` writes the model linear in them;
 ``mistakes`` finds a log's wrong units and directions; ``fit`` estimates them
-(:func:`identify`).
+(`identify`).
 """
 
 from __future__ import annotations

@@ -1,13 +1,13 @@
 """Layer 5, identification: the base parameters that data determine, and the convention that maps them back to a parameter set.
 
 The model of Appendix B (``rip_gym.model.dynamics``) reaches the motion only through
-the inertia matrix, the gravity torque and the friction laws::
+the inertia matrix, the gravity torque and the friction laws:
 
     m11(θ2) = m11_0 cos²θ2 + m11_90 sin²θ2 + 2 m11_sc sinθ2 cosθ2
     m12(θ2) = m12_s sinθ2 + m12_c cosθ2,      m22,      gravity torque mgl cosθ2
     friction Fv1 θ̇1 + Fc1 sgn θ̇1 on the arm, Fv2 θ̇2 + Fc2 sgn θ̇2 on the pendulum
 
-so these eleven numbers, the **base parameters** (:data:`BASE`), are all that any
+so these eleven numbers, the **base parameters** (`BASE`), are all that any
 record of torques and angles can determine. Why no more: the paper's m11 is
 K0 + KC cos²θ2 + KS sin²θ2 + …, and cos² + sin² = 1 folds K0 into the two sums
 m11_0 = K0 + KC and m11_90 = K0 + KS; the thirteen inertial fields enter nowhere else
@@ -19,7 +19,7 @@ stops it now and then; the torque, known in N·m, fixes the scale that the homog
 pendulum equation alone would leave free. What excites them: m11_0, m11_sc and m12_c
 need the pendulum to swing away from vertical (their functions of θ2 vanish at
 θ2 = ±π/2), the Coulomb terms reversals of each joint, the pendulum's friction its
-swinging; :func:`rip_gym.identification.identify` warns of any the
+swinging; `rip_gym.identification.identify` warns of any the
 data leave undetermined.
 
 ============  ==========================================  ==========================
@@ -35,13 +35,13 @@ name          in the paper's parameters                   seen through
 ``Fv1`` …     as they are                                 the friction laws
 ============  ==========================================  ==========================
 
-The thirteen inertial fields of :class:`~rip_gym.model.params.PendulumParams` are
+The thirteen inertial fields of [`PendulumParams`][rip_gym.model.params.PendulumParams] are
 more than the seven inertial base parameters, so no data tell, e.g., m1 from lc1 or
-I22,2 from the rest of m11. :func:`params_from_base` resolves them by one convention,
+I22,2 from the rest of m11. [`params_from_base`][rip_gym.identification.base.params_from_base] resolves them by one convention,
 chosen so that the set stays physical (masses, lengths and moments positive, each
 centre of mass on its link, each moment at most m l²) and the ``"default"`` preset
 maps to itself: keep ``l2``, ``g`` and ``I12_2`` of a reference set (``"default"``),
-and its shapes ``lc1 / l1``, ``I33_1 / (m1 lc1²)`` and ``I11_2 / (m2 lc2²)``; then::
+and its shapes ``lc1 / l1``, ``I33_1 / (m1 lc1²)`` and ``I11_2 / (m2 lc2²)``; then:
 
     I13_2 = m12_c,  I23_2 = m11_sc
     m2 lc2 = mgl / g,  m2 lc2² = m22 / (1 + I11_2/(m2 lc2²))  →  m2, lc2, I11_2
@@ -63,12 +63,12 @@ from rip_gym.model.params import PRESETS, PendulumParams
 __all__ = ["BASE", "CONVENTION_FIELDS", "base_of", "packed_of", "params_from_base", "scales"]
 
 BASE = ("m11_0", "m11_90", "m11_sc", "m12_s", "m12_c", "m22", "mgl", "Fv1", "Fc1", "Fv2", "Fc2")
-#: Fields that :func:`params_from_base` copies from the reference set: no data determine them.
+#: Fields that [`params_from_base`][rip_gym.identification.base.params_from_base] copies from the reference set: no data determine them.
 CONVENTION_FIELDS = ("l2", "g", "I12_2")
 
 
 def base_of(params: PendulumParams) -> np.ndarray:
-    """The base parameters (:data:`BASE`, in that order) of a parameter set."""
+    """The base parameters (`BASE`, in that order) of a parameter set."""
     k0, kc, ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2 = params.packed()
     return np.array([k0 + kc, k0 + ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2])
 

@@ -1,16 +1,16 @@
 """Layer 5, identification: the base parameters from recorded runs, in two stages, with standard errors and a fit on held-out data.
 
-:func:`identify` estimates the base parameters (``rip_gym.identification.base``)
-from one or more :class:`~rip_gym.identification.runs.Run` and maps them to a full
-:class:`~rip_gym.model.params.PendulumParams` by that module's convention.
+[`identify`][rip_gym.identification.fit.identify] estimates the base parameters (``rip_gym.identification.base``)
+from one or more [`Run`][rip_gym.identification.runs.Run] and maps them to a full
+[`PendulumParams`][rip_gym.model.params.PendulumParams] by that module's convention.
 
 Conventions. A log may zero the pendulum elsewhere (an encoder zeroed hanging) or
 stamp the torque one sample off (u[k] the torque applied up to t[k]). Before the
-fit, :func:`identify` tries the θ2 offsets and torque shifts of
-:data:`THETA2_OFFSETS` and :data:`TORQUE_SHIFTS`, keeps the Run convention unless
-another fits far better, and warns (:class:`ConventionWarning`) when it adapts the runs.
+fit, [`identify`][rip_gym.identification.fit.identify] tries the θ2 offsets and torque shifts of
+`THETA2_OFFSETS` and `TORQUE_SHIFTS`, keeps the Run convention unless
+another fits far better, and warns ([`ConventionWarning`][rip_gym.identification.fit.ConventionWarning]) when it adapts the runs.
 Runs in other units or directions (an encoder counting the other way, degrees,
-milliseconds) it refuses, saying what to fix (:mod:`rip_gym.identification.mistakes`).
+milliseconds) it refuses, saying what to fix ([`rip_gym.identification.mistakes`][]).
 
 Stage 1, linear. The equations of motion are linear in the base parameters
 (``rip_gym.identification.regressor``): weighted least squares on the filtered
@@ -33,17 +33,17 @@ Both stages put a weak Gaussian prior on each base parameter: centred on the
 reference set's (``"default"``), with a standard deviation of its size
 (``base.scales``). Data that excite a parameter outweigh that prior by far; for a
 parameter they do not excite, the estimate stays near the reference, its standard
-error stays near that size, and :class:`NotExcitedWarning` says so (standard error
-above :data:`EXCITATION_TOLERANCE` of the size).
+error stays near that size, and [`NotExcitedWarning`][rip_gym.identification.fit.NotExcitedWarning] says so (standard error
+above `EXCITATION_TOLERANCE` of the size).
 
 Standard errors are from the stage-2 Jacobian, with the noise level estimated from
 the residual; they assume white residuals (quantization is nearly white), so they
 are too small where the model is wrong.
 
 Fit. Held-out data (the last ``holdout`` share of each run, or separate runs) are
-cut into windows of :data:`VALIDATION_WINDOW` seconds. Each is simulated freely under
+cut into windows of `VALIDATION_WINDOW` seconds. Each is simulated freely under
 the recorded torque from its initial state, which is estimated from the
-:data:`STATE_ESTIMATE` seconds before the window (a simulation fitted to the angles
+`STATE_ESTIMATE` seconds before the window (a simulation fitted to the angles
 there), so no sample of the window itself shapes its simulation. Per angle, fit =
 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖) %, with ȳ each window's mean, the norms taken over all
 windows together.
@@ -91,7 +91,7 @@ __all__ = [
     "identify",
 ]
 
-#: Defaults of :func:`identify`: the held-out share of each run, the derivative filter's
+#: Defaults of [`identify`][rip_gym.identification.fit.identify]: the held-out share of each run, the derivative filter's
 #: cutoff (Hz; 10 Hz passes the pendulum's 2 Hz and its harmonics and stops most of a
 #: 1024-count encoder's quantization at 5 ms) and the stage-2 window (s).
 DEFAULT_HOLDOUT, DEFAULT_CUTOFF, DEFAULT_WINDOW = 0.2, 10.0, 1.0
@@ -155,7 +155,7 @@ class ValidationWindow:
 
 @dataclasses.dataclass(frozen=True)
 class Identification:
-    """The result of :func:`identify`.
+    """The result of [`identify`][rip_gym.identification.fit.identify].
 
     Attributes
     ----------
@@ -204,7 +204,7 @@ class Identification:
         }
 
     def save(self, path: str | pathlib.Path, params_only: bool = False) -> pathlib.Path:
-        """Write :meth:`to_json` (or only its ``"params"``) to `path`, atomically;
+        """Write [`to_json`][rip_gym.identification.fit.Identification.to_json] (or only its ``"params"``) to `path`, atomically;
         ``params=PATH`` loads either."""
         data = self.to_json()
         path = pathlib.Path(path)
@@ -353,7 +353,7 @@ def _checked(runs: Sequence[Run], holdout: float | Sequence[Run]) -> tuple[list[
 def _split(
     runs: list[Run], holdout: float | list[Run], cutoff: float
 ) -> tuple[list[_Prepared], list[_Prepared]]:
-    """The prepared runs to fit and to validate on (inputs as :func:`_checked` returns them)."""
+    """The prepared runs to fit and to validate on (inputs as `_checked` returns them)."""
     if _is_share(holdout):
         prepared = [
             _prepare(r, cutoff, max(len(r) - round(holdout * len(r)), round(STATE_ESTIMATE / r.dt)))
@@ -434,7 +434,7 @@ def _conventions(
 def _refuse_if_reversed(
     runs: list[Run], share: float, cutoff: float, prior: np.ndarray, size: np.ndarray
 ) -> None:
-    """Raise ValueError naming the column (:data:`REVERSIBLE`) whose negation makes the
+    """Raise ValueError naming the column (`REVERSIBLE`) whose negation makes the
     runs fit a physical rig under some θ2 zero, and explain the torque, if one does."""
     for column in REVERSIBLE:
         for offset in THETA2_OFFSETS:
@@ -705,7 +705,7 @@ def _past_states(win: _Windows, lead: int, k: np.ndarray, substeps: int) -> np.n
 
 def _fit_percent(windows: Sequence[ValidationWindow]) -> dict[str, float | None]:
     """Fit (%) per angle over all windows; None if there are none or the angle does not
-    move (an rms spread below :data:`STILL`)."""
+    move (an rms spread below `STILL`)."""
     if not windows:
         return {"theta1": None, "theta2": None}
     error = sum(np.sum((w.measured - w.simulated) ** 2, axis=0) for w in windows)

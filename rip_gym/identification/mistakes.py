@@ -1,22 +1,22 @@
 """Layer 5, identification: the logging mistakes of hardware users, found before they fail the fit.
 
-A log in other units or directions than a :class:`~rip_gym.identification.runs.Run`'s
+A log in other units or directions than a [`Run`][rip_gym.identification.runs.Run]'s
 does not fail where it is wrong: the derivative filter refuses its cutoff, or the fit
 reaches an impossible coupling or no finite residual. Checked here, each refused with
 a ValueError that says what seems wrong and how to fix it:
 
-- time in milliseconds (:func:`check_sampling`): a sampling step too long for the
+- time in milliseconds ([`check_sampling`][rip_gym.identification.mistakes.check_sampling]): a sampling step too long for the
   derivative filter, and a thousandth of it a plausible one;
-- angles in degrees, or wrapped (:func:`check_angles`): a step between two samples
+- angles in degrees, or wrapped ([`check_angles`][rip_gym.identification.mistakes.check_angles]): a step between two samples
   faster than the model's ±100 rad/s, which in radians, or unwrapped, it would not be;
-- an encoder, or the torque, counting the other way (:func:`physical`, :func:`explains`,
-  :func:`reversed_message`): the linear stage's inertias, gravity and coupling have
+- an encoder, or the torque, counting the other way ([`physical`][rip_gym.identification.mistakes.physical], [`explains`][rip_gym.identification.mistakes.explains],
+  [`reversed_message`][rip_gym.identification.mistakes.reversed_message]): the linear stage's inertias, gravity and coupling have
   impossible signs under every θ2 zero the fit tries, unless one column is negated,
-  and then the fit explains the torque (the fit, :mod:`rip_gym.identification.fit`,
+  and then the fit explains the torque (the fit, [`rip_gym.identification.fit`][],
   tries each).
 
 The header's mistakes (spaces, units in the names) are
-:func:`rip_gym.identification.runs.read_csv`'s.
+[`rip_gym.identification.runs.read_csv`][]'s.
 """
 
 from __future__ import annotations
@@ -125,7 +125,7 @@ def physical(beta: np.ndarray) -> bool:
 
 def explains(sigma: np.ndarray, runs: Sequence[Run], cutoff: float) -> bool:
     """Whether the linear fit's equation errors `sigma` (N·m) show a motion the model
-    explains (:data:`EXPLAINED`): the arm's below that share of the torque's rms, the
+    explains (`EXPLAINED`): the arm's below that share of the torque's rms, the
     torque low-passed at `cutoff` (Hz) as the fit sees it."""
     u = np.concatenate([lowpass(r.u, r.dt, cutoff) for r in runs])
     return bool(sigma[0] < EXPLAINED * np.sqrt(np.mean(u * u)))
@@ -139,7 +139,7 @@ def _impossible(beta: np.ndarray) -> str:
 
 
 def negated(run: Run, column: str) -> Run:
-    """`run` with `column` (one of :data:`REVERSIBLE`) negated."""
+    """`run` with `column` (one of `REVERSIBLE`) negated."""
     return dataclasses.replace(run, **{column: -getattr(run, column)})
 
 

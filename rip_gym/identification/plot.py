@@ -1,6 +1,6 @@
 """Layer 5, identification: the plot of a fit, measured against re-simulated angles on the held-out windows.
 
-Drawn on a :class:`matplotlib.figure.Figure` with its own Agg canvas, as
+Drawn on a `matplotlib.figure.Figure` with its own Agg canvas, as
 ``rip_gym.plotting`` does, so no pyplot state is touched.
 """
 

@@ -2,23 +2,23 @@
 
 With the base parameters β (``rip_gym.identification.base.BASE``) and the momenta
 p1 = m11 θ̇1 + m12 θ̇2, p2 = m12 θ̇1 + m22 θ̇2 (Appendix B in Hamiltonian form), the
-two equations of motion are linear in β::
+two equations of motion are linear in β:
 
     ṗ1 + Fv1 θ̇1 + Fc1 sgn θ̇1                              = u      (arm)
     ṗ2 − ½ m11' θ̇1² − m12' θ̇1 θ̇2 + mgl cos θ2 + Fv2 θ̇2 + Fc2 sgn θ̇2 = 0      (pendulum)
 
 (' = ∂/∂θ2). In the second, d/dt(m12 θ̇1) = m12 θ̈1 + m12' θ̇2 θ̇1 cancels the m12'
-term, leaving m12 θ̈1 + m22 θ̈2 − ½ m11' θ̇1². Each row of :func:`regressor` holds the
+term, leaving m12 θ̈1 + m22 θ̈2 − ½ m11' θ̇1². Each row of [`regressor`][rip_gym.identification.regressor.regressor] holds the
 coefficients of β in one equation at one sample: ``Φ1 β = u`` and ``Φ2 β = 0``.
 The pendulum's equation alone is homogeneous (it fixes β only up to a factor);
 the arm's, with the torque in N·m, fixes the scale, through the terms the two share.
 
 Derivatives. A 1024-count encoder quantizes an angle to 6.1 mrad, so an Euler
 difference at 5 ms is a 1.2 rad/s staircase and a second difference is worse by
-1/dt. :func:`filtered_derivatives` low-passes the angles with a zero-phase
+1/dt. [`filtered_derivatives`][rip_gym.identification.regressor.filtered_derivatives] low-passes the angles with a zero-phase
 Butterworth filter (``scipy.signal.filtfilt``, so no lag enters the regressor) and
 differentiates the smooth result by central differences. The regressor's columns and
-the torque are then filtered once more by the same filter (:func:`lowpass`), so
+the torque are then filtered once more by the same filter ([`lowpass`][rip_gym.identification.regressor.lowpass]), so
 that both sides of ``Φ1 β = u`` see the same bandwidth (the products in Φ are not
 band-limited by the first pass).
 """
@@ -85,7 +85,7 @@ def regressor(theta: np.ndarray, rate: np.ndarray, accel: np.ndarray) -> tuple[n
     """Rows of the arm's and the pendulum's equations, (n, 11) each, in the order of ``BASE``.
 
     ``Φ1 β`` is the torque on the arm (N·m) and ``Φ2 β`` is zero along a motion of
-    the model; the Coulomb columns use sgn θ̇ saturated below :data:`COULOMB_SPEED`.
+    the model; the Coulomb columns use sgn θ̇ saturated below `COULOMB_SPEED`.
     """
     s, c = sin_array(theta[:, 1]), cos_array(theta[:, 1])
     s2, c2 = 2.0 * s * c, c * c - s * s  # sin 2θ2, cos 2θ2

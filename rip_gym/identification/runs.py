@@ -1,11 +1,11 @@
 """Layer 5, identification: recorded runs, their CSV files, recording them from an env, and Minari datasets.
 
-A :class:`Run` is what a rig's log holds: sample times, the applied torque, and the
+A [`Run`][rip_gym.identification.runs.Run] is what a rig's log holds: sample times, the applied torque, and the
 encoder angles, unwrapped; optionally the rates a velocity estimator gave. Sample k
 is taken at ``t[k]``, and ``u[k]`` is the torque applied from ``t[k]`` to
 ``t[k + 1]`` (zero-order hold, as the env and a real-time loop apply it).
 
-CSV file, one a run, for interchange with hardware logs::
+CSV file, one a run, for interchange with hardware logs:
 
     # source: rip-gym record
     # dt: 0.005
@@ -17,9 +17,9 @@ in seconds, N·m, rad and rad/s; angles in the model's convention (θ2 = −π/2
 hanging, +π/2 upright; θ1 and θ2 counted over any number of turns); columns in any
 order, ``theta1_dot`` and ``theta2_dot`` optional (both or neither). Lines starting
 with ``#`` are comments; a comment ``# key: value`` is a setting, kept in
-:attr:`Run.settings`. Samples must be evenly spaced (each step within 1 % of the median).
+`Run.settings`. Samples must be evenly spaced (each step within 1 % of the median).
 
-A Minari dataset (:func:`record_minari`, the ``minari`` extra) holds the env's own
+A Minari dataset ([`record_minari`][rip_gym.identification.runs.record_minari], the ``minari`` extra) holds the env's own
 observations, actions and rewards, for offline-RL and imitation libraries.
 """
 
@@ -157,12 +157,12 @@ def write_csv(
     run: Run, path: str | pathlib.Path, extra: Mapping[str, np.ndarray] | None = None
 ) -> pathlib.Path:
     """Write `run` as a CSV file (atomically), its settings as ``# key: value`` comments, and the
-    `extra` columns (of :data:`RIG_COLUMNS`, one value a sample) after its own.
+    `extra` columns (of `RIG_COLUMNS`, one value a sample) after its own.
 
     Raises
     ------
     ValueError
-        For an extra column not in :data:`RIG_COLUMNS`.
+        For an extra column not in `RIG_COLUMNS`.
     """
     extra = dict(extra or {})
     unknown = sorted(set(extra) - set(RIG_COLUMNS))
@@ -192,7 +192,7 @@ def read_csv(path: str | pathlib.Path) -> Run:
         For a missing file, a header without the columns t, u, theta1 and theta2 or
         with unknown or repeated ones, a row of the wrong length, a value that is not
         a finite number (the message names the file, the line and the column), or a
-        run that :class:`Run` rejects.
+        run that [`Run`][rip_gym.identification.runs.Run] rejects.
     """
     path = pathlib.Path(path)
     try:
@@ -398,7 +398,7 @@ def record_minari(
     settings: Mapping[str, Any] | None = None,
     **metadata: Any,
 ) -> tuple[list[Run], Any]:
-    """:func:`record`, and the same episodes as a Minari dataset ``dataset_id``.
+    """[`record`][rip_gym.identification.runs.record], and the same episodes as a Minari dataset ``dataset_id``.
 
     The dataset holds the env's observations, actions, rewards and episode ends, and
     is written where ``minari.load_dataset`` finds it (the folder of

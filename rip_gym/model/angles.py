@@ -2,7 +2,7 @@
 
 θ2 is measured from the horizontal (upright +π/2), and the arm may wind many turns, so
 every angle error in the package (end-point errors, the balancer's state, upright tests,
-observations) goes through :func:`wrap`.
+observations) goes through [`wrap`][rip_gym.model.angles.wrap].
 """
 
 from __future__ import annotations

@@ -9,8 +9,8 @@ friction, as in the paper). Two integrators:
 ``"rk4"``
     Classical Runge-Kutta, its Jacobian propagated through the four stages.
 
-:func:`rollout` runs a horizon with the Jacobians ``A_k = ∂x_{k+1}/∂x_k`` and
-``B_k = ∂x_{k+1}/∂u_k``, and :func:`terminal_sensitivity` turns them into
+[`rollout`][rip_gym.model.discrete.rollout] runs a horizon with the Jacobians ``A_k = ∂x_{k+1}/∂x_k`` and
+``B_k = ∂x_{k+1}/∂u_k``, and [`terminal_sensitivity`][rip_gym.model.discrete.terminal_sensitivity] turns them into
 ``∂x_M/∂u`` (4, M): the gradient of NMPC and ILC. These are the hot loop of both,
 compiled with numba; ``k`` is always ``params.packed()``.
 """
@@ -215,7 +215,7 @@ def rollout(
 
 
 def terminal_sensitivity(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """∂x_M/∂u (4, M) from the step Jacobians of :func:`rollout`."""
+    """∂x_M/∂u (4, M) from the step Jacobians of [`rollout`][rip_gym.model.discrete.rollout]."""
     out = np.empty((4, B.shape[0]))
     terminal_sensitivity_k(np.ascontiguousarray(A), np.ascontiguousarray(B), out)
     return out

@@ -1,6 +1,6 @@
 """Layer 1: continuous dynamics of the Furuta pendulum in Hamiltonian form (Jung & Wen, App. B).
 
-State ``x = (θ1, θ2, p1, p2)`` with generalized momentum ``p = M(θ2) θ̇``::
+State ``x = (θ1, θ2, p1, p2)`` with generalized momentum ``p = M(θ2) θ̇``:
 
     θ̇  = M(θ2)⁻¹ p
     ṗ1 = u − Fv1 θ̇1 − Fc1 sgn θ̇1
@@ -36,7 +36,7 @@ __all__ = [
     "with_coulomb",
 ]
 
-#: Index in packed parameters of the smoothed Coulomb friction's width (:func:`with_coulomb`).
+#: Index in packed parameters of the smoothed Coulomb friction's width ([`with_coulomb`][rip_gym.model.dynamics.with_coulomb]).
 COULOMB_WIDTH = 12
 #: The upright equilibrium (θ1, θ2, θ̇1, θ̇2); θ1 is arbitrary, taken as 0.
 UPRIGHT = np.array([0.0, np.pi / 2, 0.0, 0.0])
@@ -53,7 +53,7 @@ def mass_k(k, th2):
 
 @jit
 def mass_sc_k(k, s, c):
-    """:func:`mass_k` from s = sin θ2 and c = cos θ2, for callers that need them too."""
+    """`mass_k` from s = sin θ2 and c = cos θ2, for callers that need them too."""
     s2, c2 = 2.0 * s * c, c * c - s * s
     m11 = k[0] + k[1] * c * c + k[2] * s * s + k[3] * s2
     m12 = k[4] * s + k[5] * c
@@ -90,7 +90,7 @@ def smooth_sign_k(w, width):
 @jit
 def rhs_k(k, th2, p1, p2, u):
     """Time derivative of (θ1, θ2, p1, p2) with viscous friction; with the Coulomb friction
-    smoothed over ±k[12] rad/s if k has that entry (:func:`with_coulomb`), else none."""
+    smoothed over ±k[12] rad/s if k has that entry ([`with_coulomb`][rip_gym.model.dynamics.with_coulomb]), else none."""
     s, c = sincos(th2)
     m11, m12, m22, dm11, dm12, _, _ = mass_sc_k(k, s, c)
     det = m11 * m22 - m12 * m12
@@ -106,7 +106,7 @@ def rhs_k(k, th2, p1, p2, u):
 
 @jit
 def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
-    """Write f = ẋ into f (4,) and ∂f/∂x into J (4, 4) (:func:`rhs_k`'s); ∂f/∂u is the constant e3."""
+    """Write f = ẋ into f (4,) and ∂f/∂x into J (4, 4) (`rhs_k`'s); ∂f/∂u is the constant e3."""
     s, c = sincos(th2)
     m11, m12, m22, dm11, dm12, ddm11, ddm12 = mass_sc_k(k, s, c)
     det = m11 * m22 - m12 * m12

@@ -160,7 +160,7 @@ def cos(x):
 
 @numba.njit(cache=True)
 def sincos(x):
-    """(sin x, cos x) with one argument reduction: the bits of :func:`sin` and :func:`cos`."""
+    """(sin x, cos x) with one argument reduction: the bits of [`sin`][rip_gym.model.elementary.sin] and [`cos`][rip_gym.model.elementary.cos]."""
     if abs(x) <= 0.7853981633974483:
         return _sin_kernel(x, 0.0), _cos_kernel(x, 0.0)
     if not abs(x) <= _REDUCIBLE:
@@ -292,20 +292,20 @@ def _elementwise(kernel, *arrays: npt.ArrayLike) -> np.ndarray:
 
 
 def sin_array(x: npt.ArrayLike) -> np.ndarray:
-    """:func:`sin` of each element (a float64 array of x's shape)."""
+    """[`sin`][rip_gym.model.elementary.sin] of each element (a float64 array of x's shape)."""
     return _elementwise(_sin_flat, x)
 
 
 def cos_array(x: npt.ArrayLike) -> np.ndarray:
-    """:func:`cos` of each element (a float64 array of x's shape)."""
+    """[`cos`][rip_gym.model.elementary.cos] of each element (a float64 array of x's shape)."""
     return _elementwise(_cos_flat, x)
 
 
 def exp_array(x: npt.ArrayLike) -> np.ndarray:
-    """:func:`exp` of each element (a float64 array of x's shape)."""
+    """[`exp`][rip_gym.model.elementary.exp] of each element (a float64 array of x's shape)."""
     return _elementwise(_exp_flat, x)
 
 
 def atan2_array(y: npt.ArrayLike, x: npt.ArrayLike) -> np.ndarray:
-    """:func:`atan2` of each pair of elements (arrays of one shape; float64)."""
+    """[`atan2`][rip_gym.model.elementary.atan2] of each pair of elements (arrays of one shape; float64)."""
     return _elementwise(_atan2_flat, y, x)

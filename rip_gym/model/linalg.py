@@ -58,7 +58,7 @@ def cholesky_k(a, n, L):
 
 @numba.njit(cache=True)
 def cholesky_solve_k(L, n, r, y):
-    """y[:n] ← the solution of L Lᵀ y = r[:n], L from :func:`cholesky_k` (y may be r)."""
+    """y[:n] ← the solution of L Lᵀ y = r[:n], L from [`cholesky_k`][rip_gym.model.linalg.cholesky_k] (y may be r)."""
     for i in range(n):  # L w = r
         acc = r[i]
         for m in range(i):
@@ -163,7 +163,7 @@ def dare(A, B, Q, R):
 
 
 def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``a @ b`` for 1-D and 2-D float arrays, as :func:`matmul_k` sums (NumPy's shapes)."""
+    """``a @ b`` for 1-D and 2-D float arrays, as [`matmul_k`][rip_gym.model.linalg.matmul_k] sums (NumPy's shapes)."""
     a2, b2 = np.atleast_2d(np.asarray(a, dtype=np.float64)), np.asarray(b, dtype=np.float64)
     b2 = b2.reshape(-1, 1) if b2.ndim == 1 else b2
     out = matmul_k(np.ascontiguousarray(a2), np.ascontiguousarray(b2))

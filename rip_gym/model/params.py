@@ -1,12 +1,12 @@
 """Layer 1: physical parameter sets of the rotary inverted pendulum (Jung & Wen, Appendix B).
 
 One source of truth for the model: the environment's plant, the NMPC and the ILC all
-read their numbers from a :class:`PendulumParams`. Instances are immutable and
-validated on construction; :meth:`PendulumParams.replace` makes a validated copy with
-overrides, and :func:`get_params` resolves what users pass (a preset name, a parameter
+read their numbers from a [`PendulumParams`][rip_gym.model.params.PendulumParams]. Instances are immutable and
+validated on construction; [`PendulumParams.replace`][rip_gym.model.params.PendulumParams.replace] makes a validated copy with
+overrides, and [`get_params`][rip_gym.model.params.get_params] resolves what users pass (a preset name, a parameter
 set, or a mapping of overrides of ``"default"``).
 
-The packed form (:meth:`PendulumParams.packed`) is the handful of coefficients the
+The packed form ([`PendulumParams.packed`][rip_gym.model.params.PendulumParams.packed]) is the handful of coefficients the
 compiled dynamics need, so that the hot loops never touch Python objects.
 """
 
@@ -48,7 +48,7 @@ class PendulumParams:
     paper's table are not fields. ``Fv*`` are viscous (N·m·s/rad) and ``Fc*`` Coulomb
     (N·m) friction coefficients.
 
-    Presets (see :data:`PRESETS`):
+    Presets (see `PRESETS`):
 
     ``"jung_wen_2003_printed"``
         The values exactly as printed in the paper, including ``Fv1 = 0.11409``.
@@ -105,7 +105,7 @@ class PendulumParams:
         return dataclasses.replace(self, **overrides)
 
     def packed(self) -> np.ndarray:
-        """Coefficient vector of :data:`PACKED_FIELDS` for the compiled kernels."""
+        """Coefficient vector of `PACKED_FIELDS` for the compiled kernels."""
         return pack(self.as_dict())
 
     def as_dict(self) -> dict[str, float]:
@@ -124,14 +124,14 @@ def pack(p: Mapping[str, Any]) -> np.ndarray:
     Parameters
     ----------
     p : mapping
-        Field values of :class:`PendulumParams`; each may be a float or an array of
+        Field values of [`PendulumParams`][rip_gym.model.params.PendulumParams]; each may be a float or an array of
         shape (n,), for a batch of parameter sets.
 
     Returns
     -------
     np.ndarray
         Shape (12,) for scalars, or (n, 12) for arrays, ordered as
-        :data:`PACKED_FIELDS`.
+        `PACKED_FIELDS`.
     """
     cols = [
         p["m1"] * p["lc1"] * p["lc1"] + p["I33_1"] + p["m2"] * p["l1"] * p["l1"],
@@ -193,7 +193,7 @@ def _validation_errors(p: Mapping[str, Any]) -> list[str]:
 
 def geometry_errors(low: Mapping[str, float], high: Mapping[str, float]) -> list[str]:
     """What makes a link impossible, or a parameter larger in magnitude than
-    :data:`MAX_MAGNITUDE`, for every parameter set between `low` and `high`.
+    `MAX_MAGNITUDE`, for every parameter set between `low` and `high`.
 
     A link of length l reaches from its joint to its end, so its centre of mass lies
     on it: 0 < lc <= l; and no part of it is farther than l from its centre of mass,
@@ -246,8 +246,8 @@ def get_params(spec: str | PendulumParams | Mapping[str, float] | None = None) -
     Parameters
     ----------
     spec : str, PendulumParams, mapping or None
-        A preset name of :data:`PRESETS`, a path ending in ``.json`` (a params file,
-        :func:`load_params_file`), a parameter set (returned as is), a mapping of field
+        A preset name of `PRESETS`, a path ending in ``.json`` (a params file,
+        `load_params_file`), a parameter set (returned as is), a mapping of field
         overrides of ``"default"`` (it may name a base preset under the key
         ``"preset"``), or None for ``"default"``.
 
@@ -285,7 +285,7 @@ def load_params_file(path: str | pathlib.Path) -> PendulumParams:
 
     The file holds ``{"params": {field: value, ...}, ...}`` (other top-level keys,
     such as ``"std"`` and ``"fit"``, are ignored) or a flat ``{field: value, ...}``;
-    either mapping is resolved by :func:`get_params`, so it may be partial (overrides of
+    either mapping is resolved by [`get_params`][rip_gym.model.params.get_params], so it may be partial (overrides of
     ``"default"``) and may name a base ``"preset"``.
 
     Raises

@@ -1,28 +1,28 @@
 """Layer 1: gradient-based end-point shooting on the discrete model, the Newton core of NMPC and ILC.
 
-The discrete map ``x⁺ = F(x, u)`` of :mod:`rip_gym.model.discrete` runs M steps from x0
+The discrete map ``x⁺ = F(x, u)`` of [`rip_gym.model.discrete`][] runs M steps from x0
 under the inputs u (Hamiltonian state x = (θ1, θ2, p1, p2), viscous friction only);
 ``φ_M(x0, u)`` is its end state. Both controllers of Jung & Wen drive the end-point
 error to zero by Newton steps on the inputs, from the same parts:
 
 1. **End-point error** ``e = φ_M(x0, u) − x_d``, the arm's angle error wrapped to
-   [−π, π) and, if asked, the pendulum's (:func:`endpoint_error_k`): the arm may end
+   [−π, π) and, if asked, the pendulum's ([`endpoint_error_k`][rip_gym.model.shooting.endpoint_error_k]): the arm may end
    at any multiple of 2π and the pendulum may come up either way round.
 2. **Exterior penalty** (eq. 7–10): ``h(u) = γ (|u| − u_max)²`` where
-   ``|u| > u_max``, ``z = Σ h(u_i)``, and its row ``G = ∂z/∂u`` (:func:`penalty_k`).
+   ``|u| > u_max``, ``z = Σ h(u_i)``, and its row ``G = ∂z/∂u`` ([`penalty_k`][rip_gym.model.shooting.penalty_k]).
 3. **Newton direction** ``d`` (the update is ``u + η d``): the minimum-norm solution of
-   ``[∇φ; G] d = −[e; z]`` (:func:`direction_k`), a 5×n system solved through its
+   ``[∇φ; G] d = −[e; z]`` ([`direction_k`][rip_gym.model.shooting.direction_k]), a 5×n system solved through its
    5×5 normal equations ``(J Jᵀ) y = −r``, ``d = Jᵀ y``. The gradient ∇φ comes from
-   the step Jacobians of :func:`rip_gym.model.discrete.rollout_k` through
-   :func:`rip_gym.model.discrete.terminal_sensitivity_k`; on a basis ``u = Ψ λ`` it is
+   the step Jacobians of `rip_gym.model.discrete.rollout_k` through
+   `rip_gym.model.discrete.terminal_sensitivity_k`; on a basis ``u = Ψ λ`` it is
    ``(∂φ_M/∂u) Ψ`` and G becomes ``Ψᵀ G`` (ILC, ``ilc.openloop``).
-4. **Armijo's rule** (:func:`armijo_rule`): halve η from a first step (1, or less to
-   cap the input change: :func:`first_step`) until the merit ``‖e‖² + z`` strictly
-   decreases, down to a smallest step; none: η = 0, the inputs kept. :func:`newton_step_k`
-   may weigh the error first (:func:`momentum_weight`; see "Merit" below).
+4. **Armijo's rule** ([`armijo_rule`][rip_gym.model.shooting.armijo_rule]): halve η from a first step (1, or less to
+   cap the input change: [`first_step`][rip_gym.model.shooting.first_step]) until the merit ``‖e‖² + z`` strictly
+   decreases, down to a smallest step; none: η = 0, the inputs kept. [`newton_step_k`][rip_gym.model.shooting.newton_step_k]
+   may weigh the error first ([`momentum_weight`][rip_gym.model.shooting.momentum_weight]; see "Merit" below).
 
-:func:`newton_step_k` takes one such step on the pulse basis (the M inputs themselves
-the unknowns), compiled: the NMPC's step every sample. :func:`horizon_steps` turns a
+[`newton_step_k`][rip_gym.model.shooting.newton_step_k] takes one such step on the pulse basis (the M inputs themselves
+the unknowns), compiled: the NMPC's step every sample. [`horizon_steps`][rip_gym.model.shooting.horizon_steps] turns a
 horizon in seconds into M.
 
 Numerical safeguards of the direction (not in the paper, which assumes a non-singular
@@ -53,8 +53,8 @@ the Hamiltonian state of the NMPC the momenta are about 10⁻³ of the angles in
 so the angle errors and the penalty dominate its line search; the Newton direction
 itself aims at all four components.)
 
-Weighted merit (beyond the paper; :func:`newton_step_k` with a 2×2 ``weight``):
-``e_θ1² + e_θ2² + ‖W e_p‖² + z`` with ``W = τ M(θ_d)⁻¹`` (:func:`momentum_weight`): the
+Weighted merit (beyond the paper; [`newton_step_k`][rip_gym.model.shooting.newton_step_k] with a 2×2 ``weight``):
+``e_θ1² + e_θ2² + ‖W e_p‖² + z`` with ``W = τ M(θ_d)⁻¹`` ([`momentum_weight`][rip_gym.model.shooting.momentum_weight]): the
 momentum errors turned into the rate errors they are at the target, θ̇ = M(θ_d)⁻¹ p, and
 weighed like the angle a rate makes in τ seconds, as ILC's D = diag(1, 1, τ, τ) weighs
 its rate errors. W is fixed, so the merit is a fixed quadratic form ``‖D e‖² + z`` and
@@ -107,7 +107,7 @@ DEFAULT_MIN_STEP = 2.0**-10
 #: A row of [∇φ; G] whose squared norm is below ROW_DROP × the largest is dropped.
 ROW_DROP = 1e-20
 
-#: Entries of the diagnostics vector written by :func:`newton_step_k`.
+#: Entries of the diagnostics vector written by [`newton_step_k`][rip_gym.model.shooting.newton_step_k].
 STEP_FIELDS = (
     "error_norm",  # ‖e‖ of the current sequence, before the step
     "error_norm_after",  # ‖e‖ predicted with the updated sequence
@@ -153,7 +153,7 @@ def horizon_steps(horizon: float, dt: float, name: str = "horizon") -> int:
 def momentum_weight(k: np.ndarray, theta2: float, tau: float) -> np.ndarray:
     """W = τ M(θ2)⁻¹ (2, 2): momentum errors as the rate errors they are at θ2, weighed by τ (s).
 
-    The ``weight`` of :func:`newton_step_k`'s weighted merit (module docstring), with θ2
+    The ``weight`` of [`newton_step_k`][rip_gym.model.shooting.newton_step_k]'s weighted merit (module docstring), with θ2
     the target's pendulum angle.
 
     Raises
@@ -273,7 +273,7 @@ def armijo_rule(trial: Callable[..., float]) -> Callable[..., tuple[float, float
     ``(η, trial merit, trials)``, or ``(0.0, merit, trials)`` if no step decreased the
     merit. Around a Python `trial` it is plain Python (ILC); ``numba.njit(inline="always")``
     of it around an inlinable compiled one is compiled into its caller (the NMPC's
-    :func:`newton_step_k`, whose cache holds it): a compiled function cannot take
+    [`newton_step_k`][rip_gym.model.shooting.newton_step_k], whose cache holds it): a compiled function cannot take
     another as an argument and still be cached, so the rule is a factory.
 
     Parameters
@@ -300,7 +300,7 @@ def armijo_rule(trial: Callable[..., float]) -> Callable[..., tuple[float, float
 
 
 def check_input_cap(name: str, max_change: float | None) -> float | None:
-    """`max_change`, a cap (N·m) of :func:`first_step`, checked to be > 0 or None (no cap)."""
+    """`max_change`, a cap (N·m) of [`first_step`][rip_gym.model.shooting.first_step], checked to be > 0 or None (no cap)."""
     if max_change is not None and not max_change > 0:
         raise ValueError(f"{name} must be > 0 N·m or None, got {max_change!r}")
     return max_change
@@ -374,12 +374,12 @@ def newton_step_k(
     u : input sequence (M,), updated to v = u + η d
     dt, method : sample time (s) and integrator code (0 Euler, 1 RK4)
     xd : target state (4,)
-    wrap_pendulum : wrap the pendulum's angle error (see :func:`endpoint_error_k`)
+    wrap_pendulum : wrap the pendulum's angle error (see [`endpoint_error_k`][rip_gym.model.shooting.endpoint_error_k])
     gamma, umax : penalty weight and threshold (N·m)
-    damping, min_step : δ of :func:`direction_k` and the smallest η tried
-    weight : the merit's: empty (0, 0) for ‖e‖² + z, or W (2, 2) (:func:`momentum_weight`)
-    X, A, B, S, W : work arrays (M+1, 4), (M, 4, 4), (M, 4), (4, M), (3, M): :func:`work_arrays`
-    info : diagnostics, :data:`STEP_FIELDS` written to its first entries
+    damping, min_step : δ of [`direction_k`][rip_gym.model.shooting.direction_k] and the smallest η tried
+    weight : the merit's: empty (0, 0) for ‖e‖² + z, or W (2, 2) ([`momentum_weight`][rip_gym.model.shooting.momentum_weight])
+    X, A, B, S, W : work arrays (M+1, 4), (M, 4, 4), (M, 4), (4, M), (3, M): [`work_arrays`][rip_gym.model.shooting.work_arrays]
+    info : diagnostics, `STEP_FIELDS` written to its first entries
     """
     M = u.shape[0]
     G, d, trial = W[0], W[1], W[2]
@@ -414,7 +414,7 @@ def newton_step_k(
 
 
 def work_arrays(M: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The work arrays X, A, B, S, W of :func:`newton_step_k` for a horizon of M steps."""
+    """The work arrays X, A, B, S, W of [`newton_step_k`][rip_gym.model.shooting.newton_step_k] for a horizon of M steps."""
     return np.empty((M + 1, 4)), np.empty((M, 4, 4)), np.empty((M, 4)), np.empty((4, M)), np.empty((3, M))
 
 
@@ -441,7 +441,7 @@ def penalty(u: np.ndarray, gamma: float, u_max: float) -> tuple[float, np.ndarra
 def newton_direction(
     S: np.ndarray, G: np.ndarray, e: np.ndarray, z: float, damping: float = DEFAULT_DAMPING
 ) -> tuple[np.ndarray, float]:
-    """Minimum-norm solution d of ``[S; G] d = −[e; z]`` with the safeguards of :func:`direction_k`.
+    """Minimum-norm solution d of ``[S; G] d = −[e; z]`` with the safeguards of [`direction_k`][rip_gym.model.shooting.direction_k].
 
     Parameters
     ----------
@@ -484,7 +484,7 @@ def newton_step(
     min_step: float = DEFAULT_MIN_STEP,
     weight: np.ndarray | None = None,
 ) -> tuple[np.ndarray, dict[str, float]]:
-    """One Newton step with Armijo halving (:func:`newton_step_k`) on a copy of u.
+    """One Newton step with Armijo halving ([`newton_step_k`][rip_gym.model.shooting.newton_step_k]) on a copy of u.
 
     Parameters
     ----------
@@ -504,16 +504,16 @@ def newton_step(
     wrap_pendulum : bool
         Wrap the pendulum angle error to [−π, π).
     damping, min_step : float
-        See :func:`direction_k` and the module docstring.
+        See [`direction_k`][rip_gym.model.shooting.direction_k] and the module docstring.
     weight : (2, 2) array or None
-        W of the weighted merit (:func:`momentum_weight`); None: the plain ``‖e‖² + z``.
+        W of the weighted merit ([`momentum_weight`][rip_gym.model.shooting.momentum_weight]); None: the plain ``‖e‖² + z``.
 
     Returns
     -------
     v : (M,) ndarray
         The updated sequence (equal to u if no step decreased the merit).
     info : dict
-        :data:`STEP_FIELDS` by name.
+        `STEP_FIELDS` by name.
     """
     v = np.array(u, dtype=float).reshape(-1)
     info = np.full(len(STEP_FIELDS), np.nan)
@@ -526,7 +526,7 @@ def newton_step(
 
 
 def _weight(weight: np.ndarray | None) -> np.ndarray:
-    """The ``weight`` argument of :func:`newton_step_k`: empty for the plain merit, else W (2, 2)."""
+    """The ``weight`` argument of [`newton_step_k`][rip_gym.model.shooting.newton_step_k]: empty for the plain merit, else W (2, 2)."""
     if weight is None:
         return np.empty((0, 0))
     w = np.ascontiguousarray(weight, dtype=float)

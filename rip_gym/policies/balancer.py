@@ -1,10 +1,10 @@
-"""Layer 4: the linear balancer: discrete LQR with the steady-state Kalman filter of :mod:`rip_gym.estimation.kalman`.
+"""Layer 4: the linear balancer: discrete LQR with the steady-state Kalman filter of [`rip_gym.estimation.kalman`][].
 
 Near the upright the paper replaces NMPC by "a full-order linear observer-based
 balancer" (Jung & Wen, Sections 4-5). This is one: the model is the upright
 linearization of the balancer's own parameter set (``rip_gym.model.dynamics.linearize``),
 discretized with a zero-order hold at the env's ``dt``, which is exact for the env's
-held torque. In error coordinates::
+held torque. In error coordinates:
 
     x = (wrap(θ1 − θ1_ref), wrap(θ2 − π/2), θ̇1, θ̇2)
     x[k+1] = Ad x[k] + Bd u[k],   y[k] = C x[k] = (angles),   u[k] = −K x̂[k|k]
@@ -13,7 +13,7 @@ held torque. In error coordinates::
 filter, which uses the reading y[k] of the same sample, so no sample of delay is added
 on top of the hold's half sample. The filter sees only the encoder angles and the
 torque the balancer itself applied (saturated), never the env's velocity estimates;
-those serve once, as the initial estimate at hand-over (:meth:`LQRBalancer.initialize`).
+those serve once, as the initial estimate at hand-over ([`LQRBalancer.initialize`][rip_gym.policies.balancer.LQRBalancer.initialize]).
 
 The arm reference θ1_ref is the arm angle at capture, so the balancer holds the arm
 where it caught the pendulum, whatever the arm's winding; angle errors are wrapped to
@@ -75,9 +75,9 @@ def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post):
     """One sample of the balancer, compiled (a few µs less than NumPy per call).
 
     From the prediction ``prior`` (4,) and the measured angle errors e1, e2 (rad):
-    writes the update x̂[k|k] into ``post`` (:func:`filter_update_k`), returns the
+    writes the update x̂[k|k] into ``post`` ([`filter_update_k`][rip_gym.estimation.kalman.filter_update_k]), returns the
     saturated torque ``u = −K x̂[k|k]`` and overwrites ``prior`` with the next
-    prediction (:func:`filter_predict_k`).
+    prediction ([`filter_predict_k`][rip_gym.estimation.kalman.filter_predict_k]).
     """
     filter_update_k(M, prior, e1, e2, post)
     u = 0.0
@@ -183,7 +183,7 @@ def lqr_gain(
     Notes
     -----
     ``control.dlqr``'s result, computed in a fixed order of operations
-    (:mod:`rip_gym.model.linalg`) so that K has the same bits on every CPU.
+    ([`rip_gym.model.linalg`][]) so that K has the same bits on every CPU.
     """
     Ad, Bd, Q, R = (np.asarray(m, dtype=float) for m in (Ad, Bd, Q, R))
     S = linalg.dare(Ad, Bd, Q, R)
@@ -205,11 +205,11 @@ class LQRBalancer(BatchPolicy):
         The balancer's model (``rip_gym.model.params.get_params``), independent of the
         plant's: a plant that differs is a model mismatch.
     state_max, torque_max : sequence of 4 floats, float
-        Bryson's-rule maxima for Q and R (defaults :data:`STATE_MAX`,
-        :data:`TORQUE_MAX`; see there why).
+        Bryson's-rule maxima for Q and R (defaults `STATE_MAX`,
+        `TORQUE_MAX`; see there why).
     acceleration_noise : pair of floats
         Process-noise standard deviations (rad/s²) on (θ̈1, θ̈2); see
-        :data:`ACCELERATION_NOISE`.
+        `ACCELERATION_NOISE`.
     angle_noise : float or pair of floats
         Measurement-noise standard deviation (rad) of each angle; default the rounding
         error of a 1024-count encoder, 1.8e-3 rad.

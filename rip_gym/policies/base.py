@@ -1,6 +1,6 @@
 """Layer 4: the policy interface shared by every controller and every stable-baselines3 model.
 
-A policy maps an observation of the env to the env's normalized action::
+A policy maps an observation of the env to the env's normalized action:
 
     action, state = policy.predict(observation, state=None, episode_start=None, deterministic=True)
 
@@ -12,7 +12,7 @@ and the observation layout from it.
 A policy whose class says ``batched = True`` also takes a batch, as stable-baselines3's
 models do: observations (n, obs_dim) and ``episode_start`` (n,) give actions (n, 1),
 one env per row (a True in ``episode_start`` resets that env's internal state). The
-built-in controllers are :class:`BatchPolicy`: their per-env state lives in arrays of n
+built-in controllers are [`BatchPolicy`][rip_gym.policies.base.BatchPolicy]: their per-env state lives in arrays of n
 rows and one compiled kernel steps them all, so the single env is the batch of one and
 a batch gives every env exactly the numbers it gets alone.
 """
@@ -117,7 +117,7 @@ def observation_to_state(observation: np.ndarray, obs_mode: str) -> np.ndarray:
 
 def state_to_observation(state: np.ndarray, obs_mode: str) -> np.ndarray:
     """The observation (float32) that a measured (θ1, θ2, θ̇1, θ̇2) gives; the inverse of
-    :func:`observation_to_state` up to angle wrapping."""
+    [`observation_to_state`][rip_gym.policies.base.observation_to_state] up to angle wrapping."""
     th1, th2, w1, w2 = np.asarray(state, dtype=np.float64)
     if obs_mode == "trig":
         (s1, c1), (s2, c2) = sincos(th1), sincos(th2)
@@ -162,15 +162,15 @@ def episode_starts(episode_start: np.ndarray | bool | None, n: int) -> np.ndarra
 class Policy:
     """Base class of the controllers: ``predict`` and ``reset`` as stable-baselines3's.
 
-    Subclasses implement :meth:`act`, from the measured state (θ1, θ2, θ̇1, θ̇2) to the
+    Subclasses implement [`act`][rip_gym.policies.base.Policy.act], from the measured state (θ1, θ2, θ̇1, θ̇2) to the
     torque in N·m; the base turns observations into states and torques into the
     env's normalized, clipped action.
 
     Attributes
     ----------
     batched : bool
-        Whether :meth:`predict` takes a batch of observations (n, obs_dim); False here,
-        so a subclass that implements :meth:`act` controls one env.
+        Whether [`predict`][rip_gym.policies.base.Policy.predict] takes a batch of observations (n, obs_dim); False here,
+        so a subclass that implements [`act`][rip_gym.policies.base.Policy.act] controls one env.
     """
 
     batched: bool = False
@@ -218,21 +218,21 @@ _POOL: ThreadPoolExecutor | None = None
 class BatchPolicy(Policy):
     """A policy of n envs at once, one compiled kernel for all of them (``batched = True``).
 
-    The per-env state is held in arrays of :attr:`num_envs` rows (:meth:`_allocate`), and
-    :meth:`_compute` gives the torques of every row in one call; :meth:`act`, the
+    The per-env state is held in arrays of `num_envs` rows (`_allocate`), and
+    `_compute` gives the torques of every row in one call; [`act`][rip_gym.policies.base.BatchPolicy.act], the
     single-env interface, is the batch of one, so a batch and n single envs compute the
     same numbers. The batch may change its size only where every env starts an episode
     (or before the first step after a reset).
 
-    Subclasses implement :meth:`_allocate` and :meth:`_compute`.
+    Subclasses implement `_allocate` and `_compute`.
 
     Attributes
     ----------
     num_envs : int
-        Rows of the internal state: the batch size of the last :meth:`predict` (1 after
-        :meth:`reset`).
+        Rows of the internal state: the batch size of the last [`predict`][rip_gym.policies.base.BatchPolicy.predict] (1 after
+        [`reset`][rip_gym.policies.base.BatchPolicy.reset]).
     parallel_from : float
-        From this many envs on, :meth:`run_split` steps the batch on two threads.
+        From this many envs on, [`run_split`][rip_gym.policies.base.BatchPolicy.run_split] steps the batch on two threads.
     """
 
     batched = True
@@ -264,7 +264,7 @@ class BatchPolicy(Policy):
         Raises
         ------
         ValueError
-            If n differs from :attr:`num_envs` while some env does not start an episode.
+            If n differs from `num_envs` while some env does not start an episode.
         """
         n = len(states)
         if batch_resized("the policy", self.num_envs, n, starts, self._fresh):
@@ -281,7 +281,7 @@ class BatchPolicy(Policy):
         ------
         ValueError
             If the state does not have 4 finite entries, or the policy holds a batch of
-            more than one env (call :meth:`reset` first).
+            more than one env (call [`reset`][rip_gym.policies.base.BatchPolicy.reset] first).
         """
         s = np.asarray(state, dtype=np.float64)
         if s.shape != (4,) or not np.all(np.isfinite(s)):
@@ -307,7 +307,7 @@ class BatchPolicy(Policy):
         return ()
 
     def run_split(self, kernel: Callable[..., Any], *batch: np.ndarray) -> None:
-        """Run a compiled batch kernel, on two threads from :attr:`parallel_from` envs on.
+        """Run a compiled batch kernel, on two threads from `parallel_from` envs on.
 
         ``kernel(*self._kernel_data(t), *batch, t, threads)`` steps the envs t,
         t + threads, …; the kernel releases the GIL (``nogil``). Interleaved rows share

@@ -1,13 +1,13 @@
 """Layer 4: energy-based swing-up (Åström & Furuta, 2000), adapted to this model's coordinates.
 
-The pendulum's own energy, in the arm's frame, with zero at upright rest::
+The pendulum's own energy, in the arm's frame, with zero at upright rest:
 
     E = ½ m22 θ̇2² + m2 g lc2 (sin θ2 − 1),    m22 = m2 lc2² + I11_2
 
 (θ2 = +π/2 upright, so E_up = 0, and hanging at rest E = −2 m2 g lc2 = −0.045 J.)
 
 Derivation. The pendulum's row of the Lagrange equations (``rip_gym.model.dynamics``; m12 =
-−b sin θ2 with b = m2 l1 lc2 − I12_2 > 0 and I13_2 = 0 on this rig) is::
+−b sin θ2 with b = m2 l1 lc2 − I12_2 > 0 and I13_2 = 0 on this rig) is:
 
     m22 θ̈2 = b sin θ2 θ̈1 + ½ ∂m11/∂θ2 θ̇1² − m2 g lc2 cos θ2 − Fv2 θ̇2
 
@@ -18,19 +18,19 @@ so, along the motion,
 
 The arm's acceleration θ̈1 is the input to the pendulum's energy, with the power
 gain b θ̇2 sin θ2; the second term (centrifugal, from the arm's speed) and friction
-are disturbances. Since θ̈1 grows with the torque u (by m22/det M > 0), the law::
+are disturbances. Since θ̈1 grows with the torque u (by m22/det M > 0), the law:
 
     u = sat_umax( k (E_up − E) sgn(θ̇2 sin θ2) )
 
 makes dE/dt ∝ k (E_up − E) |θ̇2 sin θ2| ≥ 0 below the upright energy and ≤ 0 above:
 E is driven to E_up, the energy of the homoclinic orbit that ends at the top, where the
-linear balancer catches it (:func:`~rip_gym.policies.hybrid.make_hybrid`).
+linear balancer catches it ([`make_hybrid`][rip_gym.policies.hybrid.make_hybrid]).
 Note that with θ2 measured from the horizontal the switching function is θ̇2 sin θ2,
 not the θ̇ cos θ of Åström & Furuta's angle from the upright: sin θ2 is the cosine of
 the angle from the top. sgn 0 is taken as +1, so that a pendulum at rest (where the
 switching function vanishes) is kicked instead of left hanging.
 
-Gains. A gain as large as :data:`GAIN` (100 N·m/J) makes the law bang-bang, ±u_max,
+Gains. A gain as large as `GAIN` (100 N·m/J) makes the law bang-bang, ±u_max,
 until E is within u_max/k = 4.5 mJ (10 % of the 45 mJ to gain) of E_up: the fastest
 pumping, with a linear zone near E_up that stops it before it overshoots. The motor is
 strong for this pendulum: one full-torque kick of about 70 ms pumps the 45 mJ, and the
@@ -43,7 +43,7 @@ and 300 all swing up and hold 20 of 20, on the default plant, with m2 + 10 % and
 bang-bang) pumps too gently: E settles on a limit cycle near −17 mJ, where the small
 torques' pumping no longer beats the disturbance terms above, and swings up 0 of 20.
 The arm is left free (it peaks at 10 rad/s, which the balancer takes);
-:data:`ARM_DAMPING`, a term −d θ̇1, is there for plants whose arm winds up, off by default.
+`ARM_DAMPING`, a term −d θ̇1, is there for plants whose arm winds up, off by default.
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ def pumping_direction(theta2: float, theta2_dot: float) -> float:
 def energy_row_k(consts, state):
     """The law's torque (N·m) for one measured state; ``consts`` = (m22, m2 g lc2, k, d, u_max).
 
-    The arithmetic is :func:`pendulum_energy`'s and :func:`pumping_direction`'s, in their
+    The arithmetic is [`pendulum_energy`][rip_gym.policies.energy.pendulum_energy]'s and [`pumping_direction`][rip_gym.policies.energy.pumping_direction]'s, in their
     order, so the two give the same bits.
     """
     m22, mgl, gain, damping, saturation = consts
@@ -114,7 +114,7 @@ def energy_batch_k(consts, states, starts, torques, first, stride):
 
 @numba.njit(cache=True, nogil=True)
 def energy_hybrid_k(hconsts, hrows, bconsts, brows, consts, states, starts, torques, first, stride):
-    """The hand-over to the balancer (:func:`~rip_gym.policies.hybrid.hybrid_turn_k`) with the
+    """The hand-over to the balancer ([`hybrid_turn_k`][rip_gym.policies.hybrid.hybrid_turn_k]) with the
     energy pumping outside its reign, for the envs first, first + stride, …"""
     for i in range(first, states.shape[0], stride):
         if hybrid_turn_k(hconsts, hrows, bconsts, brows, i, states[i], starts[i], torques) & SWING:
@@ -131,9 +131,9 @@ class EnergySwingUp(BatchPolicy):
     params : str, PendulumParams or mapping
         The controller's model, for E (``rip_gym.model.params.get_params``).
     gain : float
-        Energy gain k (N·m/J), default :data:`GAIN`.
+        Energy gain k (N·m/J), default `GAIN`.
     arm_damping : float
-        d (N·m·s/rad), default :data:`ARM_DAMPING`.
+        d (N·m·s/rad), default `ARM_DAMPING`.
     saturation : float or None
         Torque bound (N·m); None: the env's torque limit.
 
@@ -143,7 +143,7 @@ class EnergySwingUp(BatchPolicy):
         For a gain that is not > 0, a negative damping or saturation not > 0.
     """
 
-    #: Its compiled hand-over to the balancer, for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
+    #: Its compiled hand-over to the balancer, for [`HybridPolicy`][rip_gym.policies.hybrid.HybridPolicy].
     hybrid_kernel = staticmethod(energy_hybrid_k)
 
     def __init__(

@@ -1,11 +1,11 @@
 """Layer 4: any batched policy fed an estimator's state instead of the observation's velocities.
 
-:func:`with_estimator` wraps a policy so that, each sample, the measured state (the
+[`with_estimator`][rip_gym.policies.estimated.with_estimator] wraps a policy so that, each sample, the measured state (the
 encoder angles and the env's velocity estimates) goes through an estimator of
-:mod:`rip_gym.estimation` first, the policy acts on the estimate, and the estimator is told
+[`rip_gym.estimation`][] first, the policy acts on the estimate, and the estimator is told
 the torque that the plant holds: the policy's, saturated at the env's limit and rounded to
 the action's float32, as the env applies it. The registry does the wrapping for
-``make_policy(name, env, estimator=...)`` and ``--policy-arg estimator=...``::
+``make_policy(name, env, estimator=...)`` and ``--policy-arg estimator=...``:
 
     estimator="ekf"                                       # its defaults
     estimator={"name": "ekf", "disturbance_noise": 0.05}  # with settings
@@ -41,7 +41,7 @@ def estimator_of(spec: str | Mapping[str, Any] | Estimator, env: gym.Env) -> tup
     Parameters
     ----------
     spec : str, mapping or Estimator
-        A name of :mod:`rip_gym.estimation`, ``{"name": NAME, "compensate": BOOL, **settings}``
+        A name of [`rip_gym.estimation`][], ``{"name": NAME, "compensate": BOOL, **settings}``
         or an estimator (which does not compensate).
     env : gym.Env
 
@@ -49,7 +49,7 @@ def estimator_of(spec: str | Mapping[str, Any] | Estimator, env: gym.Env) -> tup
     ------
     ValueError
         For a mapping without ``"name"``, another type, or what
-        :func:`~rip_gym.estimation.make_estimator` refuses (an unknown name, a setting it
+        [`make_estimator`][rip_gym.estimation.make_estimator] refuses (an unknown name, a setting it
         does not take).
     """
     if isinstance(spec, Estimator):
@@ -63,7 +63,7 @@ def estimator_of(spec: str | Mapping[str, Any] | Estimator, env: gym.Env) -> tup
 
 
 class EstimatedPolicy(BatchPolicy):
-    """`policy` acting on `estimator`'s state (:func:`with_estimator`).
+    """`policy` acting on `estimator`'s state ([`with_estimator`][rip_gym.policies.estimated.with_estimator]).
 
     Attributes
     ----------
@@ -80,7 +80,7 @@ class EstimatedPolicy(BatchPolicy):
     @property
     def restarted(self) -> np.ndarray:
         """Where the estimator started again from its reading in the last sample (n,) bool: its
-        estimate had stopped being finite (:attr:`Estimator.restarted`)."""
+        estimate had stopped being finite (`Estimator.restarted`)."""
         return self.estimator.restarted
 
     def __init__(self, env: gym.Env, policy: BatchPolicy, estimator: Estimator, compensate: bool = False) -> None:
@@ -139,9 +139,9 @@ def with_estimator(
     env : gym.Env
         The env both run in.
     estimator : str, mapping or Estimator
-        :func:`estimator_of`'s spec.
+        [`estimator_of`][rip_gym.policies.estimated.estimator_of]'s spec.
     compensate : bool or None
-        :class:`EstimatedPolicy`'s; None: the spec's (:func:`estimator_of`).
+        [`EstimatedPolicy`][rip_gym.policies.estimated.EstimatedPolicy]'s; None: the spec's ([`estimator_of`][rip_gym.policies.estimated.estimator_of]).
 
     Raises
     ------

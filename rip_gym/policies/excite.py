@@ -25,7 +25,7 @@ are in the recorded torque, so the fit sees them). The arm angle is unwrapped fr
 the observation's wrapped one, so a turn beyond ±π is still pulled back.
 
 Defaults. Over 0.5–5 Hz, with centring 0.2 of a ±π travel and the peaks of
-:data:`DEFAULT_AMPLITUDE`, the 20 s signals swing the pendulum to 40–105° from hanging
+`DEFAULT_AMPLITUDE`, the 20 s signals swing the pendulum to 40–105° from hanging
 and keep the arm within ±1.6 rad, on the default rig and on rigs whose masses and
 lengths differ by ±20 % and whose friction is 0.5–2 times the default
 (``tests/test_identify.py`` checks the limits). Larger peaks send the pendulum over
@@ -103,7 +103,7 @@ class ExcitationPolicy(Policy):
     signal : {"multisine", "chirp", "prbs"}
     amplitude : float or None
         Peak of the test signal (N·m), at most the torque limit; None for the signal's
-        :data:`DEFAULT_AMPLITUDE`.
+        `DEFAULT_AMPLITUDE`.
     band : (float, float)
         Frequency band (Hz), 0 < f_min < f_max <= the Nyquist frequency 1/(2 dt).
     arm_limit : float

@@ -1,14 +1,14 @@
 """Layer 4: swing-up far from the top, the linear balancer near it: the paper's NMPC + balancer.
 
-:class:`HybridPolicy` runs a swing-up policy until the measured state enters the
-capture region, hands over to an :class:`~rip_gym.policies.balancer.LQRBalancer`
+[`HybridPolicy`][rip_gym.policies.hybrid.HybridPolicy] runs a swing-up policy until the measured state enters the
+capture region, hands over to an [`LQRBalancer`][rip_gym.policies.balancer.LQRBalancer]
 (starting its filter at the measured state), and gives control back to the swing-up
 if the pendulum falls out of a wider region. The two thresholds form a hysteresis, so
 encoder noise at the border cannot make the policies alternate from one sample to the
 next.
 
 Default capture region, in the measured state (encoder angles and the env's velocity
-estimates)::
+estimates):
 
     |wrap(θ2 − π/2)| < 0.3 rad  and  |θ̇2| < 30 rad/s      (and |θ̇1| < ∞)
 
@@ -25,10 +25,10 @@ Release when ``|wrap(θ2 − π/2)| > 0.6 rad``: the balancer's catches from the
 region overshoot to 0.4-0.5 rad, and beyond 0.6 rad its linear model's gravity
 (sin θ ≈ θ) is off by more than 6 %.
 
-The hand-over is compiled (:func:`hybrid_turn_k`, one env of a batch), so that a swing-up
+The hand-over is compiled ([`hybrid_turn_k`][rip_gym.policies.hybrid.hybrid_turn_k], one env of a batch), so that a swing-up
 with a compiled row (the energy pumping, the NMPC) runs with the balancer as one compiled
 call per sample for all envs: its class names that kernel ``hybrid_kernel``, built as
-:func:`hybrid_zero_k` is, with the swing-up's row where that has zero. Any other
+[`hybrid_zero_k`][rip_gym.policies.hybrid.hybrid_zero_k] is, with the swing-up's row where that has zero. Any other
 swing-up runs in Python, one env.
 """
 
@@ -78,7 +78,7 @@ SWING_UP = "swing-up"
 BALANCE = "balance"
 #: The modes by their codes in the compiled hand-over (0: swing-up, 1: balance).
 MODES = (SWING_UP, BALANCE)
-#: Flags of an env's turn (:func:`hybrid_turn_k`): the swing-up computes the torque;
+#: Flags of an env's turn ([`hybrid_turn_k`][rip_gym.policies.hybrid.hybrid_turn_k]): the swing-up computes the torque;
 #: the swing-up starts afresh first (the episode's start, or the balancer let go).
 SWING, FRESH = 1, 2
 
@@ -145,7 +145,7 @@ def in_capture_k(state, angle, rate, arm_rate):
 
 @numba.njit(cache=True)
 def next_mode_k(mode, state, angle, rate, arm_rate, release):
-    """The hysteresis on mode codes (:data:`MODES`): :func:`next_mode`'s rule, compiled."""
+    """The hysteresis on mode codes (`MODES`): [`next_mode`][rip_gym.policies.hybrid.next_mode]'s rule, compiled."""
     if mode == 0:
         return 1 if in_capture_k(state, angle, rate, arm_rate) else 0
     return 0 if abs(wrap_k(state[1] - np.pi / 2)) > release else 1
@@ -193,8 +193,8 @@ def hybrid_turn_k(consts, rows, bconsts, brows, i, state, start, torques):
     """Env i's hand-over for one sample: the balancer's torque into torques[i], or the swing-up's turn.
 
     A start resets env i's mode and balancer; a capture starts the balancer's filter at
-    the measured state. Returns the flags :data:`SWING` (the swing-up is to compute
-    torques[i]) and :data:`FRESH` (it is to start afresh first: the episode's start, or
+    the measured state. Returns the flags `SWING` (the swing-up is to compute
+    torques[i]) and `FRESH` (it is to start afresh first: the episode's start, or
     the balancer let go, when the swing-up's warm start, NMPC's input sequence, dates
     from the capture), also kept in the turns row.
     """
@@ -237,7 +237,7 @@ class HybridPolicy(BatchPolicy):
     balancer : LQRBalancer
         Takes over inside `capture`; its filter starts at the measured state.
     capture : CaptureRegion or mapping
-        The capture region, or its fields as a mapping (default :data:`DEFAULT_CAPTURE`).
+        The capture region, or its fields as a mapping (default `DEFAULT_CAPTURE`).
     release : float
         Pendulum angle error (rad) beyond which the swing-up takes over again; it must
         exceed the capture angle, which makes the hysteresis.
@@ -314,7 +314,7 @@ class HybridPolicy(BatchPolicy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
-        """As :meth:`BatchPolicy.predict` if :attr:`batched`, else as :meth:`Policy.predict` (one env)."""
+        """As [`BatchPolicy.predict`][rip_gym.policies.base.BatchPolicy.predict] if `batched`, else as [`Policy.predict`][rip_gym.policies.base.Policy.predict] (one env)."""
         if self.batched:
             return super().predict(observation, state, episode_start, deterministic)
         return Policy.predict(self, observation, state, episode_start, deterministic)
@@ -326,7 +326,7 @@ class HybridPolicy(BatchPolicy):
 
     @property
     def modes(self) -> np.ndarray:
-        """Each env's :attr:`mode` (n,)."""
+        """Each env's [`mode`][rip_gym.policies.hybrid.HybridPolicy.mode] (n,)."""
         return np.array(MODES)[self._rows[0]]
 
     @property
@@ -353,12 +353,12 @@ def make_hybrid(swing_up_policy: Callable[..., Policy]) -> Callable[..., HybridP
 
     The factory takes ``env`` and, by keyword: ``params`` (the model of both policies;
     left to their defaults if None), ``swing_up`` and ``balancer`` (mappings of keyword
-    arguments of each), ``capture`` and ``release`` (of :class:`HybridPolicy`).
+    arguments of each), ``capture`` and ``release`` (of [`HybridPolicy`][rip_gym.policies.hybrid.HybridPolicy]).
 
     Parameters
     ----------
     swing_up_policy : callable
-        ``(env, **kwargs) -> Policy``, e.g. a :class:`~rip_gym.policies.base.Policy` subclass.
+        ``(env, **kwargs) -> Policy``, e.g. a [`Policy`][rip_gym.policies.base.Policy] subclass.
     """
 
     def factory(

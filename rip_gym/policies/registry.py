@@ -1,12 +1,12 @@
 """Layer 4: policies by name, as Gymnasium finds environments: entry-point strings, resolved late.
 
 A name maps to ``"module:attr"``, where ``attr`` is a callable ``(env, **kwargs) ->
-Policy`` (a :class:`~rip_gym.policies.base.Policy` subclass or a factory). The module
-is imported only by :func:`make_policy`. Names come from three places:
+Policy`` (a [`Policy`][rip_gym.policies.base.Policy] subclass or a factory). The module
+is imported only by [`make_policy`][rip_gym.policies.registry.make_policy]. Names come from three places:
 
 - rip-gym's own policies, registered below;
 - installed plugins: every entry point of the group ``rip_gym.policies`` in the
-  package metadata, e.g. in a plugin's ``pyproject.toml``::
+  package metadata, e.g. in a plugin's ``pyproject.toml``:
 
       [project.entry-points."rip_gym.policies"]
       mine = "my_package.control:MyPolicy"
@@ -14,8 +14,8 @@ is imported only by :func:`make_policy`. Names come from three places:
   which is how the paper's controllers arrive (``nmpc``, ``nmpc-alone`` and ``ilc``
   are entry points of the ``nmpc`` and ``ilc`` packages), so that ``rip_gym`` names
   them only as strings in its metadata and never imports them on its own;
-- :func:`register_policy` at run time (a script, or a module loaded by
-  ``rip-gym --import MODULE`` or the ``RIP_GYM_PLUGINS`` environment variable)::
+- [`register_policy`][rip_gym.policies.registry.register_policy] at run time (a script, or a module loaded by
+  ``rip-gym --import MODULE`` or the ``RIP_GYM_PLUGINS`` environment variable):
 
       register_policy("mine", "my_package.control:MyPolicy")
       policy = make_policy("mine", env, gain=2.0)
@@ -24,27 +24,27 @@ A policy *spec* names a policy with the arguments of its entry point, so that va
 of one controller stand side by side in a comparison: ``NAME[:KEY=VALUE[:KEY=VALUE...]]``,
 e.g. ``nmpc:release=0.5`` or ``energy:params.m2=0.05`` (values are Python literals, a
 dotted key sets one entry of a mapping, as ``--policy-arg`` does); several are a comma
-list, ``nmpc:release=0.5,lqr`` (:func:`split_policy_specs`, :func:`parse_policy_spec`).
+list, ``nmpc:release=0.5,lqr`` ([`split_policy_specs`][rip_gym.policies.registry.split_policy_specs], [`parse_policy_spec`][rip_gym.policies.registry.parse_policy_spec]).
 
-:func:`registrations` and :func:`restore` carry the run-time registrations into the
+[`registrations`][rip_gym.policies.registry.registrations] and [`restore`][rip_gym.policies.registry.restore] carry the run-time registrations into the
 worker processes of ``rip-gym compare``.
 
 rip-gym's own:
 
 ``zero``
-    No input (:class:`~rip_gym.policies.base.ZeroPolicy`).
+    No input ([`ZeroPolicy`][rip_gym.policies.base.ZeroPolicy]).
 ``lqr``
-    The linear balancer alone (:class:`~rip_gym.policies.balancer.LQRBalancer`).
+    The linear balancer alone ([`LQRBalancer`][rip_gym.policies.balancer.LQRBalancer]).
 ``energy``
     Åström–Furuta energy pumping handing over to the balancer near the top
-    (:func:`~rip_gym.policies.hybrid.make_hybrid` of
-    :class:`~rip_gym.policies.energy.EnergySwingUp`).
+    ([`make_hybrid`][rip_gym.policies.hybrid.make_hybrid] of
+    [`EnergySwingUp`][rip_gym.policies.energy.EnergySwingUp]).
 ``excite``
     Excitation for system identification: a multisine, chirp or PRBS torque with a
-    weak arm-centring term (:class:`~rip_gym.policies.excite.ExcitationPolicy`).
+    weak arm-centring term ([`ExcitationPolicy`][rip_gym.policies.excite.ExcitationPolicy]).
 ``sac``, ``ppo``, ``td3``
     A stable-baselines3 model: ``rip_gym/policies/models/<algo>.zip``, shipped in the
-    package, or the ``path=`` argument (:func:`rip_gym.policies.trained.shipped_model`).
+    package, or the ``path=`` argument ([`rip_gym.policies.trained.shipped_model`][]).
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ __all__ = [
 
 #: The entry-point group in which installed packages declare their policies.
 ENTRY_POINT_GROUP = "rip_gym.policies"
-#: The keyword of :func:`make_policy` that feeds a policy an estimator's state.
+#: The keyword of [`make_policy`][rip_gym.policies.registry.make_policy] that feeds a policy an estimator's state.
 ESTIMATOR = "estimator"
 #: Environment variable naming modules to import for their registrations (comma-separated).
 PLUGINS_VARIABLE = "RIP_GYM_PLUGINS"
@@ -105,7 +105,7 @@ def register_policy(name: str, entry_point: str | Callable[..., Policy], overwri
     Parameters
     ----------
     name : str
-        The name for :func:`make_policy` and ``rip-gym evaluate``.
+        The name for [`make_policy`][rip_gym.policies.registry.make_policy] and ``rip-gym evaluate``.
     entry_point : str or callable
         ``"module:attr"`` (imported when first made), or the callable itself, taking
         ``(env, **kwargs)`` and returning a policy.
@@ -205,16 +205,16 @@ def import_plugins(modules: Sequence[str] = ()) -> list[str]:
 
 
 def registrations() -> dict[str, str | Callable[..., Policy]]:
-    """The policies registered at run time (by :func:`register_policy`), by name.
+    """The policies registered at run time (by [`register_policy`][rip_gym.policies.registry.register_policy]), by name.
 
     Installed plugins and rip-gym's own are found again by any process; these are
-    what a worker process must be given (:func:`restore`).
+    what a worker process must be given ([`restore`][rip_gym.policies.registry.restore]).
     """
     return {name: _REGISTRY[name] for name in sorted(_RUNTIME) if name in _REGISTRY}
 
 
 def restore(entries: Mapping[str, str | Callable[..., Policy]]) -> None:
-    """Register `entries` (from :func:`registrations`), replacing what the names held."""
+    """Register `entries` (from [`registrations`][rip_gym.policies.registry.registrations]), replacing what the names held."""
     for name, entry_point in entries.items():
         register_policy(name, entry_point, overwrite=True)
 
@@ -249,13 +249,13 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
     Parameters
     ----------
     name : str
-        A registered name (:func:`policy_names`).
+        A registered name ([`policy_names`][rip_gym.policies.registry.policy_names]).
     env : gym.Env
         The env the policy will control.
     **kwargs
-        Passed to the entry point; ``estimator`` (a name of :mod:`rip_gym.estimation` or
+        Passed to the entry point; ``estimator`` (a name of [`rip_gym.estimation`][] or
         ``{"name": NAME, **settings}``), unless the entry point takes one itself, feeds the
-        policy that estimator's state (:func:`rip_gym.policies.estimated.with_estimator`).
+        policy that estimator's state ([`rip_gym.policies.estimated.with_estimator`][]).
 
     Raises
     ------
@@ -325,7 +325,7 @@ def _keywords(signature: inspect.Signature) -> str:
 
 @dataclasses.dataclass(frozen=True)
 class PolicySpec:
-    """A policy name and the keyword arguments of its entry point (:func:`parse_policy_spec`).
+    """A policy name and the keyword arguments of its entry point ([`parse_policy_spec`][rip_gym.policies.registry.parse_policy_spec]).
 
     Attributes
     ----------
@@ -367,10 +367,10 @@ def split_policy_specs(text: str) -> list[str]:
 
 
 def parse_policy_spec(text: str) -> PolicySpec:
-    """``NAME[:KEY=VALUE[:KEY=VALUE...]]`` as a :class:`PolicySpec`; the name is not looked up.
+    """``NAME[:KEY=VALUE[:KEY=VALUE...]]`` as a [`PolicySpec`][rip_gym.policies.registry.PolicySpec]; the name is not looked up.
 
     Values are Python literals (or else strings); ``KEY.SUB=VALUE`` sets one entry of a
-    mapping (:func:`rip_gym.envs.make.parse_overrides`); a colon inside a literal's
+    mapping ([`rip_gym.envs.make.parse_overrides`][]); a colon inside a literal's
     brackets or quotes does not split.
 
     Raises
@@ -397,7 +397,7 @@ def parse_policy_specs(texts: Sequence[str]) -> list[PolicySpec]:
     Raises
     ------
     ValueError
-        For a malformed spec (:func:`parse_policy_spec`), an unknown name (listing the
+        For a malformed spec ([`parse_policy_spec`][rip_gym.policies.registry.parse_policy_spec]), an unknown name (listing the
         registered ones), an argument the entry point does not take (listing those it
         takes), or the same policy and arguments given twice.
     """

@@ -1,6 +1,6 @@
 """Layer 4: trained stable-baselines3 models as policies, and the models shipped beside this module.
 
-A model is used through the same ``predict`` as every controller; :func:`shipped_model`
+A model is used through the same ``predict`` as every controller; [`shipped_model`][rip_gym.policies.trained.shipped_model]
 makes the registry's ``sac``, ``ppo`` and ``td3`` factories. stable-baselines3 is
 imported only when a model is loaded, so the registry stays light.
 """
@@ -36,7 +36,7 @@ MODELS_DIR = pathlib.Path(__file__).resolve().parent / "models"
 
 
 def check_algorithm(algo: str) -> str:
-    """`algo` if it is one of :data:`ALGORITHMS`; else a ValueError listing them."""
+    """`algo` if it is one of `ALGORITHMS`; else a ValueError listing them."""
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r}; allowed: {list(ALGORITHMS)}")
     return algo

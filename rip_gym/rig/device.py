@@ -1,25 +1,25 @@
 """Layer 3: the host's side of a rig: the Device interface, the protocol's device by URL, device plugins.
 
-A :class:`Device` is what a control loop drives: ``open()``, ``read()`` (a :class:`Reading`),
+A [`Device`][rip_gym.rig.device.Device] is what a control loop drives: ``open()``, ``read()`` (a [`Reading`][rip_gym.rig.device.Reading]),
 ``write(torque)`` in N·m, ``zero_encoders()``, ``close()``, and a context manager. Torque 0
 is sent on ``close()`` (so on leaving a ``with``, an exception included) and on SIGINT and
 SIGTERM while the device is open, before the signal does what it did before (SIGINT's
 ``KeyboardInterrupt``; SIGTERM's exit, as ``SystemExit(143)`` so that ``finally`` runs).
 
-:func:`make_device` picks the device by the URL's scheme:
+[`make_device`][rip_gym.rig.device.make_device] picks the device by the URL's scheme:
 
 - ``serial:///dev/ttyACM0?baud=921600``: a board on a serial port, speaking
-  :mod:`rip_gym.rig.protocol`;
+  [`rip_gym.rig.protocol`][];
 - ``socket://HOST:PORT``: the same over TCP (the emulator, or a board on the network);
 - ``NAME://...`` or ``NAME``: the device plugin ``NAME``, an entry point of the group
-  ``rip_gym.devices`` in a package's metadata, loaded only when named::
+  ``rip_gym.devices`` in a package's metadata, loaded only when named:
 
       [project.entry-points."rip_gym.devices"]
       qube = "my_qube.device:QubeDevice"   # (url, config) -> Device
 
 Transports come from pyserial's ``serial_for_url`` (the ``rig`` extra). A device that stops
-answering for :attr:`DeviceConfig.timeout_periods` periods gets torque 0 and raises
-:class:`~rip_gym.rig.protocol.RigError`; a lost answer is asked for again once a period.
+answering for `DeviceConfig.timeout_periods` periods gets torque 0 and raises
+[`RigError`][rip_gym.rig.protocol.RigError]; a lost answer is asked for again once a period.
 """
 
 from __future__ import annotations
@@ -128,8 +128,8 @@ class Reading:
 
 
 class Device(abc.ABC):
-    """The interface of a rig; subclasses implement :meth:`_open`, :meth:`read`, :meth:`write`,
-    :meth:`zero_encoders` and :meth:`_close`, and get torque 0 on close and on signals."""
+    """The interface of a rig; subclasses implement `_open`, [`read`][rip_gym.rig.device.Device.read], [`write`][rip_gym.rig.device.Device.write],
+    [`zero_encoders`][rip_gym.rig.device.Device.zero_encoders] and `_close`, and get torque 0 on close and on signals."""
 
     config: DeviceConfig
 
@@ -235,7 +235,7 @@ def open_transport(url: str) -> Any:
 
 
 class ProtocolDevice(Device):
-    """A board (or the emulator) speaking :mod:`rip_gym.rig.protocol` over a pyserial transport.
+    """A board (or the emulator) speaking [`rip_gym.rig.protocol`][] over a pyserial transport.
 
     Attributes
     ----------

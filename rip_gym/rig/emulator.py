@@ -1,6 +1,6 @@
 """Layer 3: an emulated rig: the simulated plant behind the rig protocol, on a socket, in wall-clock time.
 
-It does what a board does, and its loop is the reference of a firmware's loop::
+It does what a board does, and its loop is the reference of a firmware's loop:
 
     every tick of the device's clock (the plant's dt: 1 ms unless --env dt= says otherwise):
         sample the encoders (the counts the STATEs report until the next tick)
@@ -19,7 +19,7 @@ plus a uniform jitter after it arrived, in order), a rate of frames lost (no eff
 answer) and of STATEs corrupted (one bit flipped: the host counts a bad CRC).
 
 One host at a time: a second connection is refused with a line of text saying so (the first
-keeps control), and a connection that sends :data:`GARBAGE_LIMIT` bytes in a row that make
+keeps control), and a connection that sends `GARBAGE_LIMIT` bytes in a row that make
 no frame is dropped with a line saying why; the emulator then serves the next one. It
 listens on loopback unless told another address. A disconnected host leaves the torque as
 it was, as a serial cable does: the watchdog is what stops it.
@@ -29,7 +29,7 @@ the device's clock: ``t`` (s), ``torque`` (applied, N·m), ``command`` (the last
 ``counts1``, ``counts2``, the true ``theta1``, ``theta2`` (rad), ``flags`` and ``lateness``
 (s, how late the tick ran).
 
-:func:`start_emulator` runs one in a subprocess and returns its address and a handle to stop it.
+[`start_emulator`][rip_gym.rig.emulator.start_emulator] runs one in a subprocess and returns its address and a handle to stop it.
 """
 
 from __future__ import annotations
@@ -90,8 +90,8 @@ class EmulatorSettings:
     listen : str
         ``socket://HOST:PORT``; port 0 takes a free one.
     env : mapping
-        The plant's keywords, those of :class:`rip_gym.sim.simulator.Simulator`; ``dt`` is
-        the tick (default :data:`PLANT_DEFAULTS`), ``torque_limit`` the device's own,
+        The plant's keywords, those of [`rip_gym.sim.simulator.Simulator`][]; ``dt`` is
+        the tick (default `PLANT_DEFAULTS`), ``torque_limit`` the device's own,
         ``arm_limit`` (rad) its limit, ``encoder_counts`` (integers) its encoders.
     seed : int
         Seeds the plant's noise and the link's jitter, losses and corruptions.
@@ -104,7 +104,7 @@ class EmulatorSettings:
     log : str or None
         The CSV to write when the emulator stops.
     version : int
-        The protocol version it speaks (another than :data:`rip_gym.rig.protocol.VERSION`
+        The protocol version it speaks (another than `rip_gym.rig.protocol.VERSION`
         emulates an old firmware, for tests).
     """
 
@@ -145,7 +145,7 @@ def listen_address(url: str) -> tuple[str, int]:
 
 
 def plant(env: Mapping[str, Any]) -> Simulator:
-    """The emulated plant of the env's keywords `env` (:data:`PLANT_DEFAULTS` beneath them).
+    """The emulated plant of the env's keywords `env` (`PLANT_DEFAULTS` beneath them).
 
     Raises
     ------
@@ -161,7 +161,7 @@ def plant(env: Mapping[str, Any]) -> Simulator:
 
 
 class Emulator:
-    """The board: the plant, its encoders, the firmware's state; :meth:`tick` and :meth:`answer`
+    """The board: the plant, its encoders, the firmware's state; [`tick`][rip_gym.rig.emulator.Emulator.tick] and [`answer`][rip_gym.rig.emulator.Emulator.answer]
     are the two halves of the loop of the module's docstring."""
 
     def __init__(self, settings: EmulatorSettings) -> None:
@@ -443,7 +443,7 @@ def _stop_on_signals() -> list[int]:
 
 
 class RunningEmulator:
-    """An emulator in a subprocess: its address, and :meth:`stop` (also on leaving a ``with``).
+    """An emulator in a subprocess: its address, and [`stop`][rip_gym.rig.emulator.RunningEmulator.stop] (also on leaving a ``with``).
 
     Attributes
     ----------
@@ -455,7 +455,7 @@ class RunningEmulator:
     process : subprocess.Popen
         The subprocess.
     log : str or None
-        Its log's path (written when it stops; :func:`read_log`).
+        Its log's path (written when it stops; [`read_log`][rip_gym.rig.emulator.read_log]).
     """
 
     def __init__(self, url: str, origin: float, process: subprocess.Popen, log: str | None) -> None:
@@ -523,13 +523,13 @@ def start_emulator(
 
 
 def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """An emulator's log: its columns (:data:`LOG_COLUMNS`) by name, one entry a tick."""
+    """An emulator's log: its columns (`LOG_COLUMNS`) by name, one entry a tick."""
     data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
     return {name: data[:, j] for j, name in enumerate(LOG_COLUMNS)}
 
 
 def _main(argv: Sequence[str]) -> int:
-    """``python -m rip_gym.rig.emulator SETTINGS_JSON``: what :func:`start_emulator` runs."""
+    """``python -m rip_gym.rig.emulator SETTINGS_JSON``: what [`start_emulator`][rip_gym.rig.emulator.start_emulator] runs."""
     try:
         return serve(EmulatorSettings(**json.loads(argv[0])))
     except (ValueError, OSError) as err:

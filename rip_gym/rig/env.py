@@ -46,7 +46,7 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
     ----------
     device : str or Device
         A URL (``socket://HOST:PORT``, ``serial:///dev/ttyACM0?baud=921600``, a plugin's
-        ``NAME://...``; :func:`rip_gym.rig.device.make_device`) or a device. It is opened at
+        ``NAME://...``; [`rip_gym.rig.device.make_device`][]) or a device. It is opened at
         the first ``reset`` and closed by ``close``.
     dt : float
         The control period (s) that ``step`` holds.
@@ -87,11 +87,11 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
     Notes
     -----
     ``step(action)`` sends the torque at once, waits for the period's boundary (a sleep to
-    :data:`SPIN` before it, then a spin on ``perf_counter``), and reads the device there; a
+    `SPIN` before it, then a spin on ``perf_counter``), and reads the device there; a
     step that comes after its boundary reads at once, counts a missed deadline and starts
     the periods anew from there. ``info``: ``period`` (s between the last two readings),
     ``round_trip`` (s, request to answer), ``missed`` (deadlines missed this episode),
-    ``flags`` (the device's :class:`~rip_gym.rig.protocol.Flag` since the last step),
+    ``flags`` (the device's [`Flag`][rip_gym.rig.protocol.Flag] since the last step),
     ``torque`` (N·m, what the device applied), ``bad_crc`` (frames from it dropped so far),
     ``measured`` (θ1, θ2, θ̇1, θ̇2: the angles unwrapped, the velocity estimates), and
     ``stop``, the reason, on a step that ends the episode at a limit (the arm's, a speed,

@@ -1,13 +1,13 @@
 """Layer 3: the rig's binary protocol: frames, their encoding, and an incremental parser that resyncs.
 
-Every message, either way, is one frame; integers and floats little-endian::
+Every message, either way, is one frame; integers and floats little-endian:
 
     offset  size  field
     0       2     start bytes 0xA5 0x5A
-    2       1     protocol version (:data:`VERSION`)
-    3       1     message type (:class:`Message`)
+    2       1     protocol version (`VERSION`)
+    3       1     message type ([`Message`][rip_gym.rig.protocol.Message])
     4       2     sequence number, uint16, counting up from 0 and wrapping
-    6       1     payload length N, at most :data:`MAX_PAYLOAD`
+    6       1     payload length N, at most `MAX_PAYLOAD`
     7       N     payload (below)
     7+N     2     CRC-16/CCITT-FALSE (polynomial 0x1021, initial 0xFFFF, not reflected, no
                   final XOR) of bytes 2 … 6+N: version, type, sequence, length and payload
@@ -26,10 +26,10 @@ Device to host, one for every valid frame received:
 - ``STATE`` (0x81): echo uint16 (the sequence number of the frame it answers),
   device_us uint32 (the device's clock when the counts were sampled, µs, wrapping),
   arm and pendulum counts int32 each, applied torque float32 (N·m), flags uint8
-  (:class:`Flag`).
+  ([`Flag`][rip_gym.rig.protocol.Flag]).
 
 The header is the same in every version, so that a host reads the version of any device
-and refuses another one with a message naming both (:func:`decode_state`). A receiver
+and refuses another one with a message naming both ([`decode_state`][rip_gym.rig.protocol.decode_state]). A receiver
 drops a frame whose CRC is wrong and counts it; bytes that start no frame are skipped.
 """
 
@@ -166,7 +166,7 @@ def encode(kind: int, seq: int, payload: bytes = b"", version: int = VERSION) ->
     Raises
     ------
     ValueError
-        If the payload is longer than :data:`MAX_PAYLOAD` bytes.
+        If the payload is longer than `MAX_PAYLOAD` bytes.
     """
     if len(payload) > MAX_PAYLOAD:
         raise ValueError(f"a payload has at most {MAX_PAYLOAD} bytes, got {len(payload)}")
@@ -196,7 +196,7 @@ def encode_config(seq: int, config: Config) -> bytes:
 
 
 def encode_state(seq: int, state: State, version: int = VERSION) -> bytes:
-    """A STATE frame (what a device sends); `version` other than :data:`VERSION` is for tests."""
+    """A STATE frame (what a device sends); `version` other than `VERSION` is for tests."""
     s = state
     fields = (s.echo, s.device_us & 0xFFFFFFFF, *s.counts, s.torque, int(s.flags))
     payload = _PAYLOADS[Message.STATE].pack(*fields)
@@ -232,22 +232,22 @@ def decode_state(frame: Frame) -> State:
 
 
 def decode_config(frame: Frame) -> Config:
-    """The CONFIG a frame holds (raises :class:`ProtocolError` as :func:`decode_state` does)."""
+    """The CONFIG a frame holds (raises [`ProtocolError`][rip_gym.rig.protocol.ProtocolError] as [`decode_state`][rip_gym.rig.protocol.decode_state] does)."""
     period_us, watchdog_us, torque_limit, n1, n2 = _unpack(frame, Message.CONFIG)
     return Config(period_us, watchdog_us, torque_limit, (n1, n2))
 
 
 def decode_command(frame: Frame) -> float:
-    """The torque (N·m) of a COMMAND frame (raises :class:`ProtocolError` as :func:`decode_state` does)."""
+    """The torque (N·m) of a COMMAND frame (raises [`ProtocolError`][rip_gym.rig.protocol.ProtocolError] as [`decode_state`][rip_gym.rig.protocol.decode_state] does)."""
     return _unpack(frame, Message.COMMAND)[0]
 
 
 class Parser:
     """Frames out of a byte stream fed in pieces of any size; garbage is skipped, bad CRCs dropped.
 
-    :meth:`feed` never raises: a byte that starts no frame (no start bytes, or a length
-    beyond :data:`MAX_PAYLOAD`) is skipped and counted in :attr:`skipped`; a complete frame
-    whose CRC is wrong is dropped, counted in :attr:`bad_crc`, and the search resumes one
+    [`feed`][rip_gym.rig.protocol.Parser.feed] never raises: a byte that starts no frame (no start bytes, or a length
+    beyond `MAX_PAYLOAD`) is skipped and counted in `skipped`; a complete frame
+    whose CRC is wrong is dropped, counted in `bad_crc`, and the search resumes one
     byte after its start, so that a frame hidden inside a corrupted one is still found.
 
     Attributes

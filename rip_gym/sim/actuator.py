@@ -26,7 +26,7 @@ splitting, second order, as the substeps).
 
 Each rig keeps its actuator state in a row of the simulator's work array; the slots
 (``A_*``) are relative to the row's start, and the configuration is a float and an int
-array (``F_*``, ``I_*``), built by :func:`actuator_config`.
+array (``F_*``, ``I_*``), built by [`actuator_config`][rip_gym.sim.actuator.actuator_config].
 """
 
 from __future__ import annotations
@@ -107,7 +107,7 @@ def check_pushes(pushes: Any) -> dict[str, Any] | None:
     Raises
     ------
     ValueError
-        For anything but None or a mapping of :data:`PUSH_KEYS` (``rate``, ``peak`` and
+        For anything but None or a mapping of `PUSH_KEYS` (``rate``, ``peak`` and
         ``width`` required), a negative or non-finite number, a non-positive width, a
         range whose low end exceeds its high end, or an unknown joint.
     """
@@ -153,15 +153,15 @@ def _delay_periods(action_delay: float, dt: float) -> tuple[int, float]:
 def actuator_config(
     dt: float, action_delay: Any, torque_lag: Any, pushes: dict[str, Any] | None
 ) -> tuple[list[float], list[int]]:
-    """The float and int configuration of :func:`actuate_k` (``F_*``, ``I_*``).
+    """The float and int configuration of [`actuate_k`][rip_gym.sim.actuator.actuate_k] (``F_*``, ``I_*``).
 
-    `pushes` is :func:`check_pushes`'s; the delay and the lag are checked here.
+    `pushes` is [`check_pushes`][rip_gym.sim.actuator.check_pushes]'s; the delay and the lag are checked here.
 
     Raises
     ------
     ValueError
         For a negative or non-finite delay or lag, or a delay of more than
-        :data:`MAX_DELAY_PERIODS` periods.
+        `MAX_DELAY_PERIODS` periods.
     """
     delay = real("action_delay (s)", action_delay, 0.0)
     lag = real("torque_lag (s)", torque_lag, 0.0)

@@ -11,11 +11,11 @@ contact simulators: a stuck joint stays exactly at rest until the other torques 
 exceed ``Fc``, a sliding joint never reverses under friction alone, and the scheme
 neither chatters nor stiffens the step, whatever ``Fc``.
 
-The substep h = dt/substeps must keep RK4 stable and accurate: :func:`max_substep`
+The substep h = dt/substeps must keep RK4 stable and accurate: [`max_substep`][rip_gym.sim.plant.max_substep]
 gives the largest allowed for a parameter set, from the fastest eigenvalue of the
 linearization over every pendulum angle and the speed range (see there).
 
-A joint that is at rest when a substep begins (speed below :data:`REST_SPEED`) and
+A joint that is at rest when a substep begins (speed below `REST_SPEED`) and
 would stick is held: the substep is integrated with that joint locked (its speed zero,
 its angle unchanged), so that it neither creeps by the ½ (u/m) h² of the smooth step
 nor kicks the other joint through the inertia coupling.
@@ -57,7 +57,7 @@ SUBSTEP_MARGIN = 2.0
 #: also the speed range of the plant: the substep bound holds up to it, and a step that
 #: leaves it runs away (see RotaryInvertedPendulumEnv's docstring).
 VELOCITY_BOUND = 100.0
-#: Grid of the pendulum angle over which :func:`max_substep` takes the fastest eigenvalue.
+#: Grid of the pendulum angle over which [`max_substep`][rip_gym.sim.plant.max_substep] takes the fastest eigenvalue.
 _ANGLES = 48
 
 #: A joint with Coulomb friction slower than this (rad/s) at the start of a substep is
@@ -188,7 +188,7 @@ def max_substep(params: PendulumParams, speed: float) -> float:
 
 
 def max_substep_packed(packed: np.ndarray, speed: float) -> float:
-    """:func:`max_substep` of a packed parameter vector (12,)."""
+    """[`max_substep`][rip_gym.sim.plant.max_substep] of a packed parameter vector (12,)."""
     return _max_substep(tuple(packed.tolist()), float(speed))
 
 
@@ -202,7 +202,7 @@ def _max_substep(packed: tuple[float, ...], speed: float) -> float:
 
 
 def check_substep(params: PendulumParams, dt: float, substeps: int, speed: float) -> float:
-    """The largest allowed RK4 substep (:func:`max_substep` at `speed`); a ValueError naming
+    """The largest allowed RK4 substep ([`max_substep`][rip_gym.sim.plant.max_substep] at `speed`); a ValueError naming
     it and the substeps needed if dt/substeps exceeds it."""
     h_max = max_substep(params, speed)
     if dt / substeps > h_max:
@@ -252,8 +252,8 @@ def simulate(
     Raises
     ------
     ValueError
-        If dt/substeps exceeds the RK4 bound of the env (:func:`check_substep` at
-        :data:`VELOCITY_BOUND`), where the trajectory could grow without limit.
+        If dt/substeps exceeds the RK4 bound of the env ([`check_substep`][rip_gym.sim.plant.check_substep] at
+        `VELOCITY_BOUND`), where the trajectory could grow without limit.
     """
     check_substep(params, float(dt), int(substeps), VELOCITY_BOUND)
     torque = np.ascontiguousarray(torque, dtype=float).reshape(-1)

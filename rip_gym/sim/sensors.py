@@ -77,7 +77,7 @@ def encoder_k(theta, counts):
 
 def encoder_count(reading: float, counts: int) -> int:
     """The count (an integer) of an encoder's reading (rad, a multiple of a count plus any
-    noise), as a board reports it: the inverse of :func:`count_angle_k`."""
+    noise), as a board reports it: the inverse of [`count_angle_k`][rip_gym.sim.sensors.count_angle_k]."""
     return int(np.round(reading / count_size_k(counts)))
 
 

@@ -1,9 +1,9 @@
 """Layer 2: a batch of simulated rigs: plant, sensors, observation and reward in one compiled pass.
 
 Both the single environment (n = 1) and the native vector environment run on a
-:class:`Simulator`, so the physics and the sensing exist once. Per rig it holds the
+[`Simulator`][rip_gym.sim.simulator.Simulator], so the physics and the sensing exist once. Per rig it holds the
 packed plant parameters ``K[i]`` and a work row ``W[i]``, whose slots have names
-(module-level integers, which numba folds into the kernels as constants)::
+(module-level integers, which numba folds into the kernels as constants):
 
     W_PLANT .. +3            plant state (θ1, θ2, p1, p2), unwrapped
     W_READING1, W_READING2   previous encoder readings (rad, unwrapped)
@@ -403,7 +403,7 @@ def _check_spread_substep(params: PendulumParams, spreads: Mapping[str, float], 
 
 
 def _check_spread_geometry(params: PendulumParams, spreads: Mapping[str, float]) -> None:
-    """Refuse spreads that can draw an impossible link (see :func:`geometry_errors`)."""
+    """Refuse spreads that can draw an impossible link (see [`geometry_errors`][rip_gym.model.params.geometry_errors])."""
     values = params.as_dict()
     ends = [{n: v * (1 + sign * spreads.get(n, 0.0)) for n, v in values.items()} for sign in (-1, 1)]
     low = {n: min(a, b) for (n, a), b in zip(ends[0].items(), ends[1].values())}
@@ -424,10 +424,10 @@ def _params(spec: Any) -> PendulumParams:
 
 
 def check_settings(settings: Mapping[str, Any], also: Sequence[str] = ()) -> None:
-    """Raise ValueError naming the allowed keywords (those of :class:`Simulator` and
+    """Raise ValueError naming the allowed keywords (those of [`Simulator`][rip_gym.sim.simulator.Simulator] and
     `also`, the env's own) if `settings` has an unknown one.
 
-    The envs pass their keywords through to :class:`Simulator`; a misspelt one should
+    The envs pass their keywords through to [`Simulator`][rip_gym.sim.simulator.Simulator]; a misspelt one should
     say which exist rather than raise a bare TypeError.
     """
     allowed = list(inspect.signature(Simulator).parameters)[1:] + list(also)

@@ -51,8 +51,8 @@ def write_learning_curve(path: pathlib.Path, rows: Sequence[Mapping[str, float]]
     path : pathlib.Path
         The CSV file, replaced whole.
     rows : sequence of mapping
-        One row per evaluation, a value for each of :data:`CURVE_FIELDS`; NaN is written as
-        an empty cell (which :func:`read_learning_curve` reads back as NaN), whole numbers
+        One row per evaluation, a value for each of `CURVE_FIELDS`; NaN is written as
+        an empty cell (which [`read_learning_curve`][rip_gym.training.curves.read_learning_curve] reads back as NaN), whole numbers
         without decimals, others to 6 significant digits.
     """
     text = io.StringIO()

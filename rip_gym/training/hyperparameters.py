@@ -1,7 +1,7 @@
 """Layer 6: the default hyperparameters of the stable-baselines3 baselines, and their overrides.
 
 The defaults and why they are what they are live here, one table per algorithm;
-``--hp KEY=VALUE`` overrides merge into them (:func:`hyperparameters`).
+``--hp KEY=VALUE`` overrides merge into them ([`hyperparameters`][rip_gym.training.hyperparameters.hyperparameters]).
 """
 
 from __future__ import annotations
@@ -121,7 +121,7 @@ def _merge(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, A
 
 
 def hyperparameters(algo: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The defaults of `algo` (:data:`HYPERPARAMETERS`) with `overrides` merged in.
+    """The defaults of `algo` (`HYPERPARAMETERS`) with `overrides` merged in.
 
     Raises
     ------

@@ -1,7 +1,7 @@
 """Layer 6: one configuration trained with several seeds, on a local pool or on Ray, resumable.
 
 Seed s trains into ``OUT/seed_s/`` exactly as ``rip-gym train --seed s --out
-OUT/seed_s`` would (:func:`rip_gym.training.train.train`), so each seed has its model,
+OUT/seed_s`` would ([`rip_gym.training.train.train`][]), so each seed has its model,
 learning curve and checkpoint; a seed whose run is finished is not trained again, one
 with a checkpoint resumes from it. The seeds' curves are aggregated into
 ``OUT/learning_curves.csv`` (mean, min and max across seeds at each evaluation) and
@@ -69,13 +69,13 @@ def train_seeds(
     address: str | None = None,
     progress: bool | None = None,
 ) -> list[dict[str, Any]]:
-    """Train `config` once per seed, `workers` at a time (:func:`rip_gym.jobs.run_jobs`),
+    """Train `config` once per seed, `workers` at a time ([`rip_gym.jobs.run_jobs`][]),
     with a progress bar over the seeds (None: only on a terminal).
 
     Returns
     -------
     list of dict
-        The summary of each seed's run (:func:`rip_gym.training.train.train`), in the
+        The summary of each seed's run ([`rip_gym.training.train.train`][]), in the
         order of `seeds`, each with its ``"seed"``.
     """
     out = pathlib.Path(out)

@@ -1,7 +1,7 @@
 """Layer 6: training the stable-baselines3 baselines (``rip-gym train``), checkpointed and resumable.
 
-Training runs on the native vector env (:class:`rip_gym.envs.sb3.SB3VecEnv`), seeded, and
-writes into one output folder::
+Training runs on the native vector env ([`rip_gym.envs.sb3.SB3VecEnv`][]), seeded, and
+writes into one output folder:
 
     config.json           what was trained: algorithm, hyperparameters, env settings, seed
     learning_curve.csv    steps, wall time, returns and success rate of each evaluation
@@ -14,7 +14,7 @@ Every ``eval_every`` steps the deterministic policy runs ``eval_episodes`` episo
 the single env with seeds ``eval_seed + j`` (default 10 000 on, held apart: the training
 envs' generators are seeded with ``seed + i``, 0-3 by default, and on a resume from a
 32-bit seed drawn from (seed, steps)) and
-the success rate is that of :func:`rip_gym.evaluation.evaluate.evaluate` (swung up and held to
+the success rate is that of [`rip_gym.evaluation.evaluate.evaluate`][] (swung up and held to
 the end). Every ``checkpoint_every`` steps, at the end and on Ctrl-C (or SIGTERM) the
 checkpoint is written; ``resume=True`` continues from it up to the new total.
 
@@ -58,13 +58,13 @@ class TrainConfig:
     algo : {"ppo", "sac", "td3"}
     total_steps : int or None
         Env steps to train to, in all (a resumed run continues up to it); None:
-        :data:`TOTAL_STEPS`.
+        `TOTAL_STEPS`.
     num_envs : int or None
-        Envs of the vector env; None: :data:`NUM_ENVS`.
+        Envs of the vector env; None: `NUM_ENVS`.
     seed : int
         Seed of the model and of the training envs (env i: ``seed + i``).
     hp : mapping
-        Hyperparameter overrides of :data:`HYPERPARAMETERS` (``--hp``).
+        Hyperparameter overrides of `HYPERPARAMETERS` (``--hp``).
     env : mapping
         Env keywords (``--env``), for training and evaluation alike.
     eval_every : int

@@ -41,7 +41,7 @@ class Renderer:
     Notes
     -----
     The camera is fixed, above the arm's plane and to its side, looking down
-    :attr:`CAMERA_ELEVATION_DEG` degrees; the scene is scaled to fill the frame above
+    `CAMERA_ELEVATION_DEG` degrees; the scene is scaled to fill the frame above
     a strip at the bottom that holds the torque bar. The colours are class
     attributes so that tests and overlays can find the parts in a frame: the
     interiors of the parts are filled with exactly these colours.
@@ -160,7 +160,7 @@ class Renderer:
         return self._canvas.to_array()
 
     def show(self, frame: np.ndarray, fps: float) -> None:
-        """Show a frame (from :meth:`frame`) in a window; see :meth:`Window.show`."""
+        """Show a frame (from [`frame`][rip_gym.envs.render.renderer.Renderer.frame]) in a window; see [`Window.show`][rip_gym.envs.render.window.Window.show]."""
         self._window.show(frame, fps)
 
     def close(self) -> None:

@@ -25,7 +25,7 @@ class Window:
         """Show a frame in a window, paced to at most ``fps`` frames per second.
 
         The window is made on first use (and re-made if the frame size changes).
-        Once the user closes it, further calls do nothing until :meth:`close`.
+        Once the user closes it, further calls do nothing until [`close`][rip_gym.envs.render.window.Window.close].
 
         Parameters
         ----------
