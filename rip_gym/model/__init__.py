@@ -2,3 +2,8 @@
 
 Nothing here knows of a simulated rig, an env or a controller; everything above shares it.
 """
+
+from rip_gym.compiling import announce_compiling
+
+# every kernel's module imports this package first: register before anything compiles
+announce_compiling()
