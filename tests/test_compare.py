@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from rip_gym.cli import compare as compare_command
+from rip_gym.compiling import NOTICE
 from rip_gym.evaluation import compare as cmp
 
 UP = np.pi / 2
@@ -138,7 +139,8 @@ def test_runaways_are_counted_in_the_table_and_a_line_not_warned(tmp_path):
     argv = [sys.executable, "-m", "rip_gym.cli.main", "compare", "--policies", "zero", "--seeds", "3",
             "--scenarios", "spin.toml", "--workers", "2", "--out", "out"]  # fmt: skip
     done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=300, check=True)
-    assert done.stderr == ""  # no warning through the progress bar (which a terminal would show)
+    # no warning through the progress bar (which a terminal would show); a cold cache's notice aside
+    assert done.stderr.replace(NOTICE + "\n", "") == ""
     table = done.stdout
     assert "| policy | scenario | success | t_up s | balanced | runaways |" in table
     assert "| zero | nominal | 0% | - | 0% | 0 |" in table and "| zero | spun | 0% | - | 0% | 3 |" in table
@@ -183,7 +185,37 @@ def test_unknown_policy_is_an_error(tmp_path):
         cmp.compare(["nope"], {"nominal": {}}, [0], out=None)
 
 
-def test_wrapped_degrees_breaks_the_line_where_it_wraps():
-    t, degrees = cmp.wrapped_degrees([0.0, 1.0, 2.0, 3.0], np.radians([170.0, 190.0, 200.0, -270.0]))
-    np.testing.assert_allclose(t, [0.0, 1.0, 1.0, 2.0, 3.0, 3.0])  # balanced a turn over: +90°
-    np.testing.assert_allclose(degrees, [170.0, np.nan, -170.0, -160.0, np.nan, 90.0])
+def trajectory_result(policy, theta2, t_up):
+    """A result of run_task's shape with only what the trajectories figure reads."""
+    t = np.arange(len(theta2)) * 0.005
+    return {
+        "policy": policy, "scenario": "nominal", "episodes": [{"swing_up_time": t_up}],
+        "trajectory": {"seed": 0, "t": t.tolist(), "theta2": list(theta2)},
+    }  # fmt: skip
+
+
+def test_the_trajectories_figure_draws_a_spinning_pendulum_without_a_jump():
+    steps = np.arange(1000)
+    spinning = -UP + 0.05 * steps  # a turn every 126 steps, through upright and hanging
+    balanced_a_turn_over = np.full(1000, UP - 2 * np.pi)  # upright too
+    results = [
+        trajectory_result("spin", spinning, None),
+        trajectory_result("up", balanced_a_turn_over, 0.0),
+        trajectory_result("down", np.full(1000, -UP), None),
+    ]
+    fig = cmp.trajectories_figure(results)
+    panels = [ax for ax in fig.axes if ax.lines]
+    assert [ax.get_title(loc="left") for ax in panels] == ["spin: not held", "up: held from 0.00 s", "down: not held"]
+    spin, up, down = (ax.lines[0].get_ydata() for ax in panels)
+    # the angle from upright: 0 to 180°, a step of 0.05 rad = 2.9° at most, also through hanging
+    assert spin.min() < 1.5 and spin.max() > 178.5 and np.abs(np.diff(spin)).max() < 2.9 + 1e-9
+    np.testing.assert_allclose(up, 0.0, atol=1e-9)
+    np.testing.assert_allclose(down, 180.0)
+
+
+def test_the_trajectories_figure_has_a_panel_a_policy_and_empties_the_odd_cell(tmp_path):
+    results = [trajectory_result(f"p{k}", np.full(10, UP), 0.0) for k in range(5)]
+    fig = cmp.trajectories_figure(results)
+    assert len(fig.axes) == 6 and sum(ax.axison for ax in fig.axes) == 5
+    path = cmp.plot_trajectories(results, tmp_path / "trajectories.png")
+    assert path.read_bytes().startswith(b"\x89PNG")

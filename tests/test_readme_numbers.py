@@ -36,7 +36,7 @@ from experiments.plants import experiment_env, simulation_env
 from ilc import ILCSettings, LearningOptions, learn
 from rip_gym.cli.main import main
 from rip_gym.envs.make import make_env, make_vector_env
-from rip_gym.evaluation.compare import OK, Task, compare, load_scenarios, run_task
+from rip_gym.evaluation.compare import OK, Task, compare, default_policies, load_scenarios, run_task
 from rip_gym.evaluation.evaluate import evaluate
 from rip_gym.estimation.kalman import quantization_std
 from rip_gym.policies.balancer import LQRBalancer
@@ -298,6 +298,8 @@ def test_the_comparisons_policy_count_is_what_compare_runs():
     results = compare(registered, short, [0], workers=1, out=None, progress=False)
     ran = sorted({r["policy"] for r in results if r["status"] == OK})  # as rip-gym compare counts them
     assert sorted(set(registered) - set(ran)) == ["td3"]
+    # a comparison that names no policies runs those that run here, and skips none
+    assert [name for name in default_policies() if name not in registrations()] == ran
     counts = {"ran": len(ran), "registered": len(registered)}
     assert_published(
         "Last full run: {ran} policies (the {registered} registered controllers but td3: no model shipped) ×",

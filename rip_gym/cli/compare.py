@@ -27,11 +27,11 @@ from rip_gym.evaluation.compare import (
     OK,
     SKIPPED,
     compare,
+    default_policies,
     format_table,
     load_scenarios,
     write_outputs,
 )
-from rip_gym.policies.registry import policy_names
 
 __all__ = ["configure", "exit_status", "interrupted", "run"]
 
@@ -40,7 +40,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym compare`` to `parser` and set [`run`][rip_gym.cli.compare.run] as its ``run``."""
     parser.add_argument(
         "--policies", type=policy_specs, metavar="A,B,...",
-        help=f"{POLICY_SPECS_HELP} (default: every registered controller; those that cannot be built here are skipped)",
+        help=f"{POLICY_SPECS_HELP} (default: every registered controller but td3, which ships no model: add "
+        "td3:path=MODEL.zip; those that cannot be built here are skipped)",
     )  # fmt: skip
     parser.add_argument(
         "--scenarios", type=existing_file, metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
@@ -79,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     """
     episodes = seed_list(args.seeds, args.seed)
     scenarios = load_scenarios(args.scenarios)
-    policies = args.policies or policy_names(controllers=True)
+    policies = args.policies or default_policies()
     start = time.perf_counter()
     try:
         results = compare(

@@ -25,7 +25,8 @@ the control period ``dt``, the budget of a real-time controller.
 
 Output, in ``--out``: ``table.md`` (also printed), ``results.csv``,
 ``results.json``, ``success.png`` (success rate per scenario) and
-``trajectories.png`` (θ2 of the first seed in the nominal scenario, per policy);
+``trajectories.png`` (the pendulum's angle from upright in the first seed of the nominal
+scenario, a panel per policy);
 ``cache/`` keeps each task's result, keyed on everything that decides it (the env
 keywords, the seeds, the metrics' settings, the policy's arguments and its [`policy_fingerprint`][rip_gym.evaluation.compare.policy_fingerprint]:
 rip-gym's version and source, the source of the policy's package, the model files it
@@ -67,6 +68,7 @@ from rip_gym.evaluation import evaluate as ev
 from rip_gym.evaluation.episodes import record
 from rip_gym.files import atomic_open
 from rip_gym.jobs import run_jobs
+from rip_gym.model.angles import wrap
 from rip_gym.policies.base import PolicyUnavailable
 from rip_gym.policies.registry import (
     entry_point,
@@ -74,6 +76,7 @@ from rip_gym.policies.registry import (
     make_policy,
     parse_policy_spec,
     parse_policy_specs,
+    policy_names,
     registrations,
     restore,
 )
@@ -83,18 +86,23 @@ from rip_gym.sim.simulator import ANGLE_RANGE
 __all__ = [
     "DEFAULT_OUT",
     "NOMINAL",
+    "NOT_BY_DEFAULT",
     "SCENARIOS_FILE",
     "Task",
     "bar_figure",
     "compare",
+    "default_policies",
     "format_table",
     "load_scenarios",
     "new_figure",
+    "plot_success",
+    "plot_trajectories",
     "policy_fingerprint",
     "problem_lines",
     "run_task",
     "save_figure",
     "success_figure",
+    "trajectories_figure",
     "upright_fraction",
     "write_outputs",
     "write_text",
@@ -103,6 +111,9 @@ __all__ = [
 #: The scenarios shipped with the package.
 SCENARIOS_FILE = pathlib.Path(__file__).with_name("scenarios.toml")
 DEFAULT_OUT = "results/compare"
+#: Registered controllers a comparison runs only when named: ``td3`` ships no model (train one
+#: with ``rip-gym train td3``, then name it: ``--policies energy,...,td3:path=results/train/td3/model.zip``).
+NOT_BY_DEFAULT = ("td3",)
 #: The scenario whose first episode is plotted per policy.
 NOMINAL = "nominal"
 # Part of the cache key: bump it when a change alters the results of the same settings.
@@ -174,6 +185,12 @@ def check_scenario(name: str, env_kwargs: Mapping[str, Any], source: Any = None)
     except (ValueError, TypeError) as err:
         where = f"scenario file {source}: " if source is not None else ""
         raise ValueError(f"{where}scenario {name!r}: {err}") from None
+
+
+def default_policies() -> list[str]:
+    """The policies of a comparison that names none: every registered controller
+    ([`policy_names`][rip_gym.policies.registry.policy_names]) but those of `NOT_BY_DEFAULT`."""
+    return [name for name in policy_names(controllers=True) if name not in NOT_BY_DEFAULT]
 
 
 # --- one task: a policy in a scenario over all seeds --------------------------------------
@@ -674,31 +691,50 @@ def bar_figure(groups: Sequence[str], series: Sequence[str], value: Callable[[st
     return fig
 
 
-def wrapped_degrees(t: Sequence[float], angles: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-    """(t, angles in degrees wrapped to [−180, 180)), with a NaN point where they wrap.
-
-    A pendulum balanced a turn over (θ2 = −270°) is upright too; wrapped, every
-    policy's upright is +90°, and the NaN keeps a line from jumping across the plot.
-    """
-    t = np.asarray(t, dtype=float)
-    degrees = (np.degrees(np.asarray(angles, dtype=float)) + 180.0) % 360.0 - 180.0
-    jumps = np.flatnonzero(np.abs(np.diff(degrees)) > 180.0) + 1
-    return np.insert(t, jumps, t[jumps]), np.insert(degrees, jumps, np.nan)
-
-
 def plot_trajectories(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> pathlib.Path:
-    """θ2 (degrees, wrapped) of each result's first episode over time, one line per policy."""
-    fig, ax = new_figure((8.0, 4.0))
-    for r in results:
+    """The pendulum's angle from upright in each result's first episode, a panel per policy
+    ([`trajectories_figure`][rip_gym.evaluation.compare.trajectories_figure])."""
+    return save_figure(trajectories_figure(results), pathlib.Path(path))
+
+
+def trajectories_figure(results: Sequence[Mapping[str, Any]]) -> Any:
+    """The matplotlib figure of [`plot_trajectories`][rip_gym.evaluation.compare.plot_trajectories].
+
+    Each panel shows |wrap(θ2 − π/2)| in degrees over time: 0 upright, 180 hanging,
+    the band the upright tolerance. Unlike θ2 wrapped, it is continuous through a full
+    turn (a pendulum spinning draws a zigzag, not a streak across the plot), and the
+    panels keep ten policies' lines apart. The panels share both axes.
+    """
+    columns = 2 if len(results) > 3 else 1
+    rows = max(1, math.ceil(len(results) / columns))
+    fig, axes = new_figure((5.0 * columns + 0.6, 0.7 + 1.45 * rows), rows, columns)
+    panels = np.ravel(axes)
+    for ax, r in zip(panels, results):
         trajectory = r["trajectory"]
-        ax.plot(*wrapped_degrees(trajectory["t"], trajectory["theta2"]), linewidth=1.0, label=r["policy"])
-    for level in (-90.0, 90.0):  # hanging, upright
-        ax.axhline(level, color="0.45", linestyle="--", linewidth=0.8, zorder=1)
-    seed = results[0]["trajectory"]["seed"] if results else ""
-    ax.set_title(f"pendulum angle, scenario {results[0]['scenario'] if results else ''}, seed {seed}")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("θ2 (deg, wrapped)")
-    ax.set_ylim(-180, 180)
-    ax.grid(True, linewidth=0.4, alpha=0.5)
-    ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return save_figure(fig, pathlib.Path(path))
+        error = np.degrees(np.abs(wrap(np.asarray(trajectory["theta2"], dtype=float) - np.pi / 2)))
+        ax.axhspan(0.0, math.degrees(ev.TOLERANCE), color="tab:green", alpha=0.15, linewidth=0)
+        ax.plot(trajectory["t"], error, color="tab:blue", linewidth=1.0)
+        t_up = r["episodes"][0]["swing_up_time"]
+        held = f"held from {t_up:.2f} s" if t_up is not None else "not held"
+        ax.set_title(f"{r['policy']}: {held}", fontsize="medium", loc="left")
+        ax.set_ylim(-8.0, 188.0)  # a line at upright clear of the axis
+        ax.set_yticks([0, 90, 180])
+        ax.grid(True, linewidth=0.4, alpha=0.5)
+    for ax in panels[len(results):]:  # an odd count leaves the last cell empty
+        ax.set_axis_off()
+    for ax in panels[1:len(results)]:
+        ax.sharex(panels[0])
+    for ax in np.reshape(axes, (rows, columns))[:, 0]:
+        ax.set_ylabel("from upright (deg)")
+    last_row = max(0, len(results) - columns)
+    for ax in panels[:last_row]:
+        ax.tick_params(labelbottom=False)
+    for ax in panels[last_row:len(results)]:
+        ax.set_xlabel("time (s)")
+    if results:
+        first = results[0]
+        fig.suptitle(
+            f"pendulum angle from upright, scenario {first['scenario']}, seed {first['trajectory']['seed']} "
+            f"(0° upright, 180° hanging; band: the tolerance, {ev.TOLERANCE:g} rad)"
+        )
+    return fig
