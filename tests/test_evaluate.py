@@ -9,6 +9,7 @@ import pytest
 
 import rip_gym
 from rip_gym.cli.main import main
+from rip_gym.compiling import NOTICE
 from rip_gym.evaluation import episodes
 from rip_gym.evaluation import evaluate as ev
 from rip_gym.policies import ZeroPolicy
@@ -179,7 +180,7 @@ def test_cli_evaluate_shows_runaways_in_a_column_when_there_are_some(tmp_path, c
     code, out, err = run_cli(tmp_path, capsys, "zero", "--episodes", "2", "--env", "max_episode_steps=50",
                              "--env", "torque_bias=1e6", "--batch", "1")  # fmt: skip
     header, *_, summary = out.splitlines()[1:]
-    assert code == 0 and err == "" and header.split()[-1] == "runaway"
+    assert code == 0 and err.replace(NOTICE + "\n", "") == "" and header.split()[-1] == "runaway"
     assert summary.split()[0] == "all" and summary.split()[-1] == "2/2"
     _, out, _ = run_cli(tmp_path, capsys, "zero", "--episodes", "2", "--env", "max_episode_steps=50")
     assert "runaway" not in out
