@@ -3,11 +3,11 @@
 A scenario is a named set of env keyword arguments (``rip_gym/evaluation/scenarios.toml``, or a
 user's TOML file of the same form: one table per scenario). Every policy runs the
 same seeded episodes in every scenario (episode j of a scenario resets with
-``seed + j``, as in :func:`rip_gym.evaluation.evaluate.evaluate`), so the same seeds give the
+``seed + j``, as in [`rip_gym.evaluation.evaluate.evaluate`][]), so the same seeds give the
 same table, compute times excepted.
 
 A policy is named by a spec, its name with the arguments of its entry point
-(``nmpc:release=0.5``; :func:`rip_gym.policies.registry.parse_policy_spec`), so that
+(``nmpc:release=0.5``; [`rip_gym.policies.registry.parse_policy_spec`][]), so that
 variants of one controller stand side by side; every spec is checked before anything
 runs. Each (policy, scenario) pair is one task, run in a worker process with all its
 seeds, so that a policy's model or gains are built once per task. A policy that
@@ -15,19 +15,20 @@ cannot be built here (a missing model file: ``PolicyUnavailable``; a missing pac
 ``ImportError``) is reported as skipped, any other error as failed, each with the
 reason, rather than stopping the comparison.
 
-Metrics are those of :mod:`rip_gym.evaluation.evaluate` (the count of episodes the env's
+Metrics are those of [`rip_gym.evaluation.evaluate`][] (the count of episodes the env's
 runaway guard ended among them, in a column and a line below the table, not as
 warnings), plus the fraction of time balanced,
-:func:`upright_fraction`, computed from the true states for every policy (hybrid
+[`upright_fraction`][rip_gym.evaluation.compare.upright_fraction], computed from the true states for every policy (hybrid
 policies also report their own ``"balance"``-mode fraction, which counts time in
 the balancer, not time upright), and the 99th-percentile compute time as a share of
 the control period ``dt``, the budget of a real-time controller.
 
 Output, in ``--out``: ``table.md`` (also printed), ``results.csv``,
 ``results.json``, ``success.png`` (success rate per scenario) and
-``trajectories.png`` (θ2 of the first seed in the nominal scenario, per policy);
+``trajectories.png`` (the pendulum's angle from upright in the first seed of the nominal
+scenario, a panel per policy);
 ``cache/`` keeps each task's result, keyed on everything that decides it (the env
-keywords, the seeds, the metrics' settings, the policy's arguments and its :func:`policy_fingerprint`:
+keywords, the seeds, the metrics' settings, the policy's arguments and its [`policy_fingerprint`][rip_gym.evaluation.compare.policy_fingerprint]:
 rip-gym's version and source, the source of the policy's package, the model files it
 loads), so that an interrupted or extended comparison reruns only what is missing
 and a changed policy or model is run again (``--fresh`` ignores the cache).
@@ -67,6 +68,7 @@ from rip_gym.evaluation import evaluate as ev
 from rip_gym.evaluation.episodes import record
 from rip_gym.files import atomic_open
 from rip_gym.jobs import run_jobs
+from rip_gym.model.angles import wrap
 from rip_gym.policies.base import PolicyUnavailable
 from rip_gym.policies.registry import (
     entry_point,
@@ -74,6 +76,7 @@ from rip_gym.policies.registry import (
     make_policy,
     parse_policy_spec,
     parse_policy_specs,
+    policy_names,
     registrations,
     restore,
 )
@@ -83,18 +86,23 @@ from rip_gym.sim.simulator import ANGLE_RANGE
 __all__ = [
     "DEFAULT_OUT",
     "NOMINAL",
+    "NOT_BY_DEFAULT",
     "SCENARIOS_FILE",
     "Task",
     "bar_figure",
     "compare",
+    "default_policies",
     "format_table",
     "load_scenarios",
     "new_figure",
+    "plot_success",
+    "plot_trajectories",
     "policy_fingerprint",
     "problem_lines",
     "run_task",
     "save_figure",
     "success_figure",
+    "trajectories_figure",
     "upright_fraction",
     "write_outputs",
     "write_text",
@@ -103,6 +111,9 @@ __all__ = [
 #: The scenarios shipped with the package.
 SCENARIOS_FILE = pathlib.Path(__file__).with_name("scenarios.toml")
 DEFAULT_OUT = "results/compare"
+#: Registered controllers a comparison runs only when named: ``td3`` ships no model (train one
+#: with ``rip-gym train td3``, then name it: ``--policies energy,...,td3:path=results/train/td3/model.zip``).
+NOT_BY_DEFAULT = ("td3",)
 #: The scenario whose first episode is plotted per policy.
 NOMINAL = "nominal"
 # Part of the cache key: bump it when a change alters the results of the same settings.
@@ -176,6 +187,12 @@ def check_scenario(name: str, env_kwargs: Mapping[str, Any], source: Any = None)
         raise ValueError(f"{where}scenario {name!r}: {err}") from None
 
 
+def default_policies() -> list[str]:
+    """The policies of a comparison that names none: every registered controller
+    ([`policy_names`][rip_gym.policies.registry.policy_names]) but those of `NOT_BY_DEFAULT`."""
+    return [name for name in policy_names(controllers=True) if name not in NOT_BY_DEFAULT]
+
+
 # --- one task: a policy in a scenario over all seeds --------------------------------------
 
 
@@ -187,7 +204,7 @@ def upright_fraction(states: np.ndarray, tolerance: float = ev.TOLERANCE) -> flo
     states : (n, 4) ndarray
         (θ1, θ2, θ̇1, θ̇2) sampled every dt; θ2 may be unwrapped.
     tolerance : float
-        Upright means |wrap(θ2 − π/2)| < tolerance, as in :mod:`rip_gym.evaluation.evaluate`.
+        Upright means |wrap(θ2 − π/2)| < tolerance, as in [`rip_gym.evaluation.evaluate`][].
 
     Returns
     -------
@@ -215,7 +232,7 @@ class Task:
     seeds : tuple of int
         The episodes' reset seeds.
     fingerprint : str
-        :func:`policy_fingerprint` of the policy, so a changed policy misses the cache.
+        [`policy_fingerprint`][rip_gym.evaluation.compare.policy_fingerprint] of the policy, so a changed policy misses the cache.
     """
 
     policy: str
@@ -247,7 +264,7 @@ class Task:
 
 
 def run_task(task: Task, batch: int | None = None) -> dict[str, Any]:
-    """Run all episodes of a task (`batch` of them at once: :func:`rip_gym.evaluation.episodes.record`);
+    """Run all episodes of a task (`batch` of them at once: [`rip_gym.evaluation.episodes.record`][]);
     the result is JSON-able.
 
     Returns
@@ -383,9 +400,9 @@ def compare(
     ----------
     policies : sequence of str
         Policy specs: registered names, each with the arguments of its entry point if
-        any (``nmpc:release=0.5``; :func:`rip_gym.policies.registry.parse_policy_spec`).
+        any (``nmpc:release=0.5``; [`rip_gym.policies.registry.parse_policy_spec`][]).
     scenarios : mapping
-        ``{name: env keyword arguments}`` (:func:`load_scenarios`).
+        ``{name: env keyword arguments}`` ([`load_scenarios`][rip_gym.evaluation.compare.load_scenarios]).
     seeds : sequence of int
         The reset seed of each episode, the same in every task.
     workers : int
@@ -402,7 +419,7 @@ def compare(
         (None: automatic, 1: one at a time); the results are the same but for the
         compute times, so the cache serves either.
     backend : {"local", "ray"}
-        Where the tasks run (:func:`rip_gym.jobs.run_jobs`): a local process pool, or
+        Where the tasks run ([`rip_gym.jobs.run_jobs`][]): a local process pool, or
         Ray; the results and the cache are the same.
     address : str or None
         The Ray cluster (``backend="ray"``); None starts a local Ray instance.
@@ -410,7 +427,7 @@ def compare(
     Returns
     -------
     list of dict
-        :func:`run_task`'s results, scenario by scenario, policy by policy.
+        [`run_task`][rip_gym.evaluation.compare.run_task]'s results, scenario by scenario, policy by policy.
 
     Raises
     ------
@@ -641,7 +658,7 @@ def plot_success(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[s
 
 
 def success_figure(results: Sequence[Mapping[str, Any]]) -> Any:
-    """The matplotlib figure of :func:`plot_success`."""
+    """The matplotlib figure of `plot_success`."""
     done = [r for r in results if r["status"] == OK]
     rate = {(r["policy"], r["scenario"]): r["aggregate"]["swung_up_rate"] for r in done}
     return bar_figure(
@@ -674,31 +691,50 @@ def bar_figure(groups: Sequence[str], series: Sequence[str], value: Callable[[st
     return fig
 
 
-def wrapped_degrees(t: Sequence[float], angles: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
-    """(t, angles in degrees wrapped to [−180, 180)), with a NaN point where they wrap.
-
-    A pendulum balanced a turn over (θ2 = −270°) is upright too; wrapped, every
-    policy's upright is +90°, and the NaN keeps a line from jumping across the plot.
-    """
-    t = np.asarray(t, dtype=float)
-    degrees = (np.degrees(np.asarray(angles, dtype=float)) + 180.0) % 360.0 - 180.0
-    jumps = np.flatnonzero(np.abs(np.diff(degrees)) > 180.0) + 1
-    return np.insert(t, jumps, t[jumps]), np.insert(degrees, jumps, np.nan)
-
-
 def plot_trajectories(results: Sequence[Mapping[str, Any]], path: str | os.PathLike[str]) -> pathlib.Path:
-    """θ2 (degrees, wrapped) of each result's first episode over time, one line per policy."""
-    fig, ax = new_figure((8.0, 4.0))
-    for r in results:
+    """The pendulum's angle from upright in each result's first episode, a panel per policy
+    ([`trajectories_figure`][rip_gym.evaluation.compare.trajectories_figure])."""
+    return save_figure(trajectories_figure(results), pathlib.Path(path))
+
+
+def trajectories_figure(results: Sequence[Mapping[str, Any]]) -> Any:
+    """The matplotlib figure of [`plot_trajectories`][rip_gym.evaluation.compare.plot_trajectories].
+
+    Each panel shows |wrap(θ2 − π/2)| in degrees over time: 0 upright, 180 hanging,
+    the band the upright tolerance. Unlike θ2 wrapped, it is continuous through a full
+    turn (a pendulum spinning draws a zigzag, not a streak across the plot), and the
+    panels keep ten policies' lines apart. The panels share both axes.
+    """
+    columns = 2 if len(results) > 3 else 1
+    rows = max(1, math.ceil(len(results) / columns))
+    fig, axes = new_figure((5.0 * columns + 0.6, 0.7 + 1.45 * rows), rows, columns)
+    panels = np.ravel(axes)
+    for ax, r in zip(panels, results):
         trajectory = r["trajectory"]
-        ax.plot(*wrapped_degrees(trajectory["t"], trajectory["theta2"]), linewidth=1.0, label=r["policy"])
-    for level in (-90.0, 90.0):  # hanging, upright
-        ax.axhline(level, color="0.45", linestyle="--", linewidth=0.8, zorder=1)
-    seed = results[0]["trajectory"]["seed"] if results else ""
-    ax.set_title(f"pendulum angle, scenario {results[0]['scenario'] if results else ''}, seed {seed}")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("θ2 (deg, wrapped)")
-    ax.set_ylim(-180, 180)
-    ax.grid(True, linewidth=0.4, alpha=0.5)
-    ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return save_figure(fig, pathlib.Path(path))
+        error = np.degrees(np.abs(wrap(np.asarray(trajectory["theta2"], dtype=float) - np.pi / 2)))
+        ax.axhspan(0.0, math.degrees(ev.TOLERANCE), color="tab:green", alpha=0.15, linewidth=0)
+        ax.plot(trajectory["t"], error, color="tab:blue", linewidth=1.0)
+        t_up = r["episodes"][0]["swing_up_time"]
+        held = f"held from {t_up:.2f} s" if t_up is not None else "not held"
+        ax.set_title(f"{r['policy']}: {held}", fontsize="medium", loc="left")
+        ax.set_ylim(-8.0, 188.0)  # a line at upright clear of the axis
+        ax.set_yticks([0, 90, 180])
+        ax.grid(True, linewidth=0.4, alpha=0.5)
+    for ax in panels[len(results):]:  # an odd count leaves the last cell empty
+        ax.set_axis_off()
+    for ax in panels[1:len(results)]:
+        ax.sharex(panels[0])
+    for ax in np.reshape(axes, (rows, columns))[:, 0]:
+        ax.set_ylabel("from upright (deg)")
+    last_row = max(0, len(results) - columns)
+    for ax in panels[:last_row]:
+        ax.tick_params(labelbottom=False)
+    for ax in panels[last_row:len(results)]:
+        ax.set_xlabel("time (s)")
+    if results:
+        first = results[0]
+        fig.suptitle(
+            f"pendulum angle from upright, scenario {first['scenario']}, seed {first['trajectory']['seed']} "
+            f"(0° upright, 180° hanging; band: the tolerance, {ev.TOLERANCE:g} rad)"
+        )
+    return fig
