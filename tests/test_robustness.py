@@ -4,13 +4,15 @@ import csv
 import inspect
 import json
 import math
+import pathlib
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from rip_gym.evaluation import robustness as rb
-from rip_gym.evaluation.compare import check_scenario
+from rip_gym.evaluation.compare import OK, check_scenario
 from rip_gym.sim.simulator import Simulator
 
 UP = math.pi / 2
@@ -27,6 +29,35 @@ GRID = {
     "levels": 2,
     "seeds": [0],
 }
+PAGE = pathlib.Path(__file__).parents[1] / "docs" / "robustness.md"
+
+
+def png_size(path):
+    """(width, height) in pixels of a PNG file, from its IHDR chunk."""
+    data = pathlib.Path(path).read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", path
+    return int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+
+
+def synthetic_board(criteria, levels, successes, p99s):
+    """The leaderboard :func:`rb.robustness` makes of made-up tasks, without running any:
+    ``successes(policy, scenario)`` gives a task's episodes' successes, `p99s` each policy's
+    measured p99 step time over dt (the compute budget's timings)."""
+    chosen = rb.chosen_criteria(criteria)
+    cells, scenarios = rb.plan(chosen, levels)
+
+    def task(policy, scenario, **body):
+        return {"policy": policy, "scenario": scenario, "env": {}, "seeds": [0], "status": OK, "reason": None,
+                **body}  # fmt: skip
+
+    results = [
+        task(policy, name, episodes=[{"swung_up": ok} for ok in successes(policy, name)])
+        for policy in p99s
+        for name in scenarios
+    ]
+    timings = [task(policy, rb.COMPUTE_SCENARIO, episodes=[{"swung_up": True}],
+                    aggregate={"compute_p99_over_dt": p99}) for policy, p99 in p99s.items()]  # fmt: skip
+    return rb._board(chosen, levels, cells, results, timings, "held")
 
 
 # --- scores ------------------------------------------------------------------------------
@@ -40,15 +71,16 @@ def test_a_level_counts_when_more_than_half_of_its_repetitions_succeed():
 
 def test_scores_of_a_synthetic_table():
     cells = {
-        # 3 levels of 3 repetitions: 2/3 counts, 1/3 and 0/3 do not
-        "noise": [[True, True, False], [True, False, False], [False, False, False]],
+        # 3 levels of 3 repetitions: 2/3 counts twice, 0/3 does not: 2 of 3 levels, where
+        # the mean success rate would be 4/9
+        "noise": [[True, True, False], [True, True, False], [False, False, False]],
         # DFKI's model score pools the cells: a parameter of 2 levels that count and one of
-        # 4 that do not score 2/6, not the mean of 1 and 0
-        "model": [[True], [True], [False], [False], [False], [False]],
+        # 4 that do not score 2/6, not the mean of 1 and 0; 1 of 2 is not more than half
+        "model": [[True], [True], [False, True], [False], [False], [False]],
         "budget": [[True], [False]],
     }
     got = rb.scores(cells, overall=["noise", "model"])
-    assert got == {"noise": 1 / 3, "model": 2 / 6, "budget": 0.5, "overall": (1 / 3 + 2 / 6) / 2}
+    assert got == {"noise": 2 / 3, "model": 2 / 6, "budget": 0.5, "overall": (2 / 3 + 2 / 6) / 2}
     missing = rb.scores({"noise": [[True], None], "model": [[True]]}, overall=["noise", "model"])
     assert missing == {"noise": None, "model": 1.0, "overall": None}  # a task that did not run scores none
 
@@ -114,6 +146,23 @@ def test_the_model_criterion_keeps_the_plant_physical_and_the_controllers_nomina
         assert set(env) <= {"params"}  # the plant only: the policies build their model from their own params
 
 
+# DFKI's delay sweep, 0–0.04 s (double_pendulum, leaderboard/*/robustness_v2/benchmark_controller.py),
+# and the lag's time constant 0–50 ms, as the page's table says both.
+@pytest.mark.parametrize(
+    "criterion, keyword, high, printed",
+    [("time-delay", "action_delay", 0.04, "0–40 ms"), ("torque-response", "torque_lag", 0.05, "0–50 ms")],
+)
+def test_the_delay_and_lag_sweeps_span_what_dfki_and_the_page_say(criterion, keyword, high, printed):
+    chosen = rb.chosen_criteria([criterion])
+    (sweep,) = chosen[0].sweeps
+    assert sweep.levels(rb.LEVELS) == pytest.approx([high * k / (rb.LEVELS - 1) for k in range(rb.LEVELS)])
+    _, scenarios = rb.plan(chosen, rb.LEVELS)
+    assert max(env.get(keyword, 0.0) for env in scenarios.values()) == high  # what the env is given
+    lines = PAGE.read_text(encoding="utf-8").splitlines()
+    (row,) = [line for line in lines if line.startswith(f"| `{criterion}`")]
+    assert row.endswith(f"| {printed} |")
+
+
 @pytest.mark.parametrize(
     "names, message", [(["nope"], "unknown criteria ['nope']; allowed: model, "), ([], "no criteria")]
 )
@@ -163,7 +212,7 @@ def test_a_small_grid_scores_every_policy_on_every_criterion(grid):
 
 
 def test_the_command_writes_the_same_table_bit_for_bit(grid, tmp_path):
-    _, paths = grid
+    board, paths = grid
     grid = [
         "--policies",
         "energy,nmpc",
@@ -177,13 +226,62 @@ def test_the_command_writes_the_same_table_bit_for_bit(grid, tmp_path):
     argv = [sys.executable, "-m", "rip_gym.cli.main", "robustness", *grid, "--out", "out", "--no-progress"]
     done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
     assert done.returncode == 0, done.stderr
-    assert "| policy | torque-noise | washout-cutoff | overall |" in done.stdout
-    assert "| energy | 0.500 |" in done.stdout and "| nmpc | 0.500 |" in done.stdout
+    assert "| policy | overall | torque-noise | washout-cutoff |" in done.stdout
+    for row in board["rows"]:  # overall first, then the torque noise's 1/2
+        assert f"| {row['policy']} | {row['overall']:.3f} | 0.500 |" in done.stdout
     assert "2 policies, 8 tasks, 8 episodes in " in done.stdout
     # 2 workers, no cache: the same table
     assert (tmp_path / "out" / "leaderboard.md").read_text() == paths["table"].read_text()
     for name in ("leaderboard.csv", "leaderboard.json", "curves.png", "scores.png"):
         assert (tmp_path / "out" / name).stat().st_size > 0
+
+
+def test_the_curves_keep_every_controller_visible_where_they_are_equal(grid):
+    board, _ = grid
+    curves = board["curves"]
+    # energy and nmpc both hold without torque noise and fall at 0.5 N·m std: the same line
+    assert curves["energy"]["torque-noise"] == curves["nmpc"]["torque-noise"]
+    panel = rb._curves_figure(board).axes[0]
+    assert panel.get_title() == "torque-noise"
+    energy, nmpc = panel.get_lines()
+    assert energy.get_marker() != nmpc.get_marker()
+    assert np.subtract(nmpc.get_ydata(), energy.get_ydata()) == pytest.approx([rb.CURVE_SPREAD] * 2)
+    for line, policy in ((energy, "energy"), (nmpc, "nmpc")):
+        truth = 100 * np.array(curves[policy]["torque-noise"]["torque_noise"])
+        assert np.all(np.abs(line.get_ydata() - truth) <= rb.CURVE_SPREAD)  # within its offset of the truth
+
+
+def test_one_criterion_alone_writes_its_figures_and_redraws_them(tmp_path):
+    argv = [sys.executable, "-m", "rip_gym.cli.main", "robustness", "--policies", "energy", "--criteria",
+            "time-delay", "--levels", "2", "--seeds", "1", "--out", "out", "--no-progress"]  # fmt: skip
+    done = subprocess.run(argv, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
+    assert done.returncode == 0, done.stderr
+    assert "| energy | 0.500 | 0.500 |" in done.stdout  # held without delay, felled by 40 ms
+    figures = [tmp_path / "out" / name for name in ("curves.png", "scores.png")]
+    drawn = [f.read_bytes() for f in figures]
+    assert all(png_size(f)[0] > 200 for f in figures)
+    for f in figures:
+        f.unlink()
+    redraw = [*argv[:4], "--redraw", "--out", "out"]
+    again = subprocess.run(redraw, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
+    assert again.returncode == 0, again.stderr
+    assert [f.read_bytes() for f in figures] == drawn  # the same pixels, from leaderboard.json alone
+    (tmp_path / "empty").mkdir()
+    refused = subprocess.run([*argv[:4], "--redraw", "--out", "empty"], cwd=tmp_path, capture_output=True,
+                             text=True, timeout=600, check=False)  # fmt: skip
+    assert refused.returncode == 2 and refused.stderr.splitlines() == [
+        "rip-gym robustness: error: no saved leaderboard at empty/leaderboard.json: "
+        "a run of rip-gym robustness writes one"
+    ]
+
+
+def test_the_compute_budget_alone_writes_its_figures(tmp_path):
+    board = rb.robustness(["energy"], ["compute-budget"], levels=2, seeds=[0], workers=1, out=None,
+                          progress=False)  # fmt: skip
+    (row,) = board["rows"]
+    assert row["overall"] is None  # no simulated criterion to average
+    paths = rb.write_leaderboard(board, tmp_path)
+    assert all(png_size(paths[name])[0] > 200 for name in ("curves", "scores"))
 
 
 def test_the_compute_budget_is_measured_and_not_in_the_overall_score():
@@ -193,15 +291,48 @@ def test_the_compute_budget_is_measured_and_not_in_the_overall_score():
     p99 = row["compute_p99_over_dt"]
     assert (
         p99 > 0 and row["compute-budget"] == ((p99 <= 0.01) + (p99 <= 1.0)) / 2
-    )  # budgets of 1 %, 100 % of dt
-    assert row["overall"] == row["torque-noise"]
+    )  # budgets of 1 %, 100 % of dt; that it stays out of overall: the timing-free test below
     table = rb.format_leaderboard(board)
     assert (
-        "| policy | torque-noise | overall | compute-budget † |" in table
+        "| policy | overall | torque-noise | compute-budget † |" in table
         and "† measured, machine dependent" in table
     )
     timing = [r for r in board["results"] if r["scenario"] == rb.COMPUTE_SCENARIO]
     assert len(timing) == 1 and timing[0]["episodes"][0]["steps"] == 1000
+
+
+def test_the_measured_compute_budget_stays_out_of_the_overall_score_whatever_the_timing():
+    # made-up timings, so that the budget scores 1 and 0 beside a torque noise of 1/2
+    rule = {"nominal": [True, True, False], "torque_noise=0.5": [False, False, False]}
+    board = synthetic_board(["torque-noise", "compute-budget"], 2, lambda _, name: rule[name],
+                            {"fast": 0.005, "slow": 2.0})  # fmt: skip
+    fast, slow = board["rows"]
+    assert (fast["compute-budget"], slow["compute-budget"]) == (1.0, 0.0)  # 0.005 fits 1 % of dt, 2 no budget
+    # the majority rule's 1/2 (the mean success rate would be 1/3), and overall that alone
+    assert fast["torque-noise"] == slow["torque-noise"] == fast["overall"] == slow["overall"] == 0.5
+    assert (fast["compute_p99_over_dt"], slow["compute_p99_over_dt"]) == (0.005, 2.0)
+    assert board["curves"]["fast"]["torque-noise"]["torque_noise"] == [2 / 3, 0.0]
+
+
+def test_the_scores_heatmap_writes_every_score_and_fits_1280_px(tmp_path):
+    rng = np.random.default_rng(27)
+    policies = {f"controller-{k}": float(rng.uniform(0.005, 0.5)) for k in range(8)}
+    draws = {}
+
+    def successes(policy, scenario):
+        return draws.setdefault((policy, scenario), [bool(b) for b in rng.integers(0, 2, 3)])
+
+    board = synthetic_board(None, 3, successes, policies)  # every criterion, 8 controllers as the default
+    figure = rb._scores_figure(board)
+    (ax,) = figure.axes
+    columns = ["overall", *(c.name for c in rb.CRITERIA)]  # overall first, the measured one last
+    assert [t.get_text() for t in ax.get_xticklabels()] == [*columns[:-1], "compute-budget †"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == list(policies)
+    written = {(round(t.get_position()[1]), round(t.get_position()[0])): t.get_text() for t in ax.texts}
+    rows = board["rows"]
+    assert written == {(i, j): f"{row[c]:.3f}" for i, row in enumerate(rows) for j, c in enumerate(columns)}
+    width, height = png_size(rb.write_figures(board, tmp_path)["scores"])
+    assert width <= 1280 and height <= 720
 
 
 # --- with the env's delay, lag and pushes (issue 17, item 1) -----------------------------
@@ -219,6 +350,18 @@ def test_the_delay_lag_and_push_criteria_run_and_their_zero_level_counts():
     board = rb.robustness(["energy"], ["torque-response", "time-delay", "perturbations"], levels=2, seeds=[0],
                           workers=1, out=None, progress=False)  # fmt: skip
     (row,) = board["rows"]
-    assert all(row[name] >= 0.5 for name in ("torque-response", "time-delay", "perturbations")), row
     curves = board["curves"]["energy"]
-    assert curves["time-delay"]["action_delay"][0] == curves["perturbations"]["push_peak"][0] == 1.0
+    # the zero levels are the nominal env, which energy holds; 50 ms of lag and 40 ms of delay fell it
+    assert curves["torque-response"]["torque_lag"] == curves["time-delay"]["action_delay"] == [1.0, 0.0]
+    assert row["torque-response"] == row["time-delay"] == 0.5 and row["perturbations"] in (0.5, 1.0)
+    tasks = {r["scenario"]: r for r in board["results"]}
+    assert {name: task["env"] for name, task in tasks.items()} == {
+        "nominal": {},
+        "torque_lag=0.05": {"torque_lag": 0.05},
+        "action_delay=0.04": {"action_delay": 0.04},
+        "push_peak=0.2": {"pushes": {**rb._PUSHES, "peak": 0.2}},
+    }
+    assert curves["perturbations"]["push_peak"][0] == 1.0
+    # the pushes of 0.2 N·m act: the same start, another episode
+    (pushed,), (nominal,) = tasks["push_peak=0.2"]["episodes"], tasks["nominal"]["episodes"]
+    assert pushed["return"] != nominal["return"] and pushed["control_effort"] != nominal["control_effort"]

@@ -6,6 +6,7 @@ The suite and its scores are :mod:`rip_gym.evaluation.robustness`'s.
 from __future__ import annotations
 
 import argparse
+import pathlib
 import sys
 import time
 
@@ -32,7 +33,9 @@ from rip_gym.evaluation.robustness import (
     chosen_criteria,
     describe,
     format_leaderboard,
+    load_leaderboard,
     robustness,
+    write_figures,
     write_leaderboard,
 )
 
@@ -81,6 +84,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="held: swung up and held to the end (rip-gym's, default); final: the final state within "
         "DFKI's tolerance (0.35 rad of upright, both joints below 1 rad/s)",
     )  # fmt: skip
+    parser.add_argument(
+        "--redraw", action="store_true",
+        help="run nothing: draw curves.png and scores.png again from OUT/leaderboard.json, a saved run's",
+    )  # fmt: skip
     add_jobs(parser, "tasks")
     add_cached_output(parser, DEFAULT_OUT)
     add_examples(
@@ -98,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
     raises ValueError for an unknown policy or a policy argument its entry point does
     not take, before anything runs.
     """
+    if args.redraw:
+        return _redraw(args.out)
     repetitions = seed_list(args.seeds if args.seeds is not None else 1 if args.quick else REPETITIONS, None)
     levels = args.levels or (QUICK_LEVELS if args.quick else LEVELS)
     start = time.perf_counter()
@@ -120,3 +129,12 @@ def run(args: argparse.Namespace) -> int:
     for name, path in write_leaderboard(board, args.out).items():
         print(f"{name}: {path}")
     return exit_status(results, args.policies is not None)
+
+
+def _redraw(out: str) -> int:
+    """``--redraw``: the figures of the run saved in `out`, drawn again; raises OSError or
+    ValueError (exit 2, one line) if `out` holds no saved leaderboard."""
+    board = load_leaderboard(pathlib.Path(out) / "leaderboard.json")
+    for name, path in write_figures(board, out).items():
+        print(f"{name}: {path}")
+    return 0

@@ -46,7 +46,6 @@ from rip_gym.evaluation import evaluate as ev
 from rip_gym.evaluation.compare import (
     NOMINAL,
     OK,
-    bar_figure,
     check_scenario,
     compare,
     new_figure,
@@ -63,6 +62,7 @@ from rip_gym.sim.sensors import DEFAULT_WASHOUT_CUTOFF
 __all__ = [
     "COMPUTE_SCENARIO",
     "CRITERIA",
+    "CURVE_SPREAD",
     "DEFAULT_OUT",
     "DEFAULT_POLICIES",
     "EPISODE",
@@ -81,9 +81,11 @@ __all__ = [
     "final_success",
     "format_leaderboard",
     "level_counts",
+    "load_leaderboard",
     "plan",
     "robustness",
     "scores",
+    "write_figures",
     "write_leaderboard",
 ]
 
@@ -495,11 +497,12 @@ def _criterion_json(criterion: Criterion, levels: int) -> dict[str, Any]:
 
 
 def _columns(board: Mapping[str, Any]) -> list[str]:
-    """The score columns: the simulated criteria, overall, then the measured ones."""
+    """The score columns: overall first (on screen beside the policy however many criteria
+    follow), the simulated criteria, then the measured ones."""
     criteria = board["criteria"]
     return (
-        [c["name"] for c in criteria if not c["measured"]]
-        + ["overall"]
+        ["overall"]
+        + [c["name"] for c in criteria if not c["measured"]]
         + [c["name"] for c in criteria if c["measured"]]
     )
 
@@ -578,23 +581,76 @@ def write_leaderboard(board: Mapping[str, Any], out: str | os.PathLike[str]) -> 
         "table": write_text(format_leaderboard(board) + "\n", out / "leaderboard.md"),
         "csv": write_text(_csv_text(board), out / "leaderboard.csv"),
         "json": ev.save_json(summary, out / "leaderboard.json"),
+        **write_figures(board, out),
+    }
+
+
+def write_figures(board: Mapping[str, Any], out: str | os.PathLike[str]) -> dict[str, pathlib.Path]:
+    """Write ``curves.png`` and ``scores.png`` of `board` (a leaderboard, or its
+    ``leaderboard.json`` read back by :func:`load_leaderboard`) into `out`, each atomically.
+
+    Returns
+    -------
+    dict
+        ``{"curves", "scores"}`` → path.
+    """
+    out = pathlib.Path(out)
+    return {
         "curves": save_figure(_curves_figure(board), out / "curves.png"),
         "scores": save_figure(_scores_figure(board), out / "scores.png"),
     }
 
 
+def load_leaderboard(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The leaderboard saved by :func:`write_leaderboard` as ``leaderboard.json`` (all but
+    the tasks' results), for :func:`write_figures` to draw again without a run.
+
+    Raises
+    ------
+    OSError
+        If `path` cannot be read.
+    ValueError
+        If there is none at `path`, or it is not a saved leaderboard, naming what it lacks.
+    """
+    try:
+        board = json.loads(pathlib.Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"no saved leaderboard at {path}: a run of rip-gym robustness writes one") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"{path} is not a saved leaderboard (not JSON: {err})") from None
+    if not isinstance(board, dict):
+        raise ValueError(f"{path} is not a saved leaderboard: not a JSON object")
+    missing = [key for key in ("settings", "criteria", "rows", "curves") if key not in board]
+    if missing:
+        raise ValueError(f"{path} is not a saved leaderboard: it lacks {', '.join(missing)}")
+    return board
+
+
+#: Vertical offset (percentage points) between two controllers' lines in curves.png: at
+#: 0 % or 100 %, most of them, they would hide one another.
+CURVE_SPREAD = 2.5
+_MARKERS = "os^vD<>pXh*P"
+
+
 def _curves_figure(board: Mapping[str, Any]) -> Any:
-    """A subplot per sweep: success rate (%) against the level, a line per policy."""
+    """A subplot per sweep: success rate (%) against the level, a line per policy, each
+    with its own marker and offset by :data:`CURVE_SPREAD` from the next."""
     from matplotlib.ticker import NullFormatter
 
     panels = [(c, s) for c in board["criteria"] for s in c["sweeps"]]
     columns = min(4, len(panels))
     rows = math.ceil(len(panels) / columns)
-    fig, axes = new_figure((3.2 * columns + 1.6, 2.4 * rows), rows, columns)
-    for ax, (criterion, sweep) in zip(axes.flat, panels):
-        for label, curves in board["curves"].items():
-            rates = [math.nan if v is None else 100 * v for v in curves[criterion["name"]][sweep["name"]]]
-            ax.plot(sweep["levels"], rates, marker=".", linewidth=1.0, label=label)
+    fig, axes = new_figure((3.2 * columns + 1.6, 2.4 * rows + 0.4), rows, columns)
+    axes = np.atleast_1d(axes).ravel()  # one panel comes back as a lone Axes
+    labels = list(board["curves"])
+    shifts = {label: (k - (len(labels) - 1) / 2) * CURVE_SPREAD for k, label in enumerate(labels)}
+    margin = 5 + CURVE_SPREAD * len(labels) / 2
+    for ax, (criterion, sweep) in zip(axes, panels):
+        for k, label in enumerate(labels):
+            rates = board["curves"][label][criterion["name"]][sweep["name"]]
+            shifted = [math.nan if v is None else 100 * v + shifts[label] for v in rates]
+            ax.plot(sweep["levels"], shifted, marker=_MARKERS[k % len(_MARKERS)], markersize=3.5,
+                    linewidth=1.0, label=label)  # fmt: skip
         if sweep["geometric"]:
             ax.set_xscale("log")
             # labels at the decades only: within one decade, the minor ones overlap
@@ -604,25 +660,56 @@ def _curves_figure(board: Mapping[str, Any]) -> Any:
         )
         ax.set_title(title, fontsize="small")
         ax.set_xlabel(f"{sweep['name']} ({sweep['unit']})", fontsize="x-small")
-        ax.set_ylim(-5, 105)
+        ax.set_ylim(-margin, 100 + margin)
+        ax.set_yticks([0, 25, 50, 75, 100])
         ax.tick_params(labelsize="x-small")
         ax.grid(True, linewidth=0.4, alpha=0.5)
-    for ax in list(axes.flat)[len(panels) :]:
+    for ax in axes[len(panels) :]:
         ax.set_visible(False)
-    axes.flat[0].set_ylabel("success (%)", fontsize="x-small")
-    handles, names = axes.flat[0].get_legend_handles_labels()
+    axes[0].set_ylabel("success (%)", fontsize="x-small")
+    fig.suptitle(
+        f"success against the level; each controller's line is offset by {CURVE_SPREAD:g} points "
+        "from the next, so that equal ones stay visible",
+        fontsize="small",
+    )
+    handles, names = axes[0].get_legend_handles_labels()
     if handles:
         fig.legend(handles, names, fontsize="small", loc="outside right upper")
     return fig
 
 
 def _scores_figure(board: Mapping[str, Any]) -> Any:
-    """Grouped bars of the scores (%): a group per criterion and overall, a bar per policy."""
-    rows = {r["policy"]: r for r in board["rows"]}
-    return bar_figure(
-        _columns(board),
-        list(rows),
-        lambda policy, column: math.nan if rows[policy][column] is None else 100 * rows[policy][column],
-        "score (%)",
-        f"robustness scores (success: {board['settings']['success']})",
+    """A heatmap of the scores: a row per policy, a column per score of the table (overall
+    first, the measured ones marked †), the score written in each cell."""
+    columns = _columns(board)
+    measured = {c["name"] for c in board["criteria"] if c["measured"]}
+    policies = [r["policy"] for r in board["rows"]]
+    values = [[math.nan if r[c] is None else r[c] for c in columns] for r in board["rows"]]
+    grid = np.array(values, dtype=float).reshape(len(policies), len(columns))
+    # 0.85 in a column and 0.4 a row at 100 dpi: 13 columns fit in 1280 px at full size
+    fig, ax = new_figure((2.0 + 0.85 * len(columns), 1.6 + 0.4 * max(len(policies), 1)))
+    ax.imshow(np.ma.masked_invalid(grid), cmap=_score_colours(), vmin=0.0, vmax=1.0, aspect="auto")
+    for (i, j), value in np.ndenumerate(grid):
+        ax.text(j, i, _score_cell(None if math.isnan(value) else value), ha="center", va="center")
+    ax.set_xticks(range(len(columns)), [f"{n} †" if n in measured else n for n in columns],
+                  rotation=30, ha="left", rotation_mode="anchor")  # fmt: skip
+    ax.xaxis.tick_top()
+    ax.set_yticks(range(len(policies)), policies)
+    ax.tick_params(length=0)
+    # white rules set overall and the measured columns apart from the simulated criteria
+    for edge in (0.5, len(columns) - len(measured) - 0.5):
+        if 0 < edge < len(columns) - 1:
+            ax.axvline(edge, color="white", linewidth=4)
+    ax.set_xlabel(
+        f"robustness scores (success: {board['settings']['success']}): the fraction of a criterion's "
+        "levels that count" + ("; † measured, not in overall" if measured else ""),
     )
+    return fig
+
+
+def _score_colours() -> Any:
+    """Light red (0) through yellow to green (1): black text reads on all of it (a contrast
+    of 8.6 at the red end, 8.8 at the green)."""
+    from matplotlib.colors import LinearSegmentedColormap
+
+    return LinearSegmentedColormap.from_list("scores", ["#f08a7a", "#fee08b", "#5dbb63"])
