@@ -699,8 +699,8 @@ LEADERBOARD_CELLS = {"energy": ("time-delay",), "nmpc": ("torque-response",), "n
 def _leaderboard():
     """The published leaderboard as {policy: {criterion: printed score}}."""
     pages = [read(page).splitlines() for page in PAGES]
-    (lines,) = [lines for lines in pages if any(line.startswith("| policy | model |") for line in lines)]
-    start = next(i for i, line in enumerate(lines) if line.startswith("| policy | model |"))
+    (lines,) = [lines for lines in pages if any(line.startswith("| policy | overall |") for line in lines)]
+    start = next(i for i, line in enumerate(lines) if line.startswith("| policy | overall |"))
     header = [c.strip().rstrip(" †") for c in lines[start].strip("|").split("|")]
     rows = {}
     for line in lines[start + 2 :]:

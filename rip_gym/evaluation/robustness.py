@@ -640,7 +640,8 @@ def _curves_figure(board: Mapping[str, Any]) -> Any:
     panels = [(c, s) for c in board["criteria"] for s in c["sweeps"]]
     columns = min(4, len(panels))
     rows = math.ceil(len(panels) / columns)
-    fig, axes = new_figure((3.2 * columns + 1.6, 2.4 * rows + 0.4), rows, columns)
+    # 2.8 in a panel at 100 dpi: four panels and the legend in 1280 px
+    fig, axes = new_figure((2.8 * columns + 1.6, 2.4 * rows + 0.4), rows, columns)
     axes = np.atleast_1d(axes).ravel()  # one panel comes back as a lone Axes
     labels = list(board["curves"])
     shifts = {label: (k - (len(labels) - 1) / 2) * CURVE_SPREAD for k, label in enumerate(labels)}
@@ -655,6 +656,9 @@ def _curves_figure(board: Mapping[str, Any]) -> Any:
             ax.set_xscale("log")
             # labels at the decades only: within one decade, the minor ones overlap
             ax.xaxis.set_minor_formatter(NullFormatter())
+        else:  # Fv2's 0.00005 steps as × 1e-4: five labels of 7 digits overlap in a panel
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 4))
+            ax.xaxis.get_offset_text().set_fontsize("x-small")
         title = (
             criterion["name"] if len(criterion["sweeps"]) == 1 else f"{criterion['name']}: {sweep['name']}"
         )
