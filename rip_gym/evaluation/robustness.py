@@ -37,6 +37,7 @@ import json
 import math
 import os
 import pathlib
+import textwrap
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -641,7 +642,7 @@ def _curves_figure(board: Mapping[str, Any]) -> Any:
     columns = min(4, len(panels))
     rows = math.ceil(len(panels) / columns)
     # 2.8 in a panel at 100 dpi: four panels and the legend in 1280 px
-    fig, axes = new_figure((2.8 * columns + 1.6, 2.4 * rows + 0.4), rows, columns)
+    fig, axes = new_figure((2.8 * columns + 1.6, 2.4 * rows), rows, columns)
     axes = np.atleast_1d(axes).ravel()  # one panel comes back as a lone Axes
     labels = list(board["curves"])
     shifts = {label: (k - (len(labels) - 1) / 2) * CURVE_SPREAD for k, label in enumerate(labels)}
@@ -671,14 +672,10 @@ def _curves_figure(board: Mapping[str, Any]) -> Any:
     for ax in axes[len(panels) :]:
         ax.set_visible(False)
     axes[0].set_ylabel("success (%)", fontsize="x-small")
-    fig.suptitle(
-        f"success against the level; each controller's line is offset by {CURVE_SPREAD:g} points "
-        "from the next, so that equal ones stay visible",
-        fontsize="small",
-    )
     handles, names = axes[0].get_legend_handles_labels()
     if handles:
-        fig.legend(handles, names, fontsize="small", loc="outside right upper")
+        fig.legend(handles, names, fontsize="small", loc="outside right upper", title_fontsize="x-small",
+                   title=f"each line {CURVE_SPREAD:g} points\nabove the one before,\nso that equal\nones show")  # fmt: skip
     return fig
 
 
@@ -691,7 +688,8 @@ def _scores_figure(board: Mapping[str, Any]) -> Any:
     values = [[math.nan if r[c] is None else r[c] for c in columns] for r in board["rows"]]
     grid = np.array(values, dtype=float).reshape(len(policies), len(columns))
     # 0.85 in a column and 0.4 a row at 100 dpi: 13 columns fit in 1280 px at full size
-    fig, ax = new_figure((2.0 + 0.85 * len(columns), 1.6 + 0.4 * max(len(policies), 1)))
+    width = 2.0 + 0.85 * len(columns)
+    fig, ax = new_figure((width, 1.6 + 0.4 * max(len(policies), 1)))
     ax.imshow(np.ma.masked_invalid(grid), cmap=_score_colours(), vmin=0.0, vmax=1.0, aspect="auto")
     for (i, j), value in np.ndenumerate(grid):
         ax.text(j, i, _score_cell(None if math.isnan(value) else value), ha="center", va="center")
@@ -705,10 +703,19 @@ def _scores_figure(board: Mapping[str, Any]) -> Any:
         if 0 < edge < len(columns) - 1:
             ax.axvline(edge, color="white", linewidth=4)
     ax.set_xlabel(
-        f"robustness scores (success: {board['settings']['success']}): the fraction of a criterion's "
-        "levels that count" + ("; † measured, not in overall" if measured else ""),
+        _fill(
+            f"robustness scores (success: {board['settings']['success']}): the fraction of a criterion's "
+            "levels that count" + ("; † measured, not in overall" if measured else ""),
+            width,
+        )
     )
     return fig
+
+
+def _fill(text: str, inches: float) -> str:
+    """`text` broken into lines that fit a figure `inches` wide (about 12 characters an inch
+    of matplotlib's default font at 10 pt)."""
+    return textwrap.fill(text, max(20, int(12 * inches)))
 
 
 def _score_colours() -> Any:
