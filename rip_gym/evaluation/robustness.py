@@ -674,8 +674,9 @@ def _curves_figure(board: Mapping[str, Any]) -> Any:
     axes[0].set_ylabel("success (%)", fontsize="x-small")
     handles, names = axes[0].get_legend_handles_labels()
     if handles:
-        fig.legend(handles, names, fontsize="small", loc="outside right upper", title_fontsize="x-small",
-                   title=f"each line {CURVE_SPREAD:g} points\nabove the one before,\nso that equal\nones show")  # fmt: skip
+        title = f"each line {CURVE_SPREAD:g} points\nabove the one before,\nso that equal\nones show"
+        fig.legend(handles, names, fontsize="small", loc="outside right upper", title=title,
+                   title_fontsize="x-small")  # fmt: skip
     return fig
 
 
