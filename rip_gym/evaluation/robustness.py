@@ -588,7 +588,7 @@ def write_leaderboard(board: Mapping[str, Any], out: str | os.PathLike[str]) -> 
 
 def write_figures(board: Mapping[str, Any], out: str | os.PathLike[str]) -> dict[str, pathlib.Path]:
     """Write ``curves.png`` and ``scores.png`` of `board` (a leaderboard, or its
-    ``leaderboard.json`` read back by :func:`load_leaderboard`) into `out`, each atomically.
+    ``leaderboard.json`` read back by [`load_leaderboard`][rip_gym.evaluation.robustness.load_leaderboard]) into `out`, each atomically.
 
     Returns
     -------
@@ -603,8 +603,8 @@ def write_figures(board: Mapping[str, Any], out: str | os.PathLike[str]) -> dict
 
 
 def load_leaderboard(path: str | os.PathLike[str]) -> dict[str, Any]:
-    """The leaderboard saved by :func:`write_leaderboard` as ``leaderboard.json`` (all but
-    the tasks' results), for :func:`write_figures` to draw again without a run.
+    """The leaderboard saved by [`write_leaderboard`][rip_gym.evaluation.robustness.write_leaderboard] as ``leaderboard.json`` (all but
+    the tasks' results), for [`write_figures`][rip_gym.evaluation.robustness.write_figures] to draw again without a run.
 
     Raises
     ------
@@ -635,7 +635,7 @@ _MARKERS = "os^vD<>pXh*P"
 
 def _curves_figure(board: Mapping[str, Any]) -> Any:
     """A subplot per sweep: success rate (%) against the level, a line per policy, each
-    with its own marker and offset by :data:`CURVE_SPREAD` from the next."""
+    with its own marker and offset by `CURVE_SPREAD` from the next."""
     from matplotlib.ticker import NullFormatter
 
     panels = [(c, s) for c in board["criteria"] for s in c["sweeps"]]
