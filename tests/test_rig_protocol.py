@@ -116,3 +116,24 @@ def test_fuzz_the_parser_never_raises_and_never_returns_a_bad_crc(pieces, chunk)
         except p.ProtocolError:
             pass
     assert sum(piece == FRAME for piece in pieces) <= len(frames) + parser.bad_crc
+
+
+def test_a_payload_of_max_payload_bytes_is_a_frame():
+    longest = p.encode(p.Message.STATE, 4, bytes(range(p.MAX_PAYLOAD)))
+    assert len(longest) == p.HEADER.size + 32 + p.CRC.size
+    for pieces in ([longest], [bytes([b]) for b in longest]):  # whole, and a byte at a time
+        parser = p.Parser()
+        frames = [f for piece in pieces for f in parser.feed(piece)]
+        assert [f.payload for f in frames] == [bytes(range(32))] and parser.skipped == 0
+
+
+@pytest.mark.parametrize("seq", [0x02, 0xFF])  # the false header's length byte: 2 (a bad CRC) or 255 (too long)
+def test_a_false_start_just_before_a_frame_loses_only_its_own_two_bytes(seq):
+    """The start bytes, then a frame: the false header is that frame's first five bytes and its
+    length byte the frame's sequence number's low byte; the search resumes one byte on, not a
+    header's length on, so the frame is found."""
+    good = p.encode_state(seq, STATE)
+    parser = p.Parser()
+    frames = parser.feed(p.START + good)
+    assert [(f.seq, p.decode_state(f)) for f in frames] == [(seq, STATE)]
+    assert parser.skipped == 2 and parser.bad_crc == (seq <= p.MAX_PAYLOAD)
