@@ -5,6 +5,7 @@ through a real entry point."""
 
 import functools
 import os
+import pathlib
 import select
 import signal
 import socket
@@ -17,6 +18,7 @@ import tty
 
 import pytest
 
+import rip_gym
 from rip_gym.rig.device import DeviceConfig, ProtocolDevice, make_device
 from rip_gym.rig.protocol import Flag, RigError
 
@@ -79,6 +81,52 @@ def test_torque_0_on_an_exception_and_on_signals(start_rig, tmp_path, how, stopp
         host.wait()
     assert code == {"exception": 1, "SIGINT": 1, "SIGTERM": 143}[how] or (how == "SIGINT" and code == -2)
     assert_the_host_stopped_it(stopped_log(rig), 0.2)
+
+
+# A script's folder comes first on its path, not the working directory: this package, not
+# another installed copy, is the one the host imports.
+ROOT = str(pathlib.Path(rip_gym.__file__).parents[1])
+THIS_PACKAGE = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")]))}
+
+# No `with` and no `finally`: only the SIGINT handler that open() installs can stop the torque.
+# A 5 s watchdog, so that the stop is the handler's, whatever the machine's load.
+BARE_HOST = """
+import sys, time
+from rip_gym.rig.device import DeviceConfig, make_device
+
+device = make_device(sys.argv[1], DeviceConfig(watchdog=5.0))
+device.open()
+device.write(0.2)
+device.read()
+print("ready", flush=True)
+while True:
+    device.write(0.2)
+    device.read()
+    time.sleep(0.005)
+"""
+
+
+def test_sigint_sends_torque_0_from_a_bare_open_loop(start_rig, tmp_path, stopped_log):
+    rig = start_rig()
+    script = tmp_path / "bare_host.py"
+    script.write_text(BARE_HOST)
+    default_sigint = functools.partial(signal.signal, signal.SIGINT, signal.SIG_DFL)
+    host = subprocess.Popen([sys.executable, str(script), rig.url], stdout=subprocess.PIPE, preexec_fn=default_sigint,
+                            env=THIS_PACKAGE)  # fmt: skip
+    try:
+        assert host.stdout.readline() == b"ready\n"
+        time.sleep(0.05)
+        host.send_signal(signal.SIGINT)
+        code = host.wait(10)
+    finally:
+        host.kill()
+        host.wait()
+    assert code in (1, -signal.SIGINT)  # KeyboardInterrupt, not a hang
+    time.sleep(0.01)  # the rig applies the torque 0 at its next tick
+    rows = stopped_log(rig)  # within the watchdog's 5 s of the last command: only the host can have stopped it
+    last_on = max(i for i, r in enumerate(rows) if r["torque"] == pytest.approx(0.2))
+    assert last_on < len(rows) - 1, "0.2 N·m was still on when the rig stopped: SIGINT sent no torque 0"
+    assert_the_host_stopped_it(rows, 0.2)
 
 
 def test_a_silent_device_gets_torque_0_and_raises_within_its_timeout(start_rig):
