@@ -20,6 +20,7 @@ import pytest
 
 import rip_gym
 from rip_gym.rig.device import DeviceConfig, ProtocolDevice, make_device
+from rip_gym.rig import protocol as p
 from rip_gym.rig.protocol import Flag, RigError
 
 # The host sets a long watchdog, so that a stall of a loaded machine (50 ms without a command)
@@ -163,6 +164,25 @@ def test_crc_errors_are_counted_and_a_lost_answer_asked_again(start_rig):
         for _ in range(60):
             device.read()
         assert device.bad_crc > 0
+
+
+def test_the_flags_of_a_commands_answer_reach_the_next_reading_once(start_rig):
+    """A COMMAND's STATE is read by the next exchange, not waited for: the CRC it reports (a bad
+    frame before it) and its LATE (it came 0.3 s after the one before) are in the next reading,
+    and in that one only."""
+    rig = start_rig()
+    with make_device(rig.url, DeviceConfig(watchdog=1.0)) as device:
+        bad = bytearray(p.encode_command(900, 0.3))
+        bad[-1] ^= 0xFF
+        device.port.write(bytes(bad))  # a frame spoilt on the line
+        device.write(0.1)  # the first command: not late
+        assert device.read().flags & (Flag.CRC | Flag.LATE) == Flag.CRC
+        assert not device.read().flags & Flag.CRC
+        time.sleep(0.3)
+        device.write(0.1)
+        assert device.read().flags & (Flag.CRC | Flag.LATE) == Flag.LATE
+        reading = device.read()
+        assert not reading.flags & Flag.LATE and reading.torque == pytest.approx(0.1)  # the bad frame's 0.3 not applied
 
 
 @pytest.mark.parametrize(
