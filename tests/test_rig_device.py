@@ -158,12 +158,77 @@ def test_another_protocol_version_is_refused_at_open(start_rig):
         make_device(start_rig(version=2).url).open()
 
 
+class Line(threading.Thread):
+    """A line between a host and the emulated rig that spoils the answers it is told to: the
+    STATEs numbered in `corrupt` (from 1) get a bit flipped, those in `drop` are lost; the rest,
+    and all the host sends, pass as they came.
+
+    A spoilt frame whose bytes hold the start bytes again would give the host a second bad CRC
+    (a false start inside it); such a frame passes whole and the next one is spoilt instead, so
+    that the host's count is :attr:`corrupted` exactly.
+    """
+
+    def __init__(self, url, corrupt=(), drop=()):
+        super().__init__(daemon=True)
+        host, _, port = url.removeprefix("socket://").rpartition(":")
+        self.rig = socket.create_connection((host, int(port)))
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.url = f"socket://127.0.0.1:{self.listener.getsockname()[1]}"
+        self.corrupt, self.drop, self.done = set(corrupt), set(drop), False
+        self.corrupted = self.dropped = 0
+
+    def run(self):
+        host, _ = self.listener.accept()
+        with host:
+            try:
+                self._pass(host)
+            except OSError:  # the host hung up while an answer was on its way
+                pass
+
+    def _pass(self, host):
+        parser, n, owed = p.Parser(), 0, 0
+        while not self.done:
+            ready, _, _ = select.select([host, self.rig], [], [], 0.05)
+            if host in ready:
+                if not (data := host.recv(4096)):
+                    return
+                self.rig.sendall(data)
+            if self.rig in ready:
+                for frame in parser.feed(self.rig.recv(4096)):
+                    n += 1
+                    data = bytearray(p.encode(frame.kind, frame.seq, frame.payload, frame.version))
+                    owed += n in self.corrupt
+                    if n in self.drop:
+                        self.dropped += 1
+                        continue
+                    if owed and data.find(p.START, 1) < 0:
+                        data[-3] ^= 0x10  # in the payload
+                        owed, self.corrupted = owed - 1, self.corrupted + 1
+                    host.sendall(data)
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.done = True
+        self.join()
+        self.rig.close()
+        self.listener.close()
+
+
 def test_crc_errors_are_counted_and_a_lost_answer_asked_again(start_rig):
-    rig = start_rig(corrupt=0.1, drop=0.05, seed=1)
-    with make_device(rig.url, DeviceConfig(timeout_periods=20)) as device:
-        for _ in range(60):
-            device.read()
-        assert device.bad_crc > 0
+    """Answers 10, 20, 21 and 30 spoilt and 15, 40 and 41 lost, all to PINGs of the reads (the
+    first two answer open's PING and CONFIG): each spoilt one is counted, and every read
+    returns, each lost answer asked for again."""
+    rig = start_rig()
+    with Line(rig.url, corrupt={10, 20, 21, 30}, drop={15, 40, 41}) as line:
+        with make_device(line.url, DeviceConfig(watchdog=1.0, timeout_periods=200)) as device:
+            first = device.seq
+            readings = [device.read() for _ in range(60)]
+            asked = device.seq - first
+    assert line.corrupted == 4 and line.dropped == 3 and device.bad_crc == 4
+    assert len(readings) == 60 and asked >= 60 + 4 + 3  # each answer lost cost one PING more
 
 
 def test_the_flags_of_a_commands_answer_reach_the_next_reading_once(start_rig):
