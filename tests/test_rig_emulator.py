@@ -134,6 +134,18 @@ def test_a_bad_crc_is_flagged_in_the_next_state(rig):
     assert not host.ask(p.Message.PING).flags & p.Flag.CRC  # an event: said once
 
 
+def test_a_command_more_than_one_and_a_half_periods_after_the_last_is_late_once(rig):
+    host = Host(rig.url)
+    assert not host.ask(p.Message.CONFIG, config(1024)).flags & p.Flag.REFUSED  # a period of 5 ms
+    assert not host.command(0.1).flags & p.Flag.LATE  # the first command
+    time.sleep(0.3)
+    late, next_one = host.seq + 1, host.seq + 2
+    host.seq += 2
+    host.sock.sendall(p.encode_command(late, 0.1) + p.encode_command(next_one, 0.1))  # together: the second on time
+    states = {s.echo: s for s in map(p.decode_state, host.frames(until=next_one))}
+    assert states[late].flags & p.Flag.LATE and not states[next_one].flags & p.Flag.LATE
+
+
 def test_latency_losses_and_corruption_are_seeded(start_rig):
     rig = start_rig(latency=0.004, jitter=0.002, drop=0.2, corrupt=0.2, seed=3)
     host = Host(rig.url)
