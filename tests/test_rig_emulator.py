@@ -146,18 +146,38 @@ def test_a_command_more_than_one_and_a_half_periods_after_the_last_is_late_once(
     assert states[late].flags & p.Flag.LATE and not states[next_one].flags & p.Flag.LATE
 
 
-def test_latency_losses_and_corruption_are_seeded(start_rig):
-    rig = start_rig(latency=0.004, jitter=0.002, drop=0.2, corrupt=0.2, seed=3)
+def lossy_answers(rig, together):
+    """50 PINGs to a rig that delays, loses and corrupts, sent `together` (one write: one batch
+    for the rig) or one by one, a millisecond apart (many): the answers that came whole, each
+    as (the STATE's own number, the PING it echoes), and the count of bad CRCs."""
     host = Host(rig.url)
     start = time.perf_counter()
-    sent = [host.send(p.Message.PING) for _ in range(50)]
+    if together:
+        host.sock.sendall(b"".join(p.encode(p.Message.PING, seq) for seq in range(1, 51)))
+    for seq in range(1, 51) if not together else ():
+        host.sock.sendall(p.encode(p.Message.PING, seq))
+        time.sleep(0.001)
     host.sock.settimeout(1.0)
-    first = host.parser.feed(host.sock.recv(4096))
+    got = host.parser.feed(host.sock.recv(4096))
     assert time.perf_counter() - start >= 0.004  # nothing before the latency
-    got = first + host.frames(wait=0.3)
-    echoes = [p.decode_state(f).echo for f in got]
-    assert 25 < len(got) + host.parser.bad_crc < 50 and host.parser.bad_crc > 0  # some lost, some corrupted
-    assert echoes == sorted(echoes) and set(echoes) <= set(sent)  # in order
+    got += host.frames(wait=0.5)
+    answers = [(f.seq, p.decode_state(f).echo) for f in got]
+    echoes = [echo for _, echo in answers]
+    assert echoes == sorted(echoes) and set(echoes) <= set(range(1, 51))  # in order
+    return answers, host.parser.bad_crc
+
+
+def test_latency_losses_and_corruption_are_seeded(start_rig):
+    """A lost PING has no answer; a corrupted answer is a bad CRC and a gap in the STATEs'
+    numbers (the rig counts what it sends): the same seed loses and corrupts the same ones,
+    however the frames were batched on their way; another seed others."""
+    lossy = {"latency": 0.004, "jitter": 0.002, "drop": 0.2, "corrupt": 0.2}
+    answers, bad_crc = lossy_answers(start_rig(seed=3, **lossy), together=True)
+    numbers = [n for n, _ in answers]
+    corrupted = set(range(1, numbers[-1])) - set(numbers)
+    assert 25 < len(answers) + len(corrupted) < 50 and bad_crc > 0 and corrupted  # some lost, some corrupted
+    assert lossy_answers(start_rig(seed=3, **lossy), together=False) == (answers, bad_crc)
+    assert lossy_answers(start_rig(seed=4, **lossy), together=True)[0] != answers
 
 
 def test_what_a_host_sent_before_it_hung_up_still_takes_effect(start_rig, stopped_log):

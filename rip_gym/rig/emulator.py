@@ -16,7 +16,9 @@ It does what a board does, and its loop is the reference of a firmware's loop::
 
 What a link and a board add, each seeded: a latency (every frame takes effect a fixed time
 plus a uniform jitter after it arrived, in order), a rate of frames lost (no effect, no
-answer) and of STATEs corrupted (one bit flipped: the host counts a bad CRC).
+answer) and of STATEs corrupted (one bit flipped: the host counts a bad CRC). Which frames
+are lost or corrupted and by how much each is delayed depend on the seed and the frames'
+order alone, not on how they were batched on the way.
 
 One host at a time: a second connection is refused with a line of text saying so (the first
 keeps control), and a connection that sends :data:`GARBAGE_LIMIT` bytes in a row that make
@@ -261,7 +263,10 @@ class _Link:
 
     def __init__(self, emulator: Emulator, listener: socket.socket) -> None:
         self.emulator, self.listener, self.settings = emulator, listener, emulator.settings
-        self.rng = np.random.default_rng([emulator.settings.seed, 1])  # a stream apart from the plant's
+        # a stream for each kind of draw, apart from the plant's: what befalls the n-th frame depends on
+        # the seed alone, not on how the frames were batched on arrival (one stream's draws interleave)
+        self.delays, self.losses, self.corruptions = (np.random.default_rng([emulator.settings.seed, 1, k])
+                                                      for k in range(3))  # fmt: skip
         self.conn: socket.socket | None = None
         self.parser = p.Parser()
         self.pending: deque[tuple[float, p.Frame]] = deque()  # (when due, frame), in order
@@ -291,7 +296,7 @@ class _Link:
             return
         crc_before = self.parser.bad_crc
         for frame in self.parser.feed(data):
-            due = t + self.settings.latency + self.rng.uniform(0.0, self.settings.jitter)
+            due = t + self.settings.latency + self.delays.uniform(0.0, self.settings.jitter)
             self.pending.append((max(due, self.pending[-1][0]) if self.pending else due, frame))
         if self.parser.bad_crc > crc_before:
             self.emulator.events |= p.Flag.CRC
@@ -351,11 +356,11 @@ class _Link:
         host, if it is still there."""
         while self.pending and self.pending[0][0] <= t:
             _, frame = self.pending.popleft()
-            if self.rng.uniform() < self.settings.drop:
+            if self.losses.uniform() < self.settings.drop:
                 continue
             reply = bytearray(self.emulator.answer(frame, t))
-            if self.rng.uniform() < self.settings.corrupt:
-                reply[self.rng.integers(2, len(reply))] ^= 1 << int(self.rng.integers(8))
+            if self.corruptions.uniform() < self.settings.corrupt:
+                reply[self.corruptions.integers(2, len(reply))] ^= 1 << int(self.corruptions.integers(8))
             if self.conn is None:
                 continue
             try:
