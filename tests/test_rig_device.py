@@ -87,7 +87,7 @@ def test_torque_0_on_an_exception_and_on_signals(start_rig, tmp_path, how, stopp
 # A script's folder comes first on its path, not the working directory: this package, not
 # another installed copy, is the one the host imports.
 ROOT = str(pathlib.Path(rip_gym.__file__).parents[1])
-THIS_PACKAGE = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")]))}
+THIS_PACKAGE = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [ROOT, os.getenv("PYTHONPATH")]))}
 
 # No `with` and no `finally`: only the SIGINT handler that open() installs can stop the torque.
 # A 5 s watchdog, so that the stop is the handler's, whatever the machine's load.
@@ -112,8 +112,8 @@ def test_sigint_sends_torque_0_from_a_bare_open_loop(start_rig, tmp_path, stoppe
     script = tmp_path / "bare_host.py"
     script.write_text(BARE_HOST)
     default_sigint = functools.partial(signal.signal, signal.SIGINT, signal.SIG_DFL)
-    host = subprocess.Popen([sys.executable, str(script), rig.url], stdout=subprocess.PIPE, preexec_fn=default_sigint,
-                            env=THIS_PACKAGE)  # fmt: skip
+    argv = [sys.executable, str(script), rig.url]
+    host = subprocess.Popen(argv, stdout=subprocess.PIPE, preexec_fn=default_sigint, env=THIS_PACKAGE)
     try:
         assert host.stdout.readline() == b"ready\n"
         time.sleep(0.05)
@@ -124,7 +124,7 @@ def test_sigint_sends_torque_0_from_a_bare_open_loop(start_rig, tmp_path, stoppe
         host.wait()
     assert code in (1, -signal.SIGINT)  # KeyboardInterrupt, not a hang
     time.sleep(0.01)  # the rig applies the torque 0 at its next tick
-    rows = stopped_log(rig)  # within the watchdog's 5 s of the last command: only the host can have stopped it
+    rows = stopped_log(rig)  # within the watchdog's 5 s of the last command: only the host stops it
     last_on = max(i for i, r in enumerate(rows) if r["torque"] == pytest.approx(0.2))
     assert last_on < len(rows) - 1, "0.2 N·m was still on when the rig stopped: SIGINT sent no torque 0"
     assert_the_host_stopped_it(rows, 0.2)
@@ -247,7 +247,7 @@ def test_the_flags_of_a_commands_answer_reach_the_next_reading_once(start_rig):
         device.write(0.1)
         assert device.read().flags & (Flag.CRC | Flag.LATE) == Flag.LATE
         reading = device.read()
-        assert not reading.flags & Flag.LATE and reading.torque == pytest.approx(0.1)  # the bad frame's 0.3 not applied
+        assert not reading.flags & Flag.LATE and reading.torque == pytest.approx(0.1)  # not the bad one's 0.3
 
 
 @pytest.mark.parametrize(

@@ -141,7 +141,7 @@ def test_a_command_more_than_one_and_a_half_periods_after_the_last_is_late_once(
     time.sleep(0.3)
     late, next_one = host.seq + 1, host.seq + 2
     host.seq += 2
-    host.sock.sendall(p.encode_command(late, 0.1) + p.encode_command(next_one, 0.1))  # together: the second on time
+    host.sock.sendall(p.encode_command(late, 0.1) + p.encode_command(next_one, 0.1))  # the second at once
     states = {s.echo: s for s in map(p.decode_state, host.frames(until=next_one))}
     assert states[late].flags & p.Flag.LATE and not states[next_one].flags & p.Flag.LATE
 

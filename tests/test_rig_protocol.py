@@ -127,7 +127,7 @@ def test_a_payload_of_max_payload_bytes_is_a_frame():
         assert [f.payload for f in frames] == [bytes(range(32))] and parser.skipped == 0
 
 
-@pytest.mark.parametrize("seq", [0x02, 0xFF])  # the false header's length byte: 2 (a bad CRC) or 255 (too long)
+@pytest.mark.parametrize("seq", [0x02, 0xFF])  # the false header's length: 2 (a bad CRC) or 255 (too long)
 def test_a_false_start_just_before_a_frame_loses_only_its_own_two_bytes(seq):
     """The start bytes, then a frame: the false header is that frame's first five bytes and its
     length byte the frame's sequence number's low byte; the search resumes one byte on, not a
