@@ -160,3 +160,27 @@ def test_bad_settings_are_refused():
         gym.make(rip_gym.RIG_ENV_ID, device="socket://127.0.0.1:9", hold="sleep")
     with pytest.raises(ValueError, match="no device for 'tcp://x:1'"):
         gym.make(rip_gym.RIG_ENV_ID, device="tcp://x:1")
+
+
+def nearest_rows(rows, device_us):
+    """The emulator's log rows of the ticks whose samples the readings at `device_us` were."""
+    t = np.array([r["t"] for r in rows])
+    return [rows[int(np.argmin(np.abs(t - us * 1e-6)))] for us in device_us]
+
+
+def test_the_arms_and_the_pendulums_counts_per_revolution_are_each_their_own(start_rig, stopped_log):
+    """Encoders of 2048 and 500 counts: the angles the env measured are the emulator's true ones
+    at the ticks sampled, within two counts of each, as the arm swings the pendulum."""
+    counts = (2048, 500)
+    rig = start_rig(env={"encoder_counts": counts})
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, encoder_counts=counts, obs_mode="angles", **QUICK)
+    try:
+        env.reset()
+        steps = [env.step([0.4 if k % 40 < 20 else -0.4])[-1] for k in range(160)]
+    finally:
+        env.close()
+    measured = np.array([info["measured"][:2] for info in steps])
+    rows = nearest_rows(stopped_log(rig), [info["device_us"] for info in steps])
+    truth = np.array([[r["theta1"], r["theta2"]] for r in rows])
+    assert np.ptp(truth, axis=0).min() > 0.2  # both joints moved
+    assert np.all(np.abs(measured - truth) <= 2 * 2 * math.pi / np.array(counts))
