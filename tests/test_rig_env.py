@@ -18,7 +18,9 @@ from gymnasium.utils.env_checker import check_env
 
 import rip_gym
 from rip_gym.policies.registry import make_policy
-from rip_gym.rig.protocol import RigError
+from rip_gym.rig.device import Device, DeviceConfig, Reading
+from rip_gym.rig.env import WRAP, RigEnv
+from rip_gym.rig.protocol import Flag, RigError
 
 # The emulator starts at rest, and check_env's steps barely move it: a short wait for stillness.
 QUICK = {"still_time": 0.1, "still_counts": 4}
@@ -184,3 +186,55 @@ def test_the_arms_and_the_pendulums_counts_per_revolution_are_each_their_own(sta
     truth = np.array([[r["theta1"], r["theta2"]] for r in rows])
     assert np.ptp(truth, axis=0).min() > 0.2  # both joints moved
     assert np.all(np.abs(measured - truth) <= 2 * 2 * math.pi / np.array(counts))
+
+
+class Playback(Device):
+    """A device that plays a recording back: at rest at `rest` until its encoders are zeroed,
+    then the readings given, one a read; the torques it is sent are kept."""
+
+    def __init__(self, rest, readings):
+        super().__init__(DeviceConfig())
+        self.rest, self.readings, self.torques, self.playing = rest, iter(readings), [], False
+
+    def _open(self):
+        pass
+
+    def read(self):
+        return next(self.readings) if self.playing else self.rest
+
+    def write(self, torque):
+        self.torques.append(torque)
+
+    def zero_encoders(self):
+        self.playing = True
+        return self.rest
+
+    def _close(self):
+        pass
+
+
+def test_the_velocity_is_taken_over_the_device_clock_across_its_wrap():
+    """The device's µs clock wraps at 2³² (every 71.6 minutes): the arm's counts 0, 10, 30, 60, 100
+    at 5 ms apart, the clock wrapping between the second and third, are 10, 20, 30, 40 counts a
+    period, each step's Euler estimate."""
+    start = WRAP - 7_000
+    stamps = [(start + 5_000 * k) % WRAP for k in range(5)]
+    arm = [0, 10, 30, 60, 100]
+    readings = [Reading(us, (c, 0), 0.0, Flag(0), 0.0) for us, c in zip(stamps, arm)]
+    device = Playback(readings[0], readings[1:])
+    env = RigEnv(device, velocity_estimator="euler", hold="none", still_time=0.001)
+    env.reset()
+    speeds = [env.step(np.zeros(1))[-1]["measured"][2] for _ in range(4)]
+    env.close()
+    assert stamps[2] < stamps[1]  # the wrap
+    assert speeds == pytest.approx(np.diff(arm) * (2 * math.pi / 1024) / 0.005)
+
+
+def test_a_still_time_shorter_than_a_period_is_a_rest_of_two_readings():
+    rest = Reading(0, (0, 0), 0.0, Flag(0), 0.0)
+    env = RigEnv(Playback(rest, []), still_time=0.001, still_timeout=1.0)
+    try:
+        env.reset()  # readings 5 ms apart: the window holds two
+    finally:
+        env.close()
+    assert env.device.playing and env.device.torques == [0.0] * len(env.device.torques) != []

@@ -272,7 +272,10 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         while True:
             self.device.write(0.0)  # and keeps the watchdog fed
             reading, now = self.device.read(), time.perf_counter()
-            window = [w for w in window if w[0] >= now - self.still_time] + [(now, reading.counts)]
+            window.append((now, reading.counts))
+            # the last reading before still_time ago stays: readings further apart than still_time span it
+            while len(window) > 1 and window[1][0] <= now - self.still_time:
+                window.pop(0)
             spread = np.ptp([c for _, c in window], axis=0)
             if now - window[0][0] >= self.still_time * 0.99 and spread.max() <= self.still_counts:
                 return reading
