@@ -238,3 +238,25 @@ def test_a_still_time_shorter_than_a_period_is_a_rest_of_two_readings():
     finally:
         env.close()
     assert env.device.playing and env.device.torques == [0.0] * len(env.device.torques) != []
+
+
+def test_a_missed_deadline_is_counted_and_the_periods_start_anew_from_it(rig):
+    """The caller stalls 4 periods before a step, three times: that step counts a miss, reads at
+    once, and the next periods are laid from it: the k-th step after returns no sooner than k
+    periods after the late step was called (the grid kept, they would come back to back to catch
+    up). Lower bounds only: a loaded machine can miss more, never less."""
+    dt = 0.005
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, watchdog=1.0, **QUICK)
+    try:
+        env.reset()
+        for _ in range(3):
+            before = env.step(np.zeros(1))[-1]["missed"]
+            time.sleep(4 * dt)
+            called = time.perf_counter()
+            assert env.step(np.zeros(1))[-1]["missed"] >= before + 1
+            for k in (1, 2):
+                env.step(np.zeros(1))
+                assert time.perf_counter() >= called + k * dt
+        assert env.reset()[1]["missed"] == 0  # counted per episode
+    finally:
+        env.close()
