@@ -83,14 +83,26 @@ def test_nmpc_swings_up_and_holds_on_the_emulated_rig(rig, stopped_log):
     assert info["missed"] < 300  # a loaded machine misses some (10 to 17 % at load 4 on 2 cores); it holds
 
 
-def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig):
+def upright_offsets(rows, seconds):
+    """The pendulum's true angle from upright (rad) over the last `seconds` before close's torque 0."""
+    end = max(r["t"] for r in rows if r["command"] != 0.0)
+    held = np.array([r["theta2"] for r in rows if end - seconds < r["t"] <= end])
+    return (held - math.pi / 2 + math.pi) % (2 * math.pi) - math.pi
+
+
+def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig, stopped_log):
+    """The model made for the simulated env acts the same on the rig's observations, and on the
+    emulated rig it swings up and holds as in simulation (upright from 0.5 s in 6 of 6 runs,
+    within 0.36 rad over the last 1 s of 2 at load average 7; a fall leaves 0.5 rad in 0.3 s)."""
     env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, **QUICK)
     policy = make_policy("sac", env)
     try:
-        observations, info = run(env, policy, 100)
+        observations, info = run(env, policy, 400)
     finally:
         env.close()
     assert np.all(np.isfinite(observations)) and all(env.observation_space.contains(o) for o in observations)
+    simulated = make_policy("sac", gym.make(rip_gym.ENV_ID))
+    assert np.array_equal(simulated.predict(observations)[0], policy.predict(observations)[0])
     assert 0.0 < info["round_trip"] < 0.1 and info["period"] > 0.0
     paced = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, hold="none", **QUICK)  # the caller paces the loop
     try:
@@ -99,6 +111,8 @@ def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig):
     finally:
         paced.close()
     assert np.median(periods) < 0.005 / 2  # a round trip each, no wait for the period
+    off = upright_offsets(stopped_log(rig), 1.0)  # the paced run's commands are 0: the model's last is the end
+    assert len(off) > 800 and np.all(np.abs(off) < 0.5)
 
 
 def test_the_watchdog_stops_the_torque_when_the_host_is_killed(rig, tmp_path, stopped_log):
