@@ -111,7 +111,7 @@ def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig, stopped_log):
     finally:
         paced.close()
     assert np.median(periods) < 0.005 / 2  # a round trip each, no wait for the period
-    off = upright_offsets(stopped_log(rig), 1.0)  # the paced run's commands are 0: the model's last is the end
+    off = upright_offsets(stopped_log(rig), 1.0)  # the paced run commands 0: the model's last is the end
     assert len(off) > 800 and np.all(np.abs(off) < 0.5)
 
 
