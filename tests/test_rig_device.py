@@ -5,6 +5,7 @@ through a real entry point."""
 
 import functools
 import os
+import pathlib
 import select
 import signal
 import socket
@@ -17,7 +18,9 @@ import tty
 
 import pytest
 
+import rip_gym
 from rip_gym.rig.device import DeviceConfig, ProtocolDevice, make_device
+from rip_gym.rig import protocol as p
 from rip_gym.rig.protocol import Flag, RigError
 
 # The host sets a long watchdog, so that a stall of a loaded machine (50 ms without a command)
@@ -81,6 +84,52 @@ def test_torque_0_on_an_exception_and_on_signals(start_rig, tmp_path, how, stopp
     assert_the_host_stopped_it(stopped_log(rig), 0.2)
 
 
+# A script's folder comes first on its path, not the working directory: this package, not
+# another installed copy, is the one the host imports.
+ROOT = str(pathlib.Path(rip_gym.__file__).parents[1])
+THIS_PACKAGE = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [ROOT, os.getenv("PYTHONPATH")]))}
+
+# No `with` and no `finally`: only the SIGINT handler that open() installs can stop the torque.
+# A 5 s watchdog, so that the stop is the handler's, whatever the machine's load.
+BARE_HOST = """
+import sys, time
+from rip_gym.rig.device import DeviceConfig, make_device
+
+device = make_device(sys.argv[1], DeviceConfig(watchdog=5.0))
+device.open()
+device.write(0.2)
+device.read()
+print("ready", flush=True)
+while True:
+    device.write(0.2)
+    device.read()
+    time.sleep(0.005)
+"""
+
+
+def test_sigint_sends_torque_0_from_a_bare_open_loop(start_rig, tmp_path, stopped_log):
+    rig = start_rig()
+    script = tmp_path / "bare_host.py"
+    script.write_text(BARE_HOST)
+    default_sigint = functools.partial(signal.signal, signal.SIGINT, signal.SIG_DFL)
+    argv = [sys.executable, str(script), rig.url]
+    host = subprocess.Popen(argv, stdout=subprocess.PIPE, preexec_fn=default_sigint, env=THIS_PACKAGE)
+    try:
+        assert host.stdout.readline() == b"ready\n"
+        time.sleep(0.05)
+        host.send_signal(signal.SIGINT)
+        code = host.wait(10)
+    finally:
+        host.kill()
+        host.wait()
+    assert code in (1, -signal.SIGINT)  # KeyboardInterrupt, not a hang
+    time.sleep(0.01)  # the rig applies the torque 0 at its next tick
+    rows = stopped_log(rig)  # within the watchdog's 5 s of the last command: only the host stops it
+    last_on = max(i for i, r in enumerate(rows) if r["torque"] == pytest.approx(0.2))
+    assert last_on < len(rows) - 1, "0.2 N·m was still on when the rig stopped: SIGINT sent no torque 0"
+    assert_the_host_stopped_it(rows, 0.2)
+
+
 def test_a_silent_device_gets_torque_0_and_raises_within_its_timeout(start_rig):
     rig = start_rig()
     with make_device(rig.url, DeviceConfig(period=0.005, timeout_periods=4)) as device:
@@ -109,12 +158,96 @@ def test_another_protocol_version_is_refused_at_open(start_rig):
         make_device(start_rig(version=2).url).open()
 
 
+class Line(threading.Thread):
+    """A line between a host and the emulated rig that spoils the answers it is told to: the
+    STATEs numbered in `corrupt` (from 1) get a bit flipped, those in `drop` are lost; the rest,
+    and all the host sends, pass as they came.
+
+    A spoilt frame whose bytes hold the start bytes again would give the host a second bad CRC
+    (a false start inside it); such a frame passes whole and the next one is spoilt instead, so
+    that the host's count is :attr:`corrupted` exactly.
+    """
+
+    def __init__(self, url, corrupt=(), drop=()):
+        super().__init__(daemon=True)
+        host, _, port = url.removeprefix("socket://").rpartition(":")
+        self.rig = socket.create_connection((host, int(port)))
+        self.listener = socket.create_server(("127.0.0.1", 0))
+        self.url = f"socket://127.0.0.1:{self.listener.getsockname()[1]}"
+        self.corrupt, self.drop, self.done = set(corrupt), set(drop), False
+        self.corrupted = self.dropped = 0
+
+    def run(self):
+        host, _ = self.listener.accept()
+        with host:
+            try:
+                self._pass(host)
+            except OSError:  # the host hung up while an answer was on its way
+                pass
+
+    def _pass(self, host):
+        parser, n, owed = p.Parser(), 0, 0
+        while not self.done:
+            ready, _, _ = select.select([host, self.rig], [], [], 0.05)
+            if host in ready:
+                if not (data := host.recv(4096)):
+                    return
+                self.rig.sendall(data)
+            if self.rig in ready:
+                for frame in parser.feed(self.rig.recv(4096)):
+                    n += 1
+                    data = bytearray(p.encode(frame.kind, frame.seq, frame.payload, frame.version))
+                    owed += n in self.corrupt
+                    if n in self.drop:
+                        self.dropped += 1
+                        continue
+                    if owed and data.find(p.START, 1) < 0:
+                        data[-3] ^= 0x10  # in the payload
+                        owed, self.corrupted = owed - 1, self.corrupted + 1
+                    host.sendall(data)
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.done = True
+        self.join()
+        self.rig.close()
+        self.listener.close()
+
+
 def test_crc_errors_are_counted_and_a_lost_answer_asked_again(start_rig):
-    rig = start_rig(corrupt=0.1, drop=0.05, seed=1)
-    with make_device(rig.url, DeviceConfig(timeout_periods=20)) as device:
-        for _ in range(60):
-            device.read()
-        assert device.bad_crc > 0
+    """Answers 10, 20, 21 and 30 spoilt and 15, 40 and 41 lost, all to PINGs of the reads (the
+    first two answer open's PING and CONFIG): each spoilt one is counted, and every read
+    returns, each lost answer asked for again."""
+    rig = start_rig()
+    with Line(rig.url, corrupt={10, 20, 21, 30}, drop={15, 40, 41}) as line:
+        with make_device(line.url, DeviceConfig(watchdog=1.0, timeout_periods=200)) as device:
+            first = device.seq
+            readings = [device.read() for _ in range(60)]
+            asked = device.seq - first
+    assert line.corrupted == 4 and line.dropped == 3 and device.bad_crc == 4
+    assert len(readings) == 60 and asked >= 60 + 4 + 3  # each answer lost cost one PING more
+
+
+def test_the_flags_of_a_commands_answer_reach_the_next_reading_once(start_rig):
+    """A COMMAND's STATE is read by the next exchange, not waited for: the CRC it reports (a bad
+    frame before it) and its LATE (it came 0.3 s after the one before) are in the next reading,
+    and in that one only."""
+    rig = start_rig()
+    with make_device(rig.url, DeviceConfig(watchdog=1.0)) as device:
+        bad = bytearray(p.encode_command(900, 0.3))
+        bad[-1] ^= 0xFF
+        device.port.write(bytes(bad))  # a frame spoilt on the line
+        device.write(0.1)  # the first command: not late
+        assert device.read().flags & (Flag.CRC | Flag.LATE) == Flag.CRC
+        assert not device.read().flags & Flag.CRC
+        time.sleep(0.3)
+        device.write(0.1)
+        assert device.read().flags & (Flag.CRC | Flag.LATE) == Flag.LATE
+        reading = device.read()
+        assert not reading.flags & Flag.LATE and reading.torque == pytest.approx(0.1)  # not the bad one's 0.3
 
 
 @pytest.mark.parametrize(

@@ -18,7 +18,9 @@ from gymnasium.utils.env_checker import check_env
 
 import rip_gym
 from rip_gym.policies.registry import make_policy
-from rip_gym.rig.protocol import RigError
+from rip_gym.rig.device import Device, DeviceConfig, Reading
+from rip_gym.rig.env import WRAP, RigEnv
+from rip_gym.rig.protocol import Flag, RigError
 
 # The emulator starts at rest, and check_env's steps barely move it: a short wait for stillness.
 QUICK = {"still_time": 0.1, "still_counts": 4}
@@ -81,14 +83,26 @@ def test_nmpc_swings_up_and_holds_on_the_emulated_rig(rig, stopped_log):
     assert info["missed"] < 300  # a loaded machine misses some (10 to 17 % at load 4 on 2 cores); it holds
 
 
-def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig):
+def upright_offsets(rows, seconds):
+    """The pendulum's true angle from upright (rad) over the last `seconds` before close's torque 0."""
+    end = max(r["t"] for r in rows if r["command"] != 0.0)
+    held = np.array([r["theta2"] for r in rows if end - seconds < r["t"] <= end])
+    return (held - math.pi / 2 + math.pi) % (2 * math.pi) - math.pi
+
+
+def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig, stopped_log):
+    """The model made for the simulated env acts the same on the rig's observations, and on the
+    emulated rig it swings up and holds as in simulation (upright from 0.5 s in 6 of 6 runs,
+    within 0.36 rad over the last 1 s of 2 at load average 7; a fall leaves 0.5 rad in 0.3 s)."""
     env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, **QUICK)
     policy = make_policy("sac", env)
     try:
-        observations, info = run(env, policy, 100)
+        observations, info = run(env, policy, 400)
     finally:
         env.close()
     assert np.all(np.isfinite(observations)) and all(env.observation_space.contains(o) for o in observations)
+    simulated = make_policy("sac", gym.make(rip_gym.ENV_ID))
+    assert np.array_equal(simulated.predict(observations)[0], policy.predict(observations)[0])
     assert 0.0 < info["round_trip"] < 0.1 and info["period"] > 0.0
     paced = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, hold="none", **QUICK)  # the caller paces the loop
     try:
@@ -97,6 +111,8 @@ def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig):
     finally:
         paced.close()
     assert np.median(periods) < 0.005 / 2  # a round trip each, no wait for the period
+    off = upright_offsets(stopped_log(rig), 1.0)  # the paced run commands 0: the model's last is the end
+    assert len(off) > 800 and np.all(np.abs(off) < 0.5)
 
 
 def test_the_watchdog_stops_the_torque_when_the_host_is_killed(rig, tmp_path, stopped_log):
@@ -160,3 +176,101 @@ def test_bad_settings_are_refused():
         gym.make(rip_gym.RIG_ENV_ID, device="socket://127.0.0.1:9", hold="sleep")
     with pytest.raises(ValueError, match="no device for 'tcp://x:1'"):
         gym.make(rip_gym.RIG_ENV_ID, device="tcp://x:1")
+
+
+def nearest_rows(rows, device_us):
+    """The emulator's log rows of the ticks whose samples the readings at `device_us` were."""
+    t = np.array([r["t"] for r in rows])
+    return [rows[int(np.argmin(np.abs(t - us * 1e-6)))] for us in device_us]
+
+
+def test_the_arms_and_the_pendulums_counts_per_revolution_are_each_their_own(start_rig, stopped_log):
+    """Encoders of 2048 and 500 counts: the angles the env measured are the emulator's true ones
+    at the ticks sampled, within two counts of each, as the arm swings the pendulum."""
+    counts = (2048, 500)
+    rig = start_rig(env={"encoder_counts": counts})
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, encoder_counts=counts, obs_mode="angles", **QUICK)
+    try:
+        env.reset()
+        steps = [env.step([0.4 if k % 40 < 20 else -0.4])[-1] for k in range(160)]
+    finally:
+        env.close()
+    measured = np.array([info["measured"][:2] for info in steps])
+    rows = nearest_rows(stopped_log(rig), [info["device_us"] for info in steps])
+    truth = np.array([[r["theta1"], r["theta2"]] for r in rows])
+    assert np.ptp(truth, axis=0).min() > 0.2  # both joints moved
+    assert np.all(np.abs(measured - truth) <= 2 * 2 * math.pi / np.array(counts))
+
+
+class Playback(Device):
+    """A device that plays a recording back: at rest at `rest` until its encoders are zeroed,
+    then the readings given, one a read; the torques it is sent are kept."""
+
+    def __init__(self, rest, readings):
+        super().__init__(DeviceConfig())
+        self.rest, self.readings, self.torques, self.playing = rest, iter(readings), [], False
+
+    def _open(self):
+        pass
+
+    def read(self):
+        return next(self.readings) if self.playing else self.rest
+
+    def write(self, torque):
+        self.torques.append(torque)
+
+    def zero_encoders(self):
+        self.playing = True
+        return self.rest
+
+    def _close(self):
+        pass
+
+
+def test_the_velocity_is_taken_over_the_device_clock_across_its_wrap():
+    """The device's µs clock wraps at 2³² (every 71.6 minutes): the arm's counts 0, 10, 30, 60, 100
+    at 5 ms apart, the clock wrapping between the second and third, are 10, 20, 30, 40 counts a
+    period, each step's Euler estimate."""
+    start = WRAP - 7_000
+    stamps = [(start + 5_000 * k) % WRAP for k in range(5)]
+    arm = [0, 10, 30, 60, 100]
+    readings = [Reading(us, (c, 0), 0.0, Flag(0), 0.0) for us, c in zip(stamps, arm)]
+    device = Playback(readings[0], readings[1:])
+    env = RigEnv(device, velocity_estimator="euler", hold="none", still_time=0.001)
+    env.reset()
+    speeds = [env.step(np.zeros(1))[-1]["measured"][2] for _ in range(4)]
+    env.close()
+    assert stamps[2] < stamps[1]  # the wrap
+    assert speeds == pytest.approx(np.diff(arm) * (2 * math.pi / 1024) / 0.005)
+
+
+def test_a_still_time_shorter_than_a_period_is_a_rest_of_two_readings():
+    rest = Reading(0, (0, 0), 0.0, Flag(0), 0.0)
+    env = RigEnv(Playback(rest, []), still_time=0.001, still_timeout=1.0)
+    try:
+        env.reset()  # readings 5 ms apart: the window holds two
+    finally:
+        env.close()
+    assert env.device.playing and env.device.torques == [0.0] * len(env.device.torques) != []
+
+
+def test_a_missed_deadline_is_counted_and_the_periods_start_anew_from_it(rig):
+    """The caller stalls 4 periods before a step, three times: that step counts a miss, reads at
+    once, and the next periods are laid from it: the k-th step after returns no sooner than k
+    periods after the late step was called (the grid kept, they would come back to back to catch
+    up). Lower bounds only: a loaded machine can miss more, never less."""
+    dt = 0.005
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, watchdog=1.0, **QUICK)
+    try:
+        env.reset()
+        for _ in range(3):
+            before = env.step(np.zeros(1))[-1]["missed"]
+            time.sleep(4 * dt)
+            called = time.perf_counter()
+            assert env.step(np.zeros(1))[-1]["missed"] >= before + 1
+            for k in (1, 2):
+                env.step(np.zeros(1))
+                assert time.perf_counter() >= called + k * dt
+        assert env.reset()[1]["missed"] == 0  # counted per episode
+    finally:
+        env.close()
