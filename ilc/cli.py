@@ -1,7 +1,8 @@
-"""Plugin ilc, layer 7: ``rip-gym learn``, the ILC learning alone, one line per trial.
+"""Plugin ilc, layer 7: learn the ILC swing-up on the plant alone, one line per trial.
 
-The run is saved after every trial. The command's options and its action, for
-``rip_gym.cli.main`` to mount as a subcommand::
+``rip-gym learn`` saves the run after every trial, to ``OUT/learned.json``
+(:data:`RUN_FILE`). The command's options and its action, for ``rip_gym.cli.main`` to
+mount as a subcommand::
 
     from ilc.cli import configure_parser
     configure_parser(subparsers.add_parser("learn"))   # sets ``run`` as the action
@@ -12,13 +13,14 @@ take the env's dt and torque limit (:func:`ilc.learning.settings_for`) under the
 ``--preset`` (:data:`ilc.learning.PRESETS`: ``default`` or ``paper``), whose basis
 ``--basis``, ``--basis-size`` and ``--pole`` change when given. The run file
 (:func:`ilc.runfile.save_run`, written atomically after every trial) holds the
-settings and the learned feedforward; ``rip-gym evaluate ilc --policy-arg path=FILE``
-plays it.
+settings and the learned feedforward; ``rip-gym evaluate ilc --policy-arg
+path=OUT/learned.json`` plays it.
 """
 
 from __future__ import annotations
 
 import argparse
+import pathlib
 import sys
 
 from tqdm import tqdm
@@ -26,10 +28,10 @@ from tqdm import tqdm
 from ilc.learning import PRESETS, learn_on, options_for, settings_for
 from ilc.runfile import LearningOptions, LearningRun, summary
 from ilc.trials import DEFAULT_ENV, TrialRecord
-from rip_gym.cli.options import add_examples, integer, output_file, real
+from rip_gym.cli.options import add_examples, add_key_values, integer, output_folder, real
 from rip_gym.envs.make import make_env
 
-__all__ = ["DEFAULT_OUT", "DESCRIPTION", "configure_parser", "format_trial", "run"]
+__all__ = ["DEFAULT_OUT", "DESCRIPTION", "RUN_FILE", "configure_parser", "format_trial", "run"]
 
 #: What ``rip-gym learn --help`` says it does.
 DESCRIPTION = (
@@ -38,24 +40,24 @@ DESCRIPTION = (
 )
 #: Bases of ``--basis``: those whose fields are N and, for Laguerre, the pole a.
 _CLI_BASES = ("fourier", "laguerre")
-#: Default run file of ``rip-gym learn``.
-DEFAULT_OUT = "results/ilc/learned.json"
+#: Default output folder of ``rip-gym learn``.
+DEFAULT_OUT = "results/ilc"
+#: The run file's name in the output folder.
+RUN_FILE = "learned.json"
 
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym learn`` to `parser` and set :func:`run` as its ``run``."""
     parser.description = parser.description or DESCRIPTION
-    parser.add_argument(
-        "--env", action="append", default=[], metavar="KEY=VALUE",
-        help="env keyword of the learning plant, repeatable (params.m2=0.05, dt=0.004)",
-    )  # fmt: skip
+    add_key_values(parser, "--env", "env keyword of the learning plant, repeatable (params.m2=0.05, dt=0.004)")
     parser.add_argument("--seed", type=integer(0), default=0, help="seed of the trials' starts (default 0)")
     parser.add_argument(
-        "--out", type=output_file, default=DEFAULT_OUT,
-        help=f"run file, JSON (default {DEFAULT_OUT}); an existing one is continued with --resume, never overwritten",
+        "--out", type=output_folder, default=DEFAULT_OUT,
+        help=f"output folder of the run file {RUN_FILE} (default {DEFAULT_OUT}); an existing one is "
+        "continued with --resume, never overwritten",
     )  # fmt: skip
     parser.add_argument(
-        "--resume", action="store_true", help="continue --out if it exists (same configuration)"
+        "--resume", action="store_true", help=f"continue OUT/{RUN_FILE} if it exists (same configuration)"
     )
     default_trials = LearningOptions().max_trials
     parser.add_argument(
@@ -81,8 +83,8 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar (the trial lines stay)")
     add_examples(
         parser,
-        "rip-gym learn --max-trials 10 --out results/ilc/learned.json",
-        "rip-gym learn --preset paper --env params.m2=0.05 --out paper.json",
+        "rip-gym learn --max-trials 10 --out results/ilc",
+        "rip-gym learn --preset paper --env params.m2=0.05 --out results/ilc-paper",
     )
     parser.set_defaults(run=run)
 
@@ -112,8 +114,9 @@ def run(args: argparse.Namespace) -> int:
         If ``--out`` holds a run and ``--resume`` is not given: as ``rip-gym train``,
         a run is continued or left alone, never overwritten.
     """
-    if args.out.exists() and not args.resume:
-        raise ValueError(f"{args.out} holds a run already: pass --resume to continue it, or another --out")
+    path = pathlib.Path(args.out) / RUN_FILE
+    if path.exists() and not args.resume:
+        raise ValueError(f"{path} holds a run already: pass --resume to continue it, or another --out")
     env = make_env(args.env, **DEFAULT_ENV)  # only read for its configuration
     try:
         settings = settings_for(env, args.preset)
@@ -121,15 +124,15 @@ def run(args: argparse.Namespace) -> int:
         options = options_for(args.preset, max_trials=args.max_trials)
         try:
             learned = learn_on(
-                env, args.seed, options, settings, path=args.out, resume=args.resume,
+                env, args.seed, options, settings, path=path, resume=args.resume,
                 progress=False if args.no_progress else None, on_trial=_print_trial,
             )  # fmt: skip
         except KeyboardInterrupt:
-            print(f"rip-gym learn: interrupted; trials so far in {args.out} (see --resume)", file=sys.stderr)
+            print(f"rip-gym learn: interrupted; trials so far in {path} (see --resume)", file=sys.stderr)
             return 130
     finally:
         env.close()
-    _report(learned, args.out)
+    _report(learned, path)
     return 0
 
 
@@ -149,7 +152,7 @@ def _basis_fields(args: argparse.Namespace, preset: dict[str, object]) -> dict[s
     return fields
 
 
-def _report(learned: LearningRun, out: str) -> None:
+def _report(learned: LearningRun, out: pathlib.Path) -> None:
     print(summary(learned))
     if learned.trials and learned.captured_at is None:
         print(f"not captured within {learned.options.max_trials} trials; --resume --max-trials N goes on")

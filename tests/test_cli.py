@@ -74,7 +74,7 @@ def test_compiled_code_is_cached_after_the_first_run():
 
 def test_learn_command_runs_the_ilc_learning(tmp_path, capsys):
     out = tmp_path / "learned.json"
-    assert main(["learn", "--out", str(out), "--no-progress", "--max-trials", "4"]) == 0
+    assert main(["learn", "--out", str(tmp_path), "--no-progress", "--max-trials", "4"]) == 0
     text = capsys.readouterr().out
     assert "trial 0" in text and "ilc: learned in" in text and out.exists()
 

@@ -49,7 +49,7 @@ CASES = [
     (["evaluate", "zero", "--env", "dt=oops"], "dt"),
     (["learn", "--seed", "-1"], "--seed: -1 is below 0"),
     (["learn", "--max-trials", "0"], "--max-trials: 0 is below 1"),
-    (["learn", "--out", "."], "--out: . is a folder, not a file"),
+    (["learn", "--out", A_FILE], f"--out: {A_FILE} is a file, not a folder"),
     (["evaluate", "zero", "--batch", "0"], "--batch: 0 is below 1"),
     (["compare", "--batch", "x"], "--batch: 'x' is not an integer"),
     (["bogus"], "invalid choice: 'bogus'"),

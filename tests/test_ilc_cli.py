@@ -10,7 +10,7 @@ import pytest
 
 import rip_gym
 from ilc import load_run
-from ilc.cli import DEFAULT_OUT, configure_parser, run
+from ilc.cli import DEFAULT_OUT, RUN_FILE, configure_parser, run
 from rip_gym.cli.main import main
 from rip_gym.cli.options import OneLineParser
 from rip_gym.evaluation.episodes import run_episode
@@ -35,16 +35,14 @@ def test_parser_defaults_and_action():
 
 
 def test_learn_with_the_paper_preset_and_evaluate_with_it(tmp_path, capsys):
-    out = tmp_path / "paper.json"
-    assert run(_args("--preset", "paper", "--max-trials", "1", "--out", str(out), "--no-progress")) == 0
-    learned = load_run(out)
+    assert run(_args("--preset", "paper", "--max-trials", "1", "--out", str(tmp_path / "paper"), "--no-progress")) == 0
+    learned = load_run(tmp_path / "paper" / RUN_FILE)
     paper = {"kind": "laguerre", "n_functions": 10, "pole": 0.9, "hold": 1}
     assert learned.settings.basis.settings() == paper
     assert learned.options.max_input_step is None and learned.settings.gamma == 0.45
-    pole = tmp_path / "pole.json"
-    argv = ["--preset", "paper", "--pole", "0.95", "--max-trials", "1", "--out", str(pole), "--no-progress"]
+    argv = ["--preset", "paper", "--pole", "0.95", "--max-trials", "1", "--out", str(tmp_path / "pole"), "--no-progress"]
     assert run(_args(*argv)) == 0
-    assert load_run(pole).settings.basis.settings() == {**paper, "pole": 0.95}
+    assert load_run(tmp_path / "pole" / RUN_FILE).settings.basis.settings() == {**paper, "pole": 0.95}
     with pytest.raises(SystemExit, match="2"):
         _args("--preset", "papers")
     assert "invalid choice: 'papers'" in capsys.readouterr().err
@@ -58,7 +56,7 @@ def test_learn_with_the_paper_preset_and_evaluate_with_it(tmp_path, capsys):
 
 def test_run_prints_each_trial_and_saves_a_resumable_run(tmp_path, capsys):
     out = tmp_path / "ilc" / "learned.json"
-    argv = ["--env", M2_PLUS_10, "--seed", "3", "--out", str(out), "--no-progress"]
+    argv = ["--env", M2_PLUS_10, "--seed", "3", "--out", str(out.parent), "--no-progress"]
     assert run(_args(*argv, "--max-trials", "1")) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("trial 0: ‖D e‖ = ") and "captured: no" in lines[0]
@@ -76,19 +74,18 @@ def test_run_prints_each_trial_and_saves_a_resumable_run(tmp_path, capsys):
 
 
 def test_run_with_a_fourier_basis_and_bad_options(tmp_path, capsys):
-    out = tmp_path / "f.json"
-    assert run(_args("--basis", "fourier", "--basis-size", "10", "--out", str(out), "--no-progress")) == 0
-    assert load_run(out).settings.basis.settings() == {"kind": "fourier", "n_functions": 10}
+    assert run(_args("--basis", "fourier", "--basis-size", "10", "--out", str(tmp_path), "--no-progress")) == 0
+    assert load_run(tmp_path / RUN_FILE).settings.basis.settings() == {"kind": "fourier", "n_functions": 10}
     with pytest.raises(SystemExit, match="2"):
-        _args("--max-trials", "0", "--out", str(tmp_path / "g.json"))
+        _args("--max-trials", "0", "--out", str(tmp_path / "g"))
     assert "--max-trials: 0 is below 1" in capsys.readouterr().err
 
 
 def test_an_existing_run_file_is_continued_with_resume_never_overwritten(tmp_path, capsys):
-    out = tmp_path / "f.json"
+    out = tmp_path / RUN_FILE
     out.write_text("an earlier run\n")
     with pytest.raises(ValueError, match="holds a run already: pass --resume to continue it, or another --out"):
-        run(_args("--out", str(out), "--no-progress"))
+        run(_args("--out", str(tmp_path), "--no-progress"))
     assert out.read_text() == "an earlier run\n"
 
 
@@ -127,8 +124,8 @@ def test_learning_is_seeded_and_runs_on_the_envs_configuration(learned_policy, c
 
 
 def test_a_saved_run_round_trips_and_other_plants_are_refused(tmp_path, capsys):
-    out = tmp_path / "learned.json"
-    assert run(_args("--out", str(out), "--seed", "1", "--no-progress")) == 0
+    out = tmp_path / RUN_FILE
+    assert run(_args("--out", str(tmp_path), "--seed", "1", "--no-progress")) == 0
     env = gym.make(rip_gym.ENV_ID)
     try:
         policy = make_policy("ilc", env, path=out)

@@ -9,7 +9,9 @@ a plugin declares its own in its package metadata, as ``ilc`` declares ``learn``
     learn = "ilc.cli:configure_parser"
 
 Only the chosen subcommand is imported and configured, so ``rip-gym --help`` (and any
-subcommand but a plugin's own) imports no plugin. ``--import MODULE`` (repeatable) and
+subcommand but a plugin's own) imports no plugin: a plugin command's help there is the
+first line of its module's docstring, read from the source (after the ``Plugin NAME,
+layer N:`` it starts with). ``--import MODULE`` (repeatable) and
 ``$RIP_GYM_PLUGINS`` import modules first, for the policies they register; they are
 found in the current folder too, as ``python -c 'import MODULE'`` finds them (after the
 installed packages, which a file of the folder does not shadow).
@@ -18,16 +20,19 @@ installed packages, which a file of the folder does not shadow).
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib.metadata
+import importlib.util
 import os
+import re
 import sys
 from collections.abc import Sequence
 
 import rip_gym
-from rip_gym.cli.options import OneLineParser
+from rip_gym.cli.options import OneLineParser, chosen_parser
 from rip_gym.policies.registry import PLUGINS_VARIABLE, import_plugins, load_entry_point
 
-__all__ = ["COMMANDS", "COMMAND_GROUP", "commands", "main"]
+__all__ = ["COMMANDS", "COMMAND_GROUP", "commands", "main", "parser_of", "plugin_help"]
 
 #: The entry-point group in which installed packages declare subcommands.
 COMMAND_GROUP = "rip_gym.commands"
@@ -54,14 +59,32 @@ COMMANDS: dict[str, tuple[str, str]] = {
 def commands() -> dict[str, tuple[str, str]]:
     """Every subcommand, rip-gym's own and the plugins': name → (help, ``"module:attr"``).
 
-    A plugin's help names where it comes from: its entry point is not imported here.
+    A plugin's help is its module's own words (:func:`plugin_help`) and where it comes
+    from: its entry point is not imported here.
     """
     found = dict(COMMANDS)
     for ep in importlib.metadata.entry_points(group=COMMAND_GROUP):
         if ep.name not in found:  # rip-gym's own names stay what they are
-            source = ep.dist.name if ep.dist is not None else ep.value.partition(":")[0]
-            found[ep.name] = (f"(a plugin command of {source}: {ep.value})", ep.value)
+            plugin = ep.value.partition(":")[0].partition(".")[0]
+            found[ep.name] = (f"{plugin_help(ep.value)} (plugin {plugin})", ep.value)
     return found
+
+
+#: What a plugin module's docstring starts with before its words (tests/test_layers.py's rule).
+_LAYER_PREFIX = re.compile(r"^(?:Plugin \w+, layer|Layer) \d+:\s*")
+
+
+def plugin_help(entry_point: str) -> str:
+    """The first line of the docstring of `entry_point`'s module, without its layer, read from
+    the source without importing it; ``"a plugin command"`` if there is no source or docstring."""
+    try:
+        spec = importlib.util.find_spec(entry_point.partition(":")[0])
+        with open(spec.origin, encoding="utf-8") as source:  # type: ignore[union-attr, arg-type]
+            doc = ast.get_docstring(ast.parse(source.read()))
+    except (ImportError, AttributeError, TypeError, ValueError, OSError, SyntaxError):
+        doc = None  # a missing parent package, a module without a file
+    first = doc.strip().splitlines()[0] if doc and doc.strip() else ""
+    return _LAYER_PREFIX.sub("", first).rstrip(".") or "a plugin command"
 
 
 def _chosen(argv: Sequence[str], names: Sequence[str]) -> str | None:
@@ -77,7 +100,9 @@ def _chosen(argv: Sequence[str], names: Sequence[str]) -> str | None:
     return None
 
 
-def _parser(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.ArgumentParser:
+def parser_of(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.ArgumentParser:
+    """The parser of ``rip-gym``, with the subcommands of `found` (:func:`commands`) and the
+    options of the `chosen` one (None: none configured)."""
     parser = OneLineParser(prog="rip-gym", description=importlib.metadata.metadata("rip-gym")["Summary"])
     parser.add_argument("-V", "--version", action="version", version=f"rip-gym {rip_gym.__version__}")
     parser.add_argument(
@@ -91,6 +116,15 @@ def _parser(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.A
         if name == chosen:
             load_entry_point(entry_point)(command)
     return parser
+
+
+def _parse(parser: argparse.ArgumentParser, argv: Sequence[str]) -> argparse.Namespace:
+    """`argv` parsed; what no parser knows is refused by the chosen subcommand's parser,
+    whose ``--help`` lists what it takes (``rip-gym`` alone lists the subcommands)."""
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:
+        chosen_parser(parser, args).error(f"unrecognized arguments: {' '.join(unknown)}")
+    return args
 
 
 def _import_plugins(modules: Sequence[str]) -> None:
@@ -107,14 +141,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     prog = "rip-gym"
     try:
-        early = argparse.ArgumentParser(add_help=False)
+        early = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
         early.add_argument("--import", dest="imports", action="append", default=[])
         _import_plugins(early.parse_known_args(argv)[0].imports)
         found = commands()
         chosen = _chosen(argv, list(found))
         prog = f"rip-gym {chosen}" if chosen else prog
         try:
-            args = _parser(found, chosen).parse_args(argv)
+            args = _parse(parser_of(found, chosen), argv)
         except SystemExit as done:  # --help, --version, or a bad argument (already reported)
             return int(done.code or 0)
         return args.run(args)

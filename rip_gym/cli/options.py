@@ -5,9 +5,13 @@ file is written: one line on stderr naming the option, what was given and what i
 allowed, and exit status 2.
 
 The conventions every subcommand keeps: the policy is the first word (``rip-gym
-evaluate nmpc``) or ``--policy NAME`` (:func:`add_policy`); ``--seeds`` is a count N
-from ``--seed`` on, or the seeds themselves, ``A-B`` or ``A,B,...`` (:func:`seeds`);
-``--help`` ends with two examples (:func:`add_examples`).
+evaluate nmpc``) or ``--policy NAME`` (:func:`add_policy`), and its keywords are
+``--policy-arg KEY=VALUE``; the env's keywords are ``--env KEY=VALUE``
+(:func:`add_key_values`); ``--seeds`` is a count N from ``--seed`` on, or the seeds
+themselves, ``A-B`` or ``A,B,...`` (:func:`add_seeds`); ``--out`` is a folder
+(:func:`output_folder`); ``--help`` ends with two examples (:func:`add_examples`). No
+option is taken by an abbreviation (``--seed`` is not ``--seeds``), and an argument a
+command does not know is refused pointing to that command's ``--help`` (:func:`chosen_parser`).
 """
 
 from __future__ import annotations
@@ -17,9 +21,10 @@ import math
 import os
 import pathlib
 import sys
+import tempfile
 import textwrap
 from collections.abc import Callable
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from rip_gym.jobs import BACKENDS
 from rip_gym.policies.registry import parse_policy_spec, policy_names, split_policy_specs
@@ -35,8 +40,13 @@ __all__ = [
     "add_examples",
     "add_jobs",
     "add_key_values",
+    "add_deprecated_episodes",
     "add_policy",
+    "add_seeds",
+    "chosen_parser",
     "chosen_policy",
+    "describe_seeds",
+    "episode_seeds",
     "existing_file",
     "integer",
     "output_file",
@@ -51,11 +61,26 @@ __all__ = [
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose errors are one line (no usage block), exit status 2."""
+    """An ``ArgumentParser`` whose errors are one line (no usage block), exit status 2, and
+    that takes no abbreviation of an option (its subcommands' parsers are of its class)."""
+
+    def __init__(self, *args: Any, allow_abbrev: bool = False, **kwargs: Any) -> None:
+        super().__init__(*args, allow_abbrev=allow_abbrev, **kwargs)
 
     def error(self, message: str) -> NoReturn:
         print(f"{self.prog}: error: {message} (see {self.prog} --help)", file=sys.stderr)
         sys.exit(2)
+
+
+def chosen_parser(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.ArgumentParser:
+    """The parser of the (sub)subcommand that `args`, parsed by `parser`, chose: ``rip-gym rig
+    emulate``'s for ``rip-gym rig emulate ...``; `parser` itself if it has no subcommands."""
+    while True:
+        sub = next((a for a in parser._actions if isinstance(a, argparse._SubParsersAction)), None)
+        name = getattr(args, sub.dest, None) if sub is not None else None
+        if name not in getattr(sub, "choices", {}):
+            return parser
+        parser = sub.choices[name]
 
 
 class HelpFormatter(argparse.HelpFormatter):
@@ -115,6 +140,47 @@ def seeds(text: str) -> int | list[int]:
         return parse_seeds(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"{err}; or N, a count of seeds from --seed on") from None
+
+
+def add_seeds(parser: argparse.ArgumentParser, what: str, default: int | None) -> None:
+    """``--seeds`` and ``--seed``: the seeds of `what` (episodes, runs); `default` the count
+    when ``--seeds`` is not given (None: the command decides). :func:`seed_list` reads them."""
+    shown = "" if default is None else f" (default {default})"
+    parser.add_argument(
+        "--seeds", type=seeds, default=default, metavar="N|A-B|A,B,...",
+        help=f"{what}, by their seeds: {SEEDS_HELP}{shown}",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=integer(0), help="seed of the first of --seeds N (default 0)")
+
+
+def episode_seeds(args: argparse.Namespace, default: int) -> list[int]:
+    """The seeds of :func:`add_seeds`'s options (added with no default), or of the
+    deprecated ``--episodes N`` (the same as ``--seeds N``, said on stderr); `default`
+    episodes from ``--seed`` if neither is given.
+
+    Raises
+    ------
+    ValueError
+        If both ``--seeds`` and ``--episodes`` are given.
+    """
+    if args.episodes is None:
+        return seed_list(default if args.seeds is None else args.seeds, args.seed)
+    if args.seeds is not None:
+        raise ValueError(f"--episodes {args.episodes} and --seeds {args.seeds}: give --seeds alone")
+    print(f"warning: --episodes {args.episodes} is deprecated: give --seeds {args.episodes}", file=sys.stderr)
+    return seed_list(args.episodes, args.seed)
+
+
+def add_deprecated_episodes(parser: argparse.ArgumentParser) -> None:
+    """``--episodes N``, what ``--seeds N`` is called (:func:`episode_seeds`)."""
+    parser.add_argument("--episodes", type=integer(1), metavar="N", help="deprecated: --seeds N")
+
+
+def describe_seeds(chosen: list[int]) -> str:
+    """`chosen` seeds as a user gives them: ``0-9``, ``3`` or ``0,5,7``."""
+    if len(chosen) > 1 and chosen == list(range(chosen[0], chosen[-1] + 1)):
+        return f"{chosen[0]}-{chosen[-1]}"
+    return ",".join(map(str, chosen))
 
 
 def seed_list(given: int | list[int], seed: int | None) -> list[int]:
@@ -209,7 +275,8 @@ def existing_file(text: str) -> pathlib.Path:
 
 def _writable_place(path: pathlib.Path, given: str) -> None:
     """Raise ArgumentTypeError (naming `given`, the option's value) unless the folder `path`
-    could be made: its nearest existing ancestor is a writable folder (nothing is created here)."""
+    could be made: a folder made in its nearest existing ancestor, and removed at once
+    (permissions alone do not tell: root may write anywhere, yet not in ``/proc``)."""
     parent = path
     while not parent.exists():
         parent = parent.parent
@@ -217,6 +284,10 @@ def _writable_place(path: pathlib.Path, given: str) -> None:
         raise argparse.ArgumentTypeError(f"{given}: {parent} is a file, not a folder")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise argparse.ArgumentTypeError(f"{given}: no permission to write in {parent}")
+    try:
+        pathlib.Path(tempfile.mkdtemp(prefix=".rip-gym-", dir=parent)).rmdir()
+    except OSError as err:
+        raise argparse.ArgumentTypeError(f"{given}: cannot make a folder in {parent} ({err.strerror})") from None
 
 
 def output_folder(text: str) -> pathlib.Path:
