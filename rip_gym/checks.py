@@ -1,5 +1,6 @@
-"""Layer 0: the rules for what users give, in every layer: a number is a real number, and a
-batch changes its size only where every env starts (:func:`batch_resized`).
+"""Layer 0: the rules for what users give, in every layer: a number is a real number, a
+batch changes its size only where every env starts (:func:`batch_resized`), and episodes
+are a count or their seeds (:func:`episode_seeds`).
 
 A real number is an ``int``, a ``float`` or a NumPy integer or floating scalar; not a
 bool (``True`` is not a length or a torque), not a string (``"0.1"`` is not
@@ -10,11 +11,12 @@ that names the argument and what it allows.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-__all__ = ["REAL", "batch_resized", "is_real", "real"]
+__all__ = ["REAL", "batch_resized", "episode_seeds", "is_real", "real"]
 
 #: How the messages name a real number.
 REAL = "a real number (int, float or NumPy real scalar; not bool or str)"
@@ -81,3 +83,19 @@ def batch_resized(holder: str, held: int, n: int, starts: np.ndarray, fresh: boo
             "(episode_start all True) or after reset()"
         )
     return True
+
+
+def episode_seeds(episodes: int | Sequence[int], seed: int = 0) -> list[int]:
+    """The reset seeds of `episodes`: a count of them from `seed` on, or the seeds themselves.
+
+    Raises
+    ------
+    ValueError
+        For a count below 1, or seeds that are not integers >= 0, none, or one given twice.
+    """
+    if not isinstance(episodes, Sequence):
+        return list(range(seed, seed + real("episodes", episodes, low=1, integer=True)))
+    seeds = [real("a seed of episodes", s, integer=True) for s in episodes]
+    if not seeds or min(seeds) < 0 or len(set(seeds)) < len(seeds):
+        raise ValueError(f"episodes must be seeds >= 0, at least one, each once; got {list(episodes)!r}")
+    return seeds

@@ -176,7 +176,7 @@ def test_cli_evaluate_zero_reports_no_swing_up(tmp_path, capsys):
 
 @pytest.mark.filterwarnings("error")  # counted, not warned
 def test_cli_evaluate_shows_runaways_in_a_column_when_there_are_some(tmp_path, capsys):
-    code, out, err = run_cli(tmp_path, capsys, "zero", "--episodes", "2", "--env", "max_episode_steps=50",
+    code, out, err = run_cli(tmp_path, capsys, "zero", "--seeds", "2", "--env", "max_episode_steps=50",
                              "--env", "torque_bias=1e6", "--batch", "1")  # fmt: skip
     header, *_, summary = out.splitlines()[1:]
     assert code == 0 and err == "" and header.split()[-1] == "runaway"

@@ -174,7 +174,7 @@ def walk_through(tmp_path_factory):
     record = [
         "record",
         "excite",
-        "--episodes",
+        "--seeds",
         "2",
         "--env",
         "max_episode_steps=4000",
@@ -196,7 +196,7 @@ def walk_through(tmp_path_factory):
 def test_nmpc_with_the_balancer_on_the_default_env_50_seeds():
     agg = evaluate("nmpc", episodes=50, progress=False)["aggregate"]
     assert_published(
-        "**NMPC + balancer, default env, 50 seeds** (`rip-gym evaluate nmpc --episodes 50`): {held}/50 swung up "
+        "**NMPC + balancer, default env, 50 seeds** (`rip-gym evaluate nmpc --seeds 50`): {held}/50 swung up "
         "and held, mean time to swing up {t_up} s, max |u| {max_u} N·m, ∫u² dt = {effort} N²m²s",
         held=agg["swung_up"],
         t_up=agg["swing_up_time_mean"],

@@ -10,22 +10,23 @@ from typing import Any
 
 from rip_gym.cli.options import (
     POLICY_SPECS_HELP,
-    SEEDS_HELP,
     add_batch,
     add_cached_output,
     add_examples,
     add_jobs,
+    add_key_values,
+    add_seeds,
     existing_file,
-    integer,
     policy_specs,
     seed_list,
-    seeds,
 )
+from rip_gym.envs.make import merged, parse_env_overrides
 from rip_gym.evaluation.compare import (
     DEFAULT_OUT,
     FAILED,
     OK,
     SKIPPED,
+    check_scenario,
     compare,
     format_table,
     load_scenarios,
@@ -33,7 +34,7 @@ from rip_gym.evaluation.compare import (
 )
 from rip_gym.policies.registry import policy_names
 
-__all__ = ["configure", "exit_status", "interrupted", "run"]
+__all__ = ["configure", "exit_status", "interrupted", "run", "with_env"]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -45,11 +46,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenarios", type=existing_file, metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
     )
-    parser.add_argument(
-        "--seeds", type=seeds, default=20, metavar="N|A-B|A,B,...",
-        help=f"the episodes of every policy and scenario, by their seeds: {SEEDS_HELP} (default 20)",
-    )  # fmt: skip
-    parser.add_argument("--seed", type=integer(0), help="seed of the first of --seeds N (default 0)")
+    add_seeds(parser, "the episodes of every policy and scenario", 20)
+    add_key_values(parser, "--env", "env keyword of every scenario, repeatable, on top of the scenario's own")
     add_jobs(parser, "tasks")
     add_cached_output(parser, DEFAULT_OUT)
     add_batch(parser)
@@ -78,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         For a bad scenario file, an unknown policy or a policy argument its entry point does not take.
     """
     episodes = seed_list(args.seeds, args.seed)
-    scenarios = load_scenarios(args.scenarios)
+    scenarios = with_env(load_scenarios(args.scenarios), args.env)
     policies = args.policies or policy_names(controllers=True)
     start = time.perf_counter()
     try:
@@ -99,6 +97,16 @@ def run(args: argparse.Namespace) -> int:
     for name, path in write_outputs(results, args.out, scenarios).items():
         print(f"{name}: {path}")
     return exit_status(results, args.policies is not None)
+
+
+def with_env(scenarios: Mapping[str, Mapping[str, Any]], items: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """`scenarios` with the ``--env`` `items` on top of each (:func:`rip_gym.envs.make.merged`),
+    each checked to build an env (ValueError naming the scenario otherwise)."""
+    env = parse_env_overrides(items)
+    out = {name: merged(kwargs, env) for name, kwargs in scenarios.items()}
+    for name, kwargs in out.items() if env else ():
+        check_scenario(name, kwargs, source="--env")
+    return out
 
 
 def interrupted(command: str, out: object) -> int:

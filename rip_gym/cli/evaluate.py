@@ -6,11 +6,14 @@ import argparse
 
 from rip_gym.cli.options import (
     add_batch,
+    add_deprecated_episodes,
     add_examples,
     add_key_values,
     add_policy,
+    add_seeds,
     chosen_policy,
-    integer,
+    chosen_seeds,
+    describe_seeds,
     output_file,
     policies_help,
     real,
@@ -18,16 +21,17 @@ from rip_gym.cli.options import (
 from rip_gym.envs.make import parse_env_overrides, parse_overrides
 from rip_gym.evaluation import evaluate as evaluation
 
-__all__ = ["configure", "evaluate"]
+__all__ = ["EPISODES", "configure", "evaluate"]
+
+#: Episodes when ``--seeds`` is not given.
+EPISODES = 10
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym evaluate`` to `parser` and set :func:`evaluate` as its ``run``."""
     add_policy(parser, f"registered policy: {policies_help()}")
-    parser.add_argument("--episodes", type=integer(1), default=10, help="number of episodes (default 10)")
-    parser.add_argument(
-        "--seed", type=integer(0), default=0, help="seed of the first episode; episode j uses seed + j"
-    )
+    add_seeds(parser, f"the episodes (default {EPISODES})", None)
+    add_deprecated_episodes(parser)
     add_key_values(parser, "--env", "env keyword, repeatable")
     add_key_values(
         parser, "--policy-arg", "policy keyword, repeatable (params.m2=0.05 sets the policy's model)"
@@ -45,7 +49,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     add_batch(parser)
     add_examples(
         parser,
-        "rip-gym evaluate nmpc --episodes 50 --env params.m2=0.05 --env encoder_counts=512",
+        "rip-gym evaluate nmpc --seeds 50 --env params.m2=0.05 --env encoder_counts=512",
         "rip-gym evaluate --policy ilc --policy-arg params=rig.json --json ilc.json",
     )
     parser.set_defaults(run=evaluate)
@@ -53,18 +57,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def evaluate(args: argparse.Namespace) -> int:
     """Seeded episodes of a registered policy; prints the metrics, optionally saves JSON; returns 0."""
+    policy, seeds = chosen_policy(args), chosen_seeds(args, EPISODES, "evaluate")
     report = evaluation.evaluate(
-        chosen_policy(args),
+        policy,
         parse_env_overrides(args.env),
-        episodes=args.episodes,
-        seed=args.seed,
+        episodes=seeds,
         policy_kwargs=parse_overrides(args.policy_arg, "--policy-arg"),
         tolerance=args.tolerance,
         min_hold=args.min_hold,
         batch=args.batch,
     )
     print(
-        f"policy {report['policy']}, {args.episodes} episode(s) from seed {args.seed}; swung up: "
+        f"policy {report['policy']}, {len(seeds)} episode(s), seeds {describe_seeds(seeds)}; swung up: "
         f"|wrap(θ2 − π/2)| < {args.tolerance:g} rad to the end, held >= {args.min_hold:g} s"
     )
     print(evaluation.format_report(report))

@@ -11,11 +11,13 @@ import sys
 import warnings
 
 from rip_gym.cli.options import (
+    add_deprecated_episodes,
     add_examples,
     add_key_values,
     add_policy,
+    add_seeds,
     chosen_policy,
-    integer,
+    chosen_seeds,
     output_file_ending,
     output_folder,
     policies_help,
@@ -39,10 +41,8 @@ def configure_record(parser: argparse.ArgumentParser) -> None:
         "excitation policy 'excite' with 20 s episodes: --env max_episode_steps=4000."
     )
     add_policy(parser, f"registered policy: {policies_help()}")
-    parser.add_argument("--episodes", type=integer(1), default=1, help="number of episodes (default 1)")
-    parser.add_argument(
-        "--seed", type=integer(0), default=0, help="seed of the first episode; episode j uses seed + j"
-    )
+    add_seeds(parser, "the episodes, one file each (default 1)", None)
+    add_deprecated_episodes(parser)
     add_key_values(parser, "--env", "env keyword, repeatable (max_episode_steps=4000, params=FILE, ...)")
     add_key_values(parser, "--policy-arg", "policy keyword, repeatable (signal='chirp', amplitude=0.15, ...)")
     parser.add_argument(
@@ -56,7 +56,7 @@ def configure_record(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     add_examples(
         parser,
-        "rip-gym record excite --episodes 2 --env max_episode_steps=4000 --out runs/",
+        "rip-gym record excite --seeds 2 --env max_episode_steps=4000 --out runs/",
         "rip-gym record nmpc --seed 3 --env params.m2=0.052 --out runs/nmpc",
     )
     parser.set_defaults(run=run_record)
@@ -64,19 +64,19 @@ def configure_record(parser: argparse.ArgumentParser) -> None:
 
 def run_record(args: argparse.Namespace) -> int:
     """Record the episodes and write them."""
-    args.policy = chosen_policy(args)
+    args.policy, seeds = chosen_policy(args), chosen_seeds(args, 1, "record")
     env = make_env(args.env)
     policy = make_policy(args.policy, env, **parse_overrides(args.policy_arg, "--policy-arg"))
     settings = {"policy": args.policy, "policy_args": " ".join(args.policy_arg), "env": " ".join(args.env)}
     if args.minari:
         runs, dataset = record_minari(
-            policy, env, args.minari, args.episodes, args.seed, settings, algorithm_name=args.policy,
+            policy, env, args.minari, seeds, 0, settings, algorithm_name=args.policy,
             author="rip-gym record", description=f"rip-gym record {args.policy}; " + "; ".join(
                 f"{k}: {v}" for k, v in settings.items() if v
             ),
         )  # fmt: skip
     else:
-        runs = record(policy, env, args.episodes, args.seed, settings)
+        runs = record(policy, env, seeds, 0, settings)
     for j, run in enumerate(runs):
         path = write_csv(run, args.out / f"run_{j:03d}.csv")
         print(

@@ -8,10 +8,11 @@ The conventions every subcommand keeps: the policy is the first word (``rip-gym
 evaluate nmpc``) or ``--policy NAME`` (:func:`add_policy`), and its keywords are
 ``--policy-arg KEY=VALUE``; the env's keywords are ``--env KEY=VALUE``
 (:func:`add_key_values`); ``--seeds`` is a count N from ``--seed`` on, or the seeds
-themselves, ``A-B`` or ``A,B,...`` (:func:`add_seeds`); ``--out`` is a folder
-(:func:`output_folder`); ``--help`` ends with two examples (:func:`add_examples`). No
-option is taken by an abbreviation (``--seed`` is not ``--seeds``), and an argument a
-command does not know is refused pointing to that command's ``--help`` (:func:`chosen_parser`).
+themselves, ``A-B`` or ``A,B,...`` (:func:`add_seeds`, :func:`chosen_seeds`); ``--out``
+is a folder (:func:`output_folder`); ``--help`` ends with two examples
+(:func:`add_examples`). No option is taken by an abbreviation (``--seed`` is not
+``--seeds``), and an argument a command does not know is refused pointing to that
+command's ``--help`` (:func:`chosen_parser`).
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ __all__ = [
     "add_seeds",
     "chosen_parser",
     "chosen_policy",
+    "chosen_seeds",
     "describe_seeds",
-    "episode_seeds",
     "existing_file",
     "integer",
     "output_file",
@@ -153,10 +154,10 @@ def add_seeds(parser: argparse.ArgumentParser, what: str, default: int | None) -
     parser.add_argument("--seed", type=integer(0), help="seed of the first of --seeds N (default 0)")
 
 
-def episode_seeds(args: argparse.Namespace, default: int) -> list[int]:
+def chosen_seeds(args: argparse.Namespace, default: int, command: str) -> list[int]:
     """The seeds of :func:`add_seeds`'s options (added with no default), or of the
-    deprecated ``--episodes N`` (the same as ``--seeds N``, said on stderr); `default`
-    episodes from ``--seed`` if neither is given.
+    deprecated ``--episodes N`` (the same as ``--seeds N``, which ``rip-gym `command```
+    says on stderr); `default` episodes from ``--seed`` if neither is given.
 
     Raises
     ------
@@ -167,7 +168,8 @@ def episode_seeds(args: argparse.Namespace, default: int) -> list[int]:
         return seed_list(default if args.seeds is None else args.seeds, args.seed)
     if args.seeds is not None:
         raise ValueError(f"--episodes {args.episodes} and --seeds {args.seeds}: give --seeds alone")
-    print(f"warning: --episodes {args.episodes} is deprecated: give --seeds {args.episodes}", file=sys.stderr)
+    print(f"rip-gym {command}: warning: --episodes is deprecated: give --seeds {args.episodes}",
+          file=sys.stderr)  # fmt: skip
     return seed_list(args.episodes, args.seed)
 
 

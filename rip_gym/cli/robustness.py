@@ -15,11 +15,13 @@ from rip_gym.cli.options import (
     add_cached_output,
     add_examples,
     add_jobs,
+    add_key_values,
+    add_seeds,
     integer,
     policy_specs,
     seed_list,
-    seeds,
 )
+from rip_gym.envs.make import parse_env_overrides
 from rip_gym.evaluation.compare import OK
 from rip_gym.evaluation.robustness import (
     CRITERIA,
@@ -71,16 +73,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--levels", type=integer(2), metavar="N", help=f"levels of each sweep (default {LEVELS})"
     )
-    parser.add_argument(
-        "--seeds", type=seeds, metavar="N|A-B|A,B,...",
-        help=f"the repetitions of every level, by their reset seeds: N, seeds 0 to N - 1; or the seeds "
-        f"themselves, A-B, A,B,... or a mix (0-2,7) (default {REPETITIONS}; --quick: 1)",
-    )  # fmt: skip
+    add_seeds(parser, f"the repetitions of every level (default {REPETITIONS}; --quick: 1)", None)
     parser.add_argument(
         "--success", choices=SUCCESS_RULES, default="held",
         help="held: swung up and held to the end (rip-gym's, default); final: the final state within "
         "DFKI's tolerance (0.35 rad of upright, both joints below 1 rad/s)",
     )  # fmt: skip
+    add_key_values(parser, "--env", "env keyword under every level's, repeatable (a level sets its own)")
     add_jobs(parser, "tasks")
     add_cached_output(parser, DEFAULT_OUT)
     add_examples(
@@ -98,14 +97,15 @@ def run(args: argparse.Namespace) -> int:
     raises ValueError for an unknown policy or a policy argument its entry point does
     not take, before anything runs.
     """
-    repetitions = seed_list(args.seeds if args.seeds is not None else 1 if args.quick else REPETITIONS, None)
+    count = 1 if args.quick else REPETITIONS
+    repetitions = seed_list(count if args.seeds is None else args.seeds, args.seed)
     levels = args.levels or (QUICK_LEVELS if args.quick else LEVELS)
     start = time.perf_counter()
     try:
         board = robustness(
             args.policies or DEFAULT_POLICIES, args.criteria, levels, repetitions, args.success,
             workers=args.workers, out=args.out, progress=False if args.no_progress else None,
-            fresh=args.fresh, backend=args.backend, address=args.address,
+            fresh=args.fresh, backend=args.backend, address=args.address, env=parse_env_overrides(args.env),
         )  # fmt: skip
     except KeyboardInterrupt:
         return interrupted("robustness", args.out)

@@ -21,7 +21,7 @@ from rip_gym.cli.options import (
     policies_help,
     real,
 )
-from rip_gym.envs.make import make_env
+from rip_gym.envs.make import make_env, parse_overrides
 from rip_gym.evaluation import evaluate as evaluation
 from rip_gym.evaluation.episodes import EpisodeResult, run_episode
 from rip_gym.policies.base import Policy
@@ -41,6 +41,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=integer(0), default=0, help="seed of the episode (default 0)")
     add_key_values(parser, "--env", "env keyword, repeatable")
+    add_key_values(parser, "--policy-arg", "keyword of a registered policy, repeatable (release=0.4, ...)")
     parser.add_argument(
         "--out",
         type=output_folder,
@@ -62,9 +63,12 @@ def simulate(args: argparse.Namespace) -> int:
     from rip_gym.plotting import plot_trajectory
 
     args.policy = chosen_policy(args)
+    policy_kwargs = parse_overrides(args.policy_arg, "--policy-arg", "release=0.4")
+    if policy_kwargs and args.policy in SIMPLE_POLICIES:
+        raise ValueError(f"--policy-arg is for a registered policy; {args.policy} takes --torque or nothing")
     env = make_env(args.env)
     try:
-        result = run_episode(env, _simulation_policy(args, env), seed=args.seed)
+        result = run_episode(env, _simulation_policy(args, env, policy_kwargs), seed=args.seed)
         out = pathlib.Path(args.out)
         title = f"rip-gym simulate: {args.policy}" + (f" {args.torque:g} N·m" if args.policy == "constant" else "")
         torques = np.append(result.torques, result.torques[-1])
@@ -140,9 +144,9 @@ class _RandomPolicy:
         return self.space.sample(), state
 
 
-def _simulation_policy(args: argparse.Namespace, env: gym.Env) -> Any:
+def _simulation_policy(args: argparse.Namespace, env: gym.Env, kwargs: dict[str, Any]) -> Any:
     if args.policy == "constant":
         return _ConstantPolicy(env, args.torque)
     if args.policy == "random":
         return _RandomPolicy(env, args.seed)
-    return make_policy(args.policy, env)
+    return make_policy(args.policy, env, **kwargs)

@@ -7,21 +7,23 @@ scenario file, ``--env`` options and Python keywords go through one path.
 from __future__ import annotations
 
 import ast
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 
 import rip_gym
 
-__all__ = ["literal", "make_env", "make_vector_env", "parse_env_overrides", "parse_overrides"]
+__all__ = ["literal", "make_env", "make_vector_env", "merged", "parse_env_overrides", "parse_overrides"]
 
 
 def literal(text: str) -> Any:
-    """A Python literal (``512``, ``None``, ``(1024, 512)``), or else the string itself."""
+    """A Python literal (``512``, ``None``, ``(1024, 512)``), or else the string itself: also
+    for what only looks like one (``{[]}``, a list in a set: TypeError; brackets nested too
+    deep for the parser: RecursionError or MemoryError), which the keyword's check refuses."""
     try:
         return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
+    except (ValueError, SyntaxError, TypeError, RecursionError, MemoryError):
         return text
 
 
@@ -56,6 +58,16 @@ def parse_overrides(items: Sequence[str], option: str, example: str = "dt=0.004 
                 raise ValueError(f"{option} sets {part!r} both as a value and as a mapping: give one or the other")
         node[leaf] = literal(text)
     return kwargs
+
+
+def merged(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """`base` with `overrides` on top, a mapping in both merged entry by entry, at any depth:
+    ``params.m2=0.05`` over a scenario's ``params = {Fc1 = 0}`` keeps its ``Fc1``."""
+    out = dict(base)
+    for key, value in overrides.items():
+        both = isinstance(value, Mapping) and isinstance(out.get(key), Mapping)
+        out[key] = merged(out[key], value) if both else value
+    return out
 
 
 def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:

@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from rip_gym.checks import episode_seeds
 from rip_gym.envs.make import make_env
 from rip_gym.evaluation.episodes import EpisodeResult, record
 from rip_gym.files import atomic_open
@@ -245,7 +246,7 @@ def pooled_rms(values: Iterable[float | None]) -> float | None:
 def evaluate(
     policy: str | Callable[..., Any],
     env_kwargs: Mapping[str, Any] | None = None,
-    episodes: int = 10,
+    episodes: int | Sequence[int] = 10,
     seed: int = 0,
     policy_kwargs: Mapping[str, Any] | None = None,
     tolerance: float = TOLERANCE,
@@ -263,10 +264,10 @@ def evaluate(
         episode's first ``predict``.
     env_kwargs : mapping or None
         Keyword arguments of ``gym.make`` (incl. ``max_episode_steps``).
-    episodes : int
-        Number of episodes; episode j is reset with seed ``seed + j``.
+    episodes : int or sequence of int
+        Number of episodes, episode j reset with seed ``seed + j``; or the seeds themselves.
     seed : int
-        Seed of the first episode.
+        Seed of the first episode of a number of them.
     policy_kwargs : mapping or None
         Keyword arguments of the policy's entry point or factory.
     tolerance, min_hold : float
@@ -290,12 +291,11 @@ def evaluate(
     ------
     ValueError
         For an unknown policy name (listing the allowed ones), bad env settings or
-        ``episodes < 1``.
+        episodes (:func:`rip_gym.checks.episode_seeds`).
     """
     from rip_gym.policies.registry import make_policy
 
-    if not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    seeds = episode_seeds(episodes, seed)
     env_kwargs, policy_kwargs = dict(env_kwargs or {}), dict(policy_kwargs or {})
     env = make_env((), **env_kwargs)
     try:
@@ -305,8 +305,8 @@ def evaluate(
             agent, name = policy(env, **policy_kwargs), getattr(policy, "__name__", repr(policy))
         rows, compute = [], []
         disable = None if progress is None else not progress
-        with tqdm(total=episodes, desc=f"evaluate {name}", unit="episode", disable=disable) as bar:
-            for group in record(env, env_kwargs, agent, range(seed, seed + episodes), batch):
+        with tqdm(total=len(seeds), desc=f"evaluate {name}", unit="episode", disable=disable) as bar:
+            for group in record(env, env_kwargs, agent, seeds, batch):
                 for result in group:
                     rows.append({"episode": len(rows), **episode_metrics(result, tolerance, min_hold)})
                     compute.append(result.compute_times)
@@ -318,7 +318,7 @@ def evaluate(
         "policy_kwargs": policy_kwargs,
         "policy_info": dict(getattr(agent, "info", None) or {}),  # e.g. ILC's learning trials
         "env": env_kwargs,
-        "seed": seed,
+        "seed": seeds[0],
         "settings": {"tolerance": tolerance, "min_hold": min_hold},
         "episodes": rows,
         "aggregate": aggregate_metrics(rows, np.concatenate(compute)),

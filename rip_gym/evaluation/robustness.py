@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from rip_gym.envs.make import merged
 from rip_gym.evaluation import evaluate as ev
 from rip_gym.evaluation.compare import (
     NOMINAL,
@@ -378,6 +379,7 @@ def robustness(
     fresh: bool = False,
     backend: str = "local",
     address: str | None = None,
+    env: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Run the suite: every policy at every level of every criterion, over the same seeds.
 
@@ -395,6 +397,9 @@ def robustness(
         rip-gym's rule (swung up and held to the end) or DFKI's (:func:`final_success`).
     workers, out, progress, fresh, backend, address
         As for :func:`compare` (``out``'s ``cache/`` keeps every task; None: no cache).
+    env : mapping or None
+        Env keywords under every level's (:func:`rip_gym.envs.make.merged`: a level sets
+        what it sweeps), the compute budget's env included; None: the default env.
 
     Returns
     -------
@@ -417,22 +422,26 @@ def robustness(
     if isinstance(levels, bool) or not isinstance(levels, int) or levels < 2:
         raise ValueError(f"levels must be an integer >= 2 (a sweep's two ends), got {levels!r}")
     parse_policy_specs(policies)
-    cells, scenarios = plan(chosen, levels)
-    for name, env in scenarios.items():  # an env keyword this rip-gym lacks fails here, not in a worker
-        check_scenario(name, env)
+    cells, levels_env = plan(chosen, levels)
+    scenarios = {name: merged(env or {}, level_env) for name, level_env in levels_env.items()}
+    for name, kwargs in scenarios.items():  # an env keyword this rip-gym lacks fails here, not in a worker
+        check_scenario(name, kwargs)
     results = compare(policies, scenarios, seeds, workers, out, progress, fresh, backend=backend,
                       address=address) if scenarios else []  # fmt: skip
-    timings = _timings(policies, seeds, progress) if any(c.measured for c in chosen) else []
+    timings = _timings(policies, seeds, progress, env or {}) if any(c.measured for c in chosen) else []
     board = _board(chosen, levels, cells, results, timings, success)
-    board["settings"].update(seeds=list(seeds), policies=list(policies))
+    board["settings"].update(seeds=list(seeds), policies=list(policies), env=dict(env or {}))
     return board
 
 
-def _timings(policies: Sequence[str], seeds: Sequence[int], progress: bool | None) -> list[dict[str, Any]]:
+def _timings(
+    policies: Sequence[str], seeds: Sequence[int], progress: bool | None, env: Mapping[str, Any]
+) -> list[dict[str, Any]]:
     """The compute times of a real-time controller: one rig, one episode at a time, the
     policies one after another in this process, so that no task of ours competes for a
     core; measured afresh every run (not cached), as they are the machine's now."""
-    return compare(policies, {COMPUTE_SCENARIO: {}}, seeds, workers=1, out=None, progress=progress, batch=1)
+    scenario = {COMPUTE_SCENARIO: dict(env)}
+    return compare(policies, scenario, seeds, workers=1, out=None, progress=progress, batch=1)
 
 
 def _board(

@@ -36,6 +36,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from rip_gym.checks import episode_seeds
 from rip_gym.files import atomic_open
 from rip_gym.policies.base import env_settings, observation_to_state
 
@@ -335,13 +336,11 @@ class Episode:
         self.torques.append(float(torque))
 
 
-def _episodes(policy: Any, env: gym.Env, episodes: int, seed: int) -> list[Episode]:
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+def _episodes(policy: Any, env: gym.Env, episodes: int | Sequence[int], seed: int) -> list[Episode]:
     out = []
-    for j in range(episodes):
-        obs, _ = env.reset(seed=seed + j)
-        ep, done = Episode(seed + j, [obs]), False
+    for episode_seed in episode_seeds(episodes, seed):
+        obs, _ = env.reset(seed=episode_seed)
+        ep, done = Episode(episode_seed, [obs]), False
         while not done:
             action, _ = policy.predict(obs, episode_start=np.array([not ep.actions]), deterministic=True)
             obs, reward, terminated, truncated, info = env.step(action)
@@ -364,7 +363,8 @@ def _run_of(ep: Episode, env: gym.Env, settings: Mapping[str, Any] | None) -> Ru
 
 
 def record(
-    policy: Any, env: gym.Env, episodes: int = 1, seed: int = 0, settings: Mapping[str, Any] | None = None
+    policy: Any, env: gym.Env, episodes: int | Sequence[int] = 1, seed: int = 0,
+    settings: Mapping[str, Any] | None = None,
 ) -> list[Run]:
     """Run `policy` on `env` for seeded episodes and record what a rig's log would hold.
 
@@ -378,7 +378,9 @@ def record(
         Anything with stable-baselines3's ``predict`` (every registered policy).
     env : gym.Env
         A rip-gym env with a time limit (``gym.make``'s ``max_episode_steps``).
-    episodes, seed : int
+    episodes : int or sequence of int
+        A number of episodes from `seed` on, or their seeds (:func:`rip_gym.checks.episode_seeds`).
+    seed : int
     settings : mapping, optional
         Extra settings kept in each run (written as CSV comments).
 
@@ -393,7 +395,7 @@ def record_minari(
     policy: Any,
     env: gym.Env,
     dataset_id: str,
-    episodes: int = 1,
+    episodes: int | Sequence[int] = 1,
     seed: int = 0,
     settings: Mapping[str, Any] | None = None,
     **metadata: Any,

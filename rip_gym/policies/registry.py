@@ -20,6 +20,10 @@ is imported only by :func:`make_policy`. Names come from three places:
       register_policy("mine", "my_package.control:MyPolicy")
       policy = make_policy("mine", env, gain=2.0)
 
+An argument that sets part of a setting whose default is a mapping merges into it
+(:func:`merged_arguments`): ``nmpc-robust``'s ``estimator={'name': 'ekf', ...}`` keeps its
+other settings under ``estimator=ekf`` or ``estimator.disturbance_noise=0.05``.
+
 A policy *spec* names a policy with the arguments of its entry point, so that variants
 of one controller stand side by side in a comparison: ``NAME[:KEY=VALUE[:KEY=VALUE...]]``,
 e.g. ``nmpc:release=0.5`` or ``energy:params.m2=0.05`` (values are Python literals, a
@@ -61,7 +65,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from rip_gym.envs.make import parse_overrides
+from rip_gym.envs.make import merged, parse_overrides
 from rip_gym.policies.base import Policy
 
 __all__ = [
@@ -74,6 +78,7 @@ __all__ = [
     "import_plugins",
     "load_entry_point",
     "make_policy",
+    "merged_arguments",
     "parse_policy_spec",
     "parse_policy_specs",
     "policy_names",
@@ -253,20 +258,23 @@ def make_policy(name: str, env: gym.Env, **kwargs: Any) -> Policy:
     env : gym.Env
         The env the policy will control.
     **kwargs
-        Passed to the entry point; ``estimator`` (a name of :mod:`rip_gym.estimation` or
-        ``{"name": NAME, **settings}``), unless the entry point takes one itself, feeds the
-        policy that estimator's state (:func:`rip_gym.policies.estimated.with_estimator`).
+        Passed to the entry point, merged into its mapping defaults (:func:`merged_arguments`);
+        ``estimator`` (a name of :mod:`rip_gym.estimation` or ``{"name": NAME, **settings}``),
+        unless the entry point takes one itself, feeds the policy that estimator's state
+        (:func:`rip_gym.policies.estimated.with_estimator`).
 
     Raises
     ------
     ValueError
         For an unknown name (the message lists the registered ones), keyword
-        arguments the entry point does not take (the message lists those it takes),
-        or an estimator that cannot be made or a policy that cannot take one.
+        arguments the entry point does not take (the message lists those it takes), an
+        argument that cannot merge into its default, or an estimator that cannot be made
+        or a policy that cannot take one.
     ImportError
         If the entry point's module cannot be imported (e.g. ``nmpc`` not installed).
     """
     factory = check_policy_arguments(name, kwargs)
+    kwargs = merged_arguments(name, factory, kwargs)
     if ESTIMATOR not in kwargs or _takes(factory, ESTIMATOR):
         return factory(env, **kwargs)
     from rip_gym.policies.estimated import estimator_of, with_estimator
@@ -290,8 +298,9 @@ def check_policy_arguments(name: str, kwargs: Mapping[str, Any]) -> Callable[...
     Raises
     ------
     ValueError
-        For an unknown name, or keyword arguments the entry point does not take (the
-        message lists those it takes).
+        For an unknown name, keyword arguments the entry point does not take (the
+        message lists those it takes), or one that cannot merge into its default
+        (:func:`merged_arguments`).
     ImportError
         If the entry point's module cannot be imported.
     """
@@ -310,7 +319,59 @@ def check_policy_arguments(name: str, kwargs: Mapping[str, Any]) -> Callable[...
             f"policy {name!r} ({entry}) does not take these arguments: {err}; allowed: {_keywords(signature)}"
             f"{'' if ESTIMATOR in signature.parameters else f', {ESTIMATOR}'}"
         ) from None
+    merged_arguments(name, factory, kwargs)
     return factory
+
+
+def merged_arguments(name: str, factory: Callable[..., Any], kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """`kwargs` of policy `name`, each mapping merged into `factory`'s default where that is a
+    mapping (:func:`rip_gym.envs.make.merged`), so that an argument overrides part of a setting
+    and keeps the rest; an estimator's name stands for ``{"name": NAME}``.
+
+    Raises
+    ------
+    ValueError
+        For another estimator than the default's that does not take the default's settings
+        (:func:`_merged_estimator`).
+    """
+    try:
+        parameters = inspect.signature(factory).parameters
+    except ValueError:
+        return dict(kwargs)
+    out = dict(kwargs)
+    for key, value in kwargs.items():
+        default = parameters[key].default if key in parameters else None
+        if not isinstance(default, Mapping):
+            continue
+        if key == ESTIMATOR and isinstance(value, str):
+            value = {"name": value}
+        if isinstance(value, Mapping):
+            out[key] = _merged_estimator(name, default, value) if key == ESTIMATOR else merged(default, value)
+    return out
+
+
+def _merged_estimator(name: str, default: Mapping[str, Any], given: Mapping[str, Any]) -> dict[str, Any]:
+    """The estimator spec `given` merged into policy `name`'s `default`; a ValueError where
+    `given` names another estimator and the settings it would carry over do not apply to it."""
+    from rip_gym.estimation import ESTIMATORS, settings_of
+    from rip_gym.policies.estimated import COMPENSATE
+
+    spec = merged(default, given)
+    carried = [key for key in default if key not in given and key != "name"]
+    if spec.get("name") == default.get("name") or spec.get("name") not in ESTIMATORS:
+        return spec  # an unknown name is make_estimator's to refuse, listing the estimators
+
+    def misfits(estimator: str) -> list[str]:
+        return [key for key in carried if key not in (*settings_of(ESTIMATORS[estimator]), COMPENSATE)]
+
+    if misfits(spec["name"]):
+        fitting = [estimator for estimator in ESTIMATORS if not misfits(estimator)]
+        raise ValueError(
+            f"{ESTIMATOR} {dict(given)!r} merges into policy {name!r}'s {dict(default)!r}: "
+            f"{spec['name']!r} does not take its {', '.join(misfits(spec['name']))}; allowed: "
+            f"an estimator that takes them ({', '.join(fitting)})"
+        )
+    return spec
 
 
 def _keywords(signature: inspect.Signature) -> str:
