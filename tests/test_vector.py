@@ -148,7 +148,8 @@ def test_sb3_adapter_follows_the_vecenv_contract():
     assert obs.shape == (3, 6) and obs.dtype == np.float32
     for _ in range(3):
         obs, rewards, dones, infos = venv.step(np.zeros((3, 1), np.float32))
-        assert not dones.any() and [set(info) for info in infos] == [{"state", "torque"}] * 3
+        assert not dones.any() and [set(info) for info in infos] == [{"state", "torque", "TimeLimit.truncated"}] * 3
+        assert not any(info["TimeLimit.truncated"] for info in infos)
     obs, rewards, dones, infos = venv.step(np.zeros((3, 1), np.float32))
     assert dones.all() and rewards.dtype == np.float32
     for i in range(3):
@@ -180,12 +181,15 @@ def test_sb3_adapter_is_dummy_vec_env_in_options_reset_infos_and_metadata():
         _assert_same_infos(ours.reset_infos, theirs.reset_infos)
         for a in actions:
             for x, y in zip(ours.step(a), theirs.step(a)):
-                if isinstance(x, list):  # DummyVecEnv adds TimeLimit.truncated to every step's
-                    _assert_same_infos(x, [{k: v for k, v in i.items() if k in j} for i, j in zip(y, x)])
+                if isinstance(x, list):  # TimeLimit.truncated on every step, the terminal observations
+                    _assert_same_infos(x, y)
                 else:
                     np.testing.assert_array_equal(x, y)
             _assert_same_infos(ours.reset_infos, theirs.reset_infos)  # filled at each episode's end
     assert abs(ours.reset_infos[1]["state"][1] + np.pi / 2) <= 0.05  # a drawn start, not the option's
+    for name in ("dt", "torque_limit"):
+        assert ours.env_method("get_wrapper_attr", name) == theirs.env_method("get_wrapper_attr", name)
+    assert ours.env_method("get_wrapper_attr", "dt", indices=[1]) == [0.004]
 
 
 def _assert_same_infos(ours, theirs):

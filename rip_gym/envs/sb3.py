@@ -19,9 +19,9 @@ class SB3VecEnv(VecEnv):
     """The native vector env as a stable-baselines3 ``VecEnv``.
 
     SB3 resets a finished sub-env in the same step and reports the last observation
-    in ``infos[i]["terminal_observation"]`` (and a time-out in
-    ``infos[i]["TimeLimit.truncated"]``), so the vector env runs in ``"SameStep"``
-    mode underneath. Keywords are those of :class:`RotaryInvertedPendulumVectorEnv`.
+    in ``infos[i]["terminal_observation"]``, so the vector env runs in ``"SameStep"``
+    mode underneath; ``infos[i]["TimeLimit.truncated"]`` says on every step, as
+    ``DummyVecEnv``'s, whether it ended an episode by the time limit alone. Keywords are those of :class:`RotaryInvertedPendulumVectorEnv`.
 
     ``infos[i]`` holds ``"state"`` and ``"torque"`` (and with ``pushes``, ``"push"``) as the
     single env's info (at the
@@ -32,7 +32,8 @@ class SB3VecEnv(VecEnv):
     sub-envs or a list of one per sub-env, used by the next :meth:`reset` alone.
     ``env_method`` runs ``"reset"`` and ``"render"`` for the sub-envs in ``indices``
     alone; the sub-envs share one configuration, so other methods and ``set_attr``
-    take ``indices`` only when they name every sub-env.
+    take ``indices`` only when they name every sub-env. ``env_method("get_wrapper_attr",
+    name)`` is :meth:`get_attr`'s answer, as ``DummyVecEnv``'s is for unwrapped envs.
     """
 
     #: Methods that ``env_method`` runs for some sub-envs alone.
@@ -66,9 +67,10 @@ class SB3VecEnv(VecEnv):
         dones = terminated | truncated
         infos = _infos(info, info.get("final_info"), dones)
         started = _infos(info)  # the new episodes' starts
+        for i, row in enumerate(infos):
+            row["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         for i in np.flatnonzero(dones):
             infos[i]["terminal_observation"] = info["final_obs"][i]
-            infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             self.reset_infos[i] = started[i]
         for i in np.flatnonzero(info.get("final_info", {}).get(RUNAWAY_INFO, ())):
             infos[i][RUNAWAY_INFO] = True
@@ -93,6 +95,8 @@ class SB3VecEnv(VecEnv):
         if method_name == "render":
             frames = self.venv.render(*method_args, **method_kwargs)
             return [None if frames is None else frames[i] for i in chosen]
+        if method_name == "get_wrapper_attr":  # a gymnasium Env's method, which the vector env lacks
+            return self.get_attr(*method_args, indices=chosen, **method_kwargs)
         self._all_of(chosen, f"env_method({method_name!r})")
         return [getattr(self.venv, method_name)(*method_args, **method_kwargs)] * len(chosen)
 
