@@ -30,6 +30,7 @@ from typing import Any
 
 from tqdm import tqdm
 
+from rip_gym.extras import missing_extra
 from rip_gym.signals import interrupts_held, sigterm_as_interrupt, worker_process
 
 __all__ = ["BACKENDS", "run_jobs"]
@@ -135,7 +136,7 @@ def _ray() -> Any:
     try:
         import ray
     except ImportError:
-        raise ImportError("backend 'ray' needs Ray: pip install -e '.[ray]'") from None
+        raise missing_extra("backend 'ray' needs Ray", "ray") from None
     return ray
 
 

@@ -5,6 +5,8 @@ import argparse
 import ast
 import json
 import pathlib
+import re
+import sys
 
 import numpy as np
 import pytest
@@ -217,3 +219,26 @@ def test_a_merge_that_cannot_be_meant_is_one_line_before_the_work(tmp_path, caps
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "'washout' does not take its acceleration_noise" in err
     assert not (tmp_path / "c").exists()
+
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_an_extra_is_named_the_one_way_everywhere():
+    from rip_gym.extras import install_hint
+
+    hints = [(path, line) for package in ("rip_gym", "nmpc", "ilc") for path in sorted((ROOT / package).rglob("*.py"))
+             for line in path.read_text(encoding="utf-8").splitlines() if re.search(r"pip install\S* .*\[", line)]  # fmt: skip
+    assert {path.name for path, _ in hints} == {"extras.py"}, hints
+    assert f"`{install_hint('rig')}`" in (ROOT / "docs" / "rigs.md").read_text(encoding="utf-8")  # as the pages say
+
+
+@pytest.mark.parametrize("module, make, extra", [("ray", "rip_gym.jobs:_ray", "ray"),
+                                                 ("serial", "rip_gym.rig.device:_serial", "rig")])  # fmt: skip
+def test_a_missing_extra_names_its_install_command(module, make, extra, monkeypatch):
+    from rip_gym.extras import install_hint
+    from rip_gym.policies.registry import load_entry_point
+
+    monkeypatch.setitem(sys.modules, module, None)  # what an absent package imports as
+    with pytest.raises(ImportError, match=re.escape(f"the {extra} extra: {install_hint(extra)}")):
+        load_entry_point(make)()

@@ -477,5 +477,5 @@ def test_experiment_writes_its_tables_and_plot(tmp_path, capsys):
 def test_minari_export_without_minari_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "minari", None)  # as if it were not installed
     env = gym.make(rip_gym.ENV_ID, max_episode_steps=10)
-    with pytest.raises(ImportError, match=r"pip install 'rip-gym\[minari\]'"):
+    with pytest.raises(ImportError, match=r'the minari extra: pip install -e "\.\[minari\]" in the clone'):
         record_minari(ExcitationPolicy(env), env, "rip-gym/none-v0")

@@ -37,6 +37,7 @@ import gymnasium as gym
 import numpy as np
 
 from rip_gym.checks import episode_seeds
+from rip_gym.extras import missing_extra
 from rip_gym.files import atomic_open
 from rip_gym.policies.base import env_settings, observation_to_state
 
@@ -415,7 +416,7 @@ def record_minari(
     Raises
     ------
     ImportError
-        If Minari is not installed (``pip install 'rip-gym[minari]'``).
+        If Minari is not installed (the message names the extra that installs it).
     """
     check_minari(dataset_id)
     recorded = _episodes(policy, env, episodes, seed)
@@ -450,7 +451,7 @@ def write_minari(
     Raises
     ------
     ImportError
-        If Minari is not installed (``pip install 'rip-gym[minari]'``).
+        If Minari is not installed (the message names the extra that installs it).
     ValueError
         If an episode has no step.
     """
@@ -489,9 +490,7 @@ def check_minari(dataset_id: str) -> Any:
         from minari.storage.datasets_root_dir import get_dataset_path
         from minari.utils import parse_dataset_id
     except ImportError as err:
-        raise ImportError(
-            f"Minari datasets need the minari extra: pip install 'rip-gym[minari]' ({err})"
-        ) from None
+        raise missing_extra("Minari datasets need Minari", "minari", str(err)) from None
     parse_dataset_id(dataset_id)  # a ValueError that shows the form
     path = get_dataset_path(dataset_id)
     if pathlib.Path(path).exists():

@@ -36,6 +36,7 @@ import urllib.parse
 from typing import Any
 
 from rip_gym.checks import real
+from rip_gym.extras import missing_extra
 from rip_gym.rig import protocol as p
 from rip_gym.rig.protocol import Flag, RigError
 
@@ -201,7 +202,7 @@ def _serial() -> Any:
     try:
         import serial
     except ImportError:
-        raise ImportError("a rig needs pyserial: pip install 'rip-gym[rig]'") from None
+        raise missing_extra("a rig needs pyserial", "rig") from None
     return serial
 
 
