@@ -90,7 +90,7 @@ def test_an_out_that_cannot_be_made_is_refused_before_the_work(path, tmp_path, c
     monkeypatch.chdir(tmp_path)
     assert main([*path, "--out", "/proc/nope/run"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--out: /proc/nope/run: cannot make a folder in /proc" in err, err
+    assert err.count("\n") == 1 and "--out: /proc/nope/run: nothing can be made in /proc" in err, err
     assert list(tmp_path.iterdir()) == []
 
 
@@ -242,3 +242,19 @@ def test_a_missing_extra_names_its_install_command(module, make, extra, monkeypa
     monkeypatch.setitem(sys.modules, module, None)  # what an absent package imports as
     with pytest.raises(ImportError, match=re.escape(f"the {extra} extra: {install_hint(extra)}")):
         load_entry_point(make)()
+
+
+@pytest.mark.skipif(not pathlib.Path("/proc/self").is_dir(), reason="needs Linux's /proc, where nothing can be made")
+@pytest.mark.parametrize("argv", [["evaluate", "zero", "--json", "/proc/nope/m.json"],
+                                  ["identify", "runs", "--json", "/proc/nope/id.json"],
+                                  ["identify", "runs", "--params-out", "/proc/rig.json"],
+                                  ["identify", "runs", "--plot", "/proc/nope/fit.png"]], ids=" ".join)  # fmt: skip
+def test_an_output_file_where_nothing_can_be_made_is_refused_before_the_work(argv, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{argv[-2]}: {argv[-1]}: nothing can be made in /proc" in err, err
+
+
+def test_an_error_after_parsing_names_the_subsubcommand(capsys):
+    assert main(["rig", "emulate", "--env", "x={[]}"]) == 2
+    assert capsys.readouterr().err.startswith("rip-gym rig emulate: error: unknown env keyword(s) ['x']")

@@ -147,10 +147,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         found = commands()
         chosen = _chosen(argv, list(found))
         prog = f"rip-gym {chosen}" if chosen else prog
+        parser = parser_of(found, chosen)
         try:
-            args = _parse(parser_of(found, chosen), argv)
+            args = _parse(parser, argv)
         except SystemExit as done:  # --help, --version, or a bad argument (already reported)
             return int(done.code or 0)
+        prog = chosen_parser(parser, args).prog  # rip-gym rig emulate, not rip-gym rig
         return args.run(args)
     except (ValueError, OSError) as err:  # bad input, or a file that cannot be read or written
         print(f"{prog}: error: {err}", file=sys.stderr)

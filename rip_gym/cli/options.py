@@ -289,7 +289,7 @@ def _writable_place(path: pathlib.Path, given: str) -> None:
     try:
         pathlib.Path(tempfile.mkdtemp(prefix=".rip-gym-", dir=parent)).rmdir()
     except OSError as err:
-        raise argparse.ArgumentTypeError(f"{given}: cannot make a folder in {parent} ({err.strerror})") from None
+        raise argparse.ArgumentTypeError(f"{given}: nothing can be made in {parent} ({err.strerror})") from None
 
 
 def output_folder(text: str) -> pathlib.Path:
