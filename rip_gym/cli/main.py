@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import argparse
 import ast
+import importlib.machinery
 import importlib.metadata
-import importlib.util
 import os
 import re
 import sys
@@ -78,11 +78,10 @@ def plugin_help(entry_point: str) -> str:
     """The first line of the docstring of `entry_point`'s module, without its layer, read from
     the source without importing it; ``"a plugin command"`` if there is no source or docstring."""
     try:
-        spec = importlib.util.find_spec(entry_point.partition(":")[0])
-        with open(spec.origin, encoding="utf-8") as source:  # type: ignore[union-attr, arg-type]
+        with open(_source(entry_point.partition(":")[0]), encoding="utf-8") as source:
             doc = ast.get_docstring(ast.parse(source.read()))
     except (ImportError, AttributeError, TypeError, ValueError, OSError, SyntaxError):
-        doc = None  # a missing parent package, a module without a file
+        doc = None  # a missing package, a module without a file
     first = doc.strip().splitlines()[0] if doc and doc.strip() else ""
     return _LAYER_PREFIX.sub("", first).rstrip(".") or "a plugin command"
 
@@ -98,6 +97,17 @@ def _chosen(argv: Sequence[str], names: Sequence[str]) -> str | None:
         elif not word.startswith("-"):
             return word if word in names else None
     return None
+
+
+def _source(module: str) -> str:
+    """The file of `module`, found as the import system would find it, importing nothing: not
+    ``importlib.util.find_spec``, which imports a dotted name's parent packages."""
+    top, *parts = module.split(".")
+    spec = importlib.machinery.PathFinder.find_spec(top)
+    for k in range(len(parts)):
+        spec = importlib.machinery.PathFinder.find_spec(".".join([top, *parts[: k + 1]]),
+                                                        spec.submodule_search_locations)  # fmt: skip
+    return spec.origin
 
 
 def parser_of(found: dict[str, tuple[str, str]], chosen: str | None) -> argparse.ArgumentParser:
