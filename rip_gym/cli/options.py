@@ -38,10 +38,10 @@ __all__ = [
     "OneLineParser",
     "add_batch",
     "add_cached_output",
+    "add_deprecated_episodes",
     "add_examples",
     "add_jobs",
     "add_key_values",
-    "add_deprecated_episodes",
     "add_policy",
     "add_seeds",
     "chosen_parser",
@@ -155,9 +155,10 @@ def add_seeds(parser: argparse.ArgumentParser, what: str, default: int | None) -
 
 
 def chosen_seeds(args: argparse.Namespace, default: int, command: str) -> list[int]:
-    """The seeds of :func:`add_seeds`'s options (added with no default), or of the
-    deprecated ``--episodes N`` (the same as ``--seeds N``, which ``rip-gym `command```
-    says on stderr); `default` episodes from ``--seed`` if neither is given.
+    """The seeds of :func:`add_seeds`'s options (added with no default) or of
+    :func:`add_deprecated_episodes`'s ``--episodes N``, the same as ``--seeds N`` with a
+    warning of ``rip-gym COMMAND`` (`command`) on stderr; `default` episodes from ``--seed``
+    if neither is given.
 
     Raises
     ------
@@ -174,7 +175,7 @@ def chosen_seeds(args: argparse.Namespace, default: int, command: str) -> list[i
 
 
 def add_deprecated_episodes(parser: argparse.ArgumentParser) -> None:
-    """``--episodes N``, what ``--seeds N`` is called (:func:`episode_seeds`)."""
+    """``--episodes N``, the old name of ``--seeds N`` (:func:`chosen_seeds` reads it)."""
     parser.add_argument("--episodes", type=integer(1), metavar="N", help="deprecated: --seeds N")
 
 
