@@ -74,7 +74,7 @@ def test_compiled_code_is_cached_after_the_first_run():
 
 def test_learn_command_runs_the_ilc_learning(tmp_path, capsys):
     out = tmp_path / "learned.json"
-    assert main(["learn", "--out", str(out), "--no-progress", "--max-trials", "4"]) == 0
+    assert main(["learn", "--out", str(tmp_path), "--no-progress", "--max-trials", "4"]) == 0
     text = capsys.readouterr().out
     assert "trial 0" in text and "ilc: learned in" in text and out.exists()
 
@@ -107,7 +107,7 @@ def test_the_plugin_command_learn_is_among_the_commands_whose_help_is_checked():
 
 
 def test_the_policy_is_the_first_word_or_the_policy_option(tmp_path, capsys):
-    assert main(["evaluate", "--policy", "zero", "--episodes", "1", "--env", "max_episode_steps=20"]) == 0
+    assert main(["evaluate", "--policy", "zero", "--seeds", "1", "--env", "max_episode_steps=20"]) == 0
     assert main(["simulate", "constant", "--torque", "0.3", "--no-gif", "--out", str(tmp_path),
                  "--env", "max_episode_steps=20"]) == 0  # fmt: skip
     out = capsys.readouterr().out

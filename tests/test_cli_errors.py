@@ -12,7 +12,14 @@ A_FILE = "a_file.txt"
 CASES = [
     (["simulate", "--seed", "-1"], "--seed: -1 is below 0; allowed: integers >= 0"),
     (["evaluate", "zero", "--seed", "-1"], "--seed: -1 is below 0"),
-    (["evaluate", "zero", "--episodes", "0"], "--episodes: 0 is below 1"),
+    (["evaluate", "zero", "--seeds", "0"], "--seeds: 0 is below 1"),
+    (["evaluate", "zero", "--seeds", "3-1"], "--seeds: seeds '3-1'"),
+    (["record", "zero", "--seeds", "1,1"], "--seeds: seeds '1,1': give at least one seed, each once"),
+    (["evaluate", "zero", "--env", "x={[]}"], "unknown env keyword(s) ['x']"),
+    (["simulate", "--env", "params={{}}"], "params"),
+    (["compare", "--env", "nope=1"], "unknown env keyword(s) ['nope']"),
+    (["robustness", "--level", "3"], "unrecognized arguments: --level 3 (see rip-gym robustness --help)"),
+    (["robustness", "--seed", "1", "--seeds", "0-2"], "--seed 1 with --seeds naming the seeds"),
     (["evaluate", "zero", "--tolerance", "-1"], "--tolerance: -1 is not allowed; allowed: finite numbers > 0"),
     (["evaluate", "zero", "--min-hold", "-1"], "--min-hold: -1 is not allowed; allowed: finite numbers >= 0"),
     (["evaluate", "zero", "--tolerance", "nan"], "--tolerance: nan is not allowed"),
@@ -22,7 +29,7 @@ CASES = [
     (["compare", "--seed", "1", "--seeds", "0-2"], "--seed 1 with --seeds naming the seeds"),
     (["train", "sac", "--seeds", "0-2,1"], "--seeds: seeds '0-2,1': give at least one seed, each once"),
     (["train", "sac", "--seed", "1", "--seeds", "3,5"], "--seed 1 with --seeds naming the seeds"),
-    (["evaluate", "--episodes", "1"], "no policy given; name one (POLICY or --policy POLICY)"),
+    (["evaluate", "--seeds", "1"], "no policy given; name one (POLICY or --policy POLICY)"),
     (["evaluate", "zero", "--policy", "lqr"], "two policies given, 'zero' and --policy 'lqr'"),
     (["record", "--policy", "nope"], "unknown policy 'nope'"),
     (["compare", "--scenarios", "missing.toml"], "--scenarios: no such file: missing.toml"),
@@ -49,12 +56,12 @@ CASES = [
     (["evaluate", "zero", "--env", "dt=oops"], "dt"),
     (["learn", "--seed", "-1"], "--seed: -1 is below 0"),
     (["learn", "--max-trials", "0"], "--max-trials: 0 is below 1"),
-    (["learn", "--out", "."], "--out: . is a folder, not a file"),
+    (["learn", "--out", A_FILE], f"--out: {A_FILE} is a file, not a folder"),
     (["evaluate", "zero", "--batch", "0"], "--batch: 0 is below 1"),
     (["compare", "--batch", "x"], "--batch: 'x' is not an integer"),
     (["bogus"], "invalid choice: 'bogus'"),
     (["record", "zero", "--seed", "-1"], "--seed: -1 is below 0"),
-    (["record", "zero", "--episodes", "0"], "--episodes: 0 is below 1"),
+    (["record", "zero", "--seeds", "0"], "--seeds: 0 is below 1"),
     (["record", "zero", "--out", A_FILE], f"--out: {A_FILE} is a file, not a folder"),
     (["identify", "runs", "--plot", f"{A_FILE}/fit.png"], f"--plot: {A_FILE}/fit.png: {A_FILE} is a file"),
     (["identify", "runs", "--plot", "fit.pdf"], "--plot: 'fit.pdf' must end in .png"),
@@ -95,7 +102,7 @@ def test_an_unwritable_place_is_refused(tmp_path, capsys, monkeypatch):
 
 def test_a_missing_file_named_by_a_policy_argument_is_one_line(tmp_path):
     out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "evaluate", "sac", "--policy-arg",
-                          "path=missing.zip", "--episodes", "1"], capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+                          "path=missing.zip", "--seeds", "1"], capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
     assert out.returncode == 2 and out.stderr.count("\n") == 1 and "missing.zip" in out.stderr
 
 

@@ -136,7 +136,7 @@ def test_registry_energy_is_the_hybrid(env):
 
 def test_cli_evaluate_energy_swings_up_every_episode(tmp_path, capsys):
     out = tmp_path / "energy.json"
-    assert main(["evaluate", "energy", "--episodes", "5", "--json", str(out)]) == 0
+    assert main(["evaluate", "energy", "--seeds", "5", "--json", str(out)]) == 0
     assert "5/5 (100%)" in capsys.readouterr().out
     report = json.loads(out.read_text())
     assert all(e["swung_up"] and e["swing_up_time"] < 1.0 for e in report["episodes"])

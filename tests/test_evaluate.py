@@ -157,7 +157,7 @@ def test_cli_evaluate_lqr_writes_reproducible_json(tmp_path, capsys):
     runs = []
     for name in ("a.json", "b.json"):
         path = tmp_path / "out" / name
-        code, out, _ = run_cli(tmp_path, capsys, "lqr", "--episodes", "2", "--env", "max_episode_steps=200",
+        code, out, _ = run_cli(tmp_path, capsys, "lqr", "--seeds", "2", "--env", "max_episode_steps=200",
                                "--json", str(path))  # fmt: skip
         assert code == 0 and "0/2 (0%)" in out and "max|u|" in out and str(path) in out
         runs.append(json.loads(path.read_text()))
@@ -168,7 +168,7 @@ def test_cli_evaluate_lqr_writes_reproducible_json(tmp_path, capsys):
 
 
 def test_cli_evaluate_zero_reports_no_swing_up(tmp_path, capsys):
-    code, out, _ = run_cli(tmp_path, capsys, "zero", "--episodes", "2", "--seed", "4", "--env", "max_episode_steps=200",
+    code, out, _ = run_cli(tmp_path, capsys, "zero", "--seeds", "2", "--seed", "4", "--env", "max_episode_steps=200",
                            "--env", "params.m2=0.05")  # fmt: skip
     assert code == 0
     summary = [line for line in out.splitlines() if line.strip().startswith("all")]
@@ -177,12 +177,12 @@ def test_cli_evaluate_zero_reports_no_swing_up(tmp_path, capsys):
 
 @pytest.mark.filterwarnings("error")  # counted, not warned
 def test_cli_evaluate_shows_runaways_in_a_column_when_there_are_some(tmp_path, capsys):
-    code, out, err = run_cli(tmp_path, capsys, "zero", "--episodes", "2", "--env", "max_episode_steps=50",
+    code, out, err = run_cli(tmp_path, capsys, "zero", "--seeds", "2", "--env", "max_episode_steps=50",
                              "--env", "torque_bias=1e6", "--batch", "1")  # fmt: skip
     header, *_, summary = out.splitlines()[1:]
     assert code == 0 and err.replace(NOTICE + "\n", "") == "" and header.split()[-1] == "runaway"
     assert summary.split()[0] == "all" and summary.split()[-1] == "2/2"
-    _, out, _ = run_cli(tmp_path, capsys, "zero", "--episodes", "2", "--env", "max_episode_steps=50")
+    _, out, _ = run_cli(tmp_path, capsys, "zero", "--seeds", "2", "--env", "max_episode_steps=50")
     assert "runaway" not in out
 
 
@@ -194,12 +194,12 @@ def test_cli_evaluate_unknown_policy_exits_2_with_the_list(tmp_path, capsys):
 def test_cli_evaluate_bad_arguments_exit_2(tmp_path, capsys):
     assert run_cli(tmp_path, capsys, "zero", "--env", "colour=red")[0] == 2
     assert run_cli(tmp_path, capsys, "zero", "--policy-arg", "nonsense")[0] == 2
-    assert run_cli(tmp_path, capsys, "zero", "--episodes", "0")[0] == 2
+    assert run_cli(tmp_path, capsys, "zero", "--seeds", "0")[0] == 2
 
 
 def test_cli_evaluate_nmpc(tmp_path, capsys):
     pytest.importorskip("nmpc.policy")
-    code, out, _ = run_cli(tmp_path, capsys, "nmpc", "--episodes", "1", "--env", "max_episode_steps=400")
+    code, out, _ = run_cli(tmp_path, capsys, "nmpc", "--seeds", "1", "--env", "max_episode_steps=400")
     assert code == 0 and "balance" in out
 
 

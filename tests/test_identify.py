@@ -403,7 +403,7 @@ def test_record_identify_control_in_three_commands(tmp_path, capsys):
     rig = tmp_path / "rig.json"
     rig.write_text(json.dumps({"params": hidden_rig(np.random.default_rng(8)).as_dict()}))
     runs = tmp_path / "runs"
-    assert _cli(configure_record, ["excite", "--episodes", "2", "--env", f"params={rig}",
+    assert _cli(configure_record, ["excite", "--seeds", "2", "--env", f"params={rig}",
                                    "--env", "max_episode_steps=3000", "--out", str(runs)]) == 0  # fmt: skip
     assert "run_001.csv: 3000 samples of 5 ms" in capsys.readouterr().out
     assert read_csv(runs / "run_000.csv").settings["policy"] == "excite"
@@ -448,7 +448,7 @@ def test_record_writes_a_minari_dataset_with_the_same_episodes(tmp_path, monkeyp
     import minari  # the test extra installs it
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
-    assert _cli(configure_record, ["excite", "--episodes", "2", "--env", "max_episode_steps=200",
+    assert _cli(configure_record, ["excite", "--seeds", "2", "--env", "max_episode_steps=200",
                                    "--out", str(tmp_path / "runs"), "--minari", "rip-gym/excite-v0"]) == 0  # fmt: skip
     assert "2 episode(s), 400 steps" in capsys.readouterr().out
     dataset = minari.load_dataset("rip-gym/excite-v0")
@@ -477,5 +477,5 @@ def test_experiment_writes_its_tables_and_plot(tmp_path, capsys):
 def test_minari_export_without_minari_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "minari", None)  # as if it were not installed
     env = gym.make(rip_gym.ENV_ID, max_episode_steps=10)
-    with pytest.raises(ImportError, match=r"pip install 'rip-gym\[minari\]'"):
+    with pytest.raises(ImportError, match=r'the minari extra: pip install -e "\.\[minari\]" in the clone'):
         record_minari(ExcitationPolicy(env), env, "rip-gym/none-v0")

@@ -68,7 +68,7 @@ def rip_gym(args, path, **env):
 
 
 def test_an_installed_plugin_policy_is_in_evaluate_and_in_the_help(plugin_path):
-    out = rip_gym(["evaluate", "mine", "--episodes", "2", "--env", "max_episode_steps=50"], plugin_path)
+    out = rip_gym(["evaluate", "mine", "--seeds", "2", "--env", "max_episode_steps=50"], plugin_path)
     assert out.returncode == 0, out.stderr
     assert "policy mine, 2 episode(s)" in out.stdout
     listed = rip_gym(["evaluate", "--help"], plugin_path)

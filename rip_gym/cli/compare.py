@@ -10,22 +10,23 @@ from typing import Any
 
 from rip_gym.cli.options import (
     POLICY_SPECS_HELP,
-    SEEDS_HELP,
     add_batch,
     add_cached_output,
     add_examples,
     add_jobs,
+    add_key_values,
+    add_seeds,
     existing_file,
-    integer,
     policy_specs,
     seed_list,
-    seeds,
 )
+from rip_gym.envs.make import merged, parse_env_overrides
 from rip_gym.evaluation.compare import (
     DEFAULT_OUT,
     FAILED,
     OK,
     SKIPPED,
+    check_scenario,
     compare,
     default_policies,
     format_table,
@@ -33,7 +34,7 @@ from rip_gym.evaluation.compare import (
     write_outputs,
 )
 
-__all__ = ["configure", "exit_status", "interrupted", "run"]
+__all__ = ["configure", "exit_status", "interrupted", "run", "with_env"]
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -46,11 +47,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scenarios", type=existing_file, metavar="FILE", help="TOML file of scenarios (default: the shipped ones)"
     )
-    parser.add_argument(
-        "--seeds", type=seeds, default=20, metavar="N|A-B|A,B,...",
-        help=f"the episodes of every policy and scenario, by their seeds: {SEEDS_HELP} (default 20)",
-    )  # fmt: skip
-    parser.add_argument("--seed", type=integer(0), help="seed of the first of --seeds N (default 0)")
+    add_seeds(parser, "the episodes of every policy and scenario", 20)
+    add_key_values(parser, "--env", "env keyword of every scenario, repeatable, on top of the scenario's own")
     add_jobs(parser, "tasks")
     add_cached_output(parser, DEFAULT_OUT)
     add_batch(parser)
@@ -79,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
         For a bad scenario file, an unknown policy or a policy argument its entry point does not take.
     """
     episodes = seed_list(args.seeds, args.seed)
-    scenarios = load_scenarios(args.scenarios)
+    scenarios = with_env(load_scenarios(args.scenarios), args.env)
     policies = args.policies or default_policies()
     start = time.perf_counter()
     try:
@@ -100,6 +98,16 @@ def run(args: argparse.Namespace) -> int:
     for name, path in write_outputs(results, args.out, scenarios).items():
         print(f"{name}: {path}")
     return exit_status(results, args.policies is not None)
+
+
+def with_env(scenarios: Mapping[str, Mapping[str, Any]], items: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """`scenarios` with the ``--env`` `items` on top of each ([`rip_gym.envs.make.merged`][]),
+    each checked to build an env (ValueError naming the scenario otherwise)."""
+    env = parse_env_overrides(items)
+    out = {name: merged(kwargs, env) for name, kwargs in scenarios.items()}
+    for name, kwargs in out.items() if env else ():
+        check_scenario(name, kwargs, source="--env")
+    return out
 
 
 def interrupted(command: str, out: object) -> int:
