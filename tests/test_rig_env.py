@@ -1,14 +1,18 @@
 """RigEnv (issue 18, item 3) on the emulated rig over a real socket: Gymnasium's check_env,
 NMPC + balancer swings up and holds, the shipped SAC model runs unchanged, the watchdog
 after the host is SIGKILLed (from the emulator's log), the limits, CRC errors counted and a
-silent device. Real time on a loaded machine: the checks have margins (held at the end, not
+silent device; every failure to open, a refusal and a device that dies raise RigError in the
+device's words (issue 27), the device's watchdog ends an episode, the host's model of the rig. Real time on a loaded machine: the checks have margins (held at the end, not
 zero missed deadlines)."""
 
+import contextlib
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 
 import gymnasium as gym
@@ -17,8 +21,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import rip_gym
+from rip_gym.model.params import get_params
 from rip_gym.policies.registry import make_policy
-from rip_gym.rig.protocol import RigError
+from rip_gym.rig.protocol import Flag, Message, Parser, RigError, decode_command, encode
 
 # The emulator starts at rest, and check_env's steps barely move it: a short wait for stillness.
 QUICK = {"still_time": 0.1, "still_counts": 4}
@@ -160,3 +165,135 @@ def test_bad_settings_are_refused():
         gym.make(rip_gym.RIG_ENV_ID, device="socket://127.0.0.1:9", hold="sleep")
     with pytest.raises(ValueError, match="no device for 'tcp://x:1'"):
         gym.make(rip_gym.RIG_ENV_ID, device="tcp://x:1")
+
+
+# Issue 27, item 1: every way in that fails raises RigError with the device's own words.
+
+
+def listener(answer):
+    """A peer on loopback that is not a rig: it answers the host's first bytes with `answer`
+    (as a web server does; pyserial throws away what comes before it has opened the port) and
+    keeps what the host sends."""
+    server = socket.create_server(("127.0.0.1", 0))
+    received = bytearray()
+
+    def serve():
+        conn, _ = server.accept()
+        conn.settimeout(5.0)
+        with contextlib.suppress(OSError):
+            while data := conn.recv(4096):
+                if not received:
+                    conn.sendall(answer)
+                received.extend(data)
+        conn.close()
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    return f"socket://127.0.0.1:{server.getsockname()[1]}", received, thread
+
+
+@pytest.mark.parametrize(
+    "device, words",
+    [
+        ("socket://127.0.0.1:1", "Connection refused"),
+        ("serial:///dev/rip-gym-no-such-port", "No such file or directory"),
+    ],
+)
+def test_a_device_that_cannot_be_opened_raises_rig_error(device, words):
+    env = gym.make(rip_gym.RIG_ENV_ID, device=device)
+    with pytest.raises(RigError, match=words):
+        env.reset()
+    env.close()
+
+
+def test_a_peer_that_is_not_a_rig_is_quoted_and_sent_torque_0():
+    url, received, thread = listener(b"HTTP/1.1 400 Bad Request\r\n")
+    env = gym.make(rip_gym.RIG_ENV_ID, device=url)
+    with pytest.raises(RigError, match="did not answer for 2000 ms.*it said: 'HTTP/1.1 400 Bad Request'"):
+        env.reset()
+    env.close()
+    thread.join(10)
+    kinds = [f.kind for f in Parser().feed(bytes(received))]
+    pings = kinds.index(Message.COMMAND)
+    assert pings > 10 and set(kinds[:pings]) == {Message.PING}  # asked again each period, then torque 0:
+    assert [decode_command(f) for f in Parser().feed(bytes(received))[pings:]] == [0.0] * (len(kinds) - pings)
+
+
+def test_an_emulator_serving_another_host_says_so(rig):
+    host = socket.create_connection(rig.url.removeprefix("socket://").split(":"))
+    try:
+        host.sendall(encode(Message.PING, 1))
+        host.recv(64)  # it answers: this host has control
+        env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url)
+        with pytest.raises(RigError, match="it said: 'rip-gym emulator: refused: another host controls this rig'"):
+            env.reset()
+        env.close()
+    finally:
+        host.close()
+
+
+def test_a_refused_configuration_raises_and_a_retry_reopens(rig):
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, encoder_counts=(1024, 2048), **QUICK)
+    with pytest.raises(RigError, match=r"refused the configuration .*counts_per_rev=\(1024, 2048\)"):
+        env.reset()
+    env.close()
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, **QUICK)  # the emulator serves the next host
+    try:
+        assert env.reset()[1]["measured"][:2] == pytest.approx([0.0, -math.pi / 2])
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("when", ["before the reset", "in the reset", "in a step"])
+def test_a_device_that_dies_raises_rig_error(start_rig, when):
+    rig = start_rig()
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, still_time=1.0 if when == "in the reset" else 0.1)
+    try:
+        if when == "before the reset":
+            rig.stop()
+            with pytest.raises(RigError, match="Connection refused"):
+                env.reset()
+            return
+        if when == "in the reset":
+            threading.Timer(0.3, rig.process.kill).start()
+            with pytest.raises(RigError, match="is gone|did not answer"):
+                env.reset()
+            return
+        env.reset()
+        rig.process.kill()
+        rig.process.wait()
+        with pytest.raises(RigError, match="is gone|did not answer|cannot write"):
+            for _ in range(50):
+                env.step(np.zeros(1))
+    finally:
+        env.close()  # a dead device's close raises nothing
+
+
+def test_unknown_reset_options_are_refused_as_the_simulated_env_refuses_them():
+    rig = gym.make(rip_gym.RIG_ENV_ID, device="socket://127.0.0.1:1")
+    with pytest.raises(ValueError, match=r"unknown reset option 'zer0'; allowed: \['zero'\]"):
+        rig.reset(options={"zer0": False})  # refused before the device is opened
+    with pytest.raises(ValueError, match=r"unknown reset option 'zero'; allowed: \['state'\]"):
+        gym.make(rip_gym.ENV_ID).reset(options={"zero": False})
+
+
+def test_the_devices_watchdog_ends_the_episode_with_its_reason(rig):
+    # a watchdog shorter than the period: the device stops the torque before every reading
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, watchdog=0.001, **QUICK)
+    try:
+        env.reset()
+        _, _, terminated, _, info = env.step(np.full(1, 0.2))
+    finally:
+        env.close()
+    assert terminated and info["flags"] & Flag.WATCHDOG
+    assert info["stop"] == "the device's watchdog: no command for 1 ms, torque 0"
+
+
+def test_the_simulated_kwargs_are_the_hosts_model_not_the_rigs_truth(start_rig):
+    rig = start_rig(env={"params": {"m2": 0.06}})  # the emulator's truth, hidden from the host
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, params={"m2": 0.05}, encoder_counts=(2048, 1024),
+                   obs_mode="angles", **QUICK)  # fmt: skip
+    twin = gym.make(rip_gym.ENV_ID, **env.unwrapped.simulated_kwargs())
+    assert twin.unwrapped.params.m2 == 0.05 == env.unwrapped.params.m2
+    assert twin.unwrapped.sim.encoder_counts == (2048, 1024) and twin.observation_space == env.observation_space
+    assert gym.make(rip_gym.RIG_ENV_ID, device=rig.url).unwrapped.params == get_params("default")

@@ -112,6 +112,9 @@ def check_options(options: Any, allowed: Sequence[str]) -> dict[str, Any]:
             f"options must be None or a mapping (dict) with the keys {list(allowed)}; "
             f"got {reprlib.repr(options)}"
         )
+    unknown = [key for key in options if key not in allowed]
+    if unknown:
+        raise ValueError(f"unknown reset option {unknown[0]!r}; allowed: {list(allowed)}")
     return dict(options)
 
 

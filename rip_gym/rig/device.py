@@ -259,17 +259,24 @@ class ProtocolDevice(Device):
         try:
             self._exchange(p.Message.PING, b"", OPEN_TIMEOUT)
             self._opened = True
+            reading = self._exchange(p.Message.CONFIG, p.config_payload(self.config.frame()))
         except RigError as err:
             said = self._heard.decode("ascii", "replace").strip()
-            self._close()
+            self._give_up()
             raise RigError(f"{err}; it said: {said!r}" if said and said.isprintable() else str(err)) from None
-        reading = self._exchange(p.Message.CONFIG, p.config_payload(self.config.frame()))
         if reading.flags & Flag.REFUSED:
-            self._close()
+            self._give_up()
             raise RigError(f"the device at {self.url} refused the configuration {self.config.frame()}: "
                            "are the encoder counts per revolution the rig's?")  # fmt: skip
 
+    def _give_up(self) -> None:
+        """Torque 0 to whatever holds the port (it may be a rig that failed a check), then close it."""
+        self.stop()
+        self._close()
+
     def _send(self, kind: int, payload: bytes) -> int:
+        if self.port is None:
+            raise RigError(f"the device at {self.url} is not open: open() it first")
         self.seq = (self.seq + 1) & 0xFFFF
         try:
             self.port.write(p.encode(kind, self.seq, payload))

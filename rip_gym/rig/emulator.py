@@ -24,7 +24,8 @@ no frame is dropped with a line saying why; the emulator then serves the next on
 listens on loopback unless told another address. A disconnected host leaves the torque as
 it was, as a serial cable does: the watchdog is what stops it.
 
-The log (``log=PATH``, CSV, written atomically when the emulator stops): one row a tick, with
+The log (``log=PATH``, CSV, written atomically when the emulator starts, its header only, so that
+a place it cannot write is refused then, and when it stops): one row a tick, with
 the device's clock: ``t`` (s), ``torque`` (applied, N·m), ``command`` (the last one received),
 ``counts1``, ``counts2``, the true ``theta1``, ``theta2`` (rad), ``flags`` and ``lateness``
 (s, how late the tick ran).
@@ -74,8 +75,9 @@ GARBAGE_LIMIT = 256
 LOG_COLUMNS = ("t", "torque", "command", "counts1", "counts2", "theta1", "theta2", "flags", "lateness")
 #: The plant's settings the emulator changes from the env's: a board samples faster than the host.
 PLANT_DEFAULTS = {"dt": 0.001, "substeps": 1}
-#: Seconds a refused connection is kept for its peer to read why.
-LINGER = 1.0
+#: Seconds a refused connection is kept for its peer to read why (a loaded host may take a
+#: second between connecting and its first frame).
+LINGER = 5.0
 #: A COMMAND this many periods after the one before is late.
 LATE_PERIODS = 1.5
 REFUSED_BUSY = b"rip-gym emulator: refused: another host controls this rig\n"
@@ -181,6 +183,10 @@ class Emulator:
         self.events = p.Flag(0)  # LATE, CRC and REFUSED: since the last STATE
         self.sent = 0
         self.rows: list[tuple[float, ...]] = []
+        try:  # its header now: a log that cannot be written is refused here, not lost at the stop
+            self.write_log()
+        except OSError as err:
+            raise OSError(err.errno, f"cannot write the log {settings.log}: {err.strerror}") from None
 
     def now(self) -> float:
         """The device's clock (s since it started)."""

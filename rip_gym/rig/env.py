@@ -18,6 +18,7 @@ import numpy as np
 
 from rip_gym.checks import real
 from rip_gym.envs.common import action_space, check_action, check_options, check_seed
+from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.rig.device import Device, DeviceConfig, Reading, make_device
 from rip_gym.rig.protocol import Flag, RigError
 from rip_gym.sim.plant import VELOCITY_BOUND
@@ -83,6 +84,11 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         How ``step`` holds the period: ``"spin"`` (default) waits for the period's boundary,
         see the notes; ``"none"`` reads at once after sending the command, for a caller that
         paces the loop itself (a device that does, or a wrapper's own timing).
+    params : str, PendulumParams, mapping or None
+        The host's model of the rig (:func:`rip_gym.model.params.get_params`: a preset, a
+        params file such as ``rip-gym identify --params-out`` writes, or overrides; None:
+        ``"default"``), for a policy that builds itself on a simulation of the rig (ILC's
+        trials; :meth:`simulated_kwargs`). The rig itself is not asked: its truth stays hidden.
 
     Notes
     -----
@@ -93,13 +99,16 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
     ``round_trip`` (s, request to answer), ``missed`` (deadlines missed this episode),
     ``flags`` (the device's :class:`~rip_gym.rig.protocol.Flag` since the last step),
     ``torque`` (N·m, what the device applied), ``bad_crc`` (frames from it dropped so far),
-    ``measured`` (θ1, θ2, θ̇1, θ̇2: the angles unwrapped, the velocity estimates), and
-    ``stop``, the reason, on a step that ends the episode at a limit (the arm's, a speed,
-    or the device's own). Torque 0 is sent on such a step, on any exception in a step or a
-    reset, and on ``close``.
+    ``measured`` (θ1, θ2, θ̇1, θ̇2: the angles unwrapped, the velocity estimates; ``reset``'s
+    info has it and the other readings' keys too), and ``stop``, the reason, on a step that
+    ends the episode at a safety stop (the arm's limit, a speed, the device's own limit or its
+    watchdog's torque 0). Torque 0 is sent on such a step, on any exception in a step or a
+    reset, and on ``close``. A device that cannot be opened, refuses, or dies raises
+    :class:`~rip_gym.rig.protocol.RigError` with the device's own words.
 
     ``reset`` sends torque 0, waits until the pendulum hangs still, and zeroes the encoders
-    there (hanging is θ2 = −π/2); ``reset(options={"zero": False})`` keeps the zero it had.
+    there (hanging is θ2 = −π/2); ``reset(options={"zero": False})`` keeps the zero it had
+    (another option is refused, as the simulated env refuses one).
     """
 
     metadata = {"render_modes": []}
@@ -123,6 +132,7 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         still_timeout: float = 60.0,
         max_episode_steps: int | None = None,
         hold: str = "spin",
+        params: str | PendulumParams | dict[str, float] | None = None,
     ) -> None:
         counts = tuple(encoder_counts) if isinstance(encoder_counts, (tuple, list)) else (encoder_counts,) * 2
         config = DeviceConfig(dt, watchdog, torque_limit, counts, timeout_periods)
@@ -137,6 +147,8 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         if hold not in HOLDS:
             raise ValueError(f"unknown hold {hold!r}; allowed: {', '.join(HOLDS)}")
         self.velocity_estimator, self.obs_mode, self.hold = velocity_estimator, obs_mode, hold
+        self.params = get_params(params)
+        self.reward_weights = reward_weights
         self.washout_cutoff = real("washout_cutoff", washout_cutoff, 0.0, strict=True)
         self.weights = np.array(reward_weight_values(reward_weights))
         self.arm_limit = None if arm_limit is None else real("arm_limit", arm_limit, 0.0, strict=True)
@@ -158,6 +170,20 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         observe_k(0.0, HANGING, 0.0, 0.0, OBS_MODES[self.obs_mode], np.empty_like(self._obs))
         reward_k(self.weights, 0.0, HANGING, 0.0, 0.0, 0.0)
         count_angle_k(0, self.counts[0])
+
+    def simulated_kwargs(self) -> dict[str, Any]:
+        """The simulated env's keywords of this rig as the host models it: the model's
+        parameters, the rig's period, torque limit, encoders, sensing and reward."""
+        return {
+            "params": self.params.as_dict(),
+            "dt": self.dt,
+            "torque_limit": self.torque_limit,
+            "encoder_counts": self.counts,
+            "velocity_estimator": self.velocity_estimator,
+            "washout_cutoff": self.washout_cutoff,
+            "obs_mode": self.obs_mode,
+            "reward_weights": self.reward_weights,
+        }
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -200,7 +226,6 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         th1, th2 = self._y
         reward = float(reward_k(self.weights, th1, th2, self._v[0], self._v[1], a))
         info = self._info(reading, period)
-        info["measured"] = np.array([th1, th2, *self._v])
         stop = self._limit(reading)
         if stop is not None:
             self.device.write(0.0)
@@ -246,6 +271,8 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         """Why the episode ends here, or None."""
         if reading.flags & Flag.LIMIT:
             return "the device's arm limit"
+        if reading.flags & Flag.WATCHDOG:
+            return f"the device's watchdog: no command for {self.device.config.watchdog * 1e3:g} ms, torque 0"
         if self.arm_limit is not None and abs(self._y[0]) > self.arm_limit:
             return f"arm angle {self._y[0]:.3f} rad beyond arm_limit {self.arm_limit:g}"
         fastest = int(np.argmax(np.abs(self._v)))
@@ -263,6 +290,7 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
             "torque": reading.torque,
             "device_us": reading.device_us,
             "bad_crc": getattr(self.device, "bad_crc", 0),
+            "measured": np.array([*self._y, *self._v]),
         }
 
     def _wait_still(self) -> Reading:
