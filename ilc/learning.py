@@ -240,9 +240,13 @@ def env_config(env: gym.Env) -> dict[str, Any]:
     parameters, dt, torque limit, velocity estimator and observation layout are set
     to the env's resolved values, so that :func:`learn` runs its trials on exactly
     this configuration (its :data:`DEFAULT_ENV` does not replace them) and the run
-    file stores them as plain JSON.
+    file stores them as plain JSON. A rig's are those of its simulation as the host
+    models it (``RigEnv.simulated_kwargs``: its ``params``, period, sensing), not the
+    rig's own keywords: the trials run on the model, the rig's truth is unknown.
     """
     base = env.unwrapped
+    if hasattr(base, "simulated_kwargs"):
+        return plain_json(base.simulated_kwargs())
     kwargs = dict(env.spec.kwargs) if env.spec is not None else {}
     kwargs.pop("render_mode", None)  # trials are not drawn
     kwargs.update(

@@ -282,7 +282,10 @@ def test_the_devices_watchdog_ends_the_episode_with_its_reason(rig):
     env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, watchdog=0.001, **QUICK)
     try:
         env.reset()
-        _, _, terminated, _, info = env.step(np.full(1, 0.2))
+        for _ in range(200):  # a loaded emulator may answer before its tick sees the watchdog
+            _, _, terminated, _, info = env.step(np.full(1, 0.2))
+            if terminated:
+                break
     finally:
         env.close()
     assert terminated and info["flags"] & Flag.WATCHDOG

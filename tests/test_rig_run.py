@@ -1,21 +1,32 @@
 """``rip-gym run`` (issue 18, item 4) on the emulated rig: the run logged as identify reads it,
-the timing report, and Ctrl-C: torque 0 on the rig within a period, exit 130, the log kept."""
+the timing report, and Ctrl-C: torque 0 on the rig within a period, exit 130, the log kept; every
+listed policy runs on the emulated rig, a rig that cannot be opened or dies is one line and exit 2,
+a safety stop exit 3, a row's torque the one applied after its sample (issue 27)."""
 
+import inspect
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
 
+import gymnasium as gym
 import minari  # the test extra installs it
 import numpy as np
 import pytest
 
-from rip_gym import ENV_ID
-
+from ilc.learning import env_config
+from rip_gym import ENV_ID, RIG_ENV_ID
+from rip_gym.cli.main import main
+from rip_gym.cli.run import SAFETY_STOP, steps_of
 from rip_gym.identification.runs import read_csv
-from rip_gym.rig.protocol import Flag
+from rip_gym.policies.base import PolicyUnavailable
+from rip_gym.policies.registry import make_policy, policy_names
+from rip_gym.rig.emulator import start_emulator
+from rip_gym.rig.env import RigEnv
+from rip_gym.rig.protocol import Flag, Message, RigError, encode
 
 
 def _default_sigint():
@@ -90,3 +101,152 @@ def test_ctrl_c_sends_torque_0_exits_130_and_keeps_the_log(start_rig, tmp_path, 
     stop = rows[moving + 1]
     assert stop["torque"] == 0.0 and not int(stop["flags"]) & Flag.WATCHDOG  # the host's, not the watchdog's
     assert stop["t"] - sent <= 0.005 + 0.001  # within a period (and the tick that applies it)
+
+
+# Issue 27: every listed policy runs, every failure is one line, a safety stop has its own status.
+
+
+def main_of(capsys, *args):
+    """``rip-gym ARGS`` in this process (its real code, against a real emulator): exit code, out, err."""
+    code = main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def error_lines(err):
+    """stderr's lines but the status line's updates and a learning's progress."""
+    lines = err.replace("\r", "\n").splitlines()
+    return [line for line in lines if line.strip() and not line.startswith(("t ", "ilc:"))]
+
+
+@pytest.mark.parametrize("name", policy_names())
+def test_every_listed_policy_runs_on_the_emulated_rig_or_is_refused_before(name, start_rig, tmp_path, capsys):
+    rig = start_rig()
+    code, out, err = main_of(capsys, "run", name, "--device", rig.url, "--seconds", "1", "--out", str(tmp_path),
+                             "--rig-arg", "still_time=0.1")  # fmt: skip
+    try:
+        make_policy(name, gym.make(ENV_ID))
+    except PolicyUnavailable as why:  # refused before the run, in one line, with the reason
+        assert code == 2 and error_lines(err) == [f"rip-gym run: error: {why}"], err
+        assert not (tmp_path / "run.csv").exists()
+        return
+    assert code == 0 and "Traceback" not in err, err
+    assert len(read_csv(tmp_path / "run.csv")) == 200
+
+
+def test_ilc_learns_on_the_hosts_model_of_the_rig_not_its_truth(start_rig, tmp_path):
+    rig = start_rig(env={"params": {"m2": 0.06}})  # hidden from the host
+    env = gym.make(RIG_ENV_ID, device=rig.url, params={"m2": 0.05})
+    assert env_config(env)["params"]["m2"] == 0.05
+    assert make_policy("ilc", env, verbose=False).info["learning_trials"] >= 1
+
+
+@pytest.mark.parametrize(
+    "device, words",
+    [
+        ("socket://127.0.0.1:1", "Connection refused"),
+        ("serial:///dev/rip-gym-no-such-port", "No such file or directory"),
+    ],
+)
+def test_a_device_that_cannot_be_opened_is_one_line_and_exit_2(device, words, tmp_path, capsys):
+    code, _, err = main_of(capsys, "run", "zero", "--device", device, "--out", str(tmp_path))
+    assert code == 2 and len(error_lines(err)) == 1 and words in err, err
+
+
+def test_an_emulator_serving_another_host_is_one_line_and_exit_2(start_rig, tmp_path, capsys):
+    rig = start_rig()
+    host = socket.create_connection(rig.url.removeprefix("socket://").split(":"))
+    try:
+        host.sendall(encode(Message.PING, 1))
+        host.recv(64)
+        code, _, err = main_of(capsys, "run", "zero", "--device", rig.url, "--out", str(tmp_path))
+    finally:
+        host.close()
+    assert code == 2 and len(error_lines(err)) == 1 and "another host controls this rig" in err, err
+
+
+def established(url):
+    """Whether a connection to the emulator at `url` is established (/proc/net/tcp, Linux)."""
+    port = int(url.rsplit(":", 1)[1])
+    rows = [line.split() for line in open("/proc/net/tcp").read().splitlines()[1:]]
+    return any(int(r[1].split(":")[1], 16) == port and r[3] == "01" for r in rows)
+
+
+@pytest.mark.parametrize("when", ["mid-run", "mid-reset"])
+def test_a_rig_killed_mid_run_or_mid_reset_is_one_line_and_exit_2_the_log_kept(when, start_rig, tmp_path):
+    rig = start_rig()
+    still = "0.1" if when == "mid-run" else "30"
+    process = rip_gym("run", "excite", "--device", rig.url, "--seconds", "30", "--out", str(tmp_path),
+                      "--rig-arg", f"still_time={still}")  # fmt: skip
+    try:
+        if when == "mid-run":
+            while "t " not in process.stderr.read(2):  # the first status line: it runs
+                pass
+        else:
+            while not established(rig.url):
+                time.sleep(0.05)
+            time.sleep(0.5)  # in the reset's wait for stillness
+        rig.process.kill()
+        _, err = process.communicate(timeout=60)
+    finally:
+        process.kill()
+        process.wait()
+    lines = error_lines(err)
+    assert process.returncode == 2 and "Traceback" not in err, err
+    assert lines[-1].startswith(f"rip-gym run: error: the device at {rig.url} ")
+    assert len(lines) == 1 if when == "mid-reset" else len(read_csv(tmp_path / "run.csv")) > 10
+
+
+@pytest.mark.parametrize(
+    "rig_arg, reason",
+    [("arm_limit=0.01", "arm angle 0.0"), ("watchdog=0.001", "the device's watchdog: no command for 1 ms")],
+)
+def test_a_safety_stop_exits_3_with_its_reason(rig_arg, reason, start_rig, tmp_path, capsys):
+    rig = start_rig()
+    code, _, err = main_of(capsys, "run", "excite", "--device", rig.url, "--seconds", "20", "--out", str(tmp_path),
+                           "--rig-arg", "still_time=0.1", "--rig-arg", rig_arg)  # fmt: skip
+    assert code == SAFETY_STOP == 3 and f"stopped: {reason}" in err, err
+    assert "3 a safety stop" in " ".join(main_of(capsys, "run", "--help")[1].split())
+
+
+def test_an_unknown_rig_arg_is_one_line(capsys):
+    code, _, err = main_of(capsys, "run", "zero", "--device", "socket://127.0.0.1:1", "--rig-arg", "nosuch=1")
+    assert code == 2 and error_lines(err) == [
+        "rip-gym run: error: unknown --rig-arg 'nosuch'; allowed: " + ", ".join(
+            k for k in inspect.signature(RigEnv).parameters if k not in ("device", "max_episode_steps"))
+    ]  # fmt: skip
+
+
+def test_an_emulator_log_that_cannot_be_written_is_refused_at_the_start(capsys):
+    code, _, err = main_of(capsys, "rig", "emulate", "--log", "/proc/rip-gym/emulator.csv")
+    assert code == 2 and error_lines(err) == [
+        "rip-gym rig: error: [Errno 2] cannot write the log /proc/rip-gym/emulator.csv: No such file or directory"
+    ]
+    with pytest.raises(RigError, match="cannot write the log /proc/rip-gym/emulator.csv"):
+        start_emulator(log="/proc/rip-gym/emulator.csv")
+
+
+@pytest.mark.parametrize("dt_ms", [5, 2, 1])
+def test_seconds_that_are_whole_periods_are_that_many_steps(dt_ms):
+    # every multiple of 1 ms up to 20 s, as the command line parses it from its decimal
+    for ms in range(1, 20_001):
+        assert steps_of(float(f"{ms / 1000}"), dt_ms / 1000) == -(-ms // dt_ms), ms
+    assert steps_of(0.5612, 0.005) == 113 and steps_of(0.0001, 0.005) == 1
+
+
+def test_a_rows_torque_is_the_one_the_rig_applies_after_its_sample(start_rig, tmp_path, stopped_log, capsys):
+    # The truth: the emulator's log of the torque it applied at each tick of its clock.
+    rig = start_rig()
+    code, _, err = main_of(capsys, "run", "excite", "--device", rig.url, "--seconds", "2", "--out", str(tmp_path),
+                           "--rig-arg", "still_time=0.1")  # fmt: skip
+    assert code == 0, err
+    header, *lines = [line for line in (tmp_path / "run.csv").read_text().splitlines() if not line.startswith("#")]
+    rows = dict(zip(header.split(","), np.loadtxt(lines, delimiter=",", ndmin=2).T))
+    ticks = stopped_log(rig)
+    t, applied = np.array([r["t"] for r in ticks]), np.array([r["torque"] for r in ticks])
+    sampled = rows["device_us"] * 1e-6  # the device's clock when each row's angles were sampled
+    # the torque applied over each row's period (from its sample to the next), at its middle
+    middle = applied[np.searchsorted(t, (sampled[:-1] + sampled[1:]) / 2)]
+    u = np.clip(rows["u"], -0.45, 0.45)  # as the rig saturates it
+    assert np.mean(np.isclose(middle, u[:-1], atol=1e-6)) > 0.9  # a loaded host's late steps aside
+    assert np.mean(np.isclose(middle[1:], u[:-2], atol=1e-6)) < 0.1  # not the row before's

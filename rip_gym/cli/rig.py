@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from rip_gym.cli.options import OneLineParser, add_examples, add_key_values, integer, real
+from rip_gym.cli.options import OneLineParser, add_examples, add_key_values, integer, output_file, real
 from rip_gym.envs.make import parse_env_overrides
 from rip_gym.rig.emulator import EmulatorSettings, listen_address, serve
 
@@ -55,7 +55,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     emulate.add_argument("--corrupt", type=_rate, default=0.0, help="rate of STATEs sent with a bit flipped")
     emulate.add_argument("--watchdog-ms", type=real(0.0), default=50.0,
                          help="torque 0 after this long without a COMMAND; a CONFIG sets another")
-    emulate.add_argument("--log", metavar="CSV", help="log of every tick, written when it stops")
+    emulate.add_argument("--log", metavar="CSV", type=output_file,
+                         help="log of every tick, written when it stops (a place it cannot write is refused at the start)")
     add_examples(emulate, *EXAMPLES)
     emulate.set_defaults(run=emulate_rig)
 
@@ -65,6 +66,6 @@ def emulate_rig(args: argparse.Namespace) -> int:
     settings = EmulatorSettings(
         listen=args.listen, env=parse_env_overrides(args.env), seed=args.seed, latency=args.latency_ms * 1e-3,
         jitter=args.jitter_ms * 1e-3, drop=args.drop, corrupt=args.corrupt, watchdog_ms=args.watchdog_ms,
-        log=args.log,
+        log=None if args.log is None else str(args.log),
     )  # fmt: skip
     return serve(settings)

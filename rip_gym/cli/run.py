@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import math
 import pathlib
 import sys
@@ -27,11 +28,21 @@ from rip_gym.envs.make import parse_overrides
 from rip_gym.identification.runs import Episode, Run, check_minari, write_csv, write_minari
 from rip_gym.policies.registry import make_policy
 from rip_gym.policies.base import warm_up
+from rip_gym.rig.env import RigEnv
+from rip_gym.rig.protocol import RigError
 
-__all__ = ["configure", "run_on_rig"]
+__all__ = ["EXIT_STATUSES", "SAFETY_STOP", "configure", "run_on_rig", "steps_of"]
 
 #: Status lines a second.
 STATUS_RATE = 4
+#: The exit status of a run that a safety stop ended (RigEnv's ``info["stop"]``).
+SAFETY_STOP = 3
+EXIT_STATUSES = (
+    "exit status: 0 the run lasted its --seconds; 2 a usage error, or a rig that cannot be opened, "
+    f"refuses or dies (one line, the device's words); {SAFETY_STOP} a safety stop (the arm limit, a speed "
+    "limit, the device's own limit or watchdog: torque 0, the reason printed, the log kept); 130 Ctrl-C "
+    "(torque 0, the log kept); 1 a crash"
+)
 #: The keywords that the rig's env and the simulated env share, with the same meaning.
 SENSING = ("dt", "torque_limit", "encoder_counts", "velocity_estimator", "washout_cutoff", "obs_mode", "reward_weights")
 
@@ -43,6 +54,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "line; write the run as the CSV that rip-gym identify reads (t,u,theta1,theta2,device_us,flags), "
         "a plot and, with --minari, a Minari dataset, and print the loop's timing. Ctrl-C sends torque 0 and keeps the log up to the last sample."
     )
+    parser.epilog = EXIT_STATUSES
     add_policy(parser, f"registered policy: {policies_help()}")
     parser.add_argument("--device", required=True, metavar="URL",
                         help="socket://HOST:PORT, serial:///dev/ttyACM0?baud=921600 or a plugin's NAME://...")
@@ -65,38 +77,76 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def run_on_rig(args: argparse.Namespace) -> int:
-    """Run the policy of `args` on its rig; returns the exit code (130 after Ctrl-C)."""
-    from rip_gym.plotting import plot_trajectory
+    """Run the policy of `args` on its rig; returns the exit code (:data:`EXIT_STATUSES`).
 
+    Raises
+    ------
+    RigError
+        If the rig cannot be opened, refuses, or dies (after what was logged is written).
+    """
     name = chosen_policy(args)
     if args.minari:
         check_minari(args.minari)  # before the rig moves: a taken name or a missing extra loses no run
-    rig_kwargs = parse_overrides(args.rig_arg, "--rig-arg", "arm_limit=3.0")
-    dt = rig_kwargs.get("dt", 0.005)
-    steps = max(1, math.ceil(args.seconds / dt))
+    rig_kwargs = rig_arguments(args.rig_arg)
+    steps = steps_of(args.seconds, rig_kwargs.get("dt", 0.005))
     env = gym.make(rip_gym.RIG_ENV_ID, device=args.device, max_episode_steps=steps, **rig_kwargs)
     policy = make_policy(name, env, **parse_overrides(args.policy_arg, "--policy-arg", "params='rig.json'"))
-    log, code = _Log(env.unwrapped.dt), 0
+    log, code, failure = _Log(env.unwrapped.dt), 0, None
     try:
-        _loop(env, policy, steps, log)
+        stop = _loop(env, policy, steps, log)
+        code = 0 if stop is None else SAFETY_STOP
     except KeyboardInterrupt:  # torque 0 was sent by the device's handler; what was run is kept
-        print("\ninterrupted: torque 0 sent", file=sys.stderr)
+        log.end_status()
+        print("interrupted: torque 0 sent", file=sys.stderr)
         code = 130
         if log.episode.truncations:  # the episode ends at its last sample, cut short
             log.episode.truncations[-1] = True
+    except RigError as err:  # the device died or refused: what was run is kept, then the error
+        log.end_status()
+        failure = err
     finally:
         env.close()
-    out = pathlib.Path(args.out)
-    if log.rows:
-        run = log.run(name)
-        print(f"\nlog: {write_csv(run, out / 'run.csv', log.device_columns())}")
-        plot = plot_trajectory(run.t, log.states(), run.u, out / "run.png", title=f"rip-gym run: {name}")
-        print(f"plot: {plot}")
-        print(log.report())
-        if args.minari:
-            dataset = write_minari(args.minari, [log.episode], env, _simulated(env), algorithm_name=name)
-            print(f"Minari dataset {dataset.id}: {dataset.total_steps} steps")
+    _save(log, name, args, env)
+    if failure is not None:
+        raise failure
     return code
+
+
+def _save(log: _Log, name: str, args: argparse.Namespace, env: gym.Env) -> None:
+    """Write what was logged (a run is 2 samples at least), its plot, its timing and its dataset."""
+    from rip_gym.plotting import plot_trajectory
+
+    if len(log.rows) == 1:
+        print("no log: the run stopped at its first sample", file=sys.stderr)
+    if len(log.rows) < 2:
+        return
+    out = pathlib.Path(args.out)
+    run = log.run(name)
+    print(f"\nlog: {write_csv(run, out / 'run.csv', log.device_columns())}")
+    plot = plot_trajectory(run.t, log.states(), run.u, out / "run.png", title=f"rip-gym run: {name}")
+    print(f"plot: {plot}")
+    print(log.report())
+    if args.minari:
+        dataset = write_minari(args.minari, [log.episode], env, _simulated(env), algorithm_name=name)
+        print(f"Minari dataset {dataset.id}: {dataset.total_steps} steps")
+
+
+def steps_of(seconds: float, dt: float) -> int:
+    """The periods of `dt` that cover `seconds` (at least one): a whole multiple of `dt`, up
+    to the rounding of the decimals both were given in, is that many, not one more."""
+    periods = seconds / dt
+    whole = round(periods)
+    return max(1, whole if math.isclose(periods, whole, rel_tol=1e-9) else math.ceil(periods))
+
+
+def rig_arguments(items: list[str]) -> dict[str, Any]:
+    """RigEnv's keywords of ``--rig-arg`` items, or a ValueError naming those allowed."""
+    kwargs = parse_overrides(items, "--rig-arg", "arm_limit=3.0")
+    allowed = [k for k in inspect.signature(RigEnv).parameters if k not in ("device", "max_episode_steps")]
+    unknown = [k for k in kwargs if k not in allowed]
+    if unknown:
+        raise ValueError(f"unknown --rig-arg {unknown[0]!r}; allowed: {', '.join(allowed)}")
+    return kwargs
 
 
 def _simulated(env: gym.Env) -> gym.envs.registration.EnvSpec:
@@ -105,24 +155,29 @@ def _simulated(env: gym.Env) -> gym.envs.registration.EnvSpec:
     return dataclasses.replace(gym.spec(rip_gym.ENV_ID), kwargs=sensing, max_episode_steps=env.spec.max_episode_steps)
 
 
-def _loop(env: gym.Env, policy: Any, steps: int, log: _Log) -> None:
+def _loop(env: gym.Env, policy: Any, steps: int, log: _Log) -> str | None:
+    """Run the episode; the reason of its safety stop, or None."""
     warm_up(policy, env.unwrapped.obs_mode)
-    obs, _ = env.reset()
+    obs, info = env.reset()
     log.episode = Episode(None, [obs])
     shown = time.perf_counter()
     for k in range(steps):
         start = time.perf_counter()
         action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
         log.compute.append(time.perf_counter() - start)
+        sample = info  # the reading the command is taken on: a row is a sample and the torque from it
         obs, reward, terminated, truncated, info = env.step(action)
-        log.add(float(np.clip(action[0], -1, 1)) * env.unwrapped.torque_limit, info)
+        log.add(float(np.clip(action[0], -1, 1)) * env.unwrapped.torque_limit, sample, info)
         log.episode.add(obs, action, reward, terminated, truncated, info["torque"])
         if time.perf_counter() - shown > 1.0 / STATUS_RATE:
             shown = time.perf_counter()
-            print(f"\r{log.status()}", end="", file=sys.stderr, flush=True)
+            log.show_status()
         if terminated or truncated:
-            print(f"\nstopped: {info.get('stop', 'the episode ended')}", file=sys.stderr)
-            return
+            log.end_status()
+            stop = info.get("stop")
+            print(f"stopped: {stop or 'the episode ended'}", file=sys.stderr)
+            return stop
+    return None
 
 
 class _Log:
@@ -136,12 +191,25 @@ class _Log:
         self.compute: list[float] = []
         self.missed = 0
         self.episode = Episode(None, [])
+        self.status_shown = False
 
-    def add(self, torque: float, info: dict) -> None:
-        self.rows.append((torque, *info["measured"], info["device_us"], int(info["flags"])))
-        self.periods.append(info["period"])
-        self.round_trips.append(info["round_trip"])
-        self.missed = info["missed"]
+    def add(self, torque: float, sample: dict, after: dict) -> None:
+        """A row: the `torque` commanded on the reading `sample` (its info), applied until the
+        next; the step's timing from its info `after`."""
+        self.rows.append((torque, *sample["measured"], sample["device_us"], int(sample["flags"])))
+        self.periods.append(after["period"])
+        self.round_trips.append(after["round_trip"])
+        self.missed = after["missed"]
+
+    def show_status(self) -> None:
+        print(f"\r{self.status()}", end="", file=sys.stderr, flush=True)
+        self.status_shown = True
+
+    def end_status(self) -> None:
+        """End the status line, so that what follows is a line of its own."""
+        if self.status_shown:
+            print(file=sys.stderr)
+            self.status_shown = False
 
     def status(self) -> str:
         u, th1, th2 = self.rows[-1][:3]
@@ -151,7 +219,7 @@ class _Log:
         return f"t {len(self.rows) * self.dt:6.2f} s  {angles}  u {u:+.3f} N·m  {loop}"
 
     def run(self, name: str) -> Run:
-        """The log as a run: the torque commanded at each sample (held to the next), the angles then."""
+        """The log as a run: the angles of each sample and the torque commanded on it (held to the next)."""
         data = np.array(self.rows)
         t = np.arange(len(data)) * self.dt  # the periods' grid; device_us has the device's own clock
         return Run(t, data[:, 0], data[:, 1], data[:, 2], settings={"policy": name, "dt": f"{self.dt:g}"})
