@@ -43,8 +43,6 @@ EXIT_STATUSES = (
     "limit, the device's own limit or watchdog: torque 0, the reason printed, the log kept); 130 Ctrl-C "
     "(torque 0, the log kept); 1 a crash"
 )
-#: The keywords that the rig's env and the simulated env share, with the same meaning.
-SENSING = ("dt", "torque_limit", "encoder_counts", "velocity_estimator", "washout_cutoff", "obs_mode", "reward_weights")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -150,9 +148,9 @@ def rig_arguments(items: list[str]) -> dict[str, Any]:
 
 
 def _simulated(env: gym.Env) -> gym.envs.registration.EnvSpec:
-    """The simulated env with `env`'s sensing, period, reward and time limit: a rig's run's eval env."""
-    sensing = {key: value for key, value in env.spec.kwargs.items() if key in SENSING}
-    return dataclasses.replace(gym.spec(rip_gym.ENV_ID), kwargs=sensing, max_episode_steps=env.spec.max_episode_steps)
+    """The simulated env of `env`'s model, with its sensing, period, reward and time limit: a rig's run's eval env."""
+    kwargs = env.unwrapped.simulated_kwargs()
+    return dataclasses.replace(gym.spec(rip_gym.ENV_ID), kwargs=kwargs, max_episode_steps=env.spec.max_episode_steps)
 
 
 def _loop(env: gym.Env, policy: Any, steps: int, log: _Log) -> str | None:
