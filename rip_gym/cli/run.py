@@ -115,7 +115,7 @@ def _save(log: _Log, name: str, args: argparse.Namespace, env: gym.Env) -> None:
     from rip_gym.plotting import plot_trajectory
 
     if len(log.rows) == 1:
-        print("no log: the run stopped at its first sample", file=sys.stderr)
+        print("\nlog: none (a run is 2 samples at least; it stopped at its first)")
     if len(log.rows) < 2:
         return
     out = pathlib.Path(args.out)
