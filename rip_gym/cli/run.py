@@ -31,7 +31,7 @@ from rip_gym.policies.base import warm_up
 from rip_gym.rig.env import RigEnv
 from rip_gym.rig.protocol import RigError
 
-__all__ = ["EXIT_STATUSES", "SAFETY_STOP", "configure", "run_on_rig", "steps_of"]
+__all__ = ["EXIT_STATUSES", "SAFETY_STOP", "configure", "rig_arguments", "run_on_rig", "steps_of"]
 
 #: Status lines a second.
 STATUS_RATE = 4
