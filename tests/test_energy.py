@@ -8,6 +8,7 @@ import pytest
 
 import rip_gym  # noqa: F401  (registers the env)
 from rip_gym.cli.main import main
+from rip_gym.model.angles import wrap
 from rip_gym.model.dynamics import energy, mass_matrix
 from rip_gym.model.params import get_params
 from rip_gym.policies import HybridPolicy, make_policy
@@ -115,6 +116,44 @@ def test_bad_gains_raise(env, kwargs):
         EnergySwingUp(env, **kwargs)
 
 
+def test_arm_travel_adds_a_critically_damped_spring_full_torque_at_the_travel(env):
+    policy = EnergySwingUp(env, arm_travel=1.5)
+    th1, w1 = 0.4, -2.0
+    c = 0.45 / 1.5
+    d = 2 * np.sqrt(c * mass_matrix(DOWN, P)[0, 0])  # the arm's inertia, the pendulum hanging
+    # upright at rest: E = E_up, so the pumping adds nothing and the arm term is the torque
+    assert policy.act(np.array([th1, UP, w1, 0.0])) == pytest.approx(-c * th1 - d * w1)
+    assert policy.act(np.array([1.5, UP, 0.0, 0.0])) == pytest.approx(-0.45)
+    assert EnergySwingUp(env).act(np.array([th1, UP, w1, 0.0])) == 0.0
+
+
+def largest_arm_angle_and_swing_up(policy, seed, steps=600):
+    """max |θ1| (rad) over `steps` steps of the default env from `seed`, and whether it ends upright."""
+    env = gym.make("RotaryInvertedPendulum-v1")
+    obs, info = env.reset(seed=seed)
+    largest = 0.0
+    for k in range(steps):
+        action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
+        obs, *_, info = env.step(action)
+        largest = max(largest, abs(info["state"][0]))
+    env.close()
+    return largest, abs(wrap(info["state"][1] - UP)) < 0.2
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_arm_travel_keeps_the_arm_within_it_and_still_swings_up(env, seed):
+    free, up = largest_arm_angle_and_swing_up(make_policy("energy", env), seed)
+    assert free > 1.5 and up  # the free arm goes beyond the travel asked for below
+    held, up = largest_arm_angle_and_swing_up(make_policy("energy", env, arm_travel=1.5), seed)
+    assert held < 1.5 and up
+
+
+@pytest.mark.parametrize("travel", [-1.0, 0.0, float("nan"), float("inf"), 4.0, "1.5"])
+def test_bad_arm_travel_raises_naming_it(env, travel):
+    with pytest.raises(ValueError, match=r"arm_travel must be .* > 0 and <= 3\.14159"):
+        make_policy("energy", env, arm_travel=travel)
+
+
 def test_the_energy_rises_from_hanging(env):
     """Alone (no balancer), the law takes E from −2 MGL to within 10 % of E_up."""
     policy = EnergySwingUp(env)
@@ -140,3 +179,11 @@ def test_cli_evaluate_energy_swings_up_every_episode(tmp_path, capsys):
     assert "5/5 (100%)" in capsys.readouterr().out
     report = json.loads(out.read_text())
     assert all(e["swung_up"] and e["swing_up_time"] < 1.0 for e in report["episodes"])
+
+
+def test_a_hybrid_that_cannot_be_told_the_travel_refuses_it(env):
+    from rip_gym.policies.base import ZeroPolicy
+    from rip_gym.policies.hybrid import make_hybrid
+
+    with pytest.raises(ValueError, match="cannot be told the arm's travel"):
+        make_hybrid(ZeroPolicy)(env, arm_travel=1.5)

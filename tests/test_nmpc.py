@@ -7,12 +7,16 @@ import pytest
 
 import rip_gym
 from nmpc import NMPCPolicy, equilibrium_input
+from nmpc.hybrid import TRAVEL_SHARE
 from nmpc.receding import shift_k
 from rip_gym.model.angles import wrap
 from rip_gym.model.discrete import rollout, terminal_sensitivity
 from rip_gym.model.dynamics import UPRIGHT, mass_matrix, momenta
 from rip_gym.model.params import get_params
 from rip_gym.model.shooting import horizon_steps, momentum_weight, newton_direction, newton_step, penalty
+from rip_gym.policies.balancer import STATE_MAX, LQRBalancer
+from rip_gym.policies.registry import make_policy
+from test_energy import largest_arm_angle_and_swing_up
 
 DT = 0.005
 K = get_params("default").packed()
@@ -360,3 +364,35 @@ def test_the_step_size_rule_wants_a_strict_decrease():
     assert search((1.0,), 1.0, 1.0, 2.0**-10) == (0.0, 1.0, 11)  # none accepted: all 11 halvings tried
     assert search((0.999,), 1.0, 1.0, 2.0**-10) == (1.0, 0.999, 1)  # a decrease is taken at once
     assert search((float("nan"),), 1.0, 1.0, 0.25)[0] == 0.0  # a NaN is no decrease
+
+
+# --- NMPC + balancer told the arm's travel ----------------------------------------------
+
+#: Seeds of the default env on which the free arm goes beyond 1.5 rad.
+SEEDS_BEYOND = [1, 4, 6]
+
+
+def test_arm_travel_weighs_the_arm_in_the_balancer_and_nothing_else():
+    env = make_env()
+    told, free = make_policy("nmpc", env, arm_travel=1.5), make_policy("nmpc", env)
+    expected = LQRBalancer(env, state_max=(1.5 / TRAVEL_SHARE, *STATE_MAX[1:]))
+    np.testing.assert_array_equal(told.balancer.K, expected.K)
+    np.testing.assert_array_equal(free.balancer.K, LQRBalancer(env).K)
+    assert repr(told.swing_up) == repr(free.swing_up)
+    own = make_policy("nmpc", env, arm_travel=1.5, balancer={"state_max": (1.0, 0.05, 10.0, 5.0)})
+    np.testing.assert_array_equal(own.balancer.K, LQRBalancer(env, state_max=(1.0, 0.05, 10.0, 5.0)).K)
+
+
+@pytest.mark.parametrize("seed", SEEDS_BEYOND)
+def test_arm_travel_keeps_the_arm_within_it_and_still_swings_up(seed):
+    env = make_env()
+    free, up = largest_arm_angle_and_swing_up(make_policy("nmpc", env), seed)
+    assert free > 1.5 and up  # the free arm goes beyond the travel asked for below
+    held, up = largest_arm_angle_and_swing_up(make_policy("nmpc", env, arm_travel=1.5), seed)
+    assert held < 1.5 and up
+
+
+@pytest.mark.parametrize("travel", [-1.0, 0.0, np.nan, np.inf, "1.5"])
+def test_bad_arm_travel_raises_naming_it(travel):
+    with pytest.raises(ValueError, match=r"arm_travel must be .* > 0"):
+        make_policy("nmpc", make_env(), arm_travel=travel)

@@ -44,16 +44,32 @@ bang-bang) pumps too gently: E settles on a limit cycle near −17 mJ, where the
 torques' pumping no longer beats the disturbance terms above, and swings up 0 of 20.
 The arm is left free (it peaks at 10 rad/s, which the balancer takes);
 :data:`ARM_DAMPING`, a term −d θ̇1, is there for plants whose arm winds up, off by default.
+
+The arm's travel. Left free, the kick leaves the arm moving at 2-3 rad/s when the balancer
+catches the pendulum, and the balancer stops it only 1-1.5 rad further: 1.9-2.8 rad of
+|θ1| (the rigs page measures it). ``arm_travel`` L adds a spring and a damper on the arm::
+
+    − c θ1 − d_c θ̇1,    c = u_max / L,    d_c = 2 √(c m11),   m11 the arm's inertia, pendulum hanging
+
+the full torque pulling the arm back at the travel's edge, critically damped on the
+arm's inertia; it acts only while pumping, and the pendulum's energy law makes up for the
+arm's acceleration. On the simulated env with the rig's settings (20 seeds), L = 1.5 rad
+holds |θ1| within 1.0-1.3 rad, and the swing-up takes as long (see the rigs page). The
+observation wraps θ1 to [−π, π), so a travel beyond π rad cannot be told.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
+from typing import Any
 
 import gymnasium as gym
 import numba
 import numpy as np
 
+from rip_gym.checks import real
+from rip_gym.model.dynamics import mass_k
 from rip_gym.model.elementary import sin
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import BatchPolicy
@@ -69,6 +85,7 @@ __all__ = [
     "make_energy_hybrid",
     "pendulum_energy",
     "pumping_direction",
+    "tell_travel",
 ]
 
 #: Energy gain k (N·m/J): bang-bang until |E − E_up| < u_max/k = 4.5 mJ; 30-300 all
@@ -92,16 +109,17 @@ def pumping_direction(theta2: float, theta2_dot: float) -> float:
 
 @numba.njit(cache=True)
 def energy_row_k(consts, state):
-    """The law's torque (N·m) for one measured state; ``consts`` = (m22, m2 g lc2, k, d, u_max).
+    """The law's torque (N·m) for one measured state; ``consts`` = (m22, m2 g lc2, k, d, c, u_max),
+    c the arm's stiffness (N·m/rad, 0 without ``arm_travel``).
 
     The arithmetic is :func:`pendulum_energy`'s and :func:`pumping_direction`'s, in their
     order, so the two give the same bits.
     """
-    m22, mgl, gain, damping, saturation = consts
-    th2, w1, w2 = state[1], state[2], state[3]
+    m22, mgl, gain, damping, stiffness, saturation = consts
+    th1, th2, w1, w2 = state[0], state[1], state[2], state[3]
     energy = 0.5 * m22 * w2 * w2 + mgl * (sin(th2) - 1.0)
     direction = -1.0 if w2 * sin(th2) < 0.0 else 1.0
-    u = gain * (0.0 - energy) * direction - damping * w1
+    u = gain * (0.0 - energy) * direction - damping * w1 - stiffness * th1
     return min(max(u, -saturation), saturation)
 
 
@@ -122,7 +140,7 @@ def energy_hybrid_k(hconsts, hrows, bconsts, brows, consts, states, starts, torq
 
 
 class EnergySwingUp(BatchPolicy):
-    """Åström–Furuta energy pumping: ``u = sat(k (E_up − E) sgn(θ̇2 sin θ2) − d θ̇1)``.
+    """Åström–Furuta energy pumping: ``u = sat(k (E_up − E) sgn(θ̇2 sin θ2) − d θ̇1 − c θ1)``.
 
     Parameters
     ----------
@@ -136,11 +154,15 @@ class EnergySwingUp(BatchPolicy):
         d (N·m·s/rad), default :data:`ARM_DAMPING`.
     saturation : float or None
         Torque bound (N·m); None: the env's torque limit.
+    arm_travel : float or None
+        The arm's travel L (rad, in (0, π]): a spring c = saturation / L and a critical
+        damper on the arm while pumping (the module's docstring); None (default): c = 0.
 
     Raises
     ------
     ValueError
-        For a gain that is not > 0, a negative damping or saturation not > 0.
+        For a gain that is not > 0, a negative damping, saturation not > 0, or an
+        arm_travel outside (0, π] (NaN included).
     """
 
     #: Its compiled hand-over to the balancer, for :class:`~rip_gym.policies.hybrid.HybridPolicy`.
@@ -153,6 +175,7 @@ class EnergySwingUp(BatchPolicy):
         gain: float = GAIN,
         arm_damping: float = ARM_DAMPING,
         saturation: float | None = None,
+        arm_travel: float | None = None,
     ) -> None:
         super().__init__(env)
         self.params = get_params(params)
@@ -169,7 +192,12 @@ class EnergySwingUp(BatchPolicy):
         p = self.params
         # m22 and m2 g lc2 as pendulum_energy computes them, so the kernel rounds alike.
         m22, mgl = p.m2 * p.lc2 * p.lc2 + p.I11_2, p.m2 * p.g * p.lc2
-        self._consts = (m22, mgl, self.gain, self.arm_damping, self.saturation)
+        self.arm_travel = None if arm_travel is None else real("arm_travel", arm_travel, 0.0, high=math.pi, strict=True)
+        self.arm_stiffness, damping = 0.0, self.arm_damping
+        if self.arm_travel is not None:
+            self.arm_stiffness = self.saturation / self.arm_travel
+            damping += 2.0 * math.sqrt(self.arm_stiffness * mass_k(p.packed(), -math.pi / 2)[0])
+        self._consts = (m22, mgl, self.gain, damping, self.arm_stiffness, self.saturation)
         self.reset()
 
     def _kernel_data(self, thread: int) -> tuple:
@@ -182,9 +210,17 @@ class EnergySwingUp(BatchPolicy):
     def __repr__(self) -> str:
         return (
             f"EnergySwingUp(gain={self.gain:g}, arm_damping={self.arm_damping:g}, "
-            f"saturation={self.saturation:g})"
+            f"saturation={self.saturation:g}"
+            + ("" if self.arm_travel is None else f", arm_travel={self.arm_travel:g}")
+            + ")"
         )
 
 
-#: Energy pumping handing over to the LQR balancer (the registry's ``"energy"``).
-make_energy_hybrid = make_hybrid(EnergySwingUp)
+def tell_travel(arm_travel: float, swing_up: dict[str, Any], balancer: dict[str, Any]) -> None:
+    """The hybrid's ``arm_travel`` is the pumping's (:class:`EnergySwingUp`); the balancer is left as it is."""
+    swing_up["arm_travel"] = arm_travel
+
+
+#: Energy pumping handing over to the LQR balancer (the registry's ``"energy"``); its
+#: ``arm_travel`` is :class:`EnergySwingUp`'s.
+make_energy_hybrid = make_hybrid(EnergySwingUp, tell_travel)

@@ -62,6 +62,7 @@ __all__ = [
     "SWING",
     "SWING_UP",
     "CaptureRegion",
+    "TravelRule",
     "HybridPolicy",
     "hybrid_reset_row_k",
     "hybrid_turn_k",
@@ -345,7 +346,12 @@ def _fused_kernel(swing_up: Policy) -> Callable[..., None] | None:
     return getattr(swing_up, "hybrid_kernel", None) if swing_up.batched else None
 
 
-def make_hybrid(swing_up_policy: Callable[..., Policy]) -> Callable[..., HybridPolicy]:
+#: ``tell(arm_travel, swing_up, balancer)``: writes what the arm's travel (rad) means for a
+#: hybrid into the keyword mappings of its swing-up and its balancer (:func:`make_hybrid`).
+TravelRule = Callable[[float, dict[str, Any], dict[str, Any]], None]
+
+
+def make_hybrid(swing_up_policy: Callable[..., Policy], travel: TravelRule | None = None) -> Callable[..., HybridPolicy]:
     """A factory ``(env, **kwargs) -> HybridPolicy`` around a swing-up policy class.
 
     A swing-up outside ``rip_gym`` (a plugin's) builds its factory in its own package,
@@ -353,13 +359,18 @@ def make_hybrid(swing_up_policy: Callable[..., Policy]) -> Callable[..., HybridP
 
     The factory takes ``env`` and, by keyword: ``params`` (the model of both policies;
     left to their defaults if None), ``swing_up`` and ``balancer`` (mappings of keyword
-    arguments of each), ``capture`` and ``release`` (of :class:`HybridPolicy`).
+    arguments of each), ``capture`` and ``release`` (of :class:`HybridPolicy`), and
+    ``arm_travel`` (rad; None: not told), which `travel` turns into the parts' keywords.
 
     Parameters
     ----------
     swing_up_policy : callable
         ``(env, **kwargs) -> Policy``, e.g. a :class:`~rip_gym.policies.base.Policy` subclass.
+    travel : TravelRule or None
+        How the hybrid is told the arm's travel; None: a factory given ``arm_travel``
+        raises ValueError.
     """
+    name = f"{swing_up_policy.__module__}.{swing_up_policy.__qualname__}"
 
     def factory(
         env: gym.Env,
@@ -368,12 +379,16 @@ def make_hybrid(swing_up_policy: Callable[..., Policy]) -> Callable[..., HybridP
         balancer: Mapping[str, Any] | None = None,
         capture: CaptureRegion | Mapping[str, float] = DEFAULT_CAPTURE,
         release: float = DEFAULT_RELEASE,
+        arm_travel: float | None = None,
     ) -> HybridPolicy:
         shared = {} if params is None else {"params": params}
-        swing = swing_up_policy(env, **{**shared, **(swing_up or {})})
-        return HybridPolicy(swing, LQRBalancer(env, **{**shared, **(balancer or {})}), capture, release)
+        swing_kw, balancer_kw = {**shared, **(swing_up or {})}, {**shared, **(balancer or {})}
+        if arm_travel is not None:
+            if travel is None:
+                raise ValueError(f"the hybrid of {name} cannot be told the arm's travel: leave arm_travel out")
+            travel(arm_travel, swing_kw, balancer_kw)
+        return HybridPolicy(swing_up_policy(env, **swing_kw), LQRBalancer(env, **balancer_kw), capture, release)
 
-    name = f"{swing_up_policy.__module__}.{swing_up_policy.__qualname__}"
     factory.__name__ = factory.__qualname__ = f"make_hybrid({name})"
     factory.__doc__ = f"HybridPolicy of {name} and the LQR balancer; see make_hybrid."
     return factory
