@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from experiments import (
+    arm_travel,
     common,
     episodes,
     ilc_common,
@@ -223,3 +224,22 @@ def test_nmpc_robust_holds_the_experiment_plant():
                       progress=False)  # fmt: skip
     assert report["aggregate"]["swung_up"] >= 9  # issue 19's goal: >= 90 %
     assert report["aggregate"]["velocity_error_capture"] < 0.3
+
+
+@pytest.mark.parametrize("backend", ["sim", "rig"])
+def test_arm_travel_records_the_arm_and_resumes_from_its_cache(tmp_path, backend):
+    """No torque from hanging at rest leaves the arm at 0 on either backend; the energy swing-up's
+    figure is the largest |θ1| of its own trace; a second run reads every run from the cache."""
+    argv = ["--backends", backend, "--seeds", "2", "--duration", "0.3", "--policies", "zero,energy", "--out", str(tmp_path)]
+    rows = {row["policy"]: row for row in arm_travel.main(argv)}
+    assert rows["zero"]["max_abs_theta1"] == 0.0 and rows["zero"]["runs"] == 2
+    runs = [json.loads(p.read_text())["result"] for p in sorted((tmp_path / "runs").glob(f"{backend}-energy-*.json"))]
+    assert len(runs) == 2 and all(len(run["theta1"]) == 61 for run in runs)  # 60 steps and the start
+    largest = max(max(abs(a) for a in run["theta1"]) for run in runs)
+    assert rows["energy"]["max_abs_theta1"] == pytest.approx(largest, abs=1e-5)  # the trace keeps 5 decimals
+    assert rows["energy"]["max_abs_theta1"] > 0.5  # the kick moves the arm
+    stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").iterdir()}
+    assert arm_travel.main(argv) == list(rows.values())
+    assert {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").iterdir()} == stamps
+    assert header(tmp_path / "arm_travel.csv") == list(arm_travel.COLUMNS)
+    assert (tmp_path / "arm_travel.png").stat().st_size > 0
