@@ -54,7 +54,7 @@ catches the pendulum, and the balancer stops it only 1-1.5 rad further: 1.9-2.8 
 the full torque pulling the arm back at the travel's edge, critically damped on the
 arm's inertia; it acts only while pumping, and the pendulum's energy law makes up for the
 arm's acceleration. On the simulated env with the rig's settings (20 seeds), L = 1.5 rad
-holds |θ1| within 1.0-1.3 rad, and the swing-up takes as long (see the rigs page). The
+holds |θ1| within 1.10-1.44 rad, and the swing-up takes as long (see the rigs page). The
 observation wraps θ1 to [−π, π), so a travel beyond π rad cannot be told.
 """
 
