@@ -2,6 +2,7 @@
 sensor_delay, torque_lag and pushes, held against their definitions."""
 
 import math
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -169,8 +170,13 @@ def test_the_sb3_adapter_reports_the_pushes_of_the_single_env():
 def test_the_new_keywords_pass_gymnasiums_check_env():
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make(rip_gym.ENV_ID, action_delay=0.007, sensor_delay=DT, torque_lag=0.01, **_push_env())
-    check_env(env.unwrapped, skip_render_check=True)
+    keywords = {"action_delay": 0.007, "sensor_delay": DT, "torque_lag": 0.01}
+    env = gym.make(rip_gym.ENV_ID, **keywords, **_push_env())
+    sim = env.unwrapped.sim
+    assert {key: getattr(sim, key) for key in keywords} == keywords and sim.pushes["rate"] == (4.0, 4.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # check_env reports what is not an outright failure as a warning
+        check_env(env.unwrapped, skip_render_check=True)
 
 
 @pytest.mark.parametrize(

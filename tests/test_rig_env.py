@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -45,7 +46,9 @@ def rig(start_rig):
 def test_check_env_passes(rig):
     env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, **QUICK)
     try:
-        check_env(env.unwrapped)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # check_env reports what is not an outright failure as a warning
+            check_env(env.unwrapped)
         assert env.action_space == gym.make(rip_gym.ENV_ID).action_space
         assert env.observation_space == gym.make(rip_gym.ENV_ID).observation_space
     finally:

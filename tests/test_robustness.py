@@ -1,6 +1,7 @@
 """``rip-gym robustness``: the scores' rules, the sweeps' levels, and a small grid run end to end."""
 
 import csv
+import dataclasses
 import inspect
 import json
 import math
@@ -11,6 +12,7 @@ import pytest
 
 from rip_gym.evaluation import robustness as rb
 from rip_gym.evaluation.compare import check_scenario
+from rip_gym.envs.make import make_env
 from rip_gym.sim.simulator import Simulator
 
 UP = math.pi / 2
@@ -207,11 +209,34 @@ def test_the_compute_budget_is_measured_and_not_in_the_overall_score():
 # --- with the env's delay, lag and pushes (issue 17, item 1) -----------------------------
 
 
+def _held(held, value):
+    """Whether an env holds a scenario's `value`: a number it keeps as a range is (v, v)."""
+    if isinstance(value, dict):
+        return all(_held(held[key], v) for key, v in value.items())
+    return held == value or held == (value, value)
+
+
+def _settings(env, keys):
+    """What a built env holds: its plant's parameters by name, its simulator's `keys`, and
+    its episode's length (gym.make's, which the simulator does not see)."""
+    sim = env.unwrapped.sim
+    held = {key: getattr(sim, key) for key in keys}
+    held.update(params=dataclasses.asdict(sim.params), max_episode_steps=env.spec.max_episode_steps)
+    return held
+
+
 @needs_actuator
 def test_every_scenario_of_the_full_suite_builds_an_env():
     _, scenarios = rb.plan(rb.CRITERIA, rb.LEVELS)
+    keys = {key for env in scenarios.values() for key in env} - {"params", "max_episode_steps"}
+    nominal = _settings(make_env(), keys)
     for name, env in scenarios.items():
-        check_scenario(name, env)
+        held = _settings(make_env(**env), keys)
+        assert _held(held, env), name  # the scenario's keywords, as the scenario gives them
+        changed = {key for key in held if held[key] != nominal[key]}
+        changed |= {f"params.{p}" for p, v in held["params"].items() if v != nominal["params"][p]}
+        swept = set(env) | {f"params.{p}" for p in env.get("params", {})}
+        assert changed <= swept, (name, changed - swept)  # and the nominal env's everywhere else
 
 
 @needs_actuator
