@@ -16,8 +16,9 @@ NMPC + balancer runs on the emulated rig (``RotaryInvertedPendulumRig-v1`` at 5 
   first count that differs from the rig's changes its next torque, so the two part.
 
 The figure (``sim_to_real.png``) has θ2 of each against time; printed are the RMS differences
-of θ2 from the rig's over the run (wrapped: upright a turn over is upright) and the step where
-the policy's torques in the loop first differ from the rig's.
+of θ2 from the rig's over the run (wrapped: upright a turn over is upright), the step where
+the policy's torques in the loop first differ from the rig's, and the deadlines the run missed
+(a loaded machine's: each holds a torque longer than the replay's 5 ms, which no delay replays).
 """
 
 from __future__ import annotations
@@ -125,7 +126,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, float]:
     rig, trip = on_rig(nmpc, steps)
     same = replay(rig["actions"])
     suggested, fitted = trip / 2 + PLANT_DEFAULTS["dt"], fitted_delay(rig, same, steps)
-    print(f"median round trip {trip * 1e3:.3f} ms; the delay fitted to the run {fitted * 1e3:.2f} ms")
+    print(f"median round trip {trip * 1e3:.3f} ms; the delay fitted to the run {fitted * 1e3:.2f} ms; "
+          f"deadlines missed {rig['infos'][-1]['missed']}")  # fmt: skip
     drives = {
         "the rig's torques replayed in the env": {
             f"env, action_delay {delay * 1e3:.2f} ms{why}": in_simulation(same, steps, delay)
