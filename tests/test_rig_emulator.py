@@ -12,7 +12,7 @@ import time
 import pytest
 
 from rip_gym.rig import protocol as p
-from rip_gym.rig.emulator import EmulatorSettings, start_emulator
+from rip_gym.rig.emulator import REFUSED_BUSY, EmulatorSettings, start_emulator
 
 CONFIG = p.Config(period_us=5000, watchdog_us=50_000, torque_limit=0.4, counts_per_rev=(1024, 1024))
 
@@ -56,6 +56,30 @@ class Host:
         return self.ask(p.Message.COMMAND, p.command_payload(torque))
 
 
+def after_a_tick(host, state):
+    """The first STATE of a tick after `state`'s: what that tick applied. A sleep of a tick cannot
+    promise one on a loaded machine; a tick after the answer to a command comes after the command."""
+    deadline = time.perf_counter() + 10.0
+    while (later := host.ask(p.Message.PING)).device_us <= state.device_us:
+        assert time.perf_counter() < deadline, "the emulator did not tick in 10 s"
+        time.sleep(0.001)
+    return later
+
+
+def served(url, data):
+    """A host that sent `data` and what the emulator answered, once the emulator serves it: until
+    it has seen the host before hang up (at once, or later on a loaded machine) it refuses one."""
+    deadline = time.perf_counter() + 10.0
+    while True:
+        host = Host(url)
+        host.sock.sendall(data)
+        said = host.sock.recv(200)
+        if said != REFUSED_BUSY or time.perf_counter() > deadline:
+            return host, said
+        host.sock.close()
+        time.sleep(0.01)
+
+
 def config(counts):
     return p.config_payload(p.Config(5000, 50_000, 0.4, (counts, 1024)))
 
@@ -69,58 +93,53 @@ def test_it_answers_every_frame_and_saturates_the_torque(rig):
     host = Host(rig.url)
     first = host.ask(p.Message.PING)
     assert first.counts == (0, 0) and first.torque == 0.0 and first.flags & p.Flag.WATCHDOG  # no command yet
-    assert host.command(2.0).flags == p.Flag(0)
-    time.sleep(0.005)
-    state = host.ask(p.Message.PING)
+    assert (sent := host.command(2.0)).flags == p.Flag(0)
+    state = after_a_tick(host, sent)
     assert state.torque == pytest.approx(0.45) and state.device_us > first.device_us  # the device's own limit
     assert host.ask(p.Message.CONFIG, config(1024)).flags == 0
-    host.command(-2.0)
-    time.sleep(0.005)  # applied from the next tick on
-    assert host.ask(p.Message.PING).torque == pytest.approx(-0.4, abs=1e-6)  # CONFIG's lower limit
+    applied = after_a_tick(host, host.command(-2.0))  # applied from the next tick on
+    assert applied.torque == pytest.approx(-0.4, abs=1e-6)  # CONFIG's lower limit
     refused = host.ask(p.Message.CONFIG, config(2048))
     assert refused.flags & p.Flag.REFUSED
 
 
 def test_the_watchdog_stops_the_torque_and_says_so(rig, stopped_log):
     host = Host(rig.url)
-    host.command(0.1)
-    time.sleep(0.2)
-    assert host.ask(p.Message.PING).flags & p.Flag.WATCHDOG
+    state = host.command(0.1)
+    deadline = time.perf_counter() + 10.0
+    while not (state := after_a_tick(host, state)).flags & p.Flag.WATCHDOG:
+        assert time.perf_counter() < deadline, "no WATCHDOG in 10 s"
     rows = stopped_log(rig)
     on = [r for r in rows if r["torque"] == pytest.approx(0.1)]
     after = [r for r in rows if r["t"] > on[-1]["t"]]
     assert after[0]["torque"] == 0.0 and after[0]["flags"] == p.Flag.WATCHDOG
-    # 50 ms after the command arrived (up to a tick before the first tick that applied it), within a
-    # period (5 ms) more: a loaded machine runs the emulator's ticks late now and then
-    assert 0.049 <= after[0]["t"] - on[0]["t"] <= 0.05 + 0.005
+    # 50 ms after the command arrived, on the device's clock: that is after the tick before the
+    # first that applied it, and no later than that first tick ran (its t + lateness: a loaded
+    # machine runs ticks late, and a late one applies what came before it ran)
+    assert 0.05 - 0.001 <= after[0]["t"] - on[0]["t"] <= 0.05 + 0.001 + on[0]["lateness"] + 1e-6
 
 
 def test_beyond_the_arm_limit_only_a_torque_back_passes(rig):
     host = Host(rig.url)
-    deadline = time.perf_counter() + 3.0
+    deadline = time.perf_counter() + 10.0
     while not (state := host.command(0.45)).flags & p.Flag.LIMIT:
         assert time.perf_counter() < deadline, "the arm never reached its limit"
         time.sleep(0.005)
     assert state.torque == 0.0 and abs(state.counts[0]) >= 0.3 / (2 * 3.14159265 / 1024) - 1
-    host.command(-0.45)
-    time.sleep(0.005)
-    assert host.ask(p.Message.PING).torque == pytest.approx(-0.45)
+    assert after_a_tick(host, host.command(-0.45)).torque == pytest.approx(-0.45)
     assert host.ask(p.Message.ZERO).counts == (0, 0)
 
 
 def test_one_host_at_a_time_and_garbage_is_dropped(rig):
     first = Host(rig.url)
-    first.command(0.05)
+    sent = first.command(0.05)
     second = Host(rig.url)
     second.send(p.Message.PING)  # told why when it first sends: opening a serial port drops what came before
     assert second.sock.recv(200) == b"rip-gym emulator: refused: another host controls this rig\n"
-    time.sleep(0.005)
-    assert first.ask(p.Message.PING).torque == pytest.approx(0.05)  # the first keeps control
+    assert after_a_tick(first, sent).torque == pytest.approx(0.05)  # the first keeps control
     first.sock.close()
-    time.sleep(0.05)
-    junk = Host(rig.url)
-    junk.sock.sendall(b"\x00" * 300)
-    assert re.fullmatch(rb"rip-gym emulator: dropped: \d+ bytes that make no frame\n", junk.sock.recv(200))
+    _, said = served(rig.url, b"\x00" * 300)
+    assert re.fullmatch(rb"rip-gym emulator: dropped: \d+ bytes that make no frame\n", said)
     assert Host(rig.url).ask(p.Message.PING).echo == 1  # and the next one is served
 
 
@@ -154,9 +173,14 @@ def test_what_a_host_sent_before_it_hung_up_still_takes_effect(start_rig, stoppe
     host.command(0.2)
     host.send(p.Message.COMMAND, p.command_payload(0.0))  # a host's last word: torque 0, then gone
     host.sock.close()
-    time.sleep(0.05)
+    watcher, _ = served(rig.url, p.encode(p.Message.PING, 1))  # the next host, until the rig shows torque 0
+    watcher.seq, deadline = 1, time.perf_counter() + 10.0
+    while watcher.ask(p.Message.PING).torque != 0.0:
+        assert time.perf_counter() < deadline, "the torque stayed on for 10 s"
     rows = stopped_log(rig)
-    assert rows[-1]["command"] == 0.0 and rows[-1]["torque"] == 0.0 and not int(rows[-1]["flags"]) & p.Flag.WATCHDOG
+    last_on = max(i for i, r in enumerate(rows) if r["torque"] == pytest.approx(0.2))
+    stop = rows[last_on + 1]  # the host's torque 0, not the watchdog's
+    assert stop["command"] == 0.0 and stop["torque"] == 0.0 and not int(stop["flags"]) & p.Flag.WATCHDOG
 
 
 def test_another_protocol_version_is_what_the_host_sees(start_rig):
