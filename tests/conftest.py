@@ -35,12 +35,36 @@ def start_rig(tmp_path):
             rig.stop()
 
 
+def _ticked_past_now(rig):
+    """Return once a running emulator has ticked after what was sent to it before: a frame it
+    answers (a STATE, or its refusal while a host holds it) proves a loop of it read what came
+    before, and one answered a tick later, a tick after that. A sleep promises neither on a
+    loaded machine, and a rig stopped before that tick logs no effect of a host's last word."""
+    import socket
+    import time
+
+    from rip_gym.rig import protocol
+
+    host, _, port = rig.url.removeprefix("socket://").rpartition(":")
+    for _ in range(2):
+        with socket.create_connection((host, int(port)), timeout=5.0) as sock:
+            sock.sendall(protocol.encode(protocol.Message.PING, 1))
+            try:
+                sock.recv(200)
+            except TimeoutError:  # a rig that loses frames lost this one: the other proves it ran
+                pass
+        time.sleep(0.002)
+
+
 @pytest.fixture()
 def stopped_log():
-    """``stopped_log(rig)``: stop an emulator, and its log's rows, each a dict of floats by column."""
+    """``stopped_log(rig)``: stop an emulator once it has ticked past now, and its log's rows,
+    each a dict of floats by column."""
     from rip_gym.rig.emulator import read_log
 
     def rows(rig):
+        if rig.process.poll() is None:
+            _ticked_past_now(rig)
         rig.stop()
         columns = read_log(rig.log)
         return [dict(zip(columns, values)) for values in zip(*columns.values())]

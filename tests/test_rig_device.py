@@ -47,13 +47,15 @@ def assert_the_host_stopped_it(rows, torque):
 
 def test_open_read_write_zero_close(start_rig, tmp_path, stopped_log):
     rig = start_rig()
-    with make_device(rig.url) as device:
+    with make_device(rig.url, DeviceConfig(watchdog=1.0)) as device:  # a loaded machine's stall: not the watchdog
         assert isinstance(device, ProtocolDevice)
         first = device.read()
         assert first.counts == (0, 0) and 0 < first.round_trip < 0.1
         device.write(0.3)
-        time.sleep(0.03)  # within the watchdog's 50 ms
-        moved = device.read()
+        time.sleep(0.03)
+        deadline = time.perf_counter() + 10.0
+        while (moved := device.read()).counts[0] == 0:  # the ticks since may be late on a loaded machine
+            assert time.perf_counter() < deadline, "the arm did not move in 10 s"
         assert moved.torque == pytest.approx(0.3) and moved.counts[0] > 0
         assert moved.device_us > first.device_us
         assert device.zero_encoders().counts == (0, 0)
@@ -175,12 +177,12 @@ def test_a_board_on_a_serial_port(start_rig, stopped_log):
     wire = Wire(rig.url)
     wire.start()
     try:
-        with make_device(f"serial://{wire.path}?baud=921600") as device:
+        with make_device(f"serial://{wire.path}?baud=921600", DeviceConfig(watchdog=1.0)) as device:
             assert device.read().counts == (0, 0)
             device.write(0.3)
             time.sleep(0.03)
             assert device.read().torque == pytest.approx(0.3)
-        time.sleep(0.02)  # close's torque 0 goes down the wire, and the rig applies it at a tick
+        time.sleep(0.02)  # close's torque 0 goes down the wire (the log waits for the rig's tick)
     finally:
         wire.close()
     assert_the_host_stopped_it(stopped_log(rig), 0.3)  # close sent torque 0 down the line

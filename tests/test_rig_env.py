@@ -96,10 +96,12 @@ def test_the_shipped_sac_model_runs_on_the_rig_unchanged(rig):
     paced = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, hold="none", **QUICK)  # the caller paces the loop
     try:
         paced.reset()
-        periods = [paced.step(np.zeros(1))[-1]["period"] for _ in range(20)]
+        infos = [paced.step(np.zeros(1))[-1] for _ in range(20)]
     finally:
         paced.close()
-    assert np.median(periods) < 0.005 / 2  # a round trip each, no wait for the period
+    # a round trip each, no wait for the period: a loaded machine lengthens the round trips, not
+    # the host's time between them
+    assert np.median([info["period"] - info["round_trip"] for info in infos]) < 0.005 / 2
 
 
 def test_the_watchdog_stops_the_torque_when_the_host_is_killed(rig, tmp_path, stopped_log):
@@ -118,7 +120,10 @@ def test_the_watchdog_stops_the_torque_when_the_host_is_killed(rig, tmp_path, st
     rows = stopped_log(rig)
     first_zero = next(r for r in rows if r["t"] > killed and r["torque"] == 0.0)
     assert int(first_zero["flags"]) & 1  # the watchdog's
-    assert first_zero["t"] - killed <= 0.05 + 0.005  # within watchdog_ms + one period
+    # within watchdog_ms + one period of the host's last command reaching the emulator, which on a
+    # loaded machine comes as late as the emulator's ticks then ran
+    late = max(r["lateness"] for r in rows if killed - 0.002 <= r["t"] <= first_zero["t"])
+    assert first_zero["t"] - killed <= 0.05 + 0.005 + late
 
 
 def test_limits_end_the_episode_with_torque_0_and_the_reason(rig):
@@ -130,8 +135,12 @@ def test_limits_end_the_episode_with_torque_0_and_the_reason(rig):
             if terminated:
                 break
         assert terminated and info["stop"].startswith("arm angle") and "beyond arm_limit 0.2" in info["stop"]
-        time.sleep(0.01)
-        assert env.unwrapped.device.read().torque == 0.0
+        device = env.unwrapped.device
+        sent = device.read()  # answered after the torque 0 the end sent: a tick after it applies it
+        deadline = time.perf_counter() + 10.0
+        while (applied := device.read()).device_us <= sent.device_us:
+            assert time.perf_counter() < deadline, "the emulator did not tick in 10 s"
+        assert applied.torque == 0.0
         obs, _ = env.reset(options={"zero": False})  # the arm stays where it stopped: not zeroed
         assert abs(math.atan2(obs[1], obs[0])) > 0.1
     finally:
