@@ -161,12 +161,13 @@ def test_torque_indicator_follows_sign_magnitude_and_clips(renderer: Renderer) -
 
 def test_frame_is_fast(renderer: Renderer) -> None:
     # A loose guard against falling off the fast paths (about 1 ms here; the target
-    # is 3 ms), not a benchmark: loaded CI machines must not make it flaky.
+    # is 3 ms), not a benchmark. The process's own CPU time, which other processes on a
+    # loaded machine do not lengthen as they do the wall clock's.
     times = []
     for i in range(30):
-        start = time.perf_counter()
+        start = time.process_time()
         renderer.frame(0.1 * i, 0.2 * i, 0.01 * i, time=0.01 * i)
-        times.append(time.perf_counter() - start)
+        times.append(time.process_time() - start)
     assert np.median(times) < 0.015
 
 
