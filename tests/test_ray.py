@@ -22,14 +22,24 @@ def without_compute(results):
     return out
 
 
-def test_jobs_on_ray_are_the_jobs_of_the_pool():
+@pytest.fixture(scope="module")
+def ray_instance():
+    """One local Ray instance of 2 CPUs for the tests that take it: a run finds it started, uses it
+    and leaves it up (a start and a shutdown are 5 to 10 s each), as on a cluster it joins."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+def test_jobs_on_ray_are_the_jobs_of_the_pool():  # the run starts Ray and shuts it down itself
     # a job workers can import by name (Ray's workers do not see the tests folder)
     local = dict(run_jobs(math.factorial, [(k,) for k in range(6)], workers=2))
     on_ray = dict(run_jobs(math.factorial, [(k,) for k in range(6)], workers=2, backend="ray"))
     assert local == on_ray == {k: math.factorial(k) for k in range(6)}
 
 
-def test_compare_on_ray_gives_the_local_results_and_the_same_cache(tmp_path, capsys):
+def test_compare_on_ray_gives_the_local_results_and_the_same_cache(tmp_path, capsys, ray_instance):
     policies, seeds = ["energy", "zero", "lqr"], [0, 1]
     local = cmp.compare(policies, SCENARIOS, seeds, workers=2, out=tmp_path / "local", progress=False)
     on_ray = cmp.compare(policies, SCENARIOS, seeds, workers=2, out=tmp_path / "ray", progress=False, backend="ray")
@@ -38,7 +48,7 @@ def test_compare_on_ray_gives_the_local_results_and_the_same_cache(tmp_path, cap
     assert names == sorted(p.name for p in (tmp_path / "ray" / "cache").iterdir()) and len(names) == 6
 
 
-def test_rip_gym_compare_backend_ray(tmp_path, capsys):
+def test_rip_gym_compare_backend_ray(tmp_path, capsys, ray_instance):
     (tmp_path / "s.toml").write_text('[nominal]\nmax_episode_steps = 100\n')
     argv = ["compare", "--policies", "zero,energy", "--seeds", "2", "--scenarios", str(tmp_path / "s.toml"),
             "--out", str(tmp_path / "out"), "--no-progress", "--backend", "ray", "--workers", "2"]  # fmt: skip
