@@ -77,9 +77,12 @@ GARBAGE_LIMIT = 256
 LOG_COLUMNS = ("t", "torque", "command", "counts1", "counts2", "theta1", "theta2", "flags", "lateness")
 #: The plant's settings the emulator changes from the env's: a board samples faster than the host.
 PLANT_DEFAULTS = {"dt": 0.001, "substeps": 1}
-#: Seconds a refused connection is kept for its peer to read why (a loaded host may take a
-#: second between connecting and its first frame).
+#: Seconds a refused connection is kept for its peer to read why, once told.
 LINGER = 5.0
+#: Seconds a refused connection waits for its peer's first bytes before it is told nothing and
+#: closed (a host compiling its kernels on a loaded machine took over 5 s between connecting
+#: and its first frame).
+QUIET_LIMIT = 60.0
 #: A COMMAND this many periods after the one before is late.
 LATE_PERIODS = 1.5
 REFUSED_BUSY = b"rip-gym emulator: refused: another host controls this rig\n"
@@ -313,19 +316,20 @@ class _Link:
             self.pending.clear()
 
     def refuse(self, conn: socket.socket, message: bytes, t: float, at_once: bool = False) -> None:
-        """Serve a connection no more: it is told why at once or when it next sends, and closed
-        when its peer hangs up or after LINGER s (closed with unread bytes in it, it would be
-        reset, and the peer's system would throw the message away)."""
-        self.closing[conn] = (t + LINGER, message)
+        """Serve a connection no more: it is told why at once or when it next sends (within
+        QUIET_LIMIT s), and closed when its peer hangs up or LINGER s after it was told (closed
+        with unread bytes in it, it would be reset, and the peer's system would throw the
+        message away)."""
+        self.closing[conn] = (t + QUIET_LIMIT, message)
         if at_once:
-            self._tell(conn)
+            self._tell(conn, t)
 
-    def _tell(self, conn: socket.socket) -> None:
-        until, message = self.closing[conn]
+    def _tell(self, conn: socket.socket, t: float) -> None:
+        message = self.closing[conn][1]
         if message:
             conn.sendall(message)
             conn.shutdown(socket.SHUT_WR)
-            self.closing[conn] = (until, b"")
+            self.closing[conn] = (t + LINGER, b"")
 
     def linger(self, readable: list[socket.socket], t: float) -> None:
         """Answer what refused connections send with why; close those done or out of time."""
@@ -333,7 +337,7 @@ class _Link:
             try:
                 data = conn.recv(4096) if conn in readable else b"-"
                 if data:
-                    self._tell(conn)
+                    self._tell(conn, t)
                 done = t >= until or not data
             except OSError:
                 done = True
