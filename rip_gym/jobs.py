@@ -33,7 +33,7 @@ from tqdm import tqdm
 from rip_gym.extras import missing_extra
 from rip_gym.signals import interrupts_held, sigterm_as_interrupt, worker_process
 
-__all__ = ["BACKENDS", "run_jobs"]
+__all__ = ["BACKENDS", "LOCAL_RAY_CONFIG", "run_jobs"]
 
 BACKENDS = ("local", "ray")
 
@@ -147,12 +147,18 @@ def _ray_job(job: Callable[..., Any], args: tuple[Any, ...], setup: Callable[...
     return job(*args)
 
 
+#: Ray's settings for the local instance a run starts: its workers at the caller's priority, as
+#: the local pool's are (Ray's default niceness, 15, starved them behind two CPU-bound processes:
+#: a 2-seed SAC sweep took 193 s of wall time for 8 s of CPU, the local pool 17 s).
+LOCAL_RAY_CONFIG = {"worker_niceness": 0}
+
+
 def _on_ray(job: Callable[..., Any], arguments: Sequence[tuple[Any, ...]], workers: int, address: str | None,
             setup: Callable[..., None] | None, setup_args: tuple[Any, ...]) -> Iterator[tuple[int, Any]]:  # fmt: skip
     ray = _ray()
     started = not ray.is_initialized()
     if started:
-        local = {"num_cpus": workers} if address is None else {}
+        local = {"num_cpus": workers, "_system_config": LOCAL_RAY_CONFIG} if address is None else {}
         ray.init(address=address, include_dashboard=False, log_to_driver=False, **local)
     remote = ray.remote(num_cpus=1, max_retries=0)(_ray_job)
     refs = {remote.remote(job, args, setup, setup_args): i for i, args in enumerate(arguments)}

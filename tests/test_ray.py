@@ -2,12 +2,13 @@
 
 import json
 import math
+import os
 
 import pytest
 
 from rip_gym.cli.main import main
 from rip_gym.evaluation import compare as cmp
-from rip_gym.jobs import run_jobs
+from rip_gym.jobs import LOCAL_RAY_CONFIG, run_jobs
 
 COMPUTE = ("compute_median_us", "compute_p99_us", "compute_p99_over_dt")
 SCENARIOS = {"nominal": {"max_episode_steps": 120}, "coarse": {"max_episode_steps": 120, "encoder_counts": 256}}
@@ -27,7 +28,7 @@ def ray_instance():
     """One local Ray instance of 2 CPUs for the tests that take it: a run finds it started, uses it
     and leaves it up (a start and a shutdown are 5 to 10 s each), as on a cluster it joins."""
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _system_config=LOCAL_RAY_CONFIG)
     yield
     ray.shutdown()
 
@@ -37,6 +38,8 @@ def test_jobs_on_ray_are_the_jobs_of_the_pool():  # the run starts Ray and shuts
     local = dict(run_jobs(math.factorial, [(k,) for k in range(6)], workers=2))
     on_ray = dict(run_jobs(math.factorial, [(k,) for k in range(6)], workers=2, backend="ray"))
     assert local == on_ray == {k: math.factorial(k) for k in range(6)}
+    # at the caller's priority, as the pool's workers are: not starved by a loaded machine
+    assert dict(run_jobs(os.nice, [(0,)], workers=1, backend="ray")) == {0: os.nice(0)}
 
 
 def test_compare_on_ray_gives_the_local_results_and_the_same_cache(tmp_path, capsys, ray_instance):
