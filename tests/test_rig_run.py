@@ -241,16 +241,22 @@ def test_seconds_that_are_whole_periods_are_that_many_steps(dt_ms):
 def test_a_rows_torque_is_the_one_the_rig_applies_after_its_sample(start_rig, tmp_path, stopped_log, capsys):
     # The truth: the emulator's log of the torque it applied at each tick of its clock.
     rig = start_rig()
-    code, _, err = main_of(capsys, "run", "excite", "--device", rig.url, "--seconds", "2", "--out", str(tmp_path),
-                           "--rig-arg", "still_time=0.1")  # fmt: skip
+    code, out, err = main_of(capsys, "run", "excite", "--device", rig.url, "--seconds", "2", "--out", str(tmp_path),
+                             "--rig-arg", "still_time=0.1")  # fmt: skip
     assert code == 0, err
     header, *lines = [line for line in (tmp_path / "run.csv").read_text().splitlines() if not line.startswith("#")]
     rows = dict(zip(header.split(","), np.loadtxt(lines, delimiter=",", ndmin=2).T))
     ticks = stopped_log(rig)
     t, applied = np.array([r["t"] for r in ticks]), np.array([r["torque"] for r in ticks])
     sampled = rows["device_us"] * 1e-6  # the device's clock when each row's angles were sampled
-    # the torque applied over each row's period (from its sample to the next), at its middle
-    middle = applied[np.searchsorted(t, (sampled[:-1] + sampled[1:]) / 2)]
+    # the torque applied over each row's period at its last tick before the next sample: a
+    # command late by less than the period has arrived by then
+    end = applied[np.searchsorted(t, sampled[1:] - 0.0005) - 1]
     u = np.clip(rows["u"], -0.45, 0.45)  # as the rig saturates it
-    assert np.mean(np.isclose(middle, u[:-1], atol=1e-6)) > 0.9  # a loaded host's late steps aside
-    assert np.mean(np.isclose(middle[1:], u[:-2], atol=1e-6)) < 0.1  # not the row before's
+    # A loaded machine delays the host's commands and the emulator's ticks alike (at two
+    # CPU-bound processes beside it, a quarter of the rows carry the torque before), so the
+    # claim is the comparison: a row's torque is the one applied after its sample far more
+    # often than the row before's (the log before issue 27 was the other way round).
+    this_row = np.mean(np.isclose(end[1:], u[1:-1], atol=1e-6))
+    row_before = np.mean(np.isclose(end[1:], u[:-2], atol=1e-6))
+    assert this_row > 0.5 and this_row > 2 * row_before, (this_row, row_before, out)
