@@ -113,7 +113,7 @@ def test_replace_validates():
     with pytest.raises(ValueError, match="m2"):
         PRESETS["default"].replace(m2=-0.1)
     with pytest.raises(ValueError, match="Fc1"):
-        PRESETS["default"].replace(Fc1=-1e-3)
+        PRESETS["default"].replace(Fc1=math.inf)
 
 
 def test_replace_unknown_name_lists_allowed():
@@ -186,10 +186,11 @@ def test_non_positive_mass_length_inertia_rejected(name, value):
 
 
 @pytest.mark.parametrize("name", FRICTION)
-def test_negative_friction_rejected_zero_allowed(name):
-    with pytest.raises(ValueError, match=name):
-        PRESETS["default"].replace(**{name: -1e-6})
-    assert getattr(PRESETS["default"].replace(**{name: 0.0}), name) == 0.0
+def test_zero_and_negative_friction_allowed(name):
+    # a negative coefficient is a torque along the motion, as DFKI's model criterion sweeps
+    # it (tests/test_dfki.py holds the work it does)
+    for value in (0.0, -1e-6):
+        assert getattr(PRESETS["default"].replace(**{name: value}), name) == value
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])

@@ -130,6 +130,14 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     ``max_episode_steps`` given to the class, the vector env, ``rip_gym.envs.make.make_env``).
     Semantics in ``rip_gym.sim.actuator``.
 
+    ## DFKI's applied torque
+    ``torque_response`` (a factor k in (0, 2]), ``torque_noise_mode="command"`` and
+    ``perturbations`` run DFKI's chain instead: the command filtered by
+    u_prev + k (u − u_prev), u_prev the torque applied the period before; the torque noise
+    added before the limit and clipped; DFKI's Gaussian perturbations added after it,
+    the arm's into ``info["torque"]`` and the filter's state, the push of the step in
+    ``info["push"]``. Semantics in ``rip_gym.sim.actuator``.
+
     ## Model mismatch and randomization
     ``params`` are the plant's (a preset name, a ``PendulumParams``, or a mapping of
     overrides of ``"default"``); controllers keep their own model. ``randomize`` (a
@@ -193,7 +201,7 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     def _info(self) -> dict[str, Any]:
         w = self.sim.W[0]
         info = {"state": w[STATE_SLOTS].copy(), "torque": float(w[W_TORQUE])}
-        if self.sim.pushes is not None:
+        if self.sim.pushing:
             info["push"] = self.sim.push_torques()[0]
         return info
 

@@ -201,7 +201,7 @@ class RotaryInvertedPendulumVectorEnv(SimulatorBacked, VectorEnv):
         else:
             state[~mask], torque[~mask] = 0.0, 0.0
         info = {"state": state, "_state": mask, "torque": torque, "_torque": mask}
-        if self.sim.pushes is not None:
+        if self.sim.pushing:
             push = self.sim.push_torques()
             push[~mask] = 0.0
             info["push"], info["_push"] = push, mask

@@ -8,11 +8,16 @@ level) is a scenario of [`rip_gym.evaluation.compare.compare`][], run over the s
 from hanging at rest), so the suite has compare's cache (it resumes), progress bar,
 worker pool or Ray, and batched episodes; levels that are the nominal env run once.
 
-Scores follow DFKI's robustness leaderboard (double_pendulum,
-``src/python/double_pendulum/analysis/benchmark_scores.py``): a level counts when more
-than half of its repetitions succeed; a criterion's score is the fraction of its levels
-that count, the model criterion's the fraction of all its (parameter, level) cells; the
-overall score is the mean of the criteria's scores ([`scores`][rip_gym.evaluation.robustness.scores]). Success is
+rip-gym's scores are built like DFKI's robustness leaderboard's (double_pendulum,
+``src/python/double_pendulum/analysis/benchmark_scores.py``) but for every criterion: a
+level counts when more than half of its repetitions succeed; a criterion's score is the
+fraction of its levels that count, the model criterion's the fraction of all its
+(parameter, level) cells; the overall score is the mean of the criteria's scores
+([`scores`][rip_gym.evaluation.robustness.scores]). ``protocol="dfki"`` runs DFKI's six criteria as their code defines
+them instead (`DFKI_CRITERIA`): each with DFKI's repetitions and rule (the majority for
+the two noises only, the share of runs for the others), the overall score the mean of
+the six, DFKI's measurement delay, response factor, torque noise before the limit,
+velocity noise on the true state and random perturbations. Success is
 ``"held"``, rip-gym's swung up and held to the end ([`rip_gym.evaluation.evaluate`][]),
 or ``"final"``, DFKI's rule on the final state alone ([`final_success`][rip_gym.evaluation.robustness.final_success]).
 
@@ -23,8 +28,8 @@ the sweeps, fits in it. It depends on the machine and its load, so it is measure
 run (not cached) and stands beside the overall score, not in it; the rest of the table is
 the same bit for bit for the same seeds.
 
-The criteria, their factors and ranges are `CRITERIA`; ``describe(criterion)``
-says them in a line.
+The criteria, their factors and ranges are `CRITERIA` (and `DFKI_CRITERIA`);
+``describe(criterion)`` says them in a line.
 """
 
 from __future__ import annotations
@@ -67,10 +72,21 @@ __all__ = [
     "CURVE_SPREAD",
     "DEFAULT_OUT",
     "DEFAULT_POLICIES",
+    "DFKI_CRITERIA",
+    "DFKI_NOISE_REPETITIONS",
+    "DFKI_OUT",
+    "DFKI_PERTURBATIONS",
+    "DFKI_PERTURBATION_EPISODE",
+    "DFKI_PERTURBATION_RUNS",
+    "DFKI_TORQUE_LIMIT",
+    "DFKI_TORQUE_SCALE",
     "EPISODE",
     "FINAL_ANGLE",
     "FINAL_RATE",
     "LEVELS",
+    "PROTOCOLS",
+    "PROTOCOL_SUCCESS",
+    "QUICK_DFKI_RUNS",
     "QUICK_LEVELS",
     "REPETITIONS",
     "SUCCESS_RULES",
@@ -83,6 +99,7 @@ __all__ = [
     "final_success",
     "format_leaderboard",
     "level_counts",
+    "measurement_delay_periods",
     "load_leaderboard",
     "plan",
     "robustness",
@@ -92,6 +109,10 @@ __all__ = [
 ]
 
 DEFAULT_OUT = "results/robustness"
+#: Where ``--protocol dfki`` writes by default (its tasks are not rip-gym's: a cache of their own).
+DFKI_OUT = "results/robustness-dfki"
+#: ``--quick`` under DFKI's protocol: at most this many runs a level (their noises' 10, 10 of their 50 perturbation runs).
+QUICK_DFKI_RUNS = 10
 #: The shipped controllers (``excite``, ``zero``, ``td3`` without a shipped model and the
 #: older ``nmpc-alone-washout`` are left out; name them in ``policies`` to add them).
 DEFAULT_POLICIES = ("energy", "lqr", "nmpc", "nmpc-alone", "nmpc-robust", "ilc", "sac", "ppo")
@@ -158,7 +179,7 @@ class Sweep:
     def levels(self, count: int) -> list[float]:
         """`count` levels from `low` to `high`; those of a smaller count that divides
         ``LEVELS - 1`` are among them, bit for bit (each level is the same fraction)."""
-        fractions = [k / (count - 1) for k in range(count)]
+        fractions = [k / (count - 1) for k in range(count)] if count > 1 else [0.0]
         if self.geometric:
             # exp and log of rip_gym.model.elementary, not pow: a level's last bit must not move with the CPU
             ratio = log(self.high / self.low)
@@ -182,12 +203,23 @@ class Criterion:
     sweeps : tuple of Sweep
     measured : bool
         Scored from measured compute times (machine dependent), not from simulated successes.
+    repetitions : int or None
+        Episodes of each level (reset seeds from the run's first on); None: the run's seeds.
+    majority : bool
+        A level counts when more than half of its repetitions succeed, and the score is
+        the fraction of levels that count; False: the score is the fraction of all its
+        episodes that succeed (DFKI's rule but for the two noises).
+    levels : int or None
+        Levels of each sweep whatever the run asks (1: a single cell); None: the run's.
     """
 
     name: str
     source: str
     sweeps: tuple[Sweep, ...]
     measured: bool = False
+    repetitions: int | None = None
+    majority: bool = True
+    levels: int | None = None
 
 
 def _params_env(scales: Mapping[str, float], level: float) -> dict[str, Any]:
@@ -255,31 +287,130 @@ CRITERIA: tuple[Criterion, ...] = (
     Criterion("compute-budget", "rip-gym", (Sweep("budget", "× dt", 0.01, 1.0, None, geometric=True),),
               measured=True),
 )  # fmt: skip
-_BY_NAME = {c.name: c for c in CRITERIA}
+
+# --- DFKI's protocol ---------------------------------------------------------------------
+
+#: DFKI's motor limit (N·m) in their robustness benchmarks, and the ratio by which
+#: ``--protocol dfki`` scales each of their torque-valued ranges (torque noise, friction,
+#: perturbation peaks) to our 0.45 N·m motor: the same share of the limit.
+DFKI_TORQUE_LIMIT = 6.0
+DFKI_TORQUE_SCALE = 0.45 / DFKI_TORQUE_LIMIT
+#: DFKI's repetitions of a level of the two noise criteria (``benchmark.py``) and its
+#: perturbation runs (``benchmark_controller.py``).
+DFKI_NOISE_REPETITIONS, DFKI_PERTURBATION_RUNS = 10, 50
+#: The perturbation runs' episode (s): DFKI's 10 s (6 centres 1 s apart need 7 s or more).
+DFKI_PERTURBATION_EPISODE = 10.0
+#: DFKI's perturbations: 3 full Gaussians a joint, centres at least 1 s apart, σ 0.05–0.1 s,
+#: |peak| 0.5–5 N·m (scaled by `DFKI_TORQUE_SCALE`), signs random.
+DFKI_PERTURBATIONS = {
+    "count": 3, "spacing": 1.0, "width": [0.05, 0.1], "duration": DFKI_PERTURBATION_EPISODE,
+    "peak": [0.5 * DFKI_TORQUE_SCALE, 5.0 * DFKI_TORQUE_SCALE],
+}  # fmt: skip
+
+
+def measurement_delay_periods(delay: float, dt: float = _NOMINAL_DT) -> int:
+    """The periods by which DFKI's measurement delay of `delay` s makes the state old:
+    ``int(delay/dt)``, its ``n_delay = int(delay/dt) + 1`` less the current sample."""
+    return int(delay / dt)
+
+
+def _measurement_delay_env(level: float) -> dict[str, Any]:
+    """DFKI's measurement delay of `level` s as ``sensor_delay``: the observation whole
+    periods old, the first one until then (DFKI: x0); {} for none."""
+    periods = measurement_delay_periods(level)
+    return {"sensor_delay": periods * _NOMINAL_DT} if periods else {}
+
+
+def _true_velocity_noise_env(level: float) -> dict[str, Any]:
+    """DFKI's velocity noise: `level` rad/s std on the true velocities (no estimator)."""
+    return {"velocity_estimator": "exact", **({"velocity_noise": level} if level else {})}
+
+
+def _command_noise_env(level: float) -> dict[str, Any]:
+    """DFKI's torque noise: `level` N·m std on the command before the limit; {} for none."""
+    return {"torque_noise_mode": "command", "torque_noise": level} if level else {}
+
+
+def _perturbations_env(level: float) -> dict[str, Any]:
+    """DFKI's random perturbations over a 10 s episode (`level` is their peak's upper end)."""
+    perturbations = {**DFKI_PERTURBATIONS, "peak": [DFKI_PERTURBATIONS["peak"][0], level]}
+    return {"perturbations": perturbations, "max_episode_steps": round(DFKI_PERTURBATION_EPISODE / _NOMINAL_DT)}
+
+
+def _signed(name: str, unit: str, high: float) -> Sweep:
+    """Parameter `name` from −`high` to `high`, absolute, as DFKI sweeps friction."""
+    return Sweep(name, unit, -high, high, functools.partial(_params_env, {name: 1.0}))
+
+
+_T = DFKI_TORQUE_SCALE
+#: DFKI's six criteria as their robustness v2 benchmark runs them (``--protocol dfki``), on
+#: our plant, in their order. The model's parameters are their counterparts: m1r1 and
+#: m2r2 as lc1 and lc2 at the masses held, I1 as I33_1, I2 as link 2's inertia tensor
+#: scaled together, b as Fv and cf as Fc (their absolute ranges, negative included, scaled
+#: by `DFKI_TORQUE_SCALE`); their motor inertia Ir has none.
+DFKI_CRITERIA: tuple[Criterion, ...] = (
+    Criterion("model", "DFKI", (
+        _relative("lc1"), _relative("I33_1"),
+        _signed("Fv1", "N·m·s/rad", 0.1 * _T), _signed("Fc1", "N·m", 0.2 * _T),
+        _relative("lc2"), _relative("m2"), _relative("I2", "I11_2", "I22_2", "I33_2", "I23_2"),
+        _signed("Fv2", "N·m·s/rad", 0.1 * _T), _signed("Fc2", "N·m", 0.2 * _T),
+    ), repetitions=1, majority=False),
+    Criterion("velocity-noise", "DFKI", (
+        Sweep("velocity_noise", "rad/s std on the true velocities", 0.0, 0.5, _true_velocity_noise_env),
+    ), repetitions=DFKI_NOISE_REPETITIONS),
+    Criterion("torque-noise", "DFKI", (
+        Sweep("torque_noise", "N·m std before the limit", 0.0, 1.1 * _T, _command_noise_env),
+    ), repetitions=DFKI_NOISE_REPETITIONS),
+    Criterion("torque-response", "DFKI", (
+        Sweep("torque_response", "factor k", 0.1, 2.0, functools.partial(_keyword_env, "torque_response", None)),
+    ), repetitions=1, majority=False),
+    Criterion("time-delay", "DFKI", (
+        Sweep("measurement_delay", "s, whole periods", 0.0, 0.04, _measurement_delay_env),
+    ), repetitions=1, majority=False),
+    Criterion("perturbations", "DFKI", (
+        Sweep("perturbation_peak", "N·m, the |peak|'s upper end", 5.0 * _T, 5.0 * _T, _perturbations_env),
+    ), repetitions=DFKI_PERTURBATION_RUNS, majority=False, levels=1),
+)  # fmt: skip
+#: The suites of ``--protocol``: rip-gym's ten criteria and the compute budget, or DFKI's six.
+PROTOCOLS = {"rip-gym": CRITERIA, "dfki": DFKI_CRITERIA}
+#: Each protocol's success rule.
+PROTOCOL_SUCCESS = {"rip-gym": "held", "dfki": "final"}
 
 
 def describe(criterion: Criterion) -> str:
-    """What `criterion` sweeps, in a line: ``velocity-noise: velocity_noise 0–10 rad/s std``."""
-    ranges = ", ".join(f"{s.name} {s.low:g}–{s.high:g} {s.unit}" for s in criterion.sweeps)
+    """What `criterion` sweeps, in a line: ``velocity-noise: velocity_noise 0–10 rad/s std``,
+    and how it repeats and scores where it says so itself."""
+    ranges = ", ".join(
+        f"{s.name} {s.low:g}{'' if s.low == s.high else f'–{s.high:g}'} {s.unit}" for s in criterion.sweeps
+    )
+    if criterion.repetitions is not None:
+        runs = f"{criterion.repetitions} run{'s' * (criterion.repetitions > 1)}"
+        where = f"{criterion.levels} level of {runs}" if criterion.levels else f"{runs} a level"
+        rule = "a level counts on their majority" if criterion.majority else "scored as the share that succeed"
+        ranges += f" ({where}, {rule})"
     return f"{criterion.name} ({criterion.source}): {ranges}"
 
 
-def chosen_criteria(names: Sequence[str] | None) -> list[Criterion]:
-    """The criteria named (all for None), in the table's order.
+def chosen_criteria(names: Sequence[str] | None, protocol: str = "rip-gym") -> list[Criterion]:
+    """The criteria of `protocol` named (all for None), in the table's order.
 
     Raises
     ------
     ValueError
-        For an unknown name or none, listing the allowed ones.
+        For an unknown protocol, an unknown name or none, listing the allowed ones.
     """
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"unknown protocol {protocol!r}; allowed: {', '.join(PROTOCOLS)}")
+    suite = PROTOCOLS[protocol]
     if names is None:
-        return list(CRITERIA)
-    unknown = [n for n in names if n not in _BY_NAME]
+        return list(suite)
+    allowed = [c.name for c in suite]
+    unknown = [n for n in names if n not in allowed]
     if unknown:
-        raise ValueError(f"unknown criteria {unknown}; allowed: {', '.join(_BY_NAME)}")
+        raise ValueError(f"unknown criteria {unknown}; allowed: {', '.join(allowed)}")
     if not names:
-        raise ValueError(f"no criteria given; allowed: {', '.join(_BY_NAME)}")
-    return [c for c in CRITERIA if c.name in names]
+        raise ValueError(f"no criteria given; allowed: {', '.join(allowed)}")
+    return [c for c in suite if c.name in names]
 
 
 # --- cells and their scenarios -----------------------------------------------------------
@@ -287,16 +418,19 @@ def chosen_criteria(names: Sequence[str] | None) -> list[Criterion]:
 
 @dataclasses.dataclass(frozen=True)
 class Cell:
-    """One level of one sweep of a criterion, run as `scenario` (None: a measured criterion)."""
+    """One level of one sweep of a criterion, run as `scenario` (None: a measured criterion),
+    scored on its first `repetitions` episodes (None: all the run's seeds)."""
 
     criterion: str
     sweep: str
     level: float
     scenario: str | None
+    repetitions: int | None = None
 
 
 def plan(criteria: Sequence[Criterion], levels: int) -> tuple[list[Cell], dict[str, dict[str, Any]]]:
-    """The cells of `criteria` at `levels` levels each, and the scenarios that run them.
+    """The cells of `criteria` at `levels` levels each (a criterion's own `levels` where it
+    has one), and the scenarios that run them.
 
     Cells whose env keywords are the same share one scenario (``"nominal"`` for the
     nominal env: the zero level of every noise, the ×1 of a mass), so it runs once.
@@ -304,7 +438,7 @@ def plan(criteria: Sequence[Criterion], levels: int) -> tuple[list[Cell], dict[s
     cells, scenarios, names = [], {}, {}
     for criterion in criteria:
         for sweep in criterion.sweeps:
-            for level in sweep.levels(levels):
+            for level in sweep.levels(criterion.levels or levels):
                 if sweep.env is None:
                     cells.append(Cell(criterion.name, sweep.name, level, None))
                     continue
@@ -312,7 +446,7 @@ def plan(criteria: Sequence[Criterion], levels: int) -> tuple[list[Cell], dict[s
                 key = json.dumps(env, sort_keys=True)
                 name = names.setdefault(key, NOMINAL if not env else f"{sweep.name}={level:.6g}")
                 scenarios[name] = env
-                cells.append(Cell(criterion.name, sweep.name, level, name))
+                cells.append(Cell(criterion.name, sweep.name, level, name, criterion.repetitions))
     return cells, scenarios
 
 
@@ -331,33 +465,43 @@ def level_counts(successes: Sequence[bool]) -> bool:
     return 2 * sum(map(bool, successes)) > len(successes)
 
 
-def criterion_score(cells: Sequence[Sequence[bool] | None]) -> float | None:
+def criterion_score(cells: Sequence[Sequence[bool] | None], majority: bool = True) -> float | None:
     """The fraction of `cells` (each its repetitions' successes) that count; None if one is
     missing (its task did not run). For the model criterion these are all its (parameter,
-    level) cells, as DFKI's model score pools them."""
+    level) cells, as DFKI's model score pools them. Without the `majority` rule: the
+    fraction of all the cells' episodes that succeed (DFKI's model, responsiveness, delay
+    and perturbation scores)."""
     if not cells or any(c is None for c in cells):
         return None
+    if not majority:
+        runs = [bool(ok) for c in cells for ok in c]  # type: ignore[union-attr]
+        return sum(runs) / len(runs) if runs else None
     return sum(level_counts(c) for c in cells) / len(cells)  # type: ignore[arg-type]
 
 
 def scores(
-    cells: Mapping[str, Sequence[Sequence[bool] | None]], overall: Sequence[str]
+    cells: Mapping[str, Sequence[Sequence[bool] | None]],
+    overall: Sequence[str],
+    majority: Mapping[str, bool] | None = None,
 ) -> dict[str, float | None]:
-    """Each criterion's score ([`criterion_score`][rip_gym.evaluation.robustness.criterion_score] of its cells) and ``"overall"``, the
-    mean of the scores of the criteria `overall` names (None if one is None)."""
-    out = {name: criterion_score(c) for name, c in cells.items()}
+    """Each criterion's score ([`criterion_score`][rip_gym.evaluation.robustness.criterion_score] of its cells, with the rule
+    `majority` names for it, default the majority rule) and ``"overall"``, the mean of the
+    scores of the criteria `overall` names (None if one is None)."""
+    rules = majority or {}
+    out = {name: criterion_score(c, rules.get(name, True)) for name, c in cells.items()}
     counted = [out[name] for name in overall]
     out["overall"] = None if not counted or None in counted else float(np.mean(counted))
     return out
 
 
-def _successes(result: Mapping[str, Any] | None, rule: str) -> list[bool] | None:
-    """The episodes' successes of a task under `rule`; None if it did not run."""
+def _successes(result: Mapping[str, Any] | None, rule: str, first: int | None = None) -> list[bool] | None:
+    """The successes of a task's episodes (its `first` ones; None: all) under `rule`; None if it did not run."""
     if result is None or result["status"] != OK:
         return None
+    episodes = result["episodes"][:first]
     if rule == "held":
-        return [bool(e["swung_up"]) for e in result["episodes"]]
-    return [final_success(e["final_state"]) for e in result["episodes"]]
+        return [bool(e["swung_up"]) for e in episodes]
+    return [final_success(e["final_state"]) for e in episodes]
 
 
 def _fits(timing: Mapping[str, Any] | None, budget: float) -> list[bool] | None:
@@ -375,7 +519,7 @@ def robustness(
     criteria: Sequence[str] | None = None,
     levels: int = LEVELS,
     seeds: Sequence[int] = tuple(range(REPETITIONS)),
-    success: str = "held",
+    success: str | None = None,
     workers: int = 2,
     out: str | os.PathLike[str] | None = DEFAULT_OUT,
     progress: bool | None = None,
@@ -383,6 +527,8 @@ def robustness(
     backend: str = "local",
     address: str | None = None,
     env: Mapping[str, Any] | None = None,
+    protocol: str = "rip-gym",
+    max_repetitions: int | None = None,
 ) -> dict[str, Any]:
     """Run the suite: every policy at every level of every criterion, over the same seeds.
 
@@ -391,18 +537,26 @@ def robustness(
     policies : sequence of str
         Policy specs (``nmpc``, ``nmpc:release=0.5``; see [`compare`][rip_gym.evaluation.compare.compare]).
     criteria : sequence of str or None
-        Names of `CRITERIA` (None: all).
+        Names of the protocol's criteria (None: all).
     levels : int
         Levels of each sweep (>= 2).
     seeds : sequence of int
-        The repetitions of every level: the episodes' reset seeds.
-    success : {"held", "final"}
-        rip-gym's rule (swung up and held to the end) or DFKI's ([`final_success`][rip_gym.evaluation.robustness.final_success]).
+        The repetitions of every level: the episodes' reset seeds. A criterion with its own
+        `repetitions` (DFKI's) takes that many seeds from the first of them on.
+    success : {"held", "final"} or None
+        rip-gym's rule (swung up and held to the end) or DFKI's ([`final_success`][rip_gym.evaluation.robustness.final_success]);
+        None: the protocol's (`PROTOCOL_SUCCESS`).
     workers, out, progress, fresh, backend, address
         As for [`compare`][rip_gym.evaluation.compare.compare] (``out``'s ``cache/`` keeps every task; None: no cache).
     env : mapping or None
         Env keywords under every level's ([`rip_gym.envs.make.merged`][]: a level sets
         what it sweeps), the compute budget's env included; None: the default env.
+    protocol : {"rip-gym", "dfki"}
+        The suite (`PROTOCOLS`): rip-gym's criteria (`CRITERIA`), or DFKI's six as their
+        benchmark defines them (`DFKI_CRITERIA`).
+    max_repetitions : int or None
+        At most this many runs a level of a criterion with its own repetitions (a quick
+        run of DFKI's); None: theirs.
 
     Returns
     -------
@@ -416,10 +570,15 @@ def robustness(
     Raises
     ------
     ValueError
-        For an unknown criterion, success rule or policy (or argument), ``levels < 2``,
-        a level the env refuses, or what [`compare`][rip_gym.evaluation.compare.compare] refuses; all before anything runs.
+        For an unknown protocol, criterion, success rule or policy (or argument),
+        ``levels < 2``, a level the env refuses, or what [`compare`][rip_gym.evaluation.compare.compare] refuses; all before
+        anything runs.
     """
-    chosen = chosen_criteria(criteria)
+    chosen = chosen_criteria(criteria, protocol)
+    success = PROTOCOL_SUCCESS[protocol] if success is None else success
+    if max_repetitions is not None and (isinstance(max_repetitions, bool) or not isinstance(max_repetitions, int)
+                                        or max_repetitions < 1):
+        raise ValueError(f"max_repetitions must be None or an integer >= 1, got {max_repetitions!r}")
     if success not in SUCCESS_RULES:
         raise ValueError(f"unknown success rule {success!r}; allowed: {', '.join(SUCCESS_RULES)}")
     if isinstance(levels, bool) or not isinstance(levels, int) or levels < 2:
@@ -429,12 +588,42 @@ def robustness(
     scenarios = {name: merged(env or {}, level_env) for name, level_env in levels_env.items()}
     for name, kwargs in scenarios.items():  # an env keyword this rip-gym lacks fails here, not in a worker
         check_scenario(name, kwargs)
-    results = compare(policies, scenarios, seeds, workers, out, progress, fresh, backend=backend,
-                      address=address) if scenarios else []  # fmt: skip
+    cells = [dataclasses.replace(c, repetitions=len(_runs(c, seeds, max_repetitions))) if c.repetitions else c
+             for c in cells]  # fmt: skip
+    results = []
+    for runs, group in _by_runs(cells, scenarios, seeds, max_repetitions).items():
+        results += compare(policies, group, list(runs), workers, out, progress, fresh, backend=backend,
+                           address=address)  # fmt: skip
     timings = _timings(policies, seeds, progress, env or {}) if any(c.measured for c in chosen) else []
     board = _board(chosen, levels, cells, results, timings, success)
-    board["settings"].update(seeds=list(seeds), policies=list(policies), env=dict(env or {}))
+    board["settings"].update(seeds=list(seeds), policies=list(policies), env=dict(env or {}), protocol=protocol)
     return board
+
+
+def _runs(cell: Cell, seeds: Sequence[int], cap: int | None) -> tuple[int, ...]:
+    """The reset seeds of `cell`'s episodes: the run's, or its criterion's own count of them
+    (at most `cap`) from the run's first seed on."""
+    if cell.repetitions is None:
+        return tuple(seeds)
+    count = cell.repetitions if cap is None else min(cell.repetitions, cap)
+    return tuple(range(seeds[0], seeds[0] + count))
+
+
+def _by_runs(
+    cells: Sequence[Cell], scenarios: Mapping[str, dict[str, Any]], seeds: Sequence[int], cap: int | None
+) -> dict[tuple[int, ...], dict[str, dict[str, Any]]]:
+    """The scenarios grouped by the seeds they run: each scenario the longest its cells ask
+    (a cell scores the first of them), so a scenario shared by criteria runs once."""
+    wanted: dict[str, tuple[int, ...]] = {}
+    for cell in cells:
+        if cell.scenario is not None:
+            runs = _runs(cell, seeds, cap)
+            if len(runs) > len(wanted.get(cell.scenario, ())):
+                wanted[cell.scenario] = runs
+    groups: dict[tuple[int, ...], dict[str, dict[str, Any]]] = {}
+    for name, runs in wanted.items():
+        groups.setdefault(runs, {})[name] = scenarios[name]
+    return groups
 
 
 def _timings(
@@ -460,17 +649,18 @@ def _board(
     timing = {r["policy"]: r for r in timings}
     labels = list(dict.fromkeys(r["policy"] for r in [*results, *timings]))
     counted = [c.name for c in chosen if not c.measured]
+    majority = {c.name: c.majority for c in chosen}
     rows, curves = [], {}
     for label in labels:
         outcome = {
             cell: _fits(timing.get(label), cell.level) if cell.scenario is None
-            else _successes(by_task.get((label, cell.scenario)), success)
+            else _successes(by_task.get((label, cell.scenario)), success, cell.repetitions)
             for cell in cells
         }  # fmt: skip
         pooled = {c.name: [outcome[cell] for cell in cells if cell.criterion == c.name] for c in chosen}
         measured = timing.get(label)
         p99 = measured["aggregate"]["compute_p99_over_dt"] if measured and measured["status"] == OK else None
-        rows.append({"policy": label, **scores(pooled, counted), "compute_p99_over_dt": p99})
+        rows.append({"policy": label, **scores(pooled, counted, majority), "compute_p99_over_dt": p99})
         curves[label] = _curves(chosen, cells, outcome)
     return {
         "settings": {"success": success, "levels": levels, "tolerance": ev.TOLERANCE, "min_hold": ev.MIN_HOLD,
@@ -497,10 +687,11 @@ def _curves(
 
 
 def _criterion_json(criterion: Criterion, levels: int) -> dict[str, Any]:
-    sweeps = [{"name": s.name, "unit": s.unit, "geometric": s.geometric, "levels": s.levels(levels)}
+    sweeps = [{"name": s.name, "unit": s.unit, "geometric": s.geometric, "levels": s.levels(criterion.levels or levels)}
               for s in criterion.sweeps]  # fmt: skip
     return {"name": criterion.name, "source": criterion.source, "measured": criterion.measured,
-            "description": describe(criterion), "sweeps": sweeps}  # fmt: skip
+            "description": describe(criterion), "sweeps": sweeps, "repetitions": criterion.repetitions,
+            "majority": criterion.majority}  # fmt: skip
 
 
 # --- output ------------------------------------------------------------------------------
@@ -542,16 +733,25 @@ def _notes(board: Mapping[str, Any], measured: set[str]) -> list[str]:
         f">= {settings['min_hold']:g} s)"
         if settings["success"] == "held"
         else f"DFKI's final-state rule (|wrap(θ2 − π/2)| < {settings['final_angle']:g} rad, "
-        f"|θ̇1|, |θ̇2| < {settings['final_rate']:g} rad/s at the end)"
+        f"|θ̇1|, |θ̇2| < {settings['final_rate']:g} rad/s at the end; the arm's angle is not checked, "
+        "as DFKI's eps checks joint 1's: a Furuta arm has no goal angle)"
     )  # fmt: skip
     episodes = sum(len(r.get("episodes", ())) for r in board["results"])
-    notes = [
-        (
+    if settings.get("protocol", "rip-gym") == "dfki":
+        score = (
+            f"Score, DFKI's (benchmark_scores.py): the two noises, the fraction of their {settings['levels']} "
+            "levels at which more than half of the repetitions succeed; the others, the fraction of their runs "
+            "that succeed (model: one run a (parameter, level) cell); overall: the mean of the six. Reset seeds "
+            f"from {seeds[0]} on."
+        )
+    else:
+        score = (
             f"Score: the fraction of a criterion's {settings['levels']} levels (model: of all its "
             f"(parameter, level) cells) at which more than half of {len(seeds)} repetitions (reset seeds "
-            f"{', '.join(map(str, seeds))}) succeed; overall: the mean of the simulated criteria. "
-            f"Success: {rule}. {episodes} episodes."
-        ),
+            f"{', '.join(map(str, seeds))}) succeed; overall: the mean of the simulated criteria."
+        )
+    notes = [
+        f"{score} Success: {rule}. {episodes} episodes.",
         "",
         *[f"- {c['description']}" for c in board["criteria"]],
     ]

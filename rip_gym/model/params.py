@@ -46,7 +46,8 @@ class PendulumParams:
     (j, k) entry of link i's inertia tensor about its centre of mass (kg·m²). Only
     ``I33_1`` of link 1 enters the inertia matrix, so the other link-1 entries of the
     paper's table are not fields. ``Fv*`` are viscous (N·m·s/rad) and ``Fc*`` Coulomb
-    (N·m) friction coefficients.
+    (N·m) friction coefficients; a negative one is a torque along the motion (DFKI's
+    model criterion sweeps them).
 
     Presets (see `PRESETS`):
 
@@ -170,7 +171,6 @@ def min_inertia_determinant(packed: np.ndarray) -> np.ndarray:
 #: inside float64's range, so no check and no step overflows.
 MAX_MAGNITUDE = 1e12
 _POSITIVE = ("m1", "l1", "lc1", "I33_1", "m2", "l2", "lc2", "I11_2", "I22_2", "I33_2", "g")
-_NON_NEGATIVE = ("Fv1", "Fc1", "Fv2", "Fc2")
 #: Per link: mass, length, centre of mass, moments of inertia about the centre of mass.
 _LINKS = (("m1", "l1", "lc1", ("I33_1",)), ("m2", "l2", "lc2", ("I11_2", "I22_2", "I33_2")))
 
@@ -180,7 +180,6 @@ def _validation_errors(p: Mapping[str, Any]) -> list[str]:
     if errors:
         return errors
     errors += [f"{n}={p[n]} must be > 0" for n in _POSITIVE if p[n] <= 0]
-    errors += [f"{n}={p[n]} must be >= 0" for n in _NON_NEGATIVE if p[n] < 0]
     if errors:
         return errors
     errors += geometry_errors(p, p)

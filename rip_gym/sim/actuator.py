@@ -24,6 +24,22 @@ pushes' outcome. A push on the arm adds to the motor's torque (not saturated); o
 pendulum enters its momentum as two half impulses around each RK4 substep (Strang
 splitting, second order, as the substeps).
 
+DFKI's applied torque (``torque_response``, ``torque_noise_mode="command"``,
+``perturbations``): the chain of double_pendulum's simulator (``get_real_applied_u``), one
+torque per period. The command u is filtered, u_f = u_prev + k (u − u_prev), where u_prev
+is the torque applied the period before (after noise, the limit and the perturbation, 0
+after a reset) and k the response factor (none: u_f = u; above 1 it overshoots, at 2 it
+oscillates); the torque noise is added to u_f, the sum is clipped to the torque limit,
+and the arm's perturbation is added after the limit. ``perturbations`` are DFKI's: sums
+of full (untruncated) Gaussians a·exp(−(t − μ)²/(2σ²)) per joint, sampled at the period's
+start t = k dt and held over it; on the pendulum they enter as the pushes do. They are
+given as DFKI's arrays ``{"mu", "sigma", "amplitude"}`` (a list per joint), or drawn at
+each reset as DFKI's ``get_random_gauss_perturbation_array`` draws them:
+``{"count", "spacing", "width", "peak", "duration"}``, `count` pulses per joint whose
+2·count centres are at least `spacing` s apart within `duration` s, widths and |peaks|
+uniform in their ranges, signs random. The chain takes no ``action_delay``,
+``torque_lag`` or ``pushes``.
+
 Each rig keeps its actuator state in a row of the simulator's work array; the slots
 (``A_*``) are relative to the row's start, and the configuration is a float and an int
 array (``F_*``, ``I_*``), built by [`actuator_config`][rip_gym.sim.actuator.actuator_config].
@@ -51,10 +67,15 @@ __all__ = [
     "PUSH_DRAWS",
     "PUSH_KEYS",
     "PUSH_SPAN",
+    "NOISE_MODES",
+    "PERTURBATION_KEYS",
     "WHOLE",
     "actuate_k",
     "actuator_config",
+    "actuator_slots",
+    "check_perturbations",
     "check_pushes",
+    "draw_perturbations",
     "push_chance",
     "reset_actuator_k",
 ]
@@ -67,6 +88,15 @@ PUSH_KEYS = ("rate", "peak", "width", "joint", "after")
 PUSH_SPAN = 8.0
 #: Uniform numbers drawn per rig and step when pushes are on.
 PUSH_DRAWS = 5
+#: Where ``torque_noise`` acts: beside the amplifier on the arm (rip-gym's), or on the
+#: command before the torque limit, so that it is clipped (DFKI's).
+NOISE_MODES = {"arm": 0, "command": 1}
+#: The keys of ``perturbations``: DFKI's arrays, or the ranges of their random draw.
+PERTURBATION_KEYS = {"arrays": ("mu", "sigma", "amplitude"), "drawn": ("count", "spacing", "width", "peak", "duration")}
+#: Largest number of perturbation pulses (both joints together): each is 4 floats of the row.
+MAX_PULSES = 64
+#: Largest torque_response factor: beyond 2 the filter's error grows every period.
+MAX_RESPONSE = 2.0
 #: Largest delay in periods: the command ring is one float per period.
 MAX_DELAY_PERIODS = 1_000_000
 #: A delay within this share of a period of a whole number of periods is that number: 0.015 s
@@ -81,11 +111,14 @@ A_PUSH_WIDTH = 3  # its σ (s)
 A_PUSH_JOINT = 4  # 0 arm, 1 pendulum
 A_PUSH_P = 5  # chance that a push begins in a period (from the episode's rate)
 A_PUSH1, A_PUSH2 = 6, 7  # mean push torque of the last period on the arm and the pendulum (N·m)
-A_FIXED = 8  # the ring of commands follows: one per period of delay, plus two
+A_FIXED = 8  # the ring of commands follows: one per period of delay, plus two; then the pulses
 # The float configuration.
-F_FRACTION, F_LAG, F_PEAK_LO, F_PEAK_HI, F_WIDTH_LO, F_WIDTH_HI, F_AFTER = range(7)
-# The int configuration.
-I_DELAY, I_RING, I_JOINT, I_PUSHES = range(4)
+F_FRACTION, F_LAG, F_PEAK_LO, F_PEAK_HI, F_WIDTH_LO, F_WIDTH_HI, F_AFTER, F_RESPONSE, F_LIMIT = range(9)
+# The int configuration: I_CHAIN 1 for DFKI's applied torque, I_NOISE its noise mode,
+# I_PULSES its perturbation pulses (joint, μ, σ, amplitude each, after the ring).
+I_DELAY, I_RING, I_JOINT, I_PUSHES, I_CHAIN, I_NOISE, I_PULSES = range(7)
+#: Floats of a perturbation pulse in the row: joint (0 arm, 1 pendulum), μ (s), σ (s), amplitude (N·m).
+PULSE = 4
 
 
 def _range(name: str, value: Any, low: float, strict: bool) -> tuple[float, float]:
@@ -134,6 +167,89 @@ def check_pushes(pushes: Any) -> dict[str, Any] | None:
     }
 
 
+def _per_joint(name: str, value: Any, low: float, strict: bool) -> list[list[float]]:
+    """A pair of lists (arm, pendulum) of numbers, each checked as `real` checks."""
+    if not isinstance(value, (tuple, list)) or len(value) != 2 or not all(isinstance(v, (tuple, list)) for v in value):
+        raise ValueError(f"perturbations[{name!r}] must be a pair of lists (arm, pendulum); got {value!r}")
+    return [[real(f"perturbations[{name!r}]", v, low, strict=strict) for v in joint] for joint in value]
+
+
+def check_perturbations(perturbations: Any) -> dict[str, Any] | None:
+    """The ``perturbations`` keyword checked and normalized, or None for none.
+
+    Either DFKI's arrays ``{"mu": [arm, pendulum], "sigma": ..., "amplitude": ...}``
+    (lists of the pulses' centres (s), widths (s, > 0) and signed peaks (N·m) per joint),
+    normalized to ``{"table": array (pulses, 4)}``; or the ranges of DFKI's random draw,
+    ``{"count": pulses per joint, "spacing": s, "width": s or [low, high], "peak": N·m or
+    [low, high], "duration": s}``, normalized as [`check_pushes`][rip_gym.sim.actuator.check_pushes] normalizes ranges.
+
+    Raises
+    ------
+    ValueError
+        For anything else: unknown or missing keys, lists of unequal lengths, more than
+        `MAX_PULSES` pulses, a non-positive width, or a duration too short for the
+        centres' spacing, ``duration >= (2 count + 1) spacing``.
+    """
+    if perturbations is None:
+        return None
+    keys = PERTURBATION_KEYS
+    form = next((f for f, names in keys.items() if isinstance(perturbations, Mapping) and set(perturbations) == set(names)), None)
+    if form is None:
+        raise ValueError(
+            f"perturbations must be None or a mapping with exactly the keys {list(keys['arrays'])} "
+            f"or {list(keys['drawn'])}; got {perturbations!r}"
+        )
+    if form == "arrays":
+        mu, sigma, amplitude = (
+            _per_joint(n, perturbations[n], low, strict)
+            for n, low, strict in (("mu", -math.inf, False), ("sigma", 0.0, True), ("amplitude", -math.inf, False))
+        )
+        if [len(j) for j in mu] != [len(j) for j in sigma] or [len(j) for j in mu] != [len(j) for j in amplitude]:
+            raise ValueError(f"perturbations' mu, sigma and amplitude must have the same lengths per joint; got {perturbations!r}")
+        rows = [(j, *pulse) for j in (0, 1) for pulse in zip(mu[j], sigma[j], amplitude[j])]
+        if len(rows) > MAX_PULSES:
+            raise ValueError(f"perturbations has {len(rows)} pulses; allowed: at most {MAX_PULSES}")
+        return {"table": np.array(rows, dtype=np.float64).reshape(-1, PULSE)}
+    count = real("perturbations['count']", perturbations["count"], 1.0, integer=True, high=MAX_PULSES // 2)
+    spacing = real("perturbations['spacing'] (s)", perturbations["spacing"], 0.0)
+    duration = real("perturbations['duration'] (s)", perturbations["duration"], 0.0, strict=True)
+    if duration < (2 * count + 1) * spacing:
+        raise ValueError(
+            f"perturbations' duration {duration:g} s cannot hold {2 * count} centres {spacing:g} s apart; "
+            f"allowed: duration >= (2 count + 1) spacing = {(2 * count + 1) * spacing:g} s"
+        )
+    return {
+        "count": int(count),
+        "spacing": spacing,
+        "duration": duration,
+        "width": _range("perturbations['width'] (s)", perturbations["width"], 0.0, True),
+        "peak": _range("perturbations['peak'] (N·m)", perturbations["peak"], 0.0, False),
+    }
+
+
+def draw_perturbations(perturbations: dict[str, Any], rng: np.random.Generator) -> np.ndarray:
+    """The pulses (joint, μ, σ, amplitude) of an episode: the arrays given, or a draw from
+    `rng` in the order of DFKI's ``get_random_gauss_perturbation_array``.
+
+    `perturbations` is [`check_perturbations`][rip_gym.sim.actuator.check_perturbations]'s. The 2·count centres follow one
+    another, each `spacing` plus a uniform share of the room left after the one before,
+    and are shuffled between the joints; then the widths, then the peaks, whose magnitude
+    is uniform in the peak range and whose sign is random.
+    """
+    if "table" in perturbations:
+        return perturbations["table"]
+    n, spacing = perturbations["count"], perturbations["spacing"]
+    room = (perturbations["duration"] - (2 * n + 1) * spacing) / (2 * n)
+    mu = np.cumsum([spacing + rng.random() * room for _ in range(2 * n)])
+    rng.shuffle(mu)
+    (w_lo, w_hi), (p_lo, p_hi) = perturbations["width"], perturbations["peak"]
+    sigma = w_lo + rng.random((2, n)) * (w_hi - w_lo)
+    amplitude = rng.uniform(-(p_hi - p_lo), p_hi - p_lo, (2, n))
+    amplitude += p_lo * np.sign(amplitude)
+    joints = np.repeat([0.0, 1.0], n)
+    return np.column_stack([joints, mu.reshape(2, n).ravel(), sigma.ravel(), amplitude.ravel()])
+
+
 def _delay_periods(action_delay: float, dt: float) -> tuple[int, float]:
     """(m, f): the delay as m whole periods and a fraction f of one (-1, 0.0 for none)."""
     if action_delay == 0.0:
@@ -150,26 +266,61 @@ def _delay_periods(action_delay: float, dt: float) -> tuple[int, float]:
     return math.floor(periods), periods - math.floor(periods)
 
 
+def _chain(
+    torque_response: Any, torque_noise_mode: Any, perturbations: dict[str, Any] | None
+) -> tuple[float, int, int, int]:
+    """(factor or 0 for none, chain on, noise mode, pulses) of DFKI's applied torque, checked."""
+    if not isinstance(torque_noise_mode, str) or torque_noise_mode not in NOISE_MODES:
+        raise ValueError(f"unknown torque_noise_mode {torque_noise_mode!r}; allowed: {list(NOISE_MODES)}")
+    factor = 0.0
+    if torque_response is not None:
+        factor = real("torque_response (the factor k)", torque_response, 0.0, strict=True, high=MAX_RESPONSE)
+    pulses = 0 if perturbations is None else len(perturbations["table"]) if "table" in perturbations else 2 * perturbations["count"]
+    on = torque_response is not None or NOISE_MODES[torque_noise_mode] == 1 or perturbations is not None
+    return factor, int(on), NOISE_MODES[torque_noise_mode], pulses
+
+
 def actuator_config(
-    dt: float, action_delay: Any, torque_lag: Any, pushes: dict[str, Any] | None
+    dt: float,
+    action_delay: Any,
+    torque_lag: Any,
+    pushes: dict[str, Any] | None,
+    torque_limit: float = math.inf,
+    torque_response: Any = None,
+    torque_noise_mode: Any = "arm",
+    perturbations: dict[str, Any] | None = None,
 ) -> tuple[list[float], list[int]]:
     """The float and int configuration of [`actuate_k`][rip_gym.sim.actuator.actuate_k] (``F_*``, ``I_*``).
 
-    `pushes` is [`check_pushes`][rip_gym.sim.actuator.check_pushes]'s; the delay and the lag are checked here.
+    `pushes` is [`check_pushes`][rip_gym.sim.actuator.check_pushes]'s and `perturbations`
+    [`check_perturbations`][rip_gym.sim.actuator.check_perturbations]'s; the rest is checked here.
 
     Raises
     ------
     ValueError
-        For a negative or non-finite delay or lag, or a delay of more than
-        `MAX_DELAY_PERIODS` periods.
+        For a negative or non-finite delay or lag, a delay of more than
+        `MAX_DELAY_PERIODS` periods, a response factor outside (0, `MAX_RESPONSE`], an
+        unknown noise mode, or DFKI's applied torque with a delay, a lag or pushes.
     """
     delay = real("action_delay (s)", action_delay, 0.0)
     lag = real("torque_lag (s)", torque_lag, 0.0)
     m, fraction = _delay_periods(delay, dt)
+    factor, chain, noise_mode, pulses = _chain(torque_response, torque_noise_mode, perturbations)
+    if chain and (delay > 0 or lag > 0 or pushes is not None):
+        raise ValueError(
+            "torque_response, torque_noise_mode='command' and perturbations (DFKI's applied torque) take no "
+            "action_delay, torque_lag or pushes; allowed: sensor_delay (DFKI's measurement delay) beside them"
+        )
     p = pushes or {"peak": (0.0, 0.0), "width": (1.0, 1.0), "joint": "either", "after": 0.0}
-    floats = [fraction, lag, *p["peak"], *p["width"], p["after"]]
-    ints = [m, max(m, 0) + 2, JOINTS[p["joint"]], int(pushes is not None)]
+    floats = [fraction, lag, *p["peak"], *p["width"], p["after"], factor, torque_limit]
+    ints = [m, max(m, 0) + 2, JOINTS[p["joint"]], int(pushes is not None), chain, noise_mode, pulses]
     return floats, ints
+
+
+def actuator_slots(ints: list[int]) -> int:
+    """The length of a rig's actuator row for the int configuration `ints`: its fixed slots,
+    the ring of commands and the perturbation pulses."""
+    return A_FIXED + ints[I_RING] + PULSE * ints[I_PULSES]
 
 
 def push_chance(rate: float, dt: float) -> float:
@@ -250,15 +401,55 @@ def _piece_k(k, x, command, bias, noise, a, f, start, length, tmp):
     return torque * length
 
 
+@numba.njit(cache=True, inline="always")
+def _perturbation_k(a, n, joint, t):
+    """The sum of the perturbation pulses on `joint` (0.0 arm, 1.0 pendulum) at time t (N·m)."""
+    total = 0.0
+    first = A_FIXED + n[I_RING]
+    for i in range(n[I_PULSES]):
+        s = first + PULSE * i
+        if a[s] == joint:
+            z = (t - a[s + 1]) / a[s + 2]
+            total += a[s + 3] * exp(-0.5 * z * z)
+    return total
+
+
+@numba.njit(cache=True)
+def _applied_chain_k(k, x, u, bias, noise, a, f, n, dt, substeps, count, tmp):
+    """DFKI's applied torque over one period (see the module docstring); returns it."""
+    previous = a[A_LAG]
+    factor = f[F_RESPONSE]
+    command = previous + factor * (u - previous) if factor > 0.0 else u
+    if n[I_NOISE] == 1:  # on the command, so that the limit clips it
+        command += noise
+        noise = 0.0
+    limit = f[F_LIMIT]
+    t = count * dt
+    arm = _perturbation_k(a, n, 0.0, t)
+    pendulum = _perturbation_k(a, n, 1.0, t)
+    applied = min(max(command, -limit), limit) + arm
+    a[A_LAG] = applied
+    a[A_PUSH1], a[A_PUSH2] = arm, pendulum
+    h = dt / substeps
+    for _ in range(substeps):
+        x[3] += 0.5 * pendulum * h
+        plant_step_k(k, x, applied + bias + noise, h, 1, tmp)
+        x[3] += 0.5 * pendulum * h
+    return applied
+
+
 @numba.njit(cache=True)
 def actuate_k(k, x, u, bias, noise, a, f, n, draws, dt, substeps, count, tmp):
     """Advance the plant state x by dt from the command u (N·m) through the delay, the lag
-    and the pushes; returns the mean torque the actuator applied over the period.
+    and the pushes, or DFKI's applied torque; returns the mean torque the actuator applied
+    over the period.
 
     `bias` and `noise` are the disturbance torques on the arm, `a` the rig's actuator
     row, `f` and `n` the configuration, `draws` the step's PUSH_DRAWS uniform numbers,
     `count` the steps since the reset.
     """
+    if n[I_CHAIN]:
+        return _applied_chain_k(k, x, u, bias, noise, a, f, n, dt, substeps, count, tmp)
     early, late = _commands_k(a, u, count, n)
     if n[I_PUSHES]:
         _begin_push_k(a, draws, f, n, count * dt)

@@ -3,6 +3,10 @@
 The plant integrates the full model (viscous and Coulomb friction) over one control
 period ``dt`` in ``substeps`` fixed RK4 steps, the saturated torque held.
 
+A negative friction coefficient (DFKI's model criterion sweeps them) is a torque along
+the motion: negative damping, or |Fc| driving a moving joint on; a joint at rest with
+Fc < 0 is never held.
+
 Coulomb friction is integrated by splitting each substep: an RK4 step of the smooth
 dynamics, then a friction impulse of at most ``Fc h`` on each joint, just large enough
 to stop the joint if that suffices (stick) and of full size against the motion
@@ -82,13 +86,13 @@ def coulomb_impulse_k(k, x, h):
     """Apply the Coulomb friction of one substep h to x = (θ1, θ2, p1, p2), in place."""
     for j in range(2):
         fc = k[9 + 2 * j]
-        if fc <= 0.0:
+        if fc == 0.0:
             continue
         w, stop = _speed_and_stop_k(k, x, j)
         limit = fc * h
         if abs(stop) <= limit:
             x[2 + j] -= stop
-        else:
+        elif w != 0.0:  # a negative Fc drives a moving joint on and leaves one at rest
             x[2 + j] -= limit if w > 0.0 else -limit
 
 
@@ -110,6 +114,8 @@ def _coulomb_joint_k(p, limit):
     """A joint's momentum after a Coulomb impulse of at most `limit` (stick or slip)."""
     if abs(p) <= limit:
         return 0.0
+    if p == 0.0:  # a negative limit (Fc < 0) leaves a joint at rest so
+        return p
     return p - limit if p > 0.0 else p + limit
 
 

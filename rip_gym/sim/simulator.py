@@ -15,13 +15,14 @@ packed plant parameters ``K[i]`` and a work row ``W[i]``, whose slots have names
     W_RUNAWAY                1.0 if the last step ran away (and was not taken)
     W_COUNT                  steps since the reset (with a delay, a lag or pushes on; the
                              row ends before it otherwise)
-    W_ACT ..                 with a delay, lag or pushes on: the actuator's row
-                             (``rip_gym.sim.actuator``: its lag, push and the ring of
-                             delayed commands)
+    W_ACT ..                 with a delay, lag, pushes or DFKI's applied torque on: the
+                             actuator's row (``rip_gym.sim.actuator``: its lag, push, the
+                             ring of delayed commands and the perturbation pulses)
     then                     with ``sensor_delay``, the ring of the last observations
 
-The actuator's effects (``action_delay``, ``torque_lag``, ``pushes``) and ``sensor_delay`` run
-only when one is on: with all four off a step is the plain zero-order hold it was before.
+The actuator's effects (``action_delay``, ``torque_lag``, ``pushes``, DFKI's applied torque:
+``torque_response``, ``torque_noise_mode="command"``, ``perturbations``) and ``sensor_delay``
+run only when one is on: with all off a step is the plain zero-order hold it was before.
 """
 
 from __future__ import annotations
@@ -43,14 +44,17 @@ from rip_gym.model.dynamics import mass_k
 from rip_gym.model.elementary import sin, sincos
 from rip_gym.model.params import PendulumParams, geometry_errors, get_params, min_inertia_determinant, pack
 from rip_gym.sim.actuator import (
-    A_FIXED,
     A_PUSH1,
     A_PUSH_P,
+    PULSE,
     PUSH_DRAWS,
     WHOLE,
     actuate_k,
     actuator_config,
+    actuator_slots,
+    check_perturbations,
     check_pushes,
+    draw_perturbations,
     push_chance,
     reset_actuator_k,
 )
@@ -123,8 +127,6 @@ W_TERMINATED = 14
 W_RUNAWAY = 15
 W_COUNT = 16
 W_ACT = 17
-#: The work row's fixed part; the rings of delayed commands and observations follow.
-W_FIXED = W_ACT + A_FIXED
 #: The true state (θ1, θ2, θ̇1, θ̇2) in a work row, for Python code.
 STATE_SLOTS = slice(W_THETA1, W_DTHETA2 + 1)
 
@@ -469,6 +471,9 @@ class Simulator:
         sensor_delay: float = 0.0,
         torque_lag: float = 0.0,
         pushes: Mapping[str, Any] | None = None,
+        torque_response: float | None = None,
+        torque_noise_mode: str = "arm",
+        perturbations: Mapping[str, Any] | None = None,
     ) -> None:
         self.num = _positive("num_envs", num, integer=True)
         self.params = _params(params)
@@ -495,14 +500,20 @@ class Simulator:
         self.torque_bias = real("torque_bias", torque_bias)
         self.torque_noise = real("torque_noise", torque_noise, 0.0)
         self.pushes = check_pushes(pushes)
-        act_floats, act_ints = actuator_config(self.dt, action_delay, torque_lag, self.pushes)
+        self.perturbations = check_perturbations(perturbations)
+        act_floats, act_ints = actuator_config(
+            self.dt, action_delay, torque_lag, self.pushes, self.torque_limit, torque_response,
+            torque_noise_mode, self.perturbations,
+        )  # fmt: skip
+        self._chain = bool(act_ints[4])
         self.action_delay, self.torque_lag = float(action_delay), float(torque_lag)
         self.sensor_delay, sensor_periods = _sensor_delay(sensor_delay, self.dt)
         self.observation_space = observation_space(obs_mode)
         size = self.observation_space.shape[0]
-        effects = int(self.action_delay > 0 or self.torque_lag > 0 or self.pushes is not None)
+        effects = int(self.action_delay > 0 or self.torque_lag > 0 or self.pushes is not None or self._chain)
         # Without them the row holds no actuator: a narrower row is faster to step.
-        obs_ring = W_FIXED + act_ints[1] if effects else W_ACT  # after the ring of commands
+        obs_ring = W_ACT + actuator_slots(act_ints) if effects else W_ACT  # after the commands and pulses
+        self._pulses = W_ACT + actuator_slots(act_ints) - PULSE * act_ints[6]
         self.cfg = np.array(
             [self.dt, self.torque_limit, washout_pole(self.washout_cutoff, self.dt)]
             + reward_weight_values(reward_weights)
@@ -524,6 +535,8 @@ class Simulator:
         self._noise_std = np.array([self.angle_noise] * 2 + [self.velocity_noise] * 2 + [self.torque_noise])
         self._noisy = bool(self._noise_std.any())
         self._draws = self._noisy or self.pushes is not None
+        #: Whether pushes or perturbations are on: the infos then report them.
+        self.pushing = self.pushes is not None or self.perturbations is not None
         self._parallel = self.num >= PARALLEL_FROM
         self._check_first = self._draws or self._parallel  # see step()
         split = int(self.num * WORKER_SHARE)
@@ -547,6 +560,8 @@ class Simulator:
             start[1] -= np.pi / 2
         self._draw_noise(i, rng, pushes=False)
         reset_k(self.K[i], self.W[i], start, self.noise[i], self.cfg, self.icfg, self.obs[i])
+        if self.perturbations is not None:
+            self.W[i, self._pulses : self.icfg[I_OBS_RING]] = draw_perturbations(self.perturbations, rng).ravel()
         if self.pushes is not None:
             low, high = self.pushes["rate"]
             self.W[i, W_ACT + A_PUSH_P] = push_chance(low + rng.uniform() * (high - low), self.dt)
