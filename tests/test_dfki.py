@@ -273,3 +273,47 @@ def test_the_command_refuses_what_dfkis_protocol_does_not_take_in_one_line(args,
                           capture_output=True, text=True)  # fmt: skip
     assert done.returncode == 2 and words in done.stderr, done.stderr
     assert len(done.stderr.strip().splitlines()) <= 3  # argparse adds its usage lines
+
+
+# --- the env's face ---------------------------------------------------------------------------
+
+DFKI_KEYWORDS = {
+    "torque_response": 1.5, "torque_noise_mode": "command", "torque_noise": 0.05, "sensor_delay": 2 * DT,
+    "perturbations": rb.DFKI_PERTURBATIONS,
+}  # fmt: skip
+
+
+def test_dfkis_keywords_pass_gymnasiums_check_env():
+    import warnings
+
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    import rip_gym
+
+    env = gym.make(rip_gym.ENV_ID, **DFKI_KEYWORDS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # check_env reports what is not an outright failure as a warning
+        check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_the_native_vector_env_runs_dfkis_chain_as_the_single_env_does():
+    from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
+
+    actions = np.random.default_rng(4).uniform(-1, 1, (300, 2, 1))
+    vector = RotaryInvertedPendulumVectorEnv(2, **DFKI_KEYWORDS)
+    vector.reset(seed=[3, 4])
+    singles = [RotaryInvertedPendulumEnv(**DFKI_KEYWORDS) for _ in range(2)]
+    for env, seed in zip(singles, (3, 4)):
+        env.reset(seed=seed)
+    steps = 0
+    for a in actions:
+        obs, _, terminated, _, infos = vector.step(a)
+        for i, env in enumerate(singles):
+            single_obs, _, _, _, info = env.step(a[i])
+            np.testing.assert_array_equal(obs[i], single_obs)
+            assert infos["torque"][i] == info["torque"] and infos["push"][i].tolist() == info["push"].tolist()
+        steps += 1
+        if terminated.any():  # the vector env resets that rig next
+            break
+    assert steps > 100
