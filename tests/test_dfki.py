@@ -1,6 +1,7 @@
 """``rip-gym robustness --protocol dfki``: DFKI's six criteria as their code defines them, held
 against the sequences worked on their simulator (the notes' stub plant) and by hand."""
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -99,7 +100,8 @@ def test_the_velocity_noise_is_on_the_true_velocities():
             obs, _, _, _, info = env.step(np.array([a]))
             errors.append(obs[2:] - info["state"][2:])
         errors = np.array(errors)
-        assert np.abs(errors.mean(axis=0)).max() < 0.05 and np.abs(errors.std(axis=0) - spread).max() <= 0.05 * spread + 1e-5
+        assert np.abs(errors.mean(axis=0)).max() < 0.05
+        assert np.abs(errors.std(axis=0) - spread).max() <= 0.05 * spread + 1e-5
 
 
 # --- perturbations: DFKI's random Gaussians --------------------------------------------------
@@ -200,8 +202,7 @@ def test_dfkis_scores_majority_for_the_noises_only_and_the_overall_the_mean_of_s
     chosen = rb.chosen_criteria(None, "dfki")
     cells, scenarios = rb.plan(chosen, 2)
     groups = rb._by_runs(cells, scenarios, [0], None)
-    cells = [c if c.repetitions is None else type(c)(**{**c.__dict__, "repetitions": len(rb._runs(c, [0], None))})
-             for c in cells]  # fmt: skip
+    cells = [dataclasses.replace(c, repetitions=len(rb._runs(c, [0], None))) for c in cells]
     runs = {name: len(seeds) for seeds, group in groups.items() for name in group}
 
     def successes(name):
@@ -247,7 +248,7 @@ def test_the_final_state_rule_leaves_the_arms_angle_out_and_the_notes_say_so():
         ({"torque_response": float("nan")}, "torque_response"),
         ({"torque_noise_mode": "amp"}, "allowed: ['arm', 'command']"),
         ({"perturbations": {"count": 3}}, "exactly the keys"),
-        ({"perturbations": {**rb.DFKI_PERTURBATIONS, "duration": 5.0}}, "allowed: duration >= (2 count + 1) spacing"),
+        ({"perturbations": {**rb.DFKI_PERTURBATIONS, "duration": 5.0}}, "duration >= (2 count + 1) spacing"),
         ({"perturbations": {"mu": [[1.0], []], "sigma": [[0.0], []], "amplitude": [[1.0], []]}}, "sigma"),
         ({"perturbations": {"mu": [[1.0], []], "sigma": [[], []], "amplitude": [[1.0], []]}}, "same lengths"),
         ({"torque_response": 0.5, "action_delay": 0.01}, "allowed: sensor_delay"),
@@ -269,8 +270,8 @@ def test_bad_dfki_keywords_raise_one_line_value_errors_that_say_what_is_allowed(
     ],
 )
 def test_the_command_refuses_what_dfkis_protocol_does_not_take_in_one_line(args, words, tmp_path):
-    done = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "robustness", *args, "--out", str(tmp_path)],
-                          capture_output=True, text=True)  # fmt: skip
+    command = [sys.executable, "-m", "rip_gym.cli.main", "robustness", *args, "--out", str(tmp_path)]
+    done = subprocess.run(command, capture_output=True, text=True)
     assert done.returncode == 2 and words in done.stderr, done.stderr
     assert len(done.stderr.strip().splitlines()) <= 3  # argparse adds its usage lines
 
@@ -297,6 +298,7 @@ def test_dfkis_keywords_pass_gymnasiums_check_env():
         check_env(env.unwrapped, skip_render_check=True)
 
 
+@pytest.mark.filterwarnings("ignore::rip_gym.envs.common.RunawayWarning")  # a pulse may spin a rig away: the end
 def test_the_native_vector_env_runs_dfkis_chain_as_the_single_env_does():
     from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 

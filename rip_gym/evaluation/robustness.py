@@ -111,7 +111,8 @@ __all__ = [
 DEFAULT_OUT = "results/robustness"
 #: Where ``--protocol dfki`` writes by default (its tasks are not rip-gym's: a cache of their own).
 DFKI_OUT = "results/robustness-dfki"
-#: ``--quick`` under DFKI's protocol: at most this many runs a level (their noises' 10, 10 of their 50 perturbation runs).
+#: ``--quick`` under DFKI's protocol: at most this many runs a level (their noises' 10, and
+#: 10 of their 50 perturbation runs).
 QUICK_DFKI_RUNS = 10
 #: The shipped controllers (``excite``, ``zero``, ``td3`` without a shipped model and the
 #: older ``nmpc-alone-washout`` are left out; name them in ``policies`` to add them).
@@ -334,7 +335,8 @@ def _command_noise_env(level: float) -> dict[str, Any]:
 def _perturbations_env(level: float) -> dict[str, Any]:
     """DFKI's random perturbations over a 10 s episode (`level` is their peak's upper end)."""
     perturbations = {**DFKI_PERTURBATIONS, "peak": [DFKI_PERTURBATIONS["peak"][0], level]}
-    return {"perturbations": perturbations, "max_episode_steps": round(DFKI_PERTURBATION_EPISODE / _NOMINAL_DT)}
+    steps = round(DFKI_PERTURBATION_EPISODE / _NOMINAL_DT)
+    return {"perturbations": perturbations, "max_episode_steps": steps}
 
 
 def _signed(name: str, unit: str, high: float) -> Sweep:
@@ -362,7 +364,8 @@ DFKI_CRITERIA: tuple[Criterion, ...] = (
         Sweep("torque_noise", "N·m std before the limit", 0.0, 1.1 * _T, _command_noise_env),
     ), repetitions=DFKI_NOISE_REPETITIONS),
     Criterion("torque-response", "DFKI", (
-        Sweep("torque_response", "factor k", 0.1, 2.0, functools.partial(_keyword_env, "torque_response", None)),
+        Sweep("torque_response", "factor k", 0.1, 2.0,
+              functools.partial(_keyword_env, "torque_response", None)),
     ), repetitions=1, majority=False),
     Criterion("time-delay", "DFKI", (
         Sweep("measurement_delay", "s, whole periods", 0.0, 0.04, _measurement_delay_env),
@@ -386,7 +389,9 @@ def describe(criterion: Criterion) -> str:
     if criterion.repetitions is not None:
         runs = f"{criterion.repetitions} run{'s' * (criterion.repetitions > 1)}"
         where = f"{criterion.levels} level of {runs}" if criterion.levels else f"{runs} a level"
-        rule = "a level counts on their majority" if criterion.majority else "scored as the share that succeed"
+        rule = (
+            "a level counts on their majority" if criterion.majority else "scored as the share that succeed"
+        )
         ranges += f" ({where}, {rule})"
     return f"{criterion.name} ({criterion.source}): {ranges}"
 
@@ -495,7 +500,8 @@ def scores(
 
 
 def _successes(result: Mapping[str, Any] | None, rule: str, first: int | None = None) -> list[bool] | None:
-    """The successes of a task's episodes (its `first` ones; None: all) under `rule`; None if it did not run."""
+    """The successes of a task's episodes (its `first` ones; None: all) under `rule`; None if
+    it did not run."""
     if result is None or result["status"] != OK:
         return None
     episodes = result["episodes"][:first]
@@ -576,8 +582,8 @@ def robustness(
     """
     chosen = chosen_criteria(criteria, protocol)
     success = PROTOCOL_SUCCESS[protocol] if success is None else success
-    if max_repetitions is not None and (isinstance(max_repetitions, bool) or not isinstance(max_repetitions, int)
-                                        or max_repetitions < 1):
+    whole = isinstance(max_repetitions, int) and not isinstance(max_repetitions, bool)
+    if max_repetitions is not None and not (whole and max_repetitions >= 1):
         raise ValueError(f"max_repetitions must be None or an integer >= 1, got {max_repetitions!r}")
     if success not in SUCCESS_RULES:
         raise ValueError(f"unknown success rule {success!r}; allowed: {', '.join(SUCCESS_RULES)}")
@@ -596,7 +602,9 @@ def robustness(
                            address=address)  # fmt: skip
     timings = _timings(policies, seeds, progress, env or {}) if any(c.measured for c in chosen) else []
     board = _board(chosen, levels, cells, results, timings, success)
-    board["settings"].update(seeds=list(seeds), policies=list(policies), env=dict(env or {}), protocol=protocol)
+    board["settings"].update(
+        seeds=list(seeds), policies=list(policies), env=dict(env or {}), protocol=protocol
+    )
     return board
 
 
@@ -687,7 +695,8 @@ def _curves(
 
 
 def _criterion_json(criterion: Criterion, levels: int) -> dict[str, Any]:
-    sweeps = [{"name": s.name, "unit": s.unit, "geometric": s.geometric, "levels": s.levels(criterion.levels or levels)}
+    count = criterion.levels or levels
+    sweeps = [{"name": s.name, "unit": s.unit, "geometric": s.geometric, "levels": s.levels(count)}
               for s in criterion.sweeps]  # fmt: skip
     return {"name": criterion.name, "source": criterion.source, "measured": criterion.measured,
             "description": describe(criterion), "sweeps": sweeps, "repetitions": criterion.repetitions,
@@ -739,10 +748,10 @@ def _notes(board: Mapping[str, Any], measured: set[str]) -> list[str]:
     episodes = sum(len(r.get("episodes", ())) for r in board["results"])
     if settings.get("protocol", "rip-gym") == "dfki":
         score = (
-            f"Score, DFKI's (benchmark_scores.py): the two noises, the fraction of their {settings['levels']} "
-            "levels at which more than half of the repetitions succeed; the others, the fraction of their runs "
-            "that succeed (model: one run a (parameter, level) cell); overall: the mean of the six. Reset seeds "
-            f"from {seeds[0]} on."
+            f"Score, DFKI's (benchmark_scores.py): the two noises, the fraction of their "
+            f"{settings['levels']} levels at which more than half of the repetitions succeed; the "
+            "others, the fraction of their runs that succeed (model: one run a (parameter, level) "
+            f"cell); overall: the mean of the six. Reset seeds from {seeds[0]} on."
         )
     else:
         score = (

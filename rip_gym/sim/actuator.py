@@ -92,7 +92,10 @@ PUSH_DRAWS = 5
 #: command before the torque limit, so that it is clipped (DFKI's).
 NOISE_MODES = {"arm": 0, "command": 1}
 #: The keys of ``perturbations``: DFKI's arrays, or the ranges of their random draw.
-PERTURBATION_KEYS = {"arrays": ("mu", "sigma", "amplitude"), "drawn": ("count", "spacing", "width", "peak", "duration")}
+PERTURBATION_KEYS = {
+    "arrays": ("mu", "sigma", "amplitude"),
+    "drawn": ("count", "spacing", "width", "peak", "duration"),
+}
 #: Largest number of perturbation pulses (both joints together): each is 4 floats of the row.
 MAX_PULSES = 64
 #: Largest torque_response factor: beyond 2 the filter's error grows every period.
@@ -169,7 +172,8 @@ def check_pushes(pushes: Any) -> dict[str, Any] | None:
 
 def _per_joint(name: str, value: Any, low: float, strict: bool) -> list[list[float]]:
     """A pair of lists (arm, pendulum) of numbers, each checked as `real` checks."""
-    if not isinstance(value, (tuple, list)) or len(value) != 2 or not all(isinstance(v, (tuple, list)) for v in value):
+    pair = isinstance(value, (tuple, list)) and len(value) == 2
+    if not pair or not all(isinstance(v, (tuple, list)) for v in value):
         raise ValueError(f"perturbations[{name!r}] must be a pair of lists (arm, pendulum); got {value!r}")
     return [[real(f"perturbations[{name!r}]", v, low, strict=strict) for v in joint] for joint in value]
 
@@ -193,19 +197,22 @@ def check_perturbations(perturbations: Any) -> dict[str, Any] | None:
     if perturbations is None:
         return None
     keys = PERTURBATION_KEYS
-    form = next((f for f, names in keys.items() if isinstance(perturbations, Mapping) and set(perturbations) == set(names)), None)
+    given = set(perturbations) if isinstance(perturbations, Mapping) else None
+    form = next((f for f, names in keys.items() if given == set(names)), None)
     if form is None:
         raise ValueError(
             f"perturbations must be None or a mapping with exactly the keys {list(keys['arrays'])} "
             f"or {list(keys['drawn'])}; got {perturbations!r}"
         )
     if form == "arrays":
-        mu, sigma, amplitude = (
-            _per_joint(n, perturbations[n], low, strict)
-            for n, low, strict in (("mu", -math.inf, False), ("sigma", 0.0, True), ("amplitude", -math.inf, False))
-        )
-        if [len(j) for j in mu] != [len(j) for j in sigma] or [len(j) for j in mu] != [len(j) for j in amplitude]:
-            raise ValueError(f"perturbations' mu, sigma and amplitude must have the same lengths per joint; got {perturbations!r}")
+        mu = _per_joint("mu", perturbations["mu"], -math.inf, False)
+        sigma = _per_joint("sigma", perturbations["sigma"], 0.0, True)
+        amplitude = _per_joint("amplitude", perturbations["amplitude"], -math.inf, False)
+        if not [len(j) for j in mu] == [len(j) for j in sigma] == [len(j) for j in amplitude]:
+            raise ValueError(
+                "perturbations' mu, sigma and amplitude must have the same lengths per joint; "
+                f"got {perturbations!r}"
+            )
         rows = [(j, *pulse) for j in (0, 1) for pulse in zip(mu[j], sigma[j], amplitude[j])]
         if len(rows) > MAX_PULSES:
             raise ValueError(f"perturbations has {len(rows)} pulses; allowed: at most {MAX_PULSES}")
@@ -275,7 +282,10 @@ def _chain(
     factor = 0.0
     if torque_response is not None:
         factor = real("torque_response (the factor k)", torque_response, 0.0, strict=True, high=MAX_RESPONSE)
-    pulses = 0 if perturbations is None else len(perturbations["table"]) if "table" in perturbations else 2 * perturbations["count"]
+    if perturbations is None:
+        pulses = 0
+    else:
+        pulses = len(perturbations["table"]) if "table" in perturbations else 2 * perturbations["count"]
     on = torque_response is not None or NOISE_MODES[torque_noise_mode] == 1 or perturbations is not None
     return factor, int(on), NOISE_MODES[torque_noise_mode], pulses
 

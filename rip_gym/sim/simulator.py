@@ -561,7 +561,8 @@ class Simulator:
         self._draw_noise(i, rng, pushes=False)
         reset_k(self.K[i], self.W[i], start, self.noise[i], self.cfg, self.icfg, self.obs[i])
         if self.perturbations is not None:
-            self.W[i, self._pulses : self.icfg[I_OBS_RING]] = draw_perturbations(self.perturbations, rng).ravel()
+            pulses = draw_perturbations(self.perturbations, rng)
+            self.W[i, self._pulses : self.icfg[I_OBS_RING]] = pulses.ravel()
         if self.pushes is not None:
             low, high = self.pushes["rate"]
             self.W[i, W_ACT + A_PUSH_P] = push_chance(low + rng.uniform() * (high - low), self.dt)
