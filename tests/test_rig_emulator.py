@@ -3,6 +3,7 @@ watchdog, the arm limit, one host at a time, garbage dropped, CRC errors flagged
 seeded losses and corruption, and its log, checked from the outside."""
 
 import re
+import select
 import signal
 import socket
 import subprocess
@@ -134,7 +135,12 @@ def test_one_host_at_a_time_and_garbage_is_dropped(rig):
     first = Host(rig.url)
     sent = first.command(0.05)
     second = Host(rig.url)
-    second.send(p.Message.PING)  # told why when it first sends: opening a serial port drops what came before
+    third = Host(rig.url)  # its answer proves the emulator looped with the second refused and quiet
+    third.send(p.Message.PING)
+    assert third.sock.recv(200) == REFUSED_BUSY
+    # told why only once it sends: a host opening its serial port throws away what came before
+    assert select.select([second.sock], [], [], 0.0)[0] == []
+    second.send(p.Message.PING)
     assert second.sock.recv(200) == b"rip-gym emulator: refused: another host controls this rig\n"
     assert after_a_tick(first, sent).torque == pytest.approx(0.05)  # the first keeps control
     first.sock.close()

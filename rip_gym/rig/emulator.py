@@ -335,10 +335,10 @@ class _Link:
         """Answer what refused connections send with why; close those done or out of time."""
         for conn, (until, _) in list(self.closing.items()):
             try:
-                data = conn.recv(4096) if conn in readable else b"-"
-                if data:
+                data = conn.recv(4096) if conn in readable else None
+                if data:  # only then: told before its peer sends, a host opening its port throws it away
                     self._tell(conn, t)
-                done = t >= until or not data
+                done = t >= until or data == b""
             except OSError:
                 done = True
             if done:
