@@ -111,6 +111,9 @@ class ObservedNMPCPolicy(BatchPolicy):
     angle_noise : float or pair of floats
         The observer's measurement-noise standard deviation (rad) of each angle; default
         a 1024-count encoder's rounding error.
+    actuator : mapping, str or None
+        The actuator it is told ([`rip_gym.policies.base.told_actuator`][]): the NMPC and the
+        observer are fed the state predicted for the instant the command acts; None: not told.
     **nmpc
         Keywords of [`NMPCPolicy`][nmpc.policy.NMPCPolicy] (horizon, gamma, u_max, saturation, …).
 
@@ -138,11 +141,14 @@ class ObservedNMPCPolicy(BatchPolicy):
         release: float = DEFAULT_RELEASE,
         acceleration_noise: Sequence[float] = ACCELERATION_NOISE,
         angle_noise: float | Sequence[float] = quantization_std(1024),
+        actuator: Mapping[str, float] | str | None = None,
         **nmpc: Any,
     ) -> None:
         super().__init__(env)
         self.capture, self.release = hysteresis(capture, release)
-        self.nmpc = NMPCPolicy(env, params=params, **nmpc)
+        self.nmpc = NMPCPolicy(env, params=params, actuator=actuator, **nmpc)
+        # this policy predicts, for the NMPC and the observer both
+        self.actuator, self._told, self.nmpc._told = self.nmpc.actuator, self.nmpc._told, None
         # The filter predicts with the torque the plant receives: the NMPC's saturated
         # output, within the env's limit too (LQRBalancer takes the smaller bound).
         self.observer = LQRBalancer(

@@ -70,6 +70,16 @@ def nmpc_hybrid_k(hconsts, hrows, bconsts, brows, consts, rows, work, states, st
             torques[i] = nmpc_row_k(consts, rows, work, i, states[i])
 
 
+def _check_reach(actuator: Mapping[str, float], horizon: float) -> None:
+    """Refuse delays that reach beyond the horizon (s): the plan would start after its end."""
+    reach = actuator["action_delay"] + actuator["sensor_delay"]
+    if reach > horizon:
+        raise ValueError(
+            f"actuator action_delay + sensor_delay = {reach:g} s reaches beyond the NMPC's horizon of "
+            f"{horizon:g} s; allowed: at most the horizon"
+        )
+
+
 class NMPCPolicy(BatchPolicy):
     """Gradient-based NMPC of Jung & Wen (Section 3): one Newton step per sample.
 
@@ -114,6 +124,16 @@ class NMPCPolicy(BatchPolicy):
         Beyond the paper: the model carries the Coulomb friction of `params` (Fc1, Fc2),
         its sign smoothed over ± this many rad/s
         ([`rip_gym.model.dynamics.with_coulomb`][]); None (default): viscous only.
+    actuator : mapping, str or None
+        The actuator it is told ([`rip_gym.policies.base.told_actuator`][]): the horizon
+        then starts at the state predicted for the instant the first input acts, the
+        commands in flight fixed; None: not told.
+
+    Raises
+    ------
+    ValueError
+        For a setting outside its allowed values, an actuator that is refused, or one
+        whose delays (action and sensor) reach beyond the horizon.
 
     Attributes
     ----------
@@ -150,6 +170,7 @@ class NMPCPolicy(BatchPolicy):
         merit: str = "plain",
         velocity_weight: float = 0.1,
         coulomb_width: float | None = None,
+        actuator: Mapping[str, float] | str | None = None,
     ) -> None:
         super().__init__(env)
         self.steps = horizon_steps(horizon, self.dt)
@@ -175,6 +196,9 @@ class NMPCPolicy(BatchPolicy):
         self.velocity_weight = positive("velocity_weight", velocity_weight)
         self.method = method
         self.params = get_params(params)
+        self.tell(env, actuator, self.params)
+        if self.actuator is not None:
+            _check_reach(self.actuator, self.steps * self.dt)
         self.coulomb_width = coulomb_width
         self._k = self.params.packed() if coulomb_width is None else with_coulomb(self.params.packed(), coulomb_width)
         self.target = momenta(UPRIGHT, self._k)

@@ -40,6 +40,7 @@ from rip_gym.estimation.kalman import (
     upright_model,
 )
 from rip_gym.model import linalg
+from rip_gym.model.dynamics import discretize, linearize
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import BatchPolicy
 
@@ -53,6 +54,7 @@ __all__ = [
     "balancer_row_k",
     "bryson_weights",
     "filter_step_k",
+    "lagged_model",
     "lqr_gain",
 ]
 
@@ -71,20 +73,27 @@ TORQUE_MAX = 0.45
 
 
 @numba.njit(cache=True)
-def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post):
+def filter_step_k(Ad, Bd, M, K, prior, e1, e2, saturation, post, lag):
     """One sample of the balancer, compiled (a few µs less than NumPy per call).
 
     From the prediction ``prior`` (4,) and the measured angle errors e1, e2 (rad):
     writes the update x̂[k|k] into ``post`` ([`filter_update_k`][rip_gym.estimation.kalman.filter_update_k]), returns the
     saturated torque ``u = −K x̂[k|k]`` and overwrites ``prior`` with the next
-    prediction ([`filter_predict_k`][rip_gym.estimation.kalman.filter_predict_k]).
+    prediction ([`filter_predict_k`][rip_gym.estimation.kalman.filter_predict_k]). Told a lag, K has a fifth entry
+    and Ad a fifth column, the lag's torque `lag` (N·m)'s gain and its share of the prediction.
     """
     filter_update_k(M, prior, e1, e2, post)
     u = 0.0
     for i in range(4):
         u -= K[i] * post[i]
+    lagged = K.shape[0] > 4
+    if lagged:
+        u -= K[4] * lag
     u = min(max(u, -saturation), saturation)
     filter_predict_k(Ad, Bd, post, u, prior)
+    if lagged:
+        for i in range(4):
+            prior[i] += Ad[i, 4] * lag
     return u
 
 
@@ -121,7 +130,10 @@ def balancer_row_k(consts, rows, i, state):
     prior, estimate, reference, last, ready = rows
     if not ready[i]:
         balancer_initialize_row_k(rows, i, state)
-    u = filter_step_k(Ad, Bd, M, K, prior[i], state[0] - reference[i], state[1] - np.pi / 2, saturation, estimate[i])
+    # a balancer told a lag is given its torque at the instant the command acts, as a fifth entry
+    lag = state[4] if state.shape[0] > 4 else 0.0
+    e1, e2 = state[0] - reference[i], state[1] - np.pi / 2
+    u = filter_step_k(Ad, Bd, M, K, prior[i], e1, e2, saturation, estimate[i], lag)
     last[i] = u
     return u
 
@@ -161,6 +173,17 @@ def bryson_weights(state_max: Sequence[float], torque_max: float) -> tuple[np.nd
     if not (math.isfinite(torque_max) and torque_max > 0):
         raise ValueError(f"torque_max must be a finite number > 0, got {torque_max!r}")
     return np.diag(1.0 / (x_max * x_max)), np.array([[1.0 / (torque_max * torque_max)]])
+
+
+def lagged_model(A: np.ndarray, B: np.ndarray, dt: float, lag: float) -> tuple[np.ndarray, np.ndarray]:
+    """The discrete model (5, 5), (5, 1) of ``ẋ = A x + B u_a`` driven through a first-order
+    lag ``τ u̇_a = u − u_a``, τ = `lag` (s) > 0, its torque u_a the fifth state.
+
+    The zero-order hold of the command u, exact for the env's lag ([`rip_gym.sim.actuator`][]).
+    """
+    A5, B5 = np.zeros((5, 5)), np.zeros((5, 1))
+    A5[:4, :4], A5[:4, 4:], A5[4, 4], B5[4, 0] = A, B, -1.0 / lag, 1.0 / lag
+    return discretize(A5, B5, dt)
 
 
 def lqr_gain(
@@ -216,13 +239,21 @@ class LQRBalancer(BatchPolicy):
     saturation : float or None
         Bound (N·m) on the balancer's torque; None: the env's torque limit. The filter
         is fed the saturated torque, which is what the plant receives.
+    actuator : mapping, str or None
+        The actuator it is told ([`rip_gym.policies.base.told_actuator`][]); None: not told.
+        Told, it balances the state predicted for the instant its command acts (the optimal
+        feedback of the delay-augmented system is the undelayed gain on that prediction),
+        and a lag τ is a fifth state of its model and of the LQR design
+        ([`lagged_model`][rip_gym.policies.balancer.lagged_model]), the lag's torque then
+        given by the prediction.
 
     Attributes
     ----------
     Ad, Bd : ndarray
-        The discrete model (4, 4), (4, 1).
+        The discrete model (4, 4), (4, 1); told a lag, (5, 5), (5, 1) with the lag's torque
+        the fifth state.
     K, S, closed_loop_poles : ndarray
-        LQR gain (1, 4), Riccati solution and eigenvalues of ``Ad − Bd K``.
+        LQR gain (1, 4) (told a lag (1, 5)), Riccati solution and eigenvalues of ``Ad − Bd K``.
     M, P, observer_poles : ndarray
         Filter gain (4, 2), prediction-error covariance and error-dynamics eigenvalues.
     """
@@ -236,9 +267,11 @@ class LQRBalancer(BatchPolicy):
         acceleration_noise: Sequence[float] = ACCELERATION_NOISE,
         angle_noise: float | Sequence[float] = quantization_std(1024),
         saturation: float | None = None,
+        actuator: Mapping[str, float] | str | None = None,
     ) -> None:
         super().__init__(env)
         self.params = get_params(params)
+        self.tell(env, actuator, self.params)
         self.saturation = (
             self.torque_limit if saturation is None else min(float(saturation), self.torque_limit)
         )
@@ -246,12 +279,17 @@ class LQRBalancer(BatchPolicy):
             raise ValueError(f"saturation must be > 0 N·m, got {saturation!r}")
         # C-contiguous copies, so that the compiled kernel has one signature to cache.
         self.Ad, self.Bd = (np.ascontiguousarray(m) for m in upright_model(self.params, self.dt))
-        self.K, self.S, self.closed_loop_poles = lqr_gain(
-            self.Ad, self.Bd, *bryson_weights(state_max, torque_max)
-        )
         M, self.P, self.observer_poles = observer_gain(self.Ad, self.dt, acceleration_noise, angle_noise)
         self.M = np.ascontiguousarray(M)
-        self._consts = (self.Ad, self.Bd[:, 0].copy(), self.M, self.K[0].copy(), self.saturation)
+        Q, R = bryson_weights(state_max, torque_max)
+        lag = 0.0 if self.actuator is None else self.actuator["torque_lag"]
+        if lag > 0.0:  # the lag's torque is a state the weights leave free
+            self.Ad, self.Bd = lagged_model(*linearize(self.params, np.pi / 2), self.dt, lag)
+            Q = np.pad(Q, (0, 1))
+        self.K, self.S, self.closed_loop_poles = lqr_gain(self.Ad, self.Bd, Q, R)
+        # the filter's rows; told a lag, the lag's column is Ad's fifth
+        filter_Ad = np.ascontiguousarray(self.Ad[:4])
+        self._consts = (filter_Ad, self.Bd[:4, 0].copy(), self.M, self.K[0].copy(), self.saturation)
         self.reset()
 
     def _allocate(self, n: int) -> None:

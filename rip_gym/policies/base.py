@@ -28,8 +28,11 @@ import numba
 import numpy as np
 
 from rip_gym.checks import batch_resized
+from rip_gym.model.actuator import ACTUATOR_KEYS, get_actuator
 from rip_gym.model.angles import wrap
 from rip_gym.model.elementary import atan2, sincos
+from rip_gym.model.params import PendulumParams
+from rip_gym.model.prediction import told_batch_k, told_config, told_push_batch_k, told_rows
 
 __all__ = [
     "BatchPolicy",
@@ -41,6 +44,7 @@ __all__ = [
     "observation_to_state",
     "observations_to_states",
     "state_to_observation",
+    "told_actuator",
     "warm_up",
 ]
 
@@ -62,6 +66,32 @@ def env_settings(env: gym.Env) -> tuple[float, float, str]:
         if not hasattr(base, name):
             raise TypeError(f"{type(base).__name__} is not a rip-gym environment: it has no {name!r}")
     return base.dt, base.torque_limit, base.obs_mode
+
+
+def told_actuator(actuator: Any, env: gym.Env) -> dict[str, float] | None:
+    """The actuator a policy is told: None (not told), a mapping, a params file (``.json``,
+    its ``"actuator"`` section) or ``"env"``, the env's own ``action_delay``, ``torque_lag``
+    and ``sensor_delay`` ([`rip_gym.model.actuator.get_actuator`][]). One of all zeros is
+    None: nothing is in flight, and the policy is the untold one, bit for bit.
+
+    Raises
+    ------
+    ValueError
+        As [`get_actuator`][rip_gym.model.actuator.get_actuator] says, or for ``"env"`` with an
+        env that does not say its actuator (a rig).
+    """
+    if actuator is None:
+        return None
+    if isinstance(actuator, str) and actuator == "env":
+        sim = getattr(env.unwrapped, "sim", None)
+        if sim is None:
+            raise ValueError(
+                f"actuator='env': {type(env.unwrapped).__name__} does not say its actuator; allowed: "
+                f"a mapping of {', '.join(ACTUATOR_KEYS)} (s) or a params file with an 'actuator' section"
+            )
+        actuator = {key: getattr(sim, key) for key in ACTUATOR_KEYS}
+    spec = get_actuator(actuator)
+    return spec if any(spec.values()) else None
 
 
 def observations_to_states(observations: np.ndarray, obs_mode: str) -> np.ndarray:
@@ -226,17 +256,40 @@ class BatchPolicy(Policy):
 
     Subclasses implement `_allocate` and `_compute`.
 
+    A policy told its actuator ([`tell`][rip_gym.policies.base.BatchPolicy.tell]) computes its torques
+    from the predicted states, (n, 5): the state and the lag's torque at the instant the
+    command acts.
+
     Attributes
     ----------
     num_envs : int
         Rows of the internal state: the batch size of the last [`predict`][rip_gym.policies.base.BatchPolicy.predict] (1 after
         [`reset`][rip_gym.policies.base.BatchPolicy.reset]).
+    predicted : (n, 5) ndarray
+        Told its actuator: the states (θ1, θ2, θ̇1, θ̇2) and the lag's torque (N·m) it
+        predicted in the last sample for the instant each env's command acts.
     parallel_from : float
         From this many envs on, [`run_split`][rip_gym.policies.base.BatchPolicy.run_split] steps the batch on two threads.
     """
 
     batched = True
     parallel_from: float = np.inf
+    #: The actuator the policy is told ([`tell`][rip_gym.policies.base.BatchPolicy.tell]); None: not told.
+    actuator: dict[str, float] | None = None
+    #: The prediction's model and constants ``(k, tc, ti)`` ([`rip_gym.model.prediction`][]), if it predicts.
+    _told: tuple | None = None
+
+    def tell(self, env: gym.Env, actuator: Any, params: PendulumParams) -> None:
+        """Tell the policy its actuator ([`told_actuator`][rip_gym.policies.base.told_actuator]): from then on it
+        acts on the state it predicts, with the model `params`, for the instant its command
+        acts ([`rip_gym.model.prediction`][]); the prediction's state row has the lag's torque
+        then as a fifth column. The RK4 substeps are the env's (2 where it has none, a rig).
+        """
+        self.actuator = told_actuator(actuator, env)
+        self._told = None
+        if self.actuator is not None:
+            substeps = getattr(getattr(env.unwrapped, "sim", None), "substeps", 2)
+            self._told = (params.packed(), *told_config(self.actuator, self.dt, substeps, self.torque_limit))
 
     def reset(self) -> None:
         """Forget everything: back to one env at the start of an episode."""
@@ -246,6 +299,9 @@ class BatchPolicy(Policy):
         """Make the internal state of n envs, each at the start of an episode."""
         self.num_envs = n
         self._fresh = True
+        if self._told is not None:
+            self._told_rows = told_rows(self._told[2], n)
+            self.predicted = np.full((n, 5), np.nan)
 
     def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
         """Write the torques (n,) (N·m) for the measured states (n, 4), resetting the envs in `starts` first."""
@@ -271,7 +327,14 @@ class BatchPolicy(Policy):
             self._allocate(n)
         self._fresh = False
         torques = np.empty(n)
-        self._compute(np.ascontiguousarray(states, dtype=np.float64), starts, torques)
+        states = np.ascontiguousarray(states, dtype=np.float64)
+        if self._told is None:
+            self._compute(states, starts, torques)
+            return torques
+        k, tc, ti = self._told
+        told_batch_k(k, tc, ti, self._told_rows, states, starts, self.predicted)
+        self._compute(self.predicted, starts, torques)
+        told_push_batch_k(tc, ti, self._told_rows, torques)
         return torques
 
     def act(self, state: np.ndarray) -> float:

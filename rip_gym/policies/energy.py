@@ -157,12 +157,15 @@ class EnergySwingUp(BatchPolicy):
     arm_travel : float or None
         The arm's travel L (rad, in (0, π]): a spring c = saturation / L and a critical
         damper on the arm while pumping (the module's docstring); None (default): c = 0.
+    actuator : mapping, str or None
+        The actuator it is told ([`rip_gym.policies.base.told_actuator`][]): the law then
+        acts on the state predicted for the instant its command acts; None: not told.
 
     Raises
     ------
     ValueError
-        For a gain that is not > 0, a negative damping, saturation not > 0, or an
-        arm_travel outside (0, π] (NaN included).
+        For a gain that is not > 0, a negative damping, saturation not > 0, an
+        arm_travel outside (0, π] (NaN included), or an actuator that is refused.
     """
 
     #: Its compiled hand-over to the balancer, for [`HybridPolicy`][rip_gym.policies.hybrid.HybridPolicy].
@@ -176,9 +179,11 @@ class EnergySwingUp(BatchPolicy):
         arm_damping: float = ARM_DAMPING,
         saturation: float | None = None,
         arm_travel: float | None = None,
+        actuator: Mapping[str, float] | str | None = None,
     ) -> None:
         super().__init__(env)
         self.params = get_params(params)
+        self.tell(env, actuator, self.params)
         if not gain > 0:
             raise ValueError(f"gain must be > 0 N·m/J, got {gain!r}")
         if not arm_damping >= 0:

@@ -272,6 +272,7 @@ class HybridPolicy(BatchPolicy):
             )
         self.dt, self.torque_limit, self.obs_mode = settings
         self.swing_up, self.balancer = swing_up, balancer
+        self._take_actuator(swing_up, balancer)
         self.capture, self.release = hysteresis(capture, release)
         self._consts = (self.capture.angle, self.capture.rate, self.capture.arm_rate, self.release)
         self._kernel = _fused_kernel(swing_up)
@@ -279,6 +280,27 @@ class HybridPolicy(BatchPolicy):
         if self.batched:
             self.parallel_from = swing_up.parallel_from
         self.reset()
+
+    def _take_actuator(self, swing_up: Policy, balancer: LQRBalancer) -> None:
+        """The hybrid predicts for both parts, through the commands of both: the parts told
+        their actuator (to design for it) leave the prediction to it.
+
+        Raises
+        ------
+        ValueError
+            If the parts were told different actuators.
+        """
+        told = [part for part in (swing_up, balancer) if getattr(part, "actuator", None) is not None]
+        if not told:
+            return
+        if getattr(swing_up, "actuator", None) != balancer.actuator:
+            raise ValueError(
+                f"swing_up and balancer must be told the same actuator, got {getattr(swing_up, 'actuator', None)} "
+                f"and {balancer.actuator}; allowed: actuator= of the hybrid, which tells both"
+            )
+        self.actuator, self._told = balancer.actuator, balancer._told
+        for part in told:
+            part._told = None
 
     def _allocate(self, n: int) -> None:
         """Every env in swing-up, with both policies reset."""
@@ -359,8 +381,10 @@ def make_hybrid(swing_up_policy: Callable[..., Policy], travel: TravelRule | Non
 
     The factory takes ``env`` and, by keyword: ``params`` (the model of both policies;
     left to their defaults if None), ``swing_up`` and ``balancer`` (mappings of keyword
-    arguments of each), ``capture`` and ``release`` (of `HybridPolicy`), and
-    ``arm_travel`` (rad; None: not told), which `travel` turns into the parts' keywords.
+    arguments of each), ``capture`` and ``release`` (of `HybridPolicy`),
+    ``arm_travel`` (rad; None: not told), which `travel` turns into the parts' keywords,
+    and ``actuator`` (None: not told; see [`rip_gym.policies.base.told_actuator`][]),
+    which both parts are told, so that each designs for it and the hybrid predicts.
 
     Parameters
     ----------
@@ -380,8 +404,11 @@ def make_hybrid(swing_up_policy: Callable[..., Policy], travel: TravelRule | Non
         capture: CaptureRegion | Mapping[str, float] = DEFAULT_CAPTURE,
         release: float = DEFAULT_RELEASE,
         arm_travel: float | None = None,
+        actuator: Mapping[str, float] | str | None = None,
     ) -> HybridPolicy:
         shared = {} if params is None else {"params": params}
+        if actuator is not None:
+            shared["actuator"] = actuator
         swing_kw, balancer_kw = {**shared, **(swing_up or {})}, {**shared, **(balancer or {})}
         if arm_travel is not None:
             if travel is None:

@@ -31,7 +31,6 @@ array (``F_*``, ``I_*``), built by [`actuator_config`][rip_gym.sim.actuator.actu
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -40,6 +39,7 @@ import numpy as np
 
 from rip_gym.checks import REAL, is_real, real
 from rip_gym.model.elementary import exp
+from rip_gym.model.prediction import WHOLE, delay_periods, lag_piece_k
 from rip_gym.sim.plant import plant_step_k
 
 __all__ = [
@@ -67,11 +67,6 @@ PUSH_KEYS = ("rate", "peak", "width", "joint", "after")
 PUSH_SPAN = 8.0
 #: Uniform numbers drawn per rig and step when pushes are on.
 PUSH_DRAWS = 5
-#: Largest delay in periods: the command ring is one float per period.
-MAX_DELAY_PERIODS = 1_000_000
-#: A delay within this share of a period of a whole number of periods is that number: 0.015 s
-#: at dt = 5 ms is 2.9999999999999996 periods in floats, and means 3.
-WHOLE = 1e-9
 
 # Slots of a rig's actuator row.
 A_LAG = 0  # the actuator's torque (N·m), with torque_lag
@@ -134,22 +129,6 @@ def check_pushes(pushes: Any) -> dict[str, Any] | None:
     }
 
 
-def _delay_periods(action_delay: float, dt: float) -> tuple[int, float]:
-    """(m, f): the delay as m whole periods and a fraction f of one (-1, 0.0 for none)."""
-    if action_delay == 0.0:
-        return -1, 0.0
-    periods = action_delay / dt
-    if periods > MAX_DELAY_PERIODS:
-        raise ValueError(
-            f"action_delay = {action_delay:g} s is {periods:.4g} periods of dt = {dt:g} s; "
-            f"allowed: at most {MAX_DELAY_PERIODS} periods"
-        )
-    whole = round(periods)
-    if abs(periods - whole) <= WHOLE:
-        return whole, 0.0
-    return math.floor(periods), periods - math.floor(periods)
-
-
 def actuator_config(
     dt: float, action_delay: Any, torque_lag: Any, pushes: dict[str, Any] | None
 ) -> tuple[list[float], list[int]]:
@@ -161,11 +140,11 @@ def actuator_config(
     ------
     ValueError
         For a negative or non-finite delay or lag, or a delay of more than
-        `MAX_DELAY_PERIODS` periods.
+        `MAX_DELAY_PERIODS` periods ([`rip_gym.model.prediction`][]).
     """
     delay = real("action_delay (s)", action_delay, 0.0)
     lag = real("torque_lag (s)", torque_lag, 0.0)
-    m, fraction = _delay_periods(delay, dt)
+    m, fraction = delay_periods(delay, dt)
     p = pushes or {"peak": (0.0, 0.0), "width": (1.0, 1.0), "joint": "either", "after": 0.0}
     floats = [fraction, lag, *p["peak"], *p["width"], p["after"]]
     ints = [m, max(m, 0) + 2, JOINTS[p["joint"]], int(pushes is not None)]
@@ -199,15 +178,8 @@ def _commands_k(a, u, count, n):
 @numba.njit(cache=True, inline="always")
 def _lagged_k(a, command, length, tau):
     """The actuator's mean torque over a piece of `length` s, its state moved to the end."""
-    if tau <= 0.0:
-        return command
-    x = length / tau
-    e = exp(-x)
-    # (1 − e^(−x))/x, by its series where the subtraction would cancel
-    g = 1.0 - x * (0.5 - x * (1.0 / 6.0 - x * (1.0 / 24.0 - x / 120.0))) if x < 1e-2 else (1.0 - e) / x
-    u = a[A_LAG]
-    a[A_LAG] = command + (u - command) * e
-    return command + (u - command) * g
+    mean, a[A_LAG] = lag_piece_k(a[A_LAG], command, length, tau)
+    return mean
 
 
 @numba.njit(cache=True, inline="always")

@@ -1,0 +1,132 @@
+"""Policies told their actuator (issue 28, item 1): what they predict, how they are designed, what they refuse."""
+
+import json
+
+import control
+import numpy as np
+import pytest
+from test_policy_batch import factory, run_singles, run_vector
+from test_prediction import TRUE
+
+from nmpc.policy import NMPCPolicy
+from rip_gym.envs.make import make_env
+from rip_gym.model.dynamics import linearize
+from rip_gym.policies import make_policy
+from rip_gym.policies.balancer import STATE_MAX, TORQUE_MAX, LQRBalancer, bryson_weights, lagged_model
+from rip_gym.policies.energy import EnergySwingUp
+
+TOLD = {"action_delay": 0.0125, "torque_lag": 0.02, "sensor_delay": 0.005}
+
+
+def _exact_env(**actuator):
+    return make_env(params=TRUE, encoder_counts=None, velocity_estimator="exact", obs_mode="angles", **actuator)
+
+
+def test_a_told_policy_predicts_the_envs_state_when_its_command_acts():
+    """From float32 observations and its own float32 actions, to float32 rounding: with a whole
+    delay of 3 periods, a lag and a sensor delay, the state predicted at k is the env's at k + 3."""
+    actuator = {"action_delay": 0.015, "torque_lag": 0.03, "sensor_delay": 0.01}
+    env = _exact_env(**actuator)
+    policy = EnergySwingUp(env, params=TRUE, actuator="env")
+    assert policy.actuator == actuator
+    obs, info = env.reset(seed=0)
+    predicted, truths = [], [info["state"]]
+    for k in range(300):
+        action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
+        predicted.append(policy.predicted[0, :4].copy())
+        obs, _, _, _, info = env.step(action)
+        truths.append(info["state"])
+    predicted, truths = np.array(predicted), np.array(truths)
+    assert np.abs(truths[:, 1] + np.pi / 2).max() > 1.0  # the pumping swung the pendulum up
+    error = predicted[:-3] - truths[3:-1]
+    error[:, :2] = (error[:, :2] + np.pi) % (2 * np.pi) - np.pi
+    assert np.abs(error).max() < 2e-5  # the observation's float32 rounding, 1e-7 rad, grown over 25 ms: 2.0e-6
+
+
+@pytest.mark.parametrize("name, kwargs", [("energy", {}), ("nmpc", {}), ("lqr", {})])
+def test_told_batches_are_the_single_envs_bit_for_bit(name, kwargs):
+    env_kwargs = dict(TOLD)
+    make = factory(name, actuator="env", **kwargs)
+    vector = run_vector(make, env_kwargs, 3, 5, 200)
+    singles = run_singles(make, env_kwargs, 3, 5, 200)
+    for a, b in zip(vector, singles):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_delay_augmented_lqr_is_the_gain_on_the_prediction():
+    """python-control's dlqr on the system with its m commands in flight as states gives
+    K [Ad^m, Ad^(m−1) Bd, …, Bd]: the undelayed gain on the predicted state, as the told balancer acts."""
+    balancer = LQRBalancer(make_env())
+    Ad, Bd, m = balancer.Ad, balancer.Bd, 4
+    n = 4 + m
+    Az, Bz = np.zeros((n, n)), np.zeros((n, 1))
+    Az[:4, :4], Az[:4, 4:5] = Ad, Bd  # the oldest command in flight acts now
+    Az[4:-1, 5:] = np.eye(m - 1)  # the others move up
+    Bz[-1, 0] = 1.0
+    Q, R = bryson_weights(STATE_MAX, TORQUE_MAX)
+    Kz, _, _ = control.dlqr(Az, Bz, np.pad(Q, (0, m)), R)
+    prediction = [np.linalg.matrix_power(Ad, m)] + [np.linalg.matrix_power(Ad, m - 1 - j) @ Bd for j in range(m)]
+    np.testing.assert_allclose(Kz, balancer.K @ np.hstack(prediction), rtol=1e-6)
+
+
+def test_a_lag_is_a_state_of_the_balancers_design():
+    """The lag-augmented model is the zero-order hold of τ u̇ = u_cmd − u beside the plant
+    (python-control's c2d), and the gain python-control's dlqr on it."""
+    tau = 0.03
+    balancer = LQRBalancer(make_env(), actuator={"torque_lag": tau})
+    A, B = linearize(balancer.params, np.pi / 2)
+    A5 = np.block([[A, B], [np.zeros((1, 4)), -np.ones((1, 1)) / tau]])
+    B5 = np.vstack([np.zeros((4, 1)), np.ones((1, 1)) / tau])
+    reference = control.c2d(control.ss(A5, B5, np.eye(5), 0), balancer.dt, method="zoh")
+    np.testing.assert_allclose(balancer.Ad, reference.A, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(balancer.Bd, reference.B, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(lagged_model(A, B, balancer.dt, tau)[0], reference.A, rtol=1e-9, atol=1e-12)
+    Q, R = bryson_weights(STATE_MAX, TORQUE_MAX)
+    K, _, _ = control.dlqr(reference.A, reference.B, np.pad(Q, (0, 1)), R)
+    np.testing.assert_allclose(balancer.K, K, rtol=1e-6)
+
+
+def test_the_hybrid_predicts_once_for_both_parts():
+    env = make_env(**TOLD)
+    hybrid = make_policy("energy", env, actuator="env")
+    assert hybrid.actuator == TOLD and hybrid._told is not None
+    assert hybrid.balancer._told is None and hybrid.swing_up._told is None
+    assert hybrid.balancer.K.shape == (1, 5)  # designed for the lag
+
+
+def test_without_the_keyword_or_with_a_still_actuator_nothing_is_told():
+    env = make_env(**TOLD)
+    assert make_policy("energy", env).actuator is None
+    assert make_policy("energy", env, actuator={"action_delay": 0.0})._told is None
+    assert make_policy("lqr", make_env(), actuator="env").K.shape == (1, 4)
+
+
+@pytest.mark.parametrize("actuator, message", [
+    ({"action_delay": -0.001}, r"actuator action_delay \(s\) must be .*>= 0; got -0.001"),
+    ({"torque_lag": float("nan")}, r"actuator torque_lag \(s\) must be .*; got nan"),
+    ({"sensor_delay": float("inf")}, r"actuator sensor_delay \(s\) must be .*; got inf"),
+    ({"delay": 0.01}, r"unknown actuator key\(s\) 'delay'; allowed: action_delay, torque_lag, sensor_delay"),
+    ({"sensor_delay": 0.0075}, r"actuator sensor_delay must be a whole number of periods of dt = 0.005 s"),
+])  # fmt: skip
+@pytest.mark.parametrize("name", ["energy", "lqr", "nmpc", "nmpc-alone", "nmpc-alone-washout", "nmpc-robust"])
+def test_a_bad_actuator_is_one_line_naming_it(name, actuator, message):
+    with pytest.raises(ValueError, match=message) as err:
+        make_policy(name, make_env(), actuator=actuator)
+    assert "\n" not in str(err.value)
+
+
+def test_a_file_without_an_actuator_section_is_named(tmp_path):
+    path = tmp_path / "fit.json"
+    path.write_text(json.dumps({"params": {"m2": 0.045}}))
+    with pytest.raises(ValueError, match="has no 'actuator' section"):
+        make_policy("energy", make_env(), actuator=str(path))
+    path.write_text(json.dumps({"params": {}, "actuator": TOLD}))
+    assert make_policy("energy", make_env(), actuator=str(path)).actuator == TOLD
+
+
+@pytest.mark.parametrize("name", ["nmpc", "nmpc-alone", "nmpc-alone-washout", "nmpc-robust"])
+def test_a_delay_beyond_the_nmpc_horizon_is_refused(name):
+    with pytest.raises(ValueError, match=r"action_delay \+ sensor_delay = 0.45 s reaches beyond the NMPC's "
+                                         r"horizon of 0.4 s; allowed: at most the horizon"):  # fmt: skip
+        make_policy(name, make_env(), actuator={"action_delay": 0.4, "sensor_delay": 0.05})
+    assert isinstance(NMPCPolicy(make_env(), actuator={"action_delay": 0.4}), NMPCPolicy)
