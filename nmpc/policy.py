@@ -127,7 +127,8 @@ class NMPCPolicy(BatchPolicy):
     actuator : mapping, str or None
         The actuator it is told ([`rip_gym.policies.base.told_actuator`][]): the horizon
         then starts at the state predicted for the instant the first input acts, the
-        commands in flight fixed; None: not told.
+        commands in flight fixed, and a lag is a state of its model, from the lag's
+        predicted torque then ([`rip_gym.model.shooting.newton_step_k`][]); None: not told.
 
     Raises
     ------
@@ -205,9 +206,10 @@ class NMPCPolicy(BatchPolicy):
         self.equilibrium_input, self.equilibrium_residual = equilibrium_input(
             self._k, self.target, self.dt, method
         )
+        lag = 0.0 if self.actuator is None else self.actuator["torque_lag"]
         self._cfg = np.array(
             [self.dt, self.gamma, self.u_max, self.saturation, self.damping, self.min_step,
-             self.equilibrium_input]
+             self.equilibrium_input, lag]
         )  # fmt: skip
         icfg, icfg_near = (
             np.array([METHODS[method], m, BRANCHES[pendulum_branch]], dtype=np.int64)

@@ -54,7 +54,7 @@ __all__ = [
 INFO_FIELDS = (*STEP_FIELDS, "torque")
 _TORQUE = len(STEP_FIELDS)
 #: Layout of the float configuration vector of [`nmpc_step_k`][nmpc.receding.nmpc_step_k].
-CFG_FIELDS = ("dt", "gamma", "u_max", "saturation", "damping", "min_step", "u_d")
+CFG_FIELDS = ("dt", "gamma", "u_max", "saturation", "damping", "min_step", "u_d", "torque_lag")
 #: Layout of its integer configuration vector.
 ICFG_FIELDS = ("method", "steps", "branch")
 #: Pendulum target branches: "endpoint" wraps the predicted end angle's error (the
@@ -97,9 +97,13 @@ def nmpc_step_k(k, cfg, icfg, xd, weight, state, u, X, A, B, S, W, info):
     if not wrap_pendulum:
         target[1] = x0[1] - wrap_k(x0[1] - xd[1])
     m = icfg[1]
+    # told a lag, the state has the lag's torque at the horizon's start as a fifth entry
+    lag = np.empty(0)
+    if cfg[7] > 0.0 and state.shape[0] > 4:
+        lag = np.array([state[4], cfg[7]])
     newton_step_k(
         k, x0, u[:m], cfg[0], icfg[0], target, wrap_pendulum, cfg[1], cfg[2], cfg[4], cfg[5], weight,
-        X, A, B, S, W, info,
+        X, A, B, S, W, info, lag,
     )
     torque = min(max(u[0], -cfg[3]), cfg[3])
     shift_k(u, cfg[6])

@@ -11,6 +11,7 @@ from test_prediction import TRUE
 from nmpc.policy import NMPCPolicy
 from rip_gym.envs.make import make_env
 from rip_gym.model.dynamics import linearize
+from rip_gym.model.params import get_params
 from rip_gym.policies import make_policy
 from rip_gym.policies.balancer import STATE_MAX, TORQUE_MAX, LQRBalancer, bryson_weights, lagged_model
 from rip_gym.policies.energy import EnergySwingUp
@@ -130,3 +131,30 @@ def test_a_delay_beyond_the_nmpc_horizon_is_refused(name):
                                          r"horizon of 0.4 s; allowed: at most the horizon"):  # fmt: skip
         make_policy(name, make_env(), actuator={"action_delay": 0.4, "sensor_delay": 0.05})
     assert isinstance(NMPCPolicy(make_env(), actuator={"action_delay": 0.4}), NMPCPolicy)
+
+
+def test_the_lagged_horizons_gradient_is_the_rollouts_through_the_lag():
+    """∂x_M/∂u through the lag, against central differences of the end state of the commands
+    filtered by τ u̇ = u_cmd − u (each period's exact mean torque) and rolled out."""
+    from rip_gym.model.discrete import rollout, terminal_sensitivity
+    from rip_gym.model.shooting import lagged_inputs_k, lagged_sensitivity_k
+
+    k, dt, tau, lag0 = get_params("default").packed(), 0.005, 0.03, 0.1
+    u = np.random.default_rng(0).uniform(-0.3, 0.3, 40)
+    x0 = np.array([0.1, -1.2, 0.001, -0.002])
+
+    def end(commands):
+        applied = np.empty_like(commands)
+        lagged_inputs_k(commands, lag0, tau, dt, applied)
+        return rollout(x0, applied, k, dt, "euler")[0][-1], applied
+
+    _, applied = end(u)
+    X, A, B = rollout(x0, applied, k, dt, "euler")
+    S = terminal_sensitivity(A, B)
+    lagged_sensitivity_k(S, tau, dt)
+    h = 1e-6
+    steps = h * np.eye(40)
+    numeric = np.array([(end(u + steps[i])[0] - end(u - steps[i])[0]) / (2 * h) for i in range(40)]).T
+    np.testing.assert_allclose(S, numeric, rtol=1e-6, atol=1e-9 * np.abs(numeric).max())
+    mean = lag0 + (u[0] - lag0) * (1 - tau / dt * (1 - np.exp(-dt / tau)))  # the first period's mean, by hand
+    assert applied[0] == pytest.approx(mean, rel=1e-14)

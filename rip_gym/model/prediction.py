@@ -158,7 +158,8 @@ def told_predict_row_k(k, tc, ti, rows, i, state, out, tmp):
         early, late = _command_k(hist[i], j - m - 1, ring), _command_k(hist[i], j - m, ring)
         lag = _period_k(k, x, lag, early, late, switch, dt, h, ti[2], tau, True, tmp)
     # the period in which the command arrives, up to its arrival
-    lag = _period_k(k, x, lag, _command_k(hist[i], now - 1, ring), 0.0, switch, switch, h, ti[2], tau, True, tmp)
+    last = _command_k(hist[i], now - 1, ring)
+    lag = _period_k(k, x, lag, last, 0.0, switch, switch, h, ti[2], tau, True, tmp)
     out[0], out[1] = x[0], x[1]
     out[2], out[3] = velocity_k(k, x[1], x[2], x[3])
     out[4] = lag

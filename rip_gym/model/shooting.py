@@ -76,6 +76,7 @@ import numpy as np
 
 from rip_gym.model.angles import wrap_k
 from rip_gym.model.discrete import METHODS, euler_k, rk4_k, rollout_k, terminal_sensitivity_k
+from rip_gym.model.prediction import lag_piece_k
 from rip_gym.model.dynamics import velocity_k
 from rip_gym.model.linalg import cholesky_k, cholesky_solve_k
 
@@ -90,6 +91,8 @@ __all__ = [
     "endpoint_error_k",
     "first_step",
     "horizon_steps",
+    "lagged_inputs_k",
+    "lagged_sensitivity_k",
     "momentum_weight",
     "newton_direction",
     "newton_step",
@@ -323,6 +326,31 @@ def first_step(change: np.ndarray, max_change: float | None) -> float:
 
 
 @numba.njit(cache=True)
+def lagged_inputs_k(u, lag, tau, dt, applied):
+    """The torques `applied` (M,) that the commands u (M,) give through a first-order lag τ (s)
+    from the torque `lag` (N·m): each period's exact mean ([`rip_gym.model.prediction.lag_piece_k`][])."""
+    for t in range(u.shape[0]):
+        applied[t], lag = lag_piece_k(lag, u[t], dt, tau)
+
+
+@numba.njit(cache=True)
+def lagged_sensitivity_k(S, tau, dt):
+    """∂x_M/∂u (4, M) of the commands, in place, from S = ∂x_M/∂ū of the applied torques ū.
+
+    Through the lag, ū_j = (1 − g) u_j + g ℓ_j and ℓ_{j+1} = e ℓ_j + (1 − e) u_j (e = e^(−dt/τ),
+    g its mean's share), so ∂ū_j/∂u_i = 1 − g at i = j and g (1 − e) e^(j−1−i) for i < j:
+    a backward sweep.
+    """
+    g, e = lag_piece_k(1.0, 0.0, dt, tau)
+    later = np.zeros(4)  # Σ_{j>i} e^(j−1−i) S[:, j]
+    for i in range(S.shape[1] - 1, -1, -1):
+        for r in range(4):
+            s = S[r, i]
+            S[r, i] = (1.0 - g) * s + g * (1.0 - e) * later[r]
+            later[r] = s + e * later[r]
+
+
+@numba.njit(cache=True)
 def _end_state_k(k, x0, u, dt, method, x):
     """x = φ_M(x0, u), the end of the horizon: a trial needs neither the path nor Jacobians."""
     a = x0.copy()
@@ -350,10 +378,14 @@ def _merit_error_k(e, weight):
 @numba.njit(inline="always")
 def _trial_merit_k(eta, args):
     """Merit of the pulse sequence u + η d; the sequence is left in trial, its error in e."""
-    k, x0, u, d, dt, method, xd, wrap_pendulum, gamma, umax, weight, xM, trial, e = args
+    k, x0, u, d, dt, method, xd, wrap_pendulum, gamma, umax, weight, xM, trial, e, lag, applied = args
     for t in range(u.shape[0]):
         trial[t] = u[t] + eta * d[t]
-    _end_state_k(k, x0, trial, dt, method, xM)
+    if lag.shape[0] > 0:
+        lagged_inputs_k(trial, lag[0], lag[1], dt, applied)
+        _end_state_k(k, x0, applied, dt, method, xM)
+    else:
+        _end_state_k(k, x0, trial, dt, method, xM)
     endpoint_error_k(xM, xd, wrap_pendulum, e)
     return _merit_error_k(e, weight) + penalty_k(trial, gamma, umax, trial[:0])
 
@@ -363,7 +395,7 @@ _armijo_k = numba.njit(inline="always")(armijo_rule(_trial_merit_k))
 
 @numba.njit(cache=True)
 def newton_step_k(
-    k, x0, u, dt, method, xd, wrap_pendulum, gamma, umax, damping, min_step, weight, X, A, B, S, W, info
+    k, x0, u, dt, method, xd, wrap_pendulum, gamma, umax, damping, min_step, weight, X, A, B, S, W, info, lag
 ):
     """One damped Newton step with Armijo halving on the sequence u (M,), in place.
 
@@ -380,12 +412,23 @@ def newton_step_k(
     weight : the merit's: empty (0, 0) for ‖e‖² + z, or W (2, 2) ([`momentum_weight`][rip_gym.model.shooting.momentum_weight])
     X, A, B, S, W : work arrays (M+1, 4), (M, 4, 4), (M, 4), (4, M), (3, M): [`work_arrays`][rip_gym.model.shooting.work_arrays]
     info : diagnostics, `STEP_FIELDS` written to its first entries
+    lag : empty (0,), or (ℓ0, τ): the commands u act through a first-order lag τ (s) whose torque
+        is ℓ0 (N·m) at the horizon's start ([`lagged_inputs_k`][rip_gym.model.shooting.lagged_inputs_k]); the
+        penalty stays on the commands
     """
     M = u.shape[0]
     G, d, trial = W[0], W[1], W[2]
     e = np.empty(4)
-    rollout_k(k, x0, u, dt, method, X, A, B)
-    terminal_sensitivity_k(A, B, S)
+    lagged = lag.shape[0] > 0
+    applied = np.empty(M if lagged else 0)
+    if lagged:
+        lagged_inputs_k(u, lag[0], lag[1], dt, applied)
+        rollout_k(k, x0, applied, dt, method, X, A, B)
+        terminal_sensitivity_k(A, B, S)
+        lagged_sensitivity_k(S, lag[1], dt)
+    else:
+        rollout_k(k, x0, u, dt, method, X, A, B)
+        terminal_sensitivity_k(A, B, S)
     endpoint_error_k(X[M], xd, wrap_pendulum, e)
     z = penalty_k(u, gamma, umax, G)
     ee = e[0] ** 2 + e[1] ** 2 + e[2] ** 2 + e[3] ** 2
@@ -398,7 +441,7 @@ def newton_step_k(
     info[8] = M
     eta, best, trials = 0.0, merit, 0
     if delta > 0.0:
-        args = (k, x0, u, d, dt, method, xd, wrap_pendulum, gamma, umax, weight, np.empty(4), trial, e)
+        args = (k, x0, u, d, dt, method, xd, wrap_pendulum, gamma, umax, weight, np.empty(4), trial, e, lag, applied)
         eta, best, trials = _armijo_k(args, merit, 1.0, min_step)
     if eta > 0.0:
         u[:] = trial  # the search stopped at the accepted trial: its inputs and error
@@ -483,6 +526,7 @@ def newton_step(
     damping: float = DEFAULT_DAMPING,
     min_step: float = DEFAULT_MIN_STEP,
     weight: np.ndarray | None = None,
+    lag: tuple[float, float] | None = None,
 ) -> tuple[np.ndarray, dict[str, float]]:
     """One Newton step with Armijo halving ([`newton_step_k`][rip_gym.model.shooting.newton_step_k]) on a copy of u.
 
@@ -507,6 +551,8 @@ def newton_step(
         See [`direction_k`][rip_gym.model.shooting.direction_k] and the module docstring.
     weight : (2, 2) array or None
         W of the weighted merit ([`momentum_weight`][rip_gym.model.shooting.momentum_weight]); None: the plain ``‖e‖² + z``.
+    lag : (ℓ0, τ) or None
+        The commands act through a first-order lag τ (s) from the torque ℓ0 (N·m); None: at once.
 
     Returns
     -------
@@ -521,6 +567,7 @@ def newton_step(
         np.asarray(k, float), np.asarray(x0, float), v, float(dt), METHODS[method],
         np.asarray(xd, float), bool(wrap_pendulum), float(gamma), float(u_max),
         float(damping), float(min_step), _weight(weight), *work_arrays(len(v)), info,
+        np.empty(0) if lag is None else np.array(lag, dtype=float),
     )  # fmt: skip
     return v, dict(zip(STEP_FIELDS, info.tolist()))
 
