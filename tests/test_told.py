@@ -158,3 +158,15 @@ def test_the_lagged_horizons_gradient_is_the_rollouts_through_the_lag():
     np.testing.assert_allclose(S, numeric, rtol=1e-6, atol=1e-9 * np.abs(numeric).max())
     mean = lag0 + (u[0] - lag0) * (1 - tau / dt * (1 - np.exp(-dt / tau)))  # the first period's mean, by hand
     assert applied[0] == pytest.approx(mean, rel=1e-14)
+
+
+def test_an_env_that_does_not_say_its_actuator_cannot_be_read():
+    """A rig's env has no simulator to read the keywords from: "env" is refused, naming what is allowed."""
+
+    class Rig:
+        dt, torque_limit, obs_mode = 0.005, 0.45, "trig"
+        unwrapped = property(lambda self: self)
+
+    with pytest.raises(ValueError, match=r"actuator='env': Rig does not say its actuator; allowed: a mapping"):
+        EnergySwingUp(Rig(), actuator="env")
+    assert EnergySwingUp(Rig(), actuator={"action_delay": 0.01}).actuator["action_delay"] == 0.01
