@@ -129,6 +129,11 @@ class ILCHybridPolicy(HybridPolicy):
         The balancer's model, if it is built here.
     capture, release :
         As for [`HybridPolicy`][rip_gym.policies.hybrid.HybridPolicy].
+    actuator : mapping, str or None
+        The actuator the balancer built here is told
+        ([`rip_gym.policies.base.told_actuator`][]): the hand-over and the balancer act on the
+        state predicted for the instant the command acts; the playback, learned on the env
+        with its delays, plays by its clock. None: not told.
 
     Attributes
     ----------
@@ -147,10 +152,12 @@ class ILCHybridPolicy(HybridPolicy):
         params: str | PendulumParams | Mapping[str, float] | None = "default",
         capture: CaptureRegion | Mapping[str, float] = DEFAULT_CAPTURE,
         release: float = DEFAULT_RELEASE,
+        actuator: Mapping[str, float] | str | None = None,
     ) -> None:
         self.playback = ILCPolicy(env, inputs)  # before super(), whose reset() resets it
         self.info: dict[str, Any] = {}
-        super().__init__(ZeroPolicy(env), balancer or LQRBalancer(env, params=params), capture, release)
+        balancer = balancer or LQRBalancer(env, params=params, actuator=actuator)
+        super().__init__(ZeroPolicy(env), balancer, capture, release)
 
     def _allocate(self, n: int) -> None:
         """Every env at the start of its playback, in swing-up."""

@@ -18,6 +18,7 @@ from ilc.playback import ILCHybridPolicy
 from ilc.runfile import LearningRun, load_run, summary
 from ilc.trials import trial_env
 from rip_gym.model.params import PendulumParams
+from rip_gym.policies.base import told_actuator
 from rip_gym.policies.hybrid import DEFAULT_CAPTURE, DEFAULT_RELEASE, CaptureRegion
 
 __all__ = ["check_plant", "make_ilc_policy"]
@@ -33,6 +34,7 @@ def make_ilc_policy(
     verbose: bool = True,
     preset: str = "default",
     params: str | PendulumParams | Mapping[str, float] | None = None,
+    actuator: Mapping[str, float] | str | None = None,
 ) -> ILCHybridPolicy:
     """[`ILCHybridPolicy`][ilc.playback.ILCHybridPolicy] for `env`: learned on it now, or read from a run file.
 
@@ -72,6 +74,10 @@ def make_ilc_policy(
         ([`rip_gym.model.params.get_params`][]: a preset name, a params file such as
         ``rip-gym identify --params-out`` writes, or field overrides); None: the
         preset's, ``"default"``. A run file has its own: not with `path`.
+    actuator : mapping, str or None
+        The actuator the balancer and the hand-over are told
+        ([`ilc.playback.ILCHybridPolicy`][]); the learning, on the env, meets its delays
+        as they are. None: not told.
 
     Returns
     -------
@@ -83,8 +89,10 @@ def make_ilc_policy(
     ------
     ValueError
         If the run file's plant (dt, torque limit, parameters) is not `env`'s, `params`
-        is given with `path`, or (when learning) the preset or `params` is unknown.
+        is given with `path`, (when learning) the preset or `params` is unknown, or the
+        actuator is refused (before any learning).
     """
+    told_actuator(actuator, env)  # refused before the learning
     if path is None:
         settings = settings_for(env, preset, **({} if params is None else {"params": params}))
         options = options_for(preset, **({} if max_trials is None else {"max_trials": max_trials}))
@@ -97,7 +105,7 @@ def make_ilc_policy(
     if verbose:
         print(summary(run) + ("" if path is None else f" [{path}]"))
     policy = ILCHybridPolicy(
-        env, run.feedforward(), params=run.settings.params, capture=capture, release=release
+        env, run.feedforward(), params=run.settings.params, capture=capture, release=release, actuator=actuator
     )
     policy.info = {
         "learning_trials": len(run.trials),

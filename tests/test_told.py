@@ -5,9 +5,10 @@ import json
 import control
 import numpy as np
 import pytest
-from test_policy_batch import factory, run_singles, run_vector
+from test_policy_batch import PULSES, factory, run_singles, run_vector
 from test_prediction import TRUE
 
+from ilc.playback import ILCHybridPolicy
 from nmpc.policy import NMPCPolicy
 from rip_gym.envs.make import make_env
 from rip_gym.model.dynamics import linearize
@@ -109,7 +110,7 @@ def test_without_the_keyword_or_with_a_still_actuator_nothing_is_told():
     ({"delay": 0.01}, r"unknown actuator key\(s\) 'delay'; allowed: action_delay, torque_lag, sensor_delay"),
     ({"sensor_delay": 0.0075}, r"actuator sensor_delay must be a whole number of periods of dt = 0.005 s"),
 ])  # fmt: skip
-@pytest.mark.parametrize("name", ["energy", "lqr", "nmpc", "nmpc-alone", "nmpc-alone-washout", "nmpc-robust"])
+@pytest.mark.parametrize("name", ["energy", "lqr", "nmpc", "nmpc-alone", "nmpc-alone-washout", "nmpc-robust", "ilc"])
 def test_a_bad_actuator_is_one_line_naming_it(name, actuator, message):
     with pytest.raises(ValueError, match=message) as err:
         make_policy(name, make_env(), actuator=actuator)
@@ -170,3 +171,16 @@ def test_an_env_that_does_not_say_its_actuator_cannot_be_read():
     with pytest.raises(ValueError, match=r"actuator='env': Rig does not say its actuator; allowed: a mapping"):
         EnergySwingUp(Rig(), actuator="env")
     assert EnergySwingUp(Rig(), actuator={"action_delay": 0.01}).actuator["action_delay"] == 0.01
+
+
+def test_the_ilc_hybrids_balancer_is_told_and_batches_are_the_single_envs():
+    """The playback plays by its clock; the hand-over and the balancer act on the prediction."""
+    env = make_env(**TOLD)
+    hybrid = ILCHybridPolicy(env, PULSES, actuator="env")
+    assert hybrid.actuator == TOLD and hybrid.balancer._told is None and hybrid.balancer.K.shape == (1, 5)
+
+    def make(env):
+        return ILCHybridPolicy(env, PULSES, actuator="env")
+
+    for a, b in zip(run_vector(make, TOLD, 3, 5, 200), run_singles(make, TOLD, 3, 5, 200)):
+        np.testing.assert_array_equal(a, b)

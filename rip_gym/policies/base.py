@@ -77,8 +77,9 @@ def told_actuator(actuator: Any, env: gym.Env) -> dict[str, float] | None:
     Raises
     ------
     ValueError
-        As [`get_actuator`][rip_gym.model.actuator.get_actuator] says, or for ``"env"`` with an
-        env that does not say its actuator (a rig).
+        As [`get_actuator`][rip_gym.model.actuator.get_actuator] and
+        [`told_config`][rip_gym.model.prediction.told_config] (at the env's period) say, or for
+        ``"env"`` with an env that does not say its actuator (a rig).
     """
     if actuator is None:
         return None
@@ -91,6 +92,7 @@ def told_actuator(actuator: Any, env: gym.Env) -> dict[str, float] | None:
             )
         actuator = {key: getattr(sim, key) for key in ACTUATOR_KEYS}
     spec = get_actuator(actuator)
+    told_config(spec, env_settings(env)[0], 1, 1.0)  # its delays checked against the env's period
     return spec if any(spec.values()) else None
 
 

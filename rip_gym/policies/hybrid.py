@@ -283,7 +283,8 @@ class HybridPolicy(BatchPolicy):
 
     def _take_actuator(self, swing_up: Policy, balancer: LQRBalancer) -> None:
         """The hybrid predicts for both parts, through the commands of both: the parts told
-        their actuator (to design for it) leave the prediction to it.
+        their actuator (to design for it) leave the prediction to it. A part without a model
+        of its own to design (a playback, no input) need not be told.
 
         Raises
         ------
@@ -293,12 +294,12 @@ class HybridPolicy(BatchPolicy):
         told = [part for part in (swing_up, balancer) if getattr(part, "actuator", None) is not None]
         if not told:
             return
-        if getattr(swing_up, "actuator", None) != balancer.actuator:
+        if any(part.actuator != told[0].actuator for part in told):
             raise ValueError(
-                f"swing_up and balancer must be told the same actuator, got {getattr(swing_up, 'actuator', None)} "
+                f"swing_up and balancer must be told the same actuator, got {swing_up.actuator} "
                 f"and {balancer.actuator}; allowed: actuator= of the hybrid, which tells both"
             )
-        self.actuator, self._told = balancer.actuator, balancer._told
+        self.actuator, self._told = told[0].actuator, told[0]._told
         for part in told:
             part._told = None
 
