@@ -21,7 +21,7 @@ from rip_gym.cli.options import (
     seed_list,
     seeds,
 )
-from rip_gym.envs.make import parse_env_overrides
+from rip_gym.envs.make import parse_env_overrides, parse_randomize, with_randomize
 from rip_gym.policies.trained import ALGORITHMS
 from rip_gym.training.hyperparameters import hyperparameters, hyperparameters_help, parse_hyperparameters
 from rip_gym.training.sweep import train_seeds
@@ -65,6 +65,12 @@ def configure(tr: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     add_key_values(tr, "--hp", "hyperparameter, repeatable (gamma=0.995, policy_kwargs.net_arch=[64,64])")
     add_key_values(tr, "--env", "env keyword, repeatable, for training and evaluation")
+    tr.add_argument(
+        "--randomize", nargs="+", default=[], metavar="KEY=LOW-HIGH",
+        help="env keywords drawn per episode from the env's generator, uniformly in [LOW, HIGH]: action_delay, "
+        "torque_lag (s), params.NAME (a scale of the parameter: params.m2=0.8-1.2); the env's randomize keyword, "
+        "recorded in config.json",
+    )  # fmt: skip
     tr.add_argument("--out", type=output_folder, help="output folder (default results/train/ALGO)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     tr.add_argument(
@@ -84,6 +90,7 @@ def configure(tr: argparse.ArgumentParser) -> None:
         tr,
         "rip-gym train sac --steps 50000 --hp gamma=0.995 --out results/train/sac-50k",
         "rip-gym train ppo --seeds 0-4 --workers 2",
+        "rip-gym train sac --env history.commands=10 --randomize action_delay=0-0.03 torque_lag=0-0.04",
     )
     tr.set_defaults(run=train)
 
@@ -97,7 +104,7 @@ def train(args: argparse.Namespace) -> int:
         num_envs=args.num_envs,
         seed=0 if args.seed is None else args.seed,
         hp=parse_hyperparameters(args.hp),
-        env=parse_env_overrides(args.env),
+        env=with_randomize(parse_env_overrides(args.env), parse_randomize(args.randomize)),
         progress=not args.no_progress,
         **{name: getattr(args, name) for name, _, _ in _TRAIN_WATCH},
     )

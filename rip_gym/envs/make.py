@@ -7,14 +7,26 @@ scenario file, ``--env`` options and Python keywords go through one path.
 from __future__ import annotations
 
 import ast
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 
 import rip_gym
+from rip_gym.model.params import PendulumParams
+from rip_gym.sim.simulator import RANDOMIZED_KEYWORDS
 
-__all__ = ["literal", "make_env", "make_vector_env", "merged", "parse_env_overrides", "parse_overrides"]
+__all__ = [
+    "literal",
+    "make_env",
+    "make_vector_env",
+    "merged",
+    "parse_env_overrides",
+    "parse_overrides",
+    "parse_randomize",
+    "with_randomize",
+]
 
 
 def literal(text: str) -> Any:
@@ -58,6 +70,69 @@ def parse_overrides(items: Sequence[str], option: str, example: str = "dt=0.004 
                 raise ValueError(f"{option} sets {part!r} both as a value and as a mapping: give one or the other")
         node[leaf] = literal(text)
     return kwargs
+
+
+def _low_high(text: str) -> tuple[float, float] | None:
+    """(low, high) of ``LOW-HIGH`` (either may be written with an exponent, ``1e-3-2e-3``), or None."""
+    for at in (i for i, c in enumerate(text) if c == "-" and 0 < i < len(text) - 1):
+        try:
+            return float(text[:at]), float(text[at + 1 :])
+        except ValueError:
+            continue
+    return None
+
+
+def parse_randomize(items: Sequence[str]) -> dict[str, list[float]]:
+    """The env's ``randomize`` mapping from ``KEY=LOW-HIGH`` strings (``--randomize``): each
+    episode draws the keyword uniformly in [LOW, HIGH] from the env's generator.
+
+    Keys: ``action_delay`` and ``torque_lag`` (s), and ``params.NAME``, a scale of the
+    parameter NAME (``params.m2=0.8-1.2``: the mass × 0.8 to 1.2). The ranges are lists, as
+    a run's ``config.json`` keeps them.
+
+    Raises
+    ------
+    ValueError
+        For an item that is not ``KEY=LOW-HIGH``, an unknown key, a key given twice, a
+        bound that is not finite, or LOW > HIGH.
+    """
+    names = [n for n in PendulumParams.field_names() if n != "g"]
+    allowed = [*RANDOMIZED_KEYWORDS, "params.NAME"]
+    out: dict[str, list[float]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        bounds = _low_high(text.strip()) if sep else None
+        if bounds is None:
+            raise ValueError(f"--randomize takes KEY=LOW-HIGH (e.g. action_delay=0-0.03 or params.m2=0.8-1.2), got {item!r}")
+        name = key.removeprefix("params.") if key.startswith("params.") else key
+        if name not in (names if key.startswith("params.") else RANDOMIZED_KEYWORDS):
+            raise ValueError(f"--randomize: unknown key {key!r}; allowed: {allowed}, NAME one of {names}")
+        if name in out:
+            raise ValueError(f"--randomize gives {key!r} twice: give each key once")
+        low, high = bounds
+        if not (math.isfinite(low) and math.isfinite(high)) or low > high:
+            raise ValueError(f"--randomize {key}: LOW-HIGH must be finite with LOW <= HIGH, got {text!r}")
+        out[name] = [low, high]
+    return out
+
+
+def with_randomize(env: Mapping[str, Any], randomize: Mapping[str, Any]) -> dict[str, Any]:
+    """`env`'s keywords with the ranges of [`parse_randomize`][rip_gym.envs.make.parse_randomize] added to its ``randomize``.
+
+    Raises
+    ------
+    ValueError
+        If `env` gives ``randomize`` as a spread (not a mapping) or already sets one of the keys.
+    """
+    if not randomize:
+        return dict(env)
+    given = env.get("randomize") or {}
+    if not isinstance(given, Mapping):
+        raise ValueError(f"--env randomize={given!r} and --randomize both set randomize: give one or the other")
+    both = sorted(set(given) & set(randomize))
+    if both:
+        raise ValueError(f"--env randomize and --randomize both set {both}: give each once")
+    return {**env, "randomize": {**given, **randomize}}
 
 
 def merged(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:

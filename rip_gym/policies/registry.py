@@ -49,6 +49,10 @@ rip-gym's own:
 ``sac``, ``ppo``, ``td3``
     A stable-baselines3 model: ``rip_gym/policies/models/<algo>.zip``, shipped in the
     package, or the ``path=`` argument ([`rip_gym.policies.trained.shipped_model`][]).
+``sac-robust``
+    SAC trained with an observation history (its last commands and observations) under an
+    ``action_delay`` and a ``torque_lag`` drawn per episode, told nothing of either; it keeps
+    the history itself on a plain env (``rip_gym/policies/models/sac-robust.zip``, ``.json``).
 """
 
 from __future__ import annotations
@@ -483,3 +487,4 @@ _register("excite", "rip_gym.policies.excite:ExcitationPolicy")
 _register("sac", "rip_gym.policies.trained:load_sac")
 _register("ppo", "rip_gym.policies.trained:load_ppo")
 _register("td3", "rip_gym.policies.trained:load_td3")
+_register("sac-robust", "rip_gym.policies.trained:load_sac_robust")

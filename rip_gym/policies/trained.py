@@ -1,8 +1,14 @@
 """Layer 4: trained stable-baselines3 models as policies, and the models shipped beside this module.
 
 A model is used through the same ``predict`` as every controller; [`shipped_model`][rip_gym.policies.trained.shipped_model]
-makes the registry's ``sac``, ``ppo`` and ``td3`` factories. stable-baselines3 is
+makes the registry's ``sac``, ``ppo``, ``td3`` and ``sac-robust`` factories. stable-baselines3 is
 imported only when a model is loaded, so the registry stays light.
+
+A model trained with the env's ``history`` keyword runs on a plain env too: the policy then
+keeps the history itself ([`rip_gym.sim.history.History`][], the env's own layout), from the
+observations it is given and the actions it returns, so that it sees what it saw in training.
+The history is read from the run's settings beside the model: ``NAME.json`` beside
+``NAME.zip``, or the ``config.json`` that ``rip-gym train`` writes beside ``model.zip``.
 """
 
 from __future__ import annotations
@@ -11,13 +17,15 @@ import json
 import os
 import pathlib
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from rip_gym.policies.base import Policy, PolicyUnavailable, state_to_observation
+from rip_gym.checks import batch_resized
+from rip_gym.policies.base import Policy, PolicyUnavailable, episode_starts, state_to_observation
+from rip_gym.sim.history import History, check_history
 
 __all__ = [
     "ALGORITHMS",
@@ -26,6 +34,7 @@ __all__ = [
     "algorithm_class",
     "check_algorithm",
     "load_sb3_policy",
+    "run_history",
     "shipped_model",
 ]
 
@@ -64,12 +73,17 @@ class SB3Policy(Policy):
         A trained model whose observation space is that of `env`.
     env : gym.Env
         The rip-gym env it will control.
+    history : int, mapping or None
+        The env's ``history`` keyword the model was trained with. On an env without it
+        (whose observations are the model's less the history) the policy keeps the history
+        itself; on an env with it, or None, the observations go to the model as they are.
 
     Raises
     ------
     ValueError
-        If the model's observation or action space differs from the env's (e.g. a
-        model trained with ``obs_mode="trig"`` on an ``"angles"`` env).
+        If the model's observation or action space differs from the env's, with the
+        history kept by the policy if one is given (e.g. a model trained with
+        ``obs_mode="trig"`` on an ``"angles"`` env).
     """
 
     #: The model's predict takes a batch (n, obs_dim); its actions need not be, bit for
@@ -77,16 +91,23 @@ class SB3Policy(Policy):
     #: the batch size): see tests/test_policy_batch.py for what this machine gives.
     batched = True
 
-    def __init__(self, model: Any, env: gym.Env) -> None:
+    def __init__(self, model: Any, env: gym.Env, history: int | Mapping[str, int] | None = None) -> None:
         super().__init__(env)
+        size = env.observation_space.shape[0]
+        kept = History(size, *check_history(history))
+        #: The history the policy keeps itself, or None (the env's observations are the model's).
+        self.history = kept if kept.width > size and model.observation_space.shape == (kept.width,) else None
         for name in ("observation_space", "action_space"):
             ours, theirs = getattr(model, name), getattr(env, name)
-            if ours.shape != theirs.shape:
+            width = (self.history.width,) if name == "observation_space" and self.history else theirs.shape
+            if ours.shape != width:
                 raise ValueError(
                     f"the model's {name} {ours} does not match the env's {theirs} "
-                    f"(obs_mode {self.obs_mode!r})"
+                    f"(obs_mode {self.obs_mode!r}, history {history!r})"
                 )
         self.model = model
+        self._rows: np.ndarray | None = None  # the kept history's observations, one row per env
+        self._sent = np.zeros(0)  # the actions of the last predict
         self._mean_action = _mean_action(model.policy)
         self._device = model.policy.device
 
@@ -109,16 +130,41 @@ class SB3Policy(Policy):
         """
         import torch
 
+        if self.history is not None:
+            sensed = np.asarray(observation, dtype=np.float32)
+            observation = self._with_history(sensed, episode_start)
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
             if not deterministic or self._mean_action is None or state is not None:
-                return self.model.predict(
+                action, state = self.model.predict(
                     observation, state=state, episode_start=episode_start, deterministic=deterministic
                 )
-            return self._predict_mean(observation), None
+            else:
+                action = self._predict_mean(observation)
         finally:
             torch.set_num_threads(threads)
+        if self.history is not None:
+            self._sent = np.asarray(action, dtype=np.float64).reshape(-1)
+        return action, state
+
+    def reset(self) -> None:
+        """Forget the kept history: every env starts an episode at the next ``predict``."""
+        self._rows = None
+
+    def _with_history(self, sensed: np.ndarray, episode_start: Any) -> np.ndarray:
+        """The observations `sensed` (n, size) or (size,) with the kept history, as the model's input;
+        the envs that start an episode (or all, after `reset` or on a new batch size) start it afresh."""
+        rows = sensed.reshape(-1, self.history.size)
+        starts = episode_starts(episode_start, len(rows))
+        held = 0 if self._rows is None else len(self._rows)
+        if batch_resized("the policy's history", held, len(rows), starts, self._rows is None):
+            self._rows, starts = np.zeros((len(rows), self.history.width), dtype=np.float32), np.ones(len(rows), bool)
+        else:  # what the env does on a step: the actions sent last, the observations they led to
+            self.history.advance(self._rows, self._sent, rows)
+        for i in np.flatnonzero(starts):
+            self.history.reset(self._rows, i, rows[i])
+        return self._rows.copy() if sensed.ndim == 2 else self._rows[0].copy()
 
     def _predict_mean(self, observation: np.ndarray) -> np.ndarray:
         import torch
@@ -191,7 +237,20 @@ def _algo_of_zip(path: pathlib.Path) -> str:
     raise ValueError(f"cannot tell the algorithm of {path} (policy module {module!r}); pass algo=")
 
 
-def load_sb3_policy(path: str | os.PathLike[str], env: gym.Env, algo: str | None = None) -> SB3Policy:
+def run_history(path: str | os.PathLike[str]) -> Any:
+    """The env's ``history`` keyword of the run that saved the model `path`, or None: from
+    ``NAME.json`` beside ``NAME.zip``, else from ``config.json`` in its folder (``rip-gym
+    train``'s), else None (no file, or a run without a history)."""
+    path = pathlib.Path(path)
+    for settings in (path.with_suffix(".json"), path.parent / "config.json"):
+        if settings.is_file():
+            return json.loads(settings.read_text()).get("env", {}).get("history")
+    return None
+
+
+def load_sb3_policy(
+    path: str | os.PathLike[str], env: gym.Env, algo: str | None = None, history: Any = None
+) -> SB3Policy:
     """Load a saved stable-baselines3 model as a policy for `env`.
 
     Parameters
@@ -199,9 +258,13 @@ def load_sb3_policy(path: str | os.PathLike[str], env: gym.Env, algo: str | None
     path : path-like
         A ``.zip`` written by ``model.save`` (``rip-gym train`` writes ``model.zip``).
     env : gym.Env
-        The rip-gym env to control; its observation space must be the model's.
+        The rip-gym env to control; its observation space must be the model's (less the
+        history, which the policy then keeps).
     algo : {"ppo", "sac", "td3"} or None
         The algorithm; None reads it from the file.
+    history : int, mapping or None
+        The env's ``history`` keyword of the training; None reads it with
+        [`run_history`][rip_gym.policies.trained.run_history].
 
     Raises
     ------
@@ -214,20 +277,25 @@ def load_sb3_policy(path: str | os.PathLike[str], env: gym.Env, algo: str | None
     if not path.is_file():
         raise PolicyUnavailable(f"no model file {path}; train one with `rip-gym train` or pass path=")
     model = algorithm_class(algo or _algo_of_zip(path)).load(path, device="cpu")
-    return SB3Policy(model, env)
+    return SB3Policy(model, env, run_history(path) if history is None else history)
 
 
-def shipped_model(algo: str) -> Callable[..., SB3Policy]:
-    """A registry factory ``(env, path=None) -> SB3Policy`` of ``MODELS_DIR/<algo>.zip``."""
+def shipped_model(algo: str, name: str | None = None) -> Callable[..., SB3Policy]:
+    """A registry factory ``(env, path=None) -> SB3Policy`` of ``MODELS_DIR/<name>.zip``
+    (`name` defaults to `algo`), with the history of ``<name>.json`` if the model has one."""
     check_algorithm(algo)
+    name = algo if name is None else name
 
     def factory(env: gym.Env, path: str | os.PathLike[str] | None = None) -> SB3Policy:
-        return load_sb3_policy(MODELS_DIR / f"{algo}.zip" if path is None else path, env, algo)
+        return load_sb3_policy(MODELS_DIR / f"{name}.zip" if path is None else path, env, algo)
 
-    factory.__name__ = factory.__qualname__ = f"shipped_model({algo!r})"
-    factory.__doc__ = f"The shipped {algo.upper()} model, {algo}.zip of MODELS_DIR (or `path`), as a policy."
-    factory.data_files = (MODELS_DIR / f"{algo}.zip",)  # part of what decides its results (a cache key)
+    factory.__name__ = factory.__qualname__ = f"shipped_model({name!r})"
+    factory.__doc__ = f"The shipped {algo.upper()} model, {name}.zip of MODELS_DIR (or `path`), as a policy."
+    # part of what decides its results (a cache key)
+    factory.data_files = (MODELS_DIR / f"{name}.zip",) + ((MODELS_DIR / f"{name}.json",) if name != algo else ())
     return factory
 
 
 load_sac, load_ppo, load_td3 = (shipped_model(a) for a in ("sac", "ppo", "td3"))
+#: SAC trained with an observation history under randomized delay and lag (``sac-robust.zip``, ``.json``).
+load_sac_robust = shipped_model("sac", "sac-robust")

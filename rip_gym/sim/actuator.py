@@ -54,6 +54,8 @@ __all__ = [
     "WHOLE",
     "actuate_k",
     "actuator_config",
+    "check_range",
+    "episode_actuator",
     "check_pushes",
     "push_chance",
     "reset_actuator_k",
@@ -81,15 +83,25 @@ A_PUSH_WIDTH = 3  # its σ (s)
 A_PUSH_JOINT = 4  # 0 arm, 1 pendulum
 A_PUSH_P = 5  # chance that a push begins in a period (from the episode's rate)
 A_PUSH1, A_PUSH2 = 6, 7  # mean push torque of the last period on the arm and the pendulum (N·m)
-A_FIXED = 8  # the ring of commands follows: one per period of delay, plus two
+# The episode's delay (whole periods m, -1 for none; and the fraction f) and lag τ (s): the
+# configuration's, or drawn per episode (the simulator's ``randomize``), read by the kernel
+# from here so that a new episode's actuator needs no new configuration.
+A_DELAY, A_FRACTION, A_TAU = 8, 9, 10
+A_FIXED = 11  # the ring of commands follows: one per period of the longest delay, plus two
 # The float configuration.
 F_FRACTION, F_LAG, F_PEAK_LO, F_PEAK_HI, F_WIDTH_LO, F_WIDTH_HI, F_AFTER = range(7)
 # The int configuration.
 I_DELAY, I_RING, I_JOINT, I_PUSHES = range(4)
 
 
-def _range(name: str, value: Any, low: float, strict: bool) -> tuple[float, float]:
-    """A number or a [low, high] pair as (low, high), each checked as `real` checks."""
+def check_range(name: str, value: Any, low: float, strict: bool) -> tuple[float, float]:
+    """A number or a [low, high] pair as (low, high), each checked as [`real`][rip_gym.checks.real] checks, low <= high.
+
+    Raises
+    ------
+    ValueError
+        Naming `name` and what is allowed, for anything else.
+    """
     if is_real(value):
         v = real(name, value, low, strict=strict)
         return v, v
@@ -126,9 +138,9 @@ def check_pushes(pushes: Any) -> dict[str, Any] | None:
     if not isinstance(joint, str) or joint not in JOINTS:
         raise ValueError(f"unknown pushes['joint'] {joint!r}; allowed: {list(JOINTS)}")
     return {
-        "rate": _range("pushes['rate'] (1/s)", pushes["rate"], 0.0, False),
-        "peak": _range("pushes['peak'] (N·m)", pushes["peak"], 0.0, False),
-        "width": _range("pushes['width'] (s)", pushes["width"], 0.0, True),
+        "rate": check_range("pushes['rate'] (1/s)", pushes["rate"], 0.0, False),
+        "peak": check_range("pushes['peak'] (N·m)", pushes["peak"], 0.0, False),
+        "width": check_range("pushes['width'] (s)", pushes["width"], 0.0, True),
         "joint": joint,
         "after": real("pushes['after'] (s)", pushes.get("after", 0.0), 0.0),
     }
@@ -151,11 +163,13 @@ def _delay_periods(action_delay: float, dt: float) -> tuple[int, float]:
 
 
 def actuator_config(
-    dt: float, action_delay: Any, torque_lag: Any, pushes: dict[str, Any] | None
+    dt: float, action_delay: Any, torque_lag: Any, pushes: dict[str, Any] | None, longest_delay: float = 0.0
 ) -> tuple[list[float], list[int]]:
     """The float and int configuration of [`actuate_k`][rip_gym.sim.actuator.actuate_k] (``F_*``, ``I_*``).
 
     `pushes` is [`check_pushes`][rip_gym.sim.actuator.check_pushes]'s; the delay and the lag are checked here.
+    The ring of commands holds the longer of `action_delay` and `longest_delay` (s), the
+    largest an episode may draw.
 
     Raises
     ------
@@ -166,10 +180,18 @@ def actuator_config(
     delay = real("action_delay (s)", action_delay, 0.0)
     lag = real("torque_lag (s)", torque_lag, 0.0)
     m, fraction = _delay_periods(delay, dt)
+    longest, _ = _delay_periods(max(delay, longest_delay), dt)
     p = pushes or {"peak": (0.0, 0.0), "width": (1.0, 1.0), "joint": "either", "after": 0.0}
     floats = [fraction, lag, *p["peak"], *p["width"], p["after"]]
-    ints = [m, max(m, 0) + 2, JOINTS[p["joint"]], int(pushes is not None)]
+    ints = [m, max(longest, 0) + 2, JOINTS[p["joint"]], int(pushes is not None)]
     return floats, ints
+
+
+def episode_actuator(dt: float, action_delay: float, torque_lag: float) -> tuple[float, float, float]:
+    """The values of an actuator row's ``A_DELAY``, ``A_FRACTION`` and ``A_TAU`` for an
+    episode's delay and lag (s), as [`actuator_config`][rip_gym.sim.actuator.actuator_config] makes them of the keywords."""
+    m, fraction = _delay_periods(action_delay, dt)
+    return float(m), fraction, torque_lag
 
 
 def push_chance(rate: float, dt: float) -> float:
@@ -178,16 +200,18 @@ def push_chance(rate: float, dt: float) -> float:
 
 
 @numba.njit(cache=True)
-def reset_actuator_k(a):
-    """The actuator at rest, no push on, no command yet (the ring all zeros)."""
+def reset_actuator_k(a, f, n):
+    """The actuator at rest, no push on, no command yet (the ring all zeros), with the
+    configuration's delay and lag."""
     a[:] = 0.0
     a[A_PUSH_T] = -1.0
+    a[A_DELAY], a[A_FRACTION], a[A_TAU] = n[I_DELAY], f[F_FRACTION], f[F_LAG]
 
 
 @numba.njit(cache=True, inline="always")
 def _commands_k(a, u, count, n):
     """(early, late): the commands applied before and after the period's switch."""
-    m = n[I_DELAY]
+    m = int(a[A_DELAY])
     if m < 0:
         return u, u
     ring = n[I_RING]
@@ -234,9 +258,9 @@ def _push_k(a, t):
 
 
 @numba.njit(cache=True, inline="always")
-def _piece_k(k, x, command, bias, noise, a, f, start, length, tmp):
+def _piece_k(k, x, command, bias, noise, a, start, length, tmp):
     """Advance x over one piece of a substep; returns the actuator's impulse over it (N·m·s)."""
-    torque = _lagged_k(a, command, length, f[F_LAG])
+    torque = _lagged_k(a, command, length, a[A_TAU])
     push = _push_k(a, start + 0.5 * length)
     arm = push if a[A_PUSH_JOINT] == 0.0 else 0.0
     pendulum = push - arm
@@ -263,22 +287,22 @@ def actuate_k(k, x, u, bias, noise, a, f, n, draws, dt, substeps, count, tmp):
     if n[I_PUSHES]:
         _begin_push_k(a, draws, f, n, count * dt)
     a[A_PUSH1] = a[A_PUSH2] = 0.0
-    switch = f[F_FRACTION] * dt
+    switch = a[A_FRACTION] * dt
     h = dt / substeps
     impulse = 0.0
     for j in range(substeps):
         t0, t1 = j * h, (j + 1) * h
         if t0 < switch < t1:  # the late command arrives inside this substep
-            impulse += _piece_k(k, x, early, bias, noise, a, f, t0, switch - t0, tmp)
-            impulse += _piece_k(k, x, late, bias, noise, a, f, switch, t1 - switch, tmp)
+            impulse += _piece_k(k, x, early, bias, noise, a, t0, switch - t0, tmp)
+            impulse += _piece_k(k, x, late, bias, noise, a, switch, t1 - switch, tmp)
         else:
-            impulse += _piece_k(k, x, early if t1 <= switch else late, bias, noise, a, f, t0, h, tmp)
+            impulse += _piece_k(k, x, early if t1 <= switch else late, bias, noise, a, t0, h, tmp)
     a[A_PUSH1] /= dt
     a[A_PUSH2] /= dt
     if a[A_PUSH_T] >= 0.0:
         a[A_PUSH_T] += dt
         if a[A_PUSH_T] >= PUSH_SPAN * a[A_PUSH_WIDTH]:
             a[A_PUSH_T] = -1.0
-    if f[F_LAG] <= 0.0 and (switch <= 0.0 or early == late):  # one torque all period: say it exactly
+    if a[A_TAU] <= 0.0 and (switch <= 0.0 or early == late):  # one torque all period: say it exactly
         return late
     return impulse / dt

@@ -43,17 +43,22 @@ from rip_gym.model.dynamics import mass_k
 from rip_gym.model.elementary import sin, sincos
 from rip_gym.model.params import PendulumParams, geometry_errors, get_params, min_inertia_determinant, pack
 from rip_gym.sim.actuator import (
+    A_DELAY,
     A_FIXED,
     A_PUSH1,
     A_PUSH_P,
+    A_TAU,
     PUSH_DRAWS,
     WHOLE,
     actuate_k,
     actuator_config,
     check_pushes,
+    check_range,
+    episode_actuator,
     push_chance,
     reset_actuator_k,
 )
+from rip_gym.sim.history import History, check_history
 from rip_gym.sim.plant import VELOCITY_BOUND, check_substep, max_substep_packed, plant_step_k
 from rip_gym.sim.sensors import (
     DEFAULT_WASHOUT_CUTOFF,
@@ -68,6 +73,7 @@ __all__ = [
     "check_settings",
     "initial_state",
     "OBS_MODES",
+    "RANDOMIZED_KEYWORDS",
     "observation_space",
     "observe_k",
     "reward_k",
@@ -301,7 +307,7 @@ def reset_k(k, w, state, noise, cfg, icfg, obs):
     if icfg[I_EFFECTS] or icfg[I_SENSOR]:
         w[W_COUNT] = 0.0
     if icfg[I_EFFECTS]:
-        reset_actuator_k(w[W_ACT : icfg[I_OBS_RING]])
+        reset_actuator_k(w[W_ACT : icfg[I_OBS_RING]], cfg[C_ACT:], icfg[I_ACT:])
     _true_state(k, w)
     _sense(k, w, noise, cfg, icfg, obs, True)
     start, size = icfg[I_OBS_RING], obs.shape[0]
@@ -332,27 +338,49 @@ def _unknown(names: Any, allowed: Sequence[str]) -> list[Any]:
     return [n for n in names if n not in allowed]
 
 
-def _spreads(randomize: Any) -> dict[str, float]:
-    """Relative spread per physical parameter from the `randomize` keyword."""
+#: Env keywords that ``randomize`` draws per episode from a [low, high] range (s), in this order.
+RANDOMIZED_KEYWORDS = ("action_delay", "torque_lag")
+
+
+def _randomized(randomize: Any) -> tuple[dict[str, tuple[float, float, float | None]], dict[str, tuple[float, float]]]:
+    """What the `randomize` keyword draws per episode: (parameters, keywords).
+
+    Per physical parameter, its factor's range and spread (low, high, s): a relative spread s
+    is the range (1 − s, 1 + s), drawn as 1 + s·U(−1, 1); a [low, high] pair is a scale drawn
+    as U(low, high), spread None. Per keyword of `RANDOMIZED_KEYWORDS`, its [low, high] (s).
+    """
     names = [n for n in PendulumParams.field_names() if n != "g"]
     if randomize is None or randomize is False:
-        return {}
+        return {}, {}
     if isinstance(randomize, Mapping):
-        unknown = _unknown(randomize, names)
+        unknown = _unknown(randomize, names + list(RANDOMIZED_KEYWORDS))
         if unknown:
-            raise ValueError(f"randomize names unknown parameter(s) {unknown}; allowed: {names}")
-        spreads = dict(randomize)
+            raise ValueError(
+                f"randomize names unknown parameter(s) {unknown}; allowed: {names + list(RANDOMIZED_KEYWORDS)}"
+            )
+        spreads = {n: v for n, v in randomize.items() if n in names}
     elif is_real(randomize):
-        spreads = {n: randomize for n in names}
+        randomize, spreads = {}, {n: randomize for n in names}
     else:
         raise ValueError(
-            f"randomize must be None, a relative spread ({REAL}) or a mapping {{name: spread}}, "
+            f"randomize must be None, a relative spread ({REAL}) or a mapping {{name: spread or [low, high]}}, "
             f"got {randomize!r}"
         )
+    factors: dict[str, tuple[float, float, float | None]] = {}
     for n, s in spreads.items():
-        if real(f"randomize[{n!r}]", s, 0.0) >= 1.0:
+        if isinstance(s, (tuple, list)):
+            low, high = check_range(f"randomize[{n!r}] (a scale [low, high])", s, 0.0, True)
+            factors[n] = (low, high, None)
+        elif real(f"randomize[{n!r}]", s, 0.0) >= 1.0:
             raise ValueError(f"randomize[{n!r}] is a relative spread and must be < 1, got {s!r}")
-    return {n: float(s) for n, s in spreads.items() if s > 0}
+        elif s > 0:
+            factors[n] = (1.0 - float(s), 1.0 + float(s), float(s))
+    keywords = {}
+    for n in (n for n in RANDOMIZED_KEYWORDS if n in randomize):
+        if not isinstance(randomize[n], (tuple, list)):
+            raise ValueError(f"randomize[{n!r}] must be a [low, high] pair of seconds, got {randomize[n]!r}")
+        keywords[n] = check_range(f"randomize[{n!r}] (s)", randomize[n], 0.0, False)
+    return factors, keywords
 
 
 def reward_weight_values(weights: Any) -> list[float]:
@@ -381,19 +409,19 @@ def reward_weight_values(weights: Any) -> list[float]:
 SPREAD_CORNERS = 16
 
 
-def _check_spread_substep(params: PendulumParams, spreads: Mapping[str, float], h: float) -> None:
-    """Refuse spreads whose draws may need a shorter substep than `h`.
+def _check_spread_substep(params: PendulumParams, factors: Mapping[str, tuple[float, ...]], h: float) -> None:
+    """Refuse randomized factors (``{name: (low, high, ...)}``) whose draws may need a shorter substep than `h`.
 
     Checked at the nominal set (by the caller) and at SPREAD_CORNERS corners of the
     box, drawn from a generator of its own (the env's stream is untouched): a sample,
     not a proof; a draw beyond it that ran away would end its episode (the guard).
     """
-    if not spreads:
+    if not factors:
         return
-    corners = np.random.default_rng(0).choice([-1.0, 1.0], (SPREAD_CORNERS, len(spreads)))
+    corners = np.random.default_rng(0).choice([-1.0, 1.0], (SPREAD_CORNERS, len(factors)))
     values = params.as_dict()
     for signs in corners:
-        drawn = {**values, **{n: values[n] * (1 + sign * s) for sign, (n, s) in zip(signs, spreads.items())}}
+        drawn = {**values, **{n: values[n] * (f[1] if sign > 0 else f[0]) for sign, (n, f) in zip(signs, factors.items())}}
         k = pack(drawn)
         if min_inertia_determinant(k) > 0 and h > (h_max := max_substep_packed(k, VELOCITY_BOUND)):
             raise ValueError(
@@ -402,10 +430,10 @@ def _check_spread_substep(params: PendulumParams, spreads: Mapping[str, float], 
             )
 
 
-def _check_spread_geometry(params: PendulumParams, spreads: Mapping[str, float]) -> None:
-    """Refuse spreads that can draw an impossible link (see [`geometry_errors`][rip_gym.model.params.geometry_errors])."""
+def _check_spread_geometry(params: PendulumParams, factors: Mapping[str, tuple[float, ...]]) -> None:
+    """Refuse randomized factors that can draw an impossible link (see [`geometry_errors`][rip_gym.model.params.geometry_errors])."""
     values = params.as_dict()
-    ends = [{n: v * (1 + sign * spreads.get(n, 0.0)) for n, v in values.items()} for sign in (-1, 1)]
+    ends = [{n: v * factors.get(n, (1.0, 1.0))[end] for n, v in values.items()} for end in (0, 1)]
     low = {n: min(a, b) for (n, a), b in zip(ends[0].items(), ends[1].values())}
     high = {n: max(a, b) for (n, a), b in zip(ends[0].items(), ends[1].values())}
     errors = geometry_errors(low, high)
@@ -469,6 +497,7 @@ class Simulator:
         sensor_delay: float = 0.0,
         torque_lag: float = 0.0,
         pushes: Mapping[str, Any] | None = None,
+        history: int | Mapping[str, int] | None = None,
     ) -> None:
         self.num = _positive("num_envs", num, integer=True)
         self.params = _params(params)
@@ -486,7 +515,7 @@ class Simulator:
                 f"angle_noise (the std of the reading's noise, rad) must be <= π, got {angle_noise!r}"
             )
         self.velocity_noise = real("velocity_noise", velocity_noise, 0.0)
-        self.spreads = _spreads(randomize)
+        self.spreads, self.drawn = _randomized(randomize)
         _check_spread_geometry(self.params, self.spreads)
         _check_spread_substep(self.params, self.spreads, self.dt / self.substeps)
         self.obs_mode = obs_mode
@@ -495,12 +524,24 @@ class Simulator:
         self.torque_bias = real("torque_bias", torque_bias)
         self.torque_noise = real("torque_noise", torque_noise, 0.0)
         self.pushes = check_pushes(pushes)
-        act_floats, act_ints = actuator_config(self.dt, action_delay, torque_lag, self.pushes)
+        longest = self.drawn.get("action_delay", (0.0, 0.0))[1]
+        act_floats, act_ints = actuator_config(self.dt, action_delay, torque_lag, self.pushes, longest)
         self.action_delay, self.torque_lag = float(action_delay), float(torque_lag)
+        for name in self.drawn:
+            if getattr(self, name) != 0.0:
+                raise ValueError(
+                    f"{name} = {getattr(self, name):g} s and randomize[{name!r}] both set it; "
+                    f"allowed: one of them (the episode's {name} is drawn from randomize's range)"
+                )
+        #: The longest action delay of an episode (s): the keyword's, or randomize's high end.
+        self.longest_delay = max(self.action_delay, longest)
         self.sensor_delay, sensor_periods = _sensor_delay(sensor_delay, self.dt)
-        self.observation_space = observation_space(obs_mode)
-        size = self.observation_space.shape[0]
-        effects = int(self.action_delay > 0 or self.torque_lag > 0 or self.pushes is not None)
+        sensed = observation_space(obs_mode)
+        size = sensed.shape[0]
+        commands, past = check_history(history)
+        self.history = History(size, commands, past) if commands or past else None
+        self.observation_space = sensed if self.history is None else self.history.space(sensed)
+        effects = int(self.action_delay > 0 or self.torque_lag > 0 or self.pushes is not None or bool(self.drawn))
         # Without them the row holds no actuator: a narrower row is faster to step.
         obs_ring = W_FIXED + act_ints[1] if effects else W_ACT  # after the ring of commands
         self.cfg = np.array(
@@ -517,7 +558,11 @@ class Simulator:
         ring = (sensor_periods + 1) * size if sensor_periods else 0
         # With no effect on, the row ends before W_COUNT: as narrow as it was before them.
         self.W = np.zeros((self.num, obs_ring + ring if effects or sensor_periods else W_COUNT))
-        self.obs = np.zeros((self.num, size), dtype=np.float32)
+        self.obs = np.zeros((self.num, self.observation_space.shape[0]), dtype=np.float32)
+        # What the sensors give, written by the kernels: the observation itself without a history.
+        self._sensed = self.obs if self.history is None else np.zeros((self.num, size), dtype=np.float32)
+        #: Per rig, the keywords its episode drew (``randomize``'s action_delay, torque_lag).
+        self.episode_keywords: list[dict[str, float]] = [{} for _ in range(self.num)]
         # Per rig: angle noise (2, rad), velocity noise (2, rad/s), disturbance torque (N·m),
         # then the pushes' uniform draws.
         self.noise = np.zeros((self.num, 5 + PUSH_DRAWS))
@@ -546,15 +591,22 @@ class Simulator:
             start = rng.uniform(-START_NOISE, START_NOISE, 4)
             start[1] -= np.pi / 2
         self._draw_noise(i, rng, pushes=False)
-        reset_k(self.K[i], self.W[i], start, self.noise[i], self.cfg, self.icfg, self.obs[i])
+        reset_k(self.K[i], self.W[i], start, self.noise[i], self.cfg, self.icfg, self._sensed[i])
         if self.pushes is not None:
             low, high = self.pushes["rate"]
             self.W[i, W_ACT + A_PUSH_P] = push_chance(low + rng.uniform() * (high - low), self.dt)
+        if self.drawn:
+            drawn = {name: float(rng.uniform(*self.drawn[name])) for name in self.drawn}
+            self.episode_keywords[i] = drawn
+            delay, lag = (drawn.get(name, getattr(self, name)) for name in RANDOMIZED_KEYWORDS)
+            self.W[i, W_ACT + A_DELAY : W_ACT + A_TAU + 1] = episode_actuator(self.dt, delay, lag)
+        if self.history is not None:
+            self.history.reset(self.obs, i, self._sensed[i])
 
     def check_episode(self, steps: int) -> None:
         """Raise ValueError if a delay is not shorter than an episode of `steps` periods."""
         length = steps * self.dt
-        for name, delay in (("action_delay", self.action_delay), ("sensor_delay", self.sensor_delay)):
+        for name, delay in (("action_delay", self.longest_delay), ("sensor_delay", self.sensor_delay)):
             if delay >= length:
                 raise ValueError(
                     f"{name} = {delay:g} s is not shorter than the episode ({steps} steps of {self.dt:g} s "
@@ -585,10 +637,11 @@ class Simulator:
                     self._draw_noise(i, rng)
         if self._parallel:
             self._step_halves(actions)
-            return
-        bad = step_serial_k(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self.obs)
-        if bad >= 0:
+        else:
+            bad = step_serial_k(self.K, self.W, actions, self.noise, self.cfg, self.icfg, self._sensed)
             self._refuse_non_finite(actions, bad)
+        if self.history is not None:
+            self.history.advance(self.obs, actions, self._sensed)
 
     def _refuse_non_finite(self, actions: np.ndarray, bad: int) -> None:
         if bad >= 0:
@@ -604,7 +657,7 @@ class Simulator:
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="rip-gym")
         first, second = (
-            (self.K[h], self.W[h], actions[h], self.noise[h], self.cfg, self.icfg, self.obs[h])
+            (self.K[h], self.W[h], actions[h], self.noise[h], self.cfg, self.icfg, self._sensed[h])
             for h in self._halves
         )
         other = self._pool.submit(step_serial_k, *second)
@@ -619,8 +672,8 @@ class Simulator:
 
     def _draw_params(self, rng: np.random.Generator) -> np.ndarray:
         values = self.params.as_dict()
-        for name, spread in self.spreads.items():
-            values[name] *= 1.0 + spread * rng.uniform(-1.0, 1.0)
+        for name, (low, high, spread) in self.spreads.items():
+            values[name] *= rng.uniform(low, high) if spread is None else 1.0 + spread * rng.uniform(-1.0, 1.0)
         try:
             return PendulumParams(**values).packed()
         except ValueError as err:
