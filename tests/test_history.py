@@ -231,3 +231,23 @@ def test_train_records_the_draws_and_its_model_keeps_the_history(tmp_path):
                    "randomize": {"action_delay": [0.0, 0.01], "m2": [0.9, 1.1]}}  # fmt: skip
     policy = trained.load_sb3_policy(out / "model.zip", gym.make(ID).unwrapped)
     assert policy.history.commands == 4 and policy.history.observations == 0
+
+
+def test_the_shipped_robust_sac_reads_its_history_from_its_run_settings():
+    from rip_gym.policies import make_policy
+
+    settings = json.loads((trained.MODELS_DIR / "sac-robust.json").read_text())
+    assert settings["env"]["randomize"] == {"action_delay": [0, 0.03], "torque_lag": [0, 0.04]}
+    policy = make_policy("sac-robust", gym.make(ID))
+    assert (policy.history.commands, policy.history.observations) == (10, 3)
+    assert policy.model.observation_space.shape == (6 + 10 + 3 * 6,)
+    assert trained.load_sac_robust.data_files == (trained.MODELS_DIR / "sac-robust.zip",
+                                                  trained.MODELS_DIR / "sac-robust.json")  # fmt: skip
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"action_delay": 0.02}, {"torque_lag": 0.03}])
+def test_the_shipped_robust_sac_swings_up_told_nothing_of_the_delay_or_the_lag(kwargs):
+    from rip_gym.evaluation.evaluate import evaluate
+
+    report = evaluate("sac-robust", kwargs, episodes=2, seed=10_000, progress=False)
+    assert report["aggregate"]["swung_up"] == 2

@@ -88,7 +88,6 @@ def configure(tr: argparse.ArgumentParser) -> None:
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_examples(
         tr,
-        "rip-gym train sac --steps 50000 --hp gamma=0.995 --out results/train/sac-50k",
         "rip-gym train ppo --seeds 0-4 --workers 2",
         "rip-gym train sac --env history.commands=10 --randomize action_delay=0-0.03 torque_lag=0-0.04",
     )

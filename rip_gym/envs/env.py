@@ -134,7 +134,16 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     ``params`` are the plant's (a preset name, a ``PendulumParams``, or a mapping of
     overrides of ``"default"``); controllers keep their own model. ``randomize`` (a
     relative spread, or a mapping ``{parameter: spread}``) draws each episode's plant
-    parameters as p·(1 + spread·U(−1, 1)) from ``np_random``.
+    parameters as p·(1 + spread·U(−1, 1)) from ``np_random``; a ``[low, high]`` pair for a
+    parameter draws its scale, p·U(low, high), and ``"action_delay"`` and ``"torque_lag"``
+    with a ``[low, high]`` pair (s) draw the episode's delay and lag, after the start, in that
+    order (``sim.episode_keywords`` holds them).
+
+    ## Observation history
+    ``history`` (K, or ``{"commands": K, "observations": J}``) appends to the observation the
+    last K commands (saturated, newest first) and the J observations before it (newest
+    first), so that a policy told nothing of its actuator can infer it; after a reset the
+    commands are 0 and the past observations the first one (``rip_gym.sim.history``).
 
     ## Rendering
     ``render_mode="rgb_array"`` returns uint8 frames (a 3-D view with the torque

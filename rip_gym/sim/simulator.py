@@ -16,12 +16,19 @@ packed plant parameters ``K[i]`` and a work row ``W[i]``, whose slots have names
     W_COUNT                  steps since the reset (with a delay, a lag or pushes on; the
                              row ends before it otherwise)
     W_ACT ..                 with a delay, lag or pushes on: the actuator's row
-                             (``rip_gym.sim.actuator``: its lag, push and the ring of
-                             delayed commands)
+                             (``rip_gym.sim.actuator``: the episode's delay and lag, its
+                             lag state, push and the ring of delayed commands)
     then                     with ``sensor_delay``, the ring of the last observations
 
 The actuator's effects (``action_delay``, ``torque_lag``, ``pushes``) and ``sensor_delay`` run
-only when one is on: with all four off a step is the plain zero-order hold it was before.
+only when one is on (a delay or lag that ``randomize`` draws counts as on): with all off a
+step is the plain zero-order hold it was before.
+
+An episode's drawn delay and lag go into its rig's actuator row at the reset, where the
+kernels read them, so the configuration (``cfg``, ``icfg``, shared by every rig) and the
+compiled kernels stay as they are; the ring of commands is sized for the longest delay the
+draws allow. With ``history``, the kernels write the sensors' observation into a buffer of
+its own and [`rip_gym.sim.history.History`][] composes the observation beside it.
 """
 
 from __future__ import annotations
