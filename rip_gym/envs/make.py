@@ -103,7 +103,9 @@ def parse_randomize(items: Sequence[str]) -> dict[str, list[float]]:
         key, sep, text = item.partition("=")
         bounds = _low_high(text.strip()) if sep else None
         if bounds is None:
-            raise ValueError(f"--randomize takes KEY=LOW-HIGH (e.g. action_delay=0-0.03 or params.m2=0.8-1.2), got {item!r}")
+            raise ValueError(
+                f"--randomize takes KEY=LOW-HIGH (e.g. action_delay=0-0.03 or params.m2=0.8-1.2), got {item!r}"
+            )
         name = key.removeprefix("params.") if key.startswith("params.") else key
         if name not in (names if key.startswith("params.") else RANDOMIZED_KEYWORDS):
             raise ValueError(f"--randomize: unknown key {key!r}; allowed: {allowed}, NAME one of {names}")
@@ -128,7 +130,9 @@ def with_randomize(env: Mapping[str, Any], randomize: Mapping[str, Any]) -> dict
         return dict(env)
     given = env.get("randomize") or {}
     if not isinstance(given, Mapping):
-        raise ValueError(f"--env randomize={given!r} and --randomize both set randomize: give one or the other")
+        raise ValueError(
+            f"--env randomize={given!r} and --randomize both set randomize: give one or the other"
+        )
     both = sorted(set(given) & set(randomize))
     if both:
         raise ValueError(f"--env randomize and --randomize both set {both}: give each once")

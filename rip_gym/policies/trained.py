@@ -159,7 +159,8 @@ class SB3Policy(Policy):
         starts = episode_starts(episode_start, len(rows))
         held = 0 if self._rows is None else len(self._rows)
         if batch_resized("the policy's history", held, len(rows), starts, self._rows is None):
-            self._rows, starts = np.zeros((len(rows), self.history.width), dtype=np.float32), np.ones(len(rows), bool)
+            self._rows = np.zeros((len(rows), self.history.width), dtype=np.float32)
+            starts = np.ones(len(rows), bool)
         else:  # what the env does on a step: the actions sent last, the observations they led to
             self.history.advance(self._rows, self._sent, rows)
         for i in np.flatnonzero(starts):
@@ -292,7 +293,8 @@ def shipped_model(algo: str, name: str | None = None) -> Callable[..., SB3Policy
     factory.__name__ = factory.__qualname__ = f"shipped_model({name!r})"
     factory.__doc__ = f"The shipped {algo.upper()} model, {name}.zip of MODELS_DIR (or `path`), as a policy."
     # part of what decides its results (a cache key)
-    factory.data_files = (MODELS_DIR / f"{name}.zip",) + ((MODELS_DIR / f"{name}.json",) if name != algo else ())
+    settings = (MODELS_DIR / f"{name}.json",) if name != algo else ()
+    factory.data_files = (MODELS_DIR / f"{name}.zip", *settings)
     return factory
 
 

@@ -349,7 +349,11 @@ def _unknown(names: Any, allowed: Sequence[str]) -> list[Any]:
 RANDOMIZED_KEYWORDS = ("action_delay", "torque_lag")
 
 
-def _randomized(randomize: Any) -> tuple[dict[str, tuple[float, float, float | None]], dict[str, tuple[float, float]]]:
+# Per parameter, the range of its factor and its relative spread (None for a scale range).
+_Factors = dict[str, tuple[float, float, float | None]]
+
+
+def _randomized(randomize: Any) -> tuple[_Factors, dict[str, tuple[float, float]]]:
     """What the `randomize` keyword draws per episode: (parameters, keywords).
 
     Per physical parameter, its factor's range and spread (low, high, s): a relative spread s
@@ -360,17 +364,17 @@ def _randomized(randomize: Any) -> tuple[dict[str, tuple[float, float, float | N
     if randomize is None or randomize is False:
         return {}, {}
     if isinstance(randomize, Mapping):
-        unknown = _unknown(randomize, names + list(RANDOMIZED_KEYWORDS))
+        allowed = names + list(RANDOMIZED_KEYWORDS)
+        unknown = _unknown(randomize, allowed)
         if unknown:
-            raise ValueError(
-                f"randomize names unknown parameter(s) {unknown}; allowed: {names + list(RANDOMIZED_KEYWORDS)}"
-            )
+            raise ValueError(f"randomize names unknown parameter(s) {unknown}; allowed: {allowed}")
         spreads = {n: v for n, v in randomize.items() if n in names}
     elif is_real(randomize):
         randomize, spreads = {}, {n: randomize for n in names}
     else:
         raise ValueError(
-            f"randomize must be None, a relative spread ({REAL}) or a mapping {{name: spread or [low, high]}}, "
+            f"randomize must be None, a relative spread ({REAL}) or a mapping "
+            f"{{name: spread or [low, high]}}, "
             f"got {randomize!r}"
         )
     factors: dict[str, tuple[float, float, float | None]] = {}
@@ -417,7 +421,7 @@ SPREAD_CORNERS = 16
 
 
 def _check_spread_substep(params: PendulumParams, factors: Mapping[str, tuple[float, ...]], h: float) -> None:
-    """Refuse randomized factors (``{name: (low, high, ...)}``) whose draws may need a shorter substep than `h`.
+    """Refuse randomized factors (``{name: (low, high, ...)}``) whose draws may need a substep below `h`.
 
     Checked at the nominal set (by the caller) and at SPREAD_CORNERS corners of the
     box, drawn from a generator of its own (the env's stream is untouched): a sample,
@@ -428,7 +432,8 @@ def _check_spread_substep(params: PendulumParams, factors: Mapping[str, tuple[fl
     corners = np.random.default_rng(0).choice([-1.0, 1.0], (SPREAD_CORNERS, len(factors)))
     values = params.as_dict()
     for signs in corners:
-        drawn = {**values, **{n: values[n] * (f[1] if sign > 0 else f[0]) for sign, (n, f) in zip(signs, factors.items())}}
+        ends = {n: values[n] * (f[1] if sign > 0 else f[0]) for sign, (n, f) in zip(signs, factors.items())}
+        drawn = {**values, **ends}
         k = pack(drawn)
         if min_inertia_determinant(k) > 0 and h > (h_max := max_substep_packed(k, VELOCITY_BOUND)):
             raise ValueError(
@@ -548,7 +553,7 @@ class Simulator:
         commands, past = check_history(history)
         self.history = History(size, commands, past) if commands or past else None
         self.observation_space = sensed if self.history is None else self.history.space(sensed)
-        effects = int(self.action_delay > 0 or self.torque_lag > 0 or self.pushes is not None or bool(self.drawn))
+        effects = int(self.action_delay > 0 or self.torque_lag > 0 or self.pushes is not None or self.drawn != {})
         # Without them the row holds no actuator: a narrower row is faster to step.
         obs_ring = W_FIXED + act_ints[1] if effects else W_ACT  # after the ring of commands
         self.cfg = np.array(
