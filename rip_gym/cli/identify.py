@@ -25,6 +25,7 @@ from rip_gym.cli.options import (
 )
 from rip_gym.envs.make import make_env, parse_overrides
 from rip_gym.identification import BASE, Identification, identify, load_runs, record, record_minari, write_csv
+from rip_gym.identification.actuator import ActuatorFit
 from rip_gym.identification.base import CONVENTION_FIELDS, base_of
 from rip_gym.identification.fit import DEFAULT_CUTOFF, DEFAULT_HOLDOUT, DEFAULT_WINDOW
 from rip_gym.policies.registry import make_policy
@@ -112,6 +113,12 @@ def configure_identify(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--window", type=real(0.0), default=DEFAULT_WINDOW,
                         help=f"simulation windows of the fit, s (default {DEFAULT_WINDOW:g})")  # fmt: skip
     parser.add_argument("--linear", action="store_true", help="stage 1 (linear least squares) only")
+    parser.add_argument(
+        "--actuator", action="store_true",
+        help="also fit the actuator between the logged command and the plant: its delay (fractional) and "
+        "first-order lag, with standard errors; written as the params file's 'actuator' section, which "
+        "--env actuator=FILE and --policy-arg actuator=FILE read",
+    )  # fmt: skip
     json_file = output_file_ending(".json", "params=FILE recognizes a params file by it")
     parser.add_argument(
         "--json", type=json_file, metavar="OUT.json", help="write params, std, base, base_std and fit as JSON"
@@ -127,6 +134,7 @@ def configure_identify(parser: argparse.ArgumentParser) -> None:
         parser,
         "rip-gym identify runs/ --params-out rig.json --json identify.json --plot identify.png",
         "rip-gym identify runs/run_000.csv --validate runs/run_001.csv --linear",
+        "rip-gym identify run.csv --actuator --params-out rig.json   # then --env actuator=rig.json",
     )
     parser.set_defaults(run=run_identify)
 
@@ -139,15 +147,16 @@ def run_identify(args: argparse.Namespace) -> int:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         ident = identify(runs, holdout, reference=args.reference, cutoff=args.cutoff, window=args.window,
-                         refine=not args.linear)  # fmt: skip
+                         refine=not args.linear, actuator=args.actuator)  # fmt: skip
     print(format_identification(ident, len(runs)))
     for warning in caught:
         print(f"rip-gym identify: warning: {warning.message}", file=sys.stderr)
     if args.json:
         print(f"report: {ident.save(args.json)}")
     if args.params_out:
+        also = ", --env actuator=FILE" if ident.actuator is not None else ""
         print(
-            f"params: {ident.save(args.params_out, params_only=True)} (--env params=FILE, --policy-arg params=FILE)"
+            f"params: {ident.save(args.params_out, params_only=True)} (--env params=FILE, --policy-arg params=FILE{also})"
         )
     if args.plot:
         from rip_gym.identification.plot import plot_fit
@@ -164,6 +173,8 @@ def _check_outputs(args: argparse.Namespace) -> None:
         for other, same in given[k + 1 :]:
             if path.resolve() == same.resolve():
                 raise ValueError(f"{option} and {other} name the same file, {path}: give each its own")
+    if args.actuator and args.linear:
+        raise ValueError("--actuator is fitted by the simulation-error stage, which --linear leaves out; give one")
     if args.plot is not None and args.holdout == 0 and not args.validate:
         raise ValueError("--plot shows the held-out data, and there is none: --holdout 0 without --validate")
 
@@ -190,6 +201,8 @@ def format_identification(ident: Identification, runs: int) -> str:
     ]
     lines += ["  " + ", ".join(fields[i : i + 4]) for i in range(0, len(fields), 4)]
     fit = ident.fit
+    if ident.actuator is not None:
+        lines += _actuator_lines(ident.actuator)
     if fit["windows"]:
         percent = ", ".join(
             f"{label} {fit[name]:.1f} %" if fit[name] is not None else f"{label} - (does not move)"
@@ -201,3 +214,17 @@ def format_identification(ident: Identification, runs: int) -> str:
     else:
         lines.append(f"fit on held-out data: none (no held-out window of {fit['window_s']:g} s)")
     return "\n".join(lines)
+
+
+def _actuator_lines(fit: ActuatorFit) -> list[str]:
+    """The fitted actuator, and what the data do not determine."""
+    lines = [
+        f"actuator: action_delay {1e3 * fit.delay:.3f} ± {1e3 * fit.delay_std:.2g} ms, "
+        f"torque_lag {1e3 * fit.lag:.3f} ± {1e3 * fit.lag_std:.2g} ms (correlation {fit.correlation:+.3f})",
+        "  sensor_delay: not determined (a record of commands and angles shows only the sum of the "
+        "measurement's and the command's delays); the sum is action_delay, sensor_delay written as 0",
+    ]
+    if not fit.told_apart:
+        lines.append(f"  the data do not tell the delay from the lag: only their sum, "
+                     f"{1e3 * (fit.delay + fit.lag):.3f} ± {1e3 * fit.total_std:.2g} ms, is determined")  # fmt: skip
+    return lines

@@ -1,7 +1,10 @@
 """Layer 3: the env built from keyword arguments and ``KEY=VALUE`` strings, for every layer above.
 
 Evaluation, comparison, training and the command line all build their envs here, so a
-scenario file, ``--env`` options and Python keywords go through one path.
+scenario file, ``--env`` options and Python keywords go through one path. Here too
+``actuator`` (a params file with an ``"actuator"`` section, as ``rip-gym identify
+--actuator`` writes it, or a mapping) becomes the env's ``action_delay``, ``torque_lag``
+and ``sensor_delay`` ([`resolve_actuator`][rip_gym.envs.make.resolve_actuator]).
 """
 
 from __future__ import annotations
@@ -13,8 +16,17 @@ from typing import Any
 import gymnasium as gym
 
 import rip_gym
+from rip_gym.model.actuator import ACTUATOR_KEYS, get_actuator
 
-__all__ = ["literal", "make_env", "make_vector_env", "merged", "parse_env_overrides", "parse_overrides"]
+__all__ = [
+    "literal",
+    "make_env",
+    "make_vector_env",
+    "merged",
+    "parse_env_overrides",
+    "parse_overrides",
+    "resolve_actuator",
+]
 
 
 def literal(text: str) -> Any:
@@ -28,8 +40,40 @@ def literal(text: str) -> Any:
 
 
 def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """Env keyword arguments from ``KEY=VALUE`` strings (``--env``); see [`parse_overrides`][rip_gym.envs.make.parse_overrides]."""
-    return parse_overrides(items, "--env")
+    """Env keyword arguments from ``KEY=VALUE`` strings (``--env``); see [`parse_overrides`][rip_gym.envs.make.parse_overrides]
+    and, for ``actuator=FILE``, [`resolve_actuator`][rip_gym.envs.make.resolve_actuator]."""
+    return resolve_actuator(parse_overrides(items, "--env"))
+
+
+def resolve_actuator(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """`kwargs` with an ``actuator`` entry replaced by the env keywords it sets.
+
+    ``actuator`` is what [`get_actuator`][rip_gym.model.actuator.get_actuator] reads: a params
+    file (``.json``) with an ``"actuator"`` section, or a mapping of ``action_delay``,
+    ``torque_lag`` and ``sensor_delay`` (s); it sets all three (a missing key as 0).
+
+    Raises
+    ------
+    ValueError
+        For an actuator that `get_actuator` refuses, or one given beside any of the
+        keywords it sets.
+    """
+    out = dict(kwargs)
+    if "actuator" not in out:
+        return out
+    spec = out.pop("actuator")
+    both = [key for key in ACTUATOR_KEYS if key in out]
+    if both:
+        raise ValueError(f"env keyword actuator sets {', '.join(ACTUATOR_KEYS)}, and {', '.join(both)} "
+                         "is given too; allowed: actuator or those keywords, not both")  # fmt: skip
+    if isinstance(spec, str) and spec == "env":
+        raise ValueError("env keyword actuator='env' names the env's own actuator, which only a policy is told; "
+                         "allowed for the env: a params file (.json) with an 'actuator' section or a mapping")  # fmt: skip
+    try:
+        out.update(get_actuator(spec))
+    except ValueError as err:
+        raise ValueError(f"env keyword actuator: {err}") from None
+    return out
 
 
 def parse_overrides(items: Sequence[str], option: str, example: str = "dt=0.004 or params.m2=0.05") -> dict[str, Any]:
@@ -76,10 +120,11 @@ def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:
     Raises
     ------
     ValueError
-        For a bad keyword or value (the env's refusal), or a delay not shorter than the
+        For a bad keyword or value (the env's refusal, or
+        [`resolve_actuator`][rip_gym.envs.make.resolve_actuator]'s), or a delay not shorter than the
         episode (``gym.make``'s ``max_episode_steps``, which the env itself does not see).
     """
-    kwargs.update(parse_env_overrides(overrides))
+    kwargs = resolve_actuator({**kwargs, **parse_env_overrides(overrides)})
     env = gym.make(rip_gym.ENV_ID, **kwargs)
     if env.spec is not None and env.spec.max_episode_steps is not None:
         env.unwrapped.sim.check_episode(env.spec.max_episode_steps)
@@ -94,5 +139,6 @@ def make_vector_env(num_envs: int, **kwargs: Any) -> gym.vector.VectorEnv:
     """
     from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 
+    kwargs = resolve_actuator(kwargs)
     kwargs.setdefault("max_episode_steps", gym.spec(rip_gym.ENV_ID).max_episode_steps)
     return RotaryInvertedPendulumVectorEnv(num_envs=num_envs, **kwargs)

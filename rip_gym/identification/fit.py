@@ -66,6 +66,7 @@ import scipy.sparse
 from threadpoolctl import ThreadpoolController
 
 from rip_gym.files import atomic_open
+from rip_gym.identification import actuator as actuated
 from rip_gym.identification.base import BASE, base_of, packed_of, params_from_base, scales
 from rip_gym.identification.mistakes import (
     REVERSIBLE,
@@ -117,6 +118,10 @@ FD_STEP = 1e-6
 #: thousands of residuals of unit variance, so 1e-6 of it is far below a change of one
 #: standard error in any parameter (a change of 1/2 in the cost).
 FTOL = 1e-6
+#: Finite-difference step of the actuator's unknowns (ACTUATOR_SCALE each): 1 µs, a step of
+#: FD_STEP would move the torque's switch by 10 ns, which changes the angles by little
+#: more than the simulation's rounding.
+ACTUATOR_FD_STEP = 1e-4
 #: Conventions a log may follow instead of the Run's: the pendulum's zero elsewhere than
 #: level (an encoder zeroed hanging reads θ2 + π/2), and the torque column one sample
 #: late or early (u[k] the torque applied up to t[k], not from it). Each is taken only if
@@ -181,6 +186,8 @@ class Identification:
         The held-out windows, measured and re-simulated.
     reference : PendulumParams
         The set that sized the prior and supplied the convention's fields.
+    actuator : ActuatorFit or None
+        The actuator's delay and lag, if asked for (``identify(actuator=True)``).
     """
 
     params: PendulumParams
@@ -192,26 +199,34 @@ class Identification:
     fit: dict[str, Any]
     validation: tuple[ValidationWindow, ...]
     reference: PendulumParams
+    actuator: actuated.ActuatorFit | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """``{"params", "std", "base", "base_std", "fit"}``, with PendulumParams field names."""
-        return {
+        """``{"params", "std", "base", "base_std", "fit"}``, with PendulumParams field names;
+        with an actuator fitted, also its ``"actuator"`` and ``"actuator_std"`` sections
+        (``rip_gym.model.actuator``) and ``"actuator_correlation"``."""
+        data = {
             "params": self.params.as_dict(),
             "std": self.std,
             "base": self.base,
             "base_std": self.base_std,
             "fit": self.fit,
         }
+        if self.actuator is not None:
+            data.update(actuator=self.actuator.section(), actuator_std=self.actuator.section_std(),
+                        actuator_correlation=self.actuator.correlation)  # fmt: skip
+        return data
 
     def save(self, path: str | pathlib.Path, params_only: bool = False) -> pathlib.Path:
-        """Write [`to_json`][rip_gym.identification.fit.Identification.to_json] (or only its ``"params"``) to `path`, atomically;
-        ``params=PATH`` loads either."""
+        """Write [`to_json`][rip_gym.identification.fit.Identification.to_json] (or only its ``"params"``, and the actuator's
+        sections if fitted) to `path`, atomically; ``params=PATH`` loads either, and
+        ``actuator=PATH`` the actuator."""
         data = self.to_json()
+        if params_only:
+            data = {key: data[key] for key in ("params", "actuator", "actuator_std") if key in data}
         path = pathlib.Path(path)
         with atomic_open(path) as fh:
-            fh.write(
-                (json.dumps({"params": data["params"]} if params_only else data, indent=2) + "\n").encode()
-            )
+            fh.write((json.dumps(data, indent=2) + "\n").encode())
         return path
 
 
@@ -246,6 +261,7 @@ def identify(
     window: float = DEFAULT_WINDOW,
     substeps: int = 2,
     refine: bool = True,
+    actuator: bool = False,
 ) -> Identification:
     """Estimate the base parameters from `runs` and map them to a parameter set.
 
@@ -266,6 +282,12 @@ def identify(
         RK4 steps per sample of the simulated plant.
     refine : bool
         Run stage 2 (False: the linear estimate only).
+    actuator : bool
+        Fit the actuator too: the runs' ``u`` is then the command, which reaches the plant
+        through a delay and a lag (``rip_gym.identification.actuator``), fitted beside the
+        base parameters in stage 2, started from the linear stage's best on a grid
+        (`START_DELAYS` × `START_LAGS`). The torque one sample early (``TORQUE_SHIFTS``'
+        −1) is a delay then, not a convention.
 
     Returns
     -------
@@ -276,7 +298,8 @@ def identify(
     ValueError
         For no runs, a holdout outside [0, 1), a cutoff at or above the Nyquist
         frequency, a window or substeps that are not positive, runs too short for a
-        window, or base parameters that no physical set has (see ``params_from_base``).
+        window, base parameters that no physical set has (see ``params_from_base``), or
+        an actuator asked of the linear stage alone or of runs sampled at different periods.
     """
     started = time.perf_counter()
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
@@ -285,19 +308,30 @@ def identify(
         raise ValueError(f"window must be a positive number of seconds, got {window!r}")
     runs, holdout = _checked(runs, holdout)
     logs = runs if _is_share(holdout) else runs + holdout
+    if actuator:
+        _check_actuator_fit(logs, refine)
     check_sampling(logs, cutoff)
     check_angles(logs)
     ref = get_params(reference)
     prior, size = base_of(ref), scales(ref)
-    offset, shift = _conventions(runs, holdout, cutoff, prior, size, window, substeps)
+    shifts = tuple(s for s in TORQUE_SHIFTS if s >= 0) if actuator else TORQUE_SHIFTS
+    offset, shift = _conventions(runs, holdout, cutoff, prior, size, window, substeps, shifts)
     runs = [_aligned(r, shift, offset) for r in runs]
     holdout = holdout if _is_share(holdout) else [_aligned(r, shift, offset) for r in holdout]
     fitted, validated = _split(runs, holdout, cutoff)
     beta, cov, _ = _linear_stage(fitted, cutoff, prior, size)
     beta = linear = np.maximum(beta, _LOWER * size)
-    residual = None
+    residual = start = fitted_actuator = None
+    if actuator:
+        beta, start = _actuator_start(fitted, cutoff, prior, size)
     if refine:
-        beta, cov, residual = _refine(SimulationError(fitted, beta, prior, size, window, substeps))
+        estimate, cov, residual = _refine(
+            *(SimulationError(fitted, beta, prior, size, window, substeps, actuator=s) for s in _starts(start))
+        )
+        beta = estimate[: len(BASE)]
+        if actuator:
+            fitted_actuator = _actuator_result(estimate[len(BASE) :], cov[len(BASE) :, len(BASE) :])
+            cov = cov[: len(BASE), : len(BASE)]
     base_std = np.sqrt(np.diag(cov))
     not_excited = tuple(name for name, s, z in zip(BASE, base_std, size) if s > EXCITATION_TOLERANCE * z)
     for name in not_excited:
@@ -309,7 +343,8 @@ def identify(
             stacklevel=_CALLER,
         )
     params = params_from_base(beta, ref)
-    windows = tuple(_validate(validated, packed_of(beta), substeps))
+    delay_lag = None if fitted_actuator is None else fitted_actuator.delay_lag
+    windows = tuple(_validate(validated, packed_of(beta), substeps, delay_lag))
     fit = {
         **_fit_percent(windows),
         "windows": len(windows),
@@ -330,7 +365,65 @@ def identify(
         fit=fit,
         validation=windows,
         reference=ref,
+        actuator=fitted_actuator,
     )
+
+
+def _check_actuator_fit(logs: Sequence[Run], refine: bool) -> None:
+    """Raise ValueError unless the actuator can be fitted: by stage 2, on one sampling period."""
+    if not refine:
+        raise ValueError("the actuator is fitted by stage 2, the simulation error: actuator=True needs refine=True "
+                         "(on the command line, --actuator without --linear)")  # fmt: skip
+    periods = sorted({round(r.dt, 12) for r in logs})
+    if len(periods) > 1:
+        raise ValueError(f"the actuator is fitted on runs of one sampling period; these have {periods} s")
+
+
+def _actuator_start(
+    fitted: Sequence[_Prepared], cutoff: float, prior: np.ndarray, size: np.ndarray
+) -> tuple[np.ndarray, tuple[float, float]]:
+    """Stage 1 through the actuator: the base parameters and the (delay, lag) of the grid
+    `START_DELAYS` × `START_LAGS` whose applied torque fits the arm's equation best."""
+    dt = fitted[0].run.dt
+    best = (np.inf, None, None)
+    for delay in actuated.START_DELAYS:
+        for lag in actuated.START_LAGS:
+            through = [dataclasses.replace(p, run=dataclasses.replace(
+                p.run, u=actuated.applied_torque(p.run.u, dt, delay, lag)[1])) for p in fitted]  # fmt: skip
+            beta, _, sigma = _linear_stage(through, cutoff, prior, size)
+            if sigma[0] < best[0]:
+                best = (sigma[0], beta, (float(delay), float(lag)))
+    return np.maximum(best[1], _LOWER * size), best[2]
+
+
+def _starts(start: tuple[float, float] | None) -> list[tuple[float, float] | None]:
+    """The starts of stage 2: the linear stage's actuator, and its delay and lag as one
+    delay. The simulation error of a rig with Coulomb friction has ripples along the
+    direction in which delay trades for lag (a stick or a slip flips with the timing), in
+    which a start from the wrong side stops: the linear stage's start for a 20 ms delay,
+    no lag, (15, 10) ms, stopped at (16.6, 3.5) ms; its lag folded into the delay, at
+    (20.0, 0.0) ms."""
+    if start is None or start[1] == 0.0:
+        return [start]
+    return [start, (start[0] + start[1], 0.0)]
+
+
+def _actuator_result(estimate: np.ndarray, cov: np.ndarray) -> actuated.ActuatorFit:
+    """The fitted actuator from stage 2's (delay, lag) and their covariance; warns if the
+    data do not tell the two apart."""
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    correlation = float(cov[0, 1] / (std[0] * std[1])) if std[0] > 0 and std[1] > 0 else 0.0
+    fit = actuated.ActuatorFit(float(estimate[0]), float(estimate[1]), float(std[0]), float(std[1]), correlation)
+    if not fit.told_apart:
+        warnings.warn(
+            f"the data do not tell the actuator's delay from its lag: their standard errors are "
+            f"{1e3 * fit.delay_std:.2g} and {1e3 * fit.lag_std:.2g} ms (above {1e3 * actuated.INDISTINCT:g} ms), their "
+            f"correlation {correlation:+.3f}; their sum, {1e3 * (fit.delay + fit.lag):.2f} ± {1e3 * fit.total_std:.2g} ms, "
+            "is determined; commands faster than 1/(2π lag) tell them apart",
+            NotExcitedWarning,
+            stacklevel=_CALLER + 1,
+        )
+    return fit
 
 
 def _checked(runs: Sequence[Run], holdout: float | Sequence[Run]) -> tuple[list[Run], float | list[Run]]:
@@ -390,9 +483,10 @@ def _conventions(
     size: np.ndarray,
     window: float,
     substeps: int,
+    shifts: Sequence[int] = TORQUE_SHIFTS,
 ) -> tuple[float, int]:
-    """The θ2 offset and torque shift that the runs follow (see THETA2_OFFSETS), warning
-    of any other than (0, 0)."""
+    """The θ2 offset and torque shift (of `shifts`) that the runs follow (see
+    THETA2_OFFSETS), warning of any other than (0, 0)."""
     share = holdout if _is_share(holdout) else 0.0
 
     def prepared(shift: int, offset: float) -> list[_Prepared]:
@@ -413,7 +507,7 @@ def _conventions(
     if not any(np.isfinite(list(errors.values()))):
         _refuse_if_reversed(runs, share, cutoff, prior, size)
     offset = _other_if_far_better(THETA2_OFFSETS, errors.__getitem__)
-    shift = _other_if_far_better(TORQUE_SHIFTS, lambda shift: timing_cost(shift, offset))
+    shift = _other_if_far_better(shifts, lambda shift: timing_cost(shift, offset))
     if offset:
         warnings.warn(
             f"θ2 fits far better shifted by {offset:+.4f} rad: the runs' pendulum zero seems not to be the "
@@ -515,16 +609,25 @@ def _simulate_windows_k(k, x0, u, starts, length, dt, substeps, out):
 
 @dataclasses.dataclass
 class _Windows:
-    """Windows of `length` samples over the concatenated torques `u` of several runs."""
+    """Windows of `length` samples over the concatenated torques `u` of several runs; each
+    window's run begins at the sample `first` of `u`."""
 
     u: np.ndarray
     starts: np.ndarray
+    first: np.ndarray
     dt: np.ndarray
     x0: np.ndarray
     measured: np.ndarray
     length: int
 
-    def simulate(self, k: np.ndarray, x0: np.ndarray, substeps: int) -> np.ndarray:
+    def simulate(
+        self, k: np.ndarray, x0: np.ndarray, substeps: int, actuator: tuple[float, float] | None = None
+    ) -> np.ndarray:
+        """The windows' angles from the states x0; `u` the applied torques, or, given an
+        actuator (delay, lag in s), the commands that pass it."""
+        if actuator is not None and len(self.starts):
+            return actuated.simulate_windows(k, x0, self.u, self.starts, self.first, self.length,
+                                             float(self.dt[0]), substeps, *actuator)  # fmt: skip
         out = np.empty((len(self.starts), self.length, 2))
         _simulate_windows_k(k, x0, self.u, self.starts, self.length, self.dt, substeps, out)
         return out
@@ -532,8 +635,9 @@ class _Windows:
     def subset(self, windows: slice, length: int | None = None) -> _Windows:
         """The windows of the slice, their first `length` samples (all if None)."""
         length = self.length if length is None else length
-        return dataclasses.replace(self, starts=self.starts[windows], dt=self.dt[windows], x0=self.x0[windows],
-                                   measured=self.measured[windows, :length], length=length)  # fmt: skip
+        return dataclasses.replace(self, starts=self.starts[windows], first=self.first[windows], dt=self.dt[windows],
+                                   x0=self.x0[windows], measured=self.measured[windows, :length],
+                                   length=length)  # fmt: skip
 
 
 def _windows_over(
@@ -546,10 +650,11 @@ def _windows_over(
     the samples [lo, hi) of each prepared run."""
     dt = prepared[0].run.dt if prepared else 1.0
     length, step = round(seconds / dt), round((stride or seconds) / dt)
-    us, starts, dts, x0, measured, offset = [], [], [], [], [], 0
+    us, starts, first, dts, x0, measured, offset = [], [], [], [], [], [], 0
     for p, (lo, hi) in zip(prepared, spans):
         for s in range(lo, hi - length + 1, step):
             starts.append(offset + s)
+            first.append(offset)
             dts.append(p.run.dt)
             x0.append(np.concatenate([p.theta[s], p.rate[s]]))
             measured.append(p.run.angles[s : s + length])
@@ -558,6 +663,7 @@ def _windows_over(
     return _Windows(
         u=np.concatenate(us) if us else np.zeros(0),
         starts=np.array(starts, dtype=np.int64),
+        first=np.array(first, dtype=np.int64),
         dt=np.array(dts),
         x0=np.array(x0).reshape(-1, 4),
         measured=np.array(measured).reshape(-1, length, 2),
@@ -569,10 +675,11 @@ class SimulationError:
     """Stage 2's least-squares problem: the angle error of windows simulated with free
     initial states, and the prior.
 
-    The unknowns are scaled, z = ((β − prior)/size, then (x0 − x0_data)/STATE_SCALE of
-    each window); the residual is the angle error over ANGLE_NOISE, then the prior's
-    z_β. ``z0`` starts from the stage-1 estimate `beta0`, ``lower`` bounds z. Only the
-    first `windows` windows are fitted, if given.
+    The unknowns are scaled, z = ((β − prior)/size, then, given a start `actuator` (delay,
+    lag in s), the actuator's (delay, lag)/ACTUATOR_SCALE, then (x0 − x0_data)/STATE_SCALE
+    of each window); the residual is the angle error over ANGLE_NOISE, then the prior's
+    z_β (the actuator has none). ``z0`` starts from the stage-1 estimate `beta0`,
+    ``lower`` bounds z. Only the first `windows` windows are fitted, if given.
     """
 
     def __init__(
@@ -584,53 +691,64 @@ class SimulationError:
         window: float,
         substeps: int,
         windows: int | None = None,
+        actuator: tuple[float, float] | None = None,
     ) -> None:
         self.win = _windows_over(prepared, [(0, p.fit_stop) for p in prepared], window).subset(slice(windows))
         if len(self.win.starts) == 0:
             raise ValueError(f"runs are too short for a single stage-2 window of {window:g} s")
         self.prior, self.size, self.substeps, self.nb = prior, size, substeps, len(BASE)
+        self.na = 0 if actuator is None else 2
         self.lower = np.concatenate(
-            [(_LOWER * size - prior) / size, np.full(4 * len(self.win.starts), -np.inf)]
+            [(_LOWER * size - prior) / size, np.zeros(self.na), np.full(4 * len(self.win.starts), -np.inf)]
         )
-        self.z0 = np.concatenate([np.maximum((beta0 - prior) / size, self.lower[: self.nb] + 1e-9),
+        start = np.maximum((beta0 - prior) / size, self.lower[: self.nb] + 1e-9)
+        self.z0 = np.concatenate([start, np.array(actuator or ()) / actuated.ACTUATOR_SCALE,
                                   np.zeros(4 * len(self.win.starts))])  # fmt: skip
 
-    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Packed coefficients and initial states (windows, 4) of the unknowns z."""
-        beta = self.prior + z[: self.nb] * self.size
-        return packed_of(beta), self.win.x0 + z[self.nb :].reshape(-1, 4) * STATE_SCALE
+    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[float, float] | None]:
+        """Packed coefficients, initial states (windows, 4) and actuator (delay, lag in s,
+        or None) of the unknowns z."""
+        nb, free = self.nb, self.nb + self.na
+        beta = self.prior + z[:nb] * self.size
+        actuator = tuple(np.maximum(z[nb:free], 0.0) * actuated.ACTUATOR_SCALE) if self.na else None
+        return packed_of(beta), self.win.x0 + z[free:].reshape(-1, 4) * STATE_SCALE, actuator
+
+    def simulate(self, z: np.ndarray) -> np.ndarray:
+        """The windows' angles under the unknowns z."""
+        k, x0, actuator = self.unpack(z)
+        return self.win.simulate(k, x0, self.substeps, actuator)
 
     def residuals(self, z: np.ndarray) -> np.ndarray:
-        k, x0 = self.unpack(z)
-        error = (self.win.simulate(k, x0, self.substeps) - self.win.measured) / ANGLE_NOISE
+        error = (self.simulate(z) - self.win.measured) / ANGLE_NOISE
         return np.concatenate([error.ravel(), z[: self.nb]])
 
     def jacobian(self, z: np.ndarray) -> scipy.sparse.csr_matrix:
-        """By forward differences: one simulation per parameter, one per state component
-        (all windows at once)."""
-        k, x0 = self.unpack(z)
-        base = self.win.simulate(k, x0, self.substeps)
-        params = []
-        for j in range(self.nb):
+        """By forward differences: one simulation per parameter (and actuator unknown), one
+        per state component (all windows at once)."""
+        k, x0, actuator = self.unpack(z)
+        base = self.win.simulate(k, x0, self.substeps, actuator)
+        params, states = [], []
+        for j in range(self.nb + self.na):
             moved = z.copy()
-            moved[j] += FD_STEP
-            params.append(self.win.simulate(self.unpack(moved)[0], x0, self.substeps) - base)
-        states = []
+            moved[j] += FD_STEP if j < self.nb else ACTUATOR_FD_STEP
+            # An actuator's step is larger (see ACTUATOR_FD_STEP); scaled to FD_STEP's.
+            params.append((self.simulate(moved) - base) * (1.0 if j < self.nb else FD_STEP / ACTUATOR_FD_STEP))
         for c in range(4):
             moved = x0.copy()
             moved[:, c] += FD_STEP * STATE_SCALE[c]
-            states.append(self.win.simulate(k, moved, self.substeps) - base)
-        return _sparse_jacobian(np.stack(params, -1), np.stack(states, -1), FD_STEP * ANGLE_NOISE)
+            states.append(self.win.simulate(k, moved, self.substeps, actuator) - base)
+        return _sparse_jacobian(np.stack(params, -1), np.stack(states, -1), FD_STEP * ANGLE_NOISE, self.nb)
 
 
-def _refine(problem: SimulationError) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Stage 2: minimize the simulation error.
+def _refine(*problems: SimulationError) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage 2: minimize the simulation error (from each start of `problems`, keeping the least).
 
-    Returns the base parameters, their covariance (the initial states marginalized
-    out) and the rms residual per angle (rad).
+    Returns the base parameters, then the actuator's (delay, lag in s) if the problem fits
+    it; their covariance (the initial states marginalized out); and the rms residual per
+    angle (rad).
     """
-    nb = problem.nb
-    result = _solve(problem)
+    problem, result = min(((p, _solve(p)) for p in problems), key=lambda pair: pair[1].cost)
+    nb, free = problem.nb, problem.nb + problem.na
     if result.status <= 0:
         warnings.warn(f"stage 2 did not converge: {result.message}", RuntimeWarning, stacklevel=_CALLER + 1)
     error = result.fun[:-nb].reshape(-1, problem.win.length, 2) * ANGLE_NOISE
@@ -638,9 +756,11 @@ def _refine(problem: SimulationError) -> tuple[np.ndarray, np.ndarray, np.ndarra
     data_jac = result.jac[:-nb] * (ANGLE_NOISE / np.sqrt(np.mean(error**2)))
     information = (data_jac.T @ data_jac).toarray()
     information[:nb, :nb] += np.eye(nb)
-    cov_z = np.linalg.inv(information)[:nb, :nb]
-    beta = problem.prior + result.x[:nb] * problem.size
-    return beta, cov_z * np.outer(problem.size, problem.size), np.sqrt(np.mean(error**2, axis=(0, 1)))
+    cov_z = np.linalg.inv(information)[:free, :free]
+    scale = np.concatenate([problem.size, np.full(problem.na, actuated.ACTUATOR_SCALE)])
+    estimate = np.concatenate([problem.prior + result.x[:nb] * problem.size,
+                               result.x[nb:free] * actuated.ACTUATOR_SCALE])  # fmt: skip
+    return estimate, cov_z * np.outer(scale, scale), np.sqrt(np.mean(error**2, axis=(0, 1)))
 
 
 def _solve(problem: SimulationError, evaluations: int | None = None) -> scipy.optimize.OptimizeResult:
@@ -654,31 +774,33 @@ def _solve(problem: SimulationError, evaluations: int | None = None) -> scipy.op
     )  # fmt: skip
 
 
-def _sparse_jacobian(params: np.ndarray, states: np.ndarray, step: float) -> scipy.sparse.csr_matrix:
+def _sparse_jacobian(params: np.ndarray, states: np.ndarray, step: float, priors: int) -> scipy.sparse.csr_matrix:
     """The Jacobian of the residual from the simulated changes (windows, L, 2, ·) of a
     step in each parameter and in one state component of all windows at once: a dense
     block for the parameters, one diagonal block per window for its states, and the
-    prior's identity below."""
+    prior's identity below, on the first `priors` parameters."""
     nw, nb = params.shape[0], params.shape[-1]
     rows_per_window = params.shape[1] * params.shape[2]
     rows = nw * rows_per_window
     state_rows = np.repeat(np.arange(rows).reshape(nw, rows_per_window, 1), 4, axis=2)
     state_cols = np.broadcast_to(nb + 4 * np.arange(nw)[:, None, None] + np.arange(4), state_rows.shape)
-    values = np.concatenate([params.ravel() / step, states.ravel() / step, np.ones(nb)])
-    row = np.concatenate([np.repeat(np.arange(rows), nb), state_rows.ravel(), rows + np.arange(nb)])
-    col = np.concatenate([np.tile(np.arange(nb), rows), state_cols.ravel(), np.arange(nb)])
-    return scipy.sparse.csr_matrix((values, (row, col)), shape=(rows + nb, nb + 4 * nw))
+    values = np.concatenate([params.ravel() / step, states.ravel() / step, np.ones(priors)])
+    row = np.concatenate([np.repeat(np.arange(rows), nb), state_rows.ravel(), rows + np.arange(priors)])
+    col = np.concatenate([np.tile(np.arange(nb), rows), state_cols.ravel(), np.arange(priors)])
+    return scipy.sparse.csr_matrix((values, (row, col)), shape=(rows + priors, nb + 4 * nw))
 
 
-def _validate(prepared: Sequence[_Prepared], k: np.ndarray, substeps: int) -> list[ValidationWindow]:
-    """Free simulations of the held-out windows, each from the state at its start as
-    estimated from the STATE_ESTIMATE seconds before it."""
+def _validate(
+    prepared: Sequence[_Prepared], k: np.ndarray, substeps: int, actuator: tuple[float, float] | None = None
+) -> list[ValidationWindow]:
+    """Free simulations of the held-out windows (through the `actuator`, if given), each from
+    the state at its start as estimated from the STATE_ESTIMATE seconds before it."""
     out = []
     for p in prepared:
         lead, length = round(STATE_ESTIMATE / p.run.dt), round(VALIDATION_WINDOW / p.run.dt)
         win = _windows_over([p], [(p.val_start - lead, len(p.run))], STATE_ESTIMATE + VALIDATION_WINDOW,
                             stride=VALIDATION_WINDOW)  # fmt: skip
-        simulated = win.simulate(k, _past_states(win, lead, k, substeps), substeps)
+        simulated = win.simulate(k, _past_states(win, lead, k, substeps, actuator), substeps, actuator)
         for i, s in enumerate(win.starts + lead):
             sl = slice(s, s + length)
             out.append(
@@ -689,7 +811,9 @@ def _validate(prepared: Sequence[_Prepared], k: np.ndarray, substeps: int) -> li
     return out
 
 
-def _past_states(win: _Windows, lead: int, k: np.ndarray, substeps: int) -> np.ndarray:
+def _past_states(
+    win: _Windows, lead: int, k: np.ndarray, substeps: int, actuator: tuple[float, float] | None
+) -> np.ndarray:
     """Each window's initial state, fitted so that its first `lead` steps match the
     measured angles (from the filtered state as a start)."""
     states = win.x0.copy()
@@ -697,7 +821,8 @@ def _past_states(win: _Windows, lead: int, k: np.ndarray, substeps: int) -> np.n
         head = win.subset(slice(i, i + 1), lead + 1)
 
         def error(z: np.ndarray, head: _Windows = head, i: int = i) -> np.ndarray:
-            return (head.simulate(k, (win.x0[i] + z * STATE_SCALE)[None], substeps) - head.measured).ravel()
+            x0 = (win.x0[i] + z * STATE_SCALE)[None]
+            return (head.simulate(k, x0, substeps, actuator) - head.measured).ravel()
 
         states[i] += scipy.optimize.least_squares(error, np.zeros(4), method="lm").x * STATE_SCALE
     return states

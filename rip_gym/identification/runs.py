@@ -1,9 +1,10 @@
 """Layer 5, identification: recorded runs, their CSV files, recording them from an env, and Minari datasets.
 
-A [`Run`][rip_gym.identification.runs.Run] is what a rig's log holds: sample times, the applied torque, and the
+A [`Run`][rip_gym.identification.runs.Run] is what a rig's log holds: sample times, the torque commanded, and the
 encoder angles, unwrapped; optionally the rates a velocity estimator gave. Sample k
-is taken at ``t[k]``, and ``u[k]`` is the torque applied from ``t[k]`` to
-``t[k + 1]`` (zero-order hold, as the env and a real-time loop apply it).
+is taken at ``t[k]``, and ``u[k]`` is the torque commanded on it, applied from ``t[k]``
+to ``t[k + 1]`` (zero-order hold, as the env and a real-time loop apply it) unless an
+actuator delays or lags it, which ``identify(actuator=True)`` fits.
 
 CSV file, one a run, for interchange with hardware logs:
 
@@ -73,7 +74,7 @@ class Run:
     t : (n,) ndarray
         Sample times (s), evenly spaced.
     u : (n,) ndarray
-        Applied torque (N·m), held from ``t[k]`` to ``t[k + 1]``.
+        Commanded torque (N·m), saturated, held from ``t[k]`` to ``t[k + 1]``.
     theta1, theta2 : (n,) ndarrays
         Encoder angles (rad), unwrapped.
     theta1_dot, theta2_dot : (n,) ndarrays or None
@@ -328,7 +329,7 @@ class Episode:
     def add(
         self, obs: np.ndarray, action: Any, reward: float, terminated: bool, truncated: bool, torque: float
     ) -> None:
-        """Append one step: what ``env.step(action)`` returned and the torque that was applied."""
+        """Append one step: what ``env.step(action)`` returned and the torque commanded."""
         self.observations.append(obs)
         self.actions.append(np.asarray(action))
         self.rewards.append(float(reward))
@@ -345,7 +346,9 @@ def _episodes(policy: Any, env: gym.Env, episodes: int | Sequence[int], seed: in
         while not done:
             action, _ = policy.predict(obs, episode_start=np.array([not ep.actions]), deterministic=True)
             obs, reward, terminated, truncated, info = env.step(action)
-            ep.add(obs, action, reward, terminated, truncated, info["torque"])
+            # The command, as a rig's log holds it: without a delay or lag, info["torque"] to the bit.
+            command = float(np.clip(np.asarray(action).reshape(-1)[0], -1, 1)) * env_settings(env)[1]
+            ep.add(obs, action, reward, terminated, truncated, command)
             done = terminated or truncated
         out.append(ep)
     return out
@@ -371,7 +374,9 @@ def record(
 
     The angles are the encoder readings of the observation (either ``obs_mode``),
     unwrapped; the rates are the observation's velocity estimates; the torque is the
-    applied, saturated one (``info["torque"]``). Episode j resets with ``seed + j``.
+    commanded, saturated one, as a rig's log holds it (``info["torque"]`` unless the env's
+    ``action_delay`` or ``torque_lag`` is on, which ``identify(actuator=True)`` fits).
+    Episode j resets with ``seed + j``.
 
     Parameters
     ----------

@@ -1,0 +1,115 @@
+"""The actuator identified: delays and lags recovered from recordings, and the emulated rig's path delay.
+
+Run: ``python -m experiments.identify_actuator [--seconds 20] [--rig-seconds 20] [--latency-ms 8]``.
+
+Simulated: for each delay of `DELAYS` and lag of `LAGS`, hidden rig ``seed``
+(:func:`experiments.identify.hidden_rig`, the rig differing from the fit's reference) is
+excited for ``--seconds`` in the env with those ``action_delay`` and ``torque_lag``; the
+recording is the commands and the encoder angles, as a rig's log holds them, and
+``identify(actuator=True)`` fits them. Printed: each pair's fitted delay and lag with their
+errors, and the worst against the goals (a delay within 0.5 ms, a lag within 10 %).
+
+On the emulated rig: ``rip-gym run excite`` for ``--rig-seconds`` on an emulator with a link
+latency of ``--latency-ms`` and the emulator's log on, then ``rip-gym identify --actuator``
+on its ``run.csv``. The path's measured delay is read from the two logs: each row's command
+takes effect at the emulator's first tick that applies it; its delay is that tick's time
+less the time of the sample it was computed on (the row's ``device_us``, the device's
+clock, as the emulator log's ``t``). The fit's delay is compared with their mean.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import tempfile
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+
+import rip_gym
+from experiments.identify import hidden_rig
+from experiments.identify_rig import rip_gym as run_rip_gym
+from experiments.machine import machine_summary
+from rip_gym.identification import identify, read_csv, record
+from rip_gym.policies.excite import ExcitationPolicy
+from rip_gym.rig.emulator import read_log, start_emulator
+
+DELAYS = (0.0, 0.005, 0.0071, 0.0123, 0.015, 0.02)
+LAGS = (0.0, 0.01, 0.02, 0.03)
+#: The goals of issue 28: a delay within 0.5 ms, a lag within 10 % (0 within the delay's 0.5 ms).
+DELAY_GOAL, LAG_GOAL = 5e-4, 0.1
+
+
+def simulated(delay: float, lag: float, seconds: float, seed: int) -> dict[str, float]:
+    """The fitted actuator of a recording with `delay` and `lag` on hidden rig `seed`."""
+    truth = hidden_rig(np.random.default_rng(seed))
+    env = gym.make(rip_gym.ENV_ID, params=truth.as_dict(), action_delay=delay, torque_lag=lag,
+                   max_episode_steps=round(seconds / 0.005))  # fmt: skip
+    runs = record(ExcitationPolicy(env, seed=seed), env, 1, seed=seed)
+    fit = identify(runs, 0.0, actuator=True).actuator
+    return {"delay": fit.delay, "lag": fit.lag, "delay_std": fit.delay_std, "lag_std": fit.lag_std,
+            "correlation": fit.correlation}  # fmt: skip
+
+
+def path_delays(run_csv: pathlib.Path, log: pathlib.Path) -> np.ndarray:
+    """Each row's delay (s) from its sample to the emulator's first tick applying its command."""
+    run, ticks = read_csv(run_csv), read_log(log)
+    sample_t = np.genfromtxt(run_csv, delimiter=",", comments="#", names=True)["device_us"] * 1e-6
+    delays = []
+    for k in range(1, len(run) - 1):
+        if np.float32(run.u[k]) == np.float32(run.u[k - 1]):
+            continue  # a repeated command has no moment of its own
+        after = np.flatnonzero((ticks["t"] >= sample_t[k]) & (np.float32(ticks["torque"]) == np.float32(run.u[k])))
+        if after.size:
+            delays.append(ticks["t"][after[0]] - sample_t[k])
+    return np.array(delays)
+
+
+def on_rig(seconds: float, latency: float, folder: pathlib.Path) -> dict[str, float]:
+    """The emulated rig with a link `latency` (s): the path's measured delay and the fitted actuator."""
+    log = folder / "emulator.csv"
+    with start_emulator(latency=latency, log=str(log)) as rig:
+        run_rip_gym("run", "excite", "--device", rig.url, "--seconds", str(seconds), "--out", str(folder),
+                    "--rig-arg", "still_time=0.1")  # fmt: skip
+    run_rip_gym("identify", str(folder / "run.csv"), "--actuator", "--json", str(folder / "identify.json"))
+    found = json.loads((folder / "identify.json").read_text())
+    measured = path_delays(folder / "run.csv", log)
+    return {"measured": float(np.mean(measured)), "measured_p5": float(np.percentile(measured, 5)),
+            "measured_p95": float(np.percentile(measured, 95)), "rows": len(measured), **found["actuator"],
+            "delay_std": found["actuator_std"]["action_delay"], "lag_std": found["actuator_std"]["torque_lag"]}  # fmt: skip
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=20.0, help="excitation per simulated recording (default 20)")
+    parser.add_argument("--seed", type=int, default=0, help="hidden rig (default 0)")
+    parser.add_argument("--rig-seconds", type=float, default=20.0, help="excitation on the emulated rig (default 20; 0: none)")
+    parser.add_argument("--latency-ms", type=float, default=8.0, help="the emulated link's latency (default 8)")
+    args = parser.parse_args(argv)
+    print(machine_summary())
+    worst_delay = worst_lag = 0.0
+    for delay in DELAYS:
+        for lag in LAGS:
+            f = simulated(delay, lag, args.seconds, args.seed)
+            e_delay, e_lag = f["delay"] - delay, f["lag"] - lag
+            worst_delay = max(worst_delay, abs(e_delay))
+            worst_lag = max(worst_lag, abs(e_lag) / lag if lag else 0.0)
+            print(f"delay {1e3 * delay:5.2f} ms, lag {1e3 * lag:4.1f} ms: fitted {1e3 * f['delay']:6.3f} ± "
+                  f"{1e3 * f['delay_std']:.2g} ms ({1e3 * e_delay:+.3f}), {1e3 * f['lag']:6.3f} ± {1e3 * f['lag_std']:.2g} ms "
+                  f"({1e3 * e_lag:+.3f}), correlation {f['correlation']:+.3f}", flush=True)  # fmt: skip
+    print(f"worst delay error {1e3 * worst_delay:.3f} ms (goal {1e3 * DELAY_GOAL:g} ms); worst lag error "
+          f"{100 * worst_lag:.1f} % (goal {100 * LAG_GOAL:g} %)")  # fmt: skip
+    if args.rig_seconds > 0:
+        with tempfile.TemporaryDirectory() as folder:
+            r = on_rig(args.rig_seconds, args.latency_ms * 1e-3, pathlib.Path(folder))
+        error = r["action_delay"] - r["measured"]
+        print(f"emulated rig, latency {args.latency_ms:g} ms: the path's measured delay {1e3 * r['measured']:.3f} ms "
+              f"(p5-p95 {1e3 * r['measured_p5']:.2f}-{1e3 * r['measured_p95']:.2f} ms over {r['rows']} commands); "
+              f"fitted action_delay {1e3 * r['action_delay']:.3f} ± {1e3 * r['delay_std']:.2g} ms ({1e3 * error:+.3f} ms, "
+              f"goal ±1 ms), torque_lag {1e3 * r['torque_lag']:.3f} ± {1e3 * r['lag_std']:.2g} ms")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
