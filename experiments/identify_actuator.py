@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import tempfile
 from collections.abc import Sequence
 
 import gymnasium as gym
@@ -53,12 +52,18 @@ def simulated(delay: float, lag: float, seconds: float, seed: int) -> dict[str, 
             "correlation": fit.correlation}  # fmt: skip
 
 
+def sample_times(run_csv: pathlib.Path) -> np.ndarray:
+    """The device's time (s) of each row's sample (its ``device_us``)."""
+    lines = [line for line in run_csv.read_text().splitlines() if line and not line.startswith("#")]
+    column = lines[0].split(",").index("device_us")
+    return np.array([float(line.split(",")[column]) for line in lines[1:]]) * 1e-6
+
+
 def path_delays(run_csv: pathlib.Path, log: pathlib.Path) -> np.ndarray:
     """Each row's delay (s) from its sample to the emulator's first tick applying its command."""
-    run, ticks = read_csv(run_csv), read_log(log)
-    sample_t = np.genfromtxt(run_csv, delimiter=",", comments="#", names=True)["device_us"] * 1e-6
+    run, ticks, sample_t = read_csv(run_csv), read_log(log), sample_times(run_csv)
     delays = []
-    for k in range(1, len(run) - 1):
+    for k in range(1, len(run)):
         if np.float32(run.u[k]) == np.float32(run.u[k - 1]):
             continue  # a repeated command has no moment of its own
         after = np.flatnonzero((ticks["t"] >= sample_t[k]) & (np.float32(ticks["torque"]) == np.float32(run.u[k])))
@@ -70,27 +75,33 @@ def path_delays(run_csv: pathlib.Path, log: pathlib.Path) -> np.ndarray:
 def on_rig(seconds: float, latency: float, folder: pathlib.Path) -> dict[str, float]:
     """The emulated rig with a link `latency` (s): the path's measured delay and the fitted actuator."""
     log = folder / "emulator.csv"
-    with start_emulator(latency=latency, log=str(log)) as rig:
+    with start_emulator(latency=latency, log=str(log), timeout=600.0) as rig:  # a first start compiles
         run_rip_gym("run", "excite", "--device", rig.url, "--seconds", str(seconds), "--out", str(folder),
                     "--rig-arg", "still_time=0.1")  # fmt: skip
     run_rip_gym("identify", str(folder / "run.csv"), "--actuator", "--json", str(folder / "identify.json"))
     found = json.loads((folder / "identify.json").read_text())
     measured = path_delays(folder / "run.csv", log)
-    return {"measured": float(np.mean(measured)), "measured_p5": float(np.percentile(measured, 5)),
+    # A sample more than a tick off the period's grid: the host missed its deadline.
+    steps = np.diff(sample_times(folder / "run.csv"))
+    off_grid = int(np.sum(np.abs(steps - np.median(steps)) > 1.5e-3))
+    return {"measured": float(np.mean(measured)), "median": float(np.median(measured)), "off_grid": off_grid,
+            "fit": min(found["fit"]["theta1"] or 0.0, found["fit"]["theta2"] or 0.0), "measured_p5": float(np.percentile(measured, 5)),
             "measured_p95": float(np.percentile(measured, 95)), "rows": len(measured), **found["actuator"],
             "delay_std": found["actuator_std"]["action_delay"], "lag_std": found["actuator_std"]["torque_lag"]}  # fmt: skip
 
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=20.0, help="excitation per simulated recording (default 20)")
+    parser.add_argument("--seconds", type=float, default=20.0, help="excitation per simulated recording (default 20; 0: none)")
     parser.add_argument("--seed", type=int, default=0, help="hidden rig (default 0)")
     parser.add_argument("--rig-seconds", type=float, default=20.0, help="excitation on the emulated rig (default 20; 0: none)")
     parser.add_argument("--latency-ms", type=float, default=8.0, help="the emulated link's latency (default 8)")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/identify_actuator"),
+                        help="folder of the rig's run, the emulator's log and the fit (default results/identify_actuator)")
     args = parser.parse_args(argv)
     print(machine_summary())
     worst_delay = worst_lag = 0.0
-    for delay in DELAYS:
+    for delay in DELAYS if args.seconds > 0 else ():
         for lag in LAGS:
             f = simulated(delay, lag, args.seconds, args.seed)
             e_delay, e_lag = f["delay"] - delay, f["lag"] - lag
@@ -99,16 +110,19 @@ def main(argv: Sequence[str] | None = None) -> None:
             print(f"delay {1e3 * delay:5.2f} ms, lag {1e3 * lag:4.1f} ms: fitted {1e3 * f['delay']:6.3f} ± "
                   f"{1e3 * f['delay_std']:.2g} ms ({1e3 * e_delay:+.3f}), {1e3 * f['lag']:6.3f} ± {1e3 * f['lag_std']:.2g} ms "
                   f"({1e3 * e_lag:+.3f}), correlation {f['correlation']:+.3f}", flush=True)  # fmt: skip
-    print(f"worst delay error {1e3 * worst_delay:.3f} ms (goal {1e3 * DELAY_GOAL:g} ms); worst lag error "
-          f"{100 * worst_lag:.1f} % (goal {100 * LAG_GOAL:g} %)")  # fmt: skip
+    if args.seconds > 0:
+        print(f"worst delay error {1e3 * worst_delay:.3f} ms (goal {1e3 * DELAY_GOAL:g} ms); worst lag error "
+              f"{100 * worst_lag:.1f} % (goal {100 * LAG_GOAL:g} %)")  # fmt: skip
     if args.rig_seconds > 0:
-        with tempfile.TemporaryDirectory() as folder:
-            r = on_rig(args.rig_seconds, args.latency_ms * 1e-3, pathlib.Path(folder))
+        args.out.mkdir(parents=True, exist_ok=True)
+        r = on_rig(args.rig_seconds, args.latency_ms * 1e-3, args.out)
         error = r["action_delay"] - r["measured"]
         print(f"emulated rig, latency {args.latency_ms:g} ms: the path's measured delay {1e3 * r['measured']:.3f} ms "
               f"(p5-p95 {1e3 * r['measured_p5']:.2f}-{1e3 * r['measured_p95']:.2f} ms over {r['rows']} commands); "
               f"fitted action_delay {1e3 * r['action_delay']:.3f} ± {1e3 * r['delay_std']:.2g} ms ({1e3 * error:+.3f} ms, "
-              f"goal ±1 ms), torque_lag {1e3 * r['torque_lag']:.3f} ± {1e3 * r['lag_std']:.2g} ms")  # fmt: skip
+              f"goal ±1 ms), torque_lag {1e3 * r['torque_lag']:.3f} ± {1e3 * r['lag_std']:.2g} ms; median measured "
+              f"{1e3 * r['median']:.3f} ms; samples off the period's grid {r['off_grid']} of {r['rows']}; "
+              f"held-out fit {r['fit']:.1f} %")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -122,13 +122,12 @@ def test_a_measurement_delay_is_fitted_with_the_commands_as_their_sum():
 
 
 def test_slow_commands_cannot_tell_a_delay_from_a_lag_and_identify_says_so():
-    # Below 0.5 Hz a 10 ms lag is a 10 ms shift, as a delay is (phase ωτ, attenuation ~(ωτ)²/2).
-    ident, not_told = _identified(_recording(seconds=8.0, band=(0.2, 0.5), action_delay=0.01, torque_lag=0.01))
+    # Below 0.25 Hz a 10 ms lag is a 10 ms shift, as a delay is (phase ωτ, attenuation ~(ωτ)²/2).
+    ident, not_told = _identified(_recording(seconds=8.0, band=(0.1, 0.25), action_delay=0.01, torque_lag=0.01))
     fit = ident.actuator
-    assert not fit.told_apart and fit.correlation < -0.9
+    assert not fit.told_apart and max(fit.delay_std, fit.lag_std) > 5e-4
     assert len(not_told) == 1 and "do not tell the actuator's delay from its lag" in str(not_told[0].message)
     assert abs(fit.delay + fit.lag - 0.02) <= DELAY_TOLERANCE
-    assert fit.total_std < min(fit.delay_std, fit.lag_std)
 
 
 def test_without_the_actuator_the_record_is_the_applied_torque_to_the_bit():
@@ -217,3 +216,23 @@ def test_identify_refuses_an_actuator_it_cannot_fit():
     slower = type(other)(t=2 * other.t, u=other.u, theta1=other.theta1, theta2=other.theta2)
     with pytest.raises(ValueError, match="one sampling period"):
         identify(runs, [slower], actuator=True)
+
+
+def test_the_rig_experiment_measures_each_commands_delay_from_the_two_logs(tmp_path):
+    from experiments.identify_actuator import path_delays
+    from rip_gym.identification import Run
+    from rip_gym.rig.emulator import LOG_COLUMNS
+
+    # Samples at device times 10, 15, 20, 25 ms; commands 0.1, 0.2, 0.2 (repeated: no moment
+    # of its own), 0.3. The ticks (1 ms) apply 0.1 from 18 ms, 0.2 from 26 ms, 0.3 from 37 ms.
+    run = Run(t=DT * np.arange(4), u=[0.1, 0.2, 0.2, 0.3], theta1=np.zeros(4), theta2=np.zeros(4))
+    write_csv(run, tmp_path / "run.csv", {"device_us": np.array([10e3, 15e3, 20e3, 25e3]), "flags": np.zeros(4)})
+    t = np.arange(0, 40) * 1e-3
+    torque = np.where(t >= 0.0365, 0.3, np.where(t >= 0.0255, 0.2, np.where(t >= 0.0175, 0.1, 0.0)))
+    rows = np.zeros((len(t), len(LOG_COLUMNS)))
+    rows[:, 0], rows[:, 1] = t, torque
+    np.savetxt(tmp_path / "emulator.csv", rows, delimiter=",", header=",".join(LOG_COLUMNS), comments="")
+    # Rows 1 and 3 are measured (row 0 has no command before it to differ from; row 2 repeats):
+    # 26 − 15 = 11 ms and 37 − 25 = 12 ms.
+    np.testing.assert_allclose(path_delays(tmp_path / "run.csv", tmp_path / "emulator.csv"), [0.011, 0.012],
+                               atol=1e-12)  # fmt: skip

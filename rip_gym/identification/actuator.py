@@ -16,9 +16,9 @@ plant is time-invariant, so delaying its input by s delays its output by s. Only
 sum is determined, and it is fitted as ``action_delay``, ``sensor_delay`` written as 0.
 A delay and a lag differ in how they treat fast commands (a lag attenuates them, a delay
 does not); at low frequency both are a shift of the torque by the same time, so an
-excitation without fast content leaves only d + τ determined. The two estimates then
-correlate near −1 and their standard errors grow while that of their sum stays small;
-beyond `INDISTINCT`, identify says so.
+excitation without fast content leaves only d + τ well determined: the standard errors
+of the two grow (the estimates correlate, near −1 for the default excitation); beyond
+`INDISTINCT`, identify says so.
 """
 
 from __future__ import annotations
@@ -66,8 +66,8 @@ START_LAGS = np.arange(0.0, 0.0601, 0.01)
 #: A standard error (s) of the delay or the lag above this says that the data do not tell
 #: the two apart (a correlation near −1 alone does not: 8 s of the default excitation gave
 #: −0.97 for a delay and a lag of 10 ms each, both within 0.1 ms). The standard errors are
-#: the local curvature's, which the friction's ripples sharpen: 8 s of commands below
-#: 0.5 Hz gave 0.66 ms for errors of 1.3 and 1.5 ms.
+#: the local curvature's, which the friction's ripples sharpen: 8 s of commands in
+#: 0.1-0.25 Hz gave 0.53 and 0.63 ms for errors of 0.70 and 0.32 ms.
 INDISTINCT = 5e-4
 
 

@@ -134,6 +134,8 @@ CONVENTION_MARGIN = 0.5
 #: Windows and evaluations of the short fits that compare the torque timings: a wrong
 #: timing costs 15-160 times the right one after 8 evaluations already.
 TIMING_WINDOWS, TIMING_EVALUATIONS = 4, 8
+#: Evaluations of stage 2 from each start of the actuator's (``_starts``) before the best goes on.
+START_EVALUATIONS = 10
 #: Lower bounds of the base parameters, as shares of their size: inertias and gravity
 #: stay positive, frictions non-negative.
 _LOWER = np.array([1e-3, 1e-3, -np.inf, -np.inf, -np.inf, 1e-3, 1e-3, 0.0, 0.0, 0.0, 0.0])
@@ -286,8 +288,8 @@ def identify(
         Fit the actuator too: the runs' ``u`` is then the command, which reaches the plant
         through a delay and a lag (``rip_gym.identification.actuator``), fitted beside the
         base parameters in stage 2, started from the linear stage's best on a grid
-        (`START_DELAYS` × `START_LAGS`). The torque one sample early (``TORQUE_SHIFTS``'
-        −1) is a delay then, not a convention.
+        (`START_DELAYS` × `START_LAGS`) and along the sum it gives (``_starts``). The
+        torque one sample early (``TORQUE_SHIFTS``' −1) is a delay then, not a convention.
 
     Returns
     -------
@@ -397,15 +399,19 @@ def _actuator_start(
 
 
 def _starts(start: tuple[float, float] | None) -> list[tuple[float, float] | None]:
-    """The starts of stage 2: the linear stage's actuator, and its delay and lag as one
-    delay. The simulation error of a rig with Coulomb friction has ripples along the
-    direction in which delay trades for lag (a stick or a slip flips with the timing), in
-    which a start from the wrong side stops: the linear stage's start for a 20 ms delay,
-    no lag, (15, 10) ms, stopped at (16.6, 3.5) ms; its lag folded into the delay, at
-    (20.0, 0.0) ms."""
-    if start is None or start[1] == 0.0:
+    """The starts of stage 2: the linear stage's actuator, and its sum S = delay + lag as a
+    delay, as a lag and as half of each.
+
+    The simulation error of a rig with Coulomb friction has ripples along the direction in
+    which delay trades for lag (a stick or a slip flips with the timing), in which a start
+    from the wrong side stops: the linear stage's start for a 20 ms delay, no lag, (15,
+    10) ms, stopped at (16.6, 3.5) ms; its lag folded into the delay, at (20.0, 0.0) ms.
+    Each start runs `START_EVALUATIONS`, the least-cost one on to the end."""
+    if start is None:
         return [start]
-    return [start, (start[0] + start[1], 0.0)]
+    total = start[0] + start[1]
+    starts = [start, (total, 0.0), (0.0, total), (total / 2, total / 2)]
+    return [s for k, s in enumerate(starts) if s not in starts[:k]]
 
 
 def _actuator_result(estimate: np.ndarray, cov: np.ndarray) -> actuated.ActuatorFit:
@@ -747,7 +753,11 @@ def _refine(*problems: SimulationError) -> tuple[np.ndarray, np.ndarray, np.ndar
     it; their covariance (the initial states marginalized out); and the rms residual per
     angle (rad).
     """
-    problem, result = min(((p, _solve(p)) for p in problems), key=lambda pair: pair[1].cost)
+    problem, result = min(((p, _solve(p, START_EVALUATIONS if len(problems) > 1 else None)) for p in problems),
+                          key=lambda pair: pair[1].cost)  # fmt: skip
+    if len(problems) > 1:
+        problem.z0 = result.x
+        result = _solve(problem)
     nb, free = problem.nb, problem.nb + problem.na
     if result.status <= 0:
         warnings.warn(f"stage 2 did not converge: {result.message}", RuntimeWarning, stacklevel=_CALLER + 1)
