@@ -1,6 +1,7 @@
 """The actuator identified: delays and lags recovered from recordings, and the emulated rig's path delay.
 
-Run: ``python -m experiments.identify_actuator [--seconds 20] [--rig-seconds 20] [--latency-ms 8]``.
+Run: ``python -m experiments.identify_actuator [--seconds 20] [--rig-seconds 20] [--latency-ms 8]
+[--rig-arg dt=0.015]``.
 
 Simulated: for each delay of `DELAYS` and lag of `LAGS`, hidden rig ``seed``
 (:func:`experiments.identify.hidden_rig`, the rig differing from the fit's reference) is
@@ -14,7 +15,11 @@ latency of ``--latency-ms`` and the emulator's log on, then ``rip-gym identify -
 on its ``run.csv``. The path's measured delay is read from the two logs: each row's command
 takes effect at the emulator's first tick that applies it; its delay is that tick's time
 less the time of the sample it was computed on (the row's ``device_us``, the device's
-clock, as the emulator log's ``t``). The fit's delay is compared with their mean.
+clock, as the emulator log's ``t``). The fit's delay is compared with their mean. A reading
+waits for the device's answer, which the latency delays: at the default 5 ms period and 8 ms
+of latency the loop cannot keep its period (samples 9-10 ms apart on the device's clock, a
+log whose ``t`` says 5 ms), so the figures of docs/identification.md are at ``--rig-arg
+dt=0.015``; the number of samples off the period's grid is printed.
 """
 
 from __future__ import annotations
@@ -72,12 +77,13 @@ def path_delays(run_csv: pathlib.Path, log: pathlib.Path) -> np.ndarray:
     return np.array(delays)
 
 
-def on_rig(seconds: float, latency: float, folder: pathlib.Path) -> dict[str, float]:
-    """The emulated rig with a link `latency` (s): the path's measured delay and the fitted actuator."""
+def on_rig(seconds: float, latency: float, folder: pathlib.Path, rig_args: Sequence[str] = ()) -> dict[str, float]:
+    """The emulated rig with a link `latency` (s): the path's measured delay and the fitted actuator
+    (`rig_args`: more ``--rig-arg`` of ``rip-gym run``)."""
     log = folder / "emulator.csv"
     with start_emulator(latency=latency, log=str(log), timeout=600.0) as rig:  # a first start compiles
         run_rip_gym("run", "excite", "--device", rig.url, "--seconds", str(seconds), "--out", str(folder),
-                    "--rig-arg", "still_time=0.1")  # fmt: skip
+                    "--rig-arg", "still_time=0.1", *(a for arg in rig_args for a in ("--rig-arg", arg)))  # fmt: skip
     run_rip_gym("identify", str(folder / "run.csv"), "--actuator", "--json", str(folder / "identify.json"))
     found = json.loads((folder / "identify.json").read_text())
     measured = path_delays(folder / "run.csv", log)
@@ -96,6 +102,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0, help="hidden rig (default 0)")
     parser.add_argument("--rig-seconds", type=float, default=20.0, help="excitation on the emulated rig (default 20; 0: none)")
     parser.add_argument("--latency-ms", type=float, default=8.0, help="the emulated link's latency (default 8)")
+    parser.add_argument("--rig-arg", action="append", default=[], metavar="KEY=VALUE",
+                        help="a keyword of the rig's env for rip-gym run (dt=0.015: a period the round trip fits in)")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/identify_actuator"),
                         help="folder of the rig's run, the emulator's log and the fit (default results/identify_actuator)")
     args = parser.parse_args(argv)
@@ -115,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> None:
               f"{100 * worst_lag:.1f} % (goal {100 * LAG_GOAL:g} %)")  # fmt: skip
     if args.rig_seconds > 0:
         args.out.mkdir(parents=True, exist_ok=True)
-        r = on_rig(args.rig_seconds, args.latency_ms * 1e-3, args.out)
+        r = on_rig(args.rig_seconds, args.latency_ms * 1e-3, args.out, args.rig_arg)
         error = r["action_delay"] - r["measured"]
         print(f"emulated rig, latency {args.latency_ms:g} ms: the path's measured delay {1e3 * r['measured']:.3f} ms "
               f"(p5-p95 {1e3 * r['measured_p5']:.2f}-{1e3 * r['measured_p95']:.2f} ms over {r['rows']} commands); "
