@@ -129,7 +129,7 @@ def _applied_k(u, f, n, dt, lag, mean):
     """lag[j]: the actuator's torque at the start of sample j; mean[j]: the mean torque it
     applies over [t[j], t[j + 1]); from rest at sample 0 (the reset), the commands `u`."""
     a = np.empty(A_FIXED + n[I_RING])
-    reset_actuator_k(a)
+    reset_actuator_k(a, f, n)
     switch = f[F_FRACTION] * dt
     for j in range(u.shape[0]):
         lag[j] = a[A_LAG]
@@ -159,7 +159,7 @@ def _simulate_k(k, x0, u, starts, first, lag0, length, dt, substeps, f, n, out):
     a = np.empty(A_FIXED + ring)
     draws = np.zeros(PUSH_DRAWS)
     for w in range(starts.shape[0]):
-        reset_actuator_k(a)
+        reset_actuator_k(a, f, n)
         a[A_LAG] = lag0[w]
         count = starts[w] - first[w]
         if n[I_DELAY] >= 0:
