@@ -77,6 +77,20 @@ def test_the_perturbation_enters_the_filter_state():
     assert [i["push"][0] for i in infos] == [0.0, 0.0, 1.0, 0.0, 0.0]
 
 
+def test_the_chain_runs_beside_the_observation_history_with_its_pulses_after_the_ring():
+    # k 0.5 from 0 under 1, 1, -0.5 N·m and a 0.25 N·m pulse at step 1, by hand:
+    # 0.5; 0.5 + 0.5·0.5 = 0.75, + 0.25 = 1.0; 1.0 + 0.5·(−0.5 − 1.0) = 0.25
+    pulse = {"mu": [[DT], []], "sigma": [[1e-4], []], "amplitude": [[0.25], []]}
+    env = RotaryInvertedPendulumEnv(
+        obs_mode="angles", torque_limit=1.0, torque_response=0.5, perturbations=pulse, history=1
+    )
+    obs, _ = env.reset(seed=0, options={"state": REST})
+    size = obs.shape[0] - 1
+    steps = [env.step(np.array([a])) for a in (1.0, 1.0, -0.5)]
+    assert [s[4]["torque"] for s in steps] == [0.5, 1.0, 0.25]
+    assert [s[0][size] for s in steps] == [1.0, 1.0, -0.5]  # the history's command: the one sent
+
+
 def test_the_torque_noise_is_added_before_the_limit_and_clipped():
     # σ 0.5 N·m on a 1 N·m command at a 1 N·m limit: DFKI's max 1.000; the mean of
     # min(1 + N(0, σ²), 1) is 1 − σ/√(2π) = 0.8005
@@ -253,6 +267,8 @@ def test_the_final_state_rule_leaves_the_arms_angle_out_and_the_notes_say_so():
         ({"perturbations": {"mu": [[1.0], []], "sigma": [[], []], "amplitude": [[1.0], []]}}, "same lengths"),
         ({"torque_response": 0.5, "action_delay": 0.01}, "allowed: sensor_delay"),
         ({"torque_noise_mode": "command", "torque_lag": 0.01}, "allowed: sensor_delay"),
+        ({"torque_response": 0.5, "randomize": {"action_delay": [0.0, 0.01]}}, "allowed: sensor_delay"),
+        ({"torque_response": 0.5, "randomize": {"torque_lag": [0.0, 0.01]}}, "randomize draws ['torque_lag']"),
     ],
 )
 def test_bad_dfki_keywords_raise_one_line_value_errors_that_say_what_is_allowed(kwargs, words):

@@ -1,20 +1,37 @@
 """Layer 3: the env built from keyword arguments and ``KEY=VALUE`` strings, for every layer above.
 
 Evaluation, comparison, training and the command line all build their envs here, so a
-scenario file, ``--env`` options and Python keywords go through one path.
+scenario file, ``--env`` options and Python keywords go through one path. Here too
+``actuator`` (a params file with an ``"actuator"`` section, as ``rip-gym identify
+--actuator`` writes it, or a mapping) becomes the env's ``action_delay``, ``torque_lag``
+and ``sensor_delay`` ([`resolve_actuator`][rip_gym.envs.make.resolve_actuator]).
 """
 
 from __future__ import annotations
 
 import ast
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 
 import rip_gym
+from rip_gym.model.actuator import ACTUATOR_KEYS, get_actuator
+from rip_gym.model.params import PendulumParams
+from rip_gym.sim.simulator import RANDOMIZED_KEYWORDS
 
-__all__ = ["literal", "make_env", "make_vector_env", "merged", "parse_env_overrides", "parse_overrides"]
+__all__ = [
+    "literal",
+    "make_env",
+    "make_vector_env",
+    "merged",
+    "parse_env_overrides",
+    "parse_overrides",
+    "parse_randomize",
+    "resolve_actuator",
+    "with_randomize",
+]
 
 
 def literal(text: str) -> Any:
@@ -28,8 +45,40 @@ def literal(text: str) -> Any:
 
 
 def parse_env_overrides(items: Sequence[str]) -> dict[str, Any]:
-    """Env keyword arguments from ``KEY=VALUE`` strings (``--env``); see [`parse_overrides`][rip_gym.envs.make.parse_overrides]."""
-    return parse_overrides(items, "--env")
+    """Env keyword arguments from ``KEY=VALUE`` strings (``--env``); see [`parse_overrides`][rip_gym.envs.make.parse_overrides]
+    and, for ``actuator=FILE``, [`resolve_actuator`][rip_gym.envs.make.resolve_actuator]."""
+    return resolve_actuator(parse_overrides(items, "--env"))
+
+
+def resolve_actuator(kwargs: Mapping[str, Any]) -> dict[str, Any]:
+    """`kwargs` with an ``actuator`` entry replaced by the env keywords it sets.
+
+    ``actuator`` is what [`get_actuator`][rip_gym.model.actuator.get_actuator] reads: a params
+    file (``.json``) with an ``"actuator"`` section, or a mapping of ``action_delay``,
+    ``torque_lag`` and ``sensor_delay`` (s); it sets all three (a missing key as 0).
+
+    Raises
+    ------
+    ValueError
+        For an actuator that `get_actuator` refuses, or one given beside any of the
+        keywords it sets.
+    """
+    out = dict(kwargs)
+    if "actuator" not in out:
+        return out
+    spec = out.pop("actuator")
+    both = [key for key in ACTUATOR_KEYS if key in out]
+    if both:
+        raise ValueError(f"env keyword actuator sets {', '.join(ACTUATOR_KEYS)}, and {', '.join(both)} "
+                         "is given too; allowed: actuator or those keywords, not both")  # fmt: skip
+    if isinstance(spec, str) and spec == "env":
+        raise ValueError("env keyword actuator='env' names the env's own actuator, which only a policy is told; "
+                         "allowed for the env: a params file (.json) with an 'actuator' section or a mapping")  # fmt: skip
+    try:
+        out.update(get_actuator(spec))
+    except ValueError as err:
+        raise ValueError(f"env keyword actuator: {err}") from None
+    return out
 
 
 def parse_overrides(items: Sequence[str], option: str, example: str = "dt=0.004 or params.m2=0.05") -> dict[str, Any]:
@@ -60,6 +109,73 @@ def parse_overrides(items: Sequence[str], option: str, example: str = "dt=0.004 
     return kwargs
 
 
+def _low_high(text: str) -> tuple[float, float] | None:
+    """(low, high) of ``LOW-HIGH`` (either may be written with an exponent, ``1e-3-2e-3``), or None."""
+    for at in (i for i, c in enumerate(text) if c == "-" and 0 < i < len(text) - 1):
+        try:
+            return float(text[:at]), float(text[at + 1 :])
+        except ValueError:
+            continue
+    return None
+
+
+def parse_randomize(items: Sequence[str]) -> dict[str, list[float]]:
+    """The env's ``randomize`` mapping from ``KEY=LOW-HIGH`` strings (``--randomize``): each
+    episode draws the keyword uniformly in [LOW, HIGH] from the env's generator.
+
+    Keys: ``action_delay`` and ``torque_lag`` (s), and ``params.NAME``, a scale of the
+    parameter NAME (``params.m2=0.8-1.2``: the mass × 0.8 to 1.2). The ranges are lists, as
+    a run's ``config.json`` keeps them.
+
+    Raises
+    ------
+    ValueError
+        For an item that is not ``KEY=LOW-HIGH``, an unknown key, a key given twice, a
+        bound that is not finite, or LOW > HIGH.
+    """
+    names = [n for n in PendulumParams.field_names() if n != "g"]
+    allowed = [*RANDOMIZED_KEYWORDS, "params.NAME"]
+    out: dict[str, list[float]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        bounds = _low_high(text.strip()) if sep else None
+        if bounds is None:
+            raise ValueError(
+                f"--randomize takes KEY=LOW-HIGH (e.g. action_delay=0-0.03 or params.m2=0.8-1.2), got {item!r}"
+            )
+        name = key.removeprefix("params.") if key.startswith("params.") else key
+        if name not in (names if key.startswith("params.") else RANDOMIZED_KEYWORDS):
+            raise ValueError(f"--randomize: unknown key {key!r}; allowed: {allowed}, NAME one of {names}")
+        if name in out:
+            raise ValueError(f"--randomize gives {key!r} twice: give each key once")
+        low, high = bounds
+        if not (math.isfinite(low) and math.isfinite(high)) or low > high:
+            raise ValueError(f"--randomize {key}: LOW-HIGH must be finite with LOW <= HIGH, got {text!r}")
+        out[name] = [low, high]
+    return out
+
+
+def with_randomize(env: Mapping[str, Any], randomize: Mapping[str, Any]) -> dict[str, Any]:
+    """`env`'s keywords with the ranges of [`parse_randomize`][rip_gym.envs.make.parse_randomize] added to its ``randomize``.
+
+    Raises
+    ------
+    ValueError
+        If `env` gives ``randomize`` as a spread (not a mapping) or already sets one of the keys.
+    """
+    if not randomize:
+        return dict(env)
+    given = env.get("randomize") or {}
+    if not isinstance(given, Mapping):
+        raise ValueError(
+            f"--env randomize={given!r} and --randomize both set randomize: give one or the other"
+        )
+    both = sorted(set(given) & set(randomize))
+    if both:
+        raise ValueError(f"--env randomize and --randomize both set {both}: give each once")
+    return {**env, "randomize": {**given, **randomize}}
+
+
 def merged(base: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
     """`base` with `overrides` on top, a mapping in both merged entry by entry, at any depth:
     ``params.m2=0.05`` over a scenario's ``params = {Fc1 = 0}`` keeps its ``Fc1``."""
@@ -76,10 +192,11 @@ def make_env(overrides: Sequence[str] = (), **kwargs: Any) -> gym.Env:
     Raises
     ------
     ValueError
-        For a bad keyword or value (the env's refusal), or a delay not shorter than the
+        For a bad keyword or value (the env's refusal, or
+        [`resolve_actuator`][rip_gym.envs.make.resolve_actuator]'s), or a delay not shorter than the
         episode (``gym.make``'s ``max_episode_steps``, which the env itself does not see).
     """
-    kwargs.update(parse_env_overrides(overrides))
+    kwargs = resolve_actuator({**kwargs, **parse_env_overrides(overrides)})
     env = gym.make(rip_gym.ENV_ID, **kwargs)
     if env.spec is not None and env.spec.max_episode_steps is not None:
         env.unwrapped.sim.check_episode(env.spec.max_episode_steps)
@@ -94,5 +211,6 @@ def make_vector_env(num_envs: int, **kwargs: Any) -> gym.vector.VectorEnv:
     """
     from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 
+    kwargs = resolve_actuator(kwargs)
     kwargs.setdefault("max_episode_steps", gym.spec(rip_gym.ENV_ID).max_episode_steps)
     return RotaryInvertedPendulumVectorEnv(num_envs=num_envs, **kwargs)
