@@ -27,7 +27,7 @@ def test_readme_block_runs(code, tmp_path):
 def walk_through_outputs() -> set[str]:
     """The paths that the identification walk-through writes: its commands' outputs, its code's files."""
     page = read(DOCS / "identification.md")
-    written = set(re.findall(r"--(?:out|params-out|json|plot) (\S+)", page))
+    written = set(re.findall(r"--(?:out|params-out|json|plot) ([^\s`]+)", page))
     return written | set(re.findall(r'(?:write_csv\([^)"]*|\.save\()"([^"]+)"', page))
 
 

@@ -133,8 +133,7 @@ def configure_identify(parser: argparse.ArgumentParser) -> None:
     add_examples(
         parser,
         "rip-gym identify runs/ --params-out rig.json --json identify.json --plot identify.png",
-        "rip-gym identify runs/run_000.csv --validate runs/run_001.csv --linear",
-        "rip-gym identify run.csv --actuator --params-out rig.json   # then --env actuator=rig.json",
+        "rip-gym identify runs/run_000.csv --actuator --params-out rig.json --validate runs/run_001.csv",
     )
     parser.set_defaults(run=run_identify)
 
