@@ -8,13 +8,16 @@ import pytest
 from experiments import sim_to_real
 
 
-#: Rig runs tried for one that kept its period. The replay holds each torque for exactly 5 ms,
-#: so a run that missed a deadline (a loaded machine's: the rig held a torque longer) is replayed
-#: as badly with any delay: its differences measure the load, not the path's delay.
-ATTEMPTS = 3
+#: Rig runs that kept their period, and the most runs tried for them. The replay holds each torque
+#: for exactly 5 ms, so a run that missed a deadline (a loaded machine's: the rig held a torque
+#: longer) is replayed as badly with any delay: its differences measure the load, not the path's
+#: delay. A fit to one run's 60 samples of 1024-count angles landed at 0 in 1 of 13 quiet
+#: runs (1.2-3.0 ms in the others): the median of three is the path's.
+CLEAN, ATTEMPTS = 3, 6
 
 
 def test_the_fitted_delay_replays_the_rig_nearer_than_no_delay(tmp_path, capsys):
+    clean, missed = [], 0
     for _ in range(ATTEMPTS):
         errors = sim_to_real.main(["--out", str(tmp_path)])  # its 0.3 s
         out = capsys.readouterr().out
@@ -22,17 +25,18 @@ def test_the_fitted_delay_replays_the_rig_nearer_than_no_delay(tmp_path, capsys)
         assert "its torque first differs from the rig's at step" in out
         missed = int(out.split("deadlines missed ")[1].split()[0])
         if missed == 0:
-            break
-    else:
+            fitted = float(out.split("the delay fitted to the run ")[1].split(" ms")[0]) * 1e-3
+            replayed = [error for label, error in errors.items() if label.startswith("env, action_delay")]
+            clean.append((fitted, replayed[0], replayed[-1]))  # the delay, no delay's error, the fit's
+            if len(clean) == CLEAN:
+                break
+    if not clean:
         pytest.skip(f"each of {ATTEMPTS} rig runs missed deadlines on this machine's load (the last {missed}): "
                     "the path's delay is not measurable from them")  # fmt: skip
-    fitted = float(out.split("the delay fitted to the run ")[1].split(" ms")[0]) * 1e-3
-    # the path has a delay (a tick and more, but a fit to 60 samples of 1024-count angles lands
-    # anywhere from 0.6 ms up: the test asks only that it is there)
-    assert fitted > 0.0
-    replayed = [error for label, error in errors.items() if label.startswith("env, action_delay")]
-    no_delay, fit = replayed[0], replayed[-1]
-    assert fit < no_delay and math.degrees(fit) < 2.0, errors  # 0.26–1.31° in the runs on docs/rigs.md
+    fitted, no_delay, fit = (sorted(column)[len(clean) // 2] for column in zip(*clean))
+    # the path has a delay (a tick and more: the test asks only that it is there)
+    assert fitted > 0.0, clean
+    assert fit < no_delay and math.degrees(fit) < 2.0, clean  # 0.26-1.31° in the runs on docs/rigs.md
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.0025])
