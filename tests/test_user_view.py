@@ -46,3 +46,10 @@ def test_the_success_chart_labels_every_bar_with_its_value():
     labels = sorted(t.get_text() for t in ax.texts)
     assert labels == ["0", "0", "100", "100"]
     assert np.allclose(sorted(b.get_height() for b in ax.patches), [0, 0, 100, 100])
+
+
+def test_the_success_chart_gives_each_of_eleven_policies_its_own_colour():
+    results = [{"policy": f"p{k}", "scenario": "a", "status": "ok", "aggregate": {"swung_up_rate": 1.0}}
+               for k in range(11)]  # fmt: skip
+    ax = success_figure(results).axes[0]
+    assert len({tuple(b.get_facecolor()) for b in ax.patches}) == 11

@@ -60,6 +60,7 @@ import traceback
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+import matplotlib
 import numpy as np
 from tqdm import tqdm
 
@@ -677,9 +678,11 @@ def bar_figure(groups: Sequence[str], series: Sequence[str], value: Callable[[st
     fig, ax = new_figure((max(6.0, 1.2 * len(groups) * math.sqrt(max(len(series), 1))), 4.0))
     width = 0.8 / max(len(series), 1)
     x = np.arange(len(groups))
+    # beyond the default cycle's 10 colours a series would share another's
+    colors = matplotlib.colormaps["tab20"].colors if len(series) > 10 else [None] * len(series)
     for k, name in enumerate(series):
         heights = [value(name, group) for group in groups]
-        bars = ax.bar(x + (k - (len(series) - 1) / 2) * width, heights, width, label=name)
+        bars = ax.bar(x + (k - (len(series) - 1) / 2) * width, heights, width, label=name, color=colors[k % 20])
         ax.bar_label(bars, fmt="%.0f", fontsize="x-small", padding=1)
     ax.set_xticks(x, groups)
     ax.set_ylim(0, 112)  # room for the labels of 100 % bars
