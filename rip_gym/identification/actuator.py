@@ -29,7 +29,7 @@ import math
 import numba
 import numpy as np
 
-from rip_gym.model.dynamics import mass_k
+from rip_gym.model.dynamics import momentum_k
 from rip_gym.sim.actuator import (
     A_FIXED,
     A_LAG,
@@ -167,10 +167,8 @@ def _simulate_k(k, x0, u, starts, first, lag0, length, dt, substeps, f, n, out):
             for back in range(1, ring):
                 c = count - back
                 a[A_FIXED + c % ring] = u[first[w] + c] if c >= 0 else 0.0
-        m11, m12, m22, _, _, _, _ = mass_k(k, x0[w, 1])
         x[0], x[1] = x0[w, 0], x0[w, 1]
-        x[2] = m11 * x0[w, 2] + m12 * x0[w, 3]
-        x[3] = m12 * x0[w, 2] + m22 * x0[w, 3]
+        x[2], x[3] = momentum_k(k, x0[w, 1], x0[w, 2], x0[w, 3])
         for j in range(length):
             out[w, j, 0], out[w, j, 1] = x[0], x[1]
             if j + 1 < length:

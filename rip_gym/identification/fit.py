@@ -79,7 +79,7 @@ from rip_gym.identification.mistakes import (
 )
 from rip_gym.identification.regressor import filtered_derivatives, lowpass, regressor
 from rip_gym.identification.runs import Run
-from rip_gym.model.dynamics import mass_k
+from rip_gym.model.dynamics import momentum_k
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.sim.plant import plant_step_k
 
@@ -603,10 +603,8 @@ def _simulate_windows_k(k, x0, u, starts, length, dt, substeps, out):
     x = np.empty(4)
     tmp = np.empty(4)
     for w in range(starts.shape[0]):
-        m11, m12, m22, _, _, _, _ = mass_k(k, x0[w, 1])
         x[0], x[1] = x0[w, 0], x0[w, 1]
-        x[2] = m11 * x0[w, 2] + m12 * x0[w, 3]
-        x[3] = m12 * x0[w, 2] + m22 * x0[w, 3]
+        x[2], x[3] = momentum_k(k, x0[w, 1], x0[w, 2], x0[w, 3])
         for j in range(length):
             out[w, j, 0], out[w, j, 1] = x[0], x[1]
             if j + 1 < length:
