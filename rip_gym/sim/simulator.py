@@ -56,6 +56,8 @@ from rip_gym.sim.actuator import (
     A_PUSH1,
     A_PUSH_P,
     A_TAU,
+    I_CHAIN,
+    I_PULSES,
     PULSE,
     PUSH_DRAWS,
     WHOLE,
@@ -548,7 +550,7 @@ class Simulator:
             self.dt, action_delay, torque_lag, self.pushes, self.torque_limit, torque_response,
             torque_noise_mode, self.perturbations, longest,
         )  # fmt: skip
-        self._chain = bool(act_ints[4])
+        self._chain = bool(act_ints[I_CHAIN])
         if self._chain and self.drawn:
             raise ValueError(
                 f"randomize draws {list(self.drawn)}, which DFKI's applied torque (torque_response, "
@@ -573,7 +575,7 @@ class Simulator:
         effects = int(on or self._chain)
         # Without them the row holds no actuator: a narrower row is faster to step.
         obs_ring = W_ACT + actuator_slots(act_ints) if effects else W_ACT  # after the commands and pulses
-        self._pulses = W_ACT + actuator_slots(act_ints) - PULSE * act_ints[6]
+        self._pulses = W_ACT + actuator_slots(act_ints) - PULSE * act_ints[I_PULSES]
         self.cfg = np.array(
             [self.dt, self.torque_limit, washout_pole(self.washout_cutoff, self.dt)]
             + reward_weight_values(reward_weights)
