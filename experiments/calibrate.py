@@ -173,22 +173,39 @@ def arm_travel(result: EpisodeResult) -> float:
     return float(np.degrees(np.abs(result.states[:, 0] - result.states[0, 0]).max()))
 
 
-def score_a(s: Setting, seeds: Sequence[int]) -> dict[str, Any]:
+#: ``run(policy, env_kwargs, seeds, policy_kwargs) -> rows`` of the scores: one :func:`episode_row` per seed.
+Runner = Callable[[str, Mapping[str, Any], Sequence[int], Mapping[str, Any]], list[dict[str, Any]]]
+
+
+def episode_row(result: EpisodeResult) -> dict[str, Any]:
+    """What the scores read of an episode: its :func:`~experiments.episodes.episode_summary`, ``arm_peak``
+    (:func:`arm_peak_before_swing_up`) and ``arm_travel`` (:func:`arm_travel`)."""
+    return {**episode_summary(result), "arm_peak": arm_peak_before_swing_up(result), "arm_travel": arm_travel(result)}
+
+
+def run_rows(
+    policy: str, env_kwargs: Mapping[str, Any], seeds: Sequence[int], policy_kwargs: Mapping[str, Any]
+) -> list[dict[str, Any]]:
+    """The scores' :data:`Runner`: :func:`episode_row` of each seed's :data:`DURATION` episode."""
+    return [episode_row(r) for r in run_policy(policy, env_kwargs, seeds, DURATION, policy_kwargs)]
+
+
+def score_a(s: Setting, seeds: Sequence[int], run: Runner = run_rows) -> dict[str, Any]:
     """Claim (a): capture rates of NMPC + balancer over the T × ts grid, and the arm's travel."""
     rates, travel = {}, 0.0
     for T in HORIZONS:
         for ts in SAMPLING_TIMES:
             kwargs = {"params": model_params(s), "swing_up": {"horizon": T}, "balancer": _observer(s)}
-            runs = run_policy("nmpc", experiment_plant(s, ts), seeds, DURATION, kwargs)
-            rates[f"T{T:g}_ts{ts * 1e3:g}"] = cell_stats([episode_summary(r) for r in runs])["held_rate"]
+            rows = run("nmpc", experiment_plant(s, ts), seeds, kwargs)
+            rates[f"T{T:g}_ts{ts * 1e3:g}"] = cell_stats(rows)["held_rate"]
             if (T, ts) == (0.40, 0.005):
-                travel = max(arm_travel(r) for r in runs)
+                travel = max(r["arm_travel"] for r in rows)
     return {"a_min_capture": min(rates.values()), "a_capture": rates, "c_travel": travel}
 
 
-def alone_stats(runs: Sequence[EpisodeResult]) -> dict[str, Any]:
-    """Held share, mean time balanced before the first fall and mean recovery time of NMPC-alone runs."""
-    rows = [episode_summary(r) for r in runs]
+def alone_stats(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Held share, mean time balanced before the first fall and mean recovery time of NMPC-alone
+    episodes (their :func:`~experiments.episodes.episode_summary` rows)."""
     stats = cell_stats(rows)
     fell = [r for r in rows if r["first_fall_time"] is not None and r["first_swing_up_time"] is not None]
     return {
@@ -199,30 +216,34 @@ def alone_stats(runs: Sequence[EpisodeResult]) -> dict[str, Any]:
     }
 
 
-def score_b(s: Setting, seeds: Sequence[int], policy: str = "nmpc-alone") -> dict[str, Any]:
+def score_b(s: Setting, seeds: Sequence[int], policy: str = "nmpc-alone", run: Runner = run_rows) -> dict[str, Any]:
     """Claim (b): NMPC alone on the experiment plant (:func:`alone_stats`), keys prefixed ``b_``."""
     kwargs = {"params": model_params(s), **(_observer(s) if policy == "nmpc-alone" else {})}
-    stats = alone_stats(run_policy(policy, experiment_plant(s), seeds, DURATION, kwargs))
+    stats = alone_stats(run(policy, experiment_plant(s), seeds, kwargs))
     prefix = "b_" if policy == "nmpc-alone" else "b_washout_"
     return {prefix + k: v for k, v in stats.items()}
 
 
-def score_cd(s: Setting, seeds: Sequence[int]) -> dict[str, Any]:
+def score_cd(s: Setting, seeds: Sequence[int], run: Runner = run_rows) -> dict[str, Any]:
     """Claims (c) and (d): NMPC alone on the analytical model: arm peak speed, held share, swings."""
-    runs = run_policy("nmpc-alone-washout", simulation_plant(s), seeds, DURATION, {"params": model_params(s)})
-    stats = cell_stats([episode_summary(r) for r in runs])
+    rows = run("nmpc-alone-washout", simulation_plant(s), seeds, {"params": model_params(s)})
+    stats = cell_stats(rows)
     return {
-        "c_arm_peak": float(np.median([arm_peak_before_swing_up(r) for r in runs])),
+        "c_arm_peak": float(np.median([r["arm_peak"] for r in rows])),
         "d_held": stats["held_rate"],
         "d_swings": stats["swings_mean"],
         "d_swing_up_time": stats["first_swing_up_time_mean"],
     }
 
 
-def score(s: Setting, seeds: Sequence[int]) -> dict[str, Any]:
-    """The NMPC claims' numbers, (a)-(d), for one setting (see the module's docstring); JSON-able."""
-    out = {**score_a(s, seeds[:20]), **score_b(s, seeds), **score_b(s, seeds, "nmpc-alone-washout")}
-    return out | score_cd(s, seeds[:20])
+def score(s: Setting, seeds: Sequence[int], run: Runner = run_rows) -> dict[str, Any]:
+    """The NMPC claims' numbers, (a)-(d), for one setting (see the module's docstring); JSON-able.
+
+    `run` runs the episodes (:func:`run_rows`; a test gives recorded ones).
+    """
+    out = {**score_a(s, seeds[:20], run), **score_b(s, seeds, run=run)}
+    out |= score_b(s, seeds, "nmpc-alone-washout", run)
+    return out | score_cd(s, seeds[:20], run)
 
 
 #: The fields of a setting that ILC's runs depend on (it reads Euler differences, not washout).

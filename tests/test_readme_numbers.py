@@ -7,6 +7,12 @@ run (same seeds, same env, same command, through the Python API) and requires th
 measured numbers to print as the page prints them. Everything is seeded, so the match is
 exact at the printed precision; compute times, which vary with the machine, are not pinned.
 
+The long experiments (NMPC's robustness grid, NMPC alone's rows, the merit and the
+calibration study: thousands of 5 s episodes) are read from their per-episode records in
+``tests/records/``, of which a sample is run again bit for bit on every run and all on the
+CI's second leg (``tests/recorded.py``); their aggregates are computed from the records as
+the experiments compute them.
+
 A changed number fails its test with the page, the sentence, the printed and the
 measured value; a sentence that is no longer on any page fails with its text and the
 measured values, so that either the pages or the code are seen to have moved.
@@ -22,6 +28,7 @@ import re
 
 import numpy as np
 import pytest
+import recorded
 from published import PAGES, page_name, read
 
 from experiments import benchmark_estimation, calibrate, nmpc_alone
@@ -29,7 +36,7 @@ from experiments.episodes import episode_summary, run_policy
 from experiments.ilc_common import plant_env
 from experiments.ilc_convergence import ITERATIONS, plant_summary
 from experiments.ilc_figure1 import ITERATION, replay
-from experiments.nmpc_common import cell_stats
+from experiments.nmpc_common import Cell, cell_stats
 from experiments.nmpc_figures import make_jobs
 from experiments.nmpc_robustness import HORIZONS, SAMPLING_TIMES, make_cells
 from experiments.plants import experiment_env, simulation_env
@@ -158,10 +165,24 @@ def robustness(policy, estimator="none", model="nominal"):
     """
     stats = {}
     for cell in make_cells([policy], HORIZONS, SAMPLING_TIMES, estimator, model):
-        runs = run_policy(cell.policy, cell.env_kwargs, range(50), 5.0, cell.policy_kwargs)
-        episodes = [episode_summary(r) for r in runs]
+        rerun = sampled(cell.meta["T"], cell.meta["ts_ms"] / 1e3)
+        episodes = recorded.episodes("nmpc_robustness", cell.name, summaries(cell), range(50), rerun)
         stats[cell.meta["T"], cell.meta["ts_ms"]] = {**cell_stats(episodes), "episodes": episodes}
     return stats
+
+
+def sampled(T, ts):
+    """Whether the cell (T, ts) of NMPC's grid runs its sample again (:func:`recorded.spread`)."""
+    ts_index = [round(t, 6) for t in SAMPLING_TIMES].index(round(ts, 6))
+    return recorded.spread(HORIZONS.index(T), ts_index, len(SAMPLING_TIMES))
+
+
+def summaries(cell, duration=5.0):
+    """``run(seeds)`` of :func:`recorded.episodes`: the episode summaries of `cell` (an experiment's cell)."""
+    def run(seeds):
+        return [episode_summary(r) for r in run_policy(cell.policy, cell.env_kwargs, seeds, duration, cell.policy_kwargs)]
+
+    return run
 
 
 @pytest.fixture(scope="module")
@@ -522,7 +543,7 @@ def test_nmpc_alone_comparison_nominal(policy):
 
 def test_nmpc_alone_nominal_falls_and_runaways():
     runs = {name: run_policy(name, {"dt": 0.005}, range(20)) for name in ("nmpc-alone", "nmpc-alone-washout")}
-    stats = [calibrate.alone_stats(r) for r in runs.values()]
+    stats = [calibrate.alone_stats([episode_summary(e) for e in r]) for r in runs.values()]
     assert all(x["swung_up"] == 1.0 for x in stats)
     assert_published(
         "swing up in every nominal episode, pass over the top and fall again {balanced} s after (mean before the "
@@ -543,7 +564,7 @@ def nmpc_alone_row(start):
     """The row of ``experiments.nmpc_alone`` (its defaults: 50 seeds of 5 s) whose label starts with `start`:
     :func:`~experiments.nmpc_common.cell_stats` and :func:`~experiments.nmpc_alone.row_stats`."""
     (cell,) = [c for c in nmpc_alone.make_cells() if c.meta["row"].startswith(start)]
-    episodes = [episode_summary(r) for r in run_policy(cell.policy, cell.env_kwargs, range(50), 5.0, cell.policy_kwargs)]
+    episodes = recorded.episodes("nmpc_alone", cell.meta["row"], summaries(cell), range(50))
     stats = {**cell.meta, **cell_stats(episodes), "episodes": episodes}
     return {**stats, **nmpc_alone.row_stats(stats)}
 
@@ -659,7 +680,15 @@ CALIBRATION_SEEDS = range(1000, 1050)
 def chosen_row():
     """The calibration study's chosen setting (the defaults: ω_c 200 rad/s) and its scores."""
     chosen = dataclasses.replace(calibrate.TODAY, washout_cutoff=200.0)
-    return chosen, calibrate.score(chosen, CALIBRATION_SEEDS)
+
+    def run(policy, env_kwargs, seeds, policy_kwargs):
+        key = json.dumps({"policy": policy, "env": env_kwargs, "policy_kwargs": policy_kwargs}, sort_keys=True)
+        rerun = policy != "nmpc" or sampled(policy_kwargs["swing_up"]["horizon"], env_kwargs["dt"])
+        return recorded.episodes(
+            "calibration", key, lambda s: calibrate.run_rows(policy, env_kwargs, s, policy_kwargs), seeds, rerun
+        )
+
+    return chosen, calibrate.score(chosen, CALIBRATION_SEEDS, run)
 
 
 def test_the_calibration_studys_chosen_row():
@@ -679,9 +708,10 @@ def test_the_calibration_studys_chosen_row():
 
 def test_the_weighted_merit_captures_no_more():
     def held(merit, T, ts):
-        nmpc = {"horizon": T, "merit": merit}
-        runs = run_policy("nmpc", experiment_env(dt=ts), range(20), policy_kwargs={"swing_up": nmpc})
-        return sum(episode_summary(r)["held"] for r in runs)
+        cell = Cell(f"nmpc_{merit}_T{T:.3f}_ts{ts * 1e3:.1f}ms", "nmpc", experiment_env(dt=ts),
+                    {"swing_up": {"horizon": T, "merit": merit}}, {})  # fmt: skip
+        rows = recorded.episodes("nmpc_merit", cell.name, summaries(cell), range(20), sampled(T, ts))
+        return sum(e["held"] for e in rows)
 
     captured = {
         merit: sum(held(merit, T, ts) for T in HORIZONS for ts in SAMPLING_TIMES) for merit in ("plain", "weighted")
