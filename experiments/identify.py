@@ -1,12 +1,12 @@
 """System identification on simulated rigs with hidden parameters (issue 11's goals).
 
-Run: ``python -m experiments.identify [--rigs N] [--seeds N] [--out DIR]``. For each
-rig, drawn by :func:`hidden_rig` (masses and lengths ±20 % of ``"default"``, the
+Run: ``python -m experiments.identify [--rigs N] [--seeds N] [--seconds FIT VALIDATE] [--out DIR]``.
+For each rig, drawn by :func:`hidden_rig` (masses and lengths ±20 % of ``"default"``, the
 inertias scaled with them, each friction coefficient ×0.5–2):
 
 1. 20 s of the ``excite`` multisine at 5 ms with 1024-count encoders, recorded from
    the env (the angles as measured, the applied torque), and a second 10 s run of
-   another realization held out for the fit;
+   another realization held out for the fit (``--seconds`` sets the two lengths);
 2. :func:`rip_gym.identification.identify` on the first; its base parameters
    against the rig's, its free-simulation fit on the held-out run and its wall time;
 3. NMPC + balancer (``make_policy("nmpc", env, params=...)``) on the rig, built
@@ -111,10 +111,13 @@ def rig_env(params: PendulumParams, seconds: float, **settings: Any) -> gym.Env:
     return gym.make(rip_gym.ENV_ID, params=params, max_episode_steps=round(seconds / DT), dt=DT, **settings)
 
 
-def simulated_runs(params: PendulumParams, seed: int) -> tuple[Run, Run]:
-    """A 20 s excitation run to fit and a 10 s one of another realization to validate on."""
+def simulated_runs(
+    params: PendulumParams, seed: int, lengths: tuple[float, float] = (FIT_SECONDS, VALIDATION_SECONDS)
+) -> tuple[Run, Run]:
+    """An excitation run to fit and one of another realization to validate on, of `lengths`
+    seconds (by default 20 s and 10 s)."""
     runs = []
-    for k, seconds in enumerate((FIT_SECONDS, VALIDATION_SECONDS)):
+    for k, seconds in enumerate(lengths):
         env = rig_env(params, seconds, obs_mode="angles")
         runs += record(ExcitationPolicy(env, seed=2 * seed + k), env, 1, seed=2 * seed + k)
     return runs[0], runs[1]
@@ -222,22 +225,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=5, help="control episodes per rig and model (default 5)")
     parser.add_argument("--out", default="results/identify", help="output folder")
     parser.add_argument("--seed", type=int, default=0, help="seed of the rigs (default 0)")
+    parser.add_argument("--seconds", type=float, nargs=2, default=(FIT_SECONDS, VALIDATION_SECONDS),
+                        metavar=("FIT", "VALIDATE"),
+                        help=f"lengths of each rig's two runs (default {FIT_SECONDS:g} and {VALIDATION_SECONDS:g})")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     rng = np.random.default_rng(args.seed)
-    identify([simulated_runs(PRESETS["default"], 0)[0]], holdout=0.2)  # compile, so that times are the fit's
+    identify([simulated_runs(PRESETS["default"], 0, args.seconds)[0]], holdout=0.2)  # compile, so that times are the fit's
     rows, control, first = [], [], None
     rigs = [hidden_rig(rng) for _ in range(args.rigs + 1)]
     for i, truth in enumerate(rigs):
         independent = i == args.rigs
         if independent:
-            for k, seconds in enumerate((FIT_SECONDS, VALIDATION_SECONDS)):
+            for k, seconds in enumerate(args.seconds):
                 write_csv(
                     independent_run(truth, seconds, seed=1000 + k), out / "independent" / f"run_{k}.csv"
                 )
             run, validation = (read_csv(out / "independent" / f"run_{k}.csv") for k in range(2))
         else:
-            run, validation = simulated_runs(truth, seed=i)
+            run, validation = simulated_runs(truth, seed=i, lengths=args.seconds)
         ident, seconds, messages = _identify_timed(run, validation)
         first = first or ident
         errors = relative_errors(ident, truth)

@@ -212,9 +212,15 @@ def _assert_goals(ident, truth) -> None:
     assert not ident.not_excited
 
 
-def test_identify_meets_the_goals_on_a_hidden_rig():
+@pytest.fixture(scope="module")
+def recorded():
+    """A hidden rig, a good run recorded on it (20 s of excitation) and a 10 s one to validate on."""
     truth = hidden_rig(np.random.default_rng(2024))
-    run, validation = simulated_runs(truth, seed=3)
+    return (truth, *simulated_runs(truth, seed=3))
+
+
+def test_identify_meets_the_goals_on_a_hidden_rig(recorded):
+    truth, run, validation = recorded
     assert run.t[-1] == pytest.approx(19.995)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # neither a not-excited warning nor a convergence one
@@ -288,18 +294,11 @@ def test_identify_rejects_bad_arguments():
             identify([_run(2000)], **kwargs)
 
 
-@pytest.fixture(scope="module")
-def recorded():
-    """A hidden rig and a good run recorded on it: 20 s of excitation."""
-    truth = hidden_rig(np.random.default_rng(2024))
-    return truth, simulated_runs(truth, seed=3)[0]
-
-
 def test_the_linear_stage_alone_estimates_the_arms_friction(recorded):
     """Stage 2 repairs a wrong start, so the linear stage is checked by itself: the arm's
     Coulomb column with its sign dropped (|θ̇1| for sgn θ̇1) gave Fv1 +34 % and Fc1 −100 %
     here, and passed every other test."""
-    truth, run = recorded
+    truth, run, _ = recorded
     true = dict(zip(BASE, base_of(truth)))
     linear = identify([run], refine=False).linear
     assert linear["Fv1"] == pytest.approx(true["Fv1"], rel=0.15)  # the stage's bias here: −7 %
@@ -463,8 +462,9 @@ def test_record_writes_a_minari_dataset_with_the_same_episodes(tmp_path, monkeyp
 
 def test_experiment_writes_its_tables_and_plot(tmp_path, capsys):
     """The smallest configuration: no rig of rip-gym's simulator, only the independent one,
-    and no control episodes."""
-    assert experiment.main(["--rigs", "0", "--seeds", "0", "--out", str(tmp_path)]) == 0
+    no control episodes, and runs of 5 s and 2.5 s (what the tables need: a fit, and one
+    held-out window of 2 s after its 0.25 s of state estimate)."""
+    assert experiment.main(["--rigs", "0", "--seeds", "0", "--seconds", "5", "2.5", "--out", str(tmp_path)]) == 0
     assert "rig independent:" in capsys.readouterr().out
     table = (tmp_path / "identify.md").read_text()
     assert "| independent |" in table and "| all |" in table

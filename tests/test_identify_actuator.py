@@ -102,7 +102,9 @@ def test_the_applied_torque_is_the_envs_and_the_windows_follow_its_true_state():
     "delay, lag", [(0.0123, 0.0), (0.02, 0.0), (0.0, 0.03), (0.0071, 0.015), (0.02, 0.03)]
 )
 def test_delay_and_lag_are_recovered_within_the_goals(delay, lag):
-    ident, not_told = _identified(_recording(action_delay=delay, torque_lag=lag))
+    # 4 s are enough: each case's error was at most 0.07 ms and 0.14 % (of 0.5 ms and 10 %),
+    # each standard error at most 0.13 ms (of 0.5 ms), as against 0.05 ms, 0.22 % and 0.1 ms in 8 s.
+    ident, not_told = _identified(_recording(seconds=4.0, action_delay=delay, torque_lag=lag))
     fit = ident.actuator
     assert abs(fit.delay - delay) <= DELAY_TOLERANCE, fit
     assert abs(fit.lag - lag) <= (LAG_SHARE * lag if lag else ZERO_LAG), fit
@@ -153,10 +155,12 @@ def _cli(configure, argv):
 
 @pytest.fixture(scope="module")
 def identified_file(tmp_path_factory):
-    """`rip-gym record` with a delay and a lag, then `rip-gym identify --actuator --params-out`."""
+    """`rip-gym record` with a delay and a lag, then `rip-gym identify --actuator --params-out`.
+
+    4 s of excitation: the fit's errors are 0.15 ms and 1.8 % there, well within the goals."""
     folder = tmp_path_factory.mktemp("actuator")
     _cli(configure_record, ["excite", "--env", f"params={json.dumps(RIG)}", "--env", "action_delay=0.0087",
-                            "--env", "torque_lag=0.012", "--env", "max_episode_steps=1600",
+                            "--env", "torque_lag=0.012", "--env", "max_episode_steps=800",
                             "--out", str(folder / "runs")])  # fmt: skip
     return folder, folder / "runs" / "run_000.csv"
 
