@@ -227,11 +227,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="seed of the rigs (default 0)")
     parser.add_argument("--seconds", type=float, nargs=2, default=(FIT_SECONDS, VALIDATION_SECONDS),
                         metavar=("FIT", "VALIDATE"),
-                        help=f"lengths of each rig's two runs (default {FIT_SECONDS:g} and {VALIDATION_SECONDS:g})")
+                        help=f"each rig's runs (default {FIT_SECONDS:g} and {VALIDATION_SECONDS:g})")  # fmt: skip
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
     rng = np.random.default_rng(args.seed)
-    identify([simulated_runs(PRESETS["default"], 0, args.seconds)[0]], holdout=0.2)  # compile, so that times are the fit's
+    # Compile first, so that the times are the fit's.
+    identify([simulated_runs(PRESETS["default"], 0, args.seconds)[0]], holdout=0.2)
     rows, control, first = [], [], None
     rigs = [hidden_rig(rng) for _ in range(args.rigs + 1)]
     for i, truth in enumerate(rigs):

@@ -236,10 +236,14 @@ def test_identify_meets_the_goals_on_a_hidden_rig(recorded):
 
 @pytest.fixture(scope="module")
 def independent():
-    """A rig and its 20 s and 10 s runs on a plant integrated by solve_ivp with a smooth
-    Coulomb law (``experiments.identify.independent_run``), not by rip-gym's simulator."""
+    """A rig and two 12 s runs on a plant integrated by solve_ivp with a smooth Coulomb law
+    (``experiments.identify.independent_run``), not by rip-gym's simulator.
+
+    12 s: the last 20 % of each holds one held-out window of 2 s (after its 0.25 s of state
+    estimate), two in all; the errors were at most 0.45 %, 0.9 % and 1.3 % (of 3 %, 10 % and
+    20 %), as against 0.43 %, 0.8 % and 1.2 % on runs of 20 s and 10 s."""
     truth = hidden_rig(np.random.default_rng(99))
-    return truth, [independent_run(truth, seconds, seed=k) for k, seconds in enumerate((20.0, 10.0))]
+    return truth, [independent_run(truth, 12.0, seed=k) for k in range(2)]
 
 
 def test_identify_meets_the_goals_on_an_independently_integrated_csv_run(tmp_path, independent):
@@ -402,9 +406,10 @@ def test_record_identify_control_in_three_commands(tmp_path, capsys):
     rig = tmp_path / "rig.json"
     rig.write_text(json.dumps({"params": hidden_rig(np.random.default_rng(8)).as_dict()}))
     runs = tmp_path / "runs"
+    # 12 s a run: its last 20 % holds one held-out window of 2 s after 0.25 s of state estimate.
     assert _cli(configure_record, ["excite", "--seeds", "2", "--env", f"params={rig}",
-                                   "--env", "max_episode_steps=3000", "--out", str(runs)]) == 0  # fmt: skip
-    assert "run_001.csv: 3000 samples of 5 ms" in capsys.readouterr().out
+                                   "--env", "max_episode_steps=2400", "--out", str(runs)]) == 0  # fmt: skip
+    assert "run_001.csv: 2400 samples of 5 ms" in capsys.readouterr().out
     assert read_csv(runs / "run_000.csv").settings["policy"] == "excite"
     out = {name: tmp_path / name for name in ("report.json", "params.json", "fit.png")}
     assert _cli(configure_identify, [str(runs), "--json", str(out["report.json"]), "--params-out",
@@ -464,7 +469,8 @@ def test_experiment_writes_its_tables_and_plot(tmp_path, capsys):
     """The smallest configuration: no rig of rip-gym's simulator, only the independent one,
     no control episodes, and runs of 5 s and 2.5 s (what the tables need: a fit, and one
     held-out window of 2 s after its 0.25 s of state estimate)."""
-    assert experiment.main(["--rigs", "0", "--seeds", "0", "--seconds", "5", "2.5", "--out", str(tmp_path)]) == 0
+    argv = ["--rigs", "0", "--seeds", "0", "--seconds", "5", "2.5", "--out", str(tmp_path)]
+    assert experiment.main(argv) == 0
     assert "rig independent:" in capsys.readouterr().out
     table = (tmp_path / "identify.md").read_text()
     assert "| independent |" in table and "| all |" in table
