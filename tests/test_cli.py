@@ -66,9 +66,13 @@ def test_compiled_code_is_cached_after_the_first_run():
         "print(sum(sum(k.stats.cache_misses.values()) for k in kernels),"
         " sum(sum(k.stats.cache_hits.values()) for k in kernels))\n"
     )
-    for _ in range(2):  # the first run may compile (fresh install); the second must not
+    # The first run may compile (a fresh install); the one after a run that compiled must not.
+    # A first run that compiled nothing already found all three in the cache: no second is needed.
+    for _ in range(2):
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    misses, hits = map(int, out.stdout.split())
+        misses, hits = map(int, out.stdout.split())
+        if misses == 0:
+            break
     assert misses == 0 and hits == 3
 
 

@@ -111,8 +111,14 @@ def test_a_missing_file_named_by_a_policy_argument_is_one_line(tmp_path):
 
 
 @pytest.mark.parametrize("flag", ["--version", "-V"])
-def test_version(flag):
-    out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", flag], capture_output=True, text=True)
+def test_version(flag, capsys):
+    assert main([flag]) == 0
+    assert capsys.readouterr().out.startswith("rip-gym 0.")
+
+
+def test_the_module_run_as_a_script_prints_the_version_and_exits_0():
+    # one interpreter, for the exit status that ``python -m`` gives; the flags are checked in-process
+    out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "-V"], capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.startswith("rip-gym 0.")
 
 

@@ -8,7 +8,6 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import rip_gym
 from rip_gym.envs.env import RotaryInvertedPendulumEnv
@@ -39,6 +38,9 @@ def run(env, actions, seed=0, options=None):
 
 @pytest.mark.parametrize("kwargs", OPTIONS, ids=lambda k: ",".join(k) or "default")
 def test_gymnasium_and_sb3_checkers_pass_without_warnings(kwargs):
+    # imported here, outside the warnings filter: at the top it made collecting any test import torch
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(gym.make(ID, **kwargs).unwrapped)

@@ -64,18 +64,18 @@ def imports_of(name: str, tree: ast.Module) -> set[str]:
     package = name if (ROOT / name.replace(".", "/") / "__init__.py").exists() else name.rpartition(".")[0]
     found = set()
     for node in ast.walk(tree):
-        if _type_checking_only(node, parents):
+        # only an import statement is traced up to a TYPE_CHECKING guard: tracing every node
+        # cost collecting the suite seconds
+        if not isinstance(node, (ast.Import, ast.ImportFrom)) or _type_checking_only(node, parents):
             continue
         if isinstance(node, ast.Import):
             targets = [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
+        else:
             base = node.module or ""
             if node.level:
                 base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + [base]).strip(".")
             # `from pkg import mod` imports the module pkg.mod; `from mod import name`, mod
             targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in MODULES else base for a in node.names]
-        else:
-            continue
         found |= {t for t in targets if t.split(".")[0] in PACKAGES}
     found.discard(name)
     return found
