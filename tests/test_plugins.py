@@ -75,13 +75,32 @@ def test_an_installed_plugin_policy_is_in_evaluate_and_in_the_help(plugin_path):
     assert "mine" in listed.stdout and "nmpc" in listed.stdout
 
 
-def test_an_installed_plugin_policy_runs_in_compare_workers(plugin_path):
-    out = rip_gym(["compare", "--policies", "mine,energy", "--workers", "2", "--seeds", "2", "--no-progress",
-                   "--scenarios", "scenarios.toml", "--out", "out"], plugin_path)  # fmt: skip
-    assert out.returncode == 0, out.stderr
-    assert "| mine | nominal |" in out.stdout and "| mine | coarse |" in out.stdout
-    results = json.loads((plugin_path / "out" / "results.json").read_text())["results"]
-    assert {(r["policy"], r["status"]) for r in results} == {("mine", "ok"), ("energy", "ok")}
+@pytest.fixture(scope="module")
+def plugin_compare(plugin_path):
+    """One ``compare`` in workers of every kind of plugin (a worker's start is what costs, 2-3 s of CPU
+    each): the installed plugin's ``mine``, ``loose`` of a module named by ``$RIP_GYM_PLUGINS``,
+    ``push`` of one given to ``--import`` that registers it by name, and ``here`` of one that only
+    the current folder holds, run by the ``rip-gym`` script (``python -c`` would search "" itself).
+    Each is a policy of its own, so each check below still fails on its own bug."""
+    here = plugin_path / "here"
+    here.mkdir()
+    (here / "my_module.py").write_text(PUSH.format(name="here", entry="push"))
+    (here / "scenarios.toml").write_text(SCENARIOS)
+    (plugin_path / "by_name.py").write_text(PUSH.format(name="push", entry='"by_name:push"'))  # the README's other form
+    script = os.path.join(os.path.dirname(sys.executable), "rip-gym")
+    # no empty entry: it would put the current folder on sys.path, as python -c does
+    path = os.pathsep.join(filter(None, [str(plugin_path), os.environ.get("PYTHONPATH")]))
+    argv = ["--import", "by_name", "--import", "my_module", "compare", "--policies", "mine,loose,push,here",
+            "--workers", "2", "--seeds", "2", "--no-progress", "--scenarios", "scenarios.toml", "--out", "out"]  # fmt: skip
+    environ = {**os.environ, "PYTHONPATH": path, "RIP_GYM_PLUGINS": "loose_module"}
+    return subprocess.run([script, *argv], capture_output=True, text=True, cwd=here, env=environ)
+
+
+def test_an_installed_plugin_policy_runs_in_compare_workers(plugin_path, plugin_compare):
+    assert plugin_compare.returncode == 0, plugin_compare.stderr
+    assert "| mine | nominal |" in plugin_compare.stdout and "| mine | coarse |" in plugin_compare.stdout
+    results = json.loads((plugin_path / "here" / "out" / "results.json").read_text())["results"]
+    assert {(r["policy"], r["status"]) for r in results} == {(p, "ok") for p in ("mine", "loose", "push", "here")}
 
 
 def test_a_plugin_command_is_listed_and_runs(plugin_path):
@@ -90,13 +109,10 @@ def test_a_plugin_command_is_listed_and_runs(plugin_path):
     assert out.returncode == 0 and out.stdout.strip() == "hello rig"
 
 
-@pytest.mark.parametrize("how", ["option", "variable"])
-def test_import_loads_a_module_that_is_not_installed_for_every_worker(plugin_path, how):
-    args, env = (["--import", "loose_module"], {}) if how == "option" else ([], {"RIP_GYM_PLUGINS": "loose_module"})
-    out = rip_gym([*args, "compare", "--policies", "loose,zero", "--workers", "2", "--seeds", "2", "--no-progress",
-                   "--scenarios", "scenarios.toml", "--out", f"out-{how}"], plugin_path, **env)  # fmt: skip
-    assert out.returncode == 0, out.stderr
-    assert "| loose | nominal |" in out.stdout and "| loose | coarse |" in out.stdout
+def test_import_loads_a_module_that_is_not_installed_for_every_worker(plugin_compare):
+    # loose_module by $RIP_GYM_PLUGINS here, by_name by --import in the test of it below
+    assert plugin_compare.returncode == 0, plugin_compare.stderr
+    assert "| loose | nominal |" in plugin_compare.stdout and "| loose | coarse |" in plugin_compare.stdout
 
 
 def test_an_unimportable_plugin_module_is_a_clear_error(plugin_path):
@@ -176,26 +192,15 @@ def push(env):
     return ZeroPolicy(env)
 
 
-register_policy("push", {entry})
+register_policy("{name}", {entry})
 '''
 
 
-def test_the_script_imports_a_module_of_the_current_folder_for_every_worker(tmp_path):
-    (tmp_path / "my_module.py").write_text(PUSH.format(entry="push"))
-    (tmp_path / "scenarios.toml").write_text(SCENARIOS)
-    script = os.path.join(os.path.dirname(sys.executable), "rip-gym")  # python -c would search "" itself
-    environ = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    argv = ["--import", "my_module", "compare", "--policies", "push,zero", "--seeds", "1", "--workers", "2",
-            "--scenarios", "scenarios.toml", "--out", "out", "--no-progress"]  # fmt: skip
-    out = subprocess.run([script, *argv], capture_output=True, text=True, cwd=tmp_path, env=environ)
-    assert out.returncode == 0, out.stderr
-    assert "| push | nominal |" in out.stdout and "| push | coarse |" in out.stdout
+def test_the_script_imports_a_module_of_the_current_folder_for_every_worker(plugin_compare):
+    assert plugin_compare.returncode == 0, plugin_compare.stderr
+    assert "| here | nominal |" in plugin_compare.stdout and "| here | coarse |" in plugin_compare.stdout
 
 
-def test_a_module_that_registers_by_name_runs_in_the_workers_that_import_it_again(tmp_path):
-    (tmp_path / "by_name.py").write_text(PUSH.format(entry='"by_name:push"'))  # the README's other form
-    (tmp_path / "scenarios.toml").write_text(SCENARIOS)
-    out = rip_gym(["--import", "by_name", "compare", "--policies", "push", "--seeds", "1", "--workers", "2",
-                   "--scenarios", "scenarios.toml", "--out", "out", "--no-progress"], tmp_path)  # fmt: skip
-    assert out.returncode == 0, out.stdout + out.stderr
-    assert "| push | nominal |" in out.stdout and "| push | coarse |" in out.stdout
+def test_a_module_that_registers_by_name_runs_in_the_workers_that_import_it_again(plugin_compare):
+    assert plugin_compare.returncode == 0, plugin_compare.stdout + plugin_compare.stderr
+    assert "| push | nominal |" in plugin_compare.stdout and "| push | coarse |" in plugin_compare.stdout

@@ -60,7 +60,6 @@ import traceback
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-import matplotlib
 import numpy as np
 from tqdm import tqdm
 
@@ -678,6 +677,8 @@ def bar_figure(groups: Sequence[str], series: Sequence[str], value: Callable[[st
     fig, ax = new_figure((max(6.0, 1.2 * len(groups) * math.sqrt(max(len(series), 1))), 4.0))
     width = 0.8 / max(len(series), 1)
     x = np.arange(len(groups))
+    import matplotlib  # here, not at the top: every compare worker imports this module, none draws
+
     # beyond the default cycle's 10 colours a series would share another's
     colors = matplotlib.colormaps["tab20"].colors if len(series) > 10 else [None] * len(series)
     for k, name in enumerate(series):
