@@ -226,15 +226,18 @@ def test_nmpc_robust_holds_the_experiment_plant():
     assert report["aggregate"]["velocity_error_capture"] < 0.3
 
 
-@pytest.mark.parametrize("backend", ["sim", "rig"])
-def test_arm_travel_records_the_arm_and_resumes_from_its_cache(tmp_path, backend):
+# The summary over a backend's runs is the same code for both: the sim's two seeds check it,
+# the rig's one (an emulator started a run, a subprocess of 2-3 s of CPU each) its recording.
+@pytest.mark.parametrize("backend, seeds", [("sim", 2), ("rig", 1)], ids=["sim", "rig"])
+def test_arm_travel_records_the_arm_and_resumes_from_its_cache(tmp_path, backend, seeds):
     """No torque from hanging at rest leaves the arm at 0 on either backend; the energy swing-up's
     figure is the largest |θ1| of its own trace; a second run reads every run from the cache."""
-    argv = ["--backends", backend, "--seeds", "2", "--duration", "0.3", "--policies", "zero,energy", "--out", str(tmp_path)]
+    argv = ["--backends", backend, "--seeds", str(seeds), "--duration", "0.3", "--policies", "zero,energy",
+            "--out", str(tmp_path)]  # fmt: skip
     rows = {row["policy"]: row for row in arm_travel.main(argv)}
-    assert rows["zero"]["max_abs_theta1"] == 0.0 and rows["zero"]["runs"] == 2
+    assert rows["zero"]["max_abs_theta1"] == 0.0 and rows["zero"]["runs"] == seeds
     runs = [json.loads(p.read_text())["result"] for p in sorted((tmp_path / "runs").glob(f"{backend}-energy-*.json"))]
-    assert len(runs) == 2 and all(len(run["theta1"]) == 61 for run in runs)  # 60 steps and the start
+    assert len(runs) == seeds and all(len(run["theta1"]) == 61 for run in runs)  # 60 steps and the start
     largest = max(max(abs(a) for a in run["theta1"]) for run in runs)
     assert rows["energy"]["max_abs_theta1"] == pytest.approx(largest, abs=1e-5)  # the trace keeps 5 decimals
     assert rows["energy"]["max_abs_theta1"] > 0.5  # the kick moves the arm
