@@ -33,13 +33,18 @@ def ray_instance():
     ray.shutdown()
 
 
-def test_jobs_on_ray_are_the_jobs_of_the_pool():  # the run starts Ray and shuts it down itself
+def test_a_run_starts_ray_at_the_callers_priority_and_shuts_it_down():
+    ray = pytest.importorskip("ray")  # first in the module: no instance is up yet
+    # at the caller's priority, as the pool's workers are: not starved by a loaded machine
+    assert dict(run_jobs(os.nice, [(0,)], workers=1, backend="ray")) == {0: os.nice(0)}
+    assert not ray.is_initialized()
+
+
+def test_jobs_on_ray_are_the_jobs_of_the_pool(ray_instance):  # on the module's instance: a start is 5-10 s
     # a job workers can import by name (Ray's workers do not see the tests folder)
     local = dict(run_jobs(math.factorial, [(k,) for k in range(6)], workers=2))
     on_ray = dict(run_jobs(math.factorial, [(k,) for k in range(6)], workers=2, backend="ray"))
     assert local == on_ray == {k: math.factorial(k) for k in range(6)}
-    # at the caller's priority, as the pool's workers are: not starved by a loaded machine
-    assert dict(run_jobs(os.nice, [(0,)], workers=1, backend="ray")) == {0: os.nice(0)}
 
 
 def test_compare_on_ray_gives_the_local_results_and_the_same_cache(tmp_path, capsys, ray_instance):
