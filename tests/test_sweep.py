@@ -19,8 +19,11 @@ def curve(path):
 @pytest.fixture(scope="module")
 def sweeps(tmp_path_factory):
     root = tmp_path_factory.mktemp("sweep")
-    for backend in ("local", "ray"):
-        argv = ["train", "sac", "--seeds", "0-1", "--out", str(root / backend), "--backend", backend, *TINY]
+    # Ray on one CPU: one worker process (torch's start, 5 s of CPU) trains both seeds in turn,
+    # as a cluster's reused worker does; the local pool has a process a seed
+    for backend, workers in (("local", "2"), ("ray", "1")):
+        argv = ["train", "sac", "--seeds", "0-1", "--out", str(root / backend), "--backend", backend,
+                "--workers", workers, *TINY]  # fmt: skip
         assert main(argv) == 0
     return root
 
