@@ -63,9 +63,10 @@ def test_a_run_that_cannot_start_overwrites_nothing(scenarios, tmp_path, capsys)
     (out / "table.md").write_text("the earlier table\n")
     assert main(["compare", "--seed", "-1", "--out", str(out)]) == 2
     assert main(["compare", "--policies", "", "--out", str(out)]) == 2
-    # nothing ran (td3 has no model here): nothing is written either
+    # nothing ran (td3 has no model here): nothing is written either; in this process, as what is
+    # written does not depend on where the tasks were skipped (two workers would start for nothing)
     assert main(["compare", "--policies", "td3", "--scenarios", str(scenarios), "--seeds", "1",
-                 "--out", str(out), "--no-progress"]) == 1  # fmt: skip
+                 "--out", str(out), "--no-progress", "--workers", "1"]) == 1  # fmt: skip
     assert (out / "table.md").read_text() == "the earlier table\n"
     assert sorted(p.name for p in out.iterdir()) == ["table.md"]
     err = capsys.readouterr().err
