@@ -31,6 +31,9 @@ def start_rig(tmp_path):
     try:
         yield start
     finally:
+        for rig in running:  # all told at once: each writes its log and exits beside the others
+            if rig.process.poll() is None:
+                rig.process.terminate()
         for rig in running:
             rig.stop()
 

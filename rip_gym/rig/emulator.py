@@ -553,4 +553,9 @@ def _main(argv: Sequence[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_main(sys.argv[1:]))
+    code = _main(sys.argv[1:])
+    # Its log is written: the interpreter's teardown (numba's and LLVM's, half a second) would
+    # only keep whoever stops it waiting.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
