@@ -81,7 +81,7 @@ def on_rig(seconds: float, latency: float, folder: pathlib.Path, rig_args: Seque
     """The emulated rig with a link `latency` (s): the path's measured delay and the fitted actuator
     (`rig_args`: more ``--rig-arg`` of ``rip-gym run``)."""
     log = folder / "emulator.csv"
-    with start_emulator(latency=latency, log=str(log), timeout=600.0) as rig:  # a first start compiles
+    with start_emulator(latency=latency, log=str(log)) as rig:
         run_rip_gym("run", "excite", "--device", rig.url, "--seconds", str(seconds), "--out", str(folder),
                     "--rig-arg", "still_time=0.1", *(a for arg in rig_args for a in ("--rig-arg", arg)))  # fmt: skip
     run_rip_gym("identify", str(folder / "run.csv"), "--actuator", "--json", str(folder / "identify.json"))

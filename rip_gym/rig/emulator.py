@@ -498,7 +498,7 @@ class RunningEmulator:
 
 
 def start_emulator(
-    settings: EmulatorSettings | None = None, timeout: float = 120.0, **kwargs: Any
+    settings: EmulatorSettings | None = None, timeout: float = 600.0, **kwargs: Any
 ) -> RunningEmulator:
     """Start an emulated rig in a subprocess; returns once it listens.
 
@@ -507,7 +507,8 @@ def start_emulator(
     settings : EmulatorSettings or None
         What to emulate; None: ``EmulatorSettings(**kwargs)``.
     timeout : float
-        Seconds to wait for it to listen (its first start compiles the plant).
+        Seconds to wait for it to listen: its first start compiles the plant, which took
+        4 min 48 s on two cores at load 6-7. An emulator that dies is reported at once.
 
     Raises
     ------
