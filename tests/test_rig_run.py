@@ -249,14 +249,20 @@ def test_a_rows_torque_is_the_one_the_rig_applies_after_its_sample(start_rig, tm
     ticks = stopped_log(rig)
     t, applied = np.array([r["t"] for r in ticks]), np.array([r["torque"] for r in ticks])
     sampled = rows["device_us"] * 1e-6  # the device's clock when each row's angles were sampled
-    # the torque applied over each row's period at its last tick before the next sample: a
-    # command late by less than the period has arrived by then
-    end = applied[np.searchsorted(t, sampled[1:] - 0.0005) - 1]
     u = np.clip(rows["u"], -0.45, 0.45)  # as the rig saturates it
-    # A loaded machine delays the host's commands and the emulator's ticks alike (at two
-    # CPU-bound processes beside it, a quarter of the rows carry the torque before), so the
-    # claim is the comparison: a row's torque is the one applied after its sample far more
-    # often than the row before's (the log before issue 27 was the other way round).
-    this_row = np.mean(np.isclose(end[1:], u[1:-1], atol=1e-6))
-    row_before = np.mean(np.isclose(end[1:], u[:-2], atol=1e-6))
-    assert this_row > 0.5 and this_row > 2 * row_before, (this_row, row_before, out)
+    # When each row's torque began to act: the first tick that applies it, on from the row
+    # before's. The multisine's torques differ from row to row, so the match is the row's own.
+    # The claim is an order, which holds at any load: a torque acts only after the sample it
+    # answers (the log before issue 27 logged the torque applied before the sample, which began
+    # before it). How late it acts is the load's, and not asserted.
+    moving = np.flatnonzero((np.abs(u) > 1e-3) & ~np.isclose(u, np.roll(u, 1), atol=1e-6))
+    starts, j = {}, 0
+    for k in moving:
+        hits = np.flatnonzero(np.isclose(applied[j:], u[k], atol=1e-6))
+        if hits.size:
+            j += hits[0]
+            starts[k] = t[j]
+    # a command the next one overtook before a tick of the rig's is never applied: a few at most
+    assert len(starts) >= 0.9 * len(moving), (len(starts), len(moving), out)
+    early = {int(k): (start, sampled[k]) for k, start in starts.items() if start < sampled[k] + 0.0005}
+    assert not early, (early, out)
