@@ -33,6 +33,7 @@ __all__ = [
     "DEFAULT_OUT",
     "STAT_COLUMNS",
     "Cell",
+    "cell_episodes",
     "cell_stats",
     "nmpc_policy_kwargs",
     "run_cells",
@@ -123,6 +124,12 @@ def cell_stats(episodes: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     }
 
 
+def cell_episodes(cell: Cell, seeds: Sequence[int], duration: float) -> list[dict[str, Any]]:
+    """The :func:`~experiments.episodes.episode_summary` rows of `cell`'s episodes, one a seed."""
+    results = run_policy(cell.policy, cell.env_kwargs, seeds, duration, cell.policy_kwargs)
+    return [episode_summary(r) for r in results]
+
+
 def run_cells(
     cells: Sequence[Cell], seeds: Sequence[int], duration: float, cache: pathlib.Path, desc: str
 ) -> list[dict[str, Any]]:
@@ -135,12 +142,9 @@ def run_cells(
         :func:`~experiments.episodes.episode_summary` rows), in the order of `cells`.
     """
 
-    def compute(cell: Cell) -> list[dict[str, Any]]:
-        results = run_policy(cell.policy, cell.env_kwargs, seeds, duration, cell.policy_kwargs)
-        return [episode_summary(r) for r in results]
-
     jobs = [
-        Job(cache / f"{c.name}.json", _cell_config(c, seeds, duration), lambda _, c=c: compute(c), len(seeds))
+        Job(cache / f"{c.name}.json", _cell_config(c, seeds, duration),
+            lambda _, c=c: cell_episodes(c, seeds, duration), len(seeds))  # fmt: skip
         for c in cells
     ]
     return [

@@ -36,7 +36,7 @@ from experiments.episodes import episode_summary, run_policy
 from experiments.ilc_common import plant_env
 from experiments.ilc_convergence import ITERATIONS, plant_summary
 from experiments.ilc_figure1 import ITERATION, replay
-from experiments.nmpc_common import Cell, cell_stats
+from experiments.nmpc_common import Cell, cell_episodes, cell_stats
 from experiments.nmpc_figures import make_jobs
 from experiments.nmpc_robustness import HORIZONS, SAMPLING_TIMES, make_cells
 from experiments.plants import experiment_env, simulation_env
@@ -177,12 +177,9 @@ def sampled(T, ts):
     return recorded.spread(HORIZONS.index(T), ts_index, len(SAMPLING_TIMES))
 
 
-def summaries(cell, duration=5.0):
-    """``run(seeds)`` of :func:`recorded.episodes`: the episode summaries of `cell` (an experiment's cell)."""
-    def run(seeds):
-        return [episode_summary(r) for r in run_policy(cell.policy, cell.env_kwargs, seeds, duration, cell.policy_kwargs)]
-
-    return run
+def summaries(cell):
+    """``run(seeds)`` of :func:`recorded.episodes`: `cell`'s episodes of 5 s (an experiment's cell)."""
+    return lambda seeds: cell_episodes(cell, seeds, 5.0)
 
 
 @pytest.fixture(scope="module")
