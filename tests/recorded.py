@@ -93,14 +93,22 @@ def _outcome(row: Row) -> tuple[tuple[str, bool], ...]:
     return tuple(sorted((k, v) for k, v in row.items() if isinstance(v, bool)))
 
 
+#: The groups read so far, {(folder, group): records}: a group's file is parsed once a run, not
+#: once a record (the grid's is 1.1 MB, and 60 records).
+_LOADED: dict[tuple[pathlib.Path, str], dict[str, Any]] = {}
+
+
 def _load(group: str) -> dict[str, Any]:
     path = RECORDS / f"{group}.json"
-    return json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+    if (RECORDS, group) not in _LOADED:
+        _LOADED[RECORDS, group] = json.loads(path.read_text(encoding="utf-8")) if path.exists() else {}
+    return _LOADED[RECORDS, group]
 
 
 def _write(group: str, key: str, seeds: list[int], rows: list[Row]) -> None:
     """Put one key's record into its group's file, atomically (a stopped run leaves the old file)."""
-    records = _load(group) | {key: {"seeds": seeds, "rows": rows}}
+    records = _load(group)
+    records[key] = {"seeds": seeds, "rows": rows}
     RECORDS.mkdir(exist_ok=True)
     path = RECORDS / f"{group}.json"
     tmp = path.with_suffix(".tmp")
