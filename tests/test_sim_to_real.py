@@ -1,42 +1,44 @@
-"""``experiments.sim_to_real`` (issue 18, item 5): the rig's path has a delay, and the env with
-the delay fitted to a run replays that run nearer the rig than the env without it."""
+"""``experiments.sim_to_real`` (issue 18, item 5): the rig's path has a delay, measured on the
+emulator's log, and the env given the rig's torques with those delays replays the rig exactly,
+and without them does not. The replay holds each torque as long as the rig held it, so a deadline
+a loaded host missed is replayed as it happened: the claims hold at any load. (One delay for all
+the steps, their median, replayed 14 of 15 quiet runs nearer than no delay: the steps' delays
+are a mix of whole ticks, and the swing is sensitive to where each falls. docs/rigs.md has its
+figures; the test asserts what holds in every run.)"""
 
 import math
 
+import numpy as np
 import pytest
 
 from experiments import sim_to_real
 
 
-#: Rig runs that kept their period, and the most runs tried for them. The replay holds each torque
-#: for exactly 5 ms, so a run that missed a deadline (a loaded machine's: the rig held a torque
-#: longer) is replayed as badly with any delay: its differences measure the load, not the path's
-#: delay. A fit to one run's 60 samples of 1024-count angles landed at 0 in 1 of 13 quiet
-#: runs (1.2-3.0 ms in the others): the median of three is the path's.
-CLEAN, ATTEMPTS = 3, 6
-
-
 def test_the_fitted_delay_replays_the_rig_nearer_than_no_delay(tmp_path, capsys):
-    clean, missed = [], 0
-    for _ in range(ATTEMPTS):
-        errors = sim_to_real.main(["--out", str(tmp_path)])  # its 0.3 s
-        out = capsys.readouterr().out
-        assert (tmp_path / "sim_to_real.png").stat().st_size > 0
-        assert "its torque first differs from the rig's at step" in out
-        missed = int(out.split("deadlines missed ")[1].split()[0])
-        if missed == 0:
-            fitted = float(out.split("the delay fitted to the run ")[1].split(" ms")[0]) * 1e-3
-            replayed = [error for label, error in errors.items() if label.startswith("env, action_delay")]
-            clean.append((fitted, replayed[0], replayed[-1]))  # the delay, no delay's error, the fit's
-            if len(clean) == CLEAN:
-                break
-    if not clean:
-        pytest.skip(f"each of {ATTEMPTS} rig runs missed deadlines on this machine's load (the last {missed}): "
-                    "the path's delay is not measurable from them")  # fmt: skip
-    fitted, no_delay, fit = (sorted(column)[len(clean) // 2] for column in zip(*clean))
-    # the path has a delay (a tick and more: the test asks only that it is there)
-    assert fitted > 0.0, clean
-    assert fit < no_delay and math.degrees(fit) < 2.0, clean  # 0.26-1.31° in the runs on docs/rigs.md
+    result = sim_to_real.main(["--out", str(tmp_path)])  # its 0.3 s
+    out = capsys.readouterr().out
+    assert (tmp_path / "sim_to_real.png").stat().st_size > 0
+    assert "its torque first differs from the rig's at step" in out
+    errors, delays, median = result["errors"], result["delays"], result["median"]
+    found = delays[delays >= 0]
+    # A torque acts at a tick after the reading it answers: the path has a delay, at any load.
+    # A command the next one overtook before a tick of the rig's is never applied: a few at most.
+    assert found.size >= 0.9 * delays.size and found.min() >= 1, (delays, out)
+    assert found.min() <= median <= found.max()
+    # the measurement is the path's: each step's delay replays the rig exactly, no delay does not
+    assert errors["env, each step's measured delay"] == 0.0, out
+    assert errors["env, delay 0 ms"] > 0.0, out
+
+
+@pytest.mark.parametrize("ticks", [0, 2, 7])
+def test_a_replay_at_the_rig_times_of_a_kept_period_is_the_env_with_that_action_delay(ticks):
+    # the truth of the 1 ms replay: the env's own 5 ms steps, with its action_delay
+    actions = np.random.default_rng(5).uniform(-1.0, 1.0, 30).astype(np.float32)
+    run = {"ticks": np.arange(31) * round(sim_to_real.DT / sim_to_real.TICK), "actions": actions}
+    at_ticks = sim_to_real.at_rig_times(run, ticks)["theta2"]
+    env = sim_to_real.in_simulation(sim_to_real.replay(actions), 30, ticks * sim_to_real.TICK)["theta2"]
+    assert np.array_equal(at_ticks, env)
+    assert np.ptp(env) > 0.1  # the torques moved the pendulum
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.0025])
