@@ -247,7 +247,8 @@ def test_a_rows_torque_is_the_one_the_rig_applies_after_its_sample(start_rig, tm
     header, *lines = [line for line in (tmp_path / "run.csv").read_text().splitlines() if not line.startswith("#")]
     rows = dict(zip(header.split(","), np.loadtxt(lines, delimiter=",", ndmin=2).T))
     ticks = stopped_log(rig)
-    t, applied = np.array([r["t"] for r in ticks]), np.array([r["torque"] for r in ticks])
+    t = np.array([r["t"] for r in ticks])
+    applied, held = (np.array([r[column] for r in ticks]) for column in ("torque", "command"))
     sampled = rows["device_us"] * 1e-6  # the device's clock when each row's angles were sampled
     u = np.clip(rows["u"], -0.45, 0.45)  # as the rig saturates it
     # When each row's torque began to act: the first tick that applies it, on from the row
@@ -256,13 +257,19 @@ def test_a_rows_torque_is_the_one_the_rig_applies_after_its_sample(start_rig, tm
     # answers (the log before issue 27 logged the torque applied before the sample, which began
     # before it). How late it acts is the load's, and not asserted.
     moving = np.flatnonzero((np.abs(u) > 1e-3) & ~np.isclose(u, np.roll(u, 1), atol=1e-6))
-    starts, j = {}, 0
+    starts, overtaken, j = {}, [], 0
     for k in moving:
         hits = np.flatnonzero(np.isclose(applied[j:], u[k], atol=1e-6))
         if hits.size:
             j += hits[0]
             starts[k] = t[j]
-    # a command the next one overtook before a tick of the rig's is never applied: a few at most
-    assert len(starts) >= 0.9 * len(moving), (len(starts), len(moving), out)
+        else:
+            overtaken.append(k)
+    # A command the next one overtook before a tick of the rig's is never applied: then no tick
+    # after its sample held it as the device's command either. How many are overtaken is the
+    # load's (78 of 390 beside two CPU hogs), so it is not bounded.
+    assert starts, out
+    held_late = [int(k) for k in overtaken if np.any(np.isclose(held, u[k], atol=1e-6) & (t >= sampled[k]))]
+    assert not held_late, (held_late, out)
     early = {int(k): (start, sampled[k]) for k, start in starts.items() if start < sampled[k] + 0.0005}
     assert not early, (early, out)
