@@ -7,6 +7,7 @@ import sys
 import pytest
 
 from rip_gym.cli.main import main
+from said import said_lines
 
 A_FILE = "a_file.txt"
 CASES = [
@@ -93,7 +94,7 @@ def test_bad_input_is_one_line_and_exit_2(argv, message, tmp_path, capsys, monke
     before = sorted(p.name for p in tmp_path.iterdir())
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and message in err and "Traceback" not in err, err
+    assert len(said_lines(err)) == 1 and message in err and "Traceback" not in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == before  # no work started, nothing written
 
 
@@ -107,7 +108,7 @@ def test_an_unwritable_place_is_refused(tmp_path, capsys, monkeypatch):
 def test_a_missing_file_named_by_a_policy_argument_is_one_line(tmp_path):
     out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "evaluate", "sac", "--policy-arg",
                           "path=missing.zip", "--seeds", "1"], capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
-    assert out.returncode == 2 and out.stderr.count("\n") == 1 and "missing.zip" in out.stderr
+    assert out.returncode == 2 and len(said_lines(out.stderr)) == 1 and "missing.zip" in out.stderr
 
 
 @pytest.mark.parametrize("flag", ["--version", "-V"])
@@ -128,5 +129,5 @@ def test_identify_checks_every_output_before_it_fits(tmp_path, capsys, monkeypat
     (tmp_path / A_FILE).write_text("not a folder\n")
     assert main(["identify", "runs", "--params-out", "rig.json", "--plot", f"{A_FILE}/fit.png"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"--plot: {A_FILE}/fit.png: {A_FILE} is a file, not a folder" in err
+    assert len(said_lines(err)) == 1 and f"--plot: {A_FILE}/fit.png: {A_FILE} is a file, not a folder" in err
     assert not (tmp_path / "rig.json").exists()

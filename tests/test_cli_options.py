@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from rip_gym.cli.main import commands, main, parser_of
 from rip_gym.envs.make import literal, parse_overrides
+from said import said_lines
 
 
 def _walk(parser, path):
@@ -90,7 +91,7 @@ def test_an_out_that_cannot_be_made_is_refused_before_the_work(path, tmp_path, c
     monkeypatch.chdir(tmp_path)
     assert main([*path, "--out", "/proc/nope/run"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--out: /proc/nope/run: nothing can be made in /proc" in err, err
+    assert len(said_lines(err)) == 1 and "--out: /proc/nope/run: nothing can be made in /proc" in err, err
     assert list(tmp_path.iterdir()) == []
 
 
@@ -118,7 +119,7 @@ def test_a_value_that_only_looks_like_a_literal_is_one_line_and_exit_2(value, tm
     monkeypatch.chdir(tmp_path)
     assert main(["evaluate", "zero", "--env", f"x={value}"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "unknown env keyword(s) ['x']" in err and "Traceback" not in err
+    assert len(said_lines(err)) == 1 and "unknown env keyword(s) ['x']" in err and "Traceback" not in err
 
 
 def _evaluated(tmp_path, capsys, *argv):
@@ -217,7 +218,7 @@ def test_a_merge_that_cannot_be_meant_is_one_line_before_the_work(tmp_path, caps
     pytest.importorskip("nmpc.robust")
     assert main(["compare", "--policies", "nmpc-robust:estimator='washout'", "--out", str(tmp_path / "c")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "'washout' does not take its acceleration_noise" in err
+    assert len(said_lines(err)) == 1 and "'washout' does not take its acceleration_noise" in err
     assert not (tmp_path / "c").exists()
 
 
@@ -252,7 +253,7 @@ def test_a_missing_extra_names_its_install_command(module, make, extra, monkeypa
 def test_an_output_file_where_nothing_can_be_made_is_refused_before_the_work(argv, capsys):
     assert main(argv) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"{argv[-2]}: {argv[-1]}: nothing can be made in /proc" in err, err
+    assert len(said_lines(err)) == 1 and f"{argv[-2]}: {argv[-1]}: nothing can be made in /proc" in err, err
 
 
 def test_an_error_after_parsing_names_the_subsubcommand(capsys):

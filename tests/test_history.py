@@ -16,6 +16,7 @@ from rip_gym.envs.env import RotaryInvertedPendulumEnv
 from rip_gym.envs.make import make_env, parse_randomize, with_randomize
 from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 from rip_gym.policies import trained
+from said import said_lines
 
 ID = rip_gym.ENV_ID
 DRAWN = {"action_delay": [0.004, 0.016], "torque_lag": [0.0, 0.02]}
@@ -167,7 +168,7 @@ def test_bad_randomize_items_are_one_line_naming_what_is_allowed(items, words, c
         parse_randomize(items)
     assert main(["train", "sac", "--steps", "10", "--randomize", *items, "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "rip-gym train: error:" in err
+    assert len(said_lines(err)) == 1 and "rip-gym train: error:" in err
 
 
 def test_randomize_items_parse_to_the_env_keyword():

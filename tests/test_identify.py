@@ -44,6 +44,7 @@ from rip_gym.identification.base import CONVENTION_FIELDS
 from rip_gym.model.params import PRESETS, get_params
 from rip_gym.policies.excite import SIGNALS, ExcitationPolicy
 from rip_gym.policies.registry import make_policy, policy_names, register_policy
+from said import said_lines
 
 if "excite" not in policy_names():  # until the registry names it
     register_policy("excite", "rip_gym.policies.excite:ExcitationPolicy")
@@ -369,7 +370,8 @@ def test_identify_on_the_command_line_names_a_reversed_arm_in_one_line(tmp_path,
     write_csv(dataclasses.replace(good_run, theta1=-good_run.theta1), tmp_path / "run.csv")
     assert main(["identify", str(tmp_path / "run.csv")]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("rip-gym identify: error: θ1 seems to count the other way round") and err.count("\n") == 1
+    lines = said_lines(err)
+    assert len(lines) == 1 and lines[0].startswith("rip-gym identify: error: θ1 seems to count the other way round")
 
 
 # --- params files -----------------------------------------------------------------------

@@ -17,6 +17,7 @@ from rip_gym.evaluation.episodes import run_episode
 from rip_gym.evaluation.evaluate import evaluate, swing_up_time
 from rip_gym.model.params import get_params
 from rip_gym.policies.registry import make_policy
+from said import said_lines
 
 M2_PLUS_10 = "params.m2=0.049214"
 
@@ -177,5 +178,5 @@ def test_evaluate_ilc_takes_params_file_and_a_refusal_lists_what_it_takes(tmp_pa
     assert "cannot read the params file 'missing.json'" in capsys.readouterr().err
     assert main(["evaluate", "ilc", "--policy-arg", "bogus=1"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1
+    assert len(said_lines(err)) == 1
     assert "allowed: path, seed, max_trials, capture, release, verbose, preset, params" in err

@@ -5,6 +5,7 @@ import pytest
 from rip_gym.cli.main import main
 from rip_gym.evaluation import compare as cmp
 from rip_gym.policies.registry import PolicySpec, parse_policy_spec, parse_policy_specs, split_policy_specs
+from said import said_lines
 
 NESTED = "energy:params.m2=0.05:release=0.4"
 CAPTURE = "energy:capture={'angle': 0.3, 'rate': 20.0}"
@@ -69,7 +70,7 @@ def test_compare_command_refuses_a_bad_spec_in_one_line(policies, message, tmp_p
     monkeypatch.chdir(tmp_path)
     assert main(["compare", "--policies", policies, "--out", "out"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and message in err
+    assert len(said_lines(err)) == 1 and message in err
     assert not (tmp_path / "out").exists()
 
 

@@ -14,6 +14,7 @@ import pytest
 
 from rip_gym.rig import protocol as p
 from rip_gym.rig.emulator import REFUSED_BUSY, EmulatorSettings, start_emulator
+from said import said_lines
 
 CONFIG = p.Config(period_us=5000, watchdog_us=50_000, torque_limit=0.4, counts_per_rev=(1024, 1024))
 
@@ -260,5 +261,5 @@ def test_the_command_line_serves_and_a_taken_port_is_one_line(start_rig):
     listen = f"socket://127.0.0.1:{port}"
     out = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", "rig", "emulate", "--listen", listen],
                          capture_output=True, text=True, timeout=60)  # fmt: skip
-    assert out.returncode == 2 and out.stderr.count("\n") == 1
+    assert out.returncode == 2 and len(said_lines(out.stderr)) == 1
     assert f"cannot listen on socket://127.0.0.1:{port}: the port is taken" in out.stderr

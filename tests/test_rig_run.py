@@ -27,6 +27,7 @@ from rip_gym.policies.registry import make_policy, policy_names
 from rip_gym.rig.emulator import start_emulator
 from rip_gym.rig.env import RigEnv
 from rip_gym.rig.protocol import Flag, Message, RigError, encode
+from said import said_lines
 
 
 def _default_sigint():
@@ -117,8 +118,8 @@ def main_of(capsys, *args):
 
 
 def error_lines(err):
-    """stderr's lines but the status line's updates and a learning's progress."""
-    lines = err.replace("\r", "\n").splitlines()
+    """stderr's lines but the status line's updates, a learning's progress and numba's notice."""
+    lines = said_lines(err.replace("\r", "\n"))
     return [line for line in lines if line.strip() and not line.startswith(("t ", "ilc:"))]
 
 
