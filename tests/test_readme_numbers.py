@@ -721,8 +721,10 @@ def test_the_weighted_merit_captures_no_more():
 # --- the robustness leaderboard ---------------------------------------------------------
 
 #: Cells of the published leaderboard run again here: the full suite takes minutes, one
-#: criterion of a controller seconds (21 levels × 3 seeds, as published).
+#: criterion of a controller seconds (21 levels × 3 seeds, as published); nmpc's with its row
+#: told the actuator beside it.
 LEADERBOARD_CELLS = {"energy": ("time-delay",), "nmpc": ("torque-response",), "nmpc-robust": ("time-delay",)}
+LEADERBOARD_TOLD = {"nmpc"}
 
 
 def _leaderboard():
@@ -744,12 +746,12 @@ def _leaderboard():
 def test_robustness_leaderboard_cells(policy):
     from rip_gym.evaluation.robustness import robustness
 
-    published = _leaderboard()[policy]
+    published = _leaderboard()
     criteria = LEADERBOARD_CELLS[policy]
-    board = robustness([policy], criteria, workers=1, out=None, progress=False)
-    (row,) = board["rows"]
-    measured = {c: f"{row[c]:.3f}" for c in criteria}
-    assert measured == {c: published[c] for c in criteria}
+    board = robustness([policy], criteria, workers=1, out=None, progress=False, told=policy in LEADERBOARD_TOLD)
+    measured = {row["policy"]: {c: f"{row[c]:.3f}" for c in criteria} for row in board["rows"]}
+    assert len(measured) == 1 + (policy in LEADERBOARD_TOLD)
+    assert measured == {label: {c: published[label][c] for c in criteria} for label in measured}
 
 
 # --- the README's table of the paper's claims: the measurements of their long forms --------

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rip_gym.evaluation import robustness as rb
-from rip_gym.evaluation.compare import OK, check_scenario
+from rip_gym.evaluation.compare import OK, check_scenario, compare
 from rip_gym.envs.make import make_env
 from rip_gym.sim.simulator import Simulator
 
@@ -373,7 +373,7 @@ def test_every_scenario_of_the_full_suite_builds_an_env():
 @needs_actuator
 def test_the_delay_lag_and_push_criteria_run_and_their_zero_level_counts():
     board = rb.robustness(["energy"], ["torque-response", "time-delay", "perturbations"], levels=2, seeds=[0],
-                          workers=1, out=None, progress=False)  # fmt: skip
+                          workers=1, out=None, progress=False, told=False)  # fmt: skip
     (row,) = board["rows"]
     curves = board["curves"]["energy"]
     # the zero levels are the nominal env, which energy holds; 50 ms of lag and 40 ms of delay fell it
@@ -390,3 +390,51 @@ def test_the_delay_lag_and_push_criteria_run_and_their_zero_level_counts():
     # the pushes of 0.2 N·m act: the same start, another episode
     (pushed,), (nominal,) = tasks["push_peak=0.2"]["episodes"], tasks["nominal"]["episodes"]
     assert pushed["return"] != nominal["return"] and pushed["control_effort"] != nominal["control_effort"]
+
+
+# --- rows told the level's actuator --------------------------------------------------------
+
+
+def test_the_told_rows_are_the_model_based_policies():
+    told = rb.told_specs([*rb.DEFAULT_POLICIES, "nmpc:release=0.4", "energy:actuator={'action_delay': 0.01}"])
+    assert told == {
+        f"{name}+actuator": f"{name}:actuator=env"
+        for name in ("energy", "lqr", "nmpc", "nmpc-alone", "nmpc-robust", "ilc", "nmpc:release=0.4")
+    }  # sac and ppo take no actuator; a policy told one already keeps it
+
+
+def test_a_told_row_runs_the_levels_with_an_actuator_and_holds_where_the_blind_falls():
+    # time-delay at 0, 20 and 40 ms: blind energy falls at 20 ms, told it holds there
+    # (benchmark_told: 20 of 20 seeds told, 0 of 20 blind); torque noise has no actuator
+    board = rb.robustness(["energy", "zero"], ["time-delay", "torque-noise"], levels=3, seeds=[0], workers=1,
+                          out=None, progress=False)  # fmt: skip
+    assert [r["policy"] for r in board["rows"]] == ["energy", "energy+actuator", "zero"]
+    assert board["settings"]["told"] == ["energy+actuator"]
+    told_tasks = {r["scenario"]: r for r in board["results"] if r["policy"] == "energy+actuator"}
+    assert {name: task["env"] for name, task in told_tasks.items()} == {
+        "action_delay=0.02": {"action_delay": 0.02}, "action_delay=0.04": {"action_delay": 0.04}
+    }  # fmt: skip
+    curves = board["curves"]
+    assert curves["energy"]["time-delay"]["action_delay"][:2] == [1.0, 0.0]
+    assert curves["energy+actuator"]["time-delay"]["action_delay"][:2] == [1.0, 1.0]
+    # where the level has no actuator, told is the blind policy, bit for bit: the blind's cells
+    assert curves["energy+actuator"]["torque-noise"] == curves["energy"]["torque-noise"]
+    rows = {r["policy"]: r for r in board["rows"]}
+    assert rows["energy+actuator"]["torque-noise"] == rows["energy"]["torque-noise"]
+    assert rows["energy+actuator"]["time-delay"] > rows["energy"]["time-delay"]
+
+
+def test_told_an_all_zero_actuator_a_policy_runs_the_blind_episode_bit_for_bit():
+    nominal = {"nominal": {}}
+    blind, told = ([{k: v for k, v in episode.items() if not k.startswith("compute_")}  # the clock's
+                    for episode in compare([spec], nominal, [0, 1], workers=1, out=None, progress=False)[0]["episodes"]]
+                   for spec in ("nmpc", "nmpc:actuator=env"))  # fmt: skip
+    assert blind == told and blind[0]["swung_up"]
+
+
+def test_no_told_rows_without_a_level_that_has_an_actuator_or_when_asked():
+    for criterion, told in (("torque-noise", True), ("time-delay", False)):
+        board = rb.robustness(["energy"], [criterion], levels=2, seeds=[0], workers=1, out=None, progress=False,
+                              told=told)  # fmt: skip
+        assert [r["policy"] for r in board["rows"]] == ["energy"] and board["settings"]["told"] == []
+        assert {r["policy"] for r in board["results"]} == {"energy"}

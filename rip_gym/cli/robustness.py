@@ -78,6 +78,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help=f"{POLICY_SPECS_HELP} (default: {','.join(DEFAULT_POLICIES)})",
     )  # fmt: skip
     parser.add_argument(
+        "--no-told", action="store_true",
+        help="no rows told the level's actuator: by default each model-based policy also has one "
+        "(nmpc+actuator: actuator='env', run on the levels with a delay or a lag)",
+    )  # fmt: skip
+    parser.add_argument(
         "--criteria",
         type=_criteria,
         metavar="A,B,...",
@@ -138,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
             args.success or PROTOCOL_SUCCESS[args.protocol], workers=args.workers, out=out,
             progress=False if args.no_progress else None, fresh=args.fresh, backend=args.backend,
             address=args.address, env=parse_env_overrides(args.env), protocol=args.protocol,
-            max_repetitions=QUICK_DFKI_RUNS if dfki and args.quick else None,
+            max_repetitions=QUICK_DFKI_RUNS if dfki and args.quick else None, told=not args.no_told,
         )  # fmt: skip
     except KeyboardInterrupt:
         return interrupted("robustness", out)

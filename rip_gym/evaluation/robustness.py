@@ -21,6 +21,10 @@ velocity noise on the true state and random perturbations. Success is
 ``"held"``, rip-gym's swung up and held to the end ([`rip_gym.evaluation.evaluate`][]),
 or ``"final"``, DFKI's rule on the final state alone ([`final_success`][rip_gym.evaluation.robustness.final_success]).
 
+Each model-based policy also has a row told the level's actuator (`told_specs`,
+``nmpc+actuator``: ``actuator="env"``), run on the levels with a delay or a lag; its other
+cells are its blind row's, which a policy told an all-zero actuator is, bit for bit.
+
 The compute budget is measured, not simulated: its levels are budgets, fractions of
 dt, and a level counts when the policy's 99th-percentile step time, measured on the
 nominal env one episode at a time (as a real-time controller runs) in this process after
@@ -63,7 +67,8 @@ from rip_gym.evaluation.compare import (
 from rip_gym.model.angles import wrap
 from rip_gym.model.elementary import exp, log
 from rip_gym.model.params import get_params
-from rip_gym.policies.registry import parse_policy_specs
+from rip_gym.model.actuator import ACTUATOR_KEYS
+from rip_gym.policies.registry import check_policy_arguments, parse_policy_specs
 from rip_gym.sim.sensors import DEFAULT_WASHOUT_CUTOFF
 
 __all__ = [
@@ -104,6 +109,7 @@ __all__ = [
     "plan",
     "robustness",
     "scores",
+    "told_specs",
     "write_figures",
     "write_leaderboard",
 ]
@@ -117,6 +123,11 @@ QUICK_DFKI_RUNS = 10
 #: The shipped controllers (``excite``, ``zero``, ``td3`` without a shipped model and the
 #: older ``nmpc-alone-washout`` are left out; name them in ``policies`` to add them).
 DEFAULT_POLICIES = ("energy", "lqr", "nmpc", "nmpc-alone", "nmpc-robust", "ilc", "sac", "ppo")
+#: The end of the label of a row told the level's actuator (``actuator="env"``): ``nmpc+actuator``.
+TOLD_SUFFIX = "+actuator"
+#: The env keywords that give a level an actuator to tell (a level without them gives an
+#: all-zero one: the told policy is the blind one, bit for bit, and its cells are the blind's).
+_ACTUATING = (*ACTUATOR_KEYS, "actuator", "randomize")
 #: Levels of each sweep, as DFKI's N_var; ``--quick`` takes 5 (a subset of the 21).
 LEVELS, QUICK_LEVELS = 21, 5
 #: Repetitions (reset seeds 0 … 2) of every level; ``--quick`` takes 1.
@@ -520,6 +531,27 @@ def _fits(timing: Mapping[str, Any] | None, budget: float) -> list[bool] | None:
 # --- the suite ---------------------------------------------------------------------------
 
 
+def told_specs(policies: Sequence[str]) -> dict[str, str]:
+    """The told rows of `policies`: ``{label: spec}`` for each policy whose entry point takes
+    ``actuator`` and that is not told one already, the spec told the env's own
+    (``{"nmpc+actuator": "nmpc:actuator=env"}``), in the order of `policies`."""
+    told = {}
+    for spec in parse_policy_specs(policies):
+        if "actuator" in spec.kwargs:
+            continue
+        try:
+            check_policy_arguments(spec.name, {**spec.kwargs, "actuator": "env"})
+        except (ValueError, ImportError):  # not a model-based policy, or not installed here
+            continue
+        told[spec.text + TOLD_SUFFIX] = f"{spec.text}:actuator=env"
+    return told
+
+
+def _actuating(kwargs: Mapping[str, Any]) -> bool:
+    """Whether a level's env keywords give it an actuator to tell."""
+    return any(kwargs.get(key) for key in _ACTUATING)
+
+
 def robustness(
     policies: Sequence[str] = DEFAULT_POLICIES,
     criteria: Sequence[str] | None = None,
@@ -535,8 +567,14 @@ def robustness(
     env: Mapping[str, Any] | None = None,
     protocol: str = "rip-gym",
     max_repetitions: int | None = None,
+    told: bool = True,
 ) -> dict[str, Any]:
     """Run the suite: every policy at every level of every criterion, over the same seeds.
+
+    Each model-based policy also has a row told the level's actuator (`told_specs`:
+    ``nmpc+actuator``, ``actuator="env"``) beside its blind one: it runs the levels that have an
+    actuator (a delay, a lag), and its other cells are the blind row's, which it is bit for bit
+    there (told an all-zero actuator, a policy is the untold one).
 
     Parameters
     ----------
@@ -563,6 +601,8 @@ def robustness(
     max_repetitions : int or None
         At most this many runs a level of a criterion with its own repetitions (a quick
         run of DFKI's); None: theirs.
+    told : bool
+        Whether to add the told rows (none where no chosen level has an actuator).
 
     Returns
     -------
@@ -596,14 +636,22 @@ def robustness(
         check_scenario(name, kwargs)
     cells = [dataclasses.replace(c, repetitions=len(_runs(c, seeds, max_repetitions))) if c.repetitions else c
              for c in cells]  # fmt: skip
+    told_rows = told_specs(policies) if told and any(map(_actuating, scenarios.values())) else {}
     results = []
     for runs, group in _by_runs(cells, scenarios, seeds, max_repetitions).items():
         results += compare(policies, group, list(runs), workers, out, progress, fresh, backend=backend,
                            address=address)  # fmt: skip
+        acting = {name: kwargs for name, kwargs in group.items() if _actuating(kwargs)}
+        if told_rows and acting:
+            label = {spec: label for label, spec in told_rows.items()}
+            results += [{**r, "policy": label[r["policy"]]} for r in compare(
+                list(told_rows.values()), acting, list(runs), workers, out, progress, fresh, backend=backend,
+                address=address)]  # fmt: skip
     timings = _timings(policies, seeds, progress, env or {}) if any(c.measured for c in chosen) else []
-    board = _board(chosen, levels, cells, results, timings, success)
+    blind = {label: label.removesuffix(TOLD_SUFFIX) for label in told_rows}
+    board = _board(chosen, levels, cells, results, timings, success, blind)
     board["settings"].update(
-        seeds=list(seeds), policies=list(policies), env=dict(env or {}), protocol=protocol
+        seeds=list(seeds), policies=list(policies), env=dict(env or {}), protocol=protocol, told=list(told_rows)
     )
     return board
 
@@ -651,11 +699,19 @@ def _board(
     results: Sequence[Mapping[str, Any]],
     timings: Sequence[Mapping[str, Any]],
     success: str,
+    blind: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
-    """The leaderboard of [`robustness`][rip_gym.evaluation.robustness.robustness] from the tasks' results."""
+    """The leaderboard of [`robustness`][rip_gym.evaluation.robustness.robustness] from the tasks' results; a told row
+    (`blind`: its label → the blind row's) takes the blind row's task where it ran none."""
+    blind = blind or {}
     by_task = {(r["policy"], r["scenario"]): r for r in results}
+    for label, of in blind.items():
+        by_task.update({(label, s): r for (p, s), r in list(by_task.items()) if p == of and (label, s) not in by_task})
     timing = {r["policy"]: r for r in timings}
-    labels = list(dict.fromkeys(r["policy"] for r in [*results, *timings]))
+    timing.update({label: timing[of] for label, of in blind.items() if of in timing})
+    told_of = {of: label for label, of in blind.items()}
+    labels = [row for p in dict.fromkeys(r["policy"] for r in [*results, *timings]) if p not in blind
+              for row in (p, told_of.get(p)) if row is not None]  # fmt: skip
     counted = [c.name for c in chosen if not c.measured]
     majority = {c.name: c.majority for c in chosen}
     rows, curves = [], {}
@@ -865,12 +921,15 @@ def _curves_figure(board: Mapping[str, Any]) -> Any:
     labels = list(board["curves"])
     shifts = {label: (k - (len(labels) - 1) / 2) * CURVE_SPREAD for k, label in enumerate(labels)}
     margin = 5 + CURVE_SPREAD * len(labels) / 2
+    # a told row in its blind row's colour, dashed, with its own marker
+    blind = list(dict.fromkeys(label.removesuffix(TOLD_SUFFIX) for label in labels))
+    colours = {label: f"C{blind.index(label.removesuffix(TOLD_SUFFIX)) % 10}" for label in labels}
     for ax, (criterion, sweep) in zip(axes, panels):
         for k, label in enumerate(labels):
             rates = board["curves"][label][criterion["name"]][sweep["name"]]
             shifted = [math.nan if v is None else 100 * v + shifts[label] for v in rates]
-            ax.plot(sweep["levels"], shifted, marker=_MARKERS[k % len(_MARKERS)], markersize=3.5,
-                    linewidth=1.0, label=label)  # fmt: skip
+            ax.plot(sweep["levels"], shifted, marker=_MARKERS[k % len(_MARKERS)], markersize=3.5, linewidth=1.0,
+                    color=colours[label], linestyle="--" if label.endswith(TOLD_SUFFIX) else "-", label=label)  # fmt: skip
         if sweep["geometric"]:
             ax.set_xscale("log")
             # labels at the decades only: within one decade, the minor ones overlap
