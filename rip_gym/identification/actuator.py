@@ -38,10 +38,10 @@ from rip_gym.sim.actuator import (
     I_DELAY,
     I_RING,
     PUSH_DRAWS,
-    _commands_k,
-    _lagged_k,
     actuate_k,
     actuator_config,
+    commands_k,
+    lagged_k,
     reset_actuator_k,
 )
 
@@ -134,9 +134,9 @@ def _applied_k(u, f, n, dt, lag, mean):
     switch = f[F_FRACTION] * dt
     for j in range(u.shape[0]):
         lag[j] = a[A_LAG]
-        early, late = _commands_k(a, u[j], j, n)
-        first = _lagged_k(a, early, switch, f[F_LAG]) * switch
-        mean[j] = (first + _lagged_k(a, late, dt - switch, f[F_LAG]) * (dt - switch)) / dt
+        early, late = commands_k(a, u[j], j, n)
+        first = lagged_k(a, early, switch, f[F_LAG]) * switch
+        mean[j] = (first + lagged_k(a, late, dt - switch, f[F_LAG]) * (dt - switch)) / dt
 
 
 def applied_torque(u: np.ndarray, dt: float, delay: float, lag: float) -> tuple[np.ndarray, np.ndarray]:

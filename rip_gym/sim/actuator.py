@@ -76,9 +76,11 @@ __all__ = [
     "actuator_slots",
     "check_perturbations",
     "check_range",
+    "commands_k",
     "episode_actuator",
     "check_pushes",
     "draw_perturbations",
+    "lagged_k",
     "push_chance",
     "reset_actuator_k",
 ]
@@ -352,8 +354,9 @@ def reset_actuator_k(a, f, n):
 
 
 @numba.njit(cache=True, inline="always")
-def _commands_k(a, u, count, n):
-    """(early, late): the commands applied before and after the period's switch."""
+def commands_k(a, u, count, n):
+    """(early, late): the commands applied before and after the period's switch, with `u` the
+    command of period `count` written into the ring of actuator row `a` (`n`: its integers)."""
     m = int(a[A_DELAY])
     if m < 0:
         return u, u
@@ -364,7 +367,7 @@ def _commands_k(a, u, count, n):
 
 
 @numba.njit(cache=True, inline="always")
-def _lagged_k(a, command, length, tau):
+def lagged_k(a, command, length, tau):
     """The actuator's mean torque over a piece of `length` s, its state moved to the end."""
     mean, a[A_LAG] = lag_piece_k(a[A_LAG], command, length, tau)
     return mean
@@ -396,7 +399,7 @@ def _push_k(a, t):
 @numba.njit(cache=True, inline="always")
 def _piece_k(k, x, command, bias, noise, a, start, length, tmp):
     """Advance x over one piece of a substep; returns the actuator's impulse over it (N·m·s)."""
-    torque = _lagged_k(a, command, length, a[A_TAU])
+    torque = lagged_k(a, command, length, a[A_TAU])
     push = _push_k(a, start + 0.5 * length)
     arm = push if a[A_PUSH_JOINT] == 0.0 else 0.0
     pendulum = push - arm
@@ -459,7 +462,7 @@ def actuate_k(k, x, u, bias, noise, a, f, n, draws, dt, substeps, count, tmp):
     """
     if n[I_CHAIN]:
         return _applied_chain_k(k, x, u, bias, noise, a, f, n, dt, substeps, count, tmp)
-    early, late = _commands_k(a, u, count, n)
+    early, late = commands_k(a, u, count, n)
     if n[I_PUSHES]:
         _begin_push_k(a, draws, f, n, count * dt)
     a[A_PUSH1] = a[A_PUSH2] = 0.0
