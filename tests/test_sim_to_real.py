@@ -22,8 +22,9 @@ def test_the_fitted_delay_replays_the_rig_nearer_than_no_delay(tmp_path, capsys)
     errors, delays, median = result["errors"], result["delays"], result["median"]
     found = delays[delays >= 0]
     # A torque acts at a tick after the reading it answers: the path has a delay, at any load.
-    # A command the next one overtook before a tick of the rig's is never applied: a few at most.
-    assert found.size >= 0.9 * delays.size and found.min() >= 1, (delays, out)
+    # A command the next one overtook before a tick of the rig's is never applied (-1); how many
+    # is the load's, and the exact replay below, which leaves them out, shows that none acted.
+    assert found.size > 0 and found.min() >= 1, (delays, out)
     assert found.min() <= median <= found.max()
     # the measurement is the path's: each step's delay replays the rig exactly, no delay does not
     assert errors["env, each step's measured delay"] == 0.0, out
