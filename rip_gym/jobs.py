@@ -26,6 +26,7 @@ import os
 import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 from tqdm import tqdm
@@ -33,7 +34,7 @@ from tqdm import tqdm
 from rip_gym.extras import missing_extra
 from rip_gym.signals import interrupts_held, sigterm_as_interrupt, worker_process
 
-__all__ = ["BACKENDS", "LOCAL_RAY_CONFIG", "run_jobs"]
+__all__ = ["BACKENDS", "BROKEN_POOL", "LOCAL_RAY_CONFIG", "run_jobs"]
 
 BACKENDS = ("local", "ray")
 
@@ -70,6 +71,8 @@ def run_jobs(
         For an unknown backend, ``workers < 1``, or an `address` without Ray.
     ImportError
         For ``backend="ray"`` without Ray installed (the message names the extra).
+    RuntimeError
+        If a local worker dies (`BROKEN_POOL` says the likely reasons).
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; allowed: {list(BACKENDS)}")
@@ -89,6 +92,15 @@ def run_jobs(
             yield from _on_pool(job, arguments, workers, setup, setup_args)
 
 
+#: Why a worker died, as far as this process can tell: a spawned worker imports the main
+#: module, and a script that runs its jobs at import starts them again in each worker.
+BROKEN_POOL = (
+    "a worker process died before its job finished; a script that runs jobs on workers > 1 must "
+    "start them under `if __name__ == \"__main__\":` (each worker imports the main module), "
+    "else the worker ran out of memory or was killed (workers=1 runs the jobs in this process)"
+)
+
+
 def _on_pool(job: Callable[..., Any], arguments: Sequence[tuple[Any, ...]], workers: int,
              setup: Callable[..., None] | None, setup_args: tuple[Any, ...]) -> Iterator[tuple[int, Any]]:  # fmt: skip
     pool = ProcessPoolExecutor(
@@ -102,6 +114,9 @@ def _on_pool(job: Callable[..., Any], arguments: Sequence[tuple[Any, ...]], work
             futures = {pool.submit(job, *args): i for i, args in enumerate(arguments)}
         for future in as_completed(futures):
             yield futures[future], future.result()
+    except BrokenProcessPool:
+        _stop(pool)
+        raise RuntimeError(BROKEN_POOL) from None
     except BaseException:  # Ctrl-C, SIGTERM, a consumer that stops: no job is worth waiting for
         _stop(pool)
         raise
