@@ -184,3 +184,27 @@ def test_the_ilc_hybrids_balancer_is_told_and_batches_are_the_single_envs():
 
     for a, b in zip(run_vector(make, TOLD, 3, 5, 200), run_singles(make, TOLD, 3, 5, 200)):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("actuator", [
+    {"action_delay": 0.003, "torque_lag": 0.02},  # a fraction of a period, through a lag
+    {"action_delay": 0.012, "torque_lag": 0.02, "sensor_delay": 0.01},
+    {"action_delay": 0.01},
+    {"torque_lag": 0.03},
+])  # fmt: skip
+def test_an_estimator_beside_a_told_policy_is_given_the_torque_the_plant_holds(actuator):
+    # the truth: the env's info["torque"], the mean torque its actuator applied over the step;
+    # the estimate is sensor_delay old, so the torque it is given is that of as many steps back
+    env = make_env(**actuator)
+    policy = make_policy("nmpc-robust", env, actuator="env")
+    given, applied = [], []
+    tell = policy.estimator.applied
+    policy.estimator.applied = lambda torques: (given.append(float(torques[0])), tell(torques))
+    obs, _ = env.reset(seed=0)
+    for k in range(200):
+        obs, *_, info = env.step(policy.predict(obs, episode_start=np.array([k == 0]))[0])
+        applied.append(float(info["torque"]))
+    back = round(actuator.get("sensor_delay", 0.0) / env.unwrapped.dt)
+    assert given[:back] == [0.0] * back
+    np.testing.assert_allclose(given[back:], applied[: len(applied) - back], rtol=0.0, atol=1e-12)
+    assert max(np.abs(applied)) > 0.1  # the swing-up's torques, not a still pendulum's

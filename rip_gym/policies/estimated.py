@@ -27,6 +27,7 @@ import gymnasium as gym
 import numpy as np
 
 from rip_gym.estimation import Estimator, make_estimator
+from rip_gym.model.prediction import told_applied_batch_k, told_push_batch_k, told_rows
 from rip_gym.policies.base import BatchPolicy
 
 __all__ = ["COMPENSATE", "EstimatedPolicy", "estimator_of", "with_estimator"]
@@ -106,13 +107,29 @@ class EstimatedPolicy(BatchPolicy):
     def _allocate(self, n: int) -> None:
         super()._allocate(n)
         self.estimates = np.zeros((n, 4))
+        told = self.policy._told
+        self._sent = None if told is None else told_rows(told[2], n)
 
     def _compute(self, states: np.ndarray, starts: np.ndarray, torques: np.ndarray) -> None:
         self.estimates = self.estimator.estimate(states, starts)
         torques[:] = self.policy.act_batch(self.estimates, starts)
         if self.compensate:
             torques -= self.estimator.disturbance
-        self.estimator.applied(self.actions(torques).astype(np.float64) * self.torque_limit)
+        self.estimator.applied(self._held(torques, starts))
+
+    def _held(self, torques: np.ndarray, starts: np.ndarray) -> np.ndarray:
+        """The torque (N·m) the plant holds over the estimator's next period: the one sent, as
+        the env applies it, or, for a policy told its actuator, what the commands sent so far
+        make of it then (its delay and lag; the estimate is `sensor_delay` old)."""
+        if self._sent is None:
+            return self.actions(torques).astype(np.float64) * self.torque_limit
+        _, tc, ti = self.policy._told
+        for row in self._sent:
+            row[starts] = 0
+        told_push_batch_k(tc, ti, self._sent, torques)
+        held = np.empty(len(torques))
+        told_applied_batch_k(tc, ti, self._sent, held)
+        return held
 
     def __getattr__(self, name: str) -> Any:
         # the wrapped policy's diagnostics (last_solve_info, mode, ...) read through
