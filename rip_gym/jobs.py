@@ -114,11 +114,10 @@ def _on_pool(job: Callable[..., Any], arguments: Sequence[tuple[Any, ...]], work
             futures = {pool.submit(job, *args): i for i, args in enumerate(arguments)}
         for future in as_completed(futures):
             yield futures[future], future.result()
-    except BrokenProcessPool:
+    except BaseException as err:  # Ctrl-C, SIGTERM, a consumer that stops: no job is worth waiting for
         _stop(pool)
-        raise RuntimeError(BROKEN_POOL) from None
-    except BaseException:  # Ctrl-C, SIGTERM, a consumer that stops: no job is worth waiting for
-        _stop(pool)
+        if isinstance(err, BrokenProcessPool):
+            raise RuntimeError(BROKEN_POOL) from None
         raise
     pool.shutdown()
 

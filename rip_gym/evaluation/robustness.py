@@ -637,14 +637,14 @@ def robustness(
     cells = [dataclasses.replace(c, repetitions=len(_runs(c, seeds, max_repetitions))) if c.repetitions else c
              for c in cells]  # fmt: skip
     told_rows = told_specs(policies) if told and any(map(_actuating, scenarios.values())) else {}
+    label_of = {spec: label for label, spec in told_rows.items()}
     results = []
     for runs, group in _by_runs(cells, scenarios, seeds, max_repetitions).items():
         results += compare(policies, group, list(runs), workers, out, progress, fresh, backend=backend,
                            address=address)  # fmt: skip
         acting = {name: kwargs for name, kwargs in group.items() if _actuating(kwargs)}
         if told_rows and acting:
-            label = {spec: label for label, spec in told_rows.items()}
-            results += [{**r, "policy": label[r["policy"]]} for r in compare(
+            results += [{**r, "policy": label_of[r["policy"]]} for r in compare(
                 list(told_rows.values()), acting, list(runs), workers, out, progress, fresh, backend=backend,
                 address=address)]  # fmt: skip
     timings = _timings(policies, seeds, progress, env or {}) if any(c.measured for c in chosen) else []

@@ -128,16 +128,11 @@ def _command_k(hist, j, ring):
 @numba.njit(cache=True)
 def _advance_k(tc, ti, rows, i):
     """Bring env i's lag state up to the instant of its estimate, t_{k−s} (t_0 until then)."""
-    _advance_to_k(tc, ti, rows, i, max(rows[1][i] - ti[1], 0))
-
-
-@numba.njit(cache=True)
-def _advance_to_k(tc, ti, rows, i, start):
-    """Bring env i's lag state up to the start of period `start`."""
     hist, counts, ats, lags = rows
     m, ring = ti[0], ti[3]
     dt, switch, tau = tc[0], tc[1] * tc[0], tc[2]
     h = dt / ti[2]
+    start = max(counts[i] - ti[1], 0)
     none = np.empty(0)
     while ats[i] < start:
         j = ats[i]
@@ -204,9 +199,11 @@ def told_push_batch_k(tc, ti, rows, torques):
 @numba.njit(cache=True, nogil=True)
 def told_applied_batch_k(tc, ti, rows, out):
     """out[i]: the mean torque (N·m) env i's plant holds over the period that starts at its
-    estimate's instant, t_{k−s} to t_{k−s+1}, from the commands kept so far (this sample's
-    pushed): what an estimator's model of the plant is to be given (0 before the first)."""
-    hist, counts, ats, lags = rows
+    estimate's instant, t_{k−s} to t_{k−s+1}, from the commands kept so far: what an
+    estimator's model of the plant is to be given (0 before the first). Called once after
+    each push, it carries each row's lag state to that period's end (by the next sample the
+    period's early command has left the ring)."""
+    hist, counts, _, lags = rows
     m, ring = ti[0], ti[3]
     dt, switch, tau = tc[0], tc[1] * tc[0], tc[2]
     for i in range(out.shape[0]):
@@ -214,13 +211,10 @@ def told_applied_batch_k(tc, ti, rows, out):
         if j < 0:  # the estimate is still of the start: nothing has acted
             out[i] = 0.0
             continue
-        _advance_to_k(tc, ti, rows, i, j)
         early, late = _command_k(hist[i], j - m - 1, ring), _command_k(hist[i], j - m, ring)
         first, lag = lag_piece_k(lags[i], early, switch, tau)
-        rest, lag = lag_piece_k(lag, late, dt - switch, tau)
+        rest, lags[i] = lag_piece_k(lag, late, dt - switch, tau)
         out[i] = (first * switch + rest * (dt - switch)) / dt
-        # on to the period's end now: by the next sample its early command has left the ring
-        lags[i], ats[i] = lag, j + 1
 
 
 def told_config(
