@@ -7,6 +7,7 @@ import argparse
 from rip_gym.cli.options import OneLineParser, add_examples, add_key_values, integer, output_file, real
 from rip_gym.envs.make import parse_env_overrides
 from rip_gym.rig.emulator import EmulatorSettings, listen_address, serve
+from rip_gym.rig.reality import PROFILES
 
 __all__ = ["configure"]
 
@@ -55,6 +56,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
     emulate.add_argument("--corrupt", type=_rate, default=0.0, help="rate of STATEs sent with a bit flipped")
     emulate.add_argument("--watchdog-ms", type=real(0.0), default=50.0,
                          help="torque 0 after this long without a COMMAND; a CONFIG sets another")
+    emulate.add_argument("--reality", choices=list(PROFILES), metavar="NAME",
+                         help="a reality profile, hidden from the host: what the plant has that the env's model "
+                         f"lacks ({', '.join(PROFILES)}; see rip_gym.rig.reality)")
     emulate.add_argument("--log", metavar="CSV", type=output_file,
                          help="log of every tick, written when it stops (a place it cannot write is refused at the start)")
     add_examples(emulate, *EXAMPLES)
@@ -66,6 +70,6 @@ def emulate_rig(args: argparse.Namespace) -> int:
     settings = EmulatorSettings(
         listen=args.listen, env=parse_env_overrides(args.env), seed=args.seed, latency=args.latency_ms * 1e-3,
         jitter=args.jitter_ms * 1e-3, drop=args.drop, corrupt=args.corrupt, watchdog_ms=args.watchdog_ms,
-        log=None if args.log is None else str(args.log),
+        log=None if args.log is None else str(args.log), reality=args.reality,
     )  # fmt: skip
     return serve(settings)

@@ -26,11 +26,18 @@ no frame is dropped with a line saying why; the emulator then serves the next on
 listens on loopback unless told another address. A disconnected host leaves the torque as
 it was, as a serial cable does: the watchdog is what stops it.
 
+A reality profile (``reality=NAME``, [`rip_gym.rig.reality`][]) gives the plant what the
+env's model lacks (parameters off, a cable, breakaway friction, a voltage-driven motor) and
+the link its latency and jitter, on top of the settings' own; the host is told none of it.
+
 The log (``log=PATH``, CSV, written atomically when the emulator starts, its header only, so that
-a place it cannot write is refused then, and when it stops): one row a tick, with
-the device's clock: ``t`` (s), ``torque`` (applied, N·m), ``command`` (the last one received),
-``counts1``, ``counts2``, the true ``theta1``, ``theta2`` (rad), ``flags`` and ``lateness``
-(s, how late the tick ran).
+a place it cannot write is refused then, and when it stops): with a profile, a first line
+``# reality: JSON`` of its values ([`log_header`][rip_gym.rig.emulator.log_header]); then one
+row a tick, with the device's clock: ``t`` (s), ``torque`` (applied, N·m: the device's
+saturated command), ``command`` (the last one received), ``counts1``, ``counts2``, the true
+``theta1``, ``theta2`` (rad), ``flags``, ``lateness`` (s, how late the tick ran) and
+``arm_torque`` (N·m, all the plant's arm got over the tick: ``torque`` but for a profile's
+motor, cable and breakaway friction).
 
 [`start_emulator`][rip_gym.rig.emulator.start_emulator] runs one in a subprocess and returns its address and a handle to stop it.
 """
@@ -39,6 +46,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import inspect
 import json
 import math
 import os
@@ -57,9 +65,11 @@ import numpy as np
 
 from rip_gym.checks import real
 from rip_gym.files import atomic_open
+from rip_gym.model.params import get_params
 from rip_gym.rig import protocol as p
+from rip_gym.rig.reality import Reality, get_reality
 from rip_gym.sim.sensors import encoder_count
-from rip_gym.sim.simulator import W_READING1, W_READING2, W_THETA1, W_THETA2, Simulator, check_settings
+from rip_gym.sim.simulator import W_DTHETA1, W_READING1, W_READING2, W_THETA1, W_THETA2, Simulator, check_settings
 
 __all__ = [
     "GARBAGE_LIMIT",
@@ -67,6 +77,7 @@ __all__ = [
     "Emulator",
     "EmulatorSettings",
     "RunningEmulator",
+    "log_header",
     "read_log",
     "serve",
     "start_emulator",
@@ -74,7 +85,12 @@ __all__ = [
 
 #: Bytes in a row that make no frame after which a connection is dropped.
 GARBAGE_LIMIT = 256
-LOG_COLUMNS = ("t", "torque", "command", "counts1", "counts2", "theta1", "theta2", "flags", "lateness")
+LOG_COLUMNS = ("t", "torque", "command", "counts1", "counts2", "theta1", "theta2", "flags", "lateness", "arm_torque")
+#: The log's first line, with a reality profile: this, then the profile's values as JSON.
+REALITY_LINE = "# reality: "
+#: The plant's torque limit (N·m) under a profile that adds torques: the device's limit
+#: saturates the command; the cable's and the friction's torques are not the motor's.
+PLANT_LIMIT = 100.0
 #: The plant's settings the emulator changes from the env's: a board samples faster than the host.
 PLANT_DEFAULTS = {"dt": 0.001, "substeps": 1}
 #: Seconds a refused connection is kept for its peer to read why, once told.
@@ -113,6 +129,8 @@ class EmulatorSettings:
     version : int
         The protocol version it speaks (another than `rip_gym.rig.protocol.VERSION`
         emulates an old firmware, for tests).
+    reality : str or None
+        A profile of [`rip_gym.rig.reality.PROFILES`][] (None: the env's model itself).
     """
 
     listen: str = "socket://127.0.0.1:0"
@@ -125,9 +143,13 @@ class EmulatorSettings:
     watchdog_ms: float = 50.0
     log: str | None = None
     version: int = p.VERSION
+    reality: str | None = None
 
     def __post_init__(self) -> None:
         listen_address(self.listen)
+        if self.reality is not None and not isinstance(self.reality, str):
+            raise ValueError(f"reality must be None or a profile's name, got {self.reality!r}")
+        get_reality(self.reality)
         real("seed", self.seed, 0, integer=True)
         for name in ("latency", "jitter", "watchdog_ms"):
             real(name, getattr(self, name), 0.0)
@@ -151,8 +173,9 @@ def listen_address(url: str) -> tuple[str, int]:
     return parts.hostname, port
 
 
-def plant(env: Mapping[str, Any]) -> Simulator:
-    """The emulated plant of the env's keywords `env` (`PLANT_DEFAULTS` beneath them).
+def plant(env: Mapping[str, Any], reality: Reality | None = None) -> Simulator:
+    """The emulated plant of the env's keywords `env` (`PLANT_DEFAULTS` beneath them), its
+    parameters those of `reality` if given, its torque limit `PLANT_LIMIT` if the profile adds torques.
 
     Raises
     ------
@@ -161,7 +184,12 @@ def plant(env: Mapping[str, Any]) -> Simulator:
         counts): a board reports integers.
     """
     check_settings(env)
-    sim = Simulator(1, **{**PLANT_DEFAULTS, **env})
+    settings = {**PLANT_DEFAULTS, **env}
+    if reality is not None:
+        settings["params"] = reality.plant_params(get_params(env.get("params"))).as_dict()
+        if reality.torques:
+            settings["torque_limit"] = PLANT_LIMIT
+    sim = Simulator(1, **settings)
     if 0 in sim.encoder_counts:
         raise ValueError("the emulated rig reports integer counts: encoder_counts must be integers, not None")
     return sim
@@ -173,7 +201,8 @@ class Emulator:
 
     def __init__(self, settings: EmulatorSettings) -> None:
         self.settings = settings
-        self.sim = plant(settings.env)
+        self.reality = get_reality(settings.reality)
+        self.sim = plant(settings.env, self.reality)
         self.rng = np.random.default_rng(settings.seed)
         self.sim.reset_rig(0, self.rng, (0.0, -math.pi / 2, 0.0, 0.0))  # hanging at rest
         # The first step loads the compiled kernel (tens of ms): a copy takes it before the clock starts.
@@ -183,7 +212,11 @@ class Emulator:
         self.sample = (0, (0, 0))  # device µs and counts of the last tick
         self.command, self.last_command, self.torque = 0.0, -math.inf, 0.0
         self.watchdog, self.period = settings.watchdog_ms * 1e-3, 0.0
-        self.limit = self.sim.torque_limit
+        #: The device's own limit: the env's, which a profile's plant may not share.
+        default = inspect.signature(Simulator).parameters["torque_limit"].default
+        self.device_limit = float(settings.env.get("torque_limit", default))
+        self.limit = self.device_limit
+        self.current = 0.0  # a profile's motor's (A)
         self.latched = p.Flag(0)  # WATCHDOG and LIMIT: what holds now
         self.events = p.Flag(0)  # LATE, CRC and REFUSED: since the last STATE
         self.sent = 0
@@ -217,9 +250,20 @@ class Emulator:
             # only a torque back towards the limit passes: the arm must not be stuck beyond it
             torque = torque if torque * theta1 < 0.0 else 0.0
         self.torque = torque
+        arm = self._arm_torque(torque, w[W_THETA1], w[W_DTHETA1])
         self.rows.append((t, self.torque, self.command, *self.sample[1], w[W_THETA1], w[W_THETA2],
-                          int(self.latched), lateness))  # fmt: skip
-        self.sim.step(np.array([self.torque / self.sim.torque_limit]), [self.rng])
+                          int(self.latched), lateness, arm))  # fmt: skip
+        self.sim.step(np.array([arm / self.sim.torque_limit]), [self.rng])
+
+    def _arm_torque(self, torque: float, theta1: float, speed: float) -> float:
+        """What the arm gets over a tick from the device's `torque`: itself without a profile's torques."""
+        reality = self.reality
+        if reality is None or not reality.torques:
+            return torque
+        if reality.motor is not None:
+            self.current = reality.motor.current(self.current, torque, speed, self.sim.dt)
+            torque = reality.motor.torque_constant * self.current
+        return reality.arm_torque(torque, theta1, speed)
 
     def answer(self, frame: p.Frame, t: float) -> bytes:
         """Act on a frame received at the clock's `t` (s); the STATE that answers it."""
@@ -256,13 +300,14 @@ class Emulator:
             self.events |= p.Flag.REFUSED
             return
         self.period, self.watchdog = config.period_us * 1e-6, config.watchdog_us * 1e-6
-        self.limit = min(self.sim.torque_limit, abs(config.torque_limit))
+        self.limit = min(self.device_limit, abs(config.torque_limit))
 
     def write_log(self) -> None:
         """Write the log of every tick (if the settings name one), atomically."""
         if self.settings.log is None:
             return
-        lines = [",".join(LOG_COLUMNS)] + [",".join(f"{v:.9g}" for v in row) for row in self.rows]
+        header = [] if self.reality is None else [REALITY_LINE + json.dumps(self.reality.header())]
+        lines = [*header, ",".join(LOG_COLUMNS)] + [",".join(f"{v:.9g}" for v in row) for row in self.rows]
         with atomic_open(self.settings.log) as fh:
             fh.write(("\n".join(lines) + "\n").encode())
 
@@ -276,6 +321,9 @@ class _Link:
         # the seed alone, not on how the frames were batched on arrival (one stream's draws interleave)
         self.delays, self.losses, self.corruptions = (np.random.default_rng([emulator.settings.seed, 1, k])
                                                       for k in range(3))  # fmt: skip
+        reality = emulator.reality
+        self.latency = self.settings.latency + (0.0 if reality is None else reality.latency)
+        self.jitter = self.settings.jitter + (0.0 if reality is None else reality.jitter)
         self.conn: socket.socket | None = None
         self.parser = p.Parser()
         self.pending: deque[tuple[float, p.Frame]] = deque()  # (when due, frame), in order
@@ -305,7 +353,7 @@ class _Link:
             return
         crc_before = self.parser.bad_crc
         for frame in self.parser.feed(data):
-            due = t + self.settings.latency + self.delays.uniform(0.0, self.settings.jitter)
+            due = t + self.latency + self.delays.uniform(0.0, self.jitter)
             self.pending.append((max(due, self.pending[-1][0]) if self.pending else due, frame))
         if self.parser.bad_crc > crc_before:
             self.emulator.events |= p.Flag.CRC
@@ -518,7 +566,7 @@ def start_emulator(
         If it does not start (the message has its error).
     """
     settings = settings if settings is not None else EmulatorSettings(**kwargs)
-    plant(settings.env)  # its refusal here, not in the subprocess
+    plant(settings.env, get_reality(settings.reality))  # its refusal here, not in the subprocess
     config = json.dumps({**dataclasses.asdict(settings), "env": dict(settings.env)})
     process = subprocess.Popen(
         [sys.executable, "-m", "rip_gym.rig.emulator", config],
@@ -540,8 +588,16 @@ def start_emulator(
 
 def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     """An emulator's log: its columns (`LOG_COLUMNS`) by name, one entry a tick."""
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    data = np.loadtxt(path, delimiter=",", comments="#", skiprows=1 + bool(log_header(path)), ndmin=2)
     return {name: data[:, j] for j, name in enumerate(LOG_COLUMNS)}
+
+
+def log_header(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The reality profile's values in an emulator's log ({} for a log of the model itself):
+    the truth an experiment may score against, which the host never saw."""
+    with open(path, encoding="utf-8") as fh:
+        first = fh.readline()
+    return json.loads(first.removeprefix(REALITY_LINE)) if first.startswith(REALITY_LINE) else {}
 
 
 def _main(argv: Sequence[str]) -> int:
