@@ -23,7 +23,8 @@ from rip_gym.policies import (
     registry,
 )
 from rip_gym.estimation.kalman import MEASURED, kalman_gain, quantization_std, upright_model, velocity_noise_input
-from rip_gym.policies.balancer import STATE_MAX, TORQUE_MAX, bryson_weights, lqr_gain
+from rip_gym.model.linalg import lqr_gain
+from rip_gym.policies.balancer import STATE_MAX, TORQUE_MAX, bryson_weights
 from rip_gym.policies.hybrid import BALANCE, SWING_UP, in_capture_region, next_mode
 
 UP = np.pi / 2

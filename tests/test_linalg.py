@@ -9,7 +9,8 @@ from rip_gym.model import linalg
 from rip_gym.model.dynamics import discretize, linearize
 from rip_gym.model.params import get_params
 from rip_gym.estimation.kalman import kalman_gain, velocity_noise_input
-from rip_gym.policies.balancer import bryson_weights, lqr_gain
+from rip_gym.model.linalg import lqr_gain
+from rip_gym.policies.balancer import bryson_weights
 
 RNG = np.random.default_rng(7)
 

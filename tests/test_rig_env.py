@@ -148,7 +148,8 @@ def test_the_watchdog_stops_the_torque_when_the_host_is_killed(rig, tmp_path, st
 
 
 def test_limits_end_the_episode_with_torque_0_and_the_reason(rig):
-    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, arm_limit=0.2, **QUICK)
+    # rest="wait": the rest law would bring the arm back to its zero, and the last reset shows it kept
+    env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, arm_limit=0.2, rest="wait", **QUICK)
     try:
         env.reset()
         for _ in range(400):

@@ -170,7 +170,7 @@ def kalman_gain(
     Notes
     -----
     P is ``control.dlqe``'s, the dual Riccati equation's solution, computed in a fixed
-    order of operations ([`rip_gym.model.linalg`][]) as [`lqr_gain`][rip_gym.policies.balancer.lqr_gain]'s.
+    order of operations ([`rip_gym.model.linalg`][]) as [`lqr_gain`][rip_gym.model.linalg.lqr_gain]'s.
     """
     Ad, G, C, QN, RN = (np.asarray(m, dtype=float) for m in (Ad, G, C, QN, RN))
     P = linalg.dare(Ad.T, C.T, linalg.matmul(G, linalg.matmul(QN, G.T)), RN)

@@ -17,7 +17,9 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["cholesky_k", "cholesky_solve_k", "dare", "expm", "matmul", "matmul_k", "norm", "power_series", "solve"]
+__all__ = [
+    "cholesky_k", "cholesky_solve_k", "dare", "expm", "lqr_gain", "matmul", "matmul_k", "norm", "power_series", "solve",
+]  # fmt: skip
 
 _EXPM_TERMS = 18  # Taylor terms after scaling to ‖A‖₁ ≤ ½: a remainder below 2⁻⁷⁰
 _DARE_ITERATIONS = 64  # doubling steps at most (each squares the convergence factor)
@@ -160,6 +162,36 @@ def dare(A, B, Q, R):
         if change <= 1e-15 * size:
             break
     return Hk
+
+
+def lqr_gain(
+    Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Discrete LQR: ``K, S, E = lqr_gain(Ad, Bd, Q, R)``.
+
+    Minimizes ``Σ x[k]ᵀ Q x[k] + u[k]ᵀ R u[k]`` for ``x[k+1] = Ad x[k] + Bd u[k]``
+    with ``u = −K x``.
+
+    Returns
+    -------
+    K : (1, 4) ndarray
+        State feedback gain.
+    S : (4, 4) ndarray
+        Solution of the discrete algebraic Riccati equation.
+    E : (4,) ndarray
+        Closed-loop eigenvalues, of ``Ad − Bd K`` (from LAPACK, for reading only).
+
+    Notes
+    -----
+    ``control.dlqr``'s result, computed in a fixed order of operations
+    (this module's kernels) so that K has the same bits on every CPU.
+    """
+    Ad, Bd, Q, R = (np.asarray(m, dtype=float) for m in (Ad, Bd, Q, R))
+    S = dare(Ad, Bd, Q, R)
+    BtS = matmul(Bd.T, S)
+    K = solve(R + matmul(BtS, Bd), matmul(BtS, Ad))
+    # portable: the poles are for reading
+    return K, S, np.linalg.eigvals(Ad - matmul(Bd, K))
 
 
 def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -40,6 +40,7 @@ from rip_gym.estimation.kalman import (
     upright_model,
 )
 from rip_gym.model import linalg
+from rip_gym.model.linalg import lqr_gain
 from rip_gym.model.dynamics import discretize, linearize
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import BatchPolicy
@@ -55,7 +56,6 @@ __all__ = [
     "bryson_weights",
     "filter_step_k",
     "lagged_model",
-    "lqr_gain",
 ]
 
 #: Bryson's-rule maxima of (θ1, θ2, θ̇1, θ̇2) (rad, rad/s) for the state weight Q.
@@ -184,36 +184,6 @@ def lagged_model(A: np.ndarray, B: np.ndarray, dt: float, lag: float) -> tuple[n
     A5, B5 = np.zeros((5, 5)), np.zeros((5, 1))
     A5[:4, :4], A5[:4, 4:], A5[4, 4], B5[4, 0] = A, B, -1.0 / lag, 1.0 / lag
     return discretize(A5, B5, dt)
-
-
-def lqr_gain(
-    Ad: np.ndarray, Bd: np.ndarray, Q: np.ndarray, R: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Discrete LQR: ``K, S, E = lqr_gain(Ad, Bd, Q, R)``.
-
-    Minimizes ``Σ x[k]ᵀ Q x[k] + u[k]ᵀ R u[k]`` for ``x[k+1] = Ad x[k] + Bd u[k]``
-    with ``u = −K x``.
-
-    Returns
-    -------
-    K : (1, 4) ndarray
-        State feedback gain.
-    S : (4, 4) ndarray
-        Solution of the discrete algebraic Riccati equation.
-    E : (4,) ndarray
-        Closed-loop eigenvalues, of ``Ad − Bd K`` (from LAPACK, for reading only).
-
-    Notes
-    -----
-    ``control.dlqr``'s result, computed in a fixed order of operations
-    ([`rip_gym.model.linalg`][]) so that K has the same bits on every CPU.
-    """
-    Ad, Bd, Q, R = (np.asarray(m, dtype=float) for m in (Ad, Bd, Q, R))
-    S = linalg.dare(Ad, Bd, Q, R)
-    BtS = linalg.matmul(Bd.T, S)
-    K = linalg.solve(R + linalg.matmul(BtS, Bd), linalg.matmul(BtS, Ad))
-    # portable: the poles are for reading
-    return K, S, np.linalg.eigvals(Ad - linalg.matmul(Bd, K))
 
 
 class LQRBalancer(BatchPolicy):

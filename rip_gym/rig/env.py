@@ -21,6 +21,7 @@ from rip_gym.envs.common import action_space, check_action, check_options, check
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.rig.device import Device, DeviceConfig, Reading, make_device
 from rip_gym.rig.protocol import Flag, RigError
+from rip_gym.rig.rest import rest_law
 from rip_gym.sim.plant import VELOCITY_BOUND
 from rip_gym.sim.sensors import DEFAULT_WASHOUT_CUTOFF, ESTIMATORS, count_angle_k, estimate_k, washout_pole
 from rip_gym.sim.simulator import OBS_MODES, observation_space, observe_k, reward_k
@@ -36,6 +37,8 @@ HANGING = -math.pi / 2
 SPIN = 0.0003
 #: The ways ``step`` holds the period (the class's ``hold``).
 HOLDS = ("spin", "none")
+#: The ways ``reset`` brings the rig to rest (the class's ``rest``).
+RESTS = ("control", "wait")
 #: The device clock's wrap (µs).
 WRAP = 1 << 32
 
@@ -76,8 +79,14 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
     timeout_periods : int
         Periods without an answer after which the device is silent: torque 0, RigError.
     still_counts, still_time, still_timeout : int, float, float
-        ``reset`` waits until neither joint moves by more than `still_counts` counts over
-        `still_time` s, or raises RigError after `still_timeout` s.
+        ``reset`` is done when neither joint moves by more than `still_counts` counts over
+        `still_time` s, and raises RigError after `still_timeout` s.
+    rest : {"control", "wait"}
+        How ``reset`` brings the rig to rest: ``"control"`` (default) with the rest law of
+        the host's model ([`rip_gym.rig.rest`][]: the swing's energy taken out, the arm
+        brought back to its zero, torque-limited), once this env has zeroed the encoders
+        hanging (before, it does not know where hanging is, and waits); ``"wait"``: torque 0
+        until the swing has died away.
     max_episode_steps : int or None
         Truncation when given to the class itself (``gym.make`` has its own).
     hold : {"spin", "none"}
@@ -106,8 +115,8 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
     reset, and on ``close``. A device that cannot be opened, refuses, or dies raises
     [`rip_gym.rig.protocol.RigError`][] with the device's own words.
 
-    ``reset`` sends torque 0, waits until the pendulum hangs still, and zeroes the encoders
-    there (hanging is θ2 = −π/2); ``reset(options={"zero": False})`` keeps the zero it had
+    ``reset`` brings the rig to rest (``rest``), sends torque 0 once it is still, and zeroes
+    the encoders there (hanging is θ2 = −π/2); ``reset(options={"zero": False})`` keeps the zero it had
     (another option is refused, as the simulated env refuses one).
     """
 
@@ -133,6 +142,7 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         max_episode_steps: int | None = None,
         hold: str = "spin",
         params: str | PendulumParams | dict[str, float] | None = None,
+        rest: str = "control",
     ) -> None:
         counts = tuple(encoder_counts) if isinstance(encoder_counts, (tuple, list)) else (encoder_counts,) * 2
         config = DeviceConfig(dt, watchdog, torque_limit, counts, timeout_periods)
@@ -146,8 +156,13 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"unknown obs_mode {obs_mode!r}; allowed: {list(OBS_MODES)}")
         if hold not in HOLDS:
             raise ValueError(f"unknown hold {hold!r}; allowed: {', '.join(HOLDS)}")
+        if rest not in RESTS:
+            raise ValueError(f"unknown rest {rest!r}; allowed: {', '.join(RESTS)}")
         self.velocity_estimator, self.obs_mode, self.hold = velocity_estimator, obs_mode, hold
         self.params = get_params(params)
+        self.rest = rest
+        self._rest_law = rest_law(self.params, config.period, config.torque_limit)
+        self._zeroed = False
         self.reward_weights = reward_weights
         self.washout_cutoff = real("washout_cutoff", washout_cutoff, 0.0, strict=True)
         self.weights = np.array(reward_weight_values(reward_weights))
@@ -196,9 +211,10 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
             if not self._open:
                 self.device.open()
                 self._open = True
-            reading = self._wait_still()
+            reading = self._come_to_rest()
             if zero:
                 reading = self.device.zero_encoders()
+                self._zeroed = True
         self._elapsed, self._missed = 0, 0
         self._y = self._angles(reading)
         self._v = np.zeros(2)
@@ -293,27 +309,35 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
             "measured": np.array([*self._y, *self._v]),
         }
 
-    def _wait_still(self) -> Reading:
-        """Torque 0 until neither joint moved by more than still_counts over still_time; the last reading."""
-        start = time.perf_counter()
-        window: list[tuple[float, tuple[int, int]]] = []
+    def _come_to_rest(self) -> Reading:
+        """The rest law's torque (or 0) each period until neither joint moved by more than
+        still_counts over still_time; the last reading."""
+        control = self.rest == "control" and self._zeroed
+        reading = self.device.read()
+        start = boundary = time.perf_counter()
+        self._y, self._v, self._last = self._angles(reading), np.zeros(2), reading
+        window = [(start, reading.counts)]
         while True:
-            self.device.write(0.0)  # and keeps the watchdog fed
+            self.device.write(self._rest_law(np.array([*self._y, *self._v])) if control else 0.0)
+            boundary = max(boundary + self.dt, time.perf_counter())
+            _wait_until(boundary)
             reading, now = self.device.read(), time.perf_counter()
+            self._sense(reading)
             window.append((now, reading.counts))
             # the last reading before still_time ago stays: readings further apart than still_time span it
             while len(window) > 1 and window[1][0] <= now - self.still_time:
                 window.pop(0)
             spread = np.ptp([c for _, c in window], axis=0)
             if now - window[0][0] >= self.still_time * 0.99 and spread.max() <= self.still_counts:
+                self.device.write(0.0)
                 return reading
             if now - start > self.still_timeout:
+                state = ", ".join(f"{v:.3f}" for v in (*self._y, *self._v))
                 raise RigError(
-                    f"the pendulum did not come to rest within still_timeout = {self.still_timeout:g} s (it "
-                    f"moved {spread.max()} counts in the last {self.still_time:g} s, still_counts = "
-                    f"{self.still_counts}); allowed: a longer still_timeout, or more still_counts"
+                    f"the rig did not come to rest within still_timeout = {self.still_timeout:g} s (it moved "
+                    f"{spread.max()} counts in the last {self.still_time:g} s, still_counts = {self.still_counts}; "
+                    f"reached θ1, θ2, θ̇1, θ̇2 = {state}); allowed: a longer still_timeout, or more still_counts"
                 )
-            _wait_until(now + self.dt)
 
 
 def _wait_until(t: float) -> None:

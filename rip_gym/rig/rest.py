@@ -1,0 +1,87 @@
+"""Layer 3: the rest law, which brings a rig to rest hanging with the arm at its zero, between episodes.
+
+A pendulum left to itself takes seconds to stop (its damping Fv2 is 1e-4 N·m·s/rad: a swing
+decays by e in 2.7 s), and a reset that waits for it wastes the rig's time. The law acts on
+the measured state (the angles from the counts, the velocity estimates), in two parts:
+
+- far from rest, while the pendulum's energy above hanging at rest is over `ENERGY_BAND`,
+  it takes the energy out with the swing-up's own law turned round (Åström & Furuta's,
+  as in [`rip_gym.policies.energy`][], towards the hanging energy instead of the upright one):
+  ``u = k (E_down − E) sgn(θ̇2 sin θ2) − c θ1 − d θ̇1``, the arm held by a spring and a damper;
+- near rest, a discrete LQR on the model linearized hanging (`REST_WEIGHTS`) damps the
+  swing and brings the arm back to θ1 = 0 together.
+
+The torque is saturated at the rig's limit. On the simulated env with 1024-count encoders
+and washout velocities (20 starts each, the arm within ±1 rad at ±2 rad/s), it brings the
+pendulum from 10 rad/s at the bottom to |θ̇2| < 0.05 rad/s with |θ1| < 0.2 rad for good in
+1.82 s (median; at most 2.04 s), and from 25 rad/s, a fall from the top, in 1.95 s (2.12 s)
+(``tests/test_rig_rest.py``'s ``time_to_rest``). On a rig, the encoders' counts are what it
+sees: the pendulum is left swinging by a count or two (``experiments/safe_reset.py``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from rip_gym.model.dynamics import discretize, linearize
+from rip_gym.model.linalg import lqr_gain
+from rip_gym.model.params import PendulumParams
+
+__all__ = ["ENERGY_BAND", "REST_WEIGHTS", "RestLaw", "rest_law"]
+
+#: The pendulum's energy above hanging at rest (J) beyond which the energy law acts: a swing
+#: of about 55° (10 rad/s at the bottom has 6.8 mJ and the LQR takes it).
+ENERGY_BAND = 0.01
+#: The LQR's state weights on (θ1, θ2, θ̇1, θ̇2) and its torque weight: of R = 30, 100 and 300,
+#: 30 had the shortest longest time to rest over 20 simulated starts at 10 rad/s (2.14 s against
+#: 2.53 and 3.11 s; the medians 1.78-1.83 s).
+REST_WEIGHTS = ((10.0, 10.0, 1.0, 1.0), 30.0)
+#: The energy law's gain (N·m/J), arm spring (N·m/rad) and damper (N·m·s/rad).
+ENERGY_GAIN, ARM_SPRING, ARM_DAMPER = 100.0, 0.1, 0.033
+
+
+@dataclasses.dataclass(frozen=True)
+class RestLaw:
+    """The rest law of a model (see the module's docstring); ``law(state)`` is its torque (N·m).
+
+    Attributes
+    ----------
+    K : (1, 4) ndarray
+        The LQR's gain on (θ1, θ2 + π/2, θ̇1, θ̇2).
+    m22, mgl : float
+        The pendulum's inertia about its pivot and m2 g lc2, for its energy.
+    torque_limit : float
+        The saturation (N·m).
+    """
+
+    K: np.ndarray
+    m22: float
+    mgl: float
+    torque_limit: float
+
+    def energy(self, theta2: float, theta2_dot: float) -> float:
+        """The pendulum's energy above hanging at rest (J)."""
+        return 0.5 * self.m22 * theta2_dot * theta2_dot + self.mgl * (math.sin(theta2) + 1.0)
+
+    def __call__(self, state: np.ndarray) -> float:
+        th1, th2, w1, w2 = (float(v) for v in state)
+        energy = self.energy(th2, w2)
+        if energy > ENERGY_BAND:
+            direction = -1.0 if w2 * math.sin(th2) < 0.0 else 1.0
+            u = -ENERGY_GAIN * energy * direction - ARM_SPRING * th1 - ARM_DAMPER * w1
+        else:
+            k = self.K[0]
+            u = -(k[0] * th1 + k[1] * (th2 + math.pi / 2) + k[2] * w1 + k[3] * w2)
+        return min(max(u, -self.torque_limit), self.torque_limit)
+
+
+def rest_law(params: PendulumParams, dt: float, torque_limit: float) -> RestLaw:
+    """``law = rest_law(params, dt, torque_limit)``: the rest law of the model `params` at period `dt` (s)."""
+    Ad, Bd = discretize(*linearize(params, -math.pi / 2), dt)
+    weights, torque_weight = REST_WEIGHTS
+    K, _, _ = lqr_gain(Ad, Bd, np.diag(weights), np.array([[torque_weight]]))
+    m22 = params.m2 * params.lc2 * params.lc2 + params.I11_2
+    return RestLaw(K, m22, params.m2 * params.g * params.lc2, torque_limit)
