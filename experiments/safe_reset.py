@@ -8,7 +8,8 @@ direction that raises its energy) until its measured speed passes 10 rad/s, then
 with torque 0 until the swing dies away (``rest="wait"``, what a reset did before). Measured
 per reset, on the host's clock, the reset's time (its still window of 0.3 s included); and from
 the emulator's log, the true state over the 0.25 s after it returned, torque 0 on: the largest
-|θ̇2| and |θ1| (the arm's zero is where the first reset zeroed it). Printed: the median, the
+|θ̇2| and |θ1| (from the arm's zero: where the reset before zeroed it, which is where the
+rest law brings it back to). Printed: the median, the
 99th percentile and the largest of each, per profile and way; written: ``safe_reset.json``
 and ``safe_reset.png`` (each reset's time, a box per profile and way).
 """
@@ -52,19 +53,21 @@ def fall(env: RigEnv) -> float:
     raise RuntimeError(f"the pendulum did not reach {FALL} rad/s in 10 s of pumping")
 
 
-def resets(reality: str | None, rest: str, count: int, bar: tqdm) -> list[dict[str, float]]:
+def resets(reality: str | None, rest: str, count: int, still_counts: int, bar: tqdm) -> list[dict[str, float]]:
     """`count` resets from a fall on a fresh emulated rig of `reality`; each one's figures."""
     with tempfile.TemporaryDirectory() as folder:
         rig = start_emulator(reality=reality, log=str(pathlib.Path(folder) / "log.csv"))
-        env = RigEnv(rig.url, watchdog=1.0, still_time=STILL_TIME, still_timeout=60.0, rest=rest)
+        env = RigEnv(rig.url, watchdog=1.0, still_time=STILL_TIME, still_counts=still_counts, still_timeout=60.0,
+                     rest=rest)  # fmt: skip
         runs = []
         try:
-            env.reset()
+            zeroed = env.reset()[1]["device_us"] * 1e-6
             for _ in range(count):
                 speed = fall(env)
                 start = time.perf_counter()
                 done = env.reset()[1]["device_us"] * 1e-6
-                runs.append({"fall": speed, "seconds": time.perf_counter() - start, "done": done})
+                runs.append({"fall": speed, "seconds": time.perf_counter() - start, "zero": zeroed, "done": done})
+                zeroed = done
                 time.sleep(AFTER[1])
                 bar.update()
         finally:
@@ -75,7 +78,8 @@ def resets(reality: str | None, rest: str, count: int, bar: tqdm) -> list[dict[s
         after = (log["t"] > run["done"] + AFTER[0]) & (log["t"] < run["done"] + AFTER[1])
         speeds = np.diff(log["theta2"][after]) / np.diff(log["t"][after])
         run["pendulum_speed"] = float(np.abs(speeds).max())
-        run["arm"] = float(np.abs(log["theta1"][after]).max())
+        zero = log["theta1"][np.searchsorted(log["t"], run["zero"]) - 1]  # where the reset before zeroed the arm
+        run["arm"] = float(np.abs(log["theta1"][after] - zero).max())
     return runs
 
 
@@ -107,6 +111,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--resets", type=int, default=50, help="resets with the rest law per profile")
     parser.add_argument("--waits", type=int, default=3, help="resets with torque 0 per profile")
     parser.add_argument("--profiles", default="model," + ",".join(PROFILES), help="model and reality profiles")
+    parser.add_argument("--still-counts", type=int, default=2, help="RigEnv's still_counts")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/safe_reset"))
     args = parser.parse_args(argv)
     profiles = args.profiles.split(",")
@@ -118,7 +123,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     with tqdm(total=len(profiles) * (args.resets + args.waits), desc="resets") as bar:
         for profile in profiles:
             reality = None if profile == "model" else profile
-            results[profile] = {way: resets(reality, way, n, bar)
+            results[profile] = {way: resets(reality, way, n, args.still_counts, bar)
                                 for way, n in (("control", args.resets), ("wait", args.waits)) if n}  # fmt: skip
     print(machine_summary())
     print("| profile | rest | resets | time (s): median, p99, largest | |θ̇2| after (rad/s) | |θ1| after (rad) |")
@@ -128,7 +133,8 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
             s = summary(runs)
             cells = [", ".join(f"{v:.2f}" for v in s[k]) for k in ("seconds", "pendulum_speed", "arm")]
             print(f"| {profile} | {rest} | {len(runs)} | " + " | ".join(cells) + " |")
-    out = {"machine": machine_summary(), "fall": FALL, "still_time": STILL_TIME, "results": results}
+    out = {"machine": machine_summary(), "fall": FALL, "still_time": STILL_TIME, "still_counts": args.still_counts,
+           "results": results}  # fmt: skip
     with atomic_open(args.out / "safe_reset.json") as fh:
         fh.write(json.dumps(out, indent=1).encode())
     print(f"wrote {plot(results, args.out / 'safe_reset.png')}")
