@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import rip_gym
+from rip_gym.model.angles import wrap
 from rip_gym.model.params import get_params
 from rip_gym.rig.env import RigEnv
 from rip_gym.rig.protocol import RigError
@@ -21,18 +22,20 @@ def at_rest(state):
     return abs(state[3]) < 0.05 and abs(state[0]) < 0.2 and abs(state[2]) < 0.05
 
 
-def time_to_rest(speed, seed, seconds=4.0):
+def time_to_rest(speed, seed, seconds=4.0, arm=(1.0, 2.0)):
     """Seconds until the simulated env's true state is at rest for good under the rest law fed
     the env's own measurements (1024-count encoders, washout velocities), from the bottom at
-    `speed` rad/s, the arm within ±1 rad at ±2 rad/s."""
+    `speed` rad/s, the arm within ±arm[0] rad at ±arm[1] rad/s."""
     env = gym.make(rip_gym.ENV_ID, obs_mode="angles", max_episode_steps=2000)
     law = rest_law(get_params("default"), env.unwrapped.dt, 0.45)
     rng = np.random.default_rng(seed)
-    start = [rng.uniform(-1, 1), -math.pi / 2 + rng.uniform(-0.3, 0.3), rng.uniform(-2, 2), speed * rng.choice([-1, 1])]
+    start = [rng.uniform(-arm[0], arm[0]), -math.pi / 2 + rng.uniform(-0.3, 0.3), rng.uniform(-arm[1], arm[1]),
+             speed * rng.choice([-1, 1])]  # fmt: skip
     obs, _ = env.reset(seed=seed, options={"state": start})
-    rested = None
+    arm, rested = start[0], None  # the arm's angle unwrapped, as a rig's counts give it
     for n in range(int(seconds / env.unwrapped.dt)):
-        obs, _, _, _, info = env.step(np.array([law(obs[:4]) / 0.45], dtype=np.float32))
+        arm += float(wrap(obs[0] - arm))
+        obs, _, _, _, info = env.step(np.array([law([arm, *obs[1:4]]) / 0.45], dtype=np.float32))
         rested = (rested or (n + 1) * env.unwrapped.dt) if at_rest(info["state"]) else None
     return math.inf if rested is None else rested
 
@@ -43,10 +46,18 @@ def test_the_rest_law_stops_a_swing_and_a_spin_within_3_s_in_simulation(speed):
     assert max(times) <= 3.0, times
 
 
+def test_the_rest_law_brings_back_an_arm_a_turn_away_and_turning_fast():
+    """The arm within ±8 rad at ±16 rad/s, the pendulum spinning at 40 rad/s: the arm's terms
+    keep half the torque, so it comes home (3.02 s at most of 20 in the run that set this bound)."""
+    times = [time_to_rest(40.0, seed, seconds=6.0, arm=(8.0, 16.0)) for seed in range(20)]
+    assert max(times) <= 4.0, times
+
+
 def test_the_rest_laws_torque_is_saturated_and_zero_at_rest():
     law = rest_law(get_params("default"), 0.005, 0.3)
     assert law(np.array([0.0, -math.pi / 2, 0.0, 0.0])) == 0.0
-    assert abs(law(np.array([0.0, -math.pi / 2, 0.0, 25.0]))) == 0.3
+    assert abs(law(np.array([0.0, -math.pi / 2, 0.0, 25.0]))) == 0.15  # the energy law's half
+    assert law(np.array([-3.0, -math.pi / 2, 0.0, 25.0])) == 0.3  # and the arm's
     assert law(np.array([1.0, -math.pi / 2, 0.0, 0.0])) < 0.0  # the arm pulled back to its zero
 
 

@@ -7,15 +7,17 @@ the measured state (the angles from the counts, the velocity estimates), in two 
 - far from rest, while the pendulum's energy above hanging at rest is over `ENERGY_BAND`,
   it takes the energy out with the swing-up's own law turned round (Åström & Furuta's,
   as in [`rip_gym.policies.energy`][], towards the hanging energy instead of the upright one):
-  ``u = k (E_down − E) sgn(θ̇2 sin θ2) − c θ1 − d θ̇1``, the arm held by a spring and a damper;
+  ``u = sat_{u_max/2}(k (E_down − E) sgn(θ̇2 sin θ2)) − c θ1 − d θ̇1``, the arm held by a
+  spring and a damper that always have half the torque;
 - near rest, a discrete LQR on the model linearized hanging (`REST_WEIGHTS`) damps the
   swing and brings the arm back to θ1 = 0 together.
 
 The torque is saturated at the rig's limit. On the simulated env with 1024-count encoders
 and washout velocities (20 starts each, the arm within ±1 rad at ±2 rad/s), it brings the
 pendulum from 10 rad/s at the bottom to |θ̇2| < 0.05 rad/s with |θ1| < 0.2 rad for good in
-1.82 s (median; at most 2.04 s), and from 25 rad/s, a fall from the top, in 1.95 s (2.12 s)
-(``tests/test_rig_rest.py``'s ``time_to_rest``). On a rig, the encoders' counts are what it
+1.82 s (median; at most 2.04 s), and from 25 rad/s, a fall from the top, in 2.12 s (2.39 s)
+(``tests/test_rig_rest.py``'s ``time_to_rest``); with the arm within ±8 rad at ±16 rad/s and
+the pendulum at 40 rad/s, in 2.52 s (2.88 s). On a rig, the encoders' counts are what it
 sees: the pendulum is left swinging by a count or two (``experiments/safe_reset.py``).
 """
 
@@ -39,8 +41,14 @@ ENERGY_BAND = 0.01
 #: 30 had the shortest longest time to rest over 20 simulated starts at 10 rad/s (2.14 s against
 #: 2.53 and 3.11 s; the medians 1.78-1.83 s).
 REST_WEIGHTS = ((10.0, 10.0, 1.0, 1.0), 30.0)
-#: The energy law's gain (N·m/J), arm spring (N·m/rad) and damper (N·m·s/rad).
+#: The energy law's gain (N·m/J), arm spring (N·m/rad) and damper (N·m·s/rad): the arm's
+#: spring and damper critically damped on the arm's inertia (2.8e-3 kg·m², pendulum hanging).
 ENERGY_GAIN, ARM_SPRING, ARM_DAMPER = 100.0, 0.1, 0.033
+#: The share of the torque limit the energy law may take: the arm's terms always have the
+#: rest, so that an arm turning fast or a turn away is brought back however the pendulum spins
+#: (with all of it, a pendulum spinning over the top let the arm run to 16 rad/s on the
+#: emulated rig).
+ENERGY_SHARE = 0.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,7 +79,8 @@ class RestLaw:
         energy = self.energy(th2, w2)
         if energy > ENERGY_BAND:
             direction = -1.0 if w2 * math.sin(th2) < 0.0 else 1.0
-            u = -ENERGY_GAIN * energy * direction - ARM_SPRING * th1 - ARM_DAMPER * w1
+            share = ENERGY_SHARE * self.torque_limit  # the rest for the arm's spring and damper
+            u = min(max(-ENERGY_GAIN * energy * direction, -share), share) - ARM_SPRING * th1 - ARM_DAMPER * w1
         else:
             k = self.K[0]
             u = -(k[0] * th1 + k[1] * (th2 + math.pi / 2) + k[2] * w1 + k[3] * w2)
