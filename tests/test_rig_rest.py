@@ -53,12 +53,14 @@ def test_the_rest_law_brings_back_an_arm_a_turn_away_and_turning_fast():
     assert max(times) <= 4.0, times
 
 
-def test_the_rest_laws_torque_is_saturated_and_zero_at_rest():
+def test_the_rest_laws_torque_is_saturated_zero_at_rest_and_the_same_a_turn_away():
     law = rest_law(get_params("default"), 0.005, 0.3)
     assert law(np.array([0.0, -math.pi / 2, 0.0, 0.0])) == 0.0
     assert abs(law(np.array([0.0, -math.pi / 2, 0.0, 25.0]))) == 0.15  # the energy law's half
     assert law(np.array([-3.0, -math.pi / 2, 0.0, 25.0])) == 0.3  # and the arm's
     assert law(np.array([1.0, -math.pi / 2, 0.0, 0.0])) < 0.0  # the arm pulled back to its zero
+    turned = np.array([0.3, -math.pi / 2 + 2 * math.pi, 0.1, 0.2])  # hanging, a turn away: as counts unwrap it
+    assert law(turned) == law(turned - [0.0, 2 * math.pi, 0.0, 0.0])
 
 
 def test_a_reset_on_the_emulated_rig_brings_a_swing_to_rest(start_rig):

@@ -28,6 +28,7 @@ import math
 
 import numpy as np
 
+from rip_gym.model.angles import wrap
 from rip_gym.model.dynamics import discretize, linearize
 from rip_gym.model.linalg import lqr_gain
 from rip_gym.model.params import PendulumParams
@@ -58,7 +59,8 @@ class RestLaw:
     Attributes
     ----------
     K : (1, 4) ndarray
-        The LQR's gain on (θ1, θ2 + π/2, θ̇1, θ̇2).
+        The LQR's gain on (θ1, wrap(θ2 + π/2), θ̇1, θ̇2); θ1 is not wrapped (the arm comes
+        back to its zero, a cable's turns undone), θ2 is (hanging is hanging a turn away).
     m22, mgl : float
         The pendulum's inertia about its pivot and m2 g lc2, for its energy.
     torque_limit : float
@@ -83,7 +85,8 @@ class RestLaw:
             u = min(max(-ENERGY_GAIN * energy * direction, -share), share) - ARM_SPRING * th1 - ARM_DAMPER * w1
         else:
             k = self.K[0]
-            u = -(k[0] * th1 + k[1] * (th2 + math.pi / 2) + k[2] * w1 + k[3] * w2)
+            # the pendulum's angle from hanging, wrapped: a rig's counts unwrap it a turn away
+            u = -(k[0] * th1 + k[1] * float(wrap(th2 + math.pi / 2)) + k[2] * w1 + k[3] * w2)
         return min(max(u, -self.torque_limit), self.torque_limit)
 
 
