@@ -64,7 +64,7 @@ def test_the_rest_laws_torque_is_saturated_zero_at_rest_and_the_same_a_turn_away
 
 
 def test_a_reset_on_the_emulated_rig_brings_a_swing_to_rest(start_rig):
-    """The second reset, after a kick set the pendulum swinging, ends with the arm near where the
+    """The second reset, after the pendulum was pumped over the top, ends with the arm near where the
     first reset zeroed it, and the pendulum, once the reset's torque 0 is on, swinging no more
     than the reset's still_counts (2) and a count allow: a swing of 3 counts at its natural
     frequency √(m2 g lc2 / m22) is 0.24 rad/s at most (the emulator's true state, from its log)."""
@@ -72,16 +72,19 @@ def test_a_reset_on_the_emulated_rig_brings_a_swing_to_rest(start_rig):
     env = RigEnv(rig.url, watchdog=1.0, still_time=0.3, still_timeout=20.0)
     try:
         env.reset()
-        for _ in range(30):  # a kick, 0.15 s at full torque: the pendulum swings, the arm turns
-            env.step(np.ones(1))
-        swinging = env.step(np.zeros(1))[-1]["measured"]
+        swinging = np.zeros(4)
+        for _ in range(1000):  # pumped (full torque, the energy's way) until it went over the top
+            pump = 1.0 if swinging[3] * math.sin(swinging[1]) >= 0.0 else -1.0
+            swinging = env.step(np.array([pump]))[-1]["measured"]
+            if abs(swinging[1] + math.pi / 2) > 1.5 * math.pi:
+                break
         done = env.reset()[1]["device_us"] * 1e-6
         time.sleep(0.4)
     finally:
         env.close()
     rig.stop()
     log = read_log(rig.log)
-    assert abs(swinging[3]) > 1.0  # it was swinging
+    assert abs(swinging[1] + math.pi / 2) > 1.5 * math.pi  # it went over the top: hanging is a turn away
     assert np.abs(log["torque"][log["t"] < done]).max() > 0.0  # the rest law acted
     assert abs(log["theta1"][np.searchsorted(log["t"], done) - 1]) < 0.2  # back near the first zero
     after = (log["t"] > done + 0.1) & (log["t"] < done + 0.35)

@@ -25,6 +25,7 @@ from rip_gym.cli.options import (
     real,
 )
 from rip_gym.envs.make import parse_overrides
+from rip_gym.evaluation.evaluate import MIN_HOLD, TOLERANCE, swing_up_time
 from rip_gym.identification.runs import Episode, Run, check_minari, write_csv, write_minari
 from rip_gym.policies.registry import make_policy
 from rip_gym.policies.base import warm_up
@@ -234,7 +235,10 @@ class _Log:
         def ms(values: list[float], *qs: int) -> str:
             return ", ".join(f"p{q} {np.percentile(values, q) * 1e3:.3f}" for q in qs)
 
+        held = swing_up_time(np.arange(len(self.rows)) * self.dt, self.states())
         return "\n".join([
+            "swung up and held: " + ("no" if held is None else f"from {held:.2f} s to the end")
+            + f" (within {TOLERANCE:g} rad of upright, {MIN_HOLD:g} s at least)",
             f"period (ms): {ms(self.periods[1:] or [0.0], 50, 99)}, max {max(self.periods) * 1e3:.3f}",
             f"round trip (ms): {ms(self.round_trips, 50, 99)}",
             f"deadline misses: {self.missed} of {len(self.rows)} steps",
