@@ -238,7 +238,8 @@ def test_the_shipped_robust_sac_reads_its_history_from_its_run_settings():
     from rip_gym.policies import make_policy
 
     settings = json.loads((trained.MODELS_DIR / "sac-robust.json").read_text())
-    assert settings["env"]["randomize"] == {"action_delay": [0, 0.03], "torque_lag": [0, 0.04]}
+    assert settings["env"]["randomize"] == {"action_delay": [0, 0.03], "torque_lag": [0, 0.04],
+                                            "Fc1": [0.01, 10], "Fc2": [0.01, 10]}  # fmt: skip
     policy = make_policy("sac-robust", gym.make(ID))
     assert (policy.history.commands, policy.history.observations) == (10, 3)
     assert policy.model.observation_space.shape == (6 + 10 + 3 * 6,)
