@@ -23,14 +23,13 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import subprocess
-import sys
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from experiments.identify_rig import rip_gym
 from experiments.machine import machine_summary
 from rip_gym.evaluation.evaluate import swing_up_time
 from rip_gym.files import atomic_open
@@ -44,14 +43,6 @@ from rip_gym.rig.reality import PROFILES
 DT = 0.005
 #: What each controller is told, by its row's name.
 TOLD = {"nominal": (), "identified": ("params",), "identified + actuator": ("params", "actuator")}
-
-
-def rip_gym(*args: str) -> str:
-    """Run ``rip-gym ARGS``; its stdout, or a RuntimeError with its stderr."""
-    done = subprocess.run([sys.executable, "-m", "rip_gym.cli.main", *args], capture_output=True, text=True)
-    if done.returncode != 0:
-        raise RuntimeError(f"rip-gym {' '.join(args[:2])} failed: {done.stderr.strip()}")
-    return done.stdout
 
 
 def identify(url: str, folder: pathlib.Path, seconds: float) -> pathlib.Path:
