@@ -51,8 +51,9 @@ rip-gym's own:
     package, or the ``path=`` argument ([`rip_gym.policies.trained.shipped_model`][]).
 ``sac-robust``
     SAC trained with an observation history (its last commands and observations) under an
-    ``action_delay`` and a ``torque_lag`` drawn per episode, told nothing of either; it keeps
-    the history itself on a plain env (``rip_gym/policies/models/sac-robust.zip``, ``.json``).
+    ``action_delay``, a ``torque_lag`` and Coulomb frictions drawn per episode, pushes and
+    noise, told nothing of any; it keeps the history itself on a plain env
+    (``rip_gym/policies/models/sac-robust.zip``, ``.json``).
 """
 
 from __future__ import annotations

@@ -299,5 +299,6 @@ def shipped_model(algo: str, name: str | None = None) -> Callable[..., SB3Policy
 
 
 load_sac, load_ppo, load_td3 = (shipped_model(a) for a in ("sac", "ppo", "td3"))
-#: SAC trained with an observation history under randomized delay and lag (``sac-robust.zip``, ``.json``).
+#: SAC trained with an observation history under randomized delay, lag and friction, pushes and noise
+#: (``sac-robust.zip``, ``.json``).
 load_sac_robust = shipped_model("sac", "sac-robust")
