@@ -32,6 +32,7 @@ def held(rig, torque, seconds):
     start = host.command(torque)
     states = [start]
     while states[-1].device_us - start.device_us < seconds * 1e6:
+        time.sleep(0.001)  # a PING a tick or so: unpaced, 3 s of them passed the 2¹⁶ sequence numbers
         states.append(host.ask(p.Message.PING))
     return host, states
 
