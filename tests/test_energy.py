@@ -12,7 +12,8 @@ from rip_gym.model.angles import wrap
 from rip_gym.model.dynamics import energy, mass_matrix
 from rip_gym.model.params import get_params
 from rip_gym.policies import HybridPolicy, make_policy
-from rip_gym.policies.energy import EnergySwingUp, pendulum_energy, pumping_direction
+from rip_gym.model.dynamics import pendulum_energy, pumping_direction
+from rip_gym.policies.energy import EnergySwingUp
 
 P = get_params()
 MGL = P.m2 * P.g * P.lc2

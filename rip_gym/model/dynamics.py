@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from rip_gym.model import linalg
-from rip_gym.model.elementary import sincos
+from rip_gym.model.elementary import sin, sincos
 from rip_gym.model.params import PendulumParams
 
 __all__ = [
@@ -31,6 +31,8 @@ __all__ = [
     "momenta",
     "rhs",
     "energy",
+    "pendulum_energy",
+    "pumping_direction",
     "linearize",
     "discretize",
     "with_coulomb",
@@ -240,6 +242,18 @@ def energy(state: np.ndarray, params: PendulumParams) -> np.ndarray:
         m11, m12, m22, *_ = mass_sc_k(k, sin2, cos2)
         e[i] = 0.5 * (m11 * w1 * w1 + 2 * m12 * w1 * w2 + m22 * w2 * w2) + k[7] * sin2
     return e if np.ndim(state) == 2 else e[0]
+
+
+def pendulum_energy(theta2: float, theta2_dot: float, params: PendulumParams) -> float:
+    """The pendulum's own energy in the arm's frame (J), of the energy swing-up and the rig's rest law:
+    E = ½ m22 θ̇2² + m2 g lc2 (sin θ2 − 1), m22 = m2 lc2² + I11_2; 0 at upright rest, −2 m2 g lc2 hanging."""
+    m22 = params.m2 * params.lc2 * params.lc2 + params.I11_2
+    return 0.5 * m22 * theta2_dot * theta2_dot + params.m2 * params.g * params.lc2 * (sin(theta2) - 1.0)
+
+
+def pumping_direction(theta2: float, theta2_dot: float) -> float:
+    """sgn(θ̇2 sin θ2), with sgn 0 = +1: the torque sign that raises `pendulum_energy`."""
+    return -1.0 if theta2_dot * sin(theta2) < 0.0 else 1.0
 
 
 def linearize(params: PendulumParams, theta2: float = np.pi / 2) -> tuple[np.ndarray, np.ndarray]:

@@ -69,7 +69,7 @@ import numba
 import numpy as np
 
 from rip_gym.checks import real
-from rip_gym.model.dynamics import mass_k
+from rip_gym.model.dynamics import mass_k, pendulum_energy, pumping_direction
 from rip_gym.model.elementary import sin
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import BatchPolicy
@@ -83,8 +83,6 @@ __all__ = [
     "energy_hybrid_k",
     "energy_row_k",
     "make_energy_hybrid",
-    "pendulum_energy",
-    "pumping_direction",
     "tell_travel",
 ]
 
@@ -96,23 +94,12 @@ GAIN = 100.0
 ARM_DAMPING = 0.0
 
 
-def pendulum_energy(theta2: float, theta2_dot: float, params: PendulumParams) -> float:
-    """E = ½ m22 θ̇2² + m2 g lc2 (sin θ2 − 1) (J); 0 at upright rest, −2 m2 g lc2 hanging."""
-    m22 = params.m2 * params.lc2 * params.lc2 + params.I11_2
-    return 0.5 * m22 * theta2_dot * theta2_dot + params.m2 * params.g * params.lc2 * (sin(theta2) - 1.0)
-
-
-def pumping_direction(theta2: float, theta2_dot: float) -> float:
-    """sgn(θ̇2 sin θ2), with sgn 0 = +1: the torque sign that raises the energy."""
-    return -1.0 if theta2_dot * sin(theta2) < 0.0 else 1.0
-
-
 @numba.njit(cache=True)
 def energy_row_k(consts, state):
     """The law's torque (N·m) for one measured state; ``consts`` = (m22, m2 g lc2, k, d, c, u_max),
     c the arm's stiffness (N·m/rad, 0 without ``arm_travel``).
 
-    The arithmetic is [`pendulum_energy`][rip_gym.policies.energy.pendulum_energy]'s and [`pumping_direction`][rip_gym.policies.energy.pumping_direction]'s, in their
+    The arithmetic is [`pendulum_energy`][rip_gym.model.dynamics.pendulum_energy]'s and [`pumping_direction`][rip_gym.model.dynamics.pumping_direction]'s, in their
     order, so the two give the same bits.
     """
     m22, mgl, gain, damping, stiffness, saturation = consts

@@ -150,7 +150,7 @@ class Reality:
 
     def header(self) -> dict[str, Any]:
         """Its values, for the emulator's log header (JSON-ready)."""
-        return dataclasses.asdict(self) | {"params": dict(self.params), "sources": list(self.sources)}
+        return dataclasses.asdict(self)
 
 
 _FTDI = ("FTDI AN232B-04: the latency timer flushes a partial USB packet after 1-255 ms (16 ms "

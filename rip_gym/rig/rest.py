@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from rip_gym.model.angles import wrap
-from rip_gym.model.dynamics import discretize, linearize
+from rip_gym.model.dynamics import discretize, linearize, pendulum_energy, pumping_direction
 from rip_gym.model.linalg import lqr_gain
 from rip_gym.model.params import PendulumParams
 
@@ -61,26 +61,26 @@ class RestLaw:
     K : (1, 4) ndarray
         The LQR's gain on (θ1, wrap(θ2 + π/2), θ̇1, θ̇2); θ1 is not wrapped (the arm comes
         back to its zero, a cable's turns undone), θ2 is (hanging is hanging a turn away).
-    m22, mgl : float
-        The pendulum's inertia about its pivot and m2 g lc2, for its energy.
+    params : PendulumParams
+        The model, for the pendulum's energy.
     torque_limit : float
         The saturation (N·m).
     """
 
     K: np.ndarray
-    m22: float
-    mgl: float
+    params: PendulumParams
     torque_limit: float
 
     def energy(self, theta2: float, theta2_dot: float) -> float:
         """The pendulum's energy above hanging at rest (J)."""
-        return 0.5 * self.m22 * theta2_dot * theta2_dot + self.mgl * (math.sin(theta2) + 1.0)
+        p = self.params
+        return pendulum_energy(theta2, theta2_dot, p) + 2.0 * p.m2 * p.g * p.lc2
 
     def __call__(self, state: np.ndarray) -> float:
         th1, th2, w1, w2 = (float(v) for v in state)
         energy = self.energy(th2, w2)
         if energy > ENERGY_BAND:
-            direction = -1.0 if w2 * math.sin(th2) < 0.0 else 1.0
+            direction = pumping_direction(th2, w2)
             share = ENERGY_SHARE * self.torque_limit  # the rest for the arm's spring and damper
             u = min(max(-ENERGY_GAIN * energy * direction, -share), share) - ARM_SPRING * th1 - ARM_DAMPER * w1
         else:
@@ -95,5 +95,4 @@ def rest_law(params: PendulumParams, dt: float, torque_limit: float) -> RestLaw:
     Ad, Bd = discretize(*linearize(params, -math.pi / 2), dt)
     weights, torque_weight = REST_WEIGHTS
     K, _, _ = lqr_gain(Ad, Bd, np.diag(weights), np.array([[torque_weight]]))
-    m22 = params.m2 * params.lc2 * params.lc2 + params.I11_2
-    return RestLaw(K, m22, params.m2 * params.g * params.lc2, torque_limit)
+    return RestLaw(K, params, torque_limit)
