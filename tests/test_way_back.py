@@ -1,5 +1,5 @@
 """The rigs page's way back (issue 29, item 2), its commands run as written: an emulated rig
-with a reality profile, 10 s of excitation, identification of the model and the actuator, and
+with a reality profile, 20 s of excitation, identification of the model and the actuator, and
 NMPC + balancer told both, which swings up and holds."""
 
 import pathlib
