@@ -232,7 +232,7 @@ def test_the_shipped_sac_model_swings_up():
 @pytest.mark.parametrize("killed_before", ["model", "state"])
 def test_a_kill_during_a_checkpoint_leaves_a_model_and_buffer_of_one_step(tmp_path, monkeypatch, killed_before):
     out = tmp_path / "sac"
-    write_json, atomic_open = train._write_json, train.atomic_open
+    write_json, atomic_open = train.write_json, train.atomic_open
 
     def kill_at_400(path, *data):
         state_at_400 = bool(data) and path.name == "state.json" and data[0]["steps"] == 400
@@ -240,7 +240,7 @@ def test_a_kill_during_a_checkpoint_leaves_a_model_and_buffer_of_one_step(tmp_pa
             raise SystemExit("killed")  # as a kill -9 in the middle of the checkpoint at step 400
         return (write_json if data else atomic_open)(path, *data)
 
-    monkeypatch.setattr(train, "_write_json", kill_at_400)
+    monkeypatch.setattr(train, "write_json", kill_at_400)
     monkeypatch.setattr(train, "atomic_open", kill_at_400)
     with pytest.raises(SystemExit):
         main(["train", "sac", "--steps", "600", "--out", str(out), *SHORT_EPISODES, *TINY_HP, *WATCH])

@@ -16,14 +16,18 @@ from rip_gym.cli.options import (
     add_examples,
     add_jobs,
     add_key_values,
+    existing_file,
     integer,
     output_folder,
+    real,
     seed_list,
     seeds,
 )
 from rip_gym.envs.make import parse_env_overrides, parse_randomize, with_randomize
 from rip_gym.policies.trained import ALGORITHMS
+from rip_gym.rig.protocol import RigError
 from rip_gym.training.hyperparameters import hyperparameters, hyperparameters_help, parse_hyperparameters
+from rip_gym.training.rig import RigTuneConfig, fine_tune
 from rip_gym.training.sweep import train_seeds
 from rip_gym.training.train import TrainConfig
 from rip_gym.training.train import train as run_training
@@ -86,17 +90,39 @@ def configure(tr: argparse.ArgumentParser) -> None:
             option, type=integer(minimum), default=defaults[name], help=f"{text} (default {defaults[name]})"
         )
     tr.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _configure_rig(tr)
     add_examples(
         tr,
-        "rip-gym train ppo --seeds 0-4 --workers 2",
         "rip-gym train sac --env history.commands=10 --randomize action_delay=0-0.03 torque_lag=0-0.04",
+        "rip-gym train sac --device socket://127.0.0.1:5555 --init sac-robust --minutes 10 --out results/rig-sac",
     )
     tr.set_defaults(run=train)
 
 
+def _configure_rig(tr: argparse.ArgumentParser) -> None:
+    rig = tr.add_argument_group(
+        "fine-tuning on a rig (--device; rip_gym/training/rig.py)",
+        "SAC or TD3 from --init, in real time on the rig: safe resets, gradient steps between episodes, "
+        "a checkpoint after each; Ctrl-C sends torque 0 and keeps it (--resume goes on). Output: config.json, "
+        "episodes.csv/.png, checkpoint/, model.zip.",
+    )  # fmt: skip
+    rig.add_argument("--device", metavar="URL", help="the rig: socket://HOST:PORT, serial:///dev/ttyACM0?baud=921600")
+    rig.add_argument("--init", metavar="MODEL", help="the model to start from: a .zip, or a shipped model's name")
+    rig.add_argument("--minutes", type=real(0.0), help="rig time to spend (resets and episodes), in all")
+    rig.add_argument("--episode-seconds", type=real(0.0), default=5.0, help="an episode's length (default 5)")
+    rig.add_argument("--init-buffer", type=existing_file, metavar="PKL",
+                     help="seed the replay buffer with a simulated training's (checkpoint/replay_buffer_N.pkl)")
+    rig.add_argument("--deterministic-every", type=integer(0), default=5, metavar="N",
+                     help="every N-th episode runs the deterministic policy, to measure it (default 5; 0 none)")
+    add_key_values(rig, "--rig-arg", "RigEnv keyword, repeatable (arm_limit=3.0, ...)")
+
+
 def train(args: argparse.Namespace) -> int:
     """Train a stable-baselines3 baseline on the native vector env ([`rip_gym.training.train`][]),
-    or one run per seed of ``--seeds`` ([`rip_gym.training.sweep`][]); returns the exit code."""
+    or one run per seed of ``--seeds`` ([`rip_gym.training.sweep`][]), or fine-tune one on a
+    rig with ``--device`` ([`rip_gym.training.rig`][]); returns the exit code."""
+    if args.device is not None or args.init is not None or args.minutes is not None:
+        return _fine_tune(args)
     config = TrainConfig(
         algo=args.algo,
         total_steps=args.steps,
@@ -152,4 +178,44 @@ def _sweep(config: TrainConfig, args: argparse.Namespace, out: str) -> int:
         print(f"seed {run['seed']}: {run['steps']} steps, success {run['success_rate']:.0%}, "
               f"mean return {run['return_mean']:.1f}; model {run['model']}")  # fmt: skip
     print(f"learning curves: {out}/learning_curves.png, {out}/learning_curves.csv")
+    return 0
+
+
+#: Options of a simulated training that a fine-tune on a rig does not take, with their defaults.
+_SIMULATED_ONLY = {"--steps": None, "--num-envs": None, "--hp": [], "--env": [], "--randomize": [], "--seeds": None}
+
+
+def _fine_tune(args: argparse.Namespace) -> int:
+    from rip_gym.cli.run import rig_arguments, steps_of
+
+    missing = [o for o, v in (("--device", args.device), ("--init", args.init), ("--minutes", args.minutes)) if v is None]
+    if missing and not (args.resume and args.device is not None and args.minutes is not None):
+        raise ValueError(f"a fine-tune on a rig needs --device URL, --init MODEL and --minutes M; missing {missing}")
+    given = [o for o, default in _SIMULATED_ONLY.items() if getattr(args, o[2:].replace("-", "_")) != default]
+    if given:
+        raise ValueError(f"{', '.join(given)}: for a simulated training, not a fine-tune on a rig (--device)")
+    rig = rig_arguments(args.rig_arg)
+    config = RigTuneConfig(
+        algo=args.algo, init=args.init or "", device=args.device, minutes=args.minutes,
+        episode_steps=steps_of(args.episode_seconds, rig.get("dt", 0.005)), rig=rig,
+        init_buffer=None if args.init_buffer is None else str(args.init_buffer),
+        deterministic_every=args.deterministic_every, seed=0 if args.seed is None else args.seed,
+        progress=not args.no_progress,
+    )  # fmt: skip
+    out = args.out or f"results/train/{args.algo}-rig"
+    try:
+        summary = fine_tune(config, out, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"rip-gym train: interrupted, torque 0 sent; checkpoint in {out}/checkpoint (see --resume)",
+              file=sys.stderr)  # fmt: skip
+        return 130
+    except RigError as err:
+        raise RigError(f"{err} (checkpoint in {out}/checkpoint: --resume goes on)") from None
+    held = f"; deterministic episodes held {summary['held']}" if summary["held"] else ""
+    print(
+        f"{args.algo} fine-tuned on the rig: {summary['episodes']} episodes, {summary['steps']} steps, rig time "
+        f"{summary['rig_time_s']:.1f} s ({summary['reset_time_s']:.1f} s of it in resets), wall time "
+        f"{summary['wall_time_s']:.1f} s{held}"
+    )
+    print(f"model: {summary['model']}\nepisodes: {out}/episodes.csv, {out}/episodes.png")
     return 0

@@ -35,6 +35,7 @@ __all__ = [
     "check_algorithm",
     "load_sb3_policy",
     "run_history",
+    "saved_algorithm",
     "shipped_model",
 ]
 
@@ -227,7 +228,7 @@ def _mean_action(policy: Any) -> Callable[[Any], Any] | None:
     return None
 
 
-def _algo_of_zip(path: pathlib.Path) -> str:
+def saved_algorithm(path: pathlib.Path) -> str:
     """The algorithm a saved model belongs to, from its policy class's module."""
     with zipfile.ZipFile(path) as archive:
         data = json.loads(archive.read("data"))
@@ -277,7 +278,7 @@ def load_sb3_policy(
     path = pathlib.Path(path)
     if not path.is_file():
         raise PolicyUnavailable(f"no model file {path}; train one with `rip-gym train` or pass path=")
-    model = algorithm_class(algo or _algo_of_zip(path)).load(path, device="cpu")
+    model = algorithm_class(algo or saved_algorithm(path)).load(path, device="cpu")
     return SB3Policy(model, env, run_history(path) if history is None else history)
 
 

@@ -42,7 +42,7 @@ from rip_gym.signals import sigterm_as_interrupt
 from rip_gym.training.curves import plot_learning_curve, read_learning_curve, write_learning_curve
 from rip_gym.training.hyperparameters import NUM_ENVS, TOTAL_STEPS, hyperparameters, sb3_kwargs
 
-__all__ = ["EVAL_SEED", "TrainConfig", "train"]
+__all__ = ["EVAL_SEED", "Paths", "TrainConfig", "check_fresh", "resume_seed", "save_checkpoint", "train", "write_json"]
 
 #: First seed of the evaluation episodes, far from the training envs' seeds.
 EVAL_SEED = 10_000
@@ -124,7 +124,7 @@ class TrainConfig:
         }
 
 
-class _Paths:
+class Paths:
     """The files of an output folder."""
 
     def __init__(self, out: str | os.PathLike[str]) -> None:
@@ -138,7 +138,8 @@ class _Paths:
         self.ckpt_state = self.checkpoint / "state.json"
 
 
-def _write_json(path: pathlib.Path, data: Any) -> None:
+def write_json(path: pathlib.Path, data: Any) -> None:
+    """Write `data` to `path` as indented JSON, atomically."""
     with atomic_open(path) as f:
         f.write((json.dumps(data, indent=2) + "\n").encode("utf-8"))
 
@@ -158,18 +159,19 @@ def _mean_train_return(model: Any) -> float:
     return float(np.mean([e["r"] for e in buffer])) if buffer else math.nan
 
 
-def _save_checkpoint(model: Any, config: TrainConfig, paths: _Paths, wall_time: float) -> None:
-    """Model and buffer under names of their step, then the state that names them, then the
-    older files go: a kill at any moment leaves a state whose model and buffer are of one step."""
+def save_checkpoint(model: Any, off_policy: bool, paths: Paths, **state: Any) -> None:
+    """Model (and the replay buffer of an `off_policy` one) under names of their step, then
+    the state that names them (with `state`'s entries), then the older files go: a kill at any
+    moment leaves a state whose model and buffer are of one step."""
     steps = int(model.num_timesteps)
     files = {"model": f"model_{steps}.zip"}
-    if config.algo in _OFF_POLICY:
+    if off_policy:
         files["replay_buffer"] = f"replay_buffer_{steps}.pkl"
         with atomic_open(paths.checkpoint / files["replay_buffer"]) as f:
             model.save_replay_buffer(f)
     with atomic_open(paths.checkpoint / files["model"]) as f:
         model.save(f)
-    _write_json(paths.ckpt_state, {"steps": steps, "wall_time_s": wall_time, **files})
+    write_json(paths.ckpt_state, {"steps": steps, **state, **files})
     for old in [*paths.checkpoint.glob("model_*.zip"), *paths.checkpoint.glob("replay_buffer_*.pkl")]:
         if old.name not in files.values():
             old.unlink(missing_ok=True)
@@ -181,7 +183,7 @@ def _next(steps: int, every: int) -> int:
 
 
 def _make_callback(
-    config: TrainConfig, paths: _Paths, rows: list[dict[str, float]], wall_before: float
+    config: TrainConfig, paths: Paths, rows: list[dict[str, float]], wall_before: float
 ) -> Any:
     """The training's callback; a factory, so that SB3 is imported only here."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -251,7 +253,7 @@ def _make_callback(
             self.bar.set_postfix(success=f"{agg['swung_up_rate']:.0%}", ret=f"{agg['return_mean']:.0f}")
 
         def checkpoint(self) -> None:
-            _save_checkpoint(self.model, self.config, paths, self.wall_time())
+            save_checkpoint(self.model, self.config.algo in _OFF_POLICY, paths, wall_time_s=self.wall_time())
 
         def close(self) -> None:
             # Not at the training's end: the final evaluation still updates the bar.
@@ -261,7 +263,7 @@ def _make_callback(
     return Watch()
 
 
-def _build(config: TrainConfig, paths: _Paths, resume: bool) -> tuple[Any, list[dict[str, float]], float]:
+def _build(config: TrainConfig, paths: Paths, resume: bool) -> tuple[Any, list[dict[str, float]], float]:
     """(model, learning-curve rows so far, wall time so far) for a new or resumed run."""
     from stable_baselines3.common.vec_env import VecMonitor
 
@@ -286,7 +288,7 @@ def _build(config: TrainConfig, paths: _Paths, resume: bool) -> tuple[Any, list[
     if config.algo in _OFF_POLICY:
         model.load_replay_buffer(paths.checkpoint / state["replay_buffer"])
     # A fresh stream, not the start's again.
-    model.set_random_seed(_resume_seed(config.seed, model.num_timesteps))
+    model.set_random_seed(resume_seed(config.seed, model.num_timesteps))
     rows = (
         [r for r in read_learning_curve(paths.curve) if r["steps"] <= model.num_timesteps]
         if paths.curve.exists()
@@ -295,13 +297,13 @@ def _build(config: TrainConfig, paths: _Paths, resume: bool) -> tuple[Any, list[
     return model, rows, float(state["wall_time_s"])
 
 
-def _resume_seed(seed: int, steps: int) -> int:
+def resume_seed(seed: int, steps: int) -> int:
     """A 32-bit seed drawn from (seed, steps): distinct per resume point, and far from
     small seeds such as the evaluation's (``seed + steps`` hits 10 000 at 10 000 steps)."""
     return int(np.random.SeedSequence([seed, steps]).generate_state(1)[0])
 
 
-def _resolve_resume(config: TrainConfig, paths: _Paths) -> TrainConfig:
+def _resolve_resume(config: TrainConfig, paths: Paths) -> TrainConfig:
     """The run to continue: the saved config with this call's watch settings and budget."""
     if not paths.ckpt_state.exists():
         raise ValueError(f"nothing to resume: no checkpoint in {paths.checkpoint}")
@@ -315,7 +317,8 @@ def _resolve_resume(config: TrainConfig, paths: _Paths) -> TrainConfig:
     return dataclasses.replace(config, **saved)
 
 
-def _check_fresh(paths: _Paths) -> None:
+def check_fresh(paths: Paths) -> None:
+    """Raise ValueError if the folder of `paths` holds a run already."""
     if paths.ckpt_state.exists():
         raise ValueError(f"{paths.out} holds a run already: pass --resume to continue it, or another --out")
 
@@ -350,13 +353,13 @@ def train(config: TrainConfig, out: str | os.PathLike[str], resume: bool = False
     """
     import torch
 
-    paths = _Paths(out)
+    paths = Paths(out)
     if resume:
         config = _resolve_resume(config, paths)
     else:
-        _check_fresh(paths)
+        check_fresh(paths)
         hyperparameters(config.algo, config.hp)  # check the overrides before any work
-        _write_json(paths.config, config.identity())
+        write_json(paths.config, config.identity())
     torch.set_num_threads(config.threads)
     model, rows, wall_before = _build(config, paths, resume)
     # SB3's default logger makes an empty folder in the temp dir on every learn(); the
@@ -378,7 +381,7 @@ def train(config: TrainConfig, out: str | os.PathLike[str], resume: bool = False
         watch.close()
 
 
-def _finish(model: Any, config: TrainConfig, paths: _Paths, watch: Any) -> dict[str, Any]:
+def _finish(model: Any, config: TrainConfig, paths: Paths, watch: Any) -> dict[str, Any]:
     """Checkpoint, final model, final evaluation and the plotted curve."""
     from rip_gym.evaluation.evaluate import save_json
 
