@@ -4,6 +4,7 @@ per-episode draws of ``randomize`` (delay, lag, parameter scales), ``rip-gym tra
 
 import json
 import math
+import pathlib
 import warnings
 
 import gymnasium as gym
@@ -13,7 +14,7 @@ import pytest
 import rip_gym
 from rip_gym.cli.main import main
 from rip_gym.envs.env import RotaryInvertedPendulumEnv
-from rip_gym.envs.make import make_env, parse_randomize, with_randomize
+from rip_gym.envs.make import make_env, parse_randomize, randomize_from, with_randomize
 from rip_gym.envs.vector import RotaryInvertedPendulumVectorEnv
 from rip_gym.policies import trained
 from said import said_lines
@@ -178,6 +179,53 @@ def test_randomize_items_parse_to_the_env_keyword():
     with pytest.raises(ValueError, match=r"--env randomize=0.1 and --randomize both set randomize"):
         with_randomize({"randomize": 0.1}, parsed)
 
+
+
+#: An identification's file as ``rip-gym identify --actuator --params-out`` writes it (values of a run).
+IDENTIFIED = {
+    "params": {"m2": 0.0447, "lc2": 0.0511, "I13_2": 9.4e-8, "Fc2": 4e-11, "l2": 0.162},
+    "std": {"m2": 2.1e-5, "lc2": 6.2e-6, "I13_2": 1.1e-7, "Fc2": 1.5e-6, "l2": None},
+    "actuator": {"action_delay": 0.00495, "torque_lag": 3.8e-5, "sensor_delay": 0.0},
+    "actuator_std": {"action_delay": 5.2e-5, "torque_lag": 5.2e-5, "sensor_delay": None},
+}
+
+
+def test_randomize_from_spans_sigmas_standard_errors_of_what_was_determined(tmp_path):
+    path = tmp_path / "rig.json"
+    path.write_text(json.dumps(IDENTIFIED))
+    ranges = randomize_from(path, sigmas=2.0)
+    # a scale of each parameter determined (std below its size); I13_2, Fc2 (std above) and l2 (kept) are not drawn
+    assert set(ranges) == {"m2", "lc2", "action_delay", "torque_lag"}
+    assert ranges["m2"] == pytest.approx([1 - 2 * 2.1e-5 / 0.0447, 1 + 2 * 2.1e-5 / 0.0447], rel=1e-12)
+    assert ranges["action_delay"] == pytest.approx([0.00495 - 1.04e-4, 0.00495 + 1.04e-4], rel=1e-12)
+    assert ranges["torque_lag"] == pytest.approx([0.0, 3.8e-5 + 1.04e-4], rel=1e-12)  # not below 0
+    env = make_env(params=str(path), randomize=ranges)
+    env.reset(seed=0)
+    drawn = env.unwrapped.sim.drawn
+    assert 0.0447 * ranges["m2"][0] <= env.unwrapped.sim.params.m2 <= 0.0447 * ranges["m2"][1], drawn
+
+
+def test_randomize_from_on_the_command_line_trains_around_the_file(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    pathlib.Path("rig.json").write_text(json.dumps(IDENTIFIED))
+    argv = ["train", "sac", "--steps", "200", "--hp", "learning_starts=100", "--num-envs", "1", "--eval-every",
+            "1000", "--eval-episodes", "1", "--final-episodes", "1", "--no-progress", "--out", "t"]
+    assert main([*argv, "--randomize-from", "rig.json", "--randomize", "params.m2=0.5-2"]) == 0
+    env = json.loads(pathlib.Path("t/config.json").read_text())["env"]
+    assert env["params"] == "rig.json" and env["randomize"]["m2"] == [0.5, 2.0]  # --randomize replaces a key
+    assert env["randomize"]["lc2"] == pytest.approx(randomize_from("rig.json")["lc2"])
+    capsys.readouterr()
+    for more, words in [
+        (["--randomize-from", "rig.json", "--env", "params='other.json'"], "trains on its params, --env gives"),
+        (["--sigmas", "2"], "--sigmas spans the standard errors of --randomize-from ID.json"),
+        (["--randomize-from", "nonesuch.json"], "no such file: nonesuch.json"),
+    ]:
+        assert main([*argv[:-1], "t2", *more]) == 2
+        lines = said_lines(capsys.readouterr().err)
+        assert len(lines) == 1 and words in lines[0], lines
+    pathlib.Path("bare.json").write_text(json.dumps({"params": IDENTIFIED["params"]}))
+    with pytest.raises(ValueError, match=r"'bare.json' has no 'params' with their 'std'"):
+        randomize_from("bare.json")
 
 def _sac(env):
     from stable_baselines3 import SAC

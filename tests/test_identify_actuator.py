@@ -175,7 +175,7 @@ def test_identify_on_the_command_line_writes_the_section_the_env_reads(identifie
     assert "actuator: action_delay " in out and "torque_lag " in out and "sensor_delay: not determined" in out
     assert "--env actuator=FILE" in out
     data = json.loads(rig.read_text())
-    assert set(data) == {"params", "actuator", "actuator_std"}
+    assert set(data) == {"params", "std", "actuator", "actuator_std"}
     assert abs(data["actuator"]["action_delay"] - 0.0087) <= DELAY_TOLERANCE
     assert abs(data["actuator"]["torque_lag"] - 0.012) <= LAG_SHARE * 0.012
     assert "actuator_correlation" in json.loads((folder / "report.json").read_text())

@@ -23,7 +23,7 @@ from rip_gym.cli.options import (
     seed_list,
     seeds,
 )
-from rip_gym.envs.make import parse_env_overrides, parse_randomize, with_randomize
+from rip_gym.envs.make import SIGMAS, parse_env_overrides, parse_randomize, randomize_from, with_randomize
 from rip_gym.policies.trained import ALGORITHMS
 from rip_gym.rig.protocol import RigError
 from rip_gym.training.hyperparameters import hyperparameters, hyperparameters_help, parse_hyperparameters
@@ -75,6 +75,13 @@ def configure(tr: argparse.ArgumentParser) -> None:
         "torque_lag (s), params.NAME (a scale of the parameter: params.m2=0.8-1.2); the env's randomize keyword, "
         "recorded in config.json",
     )  # fmt: skip
+    tr.add_argument(
+        "--randomize-from", type=existing_file, metavar="ID.json",
+        help="train around an identification (rip-gym identify --params-out): --env params=ID.json, and each "
+        "parameter, the delay and the lag drawn within --sigmas standard errors of it; --randomize replaces a key",
+    )  # fmt: skip
+    tr.add_argument("--sigmas", type=real(0.0), default=SIGMAS,
+                    help=f"standard errors either side for --randomize-from (default {SIGMAS:g})")  # fmt: skip
     tr.add_argument("--out", type=output_folder, help="output folder (default results/train/ALGO)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
     tr.add_argument(
@@ -129,7 +136,7 @@ def train(args: argparse.Namespace) -> int:
         num_envs=args.num_envs,
         seed=0 if args.seed is None else args.seed,
         hp=parse_hyperparameters(args.hp),
-        env=with_randomize(parse_env_overrides(args.env), parse_randomize(args.randomize)),
+        env=_env_of(args),
         progress=not args.no_progress,
         **{name: getattr(args, name) for name, _, _ in _TRAIN_WATCH},
     )
@@ -152,6 +159,21 @@ def train(args: argparse.Namespace) -> int:
     )
     print(f"model: {summary['model']}\nlearning curve: {summary['curve']}")
     return 0
+
+
+def _env_of(args: argparse.Namespace) -> dict:
+    """The env keywords of ``--env``, ``--randomize`` and ``--randomize-from``."""
+    env, given = parse_env_overrides(args.env), parse_randomize(args.randomize)
+    if args.randomize_from is None:
+        if args.sigmas != SIGMAS:
+            raise ValueError("--sigmas spans the standard errors of --randomize-from ID.json: give both")
+        return with_randomize(env, given)
+    source = str(args.randomize_from)
+    if env.get("params", source) != source:
+        raise ValueError(f"--randomize-from {source} trains on its params, --env gives params={env['params']!r}: "
+                         "give one")  # fmt: skip
+    ranges = randomize_from(source, args.sigmas)
+    return with_randomize({**env, "params": source}, {**ranges, **given})
 
 
 def _check_budget(config: TrainConfig) -> None:
@@ -182,7 +204,8 @@ def _sweep(config: TrainConfig, args: argparse.Namespace, out: str) -> int:
 
 
 #: Options of a simulated training that a fine-tune on a rig does not take, with their defaults.
-_SIMULATED_ONLY = {"--steps": None, "--num-envs": None, "--hp": [], "--env": [], "--randomize": [], "--seeds": None}
+_SIMULATED_ONLY = {"--steps": None, "--num-envs": None, "--hp": [], "--env": [], "--randomize": [], "--seeds": None,
+                   "--randomize-from": None}
 
 
 def _fine_tune(args: argparse.Namespace) -> int:

@@ -10,18 +10,22 @@ and ``sensor_delay`` ([`resolve_actuator`][rip_gym.envs.make.resolve_actuator]).
 from __future__ import annotations
 
 import ast
+import json
 import math
+import pathlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 
 import rip_gym
+from rip_gym.checks import real
 from rip_gym.model.actuator import ACTUATOR_KEYS, get_actuator
 from rip_gym.model.params import PendulumParams
 from rip_gym.sim.simulator import RANDOMIZED_KEYWORDS
 
 __all__ = [
+    "SIGMAS",
     "literal",
     "make_env",
     "make_vector_env",
@@ -29,6 +33,7 @@ __all__ = [
     "parse_env_overrides",
     "parse_overrides",
     "parse_randomize",
+    "randomize_from",
     "resolve_actuator",
     "with_randomize",
 ]
@@ -152,6 +157,55 @@ def parse_randomize(items: Sequence[str]) -> dict[str, list[float]]:
         if not (math.isfinite(low) and math.isfinite(high)) or low > high:
             raise ValueError(f"--randomize {key}: LOW-HIGH must be finite with LOW <= HIGH, got {text!r}")
         out[name] = [low, high]
+    return out
+
+
+#: Standard errors either side of an identified value that `randomize_from` spans by default.
+SIGMAS = 3.0
+
+
+def randomize_from(path: str | pathlib.Path, sigmas: float = SIGMAS) -> dict[str, list[float]]:
+    """The env's ``randomize`` ranges around an identification: ``sigmas`` standard errors either side.
+
+    Parameters
+    ----------
+    path : path-like
+        What ``rip-gym identify --params-out`` (or ``--json``) wrote: ``"params"`` and their
+        ``"std"``, and with ``--actuator`` the ``"actuator"`` and ``"actuator_std"`` sections.
+    sigmas : float
+        Standard errors either side, > 0.
+
+    Returns
+    -------
+    dict
+        ``{NAME: [1 - sigmas·std/value, 1 + sigmas·std/value]}``, the scale of each parameter
+        whose standard error is below its size (an env made with ``params=path`` is the
+        centre; a parameter the data did not determine, or near 0, is not drawn), and
+        ``action_delay``, ``torque_lag``: ``[value - sigmas·std, value + sigmas·std]`` (s),
+        not below 0.
+
+    Raises
+    ------
+    ValueError
+        If the file cannot be read, has no standard errors, or `sigmas` is not positive.
+    """
+    sigmas = real("sigmas", sigmas, 0.0, strict=True)
+    try:
+        data = json.loads(pathlib.Path(path).read_text())
+    except (OSError, ValueError) as err:
+        raise ValueError(f"cannot read the identification {str(path)!r}: {err}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("std"), dict) or not isinstance(data.get("params"), dict):
+        raise ValueError(f"{str(path)!r} has no 'params' with their 'std': write it with rip-gym identify --params-out")
+    out: dict[str, list[float]] = {}
+    for name, std in data["std"].items():
+        value = data["params"].get(name)
+        if std is not None and value and abs(std) < abs(value) and name != "g":
+            share = sigmas * abs(std / value)
+            out[name] = [max(1.0 - share, 0.0), 1.0 + share]
+    actuator, spread = data.get("actuator") or {}, data.get("actuator_std") or {}
+    for name in RANDOMIZED_KEYWORDS:
+        if spread.get(name) is not None:
+            out[name] = [max(actuator[name] - sigmas * spread[name], 0.0), actuator[name] + sigmas * spread[name]]
     return out
 
 

@@ -220,12 +220,12 @@ class Identification:
         return data
 
     def save(self, path: str | pathlib.Path, params_only: bool = False) -> pathlib.Path:
-        """Write [`to_json`][rip_gym.identification.fit.Identification.to_json] (or only its ``"params"``, and the actuator's
-        sections if fitted) to `path`, atomically; ``params=PATH`` loads either, and
+        """Write [`to_json`][rip_gym.identification.fit.Identification.to_json] (or only its ``"params"`` and ``"std"``, and the
+        actuator's sections if fitted) to `path`, atomically; ``params=PATH`` loads either, and
         ``actuator=PATH`` the actuator."""
         data = self.to_json()
         if params_only:
-            data = {key: data[key] for key in ("params", "actuator", "actuator_std") if key in data}
+            data = {key: data[key] for key in ("params", "std", "actuator", "actuator_std") if key in data}
         path = pathlib.Path(path)
         with atomic_open(path) as fh:
             fh.write((json.dumps(data, indent=2) + "\n").encode())
