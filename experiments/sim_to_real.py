@@ -1,208 +1,207 @@
-"""Sim to real: a policy's run on the emulated rig, its path's delay measured, and the env given the rig's torques at the rig's own times, and the same policy.
+"""Sim to real on every reality profile: from an emulated rig's recording to NMPC + balancer and SAC that hold it, and SAC fine-tuned on the rig where it does not.
 
-Run: ``python -m experiments.sim_to_real [--seconds 0.3] [--out results/sim_to_real]``.
+Run: ``python -m experiments.sim_to_real [--profiles usb-serial,cable,dc-motor] [--runs 20]
+[--seconds 10] [--excite 20] [--train-steps 60000] [--fine-tune-minutes 10] [--out results/sim_to_real]``.
 
-NMPC + balancer runs on the emulated rig (``RotaryInvertedPendulumRig-v1`` at 5 ms on
-:func:`rip_gym.rig.emulator.start_emulator`'s default plant, its log kept) from hanging at
-rest, for ``--seconds`` (default 0.3 s: the first swing). Each step's **delay** is measured on
-the emulator's log: the ticks from the step's reading (the tick its counts are of) to the first
-tick that applies its torque. Then the simulated env, from the same start (exactly), at the
-emulator's tick (1 ms, its RK4 step):
+Per profile, an emulated rig of it (``rip-gym rig emulate --reality NAME``; the host is told
+nothing of it), and in ``OUT/PROFILE`` the commands a user runs:
 
-- **the rig's torques at the rig's times**: each torque from its reading's tick (the device's
-  clock, so a deadline the host missed is held as long as the rig held it) plus a delay,
-  until the next's: with no delay, with half the run's median round trip plus one tick (what
-  the host alone suggests: the command's way out, and a command takes effect at the tick after
-  it arrives), with the median measured delay, and with each step's measured delay. The last
-  replays the rig exactly, at any load: the check that the measurement is the path's. A
-  single delay does not, where the steps' delays are a mix of whole ticks.
-- **the policy in the loop**, on the env as a user makes it (5 ms steps, ``action_delay`` the
-  median delay): it sees the simulation's counts, and the first count that differs from the
-  rig's changes its next torque, so the two part.
+1. ``rip-gym run excite --device URL --seconds 20`` and ``rip-gym identify excite/run.csv
+   --actuator --params-out rig.json``: the model and the actuator of the recording;
+2. ``rip-gym train sac --randomize-from rig.json --steps N --out sac``, in simulation: SAC on
+   the identified model, each parameter, the delay and the lag drawn per episode within 3
+   standard errors;
+3. on the rig, ``--runs`` episodes of ``--seconds`` from the rest that ``RigEnv.reset``'s
+   rest law brings it to: NMPC + balancer **nominal** (the default model, as shipped), told the
+   **identified** model, told the **identified model + actuator**, and **SAC zero-shot**;
+4. where SAC zero-shot held fewer than 18 of 20 (90 %): ``rip-gym train sac --device URL
+   --init sac/model.zip --minutes M --out sac-rig``, and its episodes: **SAC fine-tuned**.
 
-With the period kept, the replay with one delay is the env's 5 ms steps with that
-``action_delay``, bit for bit (``tests/test_sim_to_real.py``). The figure (``sim_to_real.png``)
-has the replays' θ2 less the rig's, and the loop's θ2, against time; printed are the measured
-delays, the RMS differences of θ2 from the rig's over the run (wrapped: upright a turn over is
-upright), the step where the policy's torques in the loop first differ from the rig's, and the
-deadlines the run missed.
+An episode counts when it swung up and held to the end (rip-gym's success: within 0.2 rad of
+upright from some time on, for at least 0.5 s). A stage whose output is in ``OUT/PROFILE``
+is kept (``held.json`` keeps each finished cell with its runs and seconds), so a run stopped
+goes on where it was. Printed: the table and the machine; written: ``sim_to_real.json`` and
+the figure ``sim_to_real.png`` (the held share of each cell).
 """
 
 from __future__ import annotations
 
 import argparse
-import math
+import json
 import pathlib
-import tempfile
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
+from tqdm import tqdm
 
-import rip_gym
+from experiments.identify_rig import rip_gym
 from experiments.machine import machine_summary
 from rip_gym.evaluation.compare import new_figure, save_figure
-from rip_gym.model.angles import wrap
+from rip_gym.evaluation.evaluate import swing_up_time
+from rip_gym.files import atomic_open
+from rip_gym.model.actuator import get_actuator
 from rip_gym.policies.base import warm_up
 from rip_gym.policies.registry import make_policy
-from rip_gym.rig.emulator import PLANT_DEFAULTS, read_log, start_emulator
+from rip_gym.rig.emulator import start_emulator
+from rip_gym.rig.env import RigEnv
+from rip_gym.rig.reality import PROFILES
 
 DT = 0.005
-TICK = PLANT_DEFAULTS["dt"]
-HANGING = np.array([0.0, -math.pi / 2, 0.0, 0.0])
-#: The most ticks past the next reading that :func:`measured_ticks` looks for a torque.
-MOST_TICKS = 5
-#: A drive: ``drive(env)`` gives ``action(k, obs)`` for `env`.
-Drive = Callable[[gym.Env], Callable[[int, np.ndarray], np.ndarray]]
+#: NMPC + balancer's columns: what it is told, from the profile's rig.json.
+TOLD = {"nominal": (), "identified": ("params",), "identified + actuator": ("params", "actuator")}
+COLUMNS = (*TOLD, "SAC zero-shot", "SAC fine-tuned")
+#: The held share below which SAC is fine-tuned on the rig (the goal's 18 of 20).
+FINE_TUNE_BELOW = 0.9
 
 
-def nmpc(env: gym.Env) -> Callable[[int, np.ndarray], np.ndarray]:
-    """NMPC + balancer made for `env`, its kernels loaded before the clock runs."""
-    policy = make_policy("nmpc", env)
-    warm_up(policy, "angles")
-    return lambda k, obs: policy.predict(obs, episode_start=np.array([k == 0]))[0]
+def identify(url: str, folder: pathlib.Path, seconds: float) -> pathlib.Path:
+    """Excite the rig at `url` for `seconds` and identify it, unless done; the params file."""
+    params = folder / "rig.json"
+    if not params.exists():
+        rip_gym("run", "excite", "--device", url, "--seconds", str(seconds), "--out", str(folder / "excite"))
+        rip_gym("identify", str(folder / "excite" / "run.csv"), "--actuator", "--params-out", str(params),
+                "--json", str(folder / "identify.json"))  # fmt: skip
+    return params
 
 
-def replay(actions: np.ndarray) -> Drive:
-    """The drive that takes `actions`, one a step, whatever it observes."""
-    return lambda env: lambda k, obs: np.array([actions[k]], np.float32)
+def train_sac(folder: pathlib.Path, params: pathlib.Path, steps: int) -> pathlib.Path:
+    """SAC trained in simulation around the identification, unless done; its model."""
+    model = folder / "sac" / "model.zip"
+    if not model.exists():
+        resume = ["--resume"] if (folder / "sac" / "checkpoint").exists() else []
+        rip_gym("train", "sac", "--randomize-from", str(params), "--steps", str(steps), "--out", str(folder / "sac"),
+                "--no-progress", *resume)  # fmt: skip
+    return model
 
 
-def steps_of(env: gym.Env, act: Callable[[int, np.ndarray], np.ndarray], obs: np.ndarray, steps: int) -> dict:
-    """θ2 measured before each step and after the last, the actions, and the info of each step."""
-    theta2, actions, infos = [float(obs[1])], [], []
+def fine_tune(url: str, folder: pathlib.Path, init: pathlib.Path, minutes: float) -> pathlib.Path:
+    """SAC fine-tuned on the rig from `init` for `minutes` of rig time, unless done; its model."""
+    model = folder / "sac-rig" / "model.zip"
+    if not model.exists():
+        resume = ["--resume"] if (folder / "sac-rig" / "checkpoint").exists() else ["--init", str(init)]
+        rip_gym("train", "sac", "--device", url, "--minutes", str(minutes), "--out", str(folder / "sac-rig"),
+                "--no-progress", *resume)  # fmt: skip
+    return model
+
+
+def held(env: RigEnv, policy: Any, steps: int) -> bool:
+    """One episode of `policy` on the rig: whether it swung up and held to the end."""
+    obs, _ = env.reset()
+    angles = []
     for k in range(steps):
-        action = act(k, obs)
-        obs, *_, info = env.step(action)
-        theta2.append(float(obs[1]))
-        actions.append(float(action[0]))
-        infos.append(info)
-    return {"theta2": np.unwrap(np.array(theta2)), "actions": np.array(actions, np.float32), "infos": infos}
+        action, _ = policy.predict(obs, episode_start=np.array([k == 0]))
+        obs, _, terminated, _, info = env.step(action)
+        angles.append(info["measured"][:2])
+        if terminated:
+            return False
+    states = np.column_stack([np.array(angles), np.zeros((steps, 2))])
+    return swing_up_time(DT * np.arange(1, steps + 1), states) is not None
 
 
-def on_rig(drive: Drive, steps: int) -> tuple[dict, dict[str, np.ndarray]]:
-    """`drive` on the emulated rig: its steps, with ``ticks`` (each reading's tick of the
-    device's clock, from the reset's) and ``torque_limit``; and the emulator's log."""
-    with tempfile.TemporaryDirectory() as folder:
-        log = str(pathlib.Path(folder) / "emulator.csv")
-        with start_emulator(log=log) as rig:
-            env = gym.make(rip_gym.RIG_ENV_ID, device=rig.url, obs_mode="angles", still_time=0.1)
-            act = drive(env)
+class Cells:
+    """The finished cells of a profile (``held.json``): a cell is kept for the runs and seconds it had."""
+
+    def __init__(self, folder: pathlib.Path, args: argparse.Namespace) -> None:
+        self.path, self.key = folder / "held.json", {"runs": args.runs, "seconds": args.seconds}
+        saved = json.loads(self.path.read_text()) if self.path.exists() else {}
+        self.held = saved.get("held", {}) if {k: saved.get(k) for k in self.key} == self.key else {}
+
+    def run(self, column: str, url: str, policy_of: Any, args: argparse.Namespace, bar: tqdm) -> int:
+        """The held count of `column`, measured unless kept: `policy_of(env)` is its policy."""
+        if column not in self.held:
+            env = RigEnv(url, still_time=0.3, still_timeout=60.0)
             try:
-                obs, info = env.reset()
-                run = steps_of(env, act, obs, steps)
+                policy = policy_of(env)
+                warm_up(policy, env.obs_mode)
+                self.held[column] = 0
+                for _ in range(args.runs):
+                    self.held[column] += held(env, policy, round(args.seconds / DT))
+                    bar.update()
             finally:
                 env.close()
-        device_us = np.array([info["device_us"]] + [i["device_us"] for i in run["infos"]])
-        run["ticks"] = np.round((device_us - device_us[0]) * 1e-6 / TICK).astype(int)
-        run["t0"], run["torque_limit"] = device_us[0] * 1e-6, env.unwrapped.torque_limit
-        return run, read_log(log)
+            with atomic_open(self.path) as fh:
+                fh.write(json.dumps({**self.key, "held": self.held}, indent=1).encode())
+        else:
+            bar.update(args.runs)
+        return self.held[column]
 
 
-def measured_ticks(run: dict, log: dict[str, np.ndarray]) -> np.ndarray:
-    """Each step's delay on the emulator's `log`: ticks from its reading's to the first that
-    applies its torque; -1 for a torque no tick applied (the next command came first). A torque
-    equal to the one before is not told apart from it: it keeps the delay before (the same replay)."""
-    start = int(np.argmin(np.abs(log["t"] - run["t0"])))  # the reset's reading's tick
-    sent = (np.clip(run["actions"], -1.0, 1.0) * run["torque_limit"]).astype(np.float32)  # as the COMMAND carries it
-    delays = np.full(len(sent), -1)
-    for k, torque in enumerate(sent):
-        if k and torque == sent[k - 1]:
-            delays[k] = delays[k - 1]
-            continue
-        tick, end = start + run["ticks"][k], start + run["ticks"][k + 1] + MOST_TICKS + 1
-        applied = np.flatnonzero(np.isclose(log["torque"][tick:end], torque, rtol=1e-6, atol=0.0))  # 9 digits of a float32
-        delays[k] = applied[0] if len(applied) else -1
-    return delays
+def profile_rows(reality: str, args: argparse.Namespace, bar: tqdm) -> dict[str, Any]:
+    """Every stage on one profile: its identified actuator and each column's held count (None: not run)."""
+    folder = args.out / reality
+    folder.mkdir(parents=True, exist_ok=True)
+    cells = Cells(folder, args)
+    with start_emulator(reality=reality, seed=0) as rig:
+        params = identify(rig.url, folder, args.excite)
+        sac = train_sac(folder, params, args.train_steps)
+        for name, told in TOLD.items():
+            cells.run(name, rig.url, lambda env, told=told: make_policy("nmpc", env, **{k: str(params) for k in told}),
+                      args, bar)  # fmt: skip
+        zero_shot = cells.run("SAC zero-shot", rig.url, lambda env: make_policy("sac", env, path=str(sac)), args, bar)
+        tuned = None
+        if zero_shot < FINE_TUNE_BELOW * args.runs:
+            model = fine_tune(rig.url, folder, sac, args.fine_tune_minutes)
+            tuned = cells.run("SAC fine-tuned", rig.url, lambda env: make_policy("sac", env, path=str(model)), args,
+                              bar)  # fmt: skip
+        else:
+            bar.update(args.runs)
+    state = folder / "sac-rig" / "checkpoint" / "state.json"
+    rig_time = json.loads(state.read_text())["rig_time_s"] if tuned is not None else None
+    return {"actuator": get_actuator(params), "held": {**cells.held, "SAC fine-tuned": tuned},
+            "fine_tune_rig_s": rig_time}  # fmt: skip
 
 
-def at_rig_times(run: dict, delays: int | np.ndarray) -> dict:
-    """The env at the tick given `run`'s torques at its readings' ticks plus `delays` (ticks:
-    one for all, or one a step, -1 for a torque never applied), each until the next's."""
-    ticks = run["ticks"]
-    torque = np.zeros(ticks[-1], np.float32)
-    for k, delay in enumerate(np.broadcast_to(delays, ticks[:-1].shape)):
-        if delay >= 0:
-            torque[min(ticks[k] + delay, ticks[-1]):] = run["actions"][k]
-    simulated = in_simulation(replay(torque), ticks[-1], 0.0, TICK)
-    return {**simulated, "theta2": simulated["theta2"][ticks]}
-
-
-def in_simulation(drive: Drive, steps: int, delay: float, dt: float = DT) -> dict:
-    """`drive` on the simulated env at `dt` with `delay` s of ``action_delay``, in the emulator's ticks."""
-    substeps = round(dt / TICK)
-    env = gym.make(rip_gym.ENV_ID, obs_mode="angles", dt=dt, action_delay=delay, substeps=substeps)
-    act = drive(env)
-    obs, _ = env.reset(options={"state": HANGING})
-    run = steps_of(env, act, obs, steps)
-    env.close()
-    return run
-
-
-def rms(theta2: np.ndarray, rig: np.ndarray) -> float:
-    """RMS difference of `theta2` from `rig`'s, wrapped (rad)."""
-    return float(np.sqrt(np.mean(wrap(theta2 - rig) ** 2)))
-
-
-def plot(drives: dict[str, dict[str, dict]], rig: dict, path: pathlib.Path) -> pathlib.Path:
-    """θ2 against the rig's clock: the replays' difference from the rig's (first panel), then the loop's θ2."""
-    t = rig["ticks"] * TICK
-    fig, axes = new_figure((11.0, 3.8), 1, len(drives))
-    for j, (ax, (title, runs)) in enumerate(zip(axes[0], drives.items())):
-        base = rig["theta2"] if j == 0 else 0.0
-        ax.plot(t, np.degrees(wrap(rig["theta2"] - base)), label="emulated rig", lw=3.0)
-        for (label, run), style in zip(runs.items(), ("-", "--", ":", "-.")):  # a line on another still shows
-            ax.plot(t, np.degrees(wrap(run["theta2"] - base)), style, label=label, lw=1.5)
-        ax.set(xlabel="t (s)", ylabel="θ2 − the rig's θ2 (deg)" if j == 0 else "θ2 (deg)", title=title)
-        ax.legend(fontsize="small")
+def plot(results: dict[str, Any], runs: int, path: pathlib.Path) -> pathlib.Path:
+    """The held share of each profile's cells, grouped by profile."""
+    fig, ax = new_figure((12.8, 4.8))
+    width = 0.8 / len(COLUMNS)
+    for j, column in enumerate(COLUMNS):
+        shares = [np.nan if r["held"][column] is None else r["held"][column] / runs for r in results.values()]
+        ax.bar(np.arange(len(results)) + (j - (len(COLUMNS) - 1) / 2) * width, shares, width, label=column)
+    ax.axhline(0.95, color="0.3", linestyle=":", linewidth=1.0, label="19 of 20")
+    ax.set_xticks(np.arange(len(results)), list(results))
+    ax.set(ylabel=f"held to the end ({runs} episodes)", ylim=(0.0, 1.05),
+           title="Sim to real: NMPC + balancer and SAC on emulated rigs that hide what the model lacks")  # fmt: skip
+    ax.legend(fontsize="small", ncol=3, loc="lower center")
     return save_figure(fig, path)
 
 
-def report(rig: dict, delays: np.ndarray, steps: int) -> tuple[dict[str, dict[str, dict]], int]:
-    """The replays and the policy in the loop, by panel and label, and the median delay (ticks); the delays printed."""
-    trip = float(np.median([info["round_trip"] for info in rig["infos"]]))
-    found = delays[delays >= 0]
-    suggested, median = round((trip / 2 + TICK) / TICK), int(np.median(found))
-    print(f"median round trip {trip * 1e3:.3f} ms; each step's delay on the emulator's log: "
-          f"{', '.join(f'{n} ticks {np.sum(found == n)}×' for n in np.unique(found))}"
-          f"{f', never applied {np.sum(delays < 0)}×' if np.any(delays < 0) else ''}; "
-          f"deadlines missed {rig['infos'][-1]['missed']}")  # fmt: skip
-    return {
-        "the rig's torques at the rig's times, in the env": {
-            **{f"env, delay {n * TICK * 1e3:.0f} ms{why}": at_rig_times(rig, n)
-               for n, why in ((0, ""), (suggested, " (half the round trip + a tick)"), (median, " (the median measured)"))},
-            "env, each step's measured delay": at_rig_times(rig, delays),
-        },  # fmt: skip
-        "the policy in the loop": {
-            f"env + NMPC, action_delay {median * TICK * 1e3:.0f} ms": in_simulation(nmpc, steps, median * TICK)
-        },
-    }, median
-
-
 def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
-    """The run; returns ``errors`` (rad, by label), ``delays`` (each step's measured ticks) and their ``median``."""
+    """Run the experiment; returns its results (the JSON's content)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=0.3, help="how long (default 0.3 s: the first swing)")
-    parser.add_argument("--out", default="results/sim_to_real", help="folder of sim_to_real.png")
+    parser.add_argument("--profiles", default=",".join(PROFILES), help="reality profiles")
+    parser.add_argument("--runs", type=int, default=20, help="episodes per cell")
+    parser.add_argument("--seconds", type=float, default=10.0, help="each episode's length")
+    parser.add_argument("--excite", type=float, default=20.0, help="seconds of excitation")
+    parser.add_argument("--train-steps", type=int, default=60_000, help="SAC's steps in simulation")
+    parser.add_argument("--fine-tune-minutes", type=float, default=10.0, help="rig time of a fine-tune")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/sim_to_real"))
     args = parser.parse_args(argv)
+    profiles = args.profiles.split(",")
+    unknown = [p for p in profiles if p not in PROFILES]
+    if unknown:
+        parser.error(f"unknown profiles {unknown}; allowed: {', '.join(PROFILES)}")
+    results = {}
+    with tqdm(total=len(profiles) * len(COLUMNS) * args.runs, desc="episodes") as bar:
+        for reality in profiles:
+            results[reality] = profile_rows(reality, args, bar)
     print(machine_summary())
-    steps = math.ceil(args.seconds / DT)
-    rig, log = on_rig(nmpc, steps)
-    delays = measured_ticks(rig, log)
-    drives, median = report(rig, delays, steps)
-    errors = {}
-    for title, runs in drives.items():
-        print(title)
-        for label, run in runs.items():
-            errors[label] = rms(run["theta2"], rig["theta2"])
-            print(f"  {label}: RMS difference of θ2 from the rig's over {args.seconds:g} s: "
-                  f"{math.degrees(errors[label]):.2f}°")  # fmt: skip
-    parted = np.flatnonzero(next(iter(drives["the policy in the loop"].values()))["actions"] != rig["actions"])
-    print(f"  its torque first differs from the rig's at step {parted[0] if len(parted) else 'none'} of {steps}")
-    figure = plot(drives, rig, pathlib.Path(args.out) / "sim_to_real.png")
-    print(f"figure: {figure}")
-    return {"errors": errors, "delays": delays, "median": median}
+    print(f"{args.runs} episodes of {args.seconds:g} s a cell, after {args.excite:g} s of excitation; SAC "
+          f"trained {args.train_steps} steps; fine-tuned for {args.fine_tune_minutes:g} min of rig time where its "
+          f"zero-shot held below {FINE_TUNE_BELOW:.0%}")  # fmt: skip
+    print("| profile | identified delay (ms) | lag (ms) | " + " | ".join(COLUMNS) + " |")
+    print("|---|---:|---:|" + "---:|" * len(COLUMNS))
+    for reality, r in results.items():
+        a = r["actuator"]
+        cells = " | ".join("not needed" if r["held"][n] is None else f"{r['held'][n]}/{args.runs}" for n in COLUMNS)
+        print(f"| {reality} | {a['action_delay'] * 1e3:.2f} | {a['torque_lag'] * 1e3:.2f} | {cells} |")
+    out = {"machine": machine_summary(), **{k: v for k, v in vars(args).items() if k not in ("out", "profiles")},
+           "results": results}  # fmt: skip
+    with atomic_open(args.out / "sim_to_real.json") as fh:
+        fh.write(json.dumps(out, indent=1).encode())
+    print(f"figure: {plot(results, args.runs, args.out / 'sim_to_real.png')}")
+    return out
 
 
 if __name__ == "__main__":

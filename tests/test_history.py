@@ -183,7 +183,7 @@ def test_randomize_items_parse_to_the_env_keyword():
 
 #: An identification's file as ``rip-gym identify --actuator --params-out`` writes it (values of a run).
 IDENTIFIED = {
-    "params": {"m2": 0.0447, "lc2": 0.0511, "I13_2": 9.4e-8, "Fc2": 4e-11, "l2": 0.162},
+    "params": {"m2": 0.0447, "lc2": 0.0511, "I13_2": 1.5e-7, "Fc2": 4e-11, "l2": 0.162},
     "std": {"m2": 2.1e-5, "lc2": 6.2e-6, "I13_2": 1.1e-7, "Fc2": 1.5e-6, "l2": None},
     "actuator": {"action_delay": 0.00495, "torque_lag": 3.8e-5, "sensor_delay": 0.0},
     "actuator_std": {"action_delay": 5.2e-5, "torque_lag": 5.2e-5, "sensor_delay": None},
@@ -194,7 +194,7 @@ def test_randomize_from_spans_sigmas_standard_errors_of_what_was_determined(tmp_
     path = tmp_path / "rig.json"
     path.write_text(json.dumps(IDENTIFIED))
     ranges = randomize_from(path, sigmas=2.0)
-    # a scale of each parameter determined (std below its size); I13_2, Fc2 (std above) and l2 (kept) are not drawn
+    # a scale of each parameter determined (2 std below its size); I13_2, Fc2 (above) and l2 (kept) are not drawn
     assert set(ranges) == {"m2", "lc2", "action_delay", "torque_lag"}
     assert ranges["m2"] == pytest.approx([1 - 2 * 2.1e-5 / 0.0447, 1 + 2 * 2.1e-5 / 0.0447], rel=1e-12)
     assert ranges["action_delay"] == pytest.approx([0.00495 - 1.04e-4, 0.00495 + 1.04e-4], rel=1e-12)

@@ -1,49 +1,22 @@
-"""``experiments.sim_to_real`` (issue 18, item 5): the rig's path has a delay, measured on the
-emulator's log, and the env given the rig's torques with those delays replays the rig exactly,
-and without them does not. The replay holds each torque as long as the rig held it, so a deadline
-a loaded host missed is replayed as it happened: the claims hold at any load. (One delay for all
-the steps, their median, replayed 14 of 15 quiet runs nearer than no delay: the steps' delays
-are a mix of whole ticks, and the swing is sensitive to where each falls. docs/rigs.md has its
-figures; the test asserts what holds in every run.)"""
+"""``experiments.sim_to_real`` (issue 29): a cell it finished is kept for the runs and seconds it
+had, and only for those, so that a stopped run goes on where it was; its figure draws every cell."""
 
-import math
-
-import numpy as np
-import pytest
+import argparse
+import json
 
 from experiments import sim_to_real
 
 
-def test_the_fitted_delay_replays_the_rig_nearer_than_no_delay(tmp_path, capsys):
-    result = sim_to_real.main(["--out", str(tmp_path)])  # its 0.3 s
-    out = capsys.readouterr().out
-    assert (tmp_path / "sim_to_real.png").stat().st_size > 0
-    assert "its torque first differs from the rig's at step" in out
-    errors, delays, median = result["errors"], result["delays"], result["median"]
-    found = delays[delays >= 0]
-    # A torque acts at a tick after the reading it answers: the path has a delay, at any load.
-    # A command the next one overtook before a tick of the rig's is never applied (-1); how many
-    # is the load's, and the exact replay below, which leaves them out, shows that none acted.
-    assert found.size > 0 and found.min() >= 1, (delays, out)
-    assert found.min() <= median <= found.max()
-    # the measurement is the path's: each step's delay replays the rig exactly, no delay does not
-    assert errors["env, each step's measured delay"] == 0.0, out
-    assert errors["env, delay 0 ms"] > 0.0, out
+def test_a_finished_cell_is_kept_for_its_runs_and_seconds_only(tmp_path):
+    (tmp_path / "held.json").write_text(json.dumps({"runs": 20, "seconds": 10.0, "held": {"nominal": 19}}))
+    same = sim_to_real.Cells(tmp_path, argparse.Namespace(runs=20, seconds=10.0))
+    assert same.held == {"nominal": 19}
+    for runs, seconds in ((10, 10.0), (20, 5.0)):
+        assert sim_to_real.Cells(tmp_path, argparse.Namespace(runs=runs, seconds=seconds)).held == {}
 
 
-@pytest.mark.parametrize("ticks", [0, 2, 7])
-def test_a_replay_at_the_rig_times_of_a_kept_period_is_the_env_with_that_action_delay(ticks):
-    # the truth of the 1 ms replay: the env's own 5 ms steps, with its action_delay
-    actions = np.random.default_rng(5).uniform(-1.0, 1.0, 30).astype(np.float32)
-    run = {"ticks": np.arange(31) * round(sim_to_real.DT / sim_to_real.TICK), "actions": actions}
-    at_ticks = sim_to_real.at_rig_times(run, ticks)["theta2"]
-    env = sim_to_real.in_simulation(sim_to_real.replay(actions), 30, ticks * sim_to_real.TICK)["theta2"]
-    assert np.array_equal(at_ticks, env)
-    assert np.ptp(env) > 0.1  # the torques moved the pendulum
-
-
-@pytest.mark.parametrize("delay", [0.0, 0.0025])
-def test_a_replay_on_the_env_is_the_run_it_replays(delay):
-    run = sim_to_real.in_simulation(sim_to_real.nmpc, 30, delay)
-    again = sim_to_real.in_simulation(sim_to_real.replay(run["actions"]), 30, delay)
-    assert sim_to_real.rms(again["theta2"], run["theta2"]) == 0.0
+def test_the_figure_has_every_profile_and_column(tmp_path):
+    held = dict.fromkeys(sim_to_real.COLUMNS, 20) | {"SAC fine-tuned": None}
+    results = {name: {"held": held} for name in ("usb-serial", "cable")}
+    path = sim_to_real.plot(results, 20, tmp_path / "sim_to_real.png")
+    assert path.stat().st_size > 10_000

@@ -179,8 +179,9 @@ def randomize_from(path: str | pathlib.Path, sigmas: float = SIGMAS) -> dict[str
     -------
     dict
         ``{NAME: [1 - sigmas·std/value, 1 + sigmas·std/value]}``, the scale of each parameter
-        whose standard error is below its size (an env made with ``params=path`` is the
-        centre; a parameter the data did not determine, or near 0, is not drawn), and
+        whose `sigmas` standard errors are below its size (an env made with ``params=path`` is
+        the centre; a parameter the data did not determine that well, or near 0, is not
+        drawn: a scale cannot span it), and
         ``action_delay``, ``torque_lag``: ``[value - sigmas·std, value + sigmas·std]`` (s),
         not below 0.
 
@@ -199,9 +200,9 @@ def randomize_from(path: str | pathlib.Path, sigmas: float = SIGMAS) -> dict[str
     out: dict[str, list[float]] = {}
     for name, std in data["std"].items():
         value = data["params"].get(name)
-        if std is not None and value and abs(std) < abs(value) and name != "g":
+        if std is not None and value and sigmas * abs(std) < abs(value) and name != "g":
             share = sigmas * abs(std / value)
-            out[name] = [max(1.0 - share, 0.0), 1.0 + share]
+            out[name] = [1.0 - share, 1.0 + share]
     actuator, spread = data.get("actuator") or {}, data.get("actuator_std") or {}
     for name in RANDOMIZED_KEYWORDS:
         if spread.get(name) is not None:
