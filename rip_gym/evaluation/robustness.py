@@ -64,10 +64,10 @@ from rip_gym.evaluation.compare import (
     save_figure,
     write_text,
 )
+from rip_gym.model.actuator import ACTUATOR_KEYS, TORQUE_LIMIT
 from rip_gym.model.angles import wrap
 from rip_gym.model.elementary import exp, log
 from rip_gym.model.params import get_params
-from rip_gym.model.actuator import ACTUATOR_KEYS
 from rip_gym.policies.registry import check_policy_arguments, parse_policy_specs
 from rip_gym.sim.sensors import DEFAULT_WASHOUT_CUTOFF
 
@@ -306,7 +306,7 @@ CRITERIA: tuple[Criterion, ...] = (
 #: ``--protocol dfki`` scales each of their torque-valued ranges (torque noise, friction,
 #: perturbation peaks) to our 0.45 N·m motor: the same share of the limit.
 DFKI_TORQUE_LIMIT = 6.0
-DFKI_TORQUE_SCALE = 0.45 / DFKI_TORQUE_LIMIT
+DFKI_TORQUE_SCALE = TORQUE_LIMIT / DFKI_TORQUE_LIMIT
 #: DFKI's repetitions of a level of the two noise criteria (``benchmark.py``) and its
 #: perturbation runs (``benchmark_controller.py``).
 DFKI_NOISE_REPETITIONS, DFKI_PERTURBATION_RUNS = 10, 50

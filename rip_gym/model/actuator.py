@@ -16,7 +16,11 @@ from typing import Any
 
 from rip_gym.checks import real
 
-__all__ = ["ACTUATOR_KEYS", "check_actuator", "load_actuator_file", "get_actuator"]
+__all__ = ["ACTUATOR_KEYS", "TORQUE_LIMIT", "check_actuator", "load_actuator_file", "get_actuator"]
+
+#: The torque (N·m) at which the paper's amplifier saturates, ±0.45 N·m: the env's, the rig's and
+#: the balancer's default.
+TORQUE_LIMIT = 0.45
 
 #: The keys of an actuator, each in seconds, >= 0; a missing key is 0.
 ACTUATOR_KEYS = ("action_delay", "torque_lag", "sensor_delay")

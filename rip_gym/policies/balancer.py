@@ -39,9 +39,9 @@ from rip_gym.estimation.kalman import (
     quantization_std,
     upright_model,
 )
-from rip_gym.model import linalg
-from rip_gym.model.linalg import lqr_gain
+from rip_gym.model.actuator import TORQUE_LIMIT
 from rip_gym.model.dynamics import discretize, linearize
+from rip_gym.model.linalg import lqr_gain
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import BatchPolicy
 
@@ -67,9 +67,9 @@ __all__ = [
 #: way, (1, 0.05, 5, 5) overshoots to 1 rad and these weights to 0.5 rad;
 #: θ̇2: 5 rad/s, which damps the catch without reacting to each encoder count.
 STATE_MAX = (2.0, 0.05, 10.0, 5.0)
-#: Bryson's-rule maximum torque (N·m) for R: the amplifier's 0.45 N·m limit, so that
-#: the optimal feedback uses the authority there is and saturates only on a rough catch.
-TORQUE_MAX = 0.45
+#: Bryson's-rule maximum torque (N·m) for R: the amplifier's limit, so that the optimal
+#: feedback uses the authority there is and saturates only on a rough catch.
+TORQUE_MAX = TORQUE_LIMIT
 
 
 @numba.njit(cache=True)

@@ -37,6 +37,7 @@ from typing import Any
 
 from rip_gym.checks import real
 from rip_gym.extras import missing_extra
+from rip_gym.model.actuator import TORQUE_LIMIT
 from rip_gym.rig import protocol as p
 from rip_gym.rig.protocol import Flag, RigError
 
@@ -83,7 +84,7 @@ class DeviceConfig:
 
     period: float = 0.005
     watchdog: float = 0.05
-    torque_limit: float = 0.45
+    torque_limit: float = TORQUE_LIMIT
     counts_per_rev: tuple[int, int] = (1024, 1024)
     timeout_periods: int = 10
 

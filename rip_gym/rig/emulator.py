@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import inspect
 import json
 import math
 import os
@@ -65,11 +64,20 @@ import numpy as np
 
 from rip_gym.checks import real
 from rip_gym.files import atomic_open
+from rip_gym.model.actuator import TORQUE_LIMIT
 from rip_gym.model.params import get_params
 from rip_gym.rig import protocol as p
 from rip_gym.rig.reality import Reality, get_reality
 from rip_gym.sim.sensors import encoder_count
-from rip_gym.sim.simulator import W_DTHETA1, W_READING1, W_READING2, W_THETA1, W_THETA2, Simulator, check_settings
+from rip_gym.sim.simulator import (
+    W_DTHETA1,
+    W_READING1,
+    W_READING2,
+    W_THETA1,
+    W_THETA2,
+    Simulator,
+    check_settings,
+)
 
 __all__ = [
     "GARBAGE_LIMIT",
@@ -213,8 +221,7 @@ class Emulator:
         self.command, self.last_command, self.torque = 0.0, -math.inf, 0.0
         self.watchdog, self.period = settings.watchdog_ms * 1e-3, 0.0
         #: The device's own limit: the env's, which a profile's plant may not share.
-        default = inspect.signature(Simulator).parameters["torque_limit"].default
-        self.device_limit = float(settings.env.get("torque_limit", default))
+        self.device_limit = float(settings.env.get("torque_limit", TORQUE_LIMIT))
         self.limit = self.device_limit
         self.current = 0.0  # a profile's motor's (A)
         self.latched = p.Flag(0)  # WATCHDOG and LIMIT: what holds now

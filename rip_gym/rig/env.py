@@ -18,14 +18,14 @@ import numpy as np
 
 from rip_gym.checks import real
 from rip_gym.envs.common import action_space, check_action, check_options, check_seed
+from rip_gym.model.actuator import TORQUE_LIMIT
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.rig.device import Device, DeviceConfig, Reading, make_device
 from rip_gym.rig.protocol import Flag, RigError
 from rip_gym.rig.rest import rest_law
 from rip_gym.sim.plant import VELOCITY_BOUND
 from rip_gym.sim.sensors import DEFAULT_WASHOUT_CUTOFF, ESTIMATORS, count_angle_k, estimate_k, washout_pole
-from rip_gym.sim.simulator import OBS_MODES, observation_space, observe_k, reward_k
-from rip_gym.sim.simulator import reward_weight_values
+from rip_gym.sim.simulator import OBS_MODES, observation_space, observe_k, reward_k, reward_weight_values
 
 __all__ = ["RigEnv"]
 
@@ -126,7 +126,7 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         self,
         device: str | Device,
         dt: float = 0.005,
-        torque_limit: float = 0.45,
+        torque_limit: float = TORQUE_LIMIT,
         encoder_counts: int | tuple[int, int] = 1024,
         velocity_estimator: str = "washout",
         washout_cutoff: float = DEFAULT_WASHOUT_CUTOFF,

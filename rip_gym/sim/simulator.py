@@ -47,6 +47,7 @@ import numpy as np
 from gymnasium import spaces
 
 from rip_gym.checks import REAL, is_real, real
+from rip_gym.model.actuator import TORQUE_LIMIT
 from rip_gym.model.angles import wrap_k
 from rip_gym.model.dynamics import mass_k
 from rip_gym.model.elementary import sin, sincos
@@ -498,7 +499,7 @@ class Simulator:
         params: str | PendulumParams | Mapping[str, float] | None = "default",
         dt: float = 0.005,
         substeps: int = 2,
-        torque_limit: float = 0.45,
+        torque_limit: float = TORQUE_LIMIT,
         encoder_counts: int | None | Sequence[int | None] = 1024,
         velocity_estimator: str = "washout",
         washout_cutoff: float = DEFAULT_WASHOUT_CUTOFF,
