@@ -66,6 +66,25 @@ def test_a_30_s_fine_tune_checkpoints_is_interrupted_and_resumes(tmp_path):
     assert f"fine-tuned on the rig: {final['episodes']} episodes" in done.stdout
 
 
+
+def test_a_rig_that_dies_mid_fine_tune_is_one_line_and_keeps_the_checkpoint(tmp_path):
+    out = tmp_path / "ft"
+    rig = start_emulator()
+    with subprocess.Popen(fine_tune(rig.url, out, "--init", "sac"), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                          text=True) as run:  # fmt: skip
+        deadline = time.monotonic() + 300
+        while (state_of(out) or {}).get("episodes", 0) < 1 and run.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        rig.process.kill()  # the rig dies: no goodbye, the link just ends
+        _, err = run.communicate(timeout=60)
+    rig.stop()
+    assert run.returncode == 2, err
+    lines = said_lines(err)
+    assert len(lines) == 1 and lines[0].startswith("rip-gym train: error: ") and "--resume goes on" in lines[0], err
+    state = state_of(out)
+    assert state["episodes"] >= 1 and (out / "checkpoint" / state["model"]).exists()
+    assert (out / "checkpoint" / state["replay_buffer"]).exists()
+
 #: Bad input of a fine-tune; the device is never opened (nothing listens on port 1).
 REFUSED = [
     (["--device", "socket://127.0.0.1:1", "--init", "sac", "--minutes", "0"], "argument --minutes: 0 is not allowed"),

@@ -57,6 +57,14 @@ def test_train_writes_model_curve_and_checkpoint(sac_run):
         assert "policy.pth" in archive.namelist()
 
 
+def test_the_best_evaluations_model_is_kept_beside_the_last(sac_run):
+    out, first = sac_run
+    assert "best_model.zip" in first["files"]
+    rows = curves.read_learning_curve(out / "learning_curve.csv")
+    best = max(rows, key=lambda r: (r["success_rate"], r["return_mean"]))  # the first of equals
+    assert trained.algorithm_class("sac").load(out / "best_model.zip", device="cpu").num_timesteps == best["steps"]
+
+
 def test_resume_continues_where_the_checkpoint_left_off(sac_run):
     out, _ = sac_run
     assert _curve_steps(out) == [0, 200, 400, 500, 600, 800, 1000]

@@ -53,7 +53,7 @@ def configure(tr: argparse.ArgumentParser) -> None:
         "default hyperparameters (override with --hp KEY=VALUE; see rip_gym/training/hyperparameters.py for why):\n"
         + hyperparameters_help()
         + "\n\naction_noise is the std of Gaussian noise on the normalized torque. Output: config.json, "
-        "learning_curve.csv/.png, checkpoint/, model.zip, final_eval.json. With --resume the saved run's "
+        "learning_curve.csv/.png, checkpoint/, model.zip, best_model.zip (the best evaluation's), final_eval.json. With --resume the saved run's "
         "hyperparameters, env settings, env count and seed are kept."
     )
     tr.add_argument("algo", help=f"algorithm: {', '.join(ALGORITHMS)}")

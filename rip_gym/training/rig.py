@@ -329,16 +329,15 @@ def _run(model: Any, env: gym.Env, config: RigTuneConfig, paths: Paths, state: d
         state.update(steps=int(model.num_timesteps), wall_time_s=wall_before + time.perf_counter() - started)
         save_checkpoint(model, True, paths, **{k: state[k] for k in ("episodes", "rig_time_s", "wall_time_s")})
 
+    on_rig = None  # when the episode under way began
     try:
         while state["rig_time_s"] < budget:
             every = config.deterministic_every
             deterministic = every > 0 and (state["episodes"] + 1) % every == 0
-            try:
-                row = _episode(model, env, config.episode_steps, deterministic)
-            except (KeyboardInterrupt, RigError):
-                checkpoint()  # the transitions so far are the rig's; the rig time too, roughly
-                raise
+            on_rig = time.perf_counter()
+            row = _episode(model, env, config.episode_steps, deterministic)
             env.unwrapped.device.write(0.0)  # the last command would hold until the watchdog
+            on_rig = None
             state["episodes"] += 1
             state["rig_time_s"] += row.pop("rig_time_s")
             rows.append({"episode": state["episodes"], "rig_time_s": state["rig_time_s"], **row})
@@ -347,6 +346,11 @@ def _run(model: Any, env: gym.Env, config: RigTuneConfig, paths: Paths, state: d
             checkpoint()
             bar.update(min(round(state["rig_time_s"]), round(budget)) - bar.n)
             bar.set_postfix(episode=state["episodes"], ret=f"{row['return']:.0f}")
+    except (KeyboardInterrupt, RigError):
+        if on_rig is not None:  # an episode cut short: its steps are in the buffer, its time is the rig's
+            state["rig_time_s"] += time.perf_counter() - on_rig
+        checkpoint()
+        raise
     finally:
         bar.close()
 

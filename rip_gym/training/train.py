@@ -8,6 +8,7 @@ writes into one output folder:
     learning_curve.png    the same, plotted at the end
     checkpoint/           state.json, and the model_STEPS.zip and replay_buffer_STEPS.pkl (SAC, TD3) it names
     model.zip             the final model
+    best_model.zip        the model of the best evaluation so far (success rate, then mean return)
     final_eval.json       metrics of the final evaluation (``rip_gym.evaluation.evaluate``)
 
 Every ``eval_every`` steps the deterministic policy runs ``eval_episodes`` episodes of
@@ -133,6 +134,7 @@ class Paths:
         self.curve = self.out / "learning_curve.csv"
         self.plot = self.out / "learning_curve.png"
         self.model = self.out / "model.zip"
+        self.best = self.out / "best_model.zip"
         self.final = self.out / "final_eval.json"
         self.checkpoint = self.out / "checkpoint"
         self.ckpt_state = self.checkpoint / "state.json"
@@ -196,6 +198,7 @@ def _make_callback(
             super().__init__()
             self.config, self.rows, self.start = config, rows, time.perf_counter()
             self.bar: Any = None
+            self.best = max((_score(r) for r in rows), default=None)
 
         def wall_time(self) -> float:
             return wall_before + time.perf_counter() - self.start
@@ -250,6 +253,11 @@ def _make_callback(
                 }
             )
             write_learning_curve(paths.curve, self.rows)
+            # SAC's success comes and goes as it learns: the best evaluation's model is kept
+            if self.best is None or _score(self.rows[-1]) > self.best:
+                self.best = _score(self.rows[-1])
+                with atomic_open(paths.best) as f:
+                    self.model.save(f)
             self.bar.set_postfix(success=f"{agg['swung_up_rate']:.0%}", ret=f"{agg['return_mean']:.0f}")
 
         def checkpoint(self) -> None:
@@ -261,6 +269,11 @@ def _make_callback(
                 self.bar.close()
 
     return Watch()
+
+
+def _score(row: Mapping[str, float]) -> tuple[float, float]:
+    """An evaluation's rank: its success rate, then its mean return."""
+    return row["success_rate"], row["return_mean"]
 
 
 def _build(config: TrainConfig, paths: Paths, resume: bool) -> tuple[Any, list[dict[str, float]], float]:
