@@ -41,6 +41,7 @@ import gymnasium as gym
 import numpy as np
 
 import rip_gym
+from rip_gym.checks import real
 from rip_gym.evaluation.evaluate import swing_up_time
 from rip_gym.files import atomic_open
 from rip_gym.policies.trained import MODELS_DIR, algorithm_class, run_history, saved_algorithm
@@ -106,14 +107,9 @@ class RigTuneConfig:
                 f"a rig fine-tunes an off-policy algorithm, whose replay buffer keeps the rig's steps; "
                 f"got {self.algo!r}, allowed: {list(FINE_TUNE_ALGORITHMS)}"
             )
-        if isinstance(self.minutes, bool) or not (isinstance(self.minutes, (int, float)) and self.minutes > 0):
-            raise ValueError(f"minutes must be a positive number of rig time, got {self.minutes!r}")
-        if not math.isfinite(self.minutes):
-            raise ValueError(f"minutes must be finite, got {self.minutes!r}")
+        self.minutes = real("minutes (of rig time)", self.minutes, 0.0, strict=True)
         for name, least in (("episode_steps", 1), ("deterministic_every", 0), ("seed", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < least:
-                raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+            setattr(self, name, real(name, getattr(self, name), least, integer=True))
         self.rig = dict(self.rig)
 
     def identity(self) -> dict[str, Any]:
