@@ -8,14 +8,16 @@ nothing of it), and in ``OUT/PROFILE`` the commands a user runs:
 
 1. ``rip-gym run excite --device URL --seconds 20`` and ``rip-gym identify excite/run.csv
    --actuator --params-out rig.json``: the model and the actuator of the recording;
-2. ``rip-gym train sac --randomize-from rig.json --steps N --out sac``, in simulation: SAC on
-   the identified model, each parameter, the delay and the lag drawn per episode within 3
-   standard errors;
+2. ``rip-gym train sac --randomize-from rig.json --steps N --env ... --out sac``, in
+   simulation: SAC on the identified model, each parameter, the delay and the lag drawn per
+   episode within 3 standard errors, with sac-robust's history, pushes and noise (`ROBUST`);
+   its ``best_model.zip`` is the one the rig sees;
 3. on the rig, ``--runs`` episodes of ``--seconds`` from the rest that ``RigEnv.reset``'s
    rest law brings it to: NMPC + balancer **nominal** (the default model, as shipped), told the
    **identified** model, told the **identified model + actuator**, and **SAC zero-shot**;
 4. where SAC zero-shot held fewer than 18 of 20 (90 %): ``rip-gym train sac --device URL
-   --init sac/model.zip --minutes M --out sac-rig``, and its episodes: **SAC fine-tuned**.
+   --init sac/best_model.zip --minutes M --episode-seconds S --out sac-rig``, and its
+   episodes: **SAC fine-tuned**.
 
 An episode counts when it swung up and held to the end (rip-gym's success: within 0.2 rad of
 upright from some time on, for at least 0.5 s). A stage whose output is in ``OUT/PROFILE``
@@ -65,23 +67,33 @@ def identify(url: str, folder: pathlib.Path, seconds: float) -> pathlib.Path:
     return params
 
 
+#: SAC's training env beside the identification's ranges: sac-robust's recipe (the shipped
+#: model's README), an observation history of the last 10 commands and 3 observations, pushes
+#: on the arm, velocity and torque noise, so that what the identification could not see (a
+#: spring, a jitter) is a disturbance it has met.
+ROBUST = ("history.commands=10", "history.observations=3", "pushes.rate=1", "pushes.width=0.05", "pushes.after=2",
+          "pushes.peak=[0,0.1]", "velocity_noise=0.5", "torque_noise=0.03")  # fmt: skip
+
+
 def train_sac(folder: pathlib.Path, params: pathlib.Path, steps: int) -> pathlib.Path:
-    """SAC trained in simulation around the identification, unless done; its model."""
-    model = folder / "sac" / "model.zip"
-    if not model.exists():
-        resume = ["--resume"] if (folder / "sac" / "checkpoint").exists() else []
-        rip_gym("train", "sac", "--randomize-from", str(params), "--steps", str(steps), "--out", str(folder / "sac"),
-                "--no-progress", *resume)  # fmt: skip
-    return model
+    """SAC trained in simulation around the identification, unless done; its best evaluation's
+    model (SAC's success comes and goes as it learns)."""
+    run = folder / "sac"
+    if not (run / "model.zip").exists():
+        resume = ["--resume"] if (run / "checkpoint").exists() else []
+        rip_gym("train", "sac", "--randomize-from", str(params), "--steps", str(steps), "--out", str(run),
+                *(a for item in ROBUST for a in ("--env", item)), "--no-progress", *resume)  # fmt: skip
+    return run / "best_model.zip"
 
 
-def fine_tune(url: str, folder: pathlib.Path, init: pathlib.Path, minutes: float) -> pathlib.Path:
-    """SAC fine-tuned on the rig from `init` for `minutes` of rig time, unless done; its model."""
+def fine_tune(url: str, folder: pathlib.Path, init: pathlib.Path, minutes: float, seconds: float) -> pathlib.Path:
+    """SAC fine-tuned on the rig from `init` for `minutes` of rig time in episodes of `seconds`,
+    the scored length, unless done; its model."""
     model = folder / "sac-rig" / "model.zip"
     if not model.exists():
         resume = ["--resume"] if (folder / "sac-rig" / "checkpoint").exists() else ["--init", str(init)]
-        rip_gym("train", "sac", "--device", url, "--minutes", str(minutes), "--out", str(folder / "sac-rig"),
-                "--no-progress", *resume)  # fmt: skip
+        rip_gym("train", "sac", "--device", url, "--minutes", str(minutes), "--episode-seconds", str(seconds),
+                "--out", str(folder / "sac-rig"), "--no-progress", *resume)  # fmt: skip
     return model
 
 
@@ -141,7 +153,7 @@ def profile_rows(reality: str, args: argparse.Namespace, bar: tqdm) -> dict[str,
         zero_shot = cells.run("SAC zero-shot", rig.url, lambda env: make_policy("sac", env, path=str(sac)), args, bar)
         tuned = None
         if zero_shot < FINE_TUNE_BELOW * args.runs:
-            model = fine_tune(rig.url, folder, sac, args.fine_tune_minutes)
+            model = fine_tune(rig.url, folder, sac, args.fine_tune_minutes, args.seconds)
             tuned = cells.run("SAC fine-tuned", rig.url, lambda env: make_policy("sac", env, path=str(model)), args,
                               bar)  # fmt: skip
         else:

@@ -12,10 +12,11 @@ import pytest
 import rip_gym
 from rip_gym.model.angles import wrap
 from rip_gym.model.params import get_params
+from rip_gym.rig.emulator import read_log
 from rip_gym.rig.env import RigEnv
 from rip_gym.rig.protocol import RigError
-from rip_gym.rig.emulator import read_log
 from rip_gym.rig.rest import rest_law
+
 
 def at_rest(state):
     """Issue 29's rest: the pendulum below 0.05 rad/s, the arm within 0.2 rad of its zero, and still."""
@@ -66,8 +67,11 @@ def test_the_rest_laws_torque_is_saturated_zero_at_rest_and_the_same_a_turn_away
 def test_a_reset_on_the_emulated_rig_brings_a_swing_to_rest(start_rig):
     """The second reset, after the pendulum was pumped over the top, ends with the arm near where the
     first reset zeroed it, and the pendulum, once the reset's torque 0 is on, swinging no more
-    than the reset's still_counts (2) and a count allow: a swing of 3 counts at its natural
-    frequency √(m2 g lc2 / m22) is 0.24 rad/s at most (the emulator's true state, from its log)."""
+    than the reset's still_counts (1) and a count allow: a swing of 2 counts at its natural
+    frequency √(m2 g lc2 / m22) is 0.16 rad/s at most (the emulator's true state, from its log).
+    Its last still window is one of torque 0: the law's last torque switched off, the arm stops
+    on its friction and can hand the pendulum a count or two more (0.24 rad/s after a window
+    under the law's torque, in a loaded run)."""
     rig = start_rig()
     env = RigEnv(rig.url, watchdog=1.0, still_time=0.3, still_timeout=20.0)
     try:
@@ -91,7 +95,7 @@ def test_a_reset_on_the_emulated_rig_brings_a_swing_to_rest(start_rig):
     p = get_params("default")
     natural = math.sqrt(p.m2 * p.g * p.lc2 / (p.m2 * p.lc2**2 + p.I11_2))
     speeds = np.diff(log["theta2"][after]) / np.diff(log["t"][after])
-    assert np.abs(speeds).max() < 3 * (2 * math.pi / 1024) * natural
+    assert np.abs(speeds).max() < 2 * (2 * math.pi / 1024) * natural
 
 
 def test_a_reset_that_cannot_come_to_rest_says_the_state_it_reached(start_rig):

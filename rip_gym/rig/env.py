@@ -80,7 +80,8 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         Periods without an answer after which the device is silent: torque 0, RigError.
     still_counts, still_time, still_timeout : int, float, float
         ``reset`` is done when neither joint moves by more than `still_counts` counts over
-        `still_time` s, and raises RigError after `still_timeout` s.
+        `still_time` s, the rest law's, then over another `still_time` s with torque 0 on,
+        and raises RigError after `still_timeout` s.
     rest : {"control", "wait"}
         How ``reset`` brings the rig to rest: ``"control"`` (default) with the rest law of
         the host's model ([`rip_gym.rig.rest`][]: the swing's energy taken out, the arm
@@ -136,8 +137,8 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
         speed_limit: float | None = VELOCITY_BOUND,
         watchdog: float = 0.05,
         timeout_periods: int = 10,
-        still_counts: int = 2,
-        still_time: float = 0.5,
+        still_counts: int = 1,
+        still_time: float = 0.3,
         still_timeout: float = 60.0,
         max_episode_steps: int | None = None,
         hold: str = "spin",
@@ -311,14 +312,17 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _come_to_rest(self) -> Reading:
         """The rest law's torque (or 0) each period until neither joint moved by more than
-        still_counts over still_time; the last reading."""
+        still_counts over still_time, and then over another still_time with torque 0 on; the last
+        reading. The law's last torque, switched off, leaves the arm to stop on its friction,
+        which can hand the pendulum a swing of a count or two more: the torque-0 window sees it,
+        and the law takes over again."""
         control = self.rest == "control" and self._zeroed
         reading = self.device.read()
         start = boundary = time.perf_counter()
         self._y, self._v, self._last = self._angles(reading), np.zeros(2), reading
-        window = [(start, reading.counts)]
+        window, holding = [(start, reading.counts)], control
         while True:
-            self.device.write(self._rest_law(np.array([*self._y, *self._v])) if control else 0.0)
+            self.device.write(self._rest_law(np.array([*self._y, *self._v])) if holding else 0.0)
             boundary = max(boundary + self.dt, time.perf_counter())
             _wait_until(boundary)
             reading, now = self.device.read(), time.perf_counter()
@@ -328,9 +332,12 @@ class RigEnv(gym.Env[np.ndarray, np.ndarray]):
             while len(window) > 1 and window[1][0] <= now - self.still_time:
                 window.pop(0)
             spread = np.ptp([c for _, c in window], axis=0)
-            if now - window[0][0] >= self.still_time * 0.99 and spread.max() <= self.still_counts:
-                self.device.write(0.0)
-                return reading
+            if spread.max() > self.still_counts:
+                holding = control
+            elif now - window[0][0] >= self.still_time * 0.99:
+                if not holding:
+                    return reading
+                holding, window = False, [(now, reading.counts)]
             if now - start > self.still_timeout:
                 state = ", ".join(f"{v:.3f}" for v in (*self._y, *self._v))
                 raise RigError(
