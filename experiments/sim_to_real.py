@@ -1,7 +1,7 @@
 """Sim to real on every reality profile: from an emulated rig's recording to NMPC + balancer and SAC that hold it, and SAC fine-tuned on the rig where it does not.
 
 Run: ``python -m experiments.sim_to_real [--profiles usb-serial,cable,dc-motor] [--runs 20]
-[--seconds 10] [--excite 20] [--train-steps 150000] [--fine-tune-minutes 10] [--out results/sim_to_real]``.
+[--seconds 10] [--excite 20] [--train-steps 200000] [--fine-tune-minutes 10] [--out results/sim_to_real]``.
 
 Per profile, an emulated rig of it (``rip-gym rig emulate --reality NAME``; the host is told
 nothing of it), and in ``OUT/PROFILE`` the commands a user runs:
@@ -189,7 +189,7 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--runs", type=int, default=20, help="episodes per cell")
     parser.add_argument("--seconds", type=float, default=10.0, help="each episode's length")
     parser.add_argument("--excite", type=float, default=20.0, help="seconds of excitation")
-    parser.add_argument("--train-steps", type=int, default=150_000, help="SAC's steps in simulation")
+    parser.add_argument("--train-steps", type=int, default=200_000, help="SAC's steps in simulation")
     parser.add_argument("--fine-tune-minutes", type=float, default=10.0, help="rig time of a fine-tune")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("results/sim_to_real"))
     args = parser.parse_args(argv)
