@@ -26,7 +26,12 @@ from rip_gym.cli.options import (
 from rip_gym.envs.make import SIGMAS, parse_env_overrides, parse_randomize, randomize_from, with_randomize
 from rip_gym.policies.trained import ALGORITHMS
 from rip_gym.rig.protocol import RigError
-from rip_gym.training.hyperparameters import hyperparameters, hyperparameters_help, parse_hyperparameters
+from rip_gym.training.hyperparameters import (
+    hyperparameter_file,
+    hyperparameters,
+    hyperparameters_help,
+    parse_hyperparameters,
+)
 from rip_gym.training.rig import RigTuneConfig, fine_tune
 from rip_gym.training.sweep import train_seeds
 from rip_gym.training.train import TrainConfig
@@ -50,7 +55,8 @@ def configure(tr: argparse.ArgumentParser) -> None:
     """Add the options of ``rip-gym train`` to `tr` and set [`train`][rip_gym.cli.train.train] as its ``run``."""
     tr.formatter_class = HelpFormatter
     tr.epilog = (
-        "default hyperparameters (override with --hp KEY=VALUE; see rip_gym/training/hyperparameters.py for why):\n"
+        "default hyperparameters (override with --hp KEY=VALUE; the file ALGO.yml that --hp-file prints says "
+        "why, in rl_zoo3's format: python -m rl_zoo3.train --conf-file trains with it too):\n"
         + hyperparameters_help()
         + "\n\naction_noise is the std of Gaussian noise on the normalized torque. Output: config.json, "
         "learning_curve.csv/.png, checkpoint/, model.zip, best_model.zip (the best evaluation's), final_eval.json. With --resume the saved run's "
@@ -68,6 +74,10 @@ def configure(tr: argparse.ArgumentParser) -> None:
         help="seed of the model and the training envs (default 0; of --seeds N: the first)",
     )  # fmt: skip
     add_key_values(tr, "--hp", "hyperparameter, repeatable (gamma=0.995, policy_kwargs.net_arch=[64,64])")
+    tr.add_argument(
+        "--hp-file", action="store_true",
+        help="print the path of ALGO's default hyperparameters, a YAML file in rl_zoo3's format, and exit",
+    )  # fmt: skip
     add_key_values(tr, "--env", "env keyword, repeatable, for training and evaluation")
     tr.add_argument(
         "--randomize", nargs="+", default=[], metavar="KEY=LOW-HIGH",
@@ -127,7 +137,11 @@ def _configure_rig(tr: argparse.ArgumentParser) -> None:
 def train(args: argparse.Namespace) -> int:
     """Train a stable-baselines3 baseline on the native vector env ([`rip_gym.training.train`][]),
     or one run per seed of ``--seeds`` ([`rip_gym.training.sweep`][]), or fine-tune one on a
-    rig with ``--device`` ([`rip_gym.training.rig`][]); returns the exit code."""
+    rig with ``--device`` ([`rip_gym.training.rig`][]); with ``--hp-file``, print the path of the
+    algorithm's hyperparameter file; returns the exit code."""
+    if args.hp_file:
+        print(hyperparameter_file(args.algo))
+        return 0
     if args.device is not None or args.init is not None or args.minutes is not None:
         return _fine_tune(args)
     config = TrainConfig(
@@ -183,7 +197,7 @@ def _check_budget(config: TrainConfig) -> None:
         raise ValueError(
             f"--steps {config.total_steps} trains nothing: {config.algo} updates only after "
             f"learning_starts={starts} env steps of random actions, which seed its replay buffer "
-            f"(rip_gym/training/hyperparameters.py); allowed: --steps above {starts}, or a smaller "
+            f"({hyperparameter_file(config.algo)}); allowed: --steps above {starts}, or a smaller "
             "--hp learning_starts=N"
         )
 

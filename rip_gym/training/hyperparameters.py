@@ -1,6 +1,9 @@
 """Layer 6: the default hyperparameters of the stable-baselines3 baselines, and their overrides.
 
-The defaults and why they are what they are live here, one table per algorithm;
+The defaults and why they are what they are live in one YAML file per algorithm,
+``rip_gym/training/hyperparams/ALGO.yml``
+([`hyperparameter_file`][rip_gym.training.hyperparameters.hyperparameter_file]), in rl_zoo3's
+format, so that ``python -m rl_zoo3.train --conf-file`` trains with the same;
 ``--hp KEY=VALUE`` overrides merge into them ([`hyperparameters`][rip_gym.training.hyperparameters.hyperparameters]).
 """
 
@@ -8,84 +11,85 @@ from __future__ import annotations
 
 import copy
 import inspect
+import pathlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+import yaml
 
+from rip_gym import ENV_ID
 from rip_gym.envs.make import parse_overrides
-from rip_gym.policies.trained import ALGORITHMS, algorithm_class
+from rip_gym.policies.trained import ALGORITHMS, algorithm_class, check_algorithm
 
 __all__ = [
     "HYPERPARAMETERS",
+    "HYPERPARAMETERS_DIR",
     "NUM_ENVS",
     "TOTAL_STEPS",
+    "hyperparameter_file",
     "hyperparameters",
     "hyperparameters_help",
     "parse_hyperparameters",
     "sb3_kwargs",
 ]
 
-#: Default hyperparameters (keyword arguments of the stable-baselines3 class).
-#: Shared reasons: at dt = 5 ms, γ = 0.99 looks 100 steps (0.5 s, one period of the
-#: hanging pendulum) ahead, which is the time scale of a pump of the swing-up; the
-#: replay buffers hold a whole 200k-step run, so nothing is forgotten; 5000 steps
-#: (5 episodes) of uniformly random torque seed the buffer with swings before learning.
+#: The folder of the hyperparameter files, one per algorithm (``sac.yml`` ...), package data.
+HYPERPARAMETERS_DIR = pathlib.Path(__file__).with_name("hyperparams")
+# rl_zoo3's keys that are not keywords of the SB3 class: the budget, the env count and the policy
+# (rip-gym trains "MlpPolicy"), and noise_std, read with noise_type.
+_ZOO_ONLY = frozenset({"n_timesteps", "n_envs", "policy", "noise_std"})
+
+
+def hyperparameter_file(algo: str) -> pathlib.Path:
+    """The YAML file of `algo`'s defaults, in rl_zoo3's format (``python -m rl_zoo3.train --conf-file``).
+
+    Raises
+    ------
+    ValueError
+        For an unknown algorithm (the message lists the allowed).
+    """
+    return HYPERPARAMETERS_DIR / f"{check_algorithm(algo)}.yml"
+
+
+def _read(algo: str) -> tuple[dict[str, Any], int, int]:
+    """(SB3 keywords, env count, budget) of `algo` on `ENV_ID`, from its file.
+
+    rl_zoo3's ``noise_type: normal`` with ``noise_std`` becomes ``action_noise``, the σ that
+    `sb3_kwargs` makes a noise object of, so that ``--hp action_noise=SIGMA`` overrides it.
+    """
+    path = hyperparameter_file(algo)
+    with path.open(encoding="utf-8") as f:
+        zoo = yaml.safe_load(f)[ENV_ID]
+    if zoo.get("policy") != "MlpPolicy":
+        raise ValueError(f"{path}: policy {zoo.get('policy')!r}; allowed: 'MlpPolicy' (rip-gym train's)")
+    kwargs = {}
+    for key, value in zoo.items():
+        if key == "noise_type":
+            if value != "normal":
+                raise ValueError(f"{path}: noise_type {value!r}; allowed: 'normal'")
+            kwargs["action_noise"] = zoo["noise_std"]
+        elif key not in _ZOO_ONLY:
+            kwargs[key] = value
+    return kwargs, zoo["n_envs"], zoo["n_timesteps"]
+
+
+_DEFAULTS = {algo: _read(algo) for algo in ALGORITHMS}
+#: Default hyperparameters (keyword arguments of the stable-baselines3 class), read from
+#: the files of `hyperparameter_file`, where the reasons for each value are.
 #: ``action_noise`` is the standard deviation of Gaussian exploration noise on the
 #: normalized torque (a float here, made a ``NormalActionNoise``).
-HYPERPARAMETERS: dict[str, dict[str, Any]] = {
-    "sac": {
-        "learning_rate": 3e-4,
-        "buffer_size": 200_000,
-        "learning_starts": 5_000,
-        "batch_size": 256,
-        "tau": 0.005,
-        "gamma": 0.99,
-        # With 4 envs: 2 updates per 4 env steps, 100k updates in a 200k-step run.
-        "train_freq": 1,
-        "gradient_steps": 2,
-        "ent_coef": "auto",
-        # 64x64, not SB3's 256x256: on the default env both swing up 20 of 20 held-out
-        # seeds after 200k steps (100 % from 30k on), but 64x64 trains in 12.5 min
-        # instead of 28 (on one shared core) and saves 0.26 MB instead of 3 MB.
-        # (256x256 balances with less torque, ∫u²dt 0.30 vs 0.52, and a higher return.)
-        "policy_kwargs": {"net_arch": [64, 64]},
-    },
-    "td3": {
-        "learning_rate": 1e-3,
-        "buffer_size": 200_000,
-        "learning_starts": 5_000,
-        "batch_size": 256,
-        "tau": 0.005,
-        "gamma": 0.99,
-        "train_freq": 1,
-        "gradient_steps": 2,
-        "action_noise": 0.1,
-        "policy_kwargs": {"net_arch": [256, 256]},
-    },
-    "ppo": {
-        "learning_rate": 3e-4,
-        # 256 steps (1.28 s, a swing-up's length) from each of 32 envs: 8192 a rollout.
-        "n_steps": 256,
-        "batch_size": 512,
-        "n_epochs": 10,
-        "gamma": 0.99,
-        "gae_lambda": 0.95,
-        "clip_range": 0.2,
-        "ent_coef": 0.0,
-        "policy_kwargs": {"net_arch": [64, 64]},
-    },
-}
-#: Default number of envs: few for the off-policy methods, whose cost is the updates;
-#: many for PPO, whose rollouts are cheap on the native vector env.
-NUM_ENVS = {"sac": 4, "td3": 4, "ppo": 32}
-#: Default training budget (env steps).
-TOTAL_STEPS = {"sac": 200_000, "td3": 200_000, "ppo": 2_000_000}
+HYPERPARAMETERS: dict[str, dict[str, Any]] = {algo: kwargs for algo, (kwargs, _, _) in _DEFAULTS.items()}
+#: Default number of envs (the files' ``n_envs``).
+NUM_ENVS = {algo: n_envs for algo, (_, n_envs, _) in _DEFAULTS.items()}
+#: Default training budget (env steps; the files' ``n_timesteps``).
+TOTAL_STEPS = {algo: steps for algo, (_, _, steps) in _DEFAULTS.items()}
 
 # Keyword arguments of the SB3 classes that train() sets itself.
 _RESERVED = frozenset(
     {"self", "policy", "env", "seed", "device", "verbose", "tensorboard_log", "_init_setup_model"}
 )
+
 
 def hyperparameters_help() -> str:
     """The default hyperparameters, env count and budget of each algorithm, for ``--help``."""
