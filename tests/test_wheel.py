@@ -70,6 +70,7 @@ def test_the_wheel_holds_the_models_and_the_scenarios_but_not_the_scripts(wheel)
     assert {"rip_gym/policies/models/sac.zip", "rip_gym/policies/models/ppo.zip"} <= models
     assert models <= names  # the learning curves and the models' README too
     assert "rip_gym/evaluation/scenarios.toml" in names
+    assert {f"rip_gym/training/hyperparams/{algo}.yml" for algo in trained.ALGORITHMS} <= names
     assert {name.split("/")[0] for name in names if ".dist-info/" not in name} == {"rip_gym", "nmpc", "ilc"}
 
 
@@ -77,8 +78,10 @@ def test_the_installed_copy_finds_its_models_and_no_clone(installed, tmp_path):
     code = (
         "import importlib.util, json, rip_gym, nmpc\n"
         "from rip_gym.policies import registry, trained\n"
+        "from rip_gym.training import hyperparameters as hp  # reads the hyperparameter files\n"
         "files = [p for a in ('sac', 'ppo') for p in trained.shipped_model(a).data_files if p.is_file()]\n"
         "print(json.dumps({'modules': [rip_gym.__file__, nmpc.__file__], 'models': list(map(str, files)),\n"
+        "    'hp_files': [str(hp.hyperparameter_file(a)) for a in trained.ALGORITHMS],\n"
         "    'experiments': importlib.util.find_spec('experiments') is not None,\n"
         "    'policies': registry.policy_names()}))\n"
     )
@@ -86,6 +89,8 @@ def test_the_installed_copy_finds_its_models_and_no_clone(installed, tmp_path):
     assert out.returncode == 0, out.stderr
     seen = json.loads(out.stdout)
     assert all(pathlib.Path(f).is_relative_to(installed) for f in seen["modules"] + seen["models"]), seen
+    hp_files = list(map(pathlib.Path, seen["hp_files"]))  # rip-gym train's defaults
+    assert len(hp_files) == 3 and all(f.is_relative_to(installed) and f.is_file() for f in hp_files)
     assert len(seen["models"]) == 2  # what compare's cache key hashes: the installed model files
     assert not seen["experiments"]
     assert {"sac", "ppo", "nmpc", "ilc"} <= set(seen["policies"])  # the entry points of the wheel
