@@ -56,18 +56,14 @@ def _read(algo: str) -> tuple[dict[str, Any], int, int]:
     """(SB3 keywords, env count, budget) of `algo` on `ENV_ID`, from its file.
 
     rl_zoo3's ``noise_type: normal`` with ``noise_std`` becomes ``action_noise``, the σ that
-    `sb3_kwargs` makes a noise object of, so that ``--hp action_noise=SIGMA`` overrides it.
+    `sb3_kwargs` makes a noise object of, so that ``--hp action_noise=SIGMA`` overrides it
+    (tests/test_zoo.py holds the files to ``normal`` noise and ``MlpPolicy``, what rip-gym trains).
     """
-    path = hyperparameter_file(algo)
-    with path.open(encoding="utf-8") as f:
+    with hyperparameter_file(algo).open(encoding="utf-8") as f:
         zoo = yaml.safe_load(f)[ENV_ID]
-    if zoo.get("policy") != "MlpPolicy":
-        raise ValueError(f"{path}: policy {zoo.get('policy')!r}; allowed: 'MlpPolicy' (rip-gym train's)")
     kwargs = {}
     for key, value in zoo.items():
         if key == "noise_type":
-            if value != "normal":
-                raise ValueError(f"{path}: noise_type {value!r}; allowed: 'normal'")
             kwargs["action_noise"] = zoo["noise_std"]
         elif key not in _ZOO_ONLY:
             kwargs[key] = value
