@@ -42,8 +42,8 @@ FALL = 10.0
 #: What the true state is taken over after a reset returned (s after it, from, to).
 AFTER = (0.1, 0.35)
 STILL_TIME = 0.3
-#: Issue 29's rest: |θ̇2| (rad/s) and |θ1| (rad) below these.
-REST = (0.05, 0.2)
+#: Issue 29's rest: |θ̇2| (rad/s) and |θ1| (rad) below these, within GOAL s (p99).
+REST, GOAL = (0.05, 0.2), 3.0
 
 
 def fall(env: RigEnv) -> tuple[float, float]:
@@ -111,15 +111,18 @@ def summary(runs: list[dict[str, float]]) -> dict[str, list[float]]:
 def plot(results: dict[str, dict[str, list[dict[str, float]]]], path: pathlib.Path) -> pathlib.Path:
     fig, axes = new_figure((12.8, 5.6), columns=2)
     axes = axes[0]
+    axes[1].sharey(axes[0])
     labels = [f"{profile}\n{rest}" for profile, ways in results.items() for rest in ways]
     for ax, key, title in zip(axes, ("seconds", "at_rest"), ("the reset's time (its still windows included)",
                                                              "the true state at rest for good after")):  # fmt: skip
         ax.boxplot([[r[key] for r in runs] for ways in results.values() for runs in ways.values()], tick_labels=labels)
         ax.set_yscale("log")
+        ax.axhline(GOAL, color="0.3", linestyle=":", linewidth=1.0, label=f"issue 29's goal, {GOAL:g} s")
         ax.set_title(title)
         ax.tick_params(axis="x", labelsize=8)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("s from the fall")
+    axes[0].set_ylabel("s from the fall's last step")
+    axes[0].legend(fontsize="small", loc="upper left")
     fig.suptitle(f"RigEnv.reset from a fall at {FALL:g} rad/s on the emulated rig: the rest law and torque 0")
     return save_figure(fig, path)
 

@@ -172,11 +172,13 @@ def plot(results: dict[str, Any], runs: int, path: pathlib.Path) -> pathlib.Path
         shares = [np.nan if r["held"][column] is None else r["held"][column] / runs for r in results.values()]
         at = np.arange(len(results)) + (j - (len(COLUMNS) - 1) / 2) * width
         ax.bar(at, shares, width, label=column)
-        for x in at[np.isnan(shares)]:
-            ax.text(x, 0.02, "not needed", rotation=90, ha="center", va="bottom", fontsize="small", color="0.4")
+        for x, r in zip(at, results.values()):  # the count on each bar: a cell of 0 has no bar to see
+            count = r["held"][column]
+            ax.text(x, 0.02 if count is None else count / runs + 0.01, "not needed" if count is None else f"{count}",
+                    rotation=90 if count is None else 0, ha="center", va="bottom", fontsize="small", color="0.3")  # fmt: skip
     ax.axhline(0.95, color="0.3", linestyle=":", linewidth=1.0, label="19 of 20")
     ax.set_xticks(np.arange(len(results)), list(results))
-    ax.set(ylabel=f"held to the end ({runs} episodes)", ylim=(0.0, 1.05),
+    ax.set(ylabel=f"held to the end (share of {runs} episodes; the count on each bar)", ylim=(0.0, 1.1),
            title="Sim to real: NMPC + balancer and SAC on emulated rigs that hide what the model lacks")  # fmt: skip
     ax.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.0, 1.0))
     return save_figure(fig, path)

@@ -18,7 +18,9 @@ pendulum from 10 rad/s at the bottom to |θ̇2| < 0.05 rad/s with |θ1| < 0.2 ra
 1.82 s (median; at most 2.04 s), and from 25 rad/s, a fall from the top, in 2.12 s (2.39 s)
 (``tests/test_rig_rest.py``'s ``time_to_rest``); with the arm within ±8 rad at ±16 rad/s and
 the pendulum at 40 rad/s, in 2.52 s (2.88 s). On a rig, the encoders' counts are what it
-sees: the pendulum is left swinging by a count or two (``experiments/safe_reset.py``).
+sees: ``RigEnv.reset`` ends on a still window of torque 0, and the pendulum is left swinging
+by a count at most, at rest by issue 29's 0.05 rad/s within 3 s in 45-49 of 50 resets
+(``experiments/safe_reset.py``).
 """
 
 from __future__ import annotations
