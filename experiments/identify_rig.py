@@ -20,7 +20,8 @@ are read and set when a frame comes. At the emulator's default 1 ms a command ta
 rigs 0–2 then missed the goal (worst 5.55 %), and met it at 0.2 ms (worst 2.29 %; the
 2-core EPYC, load average 0.6, 2026-12-17). The finer tick costs the emulator a third of a
 core instead of a tenth. ``--actuator`` identifies the path's delay and lag beside the model
-(``rip-gym identify --actuator``), the other way to take the ticks' delay into the fit.
+(``rip-gym identify --actuator``), the other way to take the ticks' delay into the fit: with it,
+at the 1 ms tick, rigs 0–19 were within 0.82 % (median 0.28 %; quiet host, 2026-12-25).
 """
 
 from __future__ import annotations
