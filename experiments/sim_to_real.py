@@ -10,7 +10,7 @@ nothing of it), and in ``OUT/PROFILE`` the commands a user runs:
    --actuator --params-out rig.json``: the model and the actuator of the recording;
 2. ``rip-gym train sac --randomize-from rig.json --steps N --env ... --out sac``, in
    simulation: SAC on the identified model, each parameter, the delay and the lag drawn per
-   episode within 3 standard errors, with sac-robust's history, pushes and noise (`ROBUST`);
+   episode within 3 standard errors, with sac-robust's history, pushes and noise (`robust_env`);
    its ``best_model.zip`` is the one the rig sees;
 3. on the rig, ``--runs`` episodes of ``--seconds`` from the rest that ``RigEnv.reset``'s
    rest law brings it to: NMPC + balancer **nominal** (the default model, as shipped), told the
@@ -45,6 +45,7 @@ from rip_gym.files import atomic_open
 from rip_gym.model.actuator import get_actuator
 from rip_gym.policies.base import warm_up
 from rip_gym.policies.registry import make_policy
+from rip_gym.policies.trained import MODELS_DIR
 from rip_gym.rig.emulator import start_emulator
 from rip_gym.rig.env import RigEnv
 from rip_gym.rig.reality import PROFILES
@@ -67,12 +68,19 @@ def identify(url: str, folder: pathlib.Path, seconds: float) -> pathlib.Path:
     return params
 
 
-#: SAC's training env beside the identification's ranges: sac-robust's recipe (the shipped
-#: model's README), an observation history of the last 10 commands and 3 observations, pushes
-#: on the arm, velocity and torque noise, so that what the identification could not see (a
-#: spring, a jitter) is a disturbance it has met.
-ROBUST = ("history.commands=10", "history.observations=3", "pushes.rate=1", "pushes.width=0.05", "pushes.after=2",
-          "pushes.peak=[0,0.1]", "velocity_noise=0.5", "torque_noise=0.03")  # fmt: skip
+def robust_env() -> list[str]:
+    """SAC's training env beside the identification's ranges, as ``--env`` items: the shipped
+    ``sac-robust``'s (its ``config.json``, ``rip_gym/policies/models/sac-robust.json``) less its
+    ``randomize``, whose place the identification's ranges take. An observation history of the
+    last commands and observations, pushes on the arm, velocity and torque noise, so that what
+    the identification could not see (a spring, a jitter) is a disturbance it has met."""
+    env = json.loads((MODELS_DIR / "sac-robust.json").read_text())["env"]
+    items = []
+    for key, value in env.items():
+        if key != "randomize":
+            items += [f"{key}.{k}={json.dumps(v)}" for k, v in value.items()] if isinstance(value, dict) else [
+                f"{key}={json.dumps(value)}"]  # fmt: skip
+    return items
 
 
 def train_sac(folder: pathlib.Path, params: pathlib.Path, steps: int) -> pathlib.Path:
@@ -82,7 +90,7 @@ def train_sac(folder: pathlib.Path, params: pathlib.Path, steps: int) -> pathlib
     if not (run / "model.zip").exists():
         resume = ["--resume"] if (run / "checkpoint").exists() else []
         rip_gym("train", "sac", "--randomize-from", str(params), "--steps", str(steps), "--out", str(run),
-                *(a for item in ROBUST for a in ("--env", item)), "--no-progress", *resume)  # fmt: skip
+                *(a for item in robust_env() for a in ("--env", item)), "--no-progress", *resume)  # fmt: skip
     return run / "best_model.zip"
 
 
