@@ -258,7 +258,7 @@ def weighted_norm(e: np.ndarray, settings: ILCSettings) -> float:
 def error_jacobian(x: np.ndarray, settings: ILCSettings) -> np.ndarray:
     """C (4, 4) = ∂e/∂x at the Hamiltonian end state x; zero arm row if the arm is free."""
     f, J = np.empty(4), np.empty((4, 4))
-    rhs_jacobian_k(settings.packed, float(x[1]), float(x[2]), float(x[3]), 0.0, f, J)
+    rhs_jacobian_k(settings.packed, float(x[0]), float(x[1]), float(x[2]), float(x[3]), 0.0, f, J)
     C = np.zeros((4, 4))
     C[0, 0] = 0.0 if settings.arm_target is None else 1.0
     C[1, 1] = 1.0

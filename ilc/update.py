@@ -39,7 +39,7 @@ def jacobians_along(
         Hamiltonian states (θ1, θ2, p1, p2), e.g. a measured trajectory.
     u : (M,) array
         Inputs (N·m) applied at those states.
-    k : (12,) array
+    k : (13,) array
         Packed model parameters.
     dt : float
         Sample time (s).

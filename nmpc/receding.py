@@ -155,7 +155,7 @@ def equilibrium_input(
 
     Parameters
     ----------
-    k : (12,) array
+    k : (13,) array
         Packed model parameters.
     xd : (4,) array
         Target (θ1, θ2, p1, p2).

@@ -11,8 +11,8 @@ from rip_gym.model.discrete import METHODS, rollout, step, terminal_sensitivity
 from rip_gym.model.dynamics import momenta, rhs, rhs_jacobian_k, with_coulomb
 from rip_gym.model.params import PRESETS
 
-# Nonzero I12_2, I13_2 so every term of the model is in the Jacobians.
-PARAMS = PRESETS["default"].replace(I12_2=3.1e-6, I13_2=-2.3e-6, Fv2=0.0004)
+# Nonzero I12_2, I13_2 and an arm spring so every term of the model is in the Jacobians.
+PARAMS = PRESETS["default"].replace(I12_2=3.1e-6, I13_2=-2.3e-6, Fv2=0.0004, Ks1=0.02)
 K = PARAMS.packed()
 DT = 0.005
 # Perturbation per state component: angles in rad, momenta (~1e-3 N·m·s) scaled down.
@@ -63,7 +63,7 @@ def entrywise_err(a, b):
 @pytest.mark.parametrize("method", ["euler", "rk4"])
 def test_step_jacobians_match_finite_differences(method):
     rng = np.random.default_rng(10)
-    # θ1 does not enter the dynamics; a small θ1 keeps the differences' round-off down.
+    # θ1 enters only through the spring; a small θ1 keeps the differences' round-off down.
     for x, u in zip(random_x(rng, 40, arm=0.1), rng.uniform(-0.45, 0.45, 40)):
         x_next, A, B = step(x, u, K, DT, method)
         A_fd, B_fd = fd_step_jacobians(x, u, method)
@@ -89,7 +89,7 @@ def test_continuous_jacobian_matches_finite_differences(params, speed):
     f, J = np.empty(4), np.empty((4, 4))
     scaled = lambda M: M / SCALE[:, None] * SCALE[None, :]  # noqa: E731
     for x, u in zip(random_x(rng, 40, speed=speed, params=params), rng.uniform(-0.45, 0.45, 40)):
-        rhs_jacobian_k(k, x[1], x[2], x[3], u, f, J)
+        rhs_jacobian_k(k, x[0], x[1], x[2], x[3], u, f, J)
         J_fd = richardson(lambda y: rhs(y, u, params, coulomb=False), x, EPS)
         np.testing.assert_allclose(f, rhs(x, u, params, coulomb=False), rtol=1e-12, atol=1e-15)
         assert entrywise_err(scaled(J), scaled(J_fd)) < 1e-7
@@ -98,13 +98,14 @@ def test_continuous_jacobian_matches_finite_differences(params, speed):
 
 
 @pytest.mark.parametrize("method", ["euler", "rk4"])
-def test_step_does_not_depend_on_the_arm_angle(method):
+def test_step_does_not_depend_on_the_arm_angle_without_a_spring(method):
     rng = np.random.default_rng(16)
+    k = PARAMS.replace(Ks1=0.0).packed()
     for x, u in zip(random_x(rng, 10), rng.uniform(-0.45, 0.45, 10)):
-        x_next, A, B = step(x, u, K, DT, method)
+        x_next, A, B = step(x, u, k, DT, method)
         np.testing.assert_array_equal(A[:, 0], [1.0, 0.0, 0.0, 0.0])
         shifted = x + np.array([2.0, 0, 0, 0])
-        np.testing.assert_allclose(step(shifted, u, K, DT, method)[0] - x_next, [2.0, 0, 0, 0], atol=1e-14)
+        np.testing.assert_allclose(step(shifted, u, k, DT, method)[0] - x_next, [2.0, 0, 0, 0], atol=1e-14)
 
 
 def test_jacobian_is_not_trivially_identity():
@@ -220,9 +221,9 @@ def test_the_smoothed_coulomb_friction_is_the_sign_far_from_rest_and_off_without
     x = momenta(np.array([0.0, 0.3, 4.0, -6.0]), PARAMS)
     f = np.empty(4)
     J = np.empty((4, 4))
-    rhs_jacobian_k(k, x[1], x[2], x[3], 0.1, f, J)
+    rhs_jacobian_k(k, x[0], x[1], x[2], x[3], 0.1, f, J)
     np.testing.assert_allclose(f, rhs(x, 0.1, PARAMS, coulomb=True), rtol=1e-5)  # sgn θ̇, smoothed
-    rhs_jacobian_k(K, x[1], x[2], x[3], 0.1, f, J)
+    rhs_jacobian_k(K, x[0], x[1], x[2], x[3], 0.1, f, J)
     np.testing.assert_array_equal(f, rhs(x, 0.1, PARAMS, coulomb=False))
     with pytest.raises(ValueError, match="width must be a finite number > 0"):
         with_coulomb(K, 0.0)

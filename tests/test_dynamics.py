@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.linalg
 import scipy.signal
 
 from rip_gym.model.discrete import rollout
@@ -207,6 +208,24 @@ def test_energy_conserved_without_friction_rk4():
     assert np.ptp(S[:, 1]) > np.pi  # a big swing (goes over the top)
     E = np.array([paper_energy(NO_FRICTION, s) for s in S])
     assert np.abs(E - E[0]).max() / abs(E[0]) < 1e-8
+
+
+def test_an_arm_spring_stores_its_energy_and_sets_the_hanging_frequencies():
+    """With a spring Ks1 on the arm, ½θ̇ᵀMθ̇ + m2 g lc2 sin θ2 + ½ Ks1 θ1² is conserved, energy()
+    counts it, and about hanging the linearization's frequencies are those of M ẍ + diag(Ks1, mgl) x
+    = 0 (a generalized eigenproblem solved by scipy, not by the model's code)."""
+    sprung = NO_FRICTION.replace(Ks1=0.05)
+    state0 = np.array([0.4, -np.pi / 2 + 1.5, 3.0, -2.0])
+    X, _, _ = rollout(momenta(state0, sprung), np.zeros(4000), sprung.packed(), 5e-4, "rk4", jacobians=False)
+    S = velocities(X[::20], sprung)
+    E = np.array([paper_energy(sprung, s) + 0.5 * 0.05 * s[0] ** 2 for s in S])
+    assert np.ptp(S[:, 0]) > 0.5 and np.abs(E - E[0]).max() / abs(E[0]) < 1e-8
+    np.testing.assert_allclose(energy(S, sprung), E, rtol=1e-12)
+    A, _ = linearize(sprung, -np.pi / 2)
+    M = mass_matrix(-np.pi / 2, sprung)
+    stiffness = np.diag([0.05, sprung.m2 * sprung.g * sprung.lc2])
+    expected = np.sqrt(scipy.linalg.eigh(stiffness, M, eigvals_only=True))
+    np.testing.assert_allclose(np.sort(np.abs(np.linalg.eigvals(A).imag))[::2], expected, rtol=1e-10)
 
 
 def test_friction_dissipates_energy():

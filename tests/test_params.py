@@ -70,14 +70,16 @@ def test_printed_preset_matches_the_paper_table(name):
 
 
 def test_printed_fields_cover_the_model():
-    # Every field of the model is one of the table's entries (nothing unchecked).
-    assert set(PendulumParams.field_names()) == set(PRINTED)
+    # Every field of the model is one of the table's entries (nothing unchecked), but the arm's
+    # spring, which the paper's rig has not: 0 in both of its presets.
+    assert set(PendulumParams.field_names()) == set(PRINTED) | {"Ks1"}
+    assert PRESETS["jung_wen_2003_printed"].Ks1 == PRESETS["default"].Ks1 == 0.0
 
 
 def test_default_is_the_printed_set_with_fv1_001():
     default = PRESETS["default"].as_dict()
     assert default["Fv1"] == 0.01
-    assert {k: v for k, v in default.items() if k != "Fv1"} == {
+    assert {k: v for k, v in default.items() if k not in ("Fv1", "Ks1")} == {
         k: v for k, v in PRINTED.items() if k != "Fv1"
     }
     assert PendulumParams() == PRESETS["default"]
@@ -250,14 +252,15 @@ def test_presets_have_positive_definite_m():
 
 
 def test_pack_fields_order():
-    assert len(PACKED_FIELDS) == 12
+    assert len(PACKED_FIELDS) == 13
     k = PRESETS["default"].packed()
-    assert k.shape == (12,) and k.dtype == np.float64
+    assert k.shape == (13,) and k.dtype == np.float64
     p = PRESETS["default"]
     named = dict(zip(PACKED_FIELDS, k))
     assert named["M22"] == pytest.approx(p.m2 * p.lc2**2 + p.I11_2, rel=1e-15)
     assert named["MGL"] == pytest.approx(p.m2 * p.g * p.lc2, rel=1e-15)
     assert (named["FV1"], named["FC1"], named["FV2"], named["FC2"]) == (p.Fv1, p.Fc1, p.Fv2, p.Fc2)
+    assert PRESETS["default"].replace(Ks1=0.02).packed()[PACKED_FIELDS.index("KS1")] == 0.02
 
 
 def test_pack_batch_matches_per_set_packing():
@@ -267,8 +270,9 @@ def test_pack_batch_matches_per_set_packing():
     batch = dict(base)
     for name in ("m1", "m2", "lc2", "I23_2", "Fv1", "g"):
         batch[name] = base[name] * (1 + 0.2 * rng.uniform(-1, 1, n))
+    batch["Ks1"] = 0.03 * rng.uniform(0, 1, n)  # 0 on the default set
     k = pack(batch)
-    assert k.shape == (n, 12)
+    assert k.shape == (n, 13)
     for i in range(n):
         one = {name: (v[i] if np.ndim(v) else v) for name, v in batch.items()}
         np.testing.assert_array_equal(k[i], PendulumParams(**one).packed())

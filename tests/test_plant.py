@@ -221,3 +221,15 @@ def test_simulate_refuses_a_substep_beyond_the_rk4_bound_as_the_env_does():
     with pytest.raises(ValueError, match=r"largest allowed, 0\.005\d* s.*allowed: substeps >= 20"):
         simulate(x0, np.full(10, 0.45), p, dt=0.1, substeps=1)
     assert 0.005 < h_max < 0.0053
+
+
+def test_an_arm_spring_is_held_by_the_coulomb_friction_inside_its_dead_band():
+    """The arm released at θ1 stays stuck while the spring's Ks1 |θ1| is below Fc1, and outside
+    that band it swings back and sticks within it: |θ1| <= Fc1 / Ks1 (the Coulomb law's dead band);
+    no torque. (The swing it leaves the pendulum nudges the stuck arm by less than a µrad.)"""
+    sprung = DEFAULT.replace(Ks1=0.02)  # dead band Fc1/Ks1 = 0.4 rad
+    inside = simulate(np.array([0.3, -np.pi / 2, 0.0, 0.0]), np.zeros(400), sprung, DT)
+    np.testing.assert_array_equal(inside[:, 0], 0.3)
+    outside = simulate(np.array([1.5, -np.pi / 2, 0.0, 0.0]), np.zeros(1200), sprung, DT)
+    assert outside[:, 0].min() < 0.4  # it moved back,
+    assert np.ptp(outside[-600:, 0]) < 1e-6 and np.all(np.abs(outside[-600:, 0]) <= 0.4)  # and stuck in the band

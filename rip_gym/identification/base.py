@@ -6,8 +6,9 @@ the inertia matrix, the gravity torque and the friction laws:
     m11(θ2) = m11_0 cos²θ2 + m11_90 sin²θ2 + 2 m11_sc sinθ2 cosθ2
     m12(θ2) = m12_s sinθ2 + m12_c cosθ2,      m22,      gravity torque mgl cosθ2
     friction Fv1 θ̇1 + Fc1 sgn θ̇1 on the arm, Fv2 θ̇2 + Fc2 sgn θ̇2 on the pendulum
+    the arm's spring Ks1 θ1 (0 on the paper's rig)
 
-so these eleven numbers, the **base parameters** (`BASE`), are all that any
+so these twelve numbers, the **base parameters** (`BASE`), are all that any
 record of torques and angles can determine. Why no more: the paper's m11 is
 K0 + KC cos²θ2 + KS sin²θ2 + …, and cos² + sin² = 1 folds K0 into the two sums
 m11_0 = K0 + KC and m11_90 = K0 + KS; the thirteen inertial fields enter nowhere else
@@ -19,7 +20,7 @@ stops it now and then; the torque, known in N·m, fixes the scale that the homog
 pendulum equation alone would leave free. What excites them: m11_0, m11_sc and m12_c
 need the pendulum to swing away from vertical (their functions of θ2 vanish at
 θ2 = ±π/2), the Coulomb terms reversals of each joint, the pendulum's friction its
-swinging; `rip_gym.identification.identify` warns of any the
+swinging, the spring the arm's travel both ways from its zero; `rip_gym.identification.identify` warns of any the
 data leave undetermined.
 
 ============  ==========================================  ==========================
@@ -33,6 +34,7 @@ name          in the paper's parameters                   seen through
 ``m22``       m2 lc2² + I11,2                             the pendulum's inertia
 ``mgl``       m2 g lc2                                    the pendulum's gravity torque
 ``Fv1`` …     as they are                                 the friction laws
+``Ks1``       as it is                                    the arm's travel
 ============  ==========================================  ==========================
 
 The thirteen inertial fields of [`PendulumParams`][rip_gym.model.params.PendulumParams] are
@@ -62,15 +64,15 @@ from rip_gym.model.params import PRESETS, PendulumParams
 
 __all__ = ["BASE", "CONVENTION_FIELDS", "base_of", "packed_of", "params_from_base", "scales"]
 
-BASE = ("m11_0", "m11_90", "m11_sc", "m12_s", "m12_c", "m22", "mgl", "Fv1", "Fc1", "Fv2", "Fc2")
+BASE = ("m11_0", "m11_90", "m11_sc", "m12_s", "m12_c", "m22", "mgl", "Fv1", "Fc1", "Fv2", "Fc2", "Ks1")
 #: Fields that [`params_from_base`][rip_gym.identification.base.params_from_base] copies from the reference set: no data determine them.
 CONVENTION_FIELDS = ("l2", "g", "I12_2")
 
 
 def base_of(params: PendulumParams) -> np.ndarray:
     """The base parameters (`BASE`, in that order) of a parameter set."""
-    k0, kc, ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2 = params.packed()
-    return np.array([k0 + kc, k0 + ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2])
+    k0, kc, ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2, ks1 = params.packed()
+    return np.array([k0 + kc, k0 + ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2, ks1])
 
 
 def packed_of(base: np.ndarray) -> np.ndarray:
@@ -90,12 +92,14 @@ def scales(reference: PendulumParams) -> np.ndarray:
     The products of inertia m11_sc and m12_c take the coupling |m12_s| (they are
     parts of the same m11 and m12, and zero or nearly so on the paper's rig), and the
     pendulum's Coulomb friction Fc2 (zero on the paper's rig) the torque of its
-    viscous friction at 1 rad/s. They size the prior of the fit and its excitation test.
+    viscous friction at 1 rad/s, and the arm's spring Ks1 (zero there too) the arm's
+    Coulomb friction over 1 rad. They size the prior of the fit and its excitation test.
     """
     s = np.abs(base_of(reference))
     coupling = s[BASE.index("m12_s")]
     s[BASE.index("m11_sc")] = s[BASE.index("m12_c")] = coupling
     s[BASE.index("Fc2")] = max(s[BASE.index("Fc2")], s[BASE.index("Fv2")] * 1.0)
+    s[BASE.index("Ks1")] = max(s[BASE.index("Ks1")], s[BASE.index("Fc1")] / 1.0)
     if not np.all(s > 0):
         raise ValueError(f"the reference set gives a base parameter of size zero: {dict(zip(BASE, s))}")
     return s
@@ -148,5 +152,5 @@ def params_from_base(base: np.ndarray, reference: PendulumParams = PRESETS["defa
         m1=m1_lc1_sq / (lc1 * lc1),
         lc1=lc1,
         I33_1=arm - m1_lc1_sq,
-        **{name: b[name] for name in ("Fv1", "Fc1", "Fv2", "Fc2")},
+        **{name: b[name] for name in ("Fv1", "Fc1", "Fv2", "Fc2", "Ks1")},
     )

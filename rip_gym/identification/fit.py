@@ -137,8 +137,9 @@ TIMING_WINDOWS, TIMING_EVALUATIONS = 4, 8
 #: Evaluations of stage 2 from each start of the actuator's (``_starts``) before the best goes on.
 START_EVALUATIONS = 10
 #: Lower bounds of the base parameters, as shares of their size: inertias and gravity
-#: stay positive, frictions non-negative.
-_LOWER = np.array([1e-3, 1e-3, -np.inf, -np.inf, -np.inf, 1e-3, 1e-3, 0.0, 0.0, 0.0, 0.0])
+#: stay positive, frictions non-negative; a spring may push (the fit of a rig without one
+#: scatters about 0).
+_LOWER = np.array([1e-3, 1e-3, -np.inf, -np.inf, -np.inf, 1e-3, 1e-3, 0.0, 0.0, 0.0, 0.0, -np.inf])
 
 
 class ConventionWarning(UserWarning):
@@ -574,9 +575,10 @@ def _linear_stage(
         rows = np.column_stack([*regressor(p.theta, p.rate, p.accel), p.run.u])
         edge = _edge(p.run.dt, cutoff)
         rows = lowpass(rows, p.run.dt, cutoff)[edge : p.fit_stop - edge]
-        arm.append(rows[:, :11])
-        pendulum.append(rows[:, 11:22])
-        torque.append(rows[:, 22])
+        n = len(BASE)
+        arm.append(rows[:, :n])
+        pendulum.append(rows[:, n : 2 * n])
+        torque.append(rows[:, 2 * n])
     if sum(len(a) for a in arm) < len(BASE):
         raise ValueError(
             f"too few samples to fit: each run needs more than {2 * _edge(prepared[0].run.dt, cutoff)}"

@@ -29,25 +29,25 @@ METHODS = {"euler": 0, "rk4": 1}
 
 @numba.njit(cache=True, inline="always")
 def euler_k(k, x, u, dt, out):
-    f = rhs_k(k, x[1], x[2], x[3], u)
+    f = rhs_k(k, x[0], x[1], x[2], x[3], u)
     for i in range(4):
         out[i] = x[i] + dt * f[i]
 
 
 @numba.njit(cache=True, inline="always")
 def rk4_k(k, x, u, dt, out):
-    a = rhs_k(k, x[1], x[2], x[3], u)
+    a = rhs_k(k, x[0], x[1], x[2], x[3], u)
     h = 0.5 * dt
-    b = rhs_k(k, x[1] + h * a[1], x[2] + h * a[2], x[3] + h * a[3], u)
-    c = rhs_k(k, x[1] + h * b[1], x[2] + h * b[2], x[3] + h * b[3], u)
-    d = rhs_k(k, x[1] + dt * c[1], x[2] + dt * c[2], x[3] + dt * c[3], u)
+    b = rhs_k(k, x[0] + h * a[0], x[1] + h * a[1], x[2] + h * a[2], x[3] + h * a[3], u)
+    c = rhs_k(k, x[0] + h * b[0], x[1] + h * b[1], x[2] + h * b[2], x[3] + h * b[3], u)
+    d = rhs_k(k, x[0] + dt * c[0], x[1] + dt * c[1], x[2] + dt * c[2], x[3] + dt * c[3], u)
     for i in range(4):
         out[i] = x[i] + dt / 6.0 * (a[i] + 2.0 * b[i] + 2.0 * c[i] + d[i])
 
 
 @numba.njit(cache=True)
 def _euler_jac_k(k, x, u, dt, out, A, B, f, J):
-    rhs_jacobian_k(k, x[1], x[2], x[3], u, f, J)
+    rhs_jacobian_k(k, x[0], x[1], x[2], x[3], u, f, J)
     for i in range(4):
         out[i] = x[i] + dt * f[i]
         for j in range(4):
@@ -67,7 +67,7 @@ def rk4_jacobian_k(k, x, u, dt, out, A, B, f, J, stage, dxs, dus, xi):
     for s in range(4):
         for i in range(4):
             xi[i] = x[i] + (coef[s] * dt * stage[s - 1, i] if s > 0 else 0.0)
-        rhs_jacobian_k(k, xi[1], xi[2], xi[3], u, f, J)
+        rhs_jacobian_k(k, xi[0], xi[1], xi[2], xi[3], u, f, J)
         for i in range(4):
             stage[s, i] = f[i]
             du = 1.0 if i == 2 else 0.0
@@ -155,7 +155,7 @@ def step(
         State (θ1, θ2, p1, p2).
     u : float
         Torque (N·m), held over the step.
-    k : (12,) array
+    k : (13,) array
         Packed model parameters, ``params.packed()``.
     dt : float
         Step (s).
@@ -189,7 +189,7 @@ def rollout(
         Initial state (θ1, θ2, p1, p2).
     u : (M,) array
         Inputs (N·m), each held for ``dt``.
-    k : (12,) array
+    k : (13,) array
         Packed model parameters, ``params.packed()``.
     dt : float
         Sample time (s), > 0.

@@ -3,12 +3,13 @@
 State ``x = (θ1, θ2, p1, p2)`` with generalized momentum ``p = M(θ2) θ̇``:
 
     θ̇  = M(θ2)⁻¹ p
-    ṗ1 = u − Fv1 θ̇1 − Fc1 sgn θ̇1
+    ṗ1 = u − Fv1 θ̇1 − Fc1 sgn θ̇1 − Ks1 θ1
     ṗ2 = ½ m11'(θ2) θ̇1² + m12'(θ2) θ̇1 θ̇2 − m2 g lc2 cos θ2 − Fv2 θ̇2 − Fc2 sgn θ̇2
 
 Because M depends on θ2 only, this is the paper's ``M θ̈ + C θ̇ + F + G = B u`` with
 the printed C of eq. (23) (``tests/test_dynamics.py`` checks the two agree). θ2 = −π/2
-hangs down, θ2 = +π/2 is upright.
+hangs down, θ2 = +π/2 is upright. The arm's spring Ks1 (0 on the paper's rig) is the one
+term in θ1.
 
 The ``*_k`` kernels are compiled with numba and take the packed coefficient vector
 ``k = params.packed()``; the plain functions wrap them for arrays and parameter sets.
@@ -25,6 +26,7 @@ from rip_gym.model.params import PendulumParams
 
 __all__ = [
     "COULOMB_WIDTH",
+    "SPRING",
     "UPRIGHT",
     "mass_matrix",
     "velocities",
@@ -39,7 +41,9 @@ __all__ = [
 ]
 
 #: Index in packed parameters of the smoothed Coulomb friction's width ([`with_coulomb`][rip_gym.model.dynamics.with_coulomb]).
-COULOMB_WIDTH = 12
+COULOMB_WIDTH = 13
+#: Index in packed parameters of the arm's spring Ks1.
+SPRING = 12
 #: The upright equilibrium (θ1, θ2, θ̇1, θ̇2); θ1 is arbitrary, taken as 0.
 UPRIGHT = np.array([0.0, np.pi / 2, 0.0, 0.0])
 
@@ -90,7 +94,7 @@ def smooth_sign_k(w, width):
 
 
 @jit
-def rhs_k(k, th2, p1, p2, u):
+def rhs_k(k, th1, th2, p1, p2, u):
     """Time derivative of (θ1, θ2, p1, p2) with viscous friction; with the Coulomb friction
     smoothed over ±k[12] rad/s if k has that entry ([`with_coulomb`][rip_gym.model.dynamics.with_coulomb]), else none."""
     s, c = sincos(th2)
@@ -98,7 +102,7 @@ def rhs_k(k, th2, p1, p2, u):
     det = m11 * m22 - m12 * m12
     w1 = (m22 * p1 - m12 * p2) / det
     w2 = (m11 * p2 - m12 * p1) / det
-    dp1 = u - k[8] * w1
+    dp1 = u - k[8] * w1 - k[SPRING] * th1
     dp2 = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * c - k[10] * w2
     if k.shape[0] > COULOMB_WIDTH:
         dp1 -= k[9] * smooth_sign_k(w1, k[COULOMB_WIDTH])[0]
@@ -107,7 +111,7 @@ def rhs_k(k, th2, p1, p2, u):
 
 
 @jit
-def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
+def rhs_jacobian_k(k, th1, th2, p1, p2, u, f, J):
     """Write f = ẋ into f (4,) and ∂f/∂x into J (4, 4) (`rhs_k`'s); ∂f/∂u is the constant e3."""
     s, c = sincos(th2)
     m11, m12, m22, dm11, dm12, ddm11, ddm12 = mass_sc_k(k, s, c)
@@ -124,10 +128,11 @@ def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
     g2 = dm12 * w1 - k[10]  # ∂ṗ2/∂θ̇2
     f[0] = w1
     f[1] = w2
-    f[2] = u - k[8] * w1
+    f[2] = u - k[8] * w1 - k[SPRING] * th1
     f[3] = 0.5 * dm11 * w1 * w1 + dm12 * w1 * w2 - k[7] * c - k[10] * w2
     for r in range(4):
         J[r, 0] = 0.0
+    J[2, 0] = -k[SPRING]
     J[0, 1], J[0, 2], J[0, 3] = dw1, i11, i12
     J[1, 1], J[1, 2], J[1, 3] = dw2, i12, i22
     J[2, 1], J[2, 2], J[2, 3] = -k[8] * dw1, -k[8] * i11, -k[8] * i12
@@ -150,9 +155,9 @@ def rhs_jacobian_k(k, th2, p1, p2, u, f, J):
 
 
 def with_coulomb(k: np.ndarray, width: float) -> np.ndarray:
-    """Packed parameters `k` (12,) whose model has the Coulomb friction Fc1, Fc2, smoothed.
+    """Packed parameters `k` (13,) whose model has the Coulomb friction Fc1, Fc2, smoothed.
 
-    A controller's model has viscous friction only; with the returned vector (13,) the
+    A controller's model has viscous friction only; with the returned vector (14,) the
     kernels of this module (and the discrete maps on them) add ``−Fc σ(θ̇)`` on each joint,
     ``σ(w) = w / √(w² + width²)``, a sign smoothed over ±`width` rad/s, differentiable for
     the Newton step's Jacobians.
@@ -160,7 +165,7 @@ def with_coulomb(k: np.ndarray, width: float) -> np.ndarray:
     Raises
     ------
     ValueError
-        If `width` is not a finite number > 0, or `k` is not a packed vector (12,).
+        If `width` is not a finite number > 0, or `k` is not a packed vector (13,).
     """
     k = np.asarray(k, dtype=float)
     if k.shape != (COULOMB_WIDTH,):
@@ -224,8 +229,8 @@ def rhs(x: np.ndarray, u: float, params: PendulumParams, coulomb: bool = True) -
     with a stick-slip scheme instead.
     """
     k = _k(params)
-    th2, p1, p2 = float(x[1]), float(x[2]), float(x[3])
-    f = np.array(rhs_k(k, th2, p1, p2, float(u)))
+    th1, th2, p1, p2 = float(x[0]), float(x[1]), float(x[2]), float(x[3])
+    f = np.array(rhs_k(k, th1, th2, p1, p2, float(u)))
     if coulomb:
         f[2] -= k[9] * np.sign(f[0])
         f[3] -= k[11] * np.sign(f[1])
@@ -233,14 +238,14 @@ def rhs(x: np.ndarray, u: float, params: PendulumParams, coulomb: bool = True) -
 
 
 def energy(state: np.ndarray, params: PendulumParams) -> np.ndarray:
-    """Total energy ½ θ̇ᵀ M θ̇ + m2 g lc2 sin θ2 (J) of (θ1, θ2, θ̇1, θ̇2), (4,) or (n, 4)."""
+    """Total energy ½ θ̇ᵀ M θ̇ + m2 g lc2 sin θ2 + ½ Ks1 θ1² (J) of (θ1, θ2, θ̇1, θ̇2), (4,) or (n, 4)."""
     s = np.atleast_2d(np.asarray(state, dtype=float))
     k = _k(params)
     e = np.empty(len(s))
-    for i, (_, th2, w1, w2) in enumerate(s):
+    for i, (th1, th2, w1, w2) in enumerate(s):
         sin2, cos2 = sincos(th2)
         m11, m12, m22, *_ = mass_sc_k(k, sin2, cos2)
-        e[i] = 0.5 * (m11 * w1 * w1 + 2 * m12 * w1 * w2 + m22 * w2 * w2) + k[7] * sin2
+        e[i] = 0.5 * (m11 * w1 * w1 + 2 * m12 * w1 * w2 + m22 * w2 * w2) + k[7] * sin2 + 0.5 * k[SPRING] * th1 * th1
     return e if np.ndim(state) == 2 else e[0]
 
 
@@ -274,7 +279,7 @@ def linearize(params: PendulumParams, theta2: float = np.pi / 2) -> tuple[np.nda
     """
     k = _k(params)
     f, Jp = np.empty(4), np.empty((4, 4))
-    rhs_jacobian_k(k, float(theta2), 0.0, 0.0, 0.0, f, Jp)
+    rhs_jacobian_k(k, 0.0, float(theta2), 0.0, 0.0, 0.0, f, Jp)
     # At rest δp = M δθ̇, i.e. δx_p = T δx_v with T = diag(I, M), so A = T⁻¹ Jp T.
     T = np.eye(4)
     T[2:, 2:] = mass_matrix(theta2, params)

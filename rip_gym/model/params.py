@@ -34,8 +34,8 @@ __all__ = [
 
 # Order of the packed coefficient vector read by the compiled kernels (dynamics.py):
 #   m11 = K0 + KC cos²θ2 + KS sin²θ2 + 2 KSC sinθ2 cosθ2
-#   m12 = MS sinθ2 + MC cosθ2,   m22 = M22,   gravity torque MGL cosθ2.
-PACKED_FIELDS = ("K0", "KC", "KS", "KSC", "MS", "MC", "M22", "MGL", "FV1", "FC1", "FV2", "FC2")
+#   m12 = MS sinθ2 + MC cosθ2,   m22 = M22,   gravity torque MGL cosθ2,   arm spring KS1 θ1.
+PACKED_FIELDS = ("K0", "KC", "KS", "KSC", "MS", "MC", "M22", "MGL", "FV1", "FC1", "FV2", "FC2", "KS1")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -47,7 +47,9 @@ class PendulumParams:
     ``I33_1`` of link 1 enters the inertia matrix, so the other link-1 entries of the
     paper's table are not fields. ``Fv*`` are viscous (N·m·s/rad) and ``Fc*`` Coulomb
     (N·m) friction coefficients; a negative one is a torque along the motion (DFKI's
-    model criterion sweeps them).
+    model criterion sweeps them). ``Ks1`` is the stiffness (N·m/rad) of a spring on the arm,
+    the torque −Ks1 θ1 about the arm's zero: the pull of an encoder cable (gym-brt's
+    issue #48), which the paper's rig has not (0); a negative one pushes the arm away.
 
     Presets (see `PRESETS`):
 
@@ -86,6 +88,7 @@ class PendulumParams:
     Fv2: float = 0.0001
     Fc2: float = 0.0
     g: float = 9.81
+    Ks1: float = 0.0
 
     def __post_init__(self) -> None:
         errors = _validation_errors(self.as_dict())
@@ -131,7 +134,7 @@ def pack(p: Mapping[str, Any]) -> np.ndarray:
     Returns
     -------
     np.ndarray
-        Shape (12,) for scalars, or (n, 12) for arrays, ordered as
+        Shape (13,) for scalars, or (n, 13) for arrays, ordered as
         `PACKED_FIELDS`.
     """
     cols = [
@@ -147,12 +150,13 @@ def pack(p: Mapping[str, Any]) -> np.ndarray:
         p["Fc1"],
         p["Fv2"],
         p["Fc2"],
+        p["Ks1"],
     ]
     return np.stack(np.broadcast_arrays(*cols), axis=-1).astype(np.float64)
 
 
 def min_inertia_determinant(packed: np.ndarray) -> np.ndarray:
-    """Smallest det M(θ2) over all θ2, for one (12,) or a batch (n, 12) of packed sets.
+    """Smallest det M(θ2) over all θ2, for one (13,) or a batch (n, 13) of packed sets.
 
     det M = m11 m22 − m12² is exactly a0 + a1 cos 2θ2 + a2 sin 2θ2, whose minimum is
     a0 − hypot(a1, a2) (a grid over θ2 would miss a minimum between its points).

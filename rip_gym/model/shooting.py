@@ -401,7 +401,7 @@ def newton_step_k(
 
     Parameters
     ----------
-    k : packed model parameters (12,)
+    k : packed model parameters (13,)
     x0 : initial state (θ1, θ2, p1, p2)
     u : input sequence (M,), updated to v = u + η d
     dt, method : sample time (s) and integrator code (0 Euler, 1 RK4)
@@ -532,7 +532,7 @@ def newton_step(
 
     Parameters
     ----------
-    k : (12,) array
+    k : (13,) array
         Packed model parameters.
     x0 : (4,) array
         Initial Hamiltonian state (θ1, θ2, p1, p2).

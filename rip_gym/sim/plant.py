@@ -34,7 +34,7 @@ import numba
 import numpy as np
 
 from rip_gym.model.discrete import rk4_k
-from rip_gym.model.dynamics import mass_k, momenta, rhs_jacobian_k, velocities
+from rip_gym.model.dynamics import SPRING, mass_k, momenta, rhs_jacobian_k, velocities
 from rip_gym.model.elementary import cos
 from rip_gym.model.params import PendulumParams
 
@@ -97,15 +97,15 @@ def coulomb_impulse_k(k, x, h):
 
 
 @numba.njit(cache=True, inline="always")
-def _rk4_joint_k(th, p, m, force, gravity, damping, h):
-    """RK4 step h of one joint alone: θ̇ = p/m, ṗ = force + gravity cos θ − damping p/m."""
-    a1, b1 = p / m, force + gravity * cos(th) - damping * p / m
+def _rk4_joint_k(th, p, m, force, gravity, spring, damping, h):
+    """RK4 step h of one joint alone: θ̇ = p/m, ṗ = force + gravity cos θ − spring θ − damping p/m."""
+    a1, b1 = p / m, force + gravity * cos(th) - spring * th - damping * p / m
     t2, q2 = th + 0.5 * h * a1, p + 0.5 * h * b1
-    a2, b2 = q2 / m, force + gravity * cos(t2) - damping * q2 / m
+    a2, b2 = q2 / m, force + gravity * cos(t2) - spring * t2 - damping * q2 / m
     t3, q3 = th + 0.5 * h * a2, p + 0.5 * h * b2
-    a3, b3 = q3 / m, force + gravity * cos(t3) - damping * q3 / m
+    a3, b3 = q3 / m, force + gravity * cos(t3) - spring * t3 - damping * q3 / m
     t4, q4 = th + h * a3, p + h * b3
-    a4, b4 = q4 / m, force + gravity * cos(t4) - damping * q4 / m
+    a4, b4 = q4 / m, force + gravity * cos(t4) - spring * t4 - damping * q4 / m
     return th + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4), p + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
 
 
@@ -132,13 +132,13 @@ def _locked_step_k(k, x, u, h, lock0, lock1):
         x[3] = 0.0
     elif lock0:  # arm held: the pendulum swings alone
         m22 = k[6]
-        th, p = _rk4_joint_k(x[1], x[3], m22, 0.0, -k[7], k[10], h)
+        th, p = _rk4_joint_k(x[1], x[3], m22, 0.0, -k[7], 0.0, k[10], h)
         p = _coulomb_joint_k(p, k[11] * h)
         x[1], x[3] = th, p
         x[2] = mass_k(k, th)[1] * p / m22
     else:  # pendulum held: the arm turns alone with m11(θ2) fixed
         m11, m12, _, _, _, _, _ = mass_k(k, x[1])
-        th, p = _rk4_joint_k(x[0], x[2], m11, u, 0.0, k[8], h)
+        th, p = _rk4_joint_k(x[0], x[2], m11, u, 0.0, k[SPRING], k[8], h)
         p = _coulomb_joint_k(p, k[9] * h)
         x[0], x[2] = th, p
         x[3] = m12 * p / m11
@@ -173,7 +173,7 @@ def _jacobians_k(k, speed, J):
         m11, m12, m22, _, _, _, _ = mass_k(k, th2)
         for w1 in (-speed, 0.0, speed):
             for w2 in (-speed, 0.0, speed):
-                rhs_jacobian_k(k, th2, m11 * w1 + m12 * w2, m12 * w1 + m22 * w2, 0.0, f, J[i])
+                rhs_jacobian_k(k, 0.0, th2, m11 * w1 + m12 * w2, m12 * w1 + m22 * w2, 0.0, f, J[i])
                 i += 1
 
 
@@ -194,7 +194,7 @@ def max_substep(params: PendulumParams, speed: float) -> float:
 
 
 def max_substep_packed(packed: np.ndarray, speed: float) -> float:
-    """[`max_substep`][rip_gym.sim.plant.max_substep] of a packed parameter vector (12,)."""
+    """[`max_substep`][rip_gym.sim.plant.max_substep] of a packed parameter vector (13,)."""
     return _max_substep(tuple(packed.tolist()), float(speed))
 
 
