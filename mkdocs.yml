@@ -65,6 +65,7 @@ nav:
   - Home: index.md
   - Getting started: getting-started.md
   - The environment: environment.md
+  - QUBE-Servo 2: qube.md
   - Controllers:
       - Controllers as policies: controllers/index.md
       - NMPC: controllers/nmpc.md

@@ -12,18 +12,34 @@ vector env, so ``gym.make("RotaryInvertedPendulum-v1")`` and
 ``RotaryInvertedPendulum-v0`` is the same env with the settings before the calibration
 study (``experiments.calibrate``): a washout cutoff of 100 rad/s instead of 200, so that
 results measured on it stay reproducible.
+
+``RotaryInvertedPendulumQube-v0`` is Quanser's QUBE-Servo 2: its preset, its voltage drive and
+its 2048-count encoders (`QUBE_SETTINGS`, the keywords that give it on any env or ``--env``).
 """
 
 from gymnasium.envs.registration import register, registry
 
 from rip_gym.model.params import PRESETS, PendulumParams, get_params
 
-__all__ = ["ENV_ID", "ENV_VERSIONS", "RIG_ENV_ID", "PRESETS", "PendulumParams", "get_params"]
+__all__ = [
+    "ENV_ID",
+    "ENV_VERSIONS",
+    "QUBE_ENV_ID",
+    "QUBE_SETTINGS",
+    "RIG_ENV_ID",
+    "PRESETS",
+    "PendulumParams",
+    "get_params",
+]
 __version__ = "0.1.0"
 
 ENV_ID = "RotaryInvertedPendulum-v1"
 #: Every registered version and its settings over the env's defaults.
 ENV_VERSIONS = {ENV_ID: {}, "RotaryInvertedPendulum-v0": {"washout_cutoff": 100.0}}
+
+#: Quanser's QUBE-Servo 2, the rig's settings over the env's defaults.
+QUBE_ENV_ID = "RotaryInvertedPendulumQube-v0"
+QUBE_SETTINGS = {"params": "qube-servo-2", "motor": "qube-servo-2", "encoder_counts": 2048}
 
 #: A real rig (or the emulated one) behind the same spaces, sensing and reward: ``device=URL``.
 RIG_ENV_ID = "RotaryInvertedPendulumRig-v1"
@@ -37,6 +53,14 @@ for _id, _kwargs in ENV_VERSIONS.items():
             max_episode_steps=1000,
             kwargs=_kwargs,
         )
+if QUBE_ENV_ID not in registry:
+    register(
+        id=QUBE_ENV_ID,
+        entry_point="rip_gym.envs.env:RotaryInvertedPendulumEnv",
+        vector_entry_point="rip_gym.envs.vector:RotaryInvertedPendulumVectorEnv",
+        max_episode_steps=1000,
+        kwargs=dict(QUBE_SETTINGS),
+    )
 if RIG_ENV_ID not in registry:
     # nondeterministic: a rig's step is not a function of the seed (check_env knows then)
     register(

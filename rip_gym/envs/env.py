@@ -115,6 +115,15 @@ class RotaryInvertedPendulumEnv(SimulatorBacked, gym.Env[np.ndarray, np.ndarray]
     torque drawn each step from ``np_random``) act on the arm beside the amplifier: they
     are not saturated and not in ``info["torque"]``.
 
+    ## Voltage drive
+    ``motor`` (``"qube-servo-2"`` or ``{"resistance": Ω, "torque_constant": N·m/A,
+    "back_emf": V·s/rad}``) makes the action a voltage, V = a·``voltage_limit`` (default 3 V),
+    and the motor's torque k_t (V − k_m θ̇1)/R_m: ``torque_limit`` is then the stall torque
+    (k_t/R_m)·``voltage_limit`` (not a keyword beside ``motor``), ``info["torque"]`` the
+    voltage's part (k_t/R_m) V, and the back-EMF's −(k_t k_m/R_m) θ̇1 damps the arm with Fv1
+    (``sim.plant_params``). ``gym.make("RotaryInvertedPendulumQube-v0")`` is Quanser's
+    QUBE-Servo 2 (``rip_gym.QUBE_SETTINGS``). Semantics in ``rip_gym.sim.actuator``.
+
     ## Latency, actuator lag and pushes
     ``action_delay`` (s, fractional allowed): the torque applied in [t, t + dt) is the
     command of t − d; where d is not a multiple of dt the torque switches inside the

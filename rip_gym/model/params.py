@@ -30,6 +30,9 @@ __all__ = [
     "pack",
     "geometry_errors",
     "MAX_MAGNITUDE",
+    "QUBE_SERVO_2",
+    "THIN_ROD_AXIAL",
+    "thin_rod_params",
 ]
 
 # Order of the packed coefficient vector read by the compiled kernels (dynamics.py):
@@ -66,6 +69,12 @@ class PendulumParams:
         it: NMPC + balancer captures most consistently over the paper's T × ts ranges
         at Fv1 = 0.005-0.01, and the arm's peak speed in the NMPC swing-up (4.7-5.3
         rad/s) hardly depends on Fv1.
+    ``"qube-servo-2"``
+        Quanser's QUBE-Servo 2 with its rotary pendulum module: two uniform thin rods of
+        Quanser's published masses, lengths and viscous damping (`QUBE_SERVO_2`), each
+        pivoted at one end ([`thin_rod_params`][rip_gym.model.params.thin_rod_params]).
+        Its motor is driven by a voltage: the back-EMF's damping is the drive's
+        (``motor=`` of the env, [`rip_gym.sim.actuator`][]), not in Fv1 here.
     """
 
     m1: float = 0.11409
@@ -233,9 +242,50 @@ def _check_names(names: Mapping[str, Any]) -> None:
         )
 
 
+#: A thin rod's moment of inertia about its own axis is 0, which a parameter set may not
+#: have (every moment of inertia is > 0): the rod's is taken as this share of the one about
+#: a transverse axis. It enters m11 only, as THIN_ROD_AXIAL · m l²/12 sin²θ2, 3e-14 kg·m² for
+#: the QUBE's pendulum, 1e-10 of m11: below any measurement and any tolerance here.
+THIN_ROD_AXIAL = 1e-9
+
+#: Quanser's published values of the QUBE-Servo 2's rotary pendulum module: arm and pendulum
+#: masses (kg) and lengths (m, joint to end) of the QUBE-Servo 2 User Manual, and the
+#: equivalent viscous damping of each joint (N·m·s/rad) of Quanser's model, which
+#: quanser_robots keeps as its "original". No Coulomb friction is published.
+QUBE_SERVO_2 = {"m1": 0.095, "l1": 0.085, "m2": 0.024, "l2": 0.129, "Fv1": 0.0015, "Fv2": 0.0005}
+
+
+def thin_rod_params(m1: float, l1: float, m2: float, l2: float, Fv1: float, Fv2: float) -> PendulumParams:
+    """A Furuta pendulum of two uniform thin rods, each pivoted at one end, without Coulomb friction.
+
+    A rod of mass m and length l has its centre of mass at l/2 and the moment of inertia
+    m l²/12 about any axis normal to it through that centre, 0 about its own axis. The arm
+    (link 1) turns about the vertical axis, normal to it: lc1 = l1/2, I33_1 = m1 l1²/12,
+    so that it has m1 l1²/3 about the motor's axis. The pendulum (link 2) swings about the
+    arm's axis, normal to it (I11_2 = m2 l2²/12, in m22); hanging (θ2 = −π/2) it lies along
+    the vertical axis, about which the arm turns it, so I22_2 (the sin²θ2 term of m11) is its
+    axial one, `THIN_ROD_AXIAL` of m2 l2²/12, and I33_2 (the cos²θ2 term, the pendulum
+    horizontal) is m2 l2²/12. A rod is symmetric about its axis: no products of inertia.
+
+    Parameters
+    ----------
+    m1, l1, m2, l2 : float
+        The arm's and the pendulum's masses (kg) and lengths (m, joint to end).
+    Fv1, Fv2 : float
+        Viscous damping of the arm's and the pendulum's joints (N·m·s/rad).
+    """
+    transverse = m2 * l2 * l2 / 12.0
+    return PendulumParams(
+        m1=m1, l1=l1, lc1=l1 / 2.0, I33_1=m1 * l1 * l1 / 12.0,
+        m2=m2, l2=l2, lc2=l2 / 2.0, I11_2=transverse, I22_2=THIN_ROD_AXIAL * transverse, I33_2=transverse,
+        I12_2=0.0, I13_2=0.0, I23_2=0.0, Fv1=Fv1, Fc1=0.0, Fv2=Fv2, Fc2=0.0,
+    )  # fmt: skip
+
+
 PRESETS: dict[str, PendulumParams] = {
     "default": PendulumParams(),
     "jung_wen_2003_printed": PendulumParams(Fv1=0.11409),
+    "qube-servo-2": thin_rod_params(**QUBE_SERVO_2),
 }
 
 

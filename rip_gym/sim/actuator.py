@@ -40,6 +40,24 @@ each reset as DFKI's ``get_random_gauss_perturbation_array`` draws them:
 uniform in their ranges, signs random. The chain takes no ``action_delay``,
 ``torque_lag`` or ``pushes``.
 
+The voltage drive (``motor``, ``voltage_limit``): the action is a voltage V = a·V_limit
+across the motor's winding (Quanser's QUBE-Servo 2: an amplifier commanded in volts), and the
+motor's torque is k_t (V − k_m θ̇1)/R_m (`MOTOR_KEYS`: R_m, k_t, k_m). Its first part,
+(k_t/R_m) V, is the command of the chain above (so the torque limit is (k_t/R_m) V_limit, the
+stall torque, and a delay, a lag or DFKI's filter act on the voltage); its second, the
+back-EMF's −(k_t k_m/R_m) θ̇1, is a viscous damping of the arm that the plant integrates with
+its own, continuously within every RK4 substep ([`with_back_emf`][rip_gym.sim.actuator.with_back_emf]):
+exactly the motor's law, not a torque held over the period from the speed at its start.
+
+The winding's inductance L_m is left out of the drive: its electrical time constant L_m/R_m
+(the QUBE's 1.16 mH/8.4 Ω = 0.14 ms) is 2.8 % of the 5 ms control period and 7 % of a
+2 ms one, so the current settles within the first tenth of every period, and integrating it
+would make the plant stiff (an eigenvalue of −R_m/L_m = −7240/s, RK4 substeps under 0.36
+ms). Its whole effect is a first-order lag of the voltage's torque, which ``torque_lag =
+L_m/R_m`` adds exactly where it matters: with a control period near L_m/R_m, or to follow
+the current's rise within a period (the back-EMF's own lag, at the arm's speed's time scale
+of 0.2 s, stays out).
+
 Each rig keeps its actuator state in a row of the simulator's work array; the slots
 (``A_*``) are relative to the row's start, and the configuration is a float and an int
 array (``F_*``, ``I_*``), built by [`actuator_config`][rip_gym.sim.actuator.actuator_config].
@@ -65,6 +83,9 @@ __all__ = [
     "A_PUSH_P",
     "A_PUSH_T",
     "JOINTS",
+    "MOTORS",
+    "MOTOR_KEYS",
+    "VOLTAGE_LIMIT",
     "PUSH_DRAWS",
     "PUSH_KEYS",
     "PUSH_SPAN",
@@ -74,15 +95,20 @@ __all__ = [
     "actuate_k",
     "actuator_config",
     "actuator_slots",
+    "back_emf_damping",
+    "check_motor",
     "check_perturbations",
+    "check_voltage_limit",
     "check_range",
     "commands_k",
     "episode_actuator",
     "check_pushes",
     "draw_perturbations",
     "lagged_k",
+    "motor_gain",
     "push_chance",
     "reset_actuator_k",
+    "with_back_emf",
 ]
 
 #: Joints a push may act on ("either": drawn per push).
@@ -105,6 +131,16 @@ PERTURBATION_KEYS = {
 MAX_PULSES = 64
 #: Largest torque_response factor: beyond 2 the filter's error grows every period.
 MAX_RESPONSE = 2.0
+
+#: The keys of a ``motor``: terminal resistance R_m (Ω), torque constant k_t (N·m/A) and
+#: back-EMF constant k_m (V·s/rad).
+MOTOR_KEYS = ("resistance", "torque_constant", "back_emf")
+#: Motors by name: Quanser's QUBE-Servo 2 (QUBE-Servo 2 User Manual: R_m = 8.4 Ω,
+#: k_t = k_m = 0.042; its winding's 1.16 mH is left out, see the module docstring).
+MOTORS = {"qube-servo-2": {"resistance": 8.4, "torque_constant": 0.042, "back_emf": 0.042}}
+#: The voltage drive's default limit (V): gym-brt's 3 V for the QUBE (0.015 N·m stalled,
+#: 0.36 A through its winding), a third of its amplifier's recommended ±10 V.
+VOLTAGE_LIMIT = 3.0
 
 # Slots of a rig's actuator row.
 A_LAG = 0  # the actuator's torque (N·m), with torque_lag
@@ -178,6 +214,71 @@ def check_pushes(pushes: Any) -> dict[str, Any] | None:
         "joint": joint,
         "after": real("pushes['after'] (s)", pushes.get("after", 0.0), 0.0),
     }
+
+
+def check_motor(motor: Any) -> dict[str, float] | None:
+    """The ``motor`` keyword checked: None (the torque drive), a name of `MOTORS` or a mapping
+    of `MOTOR_KEYS`, each a finite number > 0, as a new dict of floats.
+
+    Raises
+    ------
+    ValueError
+        For anything else, naming the motors and the keys allowed.
+    """
+    if motor is None:
+        return None
+    if isinstance(motor, str):
+        if motor not in MOTORS:
+            raise ValueError(
+                f"unknown motor {motor!r}; allowed: None, one of {sorted(MOTORS)} "
+                f"or a mapping of {list(MOTOR_KEYS)}"
+            )
+        return dict(MOTORS[motor])
+    if not isinstance(motor, Mapping) or set(motor) != set(MOTOR_KEYS):
+        raise ValueError(
+            f"motor must be None, one of {sorted(MOTORS)} or a mapping with exactly the keys "
+            f"{list(MOTOR_KEYS)} (Ω, N·m/A, V·s/rad); got {motor!r}"
+        )
+    return {key: real(f"motor[{key!r}]", motor[key], 0.0, strict=True) for key in MOTOR_KEYS}
+
+
+def check_voltage_limit(voltage_limit: Any, motor: dict[str, float] | None) -> float | None:
+    """The voltage drive's limit (V): `voltage_limit`, or `VOLTAGE_LIMIT` for None; None without a motor.
+
+    Raises
+    ------
+    ValueError
+        For a limit that is not a finite number > 0, or one given without a motor.
+    """
+    if motor is None:
+        if voltage_limit is not None:
+            raise ValueError(
+                f"voltage_limit={voltage_limit!r} is the voltage drive's: give motor (one of {sorted(MOTORS)} "
+                "or a mapping) too, or leave voltage_limit None for the torque drive (torque_limit)"
+            )
+        return None
+    limit = VOLTAGE_LIMIT if voltage_limit is None else voltage_limit
+    return real("voltage_limit (V)", limit, 0.0, strict=True)
+
+
+def motor_gain(motor: Mapping[str, float]) -> float:
+    """k_t/R_m: the motor's torque per volt at standstill (N·m/V)."""
+    return motor["torque_constant"] / motor["resistance"]
+
+
+def back_emf_damping(motor: Mapping[str, float]) -> float:
+    """k_t k_m/R_m: the viscous damping of the arm by the motor's back-EMF (N·m·s/rad)."""
+    return motor["torque_constant"] * motor["back_emf"] / motor["resistance"]
+
+
+def with_back_emf(values: Mapping[str, float], motor: Mapping[str, float] | None) -> dict[str, float]:
+    """The plant's parameter values (the fields of a
+    [`PendulumParams`][rip_gym.model.params.PendulumParams]) with the back-EMF's damping of
+    `motor` added to the arm's Fv1, or as they are without a motor (the torque drive)."""
+    out = dict(values)
+    if motor is not None:
+        out["Fv1"] = out["Fv1"] + back_emf_damping(motor)
+    return out
 
 
 def _per_joint(name: str, value: Any, low: float, strict: bool) -> list[list[float]]:

@@ -61,17 +61,22 @@ from rip_gym.sim.actuator import (
     I_PULSES,
     PULSE,
     PUSH_DRAWS,
+    VOLTAGE_LIMIT,
     WHOLE,
     actuate_k,
     actuator_config,
     actuator_slots,
+    check_motor,
     check_perturbations,
     check_pushes,
     check_range,
+    check_voltage_limit,
     draw_perturbations,
     episode_actuator,
+    motor_gain,
     push_chance,
     reset_actuator_k,
+    with_back_emf,
 )
 from rip_gym.sim.history import History, check_history
 from rip_gym.sim.plant import VELOCITY_BOUND, check_substep, max_substep_packed, plant_step_k
@@ -426,8 +431,14 @@ def reward_weight_values(weights: Any) -> list[float]:
 SPREAD_CORNERS = 16
 
 
-def _check_spread_substep(params: PendulumParams, factors: Mapping[str, tuple[float, ...]], h: float) -> None:
-    """Refuse randomized factors (``{name: (low, high, ...)}``) whose draws may need a substep below `h`.
+def _check_spread_substep(
+    params: PendulumParams,
+    factors: Mapping[str, tuple[float, ...]],
+    h: float,
+    motor: Mapping[str, float] | None,
+) -> None:
+    """Refuse randomized factors (``{name: (low, high, ...)}``) whose draws, with the back-EMF's
+    damping of `motor` (None: none), may need a substep below `h`.
 
     Checked at the nominal set (by the caller) and at SPREAD_CORNERS corners of the
     box, drawn from a generator of its own (the env's stream is untouched): a sample,
@@ -439,8 +450,7 @@ def _check_spread_substep(params: PendulumParams, factors: Mapping[str, tuple[fl
     values = params.as_dict()
     for signs in corners:
         ends = {n: values[n] * (f[1] if sign > 0 else f[0]) for sign, (n, f) in zip(signs, factors.items())}
-        drawn = {**values, **ends}
-        k = pack(drawn)
+        k = pack(with_back_emf({**values, **ends}, motor))
         if min_inertia_determinant(k) > 0 and h > (h_max := max_substep_packed(k, VELOCITY_BOUND)):
             raise ValueError(
                 f"randomize can draw parameters that need an RK4 substep <= {h_max:.4g} s, but dt/substeps = "
@@ -459,6 +469,20 @@ def _check_spread_geometry(params: PendulumParams, factors: Mapping[str, tuple[f
         raise ValueError(
             f"randomize can draw impossible links ({'; '.join(errors)}); allowed: smaller spreads"
         )
+
+
+def _drive_limit(torque_limit: Any, motor: Mapping[str, float] | None, voltage_limit: float | None) -> float:
+    """The torque of action 1 (N·m): `torque_limit`, or with a motor the stall torque of the
+    voltage limit, (k_t/R_m) V_limit; a ValueError for a torque_limit beside a motor."""
+    limit = _positive("torque_limit", torque_limit)
+    if motor is None:
+        return limit
+    if limit != TORQUE_LIMIT:
+        raise ValueError(
+            f"torque_limit={torque_limit!r} is the torque drive's; with motor the action is a voltage: "
+            f"allowed: voltage_limit (V, default {VOLTAGE_LIMIT:g}) instead"
+        )
+    return motor_gain(motor) * voltage_limit
 
 
 def _params(spec: Any) -> PendulumParams:
@@ -519,13 +543,20 @@ class Simulator:
         torque_noise_mode: str = "arm",
         perturbations: Mapping[str, Any] | None = None,
         history: int | Mapping[str, int] | None = None,
+        motor: str | Mapping[str, float] | None = None,
+        voltage_limit: float | None = None,
     ) -> None:
         self.num = _positive("num_envs", num, integer=True)
         self.params = _params(params)
+        self.motor = check_motor(motor)
+        self.voltage_limit = check_voltage_limit(voltage_limit, self.motor)
+        #: The parameters the plant integrates: `params`, with a motor its back-EMF's damping in Fv1
+        #: (the torque-driven model of the voltage drive, whose torque per action is torque_limit).
+        self.plant_params = PendulumParams(**with_back_emf(self.params.as_dict(), self.motor))
         self.dt = real("dt", dt, MIN_DT, high=MAX_DT)
         self.substeps = _positive("substeps", substeps, integer=True)
-        self.max_substep = check_substep(self.params, dt, self.substeps, VELOCITY_BOUND)
-        self.torque_limit = _positive("torque_limit", torque_limit)
+        self.max_substep = check_substep(self.plant_params, dt, self.substeps, VELOCITY_BOUND)
+        self.torque_limit = _drive_limit(torque_limit, self.motor, self.voltage_limit)
         self.encoder_counts = _encoder_counts(encoder_counts)
         self.velocity_estimator = velocity_estimator
         estimator = _choice("velocity_estimator", velocity_estimator, ESTIMATORS)
@@ -538,7 +569,7 @@ class Simulator:
         self.velocity_noise = real("velocity_noise", velocity_noise, 0.0)
         self.spreads, self.drawn = _randomized(randomize)
         _check_spread_geometry(self.params, self.spreads)
-        _check_spread_substep(self.params, self.spreads, self.dt / self.substeps)
+        _check_spread_substep(self.params, self.spreads, self.dt / self.substeps, self.motor)
         self.obs_mode = obs_mode
         mode = _choice("obs_mode", obs_mode, OBS_MODES)
         self.arm_limit = None if arm_limit is None else _positive("arm_limit", arm_limit)
@@ -587,7 +618,7 @@ class Simulator:
             [self.substeps, *self.encoder_counts, estimator, mode, effects, sensor_periods, obs_ring, *act_ints],
             dtype=np.int64,
         )
-        self.K = np.tile(self.params.packed(), (self.num, 1))
+        self.K = np.tile(self.plant_params.packed(), (self.num, 1))
         ring = (sensor_periods + 1) * size if sensor_periods else 0
         # With no effect on, the row ends before W_COUNT: as narrow as it was before them.
         self.W = np.zeros((self.num, obs_ring + ring if effects or sensor_periods else W_COUNT))
@@ -713,7 +744,8 @@ class Simulator:
         for name, (low, high, spread) in self.spreads.items():
             values[name] *= rng.uniform(low, high) if spread is None else 1.0 + spread * rng.uniform(-1.0, 1.0)
         try:
-            return PendulumParams(**values).packed()
+            drawn = PendulumParams(**values)  # validated: a refusal names the spreads
+            return pack(with_back_emf(drawn.as_dict(), self.motor))
         except ValueError as err:
             raise ValueError(
                 f"randomize drew a non-physical parameter set ({err}); allowed: smaller spreads"
