@@ -30,8 +30,12 @@ from scipy.integrate import odeint, solve_ivp
 
 import rip_gym
 from rip_gym.envs.env import RotaryInvertedPendulumEnv
+from rip_gym.estimation.kalman import quantization_std
+from rip_gym.evaluation.episodes import run_episode
+from rip_gym.evaluation.evaluate import upright_error
 from rip_gym.model.dynamics import mass_matrix
 from rip_gym.model.params import PRESETS, QUBE_SERVO_2, THIN_ROD_AXIAL, PendulumParams, get_params
+from rip_gym.policies import LQRBalancer
 from rip_gym.sim.actuator import MOTORS, back_emf_damping, motor_gain
 
 QUBE = PRESETS["qube-servo-2"]
@@ -140,6 +144,22 @@ def test_gymnasium_and_sb3_checkers_pass_on_the_qube_without_warnings():
         check_env(gym.make(rip_gym.QUBE_ENV_ID).unwrapped)
         check_env(gym.make(rip_gym.QUBE_ENV_ID, render_mode="rgb_array").unwrapped)
         sb3_check_env(gym.make(rip_gym.QUBE_ENV_ID), warn=True)
+
+
+def test_the_balancer_on_the_qubes_plant_params_holds_it_from_20_starts_near_upright():
+    # Issue 31 item 3, begun. sim.plant_params is the torque-driven model of the voltage drive:
+    # an LQR on its upright linearization, R from the stall torque of 3 V (Bryson's rule at the
+    # torque there is), holds the pendulum from within 0.2 rad (measured: 20 of 20, within
+    # 2.2e-3 rad over the last second, under a count; from 0.3 rad 13 of 20 at 3 V, 20 at 10 V).
+    env = gym.make(rip_gym.QUBE_ENV_ID, obs_mode="angles")
+    sim = env.unwrapped.sim
+    balancer = LQRBalancer(env, params=sim.plant_params, torque_max=sim.torque_limit,
+                           angle_noise=quantization_std(2048))  # fmt: skip
+    rng = np.random.default_rng(0)
+    for seed in range(20):
+        start = (0.0, math.pi / 2 + rng.uniform(-0.2, 0.2), rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5))
+        result = run_episode(env, balancer, seed=seed, options={"state": start})
+        assert len(result.states) == 1001 and upright_error(np.array(result.states))[-200:].max() < 0.01, seed
 
 
 # ---------------------------------------------------------------- against two peers' simulators
