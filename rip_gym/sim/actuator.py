@@ -51,7 +51,8 @@ exactly the motor's law, not a torque held over the period from the speed at its
 
 The winding's inductance L_m is left out of the drive: its electrical time constant L_m/R_m
 (the QUBE's 1.16 mH/8.4 Ω = 0.14 ms) is 2.8 % of the 5 ms control period and 7 % of a
-2 ms one, so the current settles within the first tenth of every period, and integrating it
+2 ms one, so the current is within 3 % of its steady value 0.5 ms after each change of the
+voltage, and integrating it
 would make the plant stiff (an eigenvalue of −R_m/L_m = −7240/s, RK4 substeps under 0.36
 ms). Its whole effect is a first-order lag of the voltage's torque, which ``torque_lag =
 L_m/R_m`` adds exactly where it matters: with a control period near L_m/R_m, or to follow
