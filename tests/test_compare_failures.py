@@ -15,6 +15,7 @@ from rip_gym.cli import compare as compare_command
 from rip_gym.cli.main import main
 from rip_gym.evaluation import compare as cmp
 from rip_gym.policies.base import Policy, ZeroPolicy
+from terminal import default_sigint
 
 SCENARIOS = "[nominal]\nmax_episode_steps = 60\n\n[coarse]\nmax_episode_steps = 60\nencoder_counts = 256\n"
 
@@ -152,10 +153,6 @@ def gone(pids, within):
     return True
 
 
-def _default_sigint():
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 # A policy that makes a progress bar, as ILC's learning does in compare's workers: tqdm's
 # lock is then a named semaphore of the worker, which a worker killed outright leaks.
 WITH_A_BAR = """
@@ -182,7 +179,7 @@ def start_compare(tmp_path, wait_for_a_task=True):
     # A shell that starts the tests in the background (`pytest &`) makes them ignore
     # SIGINT, and the child would inherit that: start it as from a terminal.
     proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, preexec_fn=_default_sigint)  # fmt: skip
+                            start_new_session=True, preexec_fn=default_sigint)  # fmt: skip
     deadline = time.monotonic() + 120
     cache = tmp_path / "out" / "cache"
     # a task finished (not only being written): the workers are busy

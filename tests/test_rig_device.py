@@ -3,7 +3,6 @@ on close, on an exception and on SIGINT/SIGTERM (seen in the emulator's log), a 
 raises within its timeout, a refusing one says why, URLs by scheme, and a plugin device found
 through a real entry point."""
 
-import functools
 import os
 import pathlib
 import select
@@ -22,6 +21,7 @@ import rip_gym
 from rip_gym.rig.device import DeviceConfig, ProtocolDevice, make_device
 from rip_gym.rig import protocol as p
 from rip_gym.rig.protocol import Flag, RigError
+from terminal import default_sigint
 
 # The host sets a long watchdog, so that a stall of a loaded machine (50 ms without a command)
 # cannot stop the torque before the host does: the stop the log shows is the host's.
@@ -71,7 +71,6 @@ def test_torque_0_on_an_exception_and_on_signals(start_rig, tmp_path, how, stopp
     script = tmp_path / "host.py"
     script.write_text(HOST.replace("range(2000)", "range(20)" if how == "exception" else "range(2000)"))
     # A shell's background job (CI's, maybe) ignores Ctrl-C, and a child inherits that.
-    default_sigint = functools.partial(signal.signal, signal.SIGINT, signal.SIG_DFL)
     host = subprocess.Popen([sys.executable, str(script), rig.url], stdout=subprocess.PIPE, preexec_fn=default_sigint)
     try:
         assert host.stdout.readline() == b"ready\n"
@@ -113,7 +112,6 @@ def test_sigint_sends_torque_0_from_a_bare_open_loop(start_rig, tmp_path, stoppe
     rig = start_rig()
     script = tmp_path / "bare_host.py"
     script.write_text(BARE_HOST)
-    default_sigint = functools.partial(signal.signal, signal.SIGINT, signal.SIG_DFL)
     argv = [sys.executable, str(script), rig.url]
     host = subprocess.Popen(argv, stdout=subprocess.PIPE, preexec_fn=default_sigint, env=THIS_PACKAGE)
     try:

@@ -17,6 +17,7 @@ from stable_baselines3.common.save_util import load_from_pkl
 from rip_gym.cli.main import main
 from rip_gym.rig.emulator import start_emulator
 from said import said_lines
+from terminal import default_sigint
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -39,7 +40,7 @@ def test_a_30_s_fine_tune_checkpoints_is_interrupted_and_resumes(tmp_path):
     out = tmp_path / "ft"
     with start_emulator(reality="cable") as rig:
         first = subprocess.Popen(fine_tune(rig.url, out, "--init", "sac"), stdout=subprocess.PIPE,
-                                 stderr=subprocess.PIPE, text=True)  # fmt: skip
+                                 stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)  # fmt: skip
         deadline = time.monotonic() + 300
         while (state_of(out) or {}).get("episodes", 0) < 2 and first.poll() is None and time.monotonic() < deadline:
             time.sleep(0.2)

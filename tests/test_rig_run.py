@@ -28,17 +28,12 @@ from rip_gym.rig.emulator import start_emulator
 from rip_gym.rig.env import RigEnv
 from rip_gym.rig.protocol import Flag, Message, RigError, encode
 from said import said_lines
-
-
-def _default_sigint():
-    # A shell's background job (`cmd &`, as CI may run the tests) ignores Ctrl-C, and a child
-    # inherits that; Python raises KeyboardInterrupt only if SIGINT starts at its default.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+from terminal import default_sigint
 
 
 def rip_gym(*args, **kwargs):
     return subprocess.Popen([sys.executable, "-m", "rip_gym.cli.main", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint, **kwargs)  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint, **kwargs)  # fmt: skip
 
 
 def minari_here(tmp_path):
