@@ -198,6 +198,6 @@ def test_parameters_scaled_anywhere_in_their_range_are_refused_or_give_finite_st
     # The default rig in other units of mass and length, with other gravity and friction:
     # the parameters together at the ends of their range (beyond: refused).
     scale = {n: 10.0 ** (a * kg + b * m) for n, (a, b) in UNITS.items()}
-    scale |= {"g": 10.0**g} | {n: 10.0**friction for n in FIELDS if n.startswith("F")}
+    scale |= {"g": 10.0**g} | {n: 10.0**friction for n in FIELDS if n.startswith("F") or n == "Ks1"}
     params = {n: v * scale[n] for n, v in PRESETS["default"].as_dict().items()}
     _refused_or_finite({"params": params}, ["params"])

@@ -299,7 +299,7 @@ def test_compensation_takes_the_estimated_disturbance_off_the_torque():
 
 def test_the_nmpc_model_with_coulomb_friction_is_refused_without_a_width():
     env = gym.make(rip_gym.ENV_ID)
-    assert make_policy("nmpc-alone-washout", env, coulomb_width=0.5)._k.shape == (13,)
+    assert make_policy("nmpc-alone-washout", env, coulomb_width=0.5)._k.shape == (14,)
     with pytest.raises(ValueError, match="width must be a finite number > 0"):
         make_policy("nmpc-alone-washout", env, coulomb_width=-1.0)
 

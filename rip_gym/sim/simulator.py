@@ -360,6 +360,11 @@ def _unknown(names: Any, allowed: Sequence[str]) -> list[Any]:
 RANDOMIZED_KEYWORDS = ("action_delay", "torque_lag")
 
 
+#: Parameters that a spread alone (``randomize=0.1``) leaves: the arm's spring, 0 in every preset
+#: (a scale of 0 draws nothing) and added after that spread's draws were pinned; a mapping may
+#: name it.
+UNSPREAD = ("Ks1",)
+
 # Per parameter, the range of its factor and its relative spread (None for a scale range).
 _Factors = dict[str, tuple[float, float, float | None]]
 
@@ -370,6 +375,7 @@ def _randomized(randomize: Any) -> tuple[_Factors, dict[str, tuple[float, float]
     Per physical parameter, its factor's range and spread (low, high, s): a relative spread s
     is the range (1 − s, 1 + s), drawn as 1 + s·U(−1, 1); a [low, high] pair is a scale drawn
     as U(low, high), spread None. Per keyword of `RANDOMIZED_KEYWORDS`, its [low, high] (s).
+    A spread alone scales every parameter but g and the arm's spring Ks1 (`UNSPREAD`).
     """
     names = [n for n in PendulumParams.field_names() if n != "g"]
     if randomize is None or randomize is False:
@@ -381,7 +387,7 @@ def _randomized(randomize: Any) -> tuple[_Factors, dict[str, tuple[float, float]
             raise ValueError(f"randomize names unknown parameter(s) {unknown}; allowed: {allowed}")
         spreads = {n: v for n, v in randomize.items() if n in names}
     elif is_real(randomize):
-        randomize, spreads = {}, {n: randomize for n in names}
+        randomize, spreads = {}, {n: randomize for n in names if n not in UNSPREAD}
     else:
         raise ValueError(
             f"randomize must be None, a relative spread ({REAL}) or a mapping "
