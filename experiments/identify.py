@@ -76,8 +76,8 @@ FRICTION_RANGE = (0.5, 2.0)
 GOALS = {"inertia and gravity": 0.03, "Fv1": 0.10, "Fc1": 0.20, "fit": 90.0, "seconds": 10.0}
 INERTIAL = ("m11_0", "m11_90", "m12_s", "m22", "mgl")
 #: Base parameters that are zero or nearly so on these rigs (products of inertia, the
-#: pendulum's Coulomb friction, the arm's spring): their error is taken over their size, not their value.
-INCIDENTAL = ("m11_sc", "m12_c", "Fc2", "Ks1")
+#: pendulum's Coulomb friction, the arm's spring and constant torque): their error is taken over their size, not their value.
+INCIDENTAL = ("m11_sc", "m12_c", "Fc2", "Ks1", "tau1")
 #: Speed (rad/s) of the independent plant's smooth Coulomb law Fc tanh(θ̇/ε).
 COULOMB_EPS = 0.01
 

@@ -273,6 +273,21 @@ def test_identify_adapts_a_log_zeroed_hanging_with_the_torque_a_sample_late(inde
     _assert_goals(ident, truth)
 
 
+def test_identify_finds_an_arm_spring_and_a_constant_arm_torque():
+    """A cable's spring Ks1 and a constant torque on the arm (an amplifier's offset, or the spring's
+    zero away from the encoder's): both recovered from 20 s of excitation, the rest as well as
+    without them; left out of the fit, the same 4 mN·m took the arm's inertia 8-10 % low."""
+    env = gym.make(rip_gym.ENV_ID, params={"Ks1": 0.02}, torque_bias=0.004, max_episode_steps=4000)
+    (run,) = record(ExcitationPolicy(env, signal="multisine", seed=3), env, 1, seed=3)
+    ident = identify([run])
+    assert ident.base["Ks1"] == pytest.approx(0.02, rel=0.01) and ident.params.Ks1 == ident.base["Ks1"]
+    assert ident.base["tau1"] == pytest.approx(0.004, rel=0.01) and ident.base_std["tau1"] < 1e-4
+    truth = base_of(get_params({"Ks1": 0.02}))
+    for name in ("m11_0", "m11_90", "m22", "mgl", "Fv1", "Fc1"):
+        assert ident.base[name] == pytest.approx(truth[BASE.index(name)], rel=0.01), name
+    assert ident.fit["theta1"] > 95.0 and ident.fit["theta2"] > 95.0
+
+
 def test_not_moving_pendulum_warns_and_keeps_the_reference():
     n = 2000
     still = Run(t=0.005 * np.arange(n), u=np.zeros(n), theta1=np.zeros(n), theta2=np.full(n, -np.pi / 2))

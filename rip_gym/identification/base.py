@@ -8,8 +8,12 @@ the inertia matrix, the gravity torque and the friction laws:
     friction Fv1 θ̇1 + Fc1 sgn θ̇1 on the arm, Fv2 θ̇2 + Fc2 sgn θ̇2 on the pendulum
     the arm's spring Ks1 θ1 (0 on the paper's rig)
 
-so these twelve numbers, the **base parameters** (`BASE`), are all that any
-record of torques and angles can determine. Why no more: the paper's m11 is
+so these twelve numbers, and a constant torque τ1 on the arm besides the command (an
+amplifier's offset, or a spring whose zero is not the encoder's: −Ks1 (θ1 − θ0) is
+−Ks1 θ1 + τ1), the **base parameters** (`BASE`), are all that any record of torques and
+angles can determine. τ1 is the record's, not the rig's (a cable's θ0 moves with each
+zeroing of the encoders): no parameter set holds it (`RECORD`), and a fit without it takes a
+bias of a few mN·m for 8–10 % less arm inertia. Why no more: the paper's m11 is
 K0 + KC cos²θ2 + KS sin²θ2 + …, and cos² + sin² = 1 folds K0 into the two sums
 m11_0 = K0 + KC and m11_90 = K0 + KS; the thirteen inertial fields enter nowhere else
 than through the seven inertial sums below. Why each of them: in the equations of
@@ -35,6 +39,7 @@ name          in the paper's parameters                   seen through
 ``mgl``       m2 g lc2                                    the pendulum's gravity torque
 ``Fv1`` …     as they are                                 the friction laws
 ``Ks1``       as it is                                    the arm's travel
+``tau1``      none: the record's constant arm torque      the arm's mean torque
 ============  ==========================================  ==========================
 
 The thirteen inertial fields of [`PendulumParams`][rip_gym.model.params.PendulumParams] are
@@ -62,17 +67,19 @@ import numpy as np
 
 from rip_gym.model.params import PRESETS, PendulumParams
 
-__all__ = ["BASE", "CONVENTION_FIELDS", "base_of", "packed_of", "params_from_base", "scales"]
+__all__ = ["BASE", "CONVENTION_FIELDS", "RECORD", "base_of", "packed_of", "params_from_base", "scales"]
 
-BASE = ("m11_0", "m11_90", "m11_sc", "m12_s", "m12_c", "m22", "mgl", "Fv1", "Fc1", "Fv2", "Fc2", "Ks1")
+BASE = ("m11_0", "m11_90", "m11_sc", "m12_s", "m12_c", "m22", "mgl", "Fv1", "Fc1", "Fv2", "Fc2", "Ks1", "tau1")
+#: Base parameters of a record that no parameter set holds: the arm's constant torque τ1 (N·m).
+RECORD = ("tau1",)
 #: Fields that [`params_from_base`][rip_gym.identification.base.params_from_base] copies from the reference set: no data determine them.
 CONVENTION_FIELDS = ("l2", "g", "I12_2")
 
 
 def base_of(params: PendulumParams) -> np.ndarray:
-    """The base parameters (`BASE`, in that order) of a parameter set."""
+    """The base parameters (`BASE`, in that order) of a parameter set; τ1 = 0 (`RECORD`)."""
     k0, kc, ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2, ks1 = params.packed()
-    return np.array([k0 + kc, k0 + ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2, ks1])
+    return np.array([k0 + kc, k0 + ks, ksc, ms, mc, m22, mgl, fv1, fc1, fv2, fc2, ks1, 0.0])
 
 
 def packed_of(base: np.ndarray) -> np.ndarray:
@@ -81,7 +88,7 @@ def packed_of(base: np.ndarray) -> np.ndarray:
     m11 = K0 + KC cos² + KS sin² + …, so K0 = 0, KC = m11_0 and KS = m11_90 give the same
     m11 as any set with these base parameters.
     """
-    b = np.asarray(base, dtype=float)
+    b = np.asarray(base, dtype=float)[: len(BASE) - len(RECORD)]
     return np.array([0.0, b[0], b[1], *b[2:]])
 
 
@@ -92,14 +99,16 @@ def scales(reference: PendulumParams) -> np.ndarray:
     The products of inertia m11_sc and m12_c take the coupling |m12_s| (they are
     parts of the same m11 and m12, and zero or nearly so on the paper's rig), and the
     pendulum's Coulomb friction Fc2 (zero on the paper's rig) the torque of its
-    viscous friction at 1 rad/s, and the arm's spring Ks1 (zero there too) the arm's
-    Coulomb friction over 1 rad. They size the prior of the fit and its excitation test.
+    viscous friction at 1 rad/s, the arm's spring Ks1 (zero there too) the arm's Coulomb
+    friction over 1 rad, and the arm's constant torque τ1 that Coulomb friction. They size
+    the prior of the fit and its excitation test.
     """
     s = np.abs(base_of(reference))
     coupling = s[BASE.index("m12_s")]
     s[BASE.index("m11_sc")] = s[BASE.index("m12_c")] = coupling
     s[BASE.index("Fc2")] = max(s[BASE.index("Fc2")], s[BASE.index("Fv2")] * 1.0)
     s[BASE.index("Ks1")] = max(s[BASE.index("Ks1")], s[BASE.index("Fc1")] / 1.0)
+    s[BASE.index("tau1")] = s[BASE.index("Fc1")]
     if not np.all(s > 0):
         raise ValueError(f"the reference set gives a base parameter of size zero: {dict(zip(BASE, s))}")
     return s

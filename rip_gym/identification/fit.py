@@ -139,7 +139,7 @@ START_EVALUATIONS = 10
 #: Lower bounds of the base parameters, as shares of their size: inertias and gravity
 #: stay positive, frictions non-negative; a spring may push (the fit of a rig without one
 #: scatters about 0).
-_LOWER = np.array([1e-3, 1e-3, -np.inf, -np.inf, -np.inf, 1e-3, 1e-3, 0.0, 0.0, 0.0, 0.0, -np.inf])
+_LOWER = np.array([1e-3, 1e-3, -np.inf, -np.inf, -np.inf, 1e-3, 1e-3, 0.0, 0.0, 0.0, 0.0, -np.inf, -np.inf])
 
 
 class ConventionWarning(UserWarning):
@@ -347,7 +347,7 @@ def identify(
         )
     params = params_from_base(beta, ref)
     delay_lag = None if fitted_actuator is None else fitted_actuator.delay_lag
-    windows = tuple(_validate(validated, packed_of(beta), substeps, delay_lag))
+    windows = tuple(_validate(validated, packed_of(beta), substeps, delay_lag, beta[BASE.index("tau1")]))
     fit = {
         **_fit_percent(windows),
         "windows": len(windows),
@@ -638,6 +638,10 @@ class _Windows:
         _simulate_windows_k(k, x0, self.u, self.starts, self.length, self.dt, substeps, out)
         return out
 
+    def biased(self, torque: float) -> _Windows:
+        """The windows with `torque` (N·m) added to every sample's: the arm's constant torque τ1."""
+        return dataclasses.replace(self, u=self.u + torque)
+
     def subset(self, windows: slice, length: int | None = None) -> _Windows:
         """The windows of the slice, their first `length` samples (all if None)."""
         length = self.length if length is None else length
@@ -711,18 +715,19 @@ class SimulationError:
         self.z0 = np.concatenate([start, np.array(actuator or ()) / actuated.ACTUATOR_SCALE,
                                   np.zeros(4 * len(self.win.starts))])  # fmt: skip
 
-    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[float, float] | None]:
-        """Packed coefficients, initial states (windows, 4) and actuator (delay, lag in s,
-        or None) of the unknowns z."""
+    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple[float, float] | None, _Windows]:
+        """Packed coefficients, initial states (windows, 4), actuator (delay, lag in s, or None)
+        and the windows under the arm's constant torque τ1 of the unknowns z."""
         nb, free = self.nb, self.nb + self.na
         beta = self.prior + z[:nb] * self.size
         actuator = tuple(np.maximum(z[nb:free], 0.0) * actuated.ACTUATOR_SCALE) if self.na else None
-        return packed_of(beta), self.win.x0 + z[free:].reshape(-1, 4) * STATE_SCALE, actuator
+        win = self.win.biased(beta[BASE.index("tau1")])
+        return packed_of(beta), self.win.x0 + z[free:].reshape(-1, 4) * STATE_SCALE, actuator, win
 
     def simulate(self, z: np.ndarray) -> np.ndarray:
         """The windows' angles under the unknowns z."""
-        k, x0, actuator = self.unpack(z)
-        return self.win.simulate(k, x0, self.substeps, actuator)
+        k, x0, actuator, win = self.unpack(z)
+        return win.simulate(k, x0, self.substeps, actuator)
 
     def residuals(self, z: np.ndarray) -> np.ndarray:
         error = (self.simulate(z) - self.win.measured) / ANGLE_NOISE
@@ -731,8 +736,8 @@ class SimulationError:
     def jacobian(self, z: np.ndarray) -> scipy.sparse.csr_matrix:
         """By forward differences: one simulation per parameter (and actuator unknown), one
         per state component (all windows at once)."""
-        k, x0, actuator = self.unpack(z)
-        base = self.win.simulate(k, x0, self.substeps, actuator)
+        k, x0, actuator, win = self.unpack(z)
+        base = win.simulate(k, x0, self.substeps, actuator)
         params, states = [], []
         for j in range(self.nb + self.na):
             moved = z.copy()
@@ -742,7 +747,7 @@ class SimulationError:
         for c in range(4):
             moved = x0.copy()
             moved[:, c] += FD_STEP * STATE_SCALE[c]
-            states.append(self.win.simulate(k, moved, self.substeps, actuator) - base)
+            states.append(win.simulate(k, moved, self.substeps, actuator) - base)
         return _sparse_jacobian(np.stack(params, -1), np.stack(states, -1), FD_STEP * ANGLE_NOISE, self.nb)
 
 
@@ -801,15 +806,17 @@ def _sparse_jacobian(params: np.ndarray, states: np.ndarray, step: float, priors
 
 
 def _validate(
-    prepared: Sequence[_Prepared], k: np.ndarray, substeps: int, actuator: tuple[float, float] | None = None
+    prepared: Sequence[_Prepared], k: np.ndarray, substeps: int, actuator: tuple[float, float] | None = None,
+    torque: float = 0.0,
 ) -> list[ValidationWindow]:
-    """Free simulations of the held-out windows (through the `actuator`, if given), each from
-    the state at its start as estimated from the STATE_ESTIMATE seconds before it."""
+    """Free simulations of the held-out windows (through the `actuator`, if given, with the arm's
+    constant torque `torque`), each from the state at its start as estimated from the
+    STATE_ESTIMATE seconds before it."""
     out = []
     for p in prepared:
         lead, length = round(STATE_ESTIMATE / p.run.dt), round(VALIDATION_WINDOW / p.run.dt)
         win = _windows_over([p], [(p.val_start - lead, len(p.run))], STATE_ESTIMATE + VALIDATION_WINDOW,
-                            stride=VALIDATION_WINDOW)  # fmt: skip
+                            stride=VALIDATION_WINDOW).biased(torque)  # fmt: skip
         simulated = win.simulate(k, _past_states(win, lead, k, substeps, actuator), substeps, actuator)
         for i, s in enumerate(win.starts + lead):
             sl = slice(s, s + length)

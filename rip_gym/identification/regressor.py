@@ -4,7 +4,7 @@ With the base parameters β (``rip_gym.identification.base.BASE``) and the momen
 p1 = m11 θ̇1 + m12 θ̇2, p2 = m12 θ̇1 + m22 θ̇2 (Appendix B in Hamiltonian form), the
 two equations of motion are linear in β:
 
-    ṗ1 + Fv1 θ̇1 + Fc1 sgn θ̇1 + Ks1 θ1                     = u      (arm)
+    ṗ1 + Fv1 θ̇1 + Fc1 sgn θ̇1 + Ks1 θ1 − τ1                = u      (arm)
     ṗ2 − ½ m11' θ̇1² − m12' θ̇1 θ̇2 + mgl cos θ2 + Fv2 θ̇2 + Fc2 sgn θ̇2 = 0      (pendulum)
 
 (' = ∂/∂θ2). In the second, d/dt(m12 θ̇1) = m12 θ̈1 + m12' θ̇2 θ̇1 cancels the m12'
@@ -82,7 +82,7 @@ def filtered_derivatives(
 
 
 def regressor(theta: np.ndarray, rate: np.ndarray, accel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of the arm's and the pendulum's equations, (n, 12) each, in the order of ``BASE``.
+    """Rows of the arm's and the pendulum's equations, (n, 13) each, in the order of ``BASE``.
 
     ``Φ1 β`` is the torque on the arm (N·m) and ``Φ2 β`` is zero along a motion of
     the model; the Coulomb columns use sgn θ̇ saturated below `COULOMB_SPEED`.
@@ -105,6 +105,7 @@ def regressor(theta: np.ndarray, rate: np.ndarray, accel: np.ndarray) -> tuple[n
         zero,
         zero,
         theta[:, 0],
+        -np.ones_like(w1),
     ]
     half_w1_sq = 0.5 * w1 * w1
     pendulum = [
@@ -119,6 +120,7 @@ def regressor(theta: np.ndarray, rate: np.ndarray, accel: np.ndarray) -> tuple[n
         zero,
         w2,
         np.clip(w2 / COULOMB_SPEED, -1.0, 1.0),
+        zero,
         zero,
     ]
     return np.column_stack(arm), np.column_stack(pendulum)
