@@ -69,7 +69,7 @@ import numba
 import numpy as np
 
 from rip_gym.checks import real
-from rip_gym.model.dynamics import mass_k, pendulum_energy, pumping_direction
+from rip_gym.model.dynamics import mass_k
 from rip_gym.model.elementary import sin
 from rip_gym.model.params import PendulumParams, get_params
 from rip_gym.policies.base import BatchPolicy
