@@ -44,23 +44,15 @@ QUBE_SETTINGS = {"params": "qube-servo-2", "motor": "qube-servo-2", "encoder_cou
 #: A real rig (or the emulated one) behind the same spaces, sensing and reward: ``device=URL``.
 RIG_ENV_ID = "RotaryInvertedPendulumRig-v1"
 
-for _id, _kwargs in ENV_VERSIONS.items():
+for _id, _kwargs in {**ENV_VERSIONS, QUBE_ENV_ID: QUBE_SETTINGS}.items():
     if _id not in registry:
         register(
             id=_id,
             entry_point="rip_gym.envs.env:RotaryInvertedPendulumEnv",
             vector_entry_point="rip_gym.envs.vector:RotaryInvertedPendulumVectorEnv",
             max_episode_steps=1000,
-            kwargs=_kwargs,
+            kwargs=dict(_kwargs),  # the registry's own copy: a caller's edit of ours changes no env
         )
-if QUBE_ENV_ID not in registry:
-    register(
-        id=QUBE_ENV_ID,
-        entry_point="rip_gym.envs.env:RotaryInvertedPendulumEnv",
-        vector_entry_point="rip_gym.envs.vector:RotaryInvertedPendulumVectorEnv",
-        max_episode_steps=1000,
-        kwargs=dict(QUBE_SETTINGS),
-    )
 if RIG_ENV_ID not in registry:
     # nondeterministic: a rig's step is not a function of the seed (check_env knows then)
     register(

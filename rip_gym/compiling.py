@@ -92,17 +92,19 @@ def refresh_stale_kernels(
         saved = json.loads(stamp.read_text())
     except (OSError, ValueError):
         saved = {}
-    if saved.get("files") == _file_stamp(files):
+    files_stamp = _file_stamp(files)  # removing cache files leaves the sources' stamp as it is
+    if saved.get("files") == files_stamp:
         return []
-    kernels = [f for f in files if b"numba" in f.read_bytes()]
-    content = hashlib.sha256(b"".join(str(f).encode() + f.read_bytes() for f in kernels)).hexdigest()
+    sources = {f: f.read_bytes() for f in files}
+    kernels = [f for f, text in sources.items() if b"numba" in text]
+    content = hashlib.sha256(b"".join(str(f).encode() + sources[f] for f in kernels)).hexdigest()
     touched = [] if saved.get("kernels") == content else kernels
     try:
         for f in touched:
             for cached in _cached_kernels(f):
                 cached.unlink(missing_ok=True)
         with atomic_open(stamp) as fh:
-            fh.write(json.dumps({"files": _file_stamp(files), "kernels": content}).encode())
+            fh.write(json.dumps({"files": files_stamp, "kernels": content}).encode())
     except OSError:  # a read-only installation
         return []
     return touched
